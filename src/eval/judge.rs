@@ -1,0 +1,175 @@
+//! The lift judge: watches a trial step by step through simulator truth
+//! and decides whether the object was lifted and held. Success = lifted
+//! >= 0.08 m with slip < 10 mm and tilt < 15 deg at the end of the hold.
+
+use crate::eval::outcome::{LiftOutcome, ShakeOutcome};
+use crate::math::{swing_angle, Iso3, Vec3};
+use crate::planning::motion::{ExecObserver, Phase};
+use crate::sim::SimWorld;
+
+/// Success thresholds.
+#[derive(Clone, Copy, Debug)]
+pub struct JudgeCriteria {
+    /// Minimum lift, m.
+    pub min_lift_m: f64,
+    /// Maximum slip, m.
+    pub max_slip_m: f64,
+    /// Maximum tilt, deg.
+    pub max_tilt_deg: f64,
+    /// Slip beyond which the object counts as dropped, m.
+    pub drop_slip_m: f64,
+}
+
+impl Default for JudgeCriteria {
+    fn default() -> Self {
+        Self {
+            min_lift_m: 0.08,
+            max_slip_m: 0.010,
+            max_tilt_deg: 15.0,
+            drop_slip_m: 0.03,
+        }
+    }
+}
+
+/// Observes a trial and produces the lift and shake outcomes.
+#[derive(Clone, Debug)]
+pub struct Judge {
+    target: usize,
+    criteria: JudgeCriteria,
+    rest_z: Option<f64>,
+    closed_rel: Option<Iso3>,
+    hold_rel: Option<Iso3>,
+    lift: LiftOutcome,
+    shake: Option<ShakeOutcome>,
+    reached_hold_end: bool,
+    max_lift_m: f64,
+}
+
+fn rel(sim: &SimWorld, i: usize) -> Iso3 {
+    sim.truth_tcp_pose().inverse() * sim.truth_object_pose(i)
+}
+
+fn slip_tilt(a: &Iso3, b: &Iso3) -> (f64, f64) {
+    let slip = (b.translation.vector - a.translation.vector).norm();
+    let d = b.rotation * a.rotation.inverse();
+    (slip, swing_angle(&d, &Vec3::z()).to_degrees())
+}
+
+impl Judge {
+    /// A judge of object `target` (scene order).
+    pub fn new(target: usize, criteria: JudgeCriteria) -> Self {
+        Self {
+            target,
+            criteria,
+            rest_z: None,
+            closed_rel: None,
+            hold_rel: None,
+            lift: LiftOutcome::default(),
+            shake: None,
+            reached_hold_end: false,
+            max_lift_m: 0.0,
+        }
+    }
+
+    /// The object's rest height after settling, m (set once settled).
+    pub fn rest_z(&self) -> Option<f64> {
+        self.rest_z
+    }
+
+    /// The verdict: lift outcome, shake outcome, and the failure reason (None on success).
+    pub fn verdict(&self) -> (LiftOutcome, Option<ShakeOutcome>, Option<String>) {
+        let c = &self.criteria;
+        let l = &self.lift;
+        let failure = if !self.reached_hold_end {
+            Some("the trial ended before the hold".to_string())
+        } else if l.lifted_m < c.min_lift_m {
+            if !l.both_pads_contact {
+                Some(format!(
+                    "no contact on both pads after closing (left {}, right {}); lifted {:.3} m",
+                    l.pad_contacts[0], l.pad_contacts[1], l.lifted_m
+                ))
+            } else if let Some(t) = l.drop_time_s {
+                Some(format!("dropped at t = {t:.2} s; lifted {:.3} m", l.lifted_m))
+            } else {
+                Some(format!("lifted only {:.3} m (< {:.2} m)", l.lifted_m, c.min_lift_m))
+            }
+        } else if l.slip_m >= c.max_slip_m {
+            Some(format!("slipped {:.1} mm in the hand (>= {:.0} mm)", l.slip_m * 1e3, c.max_slip_m * 1e3))
+        } else if l.tilt_deg >= c.max_tilt_deg {
+            Some(format!("tilted {:.1} deg in the hand (>= {:.0} deg)", l.tilt_deg, c.max_tilt_deg))
+        } else {
+            None
+        };
+        (self.lift.clone(), self.shake.clone(), failure)
+    }
+}
+
+impl ExecObserver for Judge {
+    fn on_step(&mut self, sim: &SimWorld, phase: Phase) {
+        let i = self.target;
+        if phase >= Phase::Approach {
+            self.lift.peak_penetration_m = self.lift.peak_penetration_m.max(sim.truth_hand_penetration(i));
+        }
+        if matches!(phase, Phase::Lift | Phase::Hold | Phase::Shake) {
+            let (Some(c), Some(z0)) = (self.closed_rel, self.rest_z) else {
+                return;
+            };
+            let r = rel(sim, i);
+            let (slip, _) = slip_tilt(&c, &r);
+            let z = sim.truth_object_pose(i).translation.z - z0;
+            self.max_lift_m = self.max_lift_m.max(z);
+            let fell = self.max_lift_m > 0.02 && z < 0.5 * self.max_lift_m;
+            if slip > self.criteria.drop_slip_m || fell {
+                if phase == Phase::Shake {
+                    if let Some(s) = &mut self.shake {
+                        s.drop_time_s.get_or_insert(sim.time_s());
+                    }
+                } else {
+                    self.lift.drop_time_s.get_or_insert(sim.time_s());
+                }
+            }
+        }
+        if phase == Phase::Shake && self.shake.is_none() {
+            self.shake = Some(ShakeOutcome::default());
+        }
+    }
+
+    fn on_phase_end(&mut self, sim: &SimWorld, phase: Phase) {
+        let i = self.target;
+        match phase {
+            Phase::Settle => self.rest_z = Some(sim.truth_object_pose(i).translation.z),
+            Phase::Close => {
+                let pads = sim.truth_pad_contacts(i);
+                self.lift.pad_contacts = pads;
+                self.lift.both_pads_contact = pads[0] && pads[1];
+                self.lift.non_pad_contact = sim.truth_non_pad_contact(i);
+                self.lift.closed_width_m = sim.finger_opening();
+                self.lift.pad_compression_m = sim.pad_compression();
+                self.closed_rel = Some(rel(sim, i));
+            }
+            Phase::Hold => {
+                self.reached_hold_end = true;
+                let r = rel(sim, i);
+                self.hold_rel = Some(r);
+                if let (Some(c), Some(z0)) = (self.closed_rel, self.rest_z) {
+                    let (slip, tilt) = slip_tilt(&c, &r);
+                    self.lift.slip_m = slip;
+                    self.lift.tilt_deg = tilt;
+                    self.lift.lifted_m = sim.truth_object_pose(i).translation.z - z0;
+                }
+            }
+            Phase::Shake => {
+                if let (Some(h), Some(s)) = (self.hold_rel, &mut self.shake) {
+                    let (slip, tilt) = slip_tilt(&h, &rel(sim, i));
+                    s.slip_m = slip;
+                    s.tilt_deg = tilt;
+                    s.held = s.drop_time_s.is_none()
+                        && slip < self.criteria.max_slip_m
+                        && tilt < self.criteria.max_tilt_deg
+                        && self.lift.drop_time_s.is_none();
+                }
+            }
+            _ => {}
+        }
+    }
+}

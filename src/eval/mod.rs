@@ -1,0 +1,11 @@
+//! Evaluation from simulator ground truth: the lift judge ([`judge`]), the
+//! oracle grasp computed from the true geometry ([`oracle`], the only
+//! place ground truth may feed a grasp), and the trial outcome record
+//! ([`outcome`]).
+
+pub mod judge;
+pub mod oracle;
+pub mod outcome;
+
+pub use judge::Judge;
+pub use outcome::{LiftOutcome, Outcome, ShakeOutcome};

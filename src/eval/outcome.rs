@@ -1,0 +1,100 @@
+//! The record of one trial, printed as one JSON line. A failed grasp is
+//! data (`success = false` with a `failure` reason), not an error; `error`
+//! is set when the trial itself broke (bad physics, a panic).
+
+use serde::Serialize;
+
+/// Lift and hold judgement (from simulator truth).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LiftOutcome {
+    /// Object height gain at the end of the hold, m.
+    pub lifted_m: f64,
+    /// Object displacement relative to the hand from closing to the end of the hold, m.
+    pub slip_m: f64,
+    /// Object rotation relative to the hand about the non-approach axes, deg.
+    pub tilt_deg: f64,
+    /// Time the object was lost, s since the trial started; null if held.
+    pub drop_time_s: Option<f64>,
+    /// Left and right pad touched the object when the jaws had closed.
+    pub pad_contacts: [bool; 2],
+    /// Both pads touched the object when the jaws had closed.
+    pub both_pads_contact: bool,
+    /// Something other than the pads (palm, finger body) touched the object.
+    pub non_pad_contact: bool,
+    /// Deepest hand-object penetration seen, m.
+    pub peak_penetration_m: f64,
+    /// Finger opening when closed (encoders), m.
+    pub closed_width_m: f64,
+    /// Pad compression when closed (left, right), m.
+    pub pad_compression_m: [f64; 2],
+}
+
+/// Shake judgement, reported apart from the lift.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ShakeOutcome {
+    /// Still held after the shakes (no drop, slip < 10 mm, tilt < 15 deg).
+    pub held: bool,
+    /// Slip during the shakes, relative to the end of the hold, m.
+    pub slip_m: f64,
+    /// Tilt during the shakes, relative to the end of the hold, deg.
+    pub tilt_deg: f64,
+    /// Time the object was lost during the shakes, s.
+    pub drop_time_s: Option<f64>,
+}
+
+/// The grasp that was executed.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GraspSummary {
+    /// Tcp position, world frame, m.
+    pub position_m: [f64; 3],
+    /// Approach direction, world frame.
+    pub approach: [f64; 3],
+    /// Closing axis, world frame.
+    pub closing_axis: [f64; 3],
+    /// Object width between the pads as planned, m.
+    pub width_m: f64,
+    /// IK status at the grasp pose.
+    pub ik_status: String,
+    /// IK position residual, m.
+    pub ik_position_error_m: f64,
+    /// IK orientation residual, rad.
+    pub ik_orientation_error_rad: f64,
+}
+
+/// One trial's result.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Outcome {
+    /// Scene name.
+    pub scene: String,
+    /// Target object name.
+    pub object: String,
+    /// Seed used.
+    pub seed: u64,
+    /// Where the grasp came from (`oracle`).
+    pub model: String,
+    /// Lifted >= 0.08 m with slip < 10 mm and tilt < 15 deg at the end of the hold.
+    pub success: bool,
+    /// Why not, in a few words; null on success.
+    pub failure: Option<String>,
+    /// Set when the trial broke (physics blew up, panic); the grasp was not judged.
+    pub error: Option<String>,
+    /// Lift judgement.
+    pub lift: LiftOutcome,
+    /// Shake judgement; null if the shake did not run.
+    pub shake: Option<ShakeOutcome>,
+    /// The executed grasp.
+    pub grasp: Option<GraspSummary>,
+    /// Simulation steps taken.
+    pub sim_steps: u64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall-clock time of the trial, s.
+    pub wall_s: f64,
+}
+
+impl Outcome {
+    /// The outcome as one JSON line.
+    pub fn to_json_line(&self) -> String {
+        serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"error\":\"cannot serialise outcome: {e}\"}}"))
+    }
+}

@@ -1,0 +1,21 @@
+//! graspbed: a physics-simulated testbed for a mobile manipulator that
+//! picks up objects it has never seen, after Yamazaki, Tomono and
+//! Tsubouchi, "Autonomous 3D Shape Modeling and Grasp Planning for
+//! Handling Unknown Objects".
+//!
+//! Data flows one way: scene file -> [`scene::Scene`] -> [`sim::SimWorld`]
+//! -> grasp ([`planning`]) -> execution -> judgement ([`eval`]). Only
+//! [`eval`] reads simulator ground truth.
+
+pub mod eval;
+pub mod math;
+pub mod mesh;
+pub mod planning;
+pub mod robot;
+pub mod scene;
+pub mod sim;
+pub mod trial;
+
+pub use eval::Outcome;
+pub use scene::Scene;
+pub use trial::{run_trial, ModelSource, TrialOptions};

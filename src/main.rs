@@ -1,0 +1,107 @@
+//! The `graspbed` command line: thin wrapper over the library.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use graspbed::{run_trial, scene, ModelSource, TrialOptions};
+
+#[derive(Parser)]
+#[command(name = "graspbed", version, about = "Simulated testbed for autonomous modelling and grasping of unknown objects")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run one grasp trial per scene and print each outcome as one JSON line.
+    Run {
+        /// Scene files (TOML).
+        #[arg(required = true)]
+        scenes: Vec<PathBuf>,
+        /// Where the grasp comes from.
+        #[arg(long, value_enum, default_value = "oracle")]
+        model: ModelSource,
+        /// Override the scene's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+    },
+    /// Validate scene files without running them.
+    Check {
+        /// Scene files (TOML).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// Regenerate the object catalogue (meshes, materials, textures) from its seeds.
+    Assets {
+        /// Output folder (default: the catalogue folder, assets/objects).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Texture size in pixels.
+        #[arg(long, default_value_t = 512)]
+        texture_size: u32,
+    },
+}
+
+fn main() -> ExitCode {
+    match real_main() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn real_main() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Run { scenes, model, seed } => {
+            let mut failed = false;
+            for path in scenes {
+                let sc = match scene::load(&path) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        failed = true;
+                        continue;
+                    }
+                };
+                let out = run_trial(
+                    &sc,
+                    &TrialOptions {
+                        model,
+                        seed,
+                        ..Default::default()
+                    },
+                );
+                println!("{}", out.to_json_line());
+            }
+            Ok(if failed { ExitCode::from(2) } else { ExitCode::SUCCESS })
+        }
+        Cmd::Check { files } => {
+            let mut bad = 0;
+            for f in &files {
+                match scene::load(f) {
+                    Ok(s) => println!("ok: {} ({} objects, robot {})", f.display(), s.objects.len(), s.robot.model.path.display()),
+                    Err(e) => {
+                        println!("error: {e}");
+                        bad += 1;
+                    }
+                }
+            }
+            Ok(if bad > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+        }
+        Cmd::Assets { out, texture_size } => {
+            let dir = out.unwrap_or_else(scene::catalogue::objects_dir);
+            let files = scene::catalogue::generate_all(&dir, texture_size)
+                .with_context(|| format!("writing the catalogue to {}", dir.display()))?;
+            for f in files {
+                println!("{}", f.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}

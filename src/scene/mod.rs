@@ -1,0 +1,543 @@
+//! Scenes: TOML files ([`spec`]) validated into runtime [`Scene`]s, the
+//! object catalogue ([`catalogue`]) with its procedural meshes
+//! ([`shapes`]) and textures ([`texture`]).
+//!
+//! Every problem found in a scene file is reported as a [`SceneError`]
+//! naming the file, the field (a path such as `objects[1].mass_kg`) and why.
+
+pub mod catalogue;
+pub mod shapes;
+pub mod spec;
+pub mod texture;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub use spec::{CollisionSpec, PhysicsSpec, SceneSpec, TrialSpec};
+
+use crate::math::{iso_from_xyz_rpy, Iso3, Point3, Pose2, Vec3};
+use crate::mesh::TriMesh;
+use crate::robot::RobotModel;
+
+/// A scene file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The file cannot be read.
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        /// The scene file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML or does not match the schema (unknown
+    /// field, wrong type, missing field). The message names the field.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The scene file.
+        path: PathBuf,
+        /// The parser's message, with line and column.
+        message: String,
+    },
+    /// A field holds a value that cannot work.
+    #[error("{path}: {field}: {reason}")]
+    Invalid {
+        /// The scene file.
+        path: PathBuf,
+        /// The field, e.g. `objects[0].mass_kg`.
+        field: String,
+        /// Why it cannot work.
+        reason: String,
+    },
+}
+
+/// Where an object's mesh came from.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectSource {
+    /// A catalogue object by name.
+    Catalogue(String),
+    /// A user mesh file.
+    Mesh(PathBuf),
+}
+
+/// A validated object.
+#[derive(Clone, Debug)]
+pub struct ObjectDesc {
+    /// Name from the scene.
+    pub name: String,
+    /// Catalogue entry or mesh file.
+    pub source: ObjectSource,
+    /// The mesh in the object frame, metres (scale applied).
+    pub mesh: Arc<TriMesh>,
+    /// The file the mesh was loaded from.
+    pub mesh_path: PathBuf,
+    /// Texture image, if textured.
+    pub texture: Option<PathBuf>,
+    /// Procedural texture seed for untextured meshes, if asked for.
+    pub procedural_texture_seed: Option<u64>,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Friction coefficient.
+    pub friction: f64,
+    /// Release pose, `world_from_object`.
+    pub world_from_object: Iso3,
+    /// Collision shape construction.
+    pub collision: CollisionSpec,
+}
+
+/// A validated piece of furniture (a box).
+#[derive(Clone, Debug)]
+pub struct Furniture {
+    /// Name from the scene.
+    pub name: String,
+    /// Half extents, m.
+    pub half_extents: Vec3,
+    /// `world_from_box` (box centre).
+    pub world_from_box: Iso3,
+    /// Friction coefficient.
+    pub friction: f64,
+}
+
+impl Furniture {
+    /// Height of the highest point of the box, m.
+    pub fn top_z(&self) -> f64 {
+        let mut top = f64::MIN;
+        for c in 0..8 {
+            let s = |k: usize| if c & (1 << k) != 0 { 1.0 } else { -1.0 };
+            let p = self.world_from_box
+                * Point3::new(
+                    s(0) * self.half_extents.x,
+                    s(1) * self.half_extents.y,
+                    s(2) * self.half_extents.z,
+                );
+            top = top.max(p.z);
+        }
+        top
+    }
+
+    /// True if the world point lies inside the box, shrunk by `margin` m.
+    pub fn contains(&self, p: &Point3, margin: f64) -> bool {
+        let l = self.world_from_box.inverse_transform_point(p);
+        (0..3).all(|k| l[k].abs() < self.half_extents[k] - margin)
+    }
+}
+
+/// The robot as a scene places it.
+#[derive(Clone, Debug)]
+pub struct RobotDesc {
+    /// The kinematic model (from the URDF).
+    pub model: Arc<RobotModel>,
+    /// Base start pose on the floor.
+    pub base_start: Pose2,
+    /// Grip force per finger, N.
+    pub grip_force_n: f64,
+    /// Wheel slip noise, fraction of travel (1 sigma).
+    pub odometry_slip_frac: f64,
+    /// Encoder noise, rad (1 sigma).
+    pub encoder_noise_rad: f64,
+    /// Arm joint positions at the start, rad.
+    pub initial_joints: Vec<f64>,
+}
+
+/// A validated scene, ready to simulate.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// The scene file.
+    pub path: PathBuf,
+    /// Its name (file stem).
+    pub name: String,
+    /// Free text.
+    pub description: Option<String>,
+    /// Seed of the trial.
+    pub seed: u64,
+    /// The robot.
+    pub robot: RobotDesc,
+    /// Floor friction, if there is a floor.
+    pub floor_friction: Option<f64>,
+    /// Furniture.
+    pub tables: Vec<Furniture>,
+    /// The known map's extent and resolution.
+    pub map: spec::MapSpec,
+    /// Objects; the first is the target.
+    pub objects: Vec<ObjectDesc>,
+    /// Physics settings.
+    pub physics: PhysicsSpec,
+    /// Trial timing.
+    pub trial: TrialSpec,
+}
+
+struct Ctx<'a> {
+    path: &'a Path,
+}
+
+impl Ctx<'_> {
+    fn invalid(&self, field: impl Into<String>, reason: impl Into<String>) -> SceneError {
+        SceneError::Invalid {
+            path: self.path.to_path_buf(),
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    fn finite(&self, field: &str, v: &[f64]) -> Result<(), SceneError> {
+        if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+            return Err(self.invalid(field, format!("must be a finite number, got {x}")));
+        }
+        Ok(())
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<(), SceneError> {
+        self.finite(field, &[v])?;
+        if v <= 0.0 {
+            return Err(self.invalid(field, format!("must be positive, got {v}")));
+        }
+        Ok(())
+    }
+
+    fn non_negative(&self, field: &str, v: f64) -> Result<(), SceneError> {
+        self.finite(field, &[v])?;
+        if v < 0.0 {
+            return Err(self.invalid(field, format!("must not be negative, got {v}")));
+        }
+        Ok(())
+    }
+
+    fn file(&self, field: &str, rel: &str) -> Result<PathBuf, SceneError> {
+        let dir = self.path.parent().unwrap_or(Path::new("."));
+        let p = dir.join(rel);
+        if !p.is_file() {
+            return Err(self.invalid(field, format!("file not found: {}", p.display())));
+        }
+        Ok(p)
+    }
+}
+
+fn deg(v: [f64; 3]) -> [f64; 3] {
+    [v[0].to_radians(), v[1].to_radians(), v[2].to_radians()]
+}
+
+/// Reads, parses and validates a scene file.
+pub fn load(path: &Path) -> Result<Scene, SceneError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    from_str(path, &text)
+}
+
+/// Parses and validates scene text as if read from `path` (relative paths
+/// resolve against its folder).
+pub fn from_str(path: &Path, text: &str) -> Result<Scene, SceneError> {
+    let spec: SceneSpec = toml::from_str(text).map_err(|e| SceneError::Parse {
+        path: path.to_path_buf(),
+        message: e.to_string().trim_end().replace('\n', " | "),
+    })?;
+    validate(path, spec)
+}
+
+/// Validates a parsed scene.
+pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
+    let cx = Ctx { path };
+    // Robot.
+    let r = &spec.robot;
+    let urdf = match &r.urdf {
+        Some(u) => cx.file("robot.urdf", u)?,
+        None => crate::robot::default_urdf_path(),
+    };
+    let model = RobotModel::load(&urdf, &r.names).map_err(|e| cx.invalid("robot.urdf", e.to_string()))?;
+    cx.finite("robot.base_pose", &r.base_pose)?;
+    cx.positive("robot.grip_force_n", r.grip_force_n)?;
+    if r.grip_force_n > 500.0 {
+        return Err(cx.invalid("robot.grip_force_n", format!("{} N is beyond any jaw gripper (max 500)", r.grip_force_n)));
+    }
+    cx.non_negative("robot.odometry_slip_frac", r.odometry_slip_frac)?;
+    cx.non_negative("robot.encoder_noise_rad", r.encoder_noise_rad)?;
+    let initial_joints = match &r.initial_joints {
+        Some(q) => {
+            cx.finite("robot.initial_joints", q)?;
+            if q.len() != model.dof() {
+                return Err(cx.invalid(
+                    "robot.initial_joints",
+                    format!("has {} values; the arm has {} joints", q.len(), model.dof()),
+                ));
+            }
+            for (i, (qi, l)) in q.iter().zip(&model.limits).enumerate() {
+                if *qi < l.lower || *qi > l.upper {
+                    return Err(cx.invalid(
+                        format!("robot.initial_joints[{i}]"),
+                        format!(
+                            "{qi} rad is outside joint '{}' limits [{}, {}]",
+                            model.arm_joints[i], l.lower, l.upper
+                        ),
+                    ));
+                }
+            }
+            q.clone()
+        }
+        None => model.home(),
+    };
+    let base_start = Pose2 {
+        x: r.base_pose[0],
+        y: r.base_pose[1],
+        yaw: r.base_pose[2].to_radians(),
+    };
+    // Environment.
+    let env = &spec.environment;
+    cx.non_negative("environment.floor_friction", env.floor_friction)?;
+    let reach = model.max_reach_m();
+    let shoulder = model.shoulder_in_base();
+    let mut tables = Vec::new();
+    for (i, t) in env.tables.iter().enumerate() {
+        let f = |name: &str| format!("environment.tables[{i}].{name}");
+        cx.finite(&f("size"), &t.size)?;
+        if t.size.iter().any(|s| *s <= 0.0) {
+            return Err(cx.invalid(f("size"), format!("extents must be positive, got {:?}", t.size)));
+        }
+        cx.finite(&f("position"), &t.position)?;
+        cx.finite(&f("rpy_deg"), &t.rpy_deg)?;
+        cx.non_negative(&f("friction"), t.friction)?;
+        let fur = Furniture {
+            name: t.name.clone(),
+            half_extents: Vec3::new(t.size[0] / 2.0, t.size[1] / 2.0, t.size[2] / 2.0),
+            world_from_box: iso_from_xyz_rpy(t.position, deg(t.rpy_deg)),
+            friction: t.friction,
+        };
+        let top = fur.top_z();
+        if top > shoulder.z + reach {
+            return Err(cx.invalid(
+                f("size"),
+                format!(
+                    "table '{}' has its top at {:.2} m, higher than the arm can reach ({:.2} m): unreachable table",
+                    t.name,
+                    top,
+                    shoulder.z + reach
+                ),
+            ));
+        }
+        // The base footprint must not start inside furniture that reaches the floor.
+        let b = base_start.to_iso3();
+        let [hx, hy] = model.base_half_extents;
+        let overlaps = (0..=8).any(|k| {
+            let (sx, sy) = match k {
+                8 => (0.0, 0.0),
+                _ => ([-1.0, 0.0, 1.0][k % 3], [-1.0, 0.0, 1.0][k / 3 % 3]),
+            };
+            let p = b * Point3::new(sx * hx, sy * hy, 0.05);
+            fur.contains(&p, 0.0)
+        });
+        if overlaps {
+            return Err(cx.invalid(
+                "robot.base_pose",
+                format!("the base starts inside table '{}'", t.name),
+            ));
+        }
+        tables.push(fur);
+    }
+    let m = &env.map;
+    cx.positive("environment.map.cell_m", m.cell_m)?;
+    cx.finite("environment.map.bounds_m", &m.bounds_m)?;
+    if m.bounds_m[2] <= m.bounds_m[0] || m.bounds_m[3] <= m.bounds_m[1] {
+        return Err(cx.invalid("environment.map.bounds_m", "must be [x_min, y_min, x_max, y_max] with min < max"));
+    }
+    // Objects.
+    if spec.objects.is_empty() {
+        return Err(cx.invalid("objects", "the scene has no object; add an [[objects]] table"));
+    }
+    let mut objects: Vec<ObjectDesc> = Vec::new();
+    for (i, o) in spec.objects.iter().enumerate() {
+        let f = |name: &str| format!("objects[{i}].{name}");
+        if objects.iter().any(|p| p.name == o.name) {
+            return Err(cx.invalid(f("name"), format!("'{}' is used by two objects", o.name)));
+        }
+        let (source, mesh_path, entry) = match (&o.catalogue, &o.mesh) {
+            (Some(_), Some(_)) => {
+                return Err(cx.invalid(f("mesh"), "give either `catalogue` or `mesh`, not both"))
+            }
+            (None, None) => {
+                return Err(cx.invalid(f("mesh"), "needs a `catalogue` name or a `mesh` file"))
+            }
+            (Some(c), None) => {
+                let e = catalogue::entry(c).ok_or_else(|| {
+                    cx.invalid(
+                        f("catalogue"),
+                        format!("unknown catalogue object '{c}'; known: {}", catalogue::names().join(", ")),
+                    )
+                })?;
+                let p = catalogue::obj_path(c, o.textured);
+                if !p.is_file() {
+                    return Err(cx.invalid(
+                        f("catalogue"),
+                        format!("asset {} is missing; run `graspbed assets` to regenerate the catalogue", p.display()),
+                    ));
+                }
+                (ObjectSource::Catalogue(c.clone()), p, Some(e))
+            }
+            (None, Some(mp)) => {
+                let p = cx.file(&f("mesh"), mp)?;
+                (ObjectSource::Mesh(p.clone()), p, None)
+            }
+        };
+        cx.finite(&f("scale"), &o.scale)?;
+        if o.scale.iter().any(|s| *s <= 0.0) {
+            return Err(cx.invalid(f("scale"), format!("must be positive, got {:?}", o.scale)));
+        }
+        let raw = TriMesh::load_obj(&mesh_path).map_err(|e| cx.invalid(f("mesh"), e.to_string()))?;
+        let mesh = raw.scaled(o.scale);
+        let texture = match (&o.texture, o.textured) {
+            (Some(t), _) => {
+                let p = cx.file(&f("texture"), t)?;
+                let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+                if !matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
+                    return Err(cx.invalid(f("texture"), format!("must be PNG or JPEG, got '{}'", p.display())));
+                }
+                Some(p)
+            }
+            (None, true) => mesh.texture.clone().filter(|t| t.is_file()),
+            (None, false) => None,
+        };
+        if let Some(t) = &mesh.texture {
+            if o.textured && o.texture.is_none() && !t.is_file() {
+                return Err(cx.invalid(f("mesh"), format!("its material names texture {} which does not exist", t.display())));
+            }
+        }
+        let volume = mesh.signed_volume().abs();
+        let mass_kg = match (o.mass_kg, o.density_kg_m3) {
+            (Some(_), Some(_)) => {
+                return Err(cx.invalid(f("mass_kg"), "give either `mass_kg` or `density_kg_m3`, not both"))
+            }
+            (Some(m), None) => {
+                cx.positive(&f("mass_kg"), m)?;
+                m
+            }
+            (None, Some(d)) => {
+                cx.positive(&f("density_kg_m3"), d)?;
+                d * volume
+            }
+            (None, None) => match entry {
+                Some(e) => e.mass_kg,
+                None => {
+                    return Err(cx.invalid(f("mass_kg"), "a mesh object needs `mass_kg` or `density_kg_m3`"))
+                }
+            },
+        };
+        if !(mass_kg > 0.0 && mass_kg.is_finite()) {
+            return Err(cx.invalid(f("mass_kg"), format!("gives a mass of {mass_kg} kg")));
+        }
+        let friction = o.friction.or(entry.map(|e| e.friction)).unwrap_or(0.8);
+        cx.non_negative(&f("friction"), friction)?;
+        cx.finite(&f("position"), &o.position)?;
+        cx.finite(&f("rpy_deg"), &o.rpy_deg)?;
+        let world_from_object = iso_from_xyz_rpy(o.position, deg(o.rpy_deg));
+        // Placement checks.
+        let world_pts: Vec<Point3> = mesh.positions.iter().map(|p| world_from_object * p).collect();
+        let min_z = world_pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
+        if env.floor && min_z < -1e-3 {
+            return Err(cx.invalid(f("position"), format!("object '{}' starts {:.3} m below the floor", o.name, -min_z)));
+        }
+        for t in &tables {
+            let inside = world_pts.iter().filter(|p| t.contains(p, 1e-3)).count();
+            if inside > 0 {
+                return Err(cx.invalid(
+                    f("position"),
+                    format!(
+                        "object '{}' starts inside table '{}' ({inside} of its {} vertices are inside the box); raise it above the top at z = {:.3} m",
+                        o.name,
+                        t.name,
+                        world_pts.len(),
+                        t.top_z()
+                    ),
+                ));
+            }
+            // Reachability: an object deep inside a big table cannot be reached from any side.
+            let c = t.world_from_box.inverse_transform_point(&Point3::from(world_from_object.translation.vector));
+            let (hx, hy) = (t.half_extents.x, t.half_extents.y);
+            if c.x.abs() < hx && c.y.abs() < hy {
+                let to_edge = (hx - c.x.abs()).min(hy - c.y.abs());
+                let standoff = model.base_half_extents[0] - shoulder.x;
+                if to_edge + standoff > reach {
+                    return Err(cx.invalid(
+                        f("position"),
+                        format!(
+                            "object '{}' is {:.2} m from the nearest edge of table '{}'; the arm reaches {:.2} m from the base: unreachable from any base position",
+                            o.name, to_edge, t.name, reach - standoff
+                        ),
+                    ));
+                }
+            }
+        }
+        objects.push(ObjectDesc {
+            name: o.name.clone(),
+            source,
+            mesh: Arc::new(mesh),
+            mesh_path,
+            texture,
+            procedural_texture_seed: o.procedural_texture_seed,
+            mass_kg,
+            friction,
+            world_from_object,
+            collision: o.collision,
+        });
+    }
+    // Physics and trial.
+    let ph = &spec.physics;
+    cx.positive("physics.dt_s", ph.dt_s)?;
+    if ph.dt_s > 0.05 {
+        return Err(cx.invalid("physics.dt_s", format!("{} s is too coarse for grasping (max 0.05)", ph.dt_s)));
+    }
+    if ph.solver_iterations == 0 || ph.solver_iterations > 200 {
+        return Err(cx.invalid("physics.solver_iterations", "must be between 1 and 200"));
+    }
+    cx.finite("physics.gravity", &ph.gravity)?;
+    cx.non_negative("physics.settle_s", ph.settle_s)?;
+    for (name, v) in [
+        ("physics.arm_stiffness", ph.arm_stiffness),
+        ("physics.arm_damping", ph.arm_damping),
+        ("physics.pad_stiffness_n_m", ph.pad_stiffness_n_m),
+        ("physics.pad_damping_n_s_m", ph.pad_damping_n_s_m),
+    ] {
+        cx.positive(name, v)?;
+    }
+    let tr = &spec.trial;
+    for (name, v) in [
+        ("trial.approach_m", tr.approach_m),
+        ("trial.approach_speed_m_s", tr.approach_speed_m_s),
+        ("trial.close_s", tr.close_s),
+        ("trial.lift_m", tr.lift_m),
+        ("trial.lift_speed_m_s", tr.lift_speed_m_s),
+        ("trial.shake_hz", tr.shake_hz),
+    ] {
+        cx.positive(name, v)?;
+    }
+    for (name, v) in [
+        ("trial.hold_s", tr.hold_s),
+        ("trial.shake_linear_m", tr.shake_linear_m),
+        ("trial.shake_angle_deg", tr.shake_angle_deg),
+        ("trial.shake_s", tr.shake_s),
+    ] {
+        cx.non_negative(name, v)?;
+    }
+    Ok(Scene {
+        path: path.to_path_buf(),
+        name: path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scene".into()),
+        description: spec.description.clone(),
+        seed: spec.seed,
+        robot: RobotDesc {
+            model: Arc::new(model),
+            base_start,
+            grip_force_n: r.grip_force_n,
+            odometry_slip_frac: r.odometry_slip_frac,
+            encoder_noise_rad: r.encoder_noise_rad,
+            initial_joints,
+        },
+        floor_friction: env.floor.then_some(env.floor_friction),
+        tables,
+        map: env.map.clone(),
+        objects,
+        physics: spec.physics.clone(),
+        trial: spec.trial.clone(),
+    })
+}

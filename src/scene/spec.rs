@@ -1,0 +1,371 @@
+//! Scene files as plain serde data (TOML). Every table rejects unknown
+//! fields; defaults are documented on each field. Validation into the
+//! runtime [`crate::scene::Scene`] happens in [`crate::scene::load`].
+
+use serde::{Deserialize, Serialize};
+
+fn one() -> f64 {
+    1.0
+}
+fn yes() -> bool {
+    true
+}
+
+/// A whole scene file.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSpec {
+    /// Free text shown in reports.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// Seed for every random choice of a trial (noise, sampling). Default 0.
+    #[serde(default)]
+    pub seed: u64,
+    /// The robot.
+    #[serde(default)]
+    pub robot: RobotSpec,
+    /// Floor, tables and the map.
+    #[serde(default)]
+    pub environment: EnvironmentSpec,
+    /// Objects; the first is the grasp target.
+    #[serde(default)]
+    pub objects: Vec<ObjectSpec>,
+    /// Physics settings.
+    #[serde(default)]
+    pub physics: PhysicsSpec,
+    /// Grasp trial timing (lift, hold, shake).
+    #[serde(default)]
+    pub trial: TrialSpec,
+}
+
+/// The robot: which URDF, where it starts, how hard it grips.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// URDF file, relative to the scene file. Default: the bundled
+    /// `assets/robots/yamabico_katana.urdf`.
+    #[serde(default)]
+    pub urdf: Option<String>,
+    /// Base start pose on the floor: `[x_m, y_m, yaw_deg]`. Default `[0, 0, 0]`.
+    #[serde(default)]
+    pub base_pose: [f64; 3],
+    /// Force each finger closes with, N. Default 15 (holds a 0.5 kg object).
+    #[serde(default = "default_grip")]
+    pub grip_force_n: f64,
+    /// Odometry noise: wheel slip as a fraction of each wheel's travel (1 sigma).
+    #[serde(default)]
+    pub odometry_slip_frac: f64,
+    /// Joint encoder noise, rad (1 sigma). Default 0.
+    #[serde(default)]
+    pub encoder_noise_rad: f64,
+    /// Initial arm joint positions, rad. Default: the model's home pose.
+    #[serde(default)]
+    pub initial_joints: Option<Vec<f64>>,
+    /// Link and joint names, for robots other than the bundled one.
+    #[serde(default)]
+    pub names: crate::robot::RobotNames,
+}
+
+fn default_grip() -> f64 {
+    15.0
+}
+
+impl Default for RobotSpec {
+    fn default() -> Self {
+        Self {
+            urdf: None,
+            base_pose: [0.0; 3],
+            grip_force_n: default_grip(),
+            odometry_slip_frac: 0.0,
+            encoder_noise_rad: 0.0,
+            initial_joints: None,
+            names: Default::default(),
+        }
+    }
+}
+
+/// The static environment.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentSpec {
+    /// Whether there is a floor at z = 0. Default true.
+    #[serde(default = "yes")]
+    pub floor: bool,
+    /// Floor friction coefficient. Default 0.8.
+    #[serde(default = "default_friction")]
+    pub floor_friction: f64,
+    /// Tables and other furniture, as boxes.
+    #[serde(default)]
+    pub tables: Vec<BoxSpec>,
+    /// The known 2-D map the base plans on.
+    #[serde(default)]
+    pub map: MapSpec,
+}
+
+fn default_friction() -> f64 {
+    0.8
+}
+
+impl Default for EnvironmentSpec {
+    fn default() -> Self {
+        Self {
+            floor: true,
+            floor_friction: default_friction(),
+            tables: Vec::new(),
+            map: MapSpec::default(),
+        }
+    }
+}
+
+/// A box of furniture.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxSpec {
+    /// Name used in messages and reports.
+    pub name: String,
+    /// Full extents `[x, y, z]`, m.
+    pub size: [f64; 3],
+    /// Centre of the box, world frame, m.
+    pub position: [f64; 3],
+    /// Orientation as roll, pitch, yaw in degrees. Default `[0, 0, 0]`.
+    #[serde(default)]
+    pub rpy_deg: [f64; 3],
+    /// Friction coefficient. Default 0.8.
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+}
+
+/// The known occupancy map (built from the furniture boxes).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapSpec {
+    /// `[x_min, y_min, x_max, y_max]` of the mapped floor area, m.
+    #[serde(default = "default_bounds")]
+    pub bounds_m: [f64; 4],
+    /// Cell size of the occupancy grid, m. Default 0.05.
+    #[serde(default = "default_cell")]
+    pub cell_m: f64,
+}
+
+fn default_bounds() -> [f64; 4] {
+    [-1.5, -1.5, 2.5, 1.5]
+}
+fn default_cell() -> f64 {
+    0.05
+}
+
+impl Default for MapSpec {
+    fn default() -> Self {
+        Self {
+            bounds_m: default_bounds(),
+            cell_m: default_cell(),
+        }
+    }
+}
+
+/// How an object's collision shape is built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CollisionSpec {
+    /// Convex hull if the mesh is nearly convex, else convex decomposition.
+    #[default]
+    Auto,
+    /// Convex hull (fills cavities).
+    ConvexHull,
+    /// VHACD convex decomposition (keeps cavities and handles).
+    Decomposition,
+}
+
+/// One object: from the catalogue or from a mesh file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    /// Name used in messages and reports.
+    pub name: String,
+    /// A catalogue object (`box`, `cup`, `toy`, `stapler`, `ornament`, `bottle`).
+    #[serde(default)]
+    pub catalogue: Option<String>,
+    /// An OBJ mesh file, relative to the scene file; MTL/texture picked up if present.
+    #[serde(default)]
+    pub mesh: Option<String>,
+    /// Use the textured variant (catalogue) or the texture (mesh). Default true.
+    #[serde(default = "yes")]
+    pub textured: bool,
+    /// Per-axis scale applied to the mesh. Default `[1, 1, 1]`.
+    #[serde(default = "unit_scale")]
+    pub scale: [f64; 3],
+    /// Texture image (PNG or JPEG), relative to the scene file; overrides the MTL's `map_Kd`.
+    #[serde(default)]
+    pub texture: Option<String>,
+    /// Seed of a procedural texture, used when the mesh has no texture.
+    #[serde(default)]
+    pub procedural_texture_seed: Option<u64>,
+    /// Mass, kg (exclusive with `density_kg_m3`). Catalogue default applies if neither.
+    #[serde(default)]
+    pub mass_kg: Option<f64>,
+    /// Density, kg/m^3 (exclusive with `mass_kg`).
+    #[serde(default)]
+    pub density_kg_m3: Option<f64>,
+    /// Friction coefficient. Default: catalogue value, else 0.8.
+    #[serde(default)]
+    pub friction: Option<f64>,
+    /// Where the object is released, world frame, m (it then drops and settles).
+    pub position: [f64; 3],
+    /// Orientation as roll, pitch, yaw in degrees. Default `[0, 0, 0]`.
+    #[serde(default)]
+    pub rpy_deg: [f64; 3],
+    /// Collision shape construction. Default `auto`.
+    #[serde(default)]
+    pub collision: CollisionSpec,
+}
+
+fn unit_scale() -> [f64; 3] {
+    [1.0; 3]
+}
+
+/// Physics settings. The defaults are those measured to make grasps
+/// behave (see the project's NOTES): 60 Hz, 8 solver iterations.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhysicsSpec {
+    /// Time step, s. Default 1/60.
+    #[serde(default = "default_dt")]
+    pub dt_s: f64,
+    /// Solver iterations. Default 8.
+    #[serde(default = "default_iters")]
+    pub solver_iterations: usize,
+    /// Gravity, m/s^2, world frame. Default `[0, 0, -9.81]`.
+    #[serde(default = "default_gravity")]
+    pub gravity: [f64; 3],
+    /// Longest time objects are given to settle before a trial, s. Default 2.
+    #[serde(default = "default_settle")]
+    pub settle_s: f64,
+    /// Arm joint motor stiffness (acceleration-based). Default 1e5.
+    #[serde(default = "default_arm_k")]
+    pub arm_stiffness: f64,
+    /// Arm joint motor damping. Default 630.
+    #[serde(default = "default_arm_d")]
+    pub arm_damping: f64,
+    /// Pad spring stiffness, N/m. Default 1e4 (1.5 mm at 15 N).
+    #[serde(default = "default_pad_k")]
+    pub pad_stiffness_n_m: f64,
+    /// Pad damping, N s/m. Default 50.
+    #[serde(default = "default_pad_d")]
+    pub pad_damping_n_s_m: f64,
+}
+
+fn default_dt() -> f64 {
+    1.0 / 60.0
+}
+fn default_iters() -> usize {
+    8
+}
+fn default_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+fn default_settle() -> f64 {
+    2.0
+}
+fn default_arm_k() -> f64 {
+    1e5
+}
+fn default_arm_d() -> f64 {
+    630.0
+}
+fn default_pad_k() -> f64 {
+    1e4
+}
+fn default_pad_d() -> f64 {
+    50.0
+}
+
+impl Default for PhysicsSpec {
+    fn default() -> Self {
+        Self {
+            dt_s: default_dt(),
+            solver_iterations: default_iters(),
+            gravity: default_gravity(),
+            settle_s: default_settle(),
+            arm_stiffness: default_arm_k(),
+            arm_damping: default_arm_d(),
+            pad_stiffness_n_m: default_pad_k(),
+            pad_damping_n_s_m: default_pad_d(),
+        }
+    }
+}
+
+/// Timing of the grasp trial.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialSpec {
+    /// Pre-grasp standoff along the approach axis, m. Default 0.08.
+    #[serde(default = "default_approach")]
+    pub approach_m: f64,
+    /// Approach speed, m/s. Default 0.05.
+    #[serde(default = "default_speed")]
+    pub approach_speed_m_s: f64,
+    /// Time given to the jaws to close, s. Default 1.0.
+    #[serde(default = "one")]
+    pub close_s: f64,
+    /// Lift height, m. Default 0.10.
+    #[serde(default = "default_lift")]
+    pub lift_m: f64,
+    /// Lift speed, m/s. Default 0.05.
+    #[serde(default = "default_speed")]
+    pub lift_speed_m_s: f64,
+    /// Hold time after the lift, s. Default 2.
+    #[serde(default = "default_hold")]
+    pub hold_s: f64,
+    /// Run the shake phase after the hold. Default true.
+    #[serde(default = "yes")]
+    pub shake: bool,
+    /// Shake amplitude along world x and y, m. Default 0.015.
+    #[serde(default = "default_shake_lin")]
+    pub shake_linear_m: f64,
+    /// Shake amplitude of the wrist pitch and roll, deg. Default 10.
+    #[serde(default = "default_shake_ang")]
+    pub shake_angle_deg: f64,
+    /// Shake frequency, Hz. Default 1.
+    #[serde(default = "one")]
+    pub shake_hz: f64,
+    /// Shake duration, s (half linear, half rotary). Default 2.
+    #[serde(default = "default_hold")]
+    pub shake_s: f64,
+}
+
+fn default_approach() -> f64 {
+    0.08
+}
+fn default_speed() -> f64 {
+    0.05
+}
+fn default_lift() -> f64 {
+    0.10
+}
+fn default_hold() -> f64 {
+    2.0
+}
+fn default_shake_lin() -> f64 {
+    0.015
+}
+fn default_shake_ang() -> f64 {
+    10.0
+}
+
+impl Default for TrialSpec {
+    fn default() -> Self {
+        Self {
+            approach_m: default_approach(),
+            approach_speed_m_s: default_speed(),
+            close_s: one(),
+            lift_m: default_lift(),
+            lift_speed_m_s: default_speed(),
+            hold_s: default_hold(),
+            shake: true,
+            shake_linear_m: default_shake_lin(),
+            shake_angle_deg: default_shake_ang(),
+            shake_hz: one(),
+            shake_s: default_hold(),
+        }
+    }
+}

@@ -1,0 +1,697 @@
+//! The rapier world built from a [`Scene`]: floor, furniture, the robot
+//! (from its URDF, as reduced-coordinate multibody joints on a kinematic
+//! differential-drive base), and the objects (convex hull or convex
+//! decomposition). Controllers: base velocity, arm joint position motors,
+//! force-limited coupled jaws, compliant pads. Sensors: joint encoders and
+//! odometry. Methods named `truth_*` read simulator ground truth and are
+//! for evaluation and rendering only, never for perception or planning.
+
+pub mod base;
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+
+pub use base::{BaseDrive, DriveState};
+
+use crate::math::{from_rapier, to_rapier, Iso3, Pose2};
+use crate::scene::{CollisionSpec, ObjectDesc, Scene};
+
+/// Errors of the simulation itself.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The robot description could not be turned into bodies.
+    #[error("cannot build robot from {path}: {reason}")]
+    Robot {
+        /// The URDF.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// The physics produced non-finite values (it blew up).
+    #[error("physics blew up at step {step} (t = {time_s:.3} s): {what}")]
+    NonFinite {
+        /// Step count when detected.
+        step: u64,
+        /// Simulated time, s.
+        time_s: f64,
+        /// What went non-finite.
+        what: String,
+    },
+}
+
+/// Collision group of the floor and furniture.
+pub const GROUP_ENV: Group = Group::GROUP_1;
+/// Collision group of objects.
+pub const GROUP_OBJECT: Group = Group::GROUP_2;
+/// Collision group of the base and arm links.
+pub const GROUP_ARM: Group = Group::GROUP_3;
+/// Collision group of the palm, fingers, pads and camera.
+pub const GROUP_HAND: Group = Group::GROUP_4;
+
+fn groups(member: Group) -> InteractionGroups {
+    let filter = match member {
+        g if g == GROUP_ENV => GROUP_OBJECT | GROUP_ARM | GROUP_HAND,
+        g if g == GROUP_OBJECT => GROUP_ENV | GROUP_OBJECT | GROUP_ARM | GROUP_HAND,
+        _ => GROUP_ENV | GROUP_OBJECT,
+    };
+    InteractionGroups::new(member, filter, InteractionTestMode::And)
+}
+
+/// What the jaws are told to do.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GripperCommand {
+    /// Move to this face-to-face opening, m.
+    Open(f64),
+    /// Close with the configured grip force until stopped by an object.
+    Close,
+}
+
+/// Handles of one object's body and colliders.
+#[derive(Clone, Debug)]
+pub struct ObjectHandles {
+    /// The object's name.
+    pub name: String,
+    /// Its rigid body.
+    pub body: RigidBodyHandle,
+    /// Its collider.
+    pub collider: ColliderHandle,
+}
+
+/// Handles of the robot's parts in the rapier sets.
+#[derive(Clone, Debug)]
+pub struct RobotHandles {
+    /// The base (root link) body, kinematic.
+    pub base: RigidBodyHandle,
+    /// Arm joints, base to tip.
+    pub arm: Vec<MultibodyJointHandle>,
+    /// Finger joints: left, right.
+    pub fingers: [MultibodyJointHandle; 2],
+    /// Pad joints: left, right.
+    pub pads: [MultibodyJointHandle; 2],
+    /// The palm body.
+    pub palm: RigidBodyHandle,
+    /// Colliders of the left and right pads.
+    pub pad_colliders: [Vec<ColliderHandle>; 2],
+    /// Every collider of the hand (palm, fingers, pads, camera).
+    pub hand_colliders: Vec<ColliderHandle>,
+    /// Body of each URDF link that has one, by link name.
+    pub link_bodies: BTreeMap<String, RigidBodyHandle>,
+}
+
+type ShapeKey = (String, [u64; 3], u8);
+
+fn shape_cache() -> &'static Mutex<BTreeMap<ShapeKey, SharedShape>> {
+    static CACHE: OnceLock<Mutex<BTreeMap<ShapeKey, SharedShape>>> = OnceLock::new();
+    CACHE.get_or_init(|| Mutex::new(BTreeMap::new()))
+}
+
+/// Builds (or fetches from the process-wide cache) an object's collision
+/// shape. Returns the shape and whether a decomposition was used.
+pub fn object_shape(o: &ObjectDesc) -> (SharedShape, bool) {
+    let (lo, hi) = o.mesh.bounds();
+    let key: ShapeKey = (
+        o.mesh_path.display().to_string(),
+        [
+            (hi.x - lo.x).to_bits(),
+            (hi.y - lo.y).to_bits(),
+            (hi.z - lo.z).to_bits(),
+        ],
+        match o.collision {
+            CollisionSpec::Auto => 0,
+            CollisionSpec::ConvexHull => 1,
+            CollisionSpec::Decomposition => 2,
+        },
+    );
+    if let Some(s) = shape_cache().lock().ok().and_then(|c| c.get(&key).cloned()) {
+        let dec = s.as_compound().is_some();
+        return (s, dec);
+    }
+    let verts = o.mesh.rapier_vertices();
+    let hull = SharedShape::convex_hull(&verts);
+    let hull_volume = hull.as_ref().map(|h| h.mass_properties(1.0).mass() as f64);
+    let mesh_volume = o.mesh.signed_volume().abs();
+    let decompose = match o.collision {
+        CollisionSpec::ConvexHull => false,
+        CollisionSpec::Decomposition => true,
+        CollisionSpec::Auto => hull_volume.is_none_or(|hv| hv > 1.10 * mesh_volume),
+    };
+    let shape = if decompose || hull.is_none() {
+        SharedShape::convex_decomposition(&verts, &o.mesh.indices)
+    } else {
+        hull.unwrap_or_else(|| SharedShape::ball(0.01))
+    };
+    if let Ok(mut c) = shape_cache().lock() {
+        c.insert(key, shape.clone());
+    }
+    (shape, decompose)
+}
+
+/// The simulated world and the robot's controllers and sensors.
+pub struct SimWorld {
+    /// All rapier state.
+    pub world: PhysicsWorld,
+    /// Robot handles.
+    pub robot: RobotHandles,
+    /// Object handles, scene order.
+    pub objects: Vec<ObjectHandles>,
+    /// Furniture colliders, scene order.
+    pub tables: Vec<ColliderHandle>,
+    /// The base drive (truth and odometry).
+    pub drive: BaseDrive,
+    model: Arc<crate::robot::RobotModel>,
+    palm_from_tcp: Iso3,
+    arm_targets: Vec<f64>,
+    gripper: GripperCommand,
+    grip_force_n: f64,
+    arm_gains: (f64, f64),
+    encoder_noise: Option<Normal<f64>>,
+    encoder_rng: ChaCha8Rng,
+    steps: u64,
+    dt: f64,
+}
+
+fn link_id(world: &PhysicsWorld, h: MultibodyJointHandle) -> Option<usize> {
+    world.multibody_joints.get(h).map(|(_, id)| id)
+}
+
+impl SimWorld {
+    /// Builds the world for a validated scene.
+    pub fn new(scene: &Scene) -> Result<SimWorld, SimError> {
+        let model = scene.robot.model.clone();
+        let rerr = |reason: String| SimError::Robot {
+            path: model.path.display().to_string(),
+            reason,
+        };
+        let ph = &scene.physics;
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(ph.gravity[0] as f32, ph.gravity[1] as f32, ph.gravity[2] as f32);
+        {
+            let ip = &mut world.integration_parameters;
+            ip.dt = ph.dt_s as f32;
+            ip.num_solver_iterations = ph.solver_iterations;
+            ip.friction_in_bias_pass = true;
+            ip.normalized_contact_recycle_distance = 0.002;
+            ip.contact_softness = SpringCoefficients::new(60.0, 10.0);
+        }
+        // Floor and furniture.
+        if let Some(fr) = scene.floor_friction {
+            let floor = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
+            world.insert_collider(
+                ColliderBuilder::cuboid(20.0, 20.0, 0.05)
+                    .friction(fr as f32)
+                    .collision_groups(groups(GROUP_ENV)),
+                Some(floor),
+            );
+        }
+        let mut tables = Vec::new();
+        for t in &scene.tables {
+            let b = world.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(&t.world_from_box)));
+            let h = t.half_extents;
+            let c = world.insert_collider(
+                ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
+                    .friction(t.friction as f32)
+                    .collision_groups(groups(GROUP_ENV)),
+                Some(b),
+            );
+            tables.push(c);
+        }
+        // Robot.
+        let world_from_base = scene.robot.base_start.to_iso3();
+        let opts = UrdfLoaderOptions {
+            shift: to_rapier(&world_from_base),
+            rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
+            collider_blueprint: ColliderBuilder::default().density(0.0).friction(0.5),
+            ..Default::default()
+        };
+        let mesh_dir = model.path.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+        let mut urdf = UrdfRobot::from_robot(&model.urdf, opts, &mesh_dir);
+        let names = &model.names;
+        let root_index = model
+            .urdf
+            .links
+            .iter()
+            .position(|l| l.name == model.root_link)
+            .ok_or_else(|| rerr("root link vanished".into()))?;
+        let palm_joint_child = names.palm_link.clone();
+        let hand_links: Vec<String> = model
+            .urdf
+            .links
+            .iter()
+            .filter(|l| model.link_descends_from(&l.name, &palm_joint_child))
+            .map(|l| l.name.clone())
+            .collect();
+        for link in &mut urdf.links {
+            let lname = model.urdf.links[link.urdf_link_index].name.clone();
+            if link.urdf_link_index == root_index {
+                link.body.set_body_type(RigidBodyType::KinematicPositionBased, false);
+            }
+            let is_hand = hand_links.contains(&lname);
+            let is_pad = names.pad_links.contains(&lname);
+            for c in &mut link.colliders {
+                c.collider.set_collision_groups(groups(if is_hand { GROUP_HAND } else { GROUP_ARM }));
+                if is_pad {
+                    c.collider.set_friction(1.0);
+                    c.collider.set_friction_combine_rule(CoefficientCombineRule::Multiply);
+                }
+            }
+        }
+        let q0 = scene.robot.initial_joints.clone();
+        let (k_arm, d_arm) = (ph.arm_stiffness, ph.arm_damping);
+        let grip = scene.robot.grip_force_n;
+        let open0 = model.gripper.max_opening_m / 2.0;
+        let mut joint_names = Vec::new();
+        for j in &mut urdf.joints {
+            let jname = model.urdf.joints[j.urdf_joint_index].name.clone();
+            if let Some(i) = model.arm_joints.iter().position(|n| *n == jname) {
+                j.joint.set_motor_model(JointAxis::AngX, MotorModel::AccelerationBased);
+                j.joint.set_motor_position(JointAxis::AngX, q0[i] as f32, k_arm as f32, d_arm as f32);
+            } else if names.finger_joints.contains(&jname) {
+                j.joint.set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+                j.joint.set_motor_position(JointAxis::LinX, open0 as f32, FINGER_K, FINGER_D);
+                j.joint.set_motor_max_force(JointAxis::LinX, grip as f32);
+            } else if names.pad_joints.contains(&jname) {
+                j.joint.set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+                j.joint.set_motor_position(
+                    JointAxis::LinX,
+                    0.0,
+                    ph.pad_stiffness_n_m as f32,
+                    ph.pad_damping_n_s_m as f32,
+                );
+            }
+            joint_names.push(jname);
+        }
+        let link_names: Vec<String> = urdf
+            .links
+            .iter()
+            .map(|l| model.urdf.links[l.urdf_link_index].name.clone())
+            .collect();
+        let handles = urdf.insert_using_multibody_joints(
+            &mut world.bodies,
+            &mut world.colliders,
+            &mut world.multibody_joints,
+            UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
+        );
+        let mut joint_by_name = BTreeMap::new();
+        for (n, jh) in joint_names.iter().zip(&handles.joints) {
+            if let Some(h) = jh.joint {
+                joint_by_name.insert(n.clone(), h);
+            }
+        }
+        let mut link_bodies = BTreeMap::new();
+        let mut link_colliders: BTreeMap<String, Vec<ColliderHandle>> = BTreeMap::new();
+        for (n, lh) in link_names.iter().zip(&handles.links) {
+            link_bodies.insert(n.clone(), lh.body);
+            link_colliders.insert(n.clone(), lh.colliders.iter().map(|c| c.handle).collect());
+        }
+        let jh = |n: &String| {
+            joint_by_name
+                .get(n)
+                .copied()
+                .ok_or_else(|| rerr(format!("joint '{n}' did not become a multibody joint")))
+        };
+        let arm: Vec<MultibodyJointHandle> = model.arm_joints.iter().map(jh).collect::<Result<_, _>>()?;
+        let fingers = [jh(&names.finger_joints[0])?, jh(&names.finger_joints[1])?];
+        let pads = [jh(&names.pad_joints[0])?, jh(&names.pad_joints[1])?];
+        let base = *link_bodies
+            .get(&model.root_link)
+            .ok_or_else(|| rerr("the root link has no body".into()))?;
+        let palm = *link_bodies
+            .get(&names.palm_link)
+            .ok_or_else(|| rerr(format!("palm link '{}' has no body", names.palm_link)))?;
+        let pad_colliders = [
+            link_colliders.get(&names.pad_links[0]).cloned().unwrap_or_default(),
+            link_colliders.get(&names.pad_links[1]).cloned().unwrap_or_default(),
+        ];
+        if pad_colliders.iter().any(|c| c.is_empty()) {
+            return Err(rerr("pad links need collision shapes".into()));
+        }
+        let hand_colliders = hand_links
+            .iter()
+            .flat_map(|l| link_colliders.get(l).cloned().unwrap_or_default())
+            .collect();
+        // Finger coupling (the URDF mimic), and the initial joint positions.
+        {
+            let l0 = link_id(&world, fingers[0]).ok_or_else(|| rerr("finger joint lost".into()))?;
+            let l1 = link_id(&world, fingers[1]).ok_or_else(|| rerr("finger joint lost".into()))?;
+            let PhysicsWorld {
+                multibody_joints,
+                bodies,
+                ..
+            } = &mut world;
+            let (mb, _) = multibody_joints
+                .get_mut(fingers[0])
+                .ok_or_else(|| rerr("finger joint lost".into()))?;
+            mb.add_dof_coupling(MultibodyDofCoupling {
+                link1: l0,
+                dof1: 0,
+                axis1: 0,
+                link2: l1,
+                dof2: 0,
+                axis2: 0,
+                coeff: 1.0,
+                offset: 0.0,
+            });
+            mb.forward_kinematics(bodies, true);
+        }
+        let mut targets: Vec<(MultibodyJointHandle, f64)> =
+            arm.iter().zip(&q0).map(|(h, q)| (*h, *q)).collect();
+        targets.push((fingers[0], open0));
+        targets.push((fingers[1], open0));
+        {
+            let (mb, _) = world
+                .multibody_joints
+                .get(arm[0])
+                .ok_or_else(|| rerr("arm joint lost".into()))?;
+            let mut disp = vec![0.0f32; mb.ndofs()];
+            for (h, q) in &targets {
+                let id = link_id(&world, *h).ok_or_else(|| rerr("joint lost".into()))?;
+                let (mb2, _) = world.multibody_joints.get(*h).ok_or_else(|| rerr("joint lost".into()))?;
+                let a = mb2.link(id).map(|l| l.assembly_id()).unwrap_or(0);
+                if a < disp.len() {
+                    disp[a] = *q as f32;
+                }
+                let _ = mb;
+            }
+            let PhysicsWorld {
+                multibody_joints,
+                bodies,
+                ..
+            } = &mut world;
+            let (mb, _) = multibody_joints
+                .get_mut(arm[0])
+                .ok_or_else(|| rerr("arm joint lost".into()))?;
+            mb.apply_displacements(&disp);
+            mb.forward_kinematics(bodies, true);
+            mb.update_rigid_bodies(bodies, false);
+        }
+        // Objects.
+        let mut objects = Vec::new();
+        for o in &scene.objects {
+            let (shape, _) = object_shape(o);
+            let volume = shape.mass_properties(1.0).mass() as f64;
+            let density = if volume > 0.0 { o.mass_kg / volume } else { 1000.0 };
+            let body = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_rapier(&o.world_from_object))
+                    .can_sleep(false),
+            );
+            let collider = world.insert_collider(
+                ColliderBuilder::new(shape)
+                    .density(density as f32)
+                    .friction(o.friction as f32)
+                    .collision_groups(groups(GROUP_OBJECT)),
+                Some(body),
+            );
+            objects.push(ObjectHandles {
+                name: o.name.clone(),
+                body,
+                collider,
+            });
+        }
+        let palm_from_tcp = {
+            let zero = vec![0.0; model.dof()];
+            let palm = model.fk_link(&zero, &names.palm_link).unwrap_or_default();
+            palm.inverse() * model.fk(&zero)
+        };
+        let seed = scene.seed;
+        let drive = BaseDrive::new(
+            scene.robot.base_start,
+            2.0 * model.base_half_extents[1] * 0.8,
+            scene.robot.odometry_slip_frac,
+            seed ^ 0x0d0_e7e7,
+        );
+        Ok(SimWorld {
+            world,
+            robot: RobotHandles {
+                base,
+                arm,
+                fingers,
+                pads,
+                palm,
+                pad_colliders,
+                hand_colliders,
+                link_bodies,
+            },
+            objects,
+            tables,
+            drive,
+            palm_from_tcp,
+            arm_targets: q0,
+            gripper: GripperCommand::Open(model.gripper.max_opening_m),
+            grip_force_n: grip,
+            arm_gains: (k_arm, d_arm),
+            encoder_noise: (scene.robot.encoder_noise_rad > 0.0)
+                .then(|| Normal::new(0.0, scene.robot.encoder_noise_rad).ok())
+                .flatten(),
+            encoder_rng: ChaCha8Rng::seed_from_u64(seed ^ 0xe1c0de5),
+            steps: 0,
+            dt: ph.dt_s,
+            model,
+        })
+    }
+
+    /// The robot's kinematic model.
+    pub fn model(&self) -> &crate::robot::RobotModel {
+        &self.model
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.steps as f64 * self.dt
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Time step, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Sets the arm's joint position targets, rad (clamped to the limits).
+    pub fn set_arm_targets(&mut self, q: &[f64]) {
+        let mut q = q.to_vec();
+        self.model.clamp(&mut q);
+        self.arm_targets = q;
+    }
+
+    /// The arm targets currently commanded, rad.
+    pub fn arm_targets(&self) -> &[f64] {
+        &self.arm_targets
+    }
+
+    /// Commands the jaws.
+    pub fn set_gripper(&mut self, cmd: GripperCommand) {
+        self.gripper = cmd;
+    }
+
+    /// Changes the grip force, N.
+    pub fn set_grip_force(&mut self, f: f64) {
+        self.grip_force_n = f;
+    }
+
+    /// Commands the base's linear (m/s) and angular (rad/s) velocity.
+    pub fn set_base_velocity(&mut self, v: f64, w: f64) {
+        self.drive.command(v, w);
+    }
+
+    fn joint_coord(&self, h: MultibodyJointHandle, prismatic: bool) -> f64 {
+        self.world
+            .multibody_joints
+            .get(h)
+            .and_then(|(mb, id)| mb.link(id))
+            .map(|l| l.joint.coords()[if prismatic { 0 } else { 3 }] as f64)
+            .unwrap_or(f64::NAN)
+    }
+
+    /// Joint encoder readings of the arm, rad (with the configured noise).
+    pub fn encoders(&mut self) -> Vec<f64> {
+        let raw: Vec<f64> = self.robot.arm.iter().map(|h| self.joint_coord(*h, false)).collect();
+        match self.encoder_noise {
+            Some(n) => raw.iter().map(|q| q + n.sample(&mut self.encoder_rng)).collect(),
+            None => raw,
+        }
+    }
+
+    /// Finger opening from the finger encoders, m (face to face, pads uncompressed).
+    pub fn finger_opening(&self) -> f64 {
+        self.joint_coord(self.robot.fingers[0], true) + self.joint_coord(self.robot.fingers[1], true)
+    }
+
+    /// Pad compressions (left, right) from the pad joints, m.
+    pub fn pad_compression(&self) -> [f64; 2] {
+        [
+            self.joint_coord(self.robot.pads[0], true),
+            self.joint_coord(self.robot.pads[1], true),
+        ]
+    }
+
+    /// The base pose as the robot's odometry estimates it.
+    pub fn odometry(&self) -> Pose2 {
+        self.drive.odometry()
+    }
+
+    /// Advances the world by one step, applying the controllers first.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        let dt = self.dt;
+        let truth = self.drive.advance(dt);
+        if let Some(b) = self.world.bodies.get_mut(self.robot.base) {
+            b.set_next_kinematic_position(to_rapier(&truth.to_iso3()));
+        }
+        let (k, d) = self.arm_gains;
+        let (finger_target, force) = match self.gripper {
+            GripperCommand::Open(w) => ((w / 2.0).clamp(0.0, self.model.gripper.max_opening_m / 2.0), self.grip_force_n.max(5.0)),
+            GripperCommand::Close => (-0.02, self.grip_force_n),
+        };
+        let mut cmds: Vec<(MultibodyJointHandle, JointAxis, f64, f64, f64, Option<f64>)> = self
+            .robot
+            .arm
+            .iter()
+            .zip(&self.arm_targets)
+            .map(|(h, q)| (*h, JointAxis::AngX, *q, k, d, None))
+            .collect();
+        for f in self.robot.fingers {
+            cmds.push((f, JointAxis::LinX, finger_target, FINGER_K as f64, FINGER_D as f64, Some(force)));
+        }
+        for (h, axis, target, k, d, max_force) in cmds {
+            if let Some((mb, id)) = self.world.multibody_joints.get_mut(h) {
+                if let Some(link) = mb.link_mut(id) {
+                    link.joint.data.set_motor_position(axis, target as f32, k as f32, d as f32);
+                    if let Some(f) = max_force {
+                        link.joint.data.set_motor_max_force(axis, f as f32);
+                    }
+                }
+            }
+        }
+        self.world.step();
+        self.steps += 1;
+        if !self.world.quarantine().is_empty() {
+            return Err(self.non_finite(format!(
+                "{} bodies became non-finite and were quarantined",
+                self.world.quarantine().bodies().len()
+            )));
+        }
+        for (name, h) in self
+            .objects
+            .iter()
+            .map(|o| (o.name.as_str(), o.body))
+            .chain(std::iter::once(("palm", self.robot.palm)))
+        {
+            let ok = self.world.bodies.get(h).is_some_and(|b| b.position().is_finite() && b.linvel().is_finite());
+            if !ok {
+                return Err(self.non_finite(format!("body '{name}' has a non-finite pose or velocity")));
+            }
+        }
+        Ok(())
+    }
+
+    fn non_finite(&self, what: String) -> SimError {
+        SimError::NonFinite {
+            step: self.steps,
+            time_s: self.time_s(),
+            what,
+        }
+    }
+
+    /// Steps `n` times.
+    pub fn run(&mut self, n: usize) -> Result<(), SimError> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    // ---- Ground truth: evaluation and rendering only. ----
+
+    /// True `world_from_object` of object `i`.
+    pub fn truth_object_pose(&self, i: usize) -> Iso3 {
+        self.world
+            .bodies
+            .get(self.objects[i].body)
+            .map(|b| from_rapier(b.position()))
+            .unwrap_or_default()
+    }
+
+    /// True linear speed of object `i`, m/s.
+    pub fn truth_object_speed(&self, i: usize) -> f64 {
+        self.world
+            .bodies
+            .get(self.objects[i].body)
+            .map(|b| b.linvel().length() as f64)
+            .unwrap_or(0.0)
+    }
+
+    /// True `world_from_tcp`.
+    pub fn truth_tcp_pose(&self) -> Iso3 {
+        self.world
+            .bodies
+            .get(self.robot.palm)
+            .map(|b| from_rapier(b.position()) * self.palm_from_tcp)
+            .unwrap_or_default()
+    }
+
+    /// True base pose on the floor.
+    pub fn truth_base(&self) -> Pose2 {
+        self.drive.truth()
+    }
+
+    /// True `world_from_link` of every URDF link with a body, by name.
+    pub fn truth_link_poses(&self) -> Vec<(String, Iso3)> {
+        self.robot
+            .link_bodies
+            .iter()
+            .filter_map(|(n, h)| self.world.bodies.get(*h).map(|b| (n.clone(), from_rapier(b.position()))))
+            .collect()
+    }
+
+    /// Whether each pad (left, right) touches object `i` now.
+    pub fn truth_pad_contacts(&self, i: usize) -> [bool; 2] {
+        let oc = self.objects[i].collider;
+        let touching = |cs: &Vec<ColliderHandle>| {
+            cs.iter().any(|c| {
+                self.world
+                    .narrow_phase
+                    .contact_pair(*c, oc)
+                    .is_some_and(|p| p.has_any_active_contact())
+            })
+        };
+        [touching(&self.robot.pad_colliders[0]), touching(&self.robot.pad_colliders[1])]
+    }
+
+    /// Deepest penetration between any hand collider and object `i`, m (>= 0).
+    pub fn truth_hand_penetration(&self, i: usize) -> f64 {
+        let oc = self.objects[i].collider;
+        self.robot
+            .hand_colliders
+            .iter()
+            .filter_map(|c| self.world.narrow_phase.contact_pair(*c, oc))
+            .filter_map(|p| p.find_deepest_contact().map(|(_, c)| -(c.dist as f64)))
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether any hand collider other than the pads touches object `i`
+    /// (e.g. the palm pressing on it).
+    pub fn truth_non_pad_contact(&self, i: usize) -> bool {
+        let oc = self.objects[i].collider;
+        let pads: Vec<ColliderHandle> = self.robot.pad_colliders.iter().flatten().copied().collect();
+        self.robot
+            .hand_colliders
+            .iter()
+            .filter(|c| !pads.contains(c))
+            .filter_map(|c| self.world.narrow_phase.contact_pair(*c, oc))
+            .any(|p| p.has_any_active_contact())
+    }
+}
+
+/// Finger position-motor stiffness, N/m (force-limited by the grip force).
+pub const FINGER_K: f32 = 2000.0;
+/// Finger position-motor damping, N s/m.
+pub const FINGER_D: f32 = 40.0;

@@ -1,0 +1,162 @@
+//! One grasp trial, end to end: build the world from a scene, let it
+//! settle, get a grasp from the model source, execute it, judge it. A
+//! panic or a NaN inside the physics becomes an error outcome; it never
+//! takes the process down.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::time::Instant;
+
+use crate::eval::judge::{Judge, JudgeCriteria};
+use crate::eval::oracle::oracle_grasp;
+use crate::eval::outcome::{GraspSummary, Outcome};
+use crate::planning::motion::{execute_grasp, settle};
+use crate::planning::Grasp;
+use crate::scene::Scene;
+use crate::sim::SimWorld;
+
+/// Where the grasp comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelSource {
+    /// A grasp computed from the object's true geometry (baseline).
+    Oracle,
+}
+
+impl ModelSource {
+    /// The name used in outcome records.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ModelSource::Oracle => "oracle",
+        }
+    }
+}
+
+/// A hook that changes the planned grasp before execution (tests use it
+/// to make deliberately bad grasps).
+pub type GraspEdit = dyn Fn(&Grasp) -> Grasp + Sync;
+
+/// Options of one trial.
+pub struct TrialOptions<'a> {
+    /// Grasp source.
+    pub model: ModelSource,
+    /// Overrides the scene's seed.
+    pub seed: Option<u64>,
+    /// Edits the grasp before execution.
+    pub grasp_edit: Option<&'a GraspEdit>,
+    /// Overrides the grip force, N.
+    pub grip_force_n: Option<f64>,
+}
+
+impl Default for TrialOptions<'_> {
+    fn default() -> Self {
+        Self {
+            model: ModelSource::Oracle,
+            seed: None,
+            grasp_edit: None,
+            grip_force_n: None,
+        }
+    }
+}
+
+fn summary(g: &Grasp, r: &crate::planning::motion::ExecReport) -> GraspSummary {
+    let p = g.world_from_tcp.translation.vector;
+    let a = g.approach();
+    let c = g.closing_axis();
+    GraspSummary {
+        position_m: [p.x, p.y, p.z],
+        approach: [a.x, a.y, a.z],
+        closing_axis: [c.x, c.y, c.z],
+        width_m: g.width_m,
+        ik_status: format!("{:?}", r.ik_status).to_lowercase(),
+        ik_position_error_m: r.ik_position_error_m,
+        ik_orientation_error_rad: r.ik_orientation_error_rad,
+    }
+}
+
+fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<(), String> {
+    let mut scene = scene.clone();
+    if let Some(s) = opts.seed {
+        scene.seed = s;
+    }
+    if let Some(f) = opts.grip_force_n {
+        scene.robot.grip_force_n = f;
+    }
+    let mut sim = SimWorld::new(&scene).map_err(|e| e.to_string())?;
+    let mut judge = Judge::new(0, JudgeCriteria::default());
+    let res = (|| -> Result<(), String> {
+        settle(&mut sim, scene.physics.settle_s, &mut judge).map_err(|e| e.to_string())?;
+        let target = &scene.objects[0];
+        let grasp = match opts.model {
+            ModelSource::Oracle => oracle_grasp(
+                &target.mesh,
+                &sim.truth_object_pose(0),
+                &scene.robot.model.gripper,
+            ),
+        };
+        let grasp = match grasp {
+            Ok(g) => g,
+            Err(reason) => {
+                out.failure = Some(format!("plan: {reason}"));
+                return Ok(());
+            }
+        };
+        let grasp = match opts.grasp_edit {
+            Some(f) => f(&grasp),
+            None => grasp,
+        };
+        let report = execute_grasp(&mut sim, &grasp, &scene.trial, &mut judge).map_err(|e| e.to_string())?;
+        out.grasp = Some(summary(&grasp, &report));
+        if let Some(r) = &report.reach_failure {
+            out.failure = Some(format!("reach: {}: {}", r.stage, r.reason));
+            return Ok(());
+        }
+        let (lift, shake, failure) = judge.verdict();
+        out.lift = lift;
+        out.shake = shake;
+        out.success = failure.is_none();
+        out.failure = failure;
+        Ok(())
+    })();
+    out.sim_steps = sim.steps();
+    out.sim_time_s = sim.time_s();
+    res
+}
+
+/// Runs one trial. Never panics: a panic or a physics blow-up is returned
+/// as an outcome with `error` set.
+pub fn run_trial(scene: &Scene, opts: &TrialOptions) -> Outcome {
+    let t0 = Instant::now();
+    let mut out = Outcome {
+        scene: scene.name.clone(),
+        object: scene.objects.first().map(|o| o.name.clone()).unwrap_or_default(),
+        seed: opts.seed.unwrap_or(scene.seed),
+        model: opts.model.name().into(),
+        ..Default::default()
+    };
+    let res = catch_unwind(AssertUnwindSafe(|| {
+        let mut o = out.clone();
+        let r = run_inner(scene, opts, &mut o);
+        (o, r)
+    }));
+    match res {
+        Ok((o, Ok(()))) => out = o,
+        Ok((o, Err(e))) => {
+            out = o;
+            out.success = false;
+            out.error = Some(e.clone());
+            out.failure = Some(format!("error: {e}"));
+        }
+        Err(panic) => {
+            let msg = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "unknown panic".into());
+            out.success = false;
+            out.error = Some(format!("panic in the simulation: {msg}"));
+            out.failure = Some("error: panic in the simulation".into());
+        }
+    }
+    out.wall_s = t0.elapsed().as_secs_f64();
+    out
+}
