@@ -2,10 +2,13 @@
 //! object's TRUE mesh and pose. This is the only place ground truth may
 //! feed a grasp; it exists as a baseline and for testing the simulator.
 //!
-//! The hand comes straight down over the centre of mass; the closing axis
-//! is the horizontal direction across which the object is narrowest within
-//! a pad-wide band through the centre of mass, at a height that keeps the
-//! palm clear of the top and the fingertips clear of the support.
+//! The hand comes straight down over the centre of mass. Candidate heights
+//! (palm clear of the top, fingertips clear of the support) and horizontal
+//! closing directions are scored on the width the jaws must span and on
+//! where the pads will really touch (the extreme points of the object along
+//! the closing axis within the pad's footprint): the contact line should
+//! pass over the centre of mass and above it, so that the object hangs from
+//! it instead of pivoting out.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -54,36 +57,56 @@ pub fn oracle_grasp(
     let bottom = pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
     let top = pts.iter().map(|p| p.z).fold(f64::MIN, f64::max);
     let half_pad = gripper.pad_length_m / 2.0;
-    let z = com
-        .z
-        .max(top + 0.012 - gripper.palm_clearance_m)
-        .max(bottom + half_pad + 0.008)
-        .min(top);
-    let band: Vec<&Point3> = pts.iter().filter(|p| (p.z - z).abs() <= half_pad).collect();
+    let z_lo = bottom + half_pad + 0.008;
+    let z_lo = z_lo.max(top + 0.012 - gripper.palm_clearance_m);
+    let z_hi = (top - 0.005).max(z_lo);
     let limit = gripper.max_opening_m - 0.015;
-    let mut best: Option<(f64, f64, Vec3)> = None;
-    for k in 0..60 {
-        let th = k as f64 * std::f64::consts::PI / 60.0;
-        let d = Vec3::new(th.cos(), th.sin(), 0.0);
-        let e = Vec3::new(-th.sin(), th.cos(), 0.0);
-        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-        for p in &band {
-            let r = *p - com;
-            if r.dot(&e).abs() <= gripper.pad_width_m / 2.0 {
-                let s = r.dot(&d);
-                lo = lo.min(s);
-                hi = hi.max(s);
+    // (cost, z, width, mid, d)
+    let mut best: Option<(f64, f64, f64, f64, Vec3)> = None;
+    let nz = (((z_hi - z_lo) / 0.003).ceil() as usize).max(1);
+    for iz in 0..=nz {
+        let z = z_lo + (z_hi - z_lo) * iz as f64 / nz as f64;
+        let band: Vec<&Point3> = pts.iter().filter(|p| (p.z - z).abs() <= half_pad).collect();
+        for k in 0..60 {
+            let th = k as f64 * std::f64::consts::PI / 60.0;
+            let d = Vec3::new(th.cos(), th.sin(), 0.0);
+            let e = Vec3::new(-th.sin(), th.cos(), 0.0);
+            let sel: Vec<(f64, &Point3)> = band
+                .iter()
+                .filter(|p| (**p - com).dot(&e).abs() <= gripper.pad_width_m / 2.0)
+                .map(|p| ((*p - com).dot(&d), *p))
+                .collect();
+            if sel.len() < 4 {
+                continue;
+            }
+            let lo = sel.iter().map(|s| s.0).fold(f64::MAX, f64::min);
+            let hi = sel.iter().map(|s| s.0).fold(f64::MIN, f64::max);
+            let w = hi - lo;
+            if w > limit {
+                continue;
+            }
+            // Where the pads will really touch: the extreme points along the
+            // closing axis. Their midpoint must sit above the centre of mass
+            // (the object then hangs from the contact line) and over it.
+            let contact = |target: f64| {
+                let c: Vec<&Point3> = sel.iter().filter(|s| (s.0 - target).abs() < 0.0015).map(|s| s.1).collect();
+                c.iter().map(|p| p.coords).sum::<Vec3>() / c.len().max(1) as f64
+            };
+            let m = (contact(lo) + contact(hi)) / 2.0;
+            let h = m.z - com.z;
+            let lateral = (m - com.coords).dot(&e).abs();
+            // Prefer a contact line just above the centre of mass (least
+            // gravity moment, stable hanging); width matters little.
+            let mut cost = 0.2 * w + 3.0 * lateral + (h - 0.008).abs();
+            if h < 0.003 {
+                cost += 1.0 + (0.003 - h);
+            }
+            if best.is_none_or(|b| cost < b.0 - 1e-9) {
+                best = Some((cost, z, w, (hi + lo) / 2.0, d));
             }
         }
-        if lo > hi {
-            continue;
-        }
-        let w = hi - lo;
-        if w <= limit && best.is_none_or(|(bw, _, _)| w < bw - 1e-9) {
-            best = Some((w, (hi + lo) / 2.0, d));
-        }
     }
-    let (width, mid, d) = best.ok_or_else(|| {
+    let (_, z, width, mid, d) = best.ok_or_else(|| {
         format!(
             "no horizontal direction across which the object fits the {:.0} mm jaws",
             gripper.max_opening_m * 1e3

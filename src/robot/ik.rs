@@ -36,7 +36,7 @@ impl Default for IkOptions {
             rot_weight_m: 0.1,
             unreachable_m: 5e-3,
             max_iters: 150,
-            random_seeds: 12,
+            random_seeds: 24,
         }
     }
 }
@@ -138,7 +138,7 @@ pub fn solve(model: &RobotModel, target: &Iso3, seed: &[f64], o: &IkOptions) -> 
     if n == 5 {
         for yaw in [yaw, yaw + std::f64::consts::PI, yaw - std::f64::consts::PI] {
             for (s, e, w) in [(0.3, 1.2, 1.2), (0.8, 0.8, 1.0), (-0.3, 1.8, 0.8), (0.5, 1.5, -0.5)] {
-                for r in [0.0, 1.5, -1.5] {
+                for r in [0.0, 1.5, -1.5, 2.8, -2.8] {
                     seeds.push(vec![yaw, s, e, w, r]);
                 }
             }

@@ -244,6 +244,10 @@ mod tests {
             assert!(m.signed_volume() > 0.0, "{} has inward triangles", e.name);
             assert!((0.05..=0.5).contains(&e.mass_kg));
             assert_eq!(m.uvs.len(), m.positions.len());
+            // Every object is mirror-symmetric about its x-z plane.
+            let c = crate::eval::oracle::centroid(&m);
+            assert!(c.y.abs() < 1e-4, "{}: centroid off the symmetry plane: {c:?}", e.name);
+            assert!(c.z > 0.0 && c.z < hi.z, "{}: centroid {c:?}", e.name);
         }
     }
 }

@@ -491,6 +491,7 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     cx.finite("physics.gravity", &ph.gravity)?;
     cx.non_negative("physics.settle_s", ph.settle_s)?;
     for (name, v) in [
+        ("physics.length_unit_m", ph.length_unit_m),
         ("physics.arm_stiffness", ph.arm_stiffness),
         ("physics.arm_damping", ph.arm_damping),
         ("physics.pad_stiffness_n_m", ph.pad_stiffness_n_m),

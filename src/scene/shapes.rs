@@ -168,6 +168,11 @@ pub fn arc_tube(
             }
         }
     }
+    if m.signed_volume() < 0.0 {
+        for t in &mut m.indices {
+            t.swap(1, 2);
+        }
+    }
     m
 }
 

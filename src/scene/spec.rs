@@ -240,6 +240,10 @@ pub struct PhysicsSpec {
     /// Longest time objects are given to settle before a trial, s. Default 2.
     #[serde(default = "default_settle")]
     pub settle_s: f64,
+    /// Characteristic length of the scene, m: rapier's contact tolerances
+    /// scale with it (allowed penetration = 0.005 x this). Default 0.1.
+    #[serde(default = "default_length_unit")]
+    pub length_unit_m: f64,
     /// Arm joint motor stiffness (acceleration-based). Default 1e5.
     #[serde(default = "default_arm_k")]
     pub arm_stiffness: f64,
@@ -266,6 +270,9 @@ fn default_gravity() -> [f64; 3] {
 fn default_settle() -> f64 {
     2.0
 }
+fn default_length_unit() -> f64 {
+    0.1
+}
 fn default_arm_k() -> f64 {
     1e5
 }
@@ -286,6 +293,7 @@ impl Default for PhysicsSpec {
             solver_iterations: default_iters(),
             gravity: default_gravity(),
             settle_s: default_settle(),
+            length_unit_m: default_length_unit(),
             arm_stiffness: default_arm_k(),
             arm_damping: default_arm_d(),
             pad_stiffness_n_m: default_pad_k(),

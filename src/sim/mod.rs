@@ -168,6 +168,7 @@ pub struct SimWorld {
     palm_from_tcp: Iso3,
     arm_targets: Vec<f64>,
     gripper: GripperCommand,
+    finger_target: f64,
     grip_force_n: f64,
     arm_gains: (f64, f64),
     encoder_noise: Option<Normal<f64>>,
@@ -196,7 +197,11 @@ impl SimWorld {
             ip.dt = ph.dt_s as f32;
             ip.num_solver_iterations = ph.solver_iterations;
             ip.friction_in_bias_pass = true;
-            ip.normalized_contact_recycle_distance = 0.002;
+            // Hand-scale world: rapier's tolerances (allowed penetration,
+            // prediction distance, corrective velocity) scale with the
+            // length unit; 1 m lets light objects rock on 5 mm of slack.
+            ip.length_unit = ph.length_unit_m as f32;
+            ip.normalized_contact_recycle_distance = 0.002 / ph.length_unit_m as f32;
             ip.contact_softness = SpringCoefficients::new(60.0, 10.0);
         }
         // Floor and furniture.
@@ -444,6 +449,7 @@ impl SimWorld {
             palm_from_tcp,
             arm_targets: q0,
             gripper: GripperCommand::Open(model.gripper.max_opening_m),
+            finger_target: open0,
             grip_force_n: grip,
             arm_gains: (k_arm, d_arm),
             encoder_noise: (scene.robot.encoder_noise_rad > 0.0)
@@ -547,10 +553,15 @@ impl SimWorld {
             b.set_next_kinematic_position(to_rapier(&truth.to_iso3()));
         }
         let (k, d) = self.arm_gains;
-        let (finger_target, force) = match self.gripper {
+        let (goal, force) = match self.gripper {
             GripperCommand::Open(w) => ((w / 2.0).clamp(0.0, self.model.gripper.max_opening_m / 2.0), self.grip_force_n.max(5.0)),
             GripperCommand::Close => (-0.02, self.grip_force_n),
         };
+        // The finger set-point moves at the jaw speed (like a real gripper's
+        // drive); the force limit then sets the squeeze.
+        let step = FINGER_SPEED_M_S * dt;
+        self.finger_target += (goal - self.finger_target).clamp(-step, step);
+        let finger_target = self.finger_target;
         let mut cmds: Vec<(MultibodyJointHandle, JointAxis, f64, f64, f64, Option<f64>)> = self
             .robot
             .arm
@@ -693,5 +704,7 @@ impl SimWorld {
 
 /// Finger position-motor stiffness, N/m (force-limited by the grip force).
 pub const FINGER_K: f32 = 2000.0;
+/// Speed of each finger's set-point, m/s.
+pub const FINGER_SPEED_M_S: f64 = 0.05;
 /// Finger position-motor damping, N s/m.
 pub const FINGER_D: f32 = 40.0;
