@@ -1,0 +1,55 @@
+//! Helpers shared by the integration tests: scenes written into a temp
+//! folder, next to the small assets they reference.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
+}
+
+/// A paper scene by object name.
+pub fn paper_scene(name: &str) -> PathBuf {
+    root().join("scenes/paper").join(format!("{name}.toml"))
+}
+
+/// The standard table of the paper scenes, as TOML.
+pub const TABLE: &str = r#"
+[[environment.tables]]
+name = "table"
+size = [0.5, 0.8, 0.30]
+position = [0.53, 0.0, 0.15]
+"#;
+
+/// Writes `text` as `scene.toml` into `dir` and returns its path.
+pub fn write_scene(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Copies the bar test mesh into `dir`.
+pub fn copy_bar(dir: &Path) {
+    std::fs::copy(root().join("tests/data/bar.obj"), dir.join("bar.obj")).unwrap();
+}
+
+/// A scene holding the 30 cm test bar (user mesh) on the table.
+pub fn bar_scene(dir: &Path, extra_object_fields: &str) -> PathBuf {
+    copy_bar(dir);
+    write_scene(
+        dir,
+        &format!(
+            r#"seed = 3
+{TABLE}
+[[objects]]
+name = "bar"
+mesh = "bar.obj"
+mass_kg = 0.4
+position = [0.45, 0.0, 0.305]
+rpy_deg = [0.0, 0.0, 90.0]
+{extra_object_fields}
+"#
+        ),
+    )
+}

@@ -1,0 +1,148 @@
+//! Grasp trials in the simulator: oracle grasps lift every catalogue
+//! object; bad grasps fail for the physical reason; results are
+//! bit-identical for a seed; a physics blow-up is an error outcome.
+
+mod common;
+
+use graspbed::math::Vec3;
+use graspbed::planning::Grasp;
+use graspbed::{run_trial, scene, Outcome, TrialOptions};
+
+fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
+    let sc = scene::load(path).unwrap_or_else(|e| panic!("{e}"));
+    run_trial(&sc, opts)
+}
+
+#[test]
+fn oracle_grasps_lift_every_catalogue_object() {
+    let mut failed = Vec::new();
+    for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
+        let o = run(&common::paper_scene(name), &TrialOptions::default());
+        eprintln!("{}", o.to_json_line());
+        assert!(o.error.is_none(), "{name}: {:?}", o.error);
+        if !o.success {
+            failed.push(format!("{name}: {:?}", o.failure));
+            continue;
+        }
+        assert!(o.lift.lifted_m >= 0.08, "{name}");
+        assert!(o.lift.both_pads_contact, "{name}");
+        // Compliant pads really compress under the grip force.
+        assert!(o.lift.pad_compression_m.iter().all(|c| *c > 0.0005), "{name}: {:?}", o.lift.pad_compression_m);
+    }
+    assert!(failed.is_empty(), "oracle grasps failed: {failed:?}");
+}
+
+#[test]
+fn long_bar_gripped_at_its_centre_lifts_but_far_off_centre_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::bar_scene(dir.path(), "");
+    let centre = run(&p, &TrialOptions::default());
+    assert!(centre.success, "centre grasp: {:?}", centre.failure);
+    // 12 cm along the bar (its long axis is world y after the 90 deg yaw).
+    let edit = |g: &Grasp| g.translated(Vec3::new(0.0, 0.12, 0.0));
+    let off = run(
+        &p,
+        &TrialOptions {
+            grasp_edit: Some(&edit),
+            ..Default::default()
+        },
+    );
+    assert!(!off.success, "off-centre grasp must fail: {}", off.to_json_line());
+    assert!(off.lift.tilt_deg > 15.0 || off.lift.slip_m > 0.01, "{}", off.to_json_line());
+}
+
+#[test]
+fn too_little_grip_force_drops_the_object() {
+    let o = run(
+        &common::paper_scene("box"),
+        &TrialOptions {
+            grip_force_n: Some(0.3),
+            ..Default::default()
+        },
+    );
+    assert!(!o.success, "{}", o.to_json_line());
+    assert!(o.lift.lifted_m < 0.08);
+}
+
+#[test]
+fn near_zero_friction_lets_the_object_slide_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::paper_scene("box")).unwrap();
+    let text = text.replace("catalogue = \"box\"", "catalogue = \"box\"\nfriction = 0.02");
+    let p = common::write_scene(dir.path(), &text);
+    // The catalogue path is absolute, so the scene works from the temp dir.
+    let o = run(&p, &TrialOptions::default());
+    assert!(!o.success, "{}", o.to_json_line());
+    assert!(o.lift.lifted_m < 0.08);
+}
+
+#[test]
+fn a_grasp_that_misses_reports_no_pad_contact() {
+    let edit = |g: &Grasp| g.translated(Vec3::new(0.0, 0.15, 0.0));
+    let o = run(
+        &common::paper_scene("box"),
+        &TrialOptions {
+            grasp_edit: Some(&edit),
+            ..Default::default()
+        },
+    );
+    assert!(!o.success);
+    assert!(!o.lift.both_pads_contact);
+    assert!(o.failure.as_deref().unwrap_or("").contains("no contact"), "{:?}", o.failure);
+}
+
+#[test]
+fn same_scene_and_seed_give_bit_identical_outcomes() {
+    let p = common::paper_scene("cup");
+    let mut a = run(&p, &TrialOptions::default());
+    let mut b = run(&p, &TrialOptions::default());
+    a.wall_s = 0.0;
+    b.wall_s = 0.0;
+    assert_eq!(a.to_json_line(), b.to_json_line());
+}
+
+#[test]
+fn exploding_physics_is_an_error_outcome_not_a_crash() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::paper_scene("box")).unwrap();
+    let text = format!("{text}\n[physics]\ngravity = [0.0, 0.0, -1e37]\n");
+    let p = common::write_scene(dir.path(), &text);
+    let o = run(&p, &TrialOptions::default());
+    assert!(!o.success);
+    let e = o.error.clone().unwrap_or_default();
+    assert!(e.contains("blew up") || e.contains("panic"), "{}", o.to_json_line());
+}
+
+#[test]
+fn a_user_mesh_with_texture_override_and_all_fields_loads_and_lifts() {
+    let dir = tempfile::tempdir().unwrap();
+    common::copy_bar(dir.path());
+    let tex = graspbed::scene::texture::procedural_texture(9, 64);
+    tex.save(dir.path().join("tex.png")).unwrap();
+    // Exactly the form documented for user meshes (issue 2), scaled to a 12 cm bar.
+    let p = common::write_scene(
+        dir.path(),
+        &format!(
+            r#"{}
+[[objects]]
+name = "duck"
+mesh = "bar.obj"
+scale = [0.4, 1.0, 1.0]
+texture = "tex.png"
+procedural_texture_seed = 7
+mass_kg = 0.12
+friction = 0.8
+position = [0.45, 0.0, 0.32]
+rpy_deg = [0.0, 0.0, 30.0]
+"#,
+            common::TABLE
+        ),
+    );
+    let sc = scene::load(&p).unwrap();
+    let o = &sc.objects[0];
+    assert_eq!(o.texture.as_deref(), Some(dir.path().join("tex.png").as_path()));
+    let (lo, hi) = o.mesh.bounds();
+    assert!((hi.x - lo.x - 0.12).abs() < 1e-6);
+    let out = run_trial(&sc, &TrialOptions::default());
+    assert!(out.success, "{}", out.to_json_line());
+}
