@@ -278,7 +278,7 @@ pub fn execute_grasp(
     // Pre-grasp: joint-space move, jaws opening.
     sim.set_gripper(GripperCommand::Open(open));
     let dq = q_pre.iter().zip(&q_now).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    run_joint_move(sim, &q_now, &q_pre, (dq / 0.8).max(1.0), Phase::PreGrasp, obs)?;
+    run_joint_move(sim, &q_now, &q_pre, (dq / 0.6).max(1.0), Phase::PreGrasp, obs)?;
     hold(sim, 0.25, Phase::PreGrasp, obs)?;
     obs.on_phase_end(sim, Phase::PreGrasp);
     // Approach.

@@ -167,6 +167,7 @@ pub struct SimWorld {
     model: Arc<crate::robot::RobotModel>,
     palm_from_tcp: Iso3,
     arm_targets: Vec<f64>,
+    arm_setpoint: Vec<f64>,
     gripper: GripperCommand,
     finger_target: f64,
     grip_force_n: f64,
@@ -447,7 +448,8 @@ impl SimWorld {
             tables,
             drive,
             palm_from_tcp,
-            arm_targets: q0,
+            arm_targets: q0.clone(),
+            arm_setpoint: q0,
             gripper: GripperCommand::Open(model.gripper.max_opening_m),
             finger_target: open0,
             grip_force_n: grip,
@@ -553,6 +555,12 @@ impl SimWorld {
             b.set_next_kinematic_position(to_rapier(&truth.to_iso3()));
         }
         let (k, d) = self.arm_gains;
+        // The joint servos follow their targets no faster than each joint's
+        // velocity limit (URDF `limit velocity`), as real servos do.
+        for ((sp, t), l) in self.arm_setpoint.iter_mut().zip(&self.arm_targets).zip(&self.model.limits) {
+            let step = l.velocity * dt;
+            *sp += (t - *sp).clamp(-step, step);
+        }
         let (goal, force) = match self.gripper {
             GripperCommand::Open(w) => ((w / 2.0).clamp(0.0, self.model.gripper.max_opening_m / 2.0), self.grip_force_n.max(5.0)),
             GripperCommand::Close => (-0.02, self.grip_force_n),
@@ -566,7 +574,7 @@ impl SimWorld {
             .robot
             .arm
             .iter()
-            .zip(&self.arm_targets)
+            .zip(&self.arm_setpoint)
             .map(|(h, q)| (*h, JointAxis::AngX, *q, k, d, None))
             .collect();
         for f in self.robot.fingers {

@@ -1,0 +1,163 @@
+//! Every kind of scene error names the file, the field and the reason.
+
+mod common;
+
+use graspbed::scene;
+
+fn err_of(text: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    common::copy_bar(dir.path());
+    let p = common::write_scene(dir.path(), text);
+    match scene::load(&p) {
+        Ok(_) => panic!("scene should be rejected:\n{text}"),
+        Err(e) => {
+            let s = e.to_string();
+            assert!(s.contains("scene.toml"), "message must name the file: {s}");
+            s
+        }
+    }
+}
+
+fn with_object(fields: &str) -> String {
+    format!("{}\n[[objects]]\nname = \"bar\"\n{fields}\n", common::TABLE)
+}
+
+#[test]
+fn unknown_field_is_rejected_by_name() {
+    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]\ncolour = \"red\""));
+    assert!(e.contains("unknown field") && e.contains("colour"), "{e}");
+}
+
+#[test]
+fn unknown_top_level_table_is_rejected() {
+    let e = err_of(&format!("{}\n[lighting]\nsun = 1\n", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")));
+    assert!(e.contains("unknown field") && e.contains("lighting"), "{e}");
+}
+
+#[test]
+fn malformed_toml_reports_line() {
+    let e = err_of("seed = = 3\n");
+    assert!(e.contains("line 1"), "{e}");
+}
+
+#[test]
+fn missing_mesh_file() {
+    let e = err_of(&with_object("mesh = \"nowhere/duck.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]"));
+    assert!(e.contains("objects[0].mesh") && e.contains("file not found") && e.contains("duck.obj"), "{e}");
+}
+
+#[test]
+fn unloadable_mesh_file() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("broken.obj"), "v 1 2\nf 1 2 3 4 5\n").unwrap();
+    let p = common::write_scene(
+        dir.path(),
+        &with_object("mesh = \"broken.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]"),
+    );
+    let e = scene::load(&p).unwrap_err().to_string();
+    assert!(e.contains("objects[0].mesh") && e.contains("cannot load mesh"), "{e}");
+}
+
+#[test]
+fn negative_mass() {
+    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = -0.3\nposition = [0.45, 0.0, 0.305]"));
+    assert!(e.contains("objects[0].mass_kg") && e.contains("positive"), "{e}");
+}
+
+#[test]
+fn mass_and_density_together() {
+    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\ndensity_kg_m3 = 500.0\nposition = [0.45, 0.0, 0.305]"));
+    assert!(e.contains("objects[0].mass_kg") && e.contains("not both"), "{e}");
+}
+
+#[test]
+fn nan_value() {
+    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, nan, 0.305]"));
+    assert!(e.contains("objects[0].position") && e.contains("finite"), "{e}");
+}
+
+#[test]
+fn object_inside_the_table() {
+    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.25]"));
+    assert!(e.contains("objects[0].position") && e.contains("inside table 'table'"), "{e}");
+}
+
+#[test]
+fn unreachable_table() {
+    let e = err_of(
+        "[[environment.tables]]\nname = \"shelf\"\nsize = [0.5, 0.8, 1.6]\nposition = [0.6, 0.0, 0.8]\n\n[[objects]]\nname = \"box\"\ncatalogue = \"box\"\nposition = [0.45, 0.0, 1.61]\n",
+    );
+    assert!(e.contains("environment.tables[0]") && e.contains("unreachable table"), "{e}");
+}
+
+#[test]
+fn object_deep_inside_a_big_table_is_unreachable() {
+    let e = err_of(
+        "[[environment.tables]]\nname = \"big\"\nsize = [3.0, 3.0, 0.3]\nposition = [2.0, 0.0, 0.15]\n\n[[objects]]\nname = \"box\"\ncatalogue = \"box\"\nposition = [2.0, 0.0, 0.305]\n",
+    );
+    assert!(e.contains("objects[0].position") && e.contains("unreachable"), "{e}");
+}
+
+#[test]
+fn base_starting_inside_furniture() {
+    let e = err_of(&format!(
+        "[robot]\nbase_pose = [0.5, 0.0, 0.0]\n{}",
+        with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+    ));
+    assert!(e.contains("robot.base_pose") && e.contains("inside table"), "{e}");
+}
+
+#[test]
+fn unknown_catalogue_object() {
+    let e = err_of(&with_object("catalogue = \"teapot\"\nposition = [0.45, 0.0, 0.305]"));
+    assert!(e.contains("objects[0].catalogue") && e.contains("teapot") && e.contains("stapler"), "{e}");
+}
+
+#[test]
+fn missing_urdf() {
+    let e = err_of(&format!(
+        "[robot]\nurdf = \"robots/none.urdf\"\n{}",
+        with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+    ));
+    assert!(e.contains("robot.urdf") && e.contains("file not found"), "{e}");
+}
+
+#[test]
+fn impossible_robot_is_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    // A URDF whose tcp chain has no moving joints.
+    std::fs::write(
+        dir.path().join("stick.urdf"),
+        r#"<robot name="stick"><link name="base_link"/><link name="tcp"/>
+           <joint name="j" type="fixed"><parent link="base_link"/><child link="tcp"/></joint></robot>"#,
+    )
+    .unwrap();
+    let p = common::write_scene(
+        dir.path(),
+        &format!("[robot]\nurdf = \"stick.urdf\"\n{}", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")),
+    );
+    let e = scene::load(&p).unwrap_err().to_string();
+    assert!(e.contains("robot.urdf") && e.contains("stick.urdf") && e.contains("moving joints"), "{e}");
+}
+
+#[test]
+fn no_objects() {
+    let e = err_of(common::TABLE);
+    assert!(e.contains("objects") && e.contains("no object"), "{e}");
+}
+
+#[test]
+fn zero_grip_force_and_bad_physics() {
+    let e = err_of(&format!("[robot]\ngrip_force_n = 0.0\n{}", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")));
+    assert!(e.contains("robot.grip_force_n"), "{e}");
+    let e = err_of(&format!("{}\n[physics]\ndt_s = 0.5\n", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")));
+    assert!(e.contains("physics.dt_s") && e.contains("too coarse"), "{e}");
+}
+
+#[test]
+fn every_bundled_scene_validates() {
+    for entry in std::fs::read_dir(common::root().join("scenes/paper")).unwrap() {
+        let p = entry.unwrap().path();
+        scene::load(&p).unwrap_or_else(|e| panic!("{e}"));
+    }
+}
