@@ -8,7 +8,11 @@ use clap::{Parser, Subcommand};
 use graspbed::{run_trial, scene, ModelSource, TrialOptions};
 
 #[derive(Parser)]
-#[command(name = "graspbed", version, about = "Simulated testbed for autonomous modelling and grasping of unknown objects")]
+#[command(
+    name = "graspbed",
+    version,
+    about = "Simulated testbed for autonomous modelling and grasping of unknown objects"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -58,7 +62,11 @@ fn main() -> ExitCode {
 fn real_main() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Run { scenes, model, seed } => {
+        Cmd::Run {
+            scenes,
+            model,
+            seed,
+        } => {
             let mut failed = false;
             for path in scenes {
                 let sc = match scene::load(&path) {
@@ -79,20 +87,33 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 );
                 println!("{}", out.to_json_line());
             }
-            Ok(if failed { ExitCode::from(2) } else { ExitCode::SUCCESS })
+            Ok(if failed {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Cmd::Check { files } => {
             let mut bad = 0;
             for f in &files {
                 match scene::load(f) {
-                    Ok(s) => println!("ok: {} ({} objects, robot {})", f.display(), s.objects.len(), s.robot.model.path.display()),
+                    Ok(s) => println!(
+                        "ok: {} ({} objects, robot {})",
+                        f.display(),
+                        s.objects.len(),
+                        s.robot.model.path.display()
+                    ),
                     Err(e) => {
                         println!("error: {e}");
                         bad += 1;
                     }
                 }
             }
-            Ok(if bad > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+            Ok(if bad > 0 {
+                ExitCode::from(1)
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Cmd::Assets { out, texture_size } => {
             let dir = out.unwrap_or_else(scene::catalogue::objects_dir);

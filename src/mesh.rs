@@ -214,7 +214,10 @@ impl TriMesh {
         let a = self.positions[t[0] as usize];
         let b = self.positions[t[1] as usize];
         let c = self.positions[t[2] as usize];
-        (b - a).cross(&(c - a)).try_normalize(1e-15).unwrap_or_default()
+        (b - a)
+            .cross(&(c - a))
+            .try_normalize(1e-15)
+            .unwrap_or_default()
     }
 
     /// Draws `n` points uniformly over the surface (area-weighted), with the

@@ -104,7 +104,8 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
             Some(f) => f(&grasp),
             None => grasp,
         };
-        let report = execute_grasp(&mut sim, &grasp, &scene.trial, &mut judge).map_err(|e| e.to_string())?;
+        let report =
+            execute_grasp(&mut sim, &grasp, &scene.trial, &mut judge).map_err(|e| e.to_string())?;
         out.grasp = Some(summary(&grasp, &report));
         if let Some(r) = &report.reach_failure {
             out.failure = Some(format!("reach: {}: {}", r.stage, r.reason));
@@ -128,7 +129,11 @@ pub fn run_trial(scene: &Scene, opts: &TrialOptions) -> Outcome {
     let t0 = Instant::now();
     let mut out = Outcome {
         scene: scene.name.clone(),
-        object: scene.objects.first().map(|o| o.name.clone()).unwrap_or_default(),
+        object: scene
+            .objects
+            .first()
+            .map(|o| o.name.clone())
+            .unwrap_or_default(),
         seed: opts.seed.unwrap_or(scene.seed),
         model: opts.model.name().into(),
         ..Default::default()

@@ -27,7 +27,11 @@ fn oracle_grasps_lift_every_catalogue_object() {
         assert!(o.lift.lifted_m >= 0.08, "{name}");
         assert!(o.lift.both_pads_contact, "{name}");
         // Compliant pads really compress under the grip force.
-        assert!(o.lift.pad_compression_m.iter().all(|c| *c > 0.0005), "{name}: {:?}", o.lift.pad_compression_m);
+        assert!(
+            o.lift.pad_compression_m.iter().all(|c| *c > 0.0005),
+            "{name}: {:?}",
+            o.lift.pad_compression_m
+        );
     }
     assert!(failed.is_empty(), "oracle grasps failed: {failed:?}");
 }
@@ -47,8 +51,16 @@ fn long_bar_gripped_at_its_centre_lifts_but_far_off_centre_fails() {
             ..Default::default()
         },
     );
-    assert!(!off.success, "off-centre grasp must fail: {}", off.to_json_line());
-    assert!(off.lift.tilt_deg > 15.0 || off.lift.slip_m > 0.01, "{}", off.to_json_line());
+    assert!(
+        !off.success,
+        "off-centre grasp must fail: {}",
+        off.to_json_line()
+    );
+    assert!(
+        off.lift.tilt_deg > 15.0 || off.lift.slip_m > 0.01,
+        "{}",
+        off.to_json_line()
+    );
 }
 
 #[test]
@@ -68,7 +80,10 @@ fn too_little_grip_force_drops_the_object() {
 fn near_zero_friction_lets_the_object_slide_out() {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(common::paper_scene("box")).unwrap();
-    let text = text.replace("catalogue = \"box\"", "catalogue = \"box\"\nfriction = 0.02");
+    let text = text.replace(
+        "catalogue = \"box\"",
+        "catalogue = \"box\"\nfriction = 0.02",
+    );
     let p = common::write_scene(dir.path(), &text);
     // The catalogue path is absolute, so the scene works from the temp dir.
     let o = run(&p, &TrialOptions::default());
@@ -88,7 +103,11 @@ fn a_grasp_that_misses_reports_no_pad_contact() {
     );
     assert!(!o.success);
     assert!(!o.lift.both_pads_contact);
-    assert!(o.failure.as_deref().unwrap_or("").contains("no contact"), "{:?}", o.failure);
+    assert!(
+        o.failure.as_deref().unwrap_or("").contains("no contact"),
+        "{:?}",
+        o.failure
+    );
 }
 
 #[test]
@@ -110,7 +129,11 @@ fn exploding_physics_is_an_error_outcome_not_a_crash() {
     let o = run(&p, &TrialOptions::default());
     assert!(!o.success);
     let e = o.error.clone().unwrap_or_default();
-    assert!(e.contains("blew up") || e.contains("panic"), "{}", o.to_json_line());
+    assert!(
+        e.contains("blew up") || e.contains("panic"),
+        "{}",
+        o.to_json_line()
+    );
 }
 
 #[test]
@@ -140,7 +163,10 @@ rpy_deg = [0.0, 0.0, 30.0]
     );
     let sc = scene::load(&p).unwrap();
     let o = &sc.objects[0];
-    assert_eq!(o.texture.as_deref(), Some(dir.path().join("tex.png").as_path()));
+    assert_eq!(
+        o.texture.as_deref(),
+        Some(dir.path().join("tex.png").as_path())
+    );
     let (lo, hi) = o.mesh.bounds();
     assert!((hi.x - lo.x - 0.12).abs() < 1e-6);
     let out = run_trial(&sc, &TrialOptions::default());

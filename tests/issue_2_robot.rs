@@ -13,18 +13,29 @@ fn model_fk_matches_the_simulated_arm() {
     let mut sim = SimWorld::new(&sc).unwrap();
     let model = sc.robot.model.clone();
     // Drive the arm to a few configurations with the motors and compare.
-    for q in [vec![0.3, 0.4, 1.0, 0.8, 0.5], vec![-0.5, 0.9, 0.6, 1.2, -1.0], model.home()] {
+    for q in [
+        vec![0.3, 0.4, 1.0, 0.8, 0.5],
+        vec![-0.5, 0.9, 0.6, 1.2, -1.0],
+        model.home(),
+    ] {
         sim.set_arm_targets(&q);
         sim.run(150).unwrap();
         let enc = sim.encoders();
         for (a, b) in enc.iter().zip(&q) {
-            assert!((a - b).abs() < 0.01, "joint did not reach target: {enc:?} vs {q:?}");
+            assert!(
+                (a - b).abs() < 0.01,
+                "joint did not reach target: {enc:?} vs {q:?}"
+            );
         }
         let world_from_base = sim.odometry().to_iso3();
         let predicted = world_from_base * model.fk(&enc);
         let truth = sim.truth_tcp_pose();
         let dp = (predicted.translation.vector - truth.translation.vector).norm();
-        assert!(dp < 0.002, "model and simulator disagree by {:.1} mm at {q:?}", dp * 1e3);
+        assert!(
+            dp < 0.002,
+            "model and simulator disagree by {:.1} mm at {q:?}",
+            dp * 1e3
+        );
         assert!(predicted.rotation.angle_to(&truth.rotation) < 0.01);
     }
 }
@@ -33,13 +44,23 @@ fn model_fk_matches_the_simulated_arm() {
 fn another_urdf_by_path_loads_and_is_used() {
     let path = common::root().join("tests/data/long_arm.urdf");
     let long = RobotModel::load(&path, &RobotNames::default()).unwrap();
-    let std = RobotModel::load(&graspbed::robot::default_urdf_path(), &RobotNames::default()).unwrap();
+    let std = RobotModel::load(
+        &graspbed::robot::default_urdf_path(),
+        &RobotNames::default(),
+    )
+    .unwrap();
     assert!((long.max_reach_m() - std.max_reach_m() - 0.06).abs() < 1e-9);
     // IK on the longer arm reaches a pose the standard arm cannot.
     let target = graspbed::math::Iso3::translation(0.08 + 0.62, 0.0, 0.5);
     let o = ik::IkOptions::default();
-    assert_ne!(ik::solve(&long, &target, &long.home(), &o).status, ik::IkStatus::Unreachable);
-    assert_eq!(ik::solve(&std, &target, &std.home(), &o).status, ik::IkStatus::Unreachable);
+    assert_ne!(
+        ik::solve(&long, &target, &long.home(), &o).status,
+        ik::IkStatus::Unreachable
+    );
+    assert_eq!(
+        ik::solve(&std, &target, &std.home(), &o).status,
+        ik::IkStatus::Unreachable
+    );
     // A scene pointing at it simulates with it.
     let dir = tempfile::tempdir().unwrap();
     std::fs::copy(&path, dir.path().join("long_arm.urdf")).unwrap();
@@ -55,7 +76,9 @@ fn another_urdf_by_path_loads_and_is_used() {
     let mut sim = SimWorld::new(&sc).unwrap();
     sim.run(30).unwrap();
     let predicted = sim.odometry().to_iso3() * sc.robot.model.fk(&sim.encoders());
-    assert!((predicted.translation.vector - sim.truth_tcp_pose().translation.vector).norm() < 0.002);
+    assert!(
+        (predicted.translation.vector - sim.truth_tcp_pose().translation.vector).norm() < 0.002
+    );
 }
 
 #[test]

@@ -24,13 +24,18 @@ fn with_object(fields: &str) -> String {
 
 #[test]
 fn unknown_field_is_rejected_by_name() {
-    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]\ncolour = \"red\""));
+    let e = err_of(&with_object(
+        "mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]\ncolour = \"red\"",
+    ));
     assert!(e.contains("unknown field") && e.contains("colour"), "{e}");
 }
 
 #[test]
 fn unknown_top_level_table_is_rejected() {
-    let e = err_of(&format!("{}\n[lighting]\nsun = 1\n", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")));
+    let e = err_of(&format!(
+        "{}\n[lighting]\nsun = 1\n",
+        with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+    ));
     assert!(e.contains("unknown field") && e.contains("lighting"), "{e}");
 }
 
@@ -42,8 +47,13 @@ fn malformed_toml_reports_line() {
 
 #[test]
 fn missing_mesh_file() {
-    let e = err_of(&with_object("mesh = \"nowhere/duck.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]"));
-    assert!(e.contains("objects[0].mesh") && e.contains("file not found") && e.contains("duck.obj"), "{e}");
+    let e = err_of(&with_object(
+        "mesh = \"nowhere/duck.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]",
+    ));
+    assert!(
+        e.contains("objects[0].mesh") && e.contains("file not found") && e.contains("duck.obj"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -55,31 +65,54 @@ fn unloadable_mesh_file() {
         &with_object("mesh = \"broken.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.305]"),
     );
     let e = scene::load(&p).unwrap_err().to_string();
-    assert!(e.contains("objects[0].mesh") && e.contains("cannot load mesh"), "{e}");
+    assert!(
+        e.contains("objects[0].mesh") && e.contains("cannot load mesh"),
+        "{e}"
+    );
 }
 
 #[test]
 fn negative_mass() {
-    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = -0.3\nposition = [0.45, 0.0, 0.305]"));
-    assert!(e.contains("objects[0].mass_kg") && e.contains("positive"), "{e}");
+    let e = err_of(&with_object(
+        "mesh = \"bar.obj\"\nmass_kg = -0.3\nposition = [0.45, 0.0, 0.305]",
+    ));
+    assert!(
+        e.contains("objects[0].mass_kg") && e.contains("positive"),
+        "{e}"
+    );
 }
 
 #[test]
 fn mass_and_density_together() {
-    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\ndensity_kg_m3 = 500.0\nposition = [0.45, 0.0, 0.305]"));
-    assert!(e.contains("objects[0].mass_kg") && e.contains("not both"), "{e}");
+    let e = err_of(&with_object(
+        "mesh = \"bar.obj\"\nmass_kg = 0.3\ndensity_kg_m3 = 500.0\nposition = [0.45, 0.0, 0.305]",
+    ));
+    assert!(
+        e.contains("objects[0].mass_kg") && e.contains("not both"),
+        "{e}"
+    );
 }
 
 #[test]
 fn nan_value() {
-    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, nan, 0.305]"));
-    assert!(e.contains("objects[0].position") && e.contains("finite"), "{e}");
+    let e = err_of(&with_object(
+        "mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, nan, 0.305]",
+    ));
+    assert!(
+        e.contains("objects[0].position") && e.contains("finite"),
+        "{e}"
+    );
 }
 
 #[test]
 fn object_inside_the_table() {
-    let e = err_of(&with_object("mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.25]"));
-    assert!(e.contains("objects[0].position") && e.contains("inside table 'table'"), "{e}");
+    let e = err_of(&with_object(
+        "mesh = \"bar.obj\"\nmass_kg = 0.3\nposition = [0.45, 0.0, 0.25]",
+    ));
+    assert!(
+        e.contains("objects[0].position") && e.contains("inside table 'table'"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -87,7 +120,10 @@ fn unreachable_table() {
     let e = err_of(
         "[[environment.tables]]\nname = \"shelf\"\nsize = [0.5, 0.8, 1.6]\nposition = [0.6, 0.0, 0.8]\n\n[[objects]]\nname = \"box\"\ncatalogue = \"box\"\nposition = [0.45, 0.0, 1.61]\n",
     );
-    assert!(e.contains("environment.tables[0]") && e.contains("unreachable table"), "{e}");
+    assert!(
+        e.contains("environment.tables[0]") && e.contains("unreachable table"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -95,7 +131,10 @@ fn object_deep_inside_a_big_table_is_unreachable() {
     let e = err_of(
         "[[environment.tables]]\nname = \"big\"\nsize = [3.0, 3.0, 0.3]\nposition = [2.0, 0.0, 0.15]\n\n[[objects]]\nname = \"box\"\ncatalogue = \"box\"\nposition = [2.0, 0.0, 0.305]\n",
     );
-    assert!(e.contains("objects[0].position") && e.contains("unreachable"), "{e}");
+    assert!(
+        e.contains("objects[0].position") && e.contains("unreachable"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -104,13 +143,21 @@ fn base_starting_inside_furniture() {
         "[robot]\nbase_pose = [0.5, 0.0, 0.0]\n{}",
         with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
     ));
-    assert!(e.contains("robot.base_pose") && e.contains("inside table"), "{e}");
+    assert!(
+        e.contains("robot.base_pose") && e.contains("inside table"),
+        "{e}"
+    );
 }
 
 #[test]
 fn unknown_catalogue_object() {
-    let e = err_of(&with_object("catalogue = \"teapot\"\nposition = [0.45, 0.0, 0.305]"));
-    assert!(e.contains("objects[0].catalogue") && e.contains("teapot") && e.contains("stapler"), "{e}");
+    let e = err_of(&with_object(
+        "catalogue = \"teapot\"\nposition = [0.45, 0.0, 0.305]",
+    ));
+    assert!(
+        e.contains("objects[0].catalogue") && e.contains("teapot") && e.contains("stapler"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -119,7 +166,10 @@ fn missing_urdf() {
         "[robot]\nurdf = \"robots/none.urdf\"\n{}",
         with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
     ));
-    assert!(e.contains("robot.urdf") && e.contains("file not found"), "{e}");
+    assert!(
+        e.contains("robot.urdf") && e.contains("file not found"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -134,10 +184,16 @@ fn impossible_robot_is_rejected() {
     .unwrap();
     let p = common::write_scene(
         dir.path(),
-        &format!("[robot]\nurdf = \"stick.urdf\"\n{}", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")),
+        &format!(
+            "[robot]\nurdf = \"stick.urdf\"\n{}",
+            with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+        ),
     );
     let e = scene::load(&p).unwrap_err().to_string();
-    assert!(e.contains("robot.urdf") && e.contains("stick.urdf") && e.contains("moving joints"), "{e}");
+    assert!(
+        e.contains("robot.urdf") && e.contains("stick.urdf") && e.contains("moving joints"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -148,10 +204,19 @@ fn no_objects() {
 
 #[test]
 fn zero_grip_force_and_bad_physics() {
-    let e = err_of(&format!("[robot]\ngrip_force_n = 0.0\n{}", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")));
+    let e = err_of(&format!(
+        "[robot]\ngrip_force_n = 0.0\n{}",
+        with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+    ));
     assert!(e.contains("robot.grip_force_n"), "{e}");
-    let e = err_of(&format!("{}\n[physics]\ndt_s = 0.5\n", with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")));
-    assert!(e.contains("physics.dt_s") && e.contains("too coarse"), "{e}");
+    let e = err_of(&format!(
+        "{}\n[physics]\ndt_s = 0.5\n",
+        with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+    ));
+    assert!(
+        e.contains("physics.dt_s") && e.contains("too coarse"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -89,14 +89,27 @@ impl Judge {
                     l.pad_contacts[0], l.pad_contacts[1], l.lifted_m
                 ))
             } else if let Some(t) = l.drop_time_s {
-                Some(format!("dropped at t = {t:.2} s; lifted {:.3} m", l.lifted_m))
+                Some(format!(
+                    "dropped at t = {t:.2} s; lifted {:.3} m",
+                    l.lifted_m
+                ))
             } else {
-                Some(format!("lifted only {:.3} m (< {:.2} m)", l.lifted_m, c.min_lift_m))
+                Some(format!(
+                    "lifted only {:.3} m (< {:.2} m)",
+                    l.lifted_m, c.min_lift_m
+                ))
             }
         } else if l.slip_m >= c.max_slip_m {
-            Some(format!("slipped {:.1} mm in the hand (>= {:.0} mm)", l.slip_m * 1e3, c.max_slip_m * 1e3))
+            Some(format!(
+                "slipped {:.1} mm in the hand (>= {:.0} mm)",
+                l.slip_m * 1e3,
+                c.max_slip_m * 1e3
+            ))
         } else if l.tilt_deg >= c.max_tilt_deg {
-            Some(format!("tilted {:.1} deg in the hand (>= {:.0} deg)", l.tilt_deg, c.max_tilt_deg))
+            Some(format!(
+                "tilted {:.1} deg in the hand (>= {:.0} deg)",
+                l.tilt_deg, c.max_tilt_deg
+            ))
         } else {
             None
         };
@@ -108,7 +121,10 @@ impl ExecObserver for Judge {
     fn on_step(&mut self, sim: &SimWorld, phase: Phase) {
         let i = self.target;
         if phase >= Phase::Approach {
-            self.lift.peak_penetration_m = self.lift.peak_penetration_m.max(sim.truth_hand_penetration(i));
+            self.lift.peak_penetration_m = self
+                .lift
+                .peak_penetration_m
+                .max(sim.truth_hand_penetration(i));
         }
         if matches!(phase, Phase::Lift | Phase::Hold | Phase::Shake) {
             let (Some(c), Some(z0)) = (self.closed_rel, self.rest_z) else {

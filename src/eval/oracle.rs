@@ -89,7 +89,11 @@ pub fn oracle_grasp(
             // closing axis. Their midpoint must sit above the centre of mass
             // (the object then hangs from the contact line) and over it.
             let contact = |target: f64| {
-                let c: Vec<&Point3> = sel.iter().filter(|s| (s.0 - target).abs() < 0.0015).map(|s| s.1).collect();
+                let c: Vec<&Point3> = sel
+                    .iter()
+                    .filter(|s| (s.0 - target).abs() < 0.0015)
+                    .map(|s| s.1)
+                    .collect();
                 c.iter().map(|p| p.coords).sum::<Vec3>() / c.len().max(1) as f64
             };
             let m = (contact(lo) + contact(hi)) / 2.0;
@@ -115,10 +119,14 @@ pub fn oracle_grasp(
     let zc = Vec3::new(0.0, 0.0, -1.0);
     let y = d;
     let x = y.cross(&zc);
-    let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, zc]));
+    let rot =
+        nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, zc]));
     let pos = Vec3::new(com.x, com.y, z) + d * mid;
     Ok(Grasp {
-        world_from_tcp: Iso3::from_parts(pos.into(), nalgebra::UnitQuaternion::from_rotation_matrix(&rot)),
+        world_from_tcp: Iso3::from_parts(
+            pos.into(),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+        ),
         width_m: width,
     })
 }

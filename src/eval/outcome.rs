@@ -95,6 +95,7 @@ pub struct Outcome {
 impl Outcome {
     /// The outcome as one JSON line.
     pub fn to_json_line(&self) -> String {
-        serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"error\":\"cannot serialise outcome: {e}\"}}"))
+        serde_json::to_string(self)
+            .unwrap_or_else(|e| format!("{{\"error\":\"cannot serialise outcome: {e}\"}}"))
     }
 }

@@ -30,8 +30,7 @@ impl Grasp {
     /// the approach axis): physically equivalent for a symmetric gripper.
     pub fn flipped(&self) -> Grasp {
         Grasp {
-            world_from_tcp: self.world_from_tcp
-                * Iso3::rotation(Vec3::z() * std::f64::consts::PI),
+            world_from_tcp: self.world_from_tcp * Iso3::rotation(Vec3::z() * std::f64::consts::PI),
             width_m: self.width_m,
         }
     }

@@ -100,9 +100,15 @@ fn cartesian_path(
         }
         // Keep joint continuity: reject big jumps between waypoints.
         if i > 0 {
-            let jump = r.q.iter().zip(&q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let jump =
+                r.q.iter()
+                    .zip(&q)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
             if jump > 0.5 {
-                return Err(format!("waypoint {i}/{n} needs a joint jump of {jump:.2} rad"));
+                return Err(format!(
+                    "waypoint {i}/{n} needs a joint jump of {jump:.2} rad"
+                ));
             }
         }
         q = r.q.clone();
@@ -153,7 +159,12 @@ fn run_waypoints(
     Ok(())
 }
 
-fn hold(sim: &mut SimWorld, duration: f64, phase: Phase, obs: &mut dyn ExecObserver) -> Result<(), SimError> {
+fn hold(
+    sim: &mut SimWorld,
+    duration: f64,
+    phase: Phase,
+    obs: &mut dyn ExecObserver,
+) -> Result<(), SimError> {
     let n = (duration / sim.dt()).round() as usize;
     for _ in 0..n {
         sim.step()?;
@@ -199,7 +210,12 @@ pub fn execute_grasp(
     // Pick the finger assignment the arm reaches best.
     let mut best: Option<(Grasp, crate::robot::IkResult, bool)> = None;
     for (g, flipped) in [(*grasp, false), (grasp.flipped(), true)] {
-        let r = solve(sim.model(), &(base_from_world * g.world_from_tcp), &q_now, &ik);
+        let r = solve(
+            sim.model(),
+            &(base_from_world * g.world_from_tcp),
+            &q_now,
+            &ik,
+        );
         let better = match &best {
             None => true,
             Some((_, b, _)) => {
@@ -208,7 +224,12 @@ pub fn execute_grasp(
                     IkStatus::Approximate => 1,
                     IkStatus::Unreachable => 2,
                 };
-                let dist = |q: &[f64]| q.iter().zip(&q_now).map(|(a, b)| (a - b).abs()).sum::<f64>();
+                let dist = |q: &[f64]| {
+                    q.iter()
+                        .zip(&q_now)
+                        .map(|(a, b)| (a - b).abs())
+                        .sum::<f64>()
+                };
                 (rank(r.status), dist(&r.q)) < (rank(b.status), dist(&b.q))
             }
         };
@@ -263,7 +284,10 @@ pub fn execute_grasp(
         (base_grasp.translation.vector + up * trial.lift_m).into(),
         base_grasp.rotation,
     );
-    let q_grasp = approach_path.last().cloned().unwrap_or_else(|| r_grasp.q.clone());
+    let q_grasp = approach_path
+        .last()
+        .cloned()
+        .unwrap_or_else(|| r_grasp.q.clone());
     let lift_path = match cartesian_path(sim, &base_grasp, &base_lift, &q_grasp, 0.005, &ik) {
         Ok(p) => p,
         Err(reason) => {
@@ -277,12 +301,29 @@ pub fn execute_grasp(
     let open = (g.width_m + 0.02).min(max_open);
     // Pre-grasp: joint-space move, jaws opening.
     sim.set_gripper(GripperCommand::Open(open));
-    let dq = q_pre.iter().zip(&q_now).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    run_joint_move(sim, &q_now, &q_pre, (dq / 0.6).max(1.0), Phase::PreGrasp, obs)?;
+    let dq = q_pre
+        .iter()
+        .zip(&q_now)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    run_joint_move(
+        sim,
+        &q_now,
+        &q_pre,
+        (dq / 0.6).max(1.0),
+        Phase::PreGrasp,
+        obs,
+    )?;
     hold(sim, 0.25, Phase::PreGrasp, obs)?;
     obs.on_phase_end(sim, Phase::PreGrasp);
     // Approach.
-    run_waypoints(sim, &approach_path, trial.approach_m / trial.approach_speed_m_s, Phase::Approach, obs)?;
+    run_waypoints(
+        sim,
+        &approach_path,
+        trial.approach_m / trial.approach_speed_m_s,
+        Phase::Approach,
+        obs,
+    )?;
     hold(sim, 0.2, Phase::Approach, obs)?;
     obs.on_phase_end(sim, Phase::Approach);
     // Close.
@@ -290,7 +331,13 @@ pub fn execute_grasp(
     hold(sim, trial.close_s, Phase::Close, obs)?;
     obs.on_phase_end(sim, Phase::Close);
     // Lift.
-    run_waypoints(sim, &lift_path, trial.lift_m / trial.lift_speed_m_s, Phase::Lift, obs)?;
+    run_waypoints(
+        sim,
+        &lift_path,
+        trial.lift_m / trial.lift_speed_m_s,
+        Phase::Lift,
+        obs,
+    )?;
     obs.on_phase_end(sim, Phase::Lift);
     // Hold.
     hold(sim, trial.hold_s, Phase::Hold, obs)?;
@@ -307,8 +354,15 @@ pub fn execute_grasp(
             let t = k as f64 * sim.dt();
             let target = if k < half {
                 let s = trial.shake_linear_m * (w * t).sin();
-                let d = if k < half / 2 { Vec3::new(s, 0.0, 0.0) } else { Vec3::new(0.0, s, 0.0) };
-                let pose = Iso3::from_parts((base_lift.translation.vector + d).into(), base_lift.rotation);
+                let d = if k < half / 2 {
+                    Vec3::new(s, 0.0, 0.0)
+                } else {
+                    Vec3::new(0.0, s, 0.0)
+                };
+                let pose = Iso3::from_parts(
+                    (base_lift.translation.vector + d).into(),
+                    base_lift.rotation,
+                );
                 let r = solve(&model, &pose, &q, &ik);
                 if r.status == IkStatus::Reached {
                     q = r.q;
@@ -317,7 +371,11 @@ pub fn execute_grasp(
             } else {
                 let a = trial.shake_angle_deg.to_radians() * (w * t).sin();
                 let mut qq = q_top.clone();
-                let j = if k < half + (n - half) / 2 { qq.len().saturating_sub(2) } else { qq.len() - 1 };
+                let j = if k < half + (n - half) / 2 {
+                    qq.len().saturating_sub(2)
+                } else {
+                    qq.len() - 1
+                };
                 qq[j] += a;
                 qq
             };

@@ -107,7 +107,11 @@ fn descend(model: &RobotModel, target: &Iso3, q0: &[f64], o: &IkOptions) -> (Vec
                 lambda *= 10.0;
                 continue;
             };
-            let mut q1: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, b)| a + b.clamp(-0.4, 0.4)).collect();
+            let mut q1: Vec<f64> = q
+                .iter()
+                .zip(dq.iter())
+                .map(|(a, b)| a + b.clamp(-0.4, 0.4))
+                .collect();
             model.clamp(&mut q1);
             let c1 = cost(&q1);
             if c1 < c {
@@ -137,7 +141,12 @@ pub fn solve(model: &RobotModel, target: &Iso3, seed: &[f64], o: &IkOptions) -> 
     let yaw = d.y.atan2(d.x);
     if n == 5 {
         for yaw in [yaw, yaw + std::f64::consts::PI, yaw - std::f64::consts::PI] {
-            for (s, e, w) in [(0.3, 1.2, 1.2), (0.8, 0.8, 1.0), (-0.3, 1.8, 0.8), (0.5, 1.5, -0.5)] {
+            for (s, e, w) in [
+                (0.3, 1.2, 1.2),
+                (0.8, 0.8, 1.0),
+                (-0.3, 1.8, 0.8),
+                (0.5, 1.5, -0.5),
+            ] {
                 for r in [0.0, 1.5, -1.5, 2.8, -2.8] {
                     seeds.push(vec![yaw, s, e, w, r]);
                 }
@@ -242,7 +251,8 @@ mod tests {
         let m = RobotModel::load(&default_urdf_path(), &RobotNames::default()).unwrap();
         // A hand pose pointing sideways out of the arm's vertical plane at a
         // position straight ahead: reachable in position, not in orientation.
-        let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vec3::x_axis(), std::f64::consts::FRAC_PI_2);
+        let rot =
+            nalgebra::UnitQuaternion::from_axis_angle(&Vec3::x_axis(), std::f64::consts::FRAC_PI_2);
         let target = Iso3::from_parts(nalgebra::Translation3::new(0.45, 0.0, 0.45), rot);
         let r = solve(&m, &target, &m.home(), &IkOptions::default());
         assert_eq!(r.status, IkStatus::Approximate, "{r:?}");

@@ -141,8 +141,7 @@ fn joint_transform(j: &PathJoint, q: f64) -> Iso3 {
     if j.prismatic {
         j.origin * Iso3::translation(j.axis.x * q, j.axis.y * q, j.axis.z * q)
     } else {
-        j.origin
-            * Iso3::rotation(j.axis * q)
+        j.origin * Iso3::rotation(j.axis * q)
     }
 }
 
@@ -157,7 +156,8 @@ impl RobotModel {
             return Err(err("file not found".into()));
         }
         let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        let urdf = urdf_rs::read_from_string(&text).map_err(|e| err(format!("not valid URDF: {e}")))?;
+        let urdf =
+            urdf_rs::read_from_string(&text).map_err(|e| err(format!("not valid URDF: {e}")))?;
         Self::from_urdf(path, urdf, names)
     }
 
@@ -171,8 +171,11 @@ impl RobotModel {
             path: path.to_path_buf(),
             reason,
         };
-        let child_of: BTreeMap<&str, &urdf_rs::Joint> =
-            urdf.joints.iter().map(|j| (j.child.link.as_str(), j)).collect();
+        let child_of: BTreeMap<&str, &urdf_rs::Joint> = urdf
+            .joints
+            .iter()
+            .map(|j| (j.child.link.as_str(), j))
+            .collect();
         let roots: Vec<&str> = urdf
             .links
             .iter()
@@ -285,7 +288,7 @@ impl RobotModel {
             if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
                 return Err(err(format!("finger joint '{n}' must be prismatic")));
             }
-            if !(j.limit.upper > j.limit.lower) {
+            if j.limit.upper.partial_cmp(&j.limit.lower) != Some(std::cmp::Ordering::Greater) {
                 return Err(err(format!("finger joint '{n}' has an empty range")));
             }
             max_open += j.limit.upper;
@@ -310,7 +313,12 @@ impl RobotModel {
                 urdf_rs::Geometry::Box { size } => Some(size.0),
                 _ => None,
             })
-            .ok_or_else(|| err(format!("pad link '{}' needs a box collision", pad_link.name)))?;
+            .ok_or_else(|| {
+                err(format!(
+                    "pad link '{}' needs a box collision",
+                    pad_link.name
+                ))
+            })?;
         let base_box = urdf
             .links
             .iter()
@@ -528,11 +536,19 @@ mod tests {
         assert_eq!(m.dof(), 5);
         assert_eq!(m.arm_joints[0], "arm_yaw");
         assert!((m.gripper.max_opening_m - 0.10).abs() < 1e-9);
-        assert!((m.max_reach_m() - 0.605).abs() < 1e-6, "{}", m.max_reach_m());
+        assert!(
+            (m.max_reach_m() - 0.605).abs() < 1e-6,
+            "{}",
+            m.max_reach_m()
+        );
         assert!((m.gripper.palm_clearance_m - 0.065).abs() < 1e-6);
         // Straight up: tcp above the arm mount.
         let t = m.fk(&[0.0; 5]);
-        assert!((t.translation.vector - Vec3::new(0.08, 0.0, 0.30 + 0.20 + 0.24 + 0.22 + 0.05 + 0.095)).norm() < 1e-9);
+        assert!(
+            (t.translation.vector - Vec3::new(0.08, 0.0, 0.30 + 0.20 + 0.24 + 0.22 + 0.05 + 0.095))
+                .norm()
+                < 1e-9
+        );
     }
 
     #[test]

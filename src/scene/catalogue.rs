@@ -122,9 +122,24 @@ pub fn build_mesh(name: &str) -> Option<TriMesh> {
             m
         }
         "toy" => {
-            let mut m = ellipsoid([0.0, 0.0, 0.03], [0.045, 0.035, 0.03], 48, [0.0, 0.0, 1.0, 0.6]);
-            let head = ellipsoid([0.025, 0.0, 0.062], [0.02, 0.019, 0.019], 32, [0.0, 0.6, 0.7, 1.0]);
-            let beak = ellipsoid([0.047, 0.0, 0.058], [0.012, 0.008, 0.004], 16, [0.7, 0.6, 1.0, 1.0]);
+            let mut m = ellipsoid(
+                [0.0, 0.0, 0.03],
+                [0.045, 0.035, 0.03],
+                48,
+                [0.0, 0.0, 1.0, 0.6],
+            );
+            let head = ellipsoid(
+                [0.025, 0.0, 0.062],
+                [0.02, 0.019, 0.019],
+                32,
+                [0.0, 0.6, 0.7, 1.0],
+            );
+            let beak = ellipsoid(
+                [0.047, 0.0, 0.058],
+                [0.012, 0.008, 0.004],
+                16,
+                [0.7, 0.6, 1.0, 1.0],
+            );
             m.append(&head);
             m.append(&beak);
             m
@@ -246,7 +261,11 @@ mod tests {
             assert_eq!(m.uvs.len(), m.positions.len());
             // Every object is mirror-symmetric about its x-z plane.
             let c = crate::eval::oracle::centroid(&m);
-            assert!(c.y.abs() < 1e-4, "{}: centroid off the symmetry plane: {c:?}", e.name);
+            assert!(
+                c.y.abs() < 1e-4,
+                "{}: centroid off the symmetry plane: {c:?}",
+                e.name
+            );
             assert!(c.z > 0.0 && c.z < hi.z, "{}: centroid {c:?}", e.name);
         }
     }

@@ -229,9 +229,20 @@ pub fn load(path: &Path) -> Result<Scene, SceneError> {
 /// Parses and validates scene text as if read from `path` (relative paths
 /// resolve against its folder).
 pub fn from_str(path: &Path, text: &str) -> Result<Scene, SceneError> {
-    let spec: SceneSpec = toml::from_str(text).map_err(|e| SceneError::Parse {
-        path: path.to_path_buf(),
-        message: e.to_string().trim_end().replace('\n', " | "),
+    let spec: SceneSpec = toml::from_str(text).map_err(|e| {
+        let at = e
+            .span()
+            .map(|s| {
+                let before = &text[..s.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let col = before.len() - before.rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
+                format!("line {line}, column {col}: ")
+            })
+            .unwrap_or_default();
+        SceneError::Parse {
+            path: path.to_path_buf(),
+            message: format!("{at}{}", e.message().trim_end()),
+        }
     })?;
     validate(path, spec)
 }
@@ -245,11 +256,15 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         Some(u) => cx.file("robot.urdf", u)?,
         None => crate::robot::default_urdf_path(),
     };
-    let model = RobotModel::load(&urdf, &r.names).map_err(|e| cx.invalid("robot.urdf", e.to_string()))?;
+    let model =
+        RobotModel::load(&urdf, &r.names).map_err(|e| cx.invalid("robot.urdf", e.to_string()))?;
     cx.finite("robot.base_pose", &r.base_pose)?;
     cx.positive("robot.grip_force_n", r.grip_force_n)?;
     if r.grip_force_n > 500.0 {
-        return Err(cx.invalid("robot.grip_force_n", format!("{} N is beyond any jaw gripper (max 500)", r.grip_force_n)));
+        return Err(cx.invalid(
+            "robot.grip_force_n",
+            format!("{} N is beyond any jaw gripper (max 500)", r.grip_force_n),
+        ));
     }
     cx.non_negative("robot.odometry_slip_frac", r.odometry_slip_frac)?;
     cx.non_negative("robot.encoder_noise_rad", r.encoder_noise_rad)?;
@@ -292,7 +307,10 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         let f = |name: &str| format!("environment.tables[{i}].{name}");
         cx.finite(&f("size"), &t.size)?;
         if t.size.iter().any(|s| *s <= 0.0) {
-            return Err(cx.invalid(f("size"), format!("extents must be positive, got {:?}", t.size)));
+            return Err(cx.invalid(
+                f("size"),
+                format!("extents must be positive, got {:?}", t.size),
+            ));
         }
         cx.finite(&f("position"), &t.position)?;
         cx.finite(&f("rpy_deg"), &t.rpy_deg)?;
@@ -338,11 +356,17 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     cx.positive("environment.map.cell_m", m.cell_m)?;
     cx.finite("environment.map.bounds_m", &m.bounds_m)?;
     if m.bounds_m[2] <= m.bounds_m[0] || m.bounds_m[3] <= m.bounds_m[1] {
-        return Err(cx.invalid("environment.map.bounds_m", "must be [x_min, y_min, x_max, y_max] with min < max"));
+        return Err(cx.invalid(
+            "environment.map.bounds_m",
+            "must be [x_min, y_min, x_max, y_max] with min < max",
+        ));
     }
     // Objects.
     if spec.objects.is_empty() {
-        return Err(cx.invalid("objects", "the scene has no object; add an [[objects]] table"));
+        return Err(cx.invalid(
+            "objects",
+            "the scene has no object; add an [[objects]] table",
+        ));
     }
     let mut objects: Vec<ObjectDesc> = Vec::new();
     for (i, o) in spec.objects.iter().enumerate() {
@@ -361,7 +385,10 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
                 let e = catalogue::entry(c).ok_or_else(|| {
                     cx.invalid(
                         f("catalogue"),
-                        format!("unknown catalogue object '{c}'; known: {}", catalogue::names().join(", ")),
+                        format!(
+                            "unknown catalogue object '{c}'; known: {}",
+                            catalogue::names().join(", ")
+                        ),
                     )
                 })?;
                 let p = catalogue::obj_path(c, o.textured);
@@ -382,14 +409,22 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         if o.scale.iter().any(|s| *s <= 0.0) {
             return Err(cx.invalid(f("scale"), format!("must be positive, got {:?}", o.scale)));
         }
-        let raw = TriMesh::load_obj(&mesh_path).map_err(|e| cx.invalid(f("mesh"), e.to_string()))?;
+        let raw =
+            TriMesh::load_obj(&mesh_path).map_err(|e| cx.invalid(f("mesh"), e.to_string()))?;
         let mesh = raw.scaled(o.scale);
         let texture = match (&o.texture, o.textured) {
             (Some(t), _) => {
                 let p = cx.file(&f("texture"), t)?;
-                let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+                let ext = p
+                    .extension()
+                    .and_then(|e| e.to_str())
+                    .unwrap_or("")
+                    .to_ascii_lowercase();
                 if !matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
-                    return Err(cx.invalid(f("texture"), format!("must be PNG or JPEG, got '{}'", p.display())));
+                    return Err(cx.invalid(
+                        f("texture"),
+                        format!("must be PNG or JPEG, got '{}'", p.display()),
+                    ));
                 }
                 Some(p)
             }
@@ -398,13 +433,22 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         };
         if let Some(t) = &mesh.texture {
             if o.textured && o.texture.is_none() && !t.is_file() {
-                return Err(cx.invalid(f("mesh"), format!("its material names texture {} which does not exist", t.display())));
+                return Err(cx.invalid(
+                    f("mesh"),
+                    format!(
+                        "its material names texture {} which does not exist",
+                        t.display()
+                    ),
+                ));
             }
         }
         let volume = mesh.signed_volume().abs();
         let mass_kg = match (o.mass_kg, o.density_kg_m3) {
             (Some(_), Some(_)) => {
-                return Err(cx.invalid(f("mass_kg"), "give either `mass_kg` or `density_kg_m3`, not both"))
+                return Err(cx.invalid(
+                    f("mass_kg"),
+                    "give either `mass_kg` or `density_kg_m3`, not both",
+                ))
             }
             (Some(m), None) => {
                 cx.positive(&f("mass_kg"), m)?;
@@ -417,7 +461,10 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
             (None, None) => match entry {
                 Some(e) => e.mass_kg,
                 None => {
-                    return Err(cx.invalid(f("mass_kg"), "a mesh object needs `mass_kg` or `density_kg_m3`"))
+                    return Err(cx.invalid(
+                        f("mass_kg"),
+                        "a mesh object needs `mass_kg` or `density_kg_m3`",
+                    ))
                 }
             },
         };
@@ -430,10 +477,17 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         cx.finite(&f("rpy_deg"), &o.rpy_deg)?;
         let world_from_object = iso_from_xyz_rpy(o.position, deg(o.rpy_deg));
         // Placement checks.
-        let world_pts: Vec<Point3> = mesh.positions.iter().map(|p| world_from_object * p).collect();
+        let world_pts: Vec<Point3> = mesh
+            .positions
+            .iter()
+            .map(|p| world_from_object * p)
+            .collect();
         let min_z = world_pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
         if env.floor && min_z < -1e-3 {
-            return Err(cx.invalid(f("position"), format!("object '{}' starts {:.3} m below the floor", o.name, -min_z)));
+            return Err(cx.invalid(
+                f("position"),
+                format!("object '{}' starts {:.3} m below the floor", o.name, -min_z),
+            ));
         }
         for t in &tables {
             let inside = world_pts.iter().filter(|p| t.contains(p, 1e-3)).count();
@@ -450,7 +504,9 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
                 ));
             }
             // Reachability: an object deep inside a big table cannot be reached from any side.
-            let c = t.world_from_box.inverse_transform_point(&Point3::from(world_from_object.translation.vector));
+            let c = t
+                .world_from_box
+                .inverse_transform_point(&Point3::from(world_from_object.translation.vector));
             let (hx, hy) = (t.half_extents.x, t.half_extents.y);
             if c.x.abs() < hx && c.y.abs() < hy {
                 let to_edge = (hx - c.x.abs()).min(hy - c.y.abs());
@@ -483,7 +539,10 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     let ph = &spec.physics;
     cx.positive("physics.dt_s", ph.dt_s)?;
     if ph.dt_s > 0.05 {
-        return Err(cx.invalid("physics.dt_s", format!("{} s is too coarse for grasping (max 0.05)", ph.dt_s)));
+        return Err(cx.invalid(
+            "physics.dt_s",
+            format!("{} s is too coarse for grasping (max 0.05)", ph.dt_s),
+        ));
     }
     if ph.solver_iterations == 0 || ph.solver_iterations > 200 {
         return Err(cx.invalid("physics.solver_iterations", "must be between 1 and 200"));

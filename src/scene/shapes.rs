@@ -101,6 +101,7 @@ pub fn ellipsoid(c: [f64; 3], r: [f64; 3], segments: usize, uv_rect: [f32; 4]) -
 /// the x-z plane: arc centre `c`, arc radius `radius`, from angle `a0` to
 /// `a1` (radians, measured from +x towards +z), cross-section semi-axes
 /// `radial` (in the arc plane) and `across` (along y). Ends are capped.
+#[allow(clippy::too_many_arguments)]
 pub fn arc_tube(
     c: [f64; 3],
     radius: f64,
@@ -201,22 +202,48 @@ mod tests {
     fn lathe_cylinder_volume() {
         let r = 0.03;
         let h = 0.1;
-        let m = lathe(&[(0.0, 0.0), (r, 0.0), (r, h), (0.0, h)], 128, [0.0, 0.0, 1.0, 1.0]);
+        let m = lathe(
+            &[(0.0, 0.0), (r, 0.0), (r, h), (0.0, h)],
+            128,
+            [0.0, 0.0, 1.0, 1.0],
+        );
         let v = std::f64::consts::PI * r * r * h;
-        assert!((m.signed_volume() - v).abs() / v < 0.01, "{}", m.signed_volume());
+        assert!(
+            (m.signed_volume() - v).abs() / v < 0.01,
+            "{}",
+            m.signed_volume()
+        );
     }
 
     #[test]
     fn ellipsoid_volume() {
         let m = ellipsoid([0.0; 3], [0.02, 0.03, 0.04], 64, [0.0, 0.0, 1.0, 1.0]);
         let v = 4.0 / 3.0 * std::f64::consts::PI * 0.02 * 0.03 * 0.04;
-        assert!((m.signed_volume() - v).abs() / v < 0.02, "{}", m.signed_volume());
+        assert!(
+            (m.signed_volume() - v).abs() / v < 0.02,
+            "{}",
+            m.signed_volume()
+        );
     }
 
     #[test]
     fn arc_tube_is_closed_and_outward() {
-        let m = arc_tube([0.0; 3], 0.03, -1.5, 1.5, 0.004, 0.006, 24, 16, [0.0, 0.0, 1.0, 1.0]);
+        let m = arc_tube(
+            [0.0; 3],
+            0.03,
+            -1.5,
+            1.5,
+            0.004,
+            0.006,
+            24,
+            16,
+            [0.0, 0.0, 1.0, 1.0],
+        );
         let v = std::f64::consts::PI * 0.004 * 0.006 * 0.03 * 3.0;
-        assert!((m.signed_volume() - v).abs() / v < 0.03, "{} vs {v}", m.signed_volume());
+        assert!(
+            (m.signed_volume() - v).abs() / v < 0.03,
+            "{} vs {v}",
+            m.signed_volume()
+        );
     }
 }

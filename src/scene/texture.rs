@@ -20,10 +20,7 @@ fn smooth(t: f32) -> f32 {
 fn value_noise(grid: &[f32], n: usize, x: f32, y: f32) -> f32 {
     let fx = x * (n - 1) as f32;
     let fy = y * (n - 1) as f32;
-    let (ix, iy) = (
-        (fx as usize).min(n - 2),
-        (fy as usize).min(n - 2),
-    );
+    let (ix, iy) = ((fx as usize).min(n - 2), (fy as usize).min(n - 2));
     let (tx, ty) = (smooth(fx - ix as f32), smooth(fy - iy as f32));
     let g = |i: usize, j: usize| grid[j * n + i];
     let a = g(ix, iy) + (g(ix + 1, iy) - g(ix, iy)) * tx;
@@ -54,7 +51,12 @@ pub fn procedural_texture(seed: u64, size: u32) -> RgbImage {
     let octaves: Vec<(usize, Vec<f32>)> = [5usize, 11, 23, 47, 97]
         .iter()
         .enumerate()
-        .map(|(k, &n)| (n, hash_grid(seed.wrapping_mul(31).wrapping_add(k as u64), n)))
+        .map(|(k, &n)| {
+            (
+                n,
+                hash_grid(seed.wrapping_mul(31).wrapping_add(k as u64), n),
+            )
+        })
         .collect();
     let hue_grid = hash_grid(seed ^ 0x9e37_79b9, 7);
     let mut buf = vec![[0f32; 3]; s * s];
@@ -81,7 +83,10 @@ pub fn procedural_texture(seed: u64, size: u32) -> RgbImage {
     };
     // Blobs: random ellipses of varied size and colour.
     for _ in 0..90 {
-        let (cx, cy) = (rng.random::<f32>() * s as f32, rng.random::<f32>() * s as f32);
+        let (cx, cy) = (
+            rng.random::<f32>() * s as f32,
+            rng.random::<f32>() * s as f32,
+        );
         let (rx, ry) = (
             4.0 + rng.random::<f32>() * s as f32 * 0.06,
             4.0 + rng.random::<f32>() * s as f32 * 0.06,
@@ -105,7 +110,10 @@ pub fn procedural_texture(seed: u64, size: u32) -> RgbImage {
     }
     // Strokes: random walks, dark or bright, 1-3 px wide.
     for _ in 0..70 {
-        let (mut x, mut y) = (rng.random::<f32>() * s as f32, rng.random::<f32>() * s as f32);
+        let (mut x, mut y) = (
+            rng.random::<f32>() * s as f32,
+            rng.random::<f32>() * s as f32,
+        );
         let mut dir: f32 = rng.random::<f32>() * std::f32::consts::TAU;
         let w = 1 + (rng.random::<f32>() * 2.5) as i64;
         let c = if rng.random::<bool>() {
@@ -126,7 +134,10 @@ pub fn procedural_texture(seed: u64, size: u32) -> RgbImage {
     }
     // Glyph rows: little dark rectangles like printed text.
     for _ in 0..14 {
-        let (x0, y0) = (rng.random::<f32>() * s as f32 * 0.8, rng.random::<f32>() * s as f32);
+        let (x0, y0) = (
+            rng.random::<f32>() * s as f32 * 0.8,
+            rng.random::<f32>() * s as f32,
+        );
         let gh = 4 + (rng.random::<f32>() * 6.0) as i64;
         let mut x = x0 as i64;
         let c = hsv(rng.random(), 0.8, 0.15);
@@ -165,12 +176,16 @@ pub fn procedural_texture(seed: u64, size: u32) -> RgbImage {
 pub fn mean_colour(img: &RgbImage) -> [f32; 3] {
     let mut acc = [0f64; 3];
     for p in img.pixels() {
-        for k in 0..3 {
-            acc[k] += p.0[k] as f64;
+        for (a, v) in acc.iter_mut().zip(p.0) {
+            *a += v as f64;
         }
     }
     let n = (img.width() * img.height()).max(1) as f64 * 255.0;
-    [(acc[0] / n) as f32, (acc[1] / n) as f32, (acc[2] / n) as f32]
+    [
+        (acc[0] / n) as f32,
+        (acc[1] / n) as f32,
+        (acc[2] / n) as f32,
+    ]
 }
 
 #[cfg(test)]

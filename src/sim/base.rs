@@ -46,7 +46,9 @@ impl BaseDrive {
             odom: start,
             cmd: DriveState::default(),
             wheel_base_m,
-            slip: (slip_frac > 0.0).then(|| Normal::new(0.0, slip_frac).ok()).flatten(),
+            slip: (slip_frac > 0.0)
+                .then(|| Normal::new(0.0, slip_frac).ok())
+                .flatten(),
             rng: ChaCha8Rng::seed_from_u64(seed),
         }
     }
@@ -92,7 +94,11 @@ mod tests {
 
     #[test]
     fn noiseless_odometry_matches_truth_and_noise_drifts() {
-        let start = Pose2 { x: 0.0, y: 0.0, yaw: 0.0 };
+        let start = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
         let mut a = BaseDrive::new(start, 0.3, 0.0, 1);
         a.command(0.2, 0.5);
         for _ in 0..300 {
@@ -107,7 +113,10 @@ mod tests {
         let o = b.odometry();
         assert!((o.x - 1.0).abs() < 1e-9);
         let t = b.truth();
-        assert!((t.x - o.x).abs() > 1e-5, "slip must move truth away from odometry");
+        assert!(
+            (t.x - o.x).abs() > 1e-5,
+            "slip must move truth away from odometry"
+        );
         assert!((t.x - 1.0).abs() < 0.05);
     }
 }

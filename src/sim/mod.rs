@@ -192,7 +192,11 @@ impl SimWorld {
         };
         let ph = &scene.physics;
         let mut world = PhysicsWorld::new();
-        world.gravity = Vector::new(ph.gravity[0] as f32, ph.gravity[1] as f32, ph.gravity[2] as f32);
+        world.gravity = Vector::new(
+            ph.gravity[0] as f32,
+            ph.gravity[1] as f32,
+            ph.gravity[2] as f32,
+        );
         {
             let ip = &mut world.integration_parameters;
             ip.dt = ph.dt_s as f32;
@@ -207,7 +211,8 @@ impl SimWorld {
         }
         // Floor and furniture.
         if let Some(fr) = scene.floor_friction {
-            let floor = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
+            let floor = world
+                .insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
             world.insert_collider(
                 ColliderBuilder::cuboid(20.0, 20.0, 0.05)
                     .friction(fr as f32)
@@ -235,7 +240,11 @@ impl SimWorld {
             collider_blueprint: ColliderBuilder::default().density(0.0).friction(0.5),
             ..Default::default()
         };
-        let mesh_dir = model.path.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+        let mesh_dir = model
+            .path
+            .parent()
+            .map(|p| p.to_path_buf())
+            .unwrap_or_default();
         let mut urdf = UrdfRobot::from_robot(&model.urdf, opts, &mesh_dir);
         let names = &model.names;
         let root_index = model
@@ -255,15 +264,21 @@ impl SimWorld {
         for link in &mut urdf.links {
             let lname = model.urdf.links[link.urdf_link_index].name.clone();
             if link.urdf_link_index == root_index {
-                link.body.set_body_type(RigidBodyType::KinematicPositionBased, false);
+                link.body
+                    .set_body_type(RigidBodyType::KinematicPositionBased, false);
             }
             let is_hand = hand_links.contains(&lname);
             let is_pad = names.pad_links.contains(&lname);
             for c in &mut link.colliders {
-                c.collider.set_collision_groups(groups(if is_hand { GROUP_HAND } else { GROUP_ARM }));
+                c.collider.set_collision_groups(groups(if is_hand {
+                    GROUP_HAND
+                } else {
+                    GROUP_ARM
+                }));
                 if is_pad {
                     c.collider.set_friction(1.0);
-                    c.collider.set_friction_combine_rule(CoefficientCombineRule::Multiply);
+                    c.collider
+                        .set_friction_combine_rule(CoefficientCombineRule::Multiply);
                 }
             }
         }
@@ -275,14 +290,23 @@ impl SimWorld {
         for j in &mut urdf.joints {
             let jname = model.urdf.joints[j.urdf_joint_index].name.clone();
             if let Some(i) = model.arm_joints.iter().position(|n| *n == jname) {
-                j.joint.set_motor_model(JointAxis::AngX, MotorModel::AccelerationBased);
-                j.joint.set_motor_position(JointAxis::AngX, q0[i] as f32, k_arm as f32, d_arm as f32);
+                j.joint
+                    .set_motor_model(JointAxis::AngX, MotorModel::AccelerationBased);
+                j.joint.set_motor_position(
+                    JointAxis::AngX,
+                    q0[i] as f32,
+                    k_arm as f32,
+                    d_arm as f32,
+                );
             } else if names.finger_joints.contains(&jname) {
-                j.joint.set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
-                j.joint.set_motor_position(JointAxis::LinX, open0 as f32, FINGER_K, FINGER_D);
+                j.joint
+                    .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+                j.joint
+                    .set_motor_position(JointAxis::LinX, open0 as f32, FINGER_K, FINGER_D);
                 j.joint.set_motor_max_force(JointAxis::LinX, grip as f32);
             } else if names.pad_joints.contains(&jname) {
-                j.joint.set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+                j.joint
+                    .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
                 j.joint.set_motor_position(
                     JointAxis::LinX,
                     0.0,
@@ -321,7 +345,8 @@ impl SimWorld {
                 .copied()
                 .ok_or_else(|| rerr(format!("joint '{n}' did not become a multibody joint")))
         };
-        let arm: Vec<MultibodyJointHandle> = model.arm_joints.iter().map(jh).collect::<Result<_, _>>()?;
+        let arm: Vec<MultibodyJointHandle> =
+            model.arm_joints.iter().map(jh).collect::<Result<_, _>>()?;
         let fingers = [jh(&names.finger_joints[0])?, jh(&names.finger_joints[1])?];
         let pads = [jh(&names.pad_joints[0])?, jh(&names.pad_joints[1])?];
         let base = *link_bodies
@@ -331,8 +356,14 @@ impl SimWorld {
             .get(&names.palm_link)
             .ok_or_else(|| rerr(format!("palm link '{}' has no body", names.palm_link)))?;
         let pad_colliders = [
-            link_colliders.get(&names.pad_links[0]).cloned().unwrap_or_default(),
-            link_colliders.get(&names.pad_links[1]).cloned().unwrap_or_default(),
+            link_colliders
+                .get(&names.pad_links[0])
+                .cloned()
+                .unwrap_or_default(),
+            link_colliders
+                .get(&names.pad_links[1])
+                .cloned()
+                .unwrap_or_default(),
         ];
         if pad_colliders.iter().any(|c| c.is_empty()) {
             return Err(rerr("pad links need collision shapes".into()));
@@ -377,7 +408,10 @@ impl SimWorld {
             let mut disp = vec![0.0f32; mb.ndofs()];
             for (h, q) in &targets {
                 let id = link_id(&world, *h).ok_or_else(|| rerr("joint lost".into()))?;
-                let (mb2, _) = world.multibody_joints.get(*h).ok_or_else(|| rerr("joint lost".into()))?;
+                let (mb2, _) = world
+                    .multibody_joints
+                    .get(*h)
+                    .ok_or_else(|| rerr("joint lost".into()))?;
                 let a = mb2.link(id).map(|l| l.assembly_id()).unwrap_or(0);
                 if a < disp.len() {
                     disp[a] = *q as f32;
@@ -401,7 +435,11 @@ impl SimWorld {
         for o in &scene.objects {
             let (shape, _) = object_shape(o);
             let volume = shape.mass_properties(1.0).mass() as f64;
-            let density = if volume > 0.0 { o.mass_kg / volume } else { 1000.0 };
+            let density = if volume > 0.0 {
+                o.mass_kg / volume
+            } else {
+                1000.0
+            };
             let body = world.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(to_rapier(&o.world_from_object))
@@ -522,16 +560,25 @@ impl SimWorld {
 
     /// Joint encoder readings of the arm, rad (with the configured noise).
     pub fn encoders(&mut self) -> Vec<f64> {
-        let raw: Vec<f64> = self.robot.arm.iter().map(|h| self.joint_coord(*h, false)).collect();
+        let raw: Vec<f64> = self
+            .robot
+            .arm
+            .iter()
+            .map(|h| self.joint_coord(*h, false))
+            .collect();
         match self.encoder_noise {
-            Some(n) => raw.iter().map(|q| q + n.sample(&mut self.encoder_rng)).collect(),
+            Some(n) => raw
+                .iter()
+                .map(|q| q + n.sample(&mut self.encoder_rng))
+                .collect(),
             None => raw,
         }
     }
 
     /// Finger opening from the finger encoders, m (face to face, pads uncompressed).
     pub fn finger_opening(&self) -> f64 {
-        self.joint_coord(self.robot.fingers[0], true) + self.joint_coord(self.robot.fingers[1], true)
+        self.joint_coord(self.robot.fingers[0], true)
+            + self.joint_coord(self.robot.fingers[1], true)
     }
 
     /// Pad compressions (left, right) from the pad joints, m.
@@ -557,12 +604,20 @@ impl SimWorld {
         let (k, d) = self.arm_gains;
         // The joint servos follow their targets no faster than each joint's
         // velocity limit (URDF `limit velocity`), as real servos do.
-        for ((sp, t), l) in self.arm_setpoint.iter_mut().zip(&self.arm_targets).zip(&self.model.limits) {
+        for ((sp, t), l) in self
+            .arm_setpoint
+            .iter_mut()
+            .zip(&self.arm_targets)
+            .zip(&self.model.limits)
+        {
             let step = l.velocity * dt;
             *sp += (t - *sp).clamp(-step, step);
         }
         let (goal, force) = match self.gripper {
-            GripperCommand::Open(w) => ((w / 2.0).clamp(0.0, self.model.gripper.max_opening_m / 2.0), self.grip_force_n.max(5.0)),
+            GripperCommand::Open(w) => (
+                (w / 2.0).clamp(0.0, self.model.gripper.max_opening_m / 2.0),
+                self.grip_force_n.max(5.0),
+            ),
             GripperCommand::Close => (-0.02, self.grip_force_n),
         };
         // The finger set-point moves at the jaw speed (like a real gripper's
@@ -578,12 +633,21 @@ impl SimWorld {
             .map(|(h, q)| (*h, JointAxis::AngX, *q, k, d, None))
             .collect();
         for f in self.robot.fingers {
-            cmds.push((f, JointAxis::LinX, finger_target, FINGER_K as f64, FINGER_D as f64, Some(force)));
+            cmds.push((
+                f,
+                JointAxis::LinX,
+                finger_target,
+                FINGER_K as f64,
+                FINGER_D as f64,
+                Some(force),
+            ));
         }
         for (h, axis, target, k, d, max_force) in cmds {
             if let Some((mb, id)) = self.world.multibody_joints.get_mut(h) {
                 if let Some(link) = mb.link_mut(id) {
-                    link.joint.data.set_motor_position(axis, target as f32, k as f32, d as f32);
+                    link.joint
+                        .data
+                        .set_motor_position(axis, target as f32, k as f32, d as f32);
                     if let Some(f) = max_force {
                         link.joint.data.set_motor_max_force(axis, f as f32);
                     }
@@ -604,9 +668,15 @@ impl SimWorld {
             .map(|o| (o.name.as_str(), o.body))
             .chain(std::iter::once(("palm", self.robot.palm)))
         {
-            let ok = self.world.bodies.get(h).is_some_and(|b| b.position().is_finite() && b.linvel().is_finite());
+            let ok = self
+                .world
+                .bodies
+                .get(h)
+                .is_some_and(|b| b.position().is_finite() && b.linvel().is_finite());
             if !ok {
-                return Err(self.non_finite(format!("body '{name}' has a non-finite pose or velocity")));
+                return Err(
+                    self.non_finite(format!("body '{name}' has a non-finite pose or velocity"))
+                );
             }
         }
         Ok(())
@@ -667,7 +737,12 @@ impl SimWorld {
         self.robot
             .link_bodies
             .iter()
-            .filter_map(|(n, h)| self.world.bodies.get(*h).map(|b| (n.clone(), from_rapier(b.position()))))
+            .filter_map(|(n, h)| {
+                self.world
+                    .bodies
+                    .get(*h)
+                    .map(|b| (n.clone(), from_rapier(b.position())))
+            })
             .collect()
     }
 
@@ -682,7 +757,10 @@ impl SimWorld {
                     .is_some_and(|p| p.has_any_active_contact())
             })
         };
-        [touching(&self.robot.pad_colliders[0]), touching(&self.robot.pad_colliders[1])]
+        [
+            touching(&self.robot.pad_colliders[0]),
+            touching(&self.robot.pad_colliders[1]),
+        ]
     }
 
     /// Deepest penetration between any hand collider and object `i`, m (>= 0).
@@ -700,7 +778,8 @@ impl SimWorld {
     /// (e.g. the palm pressing on it).
     pub fn truth_non_pad_contact(&self, i: usize) -> bool {
         let oc = self.objects[i].collider;
-        let pads: Vec<ColliderHandle> = self.robot.pad_colliders.iter().flatten().copied().collect();
+        let pads: Vec<ColliderHandle> =
+            self.robot.pad_colliders.iter().flatten().copied().collect();
         self.robot
             .hand_colliders
             .iter()
