@@ -598,8 +598,17 @@ impl SimWorld {
     pub fn step(&mut self) -> Result<(), SimError> {
         let dt = self.dt;
         let truth = self.drive.advance(dt);
+        // The base is the multibody's kinematic root: rapier re-reads the
+        // root body's pose at the start of each step (and overwrites its
+        // next kinematic position with the link pose), so the base is
+        // moved by setting its pose; the arm follows through the root joint.
+        let base_pose = to_rapier(&truth.to_iso3());
         if let Some(b) = self.world.bodies.get_mut(self.robot.base) {
-            b.set_next_kinematic_position(to_rapier(&truth.to_iso3()));
+            if (b.position().translation - base_pose.translation).length() > 0.0
+                || b.position().rotation != base_pose.rotation
+            {
+                b.set_position(base_pose, true);
+            }
         }
         let (k, d) = self.arm_gains;
         // The joint servos follow their targets no faster than each joint's

@@ -1,0 +1,137 @@
+//! The simulated world beyond single grasps: the base drives on commanded
+//! velocities with the arm riding on it, odometry drifts from truth only
+//! through wheel slip, catalogue variants and collision shapes load, and
+//! the default grip force holds a 0.5 kg object.
+
+mod common;
+
+use graspbed::{run_trial, scene, sim::SimWorld, TrialOptions};
+
+#[test]
+fn base_drives_with_the_arm_on_it_and_odometry_tracks_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::paper_scene("box"))
+        .unwrap()
+        .replace(
+            "grip_force_n = 15.0",
+            "grip_force_n = 15.0\nodometry_slip_frac = 0.05",
+        );
+    let p = common::write_scene(
+        dir.path(),
+        &text.replace(
+            "base_pose = [0.0, 0.0, 0.0]",
+            "base_pose = [-0.5, 0.0, 0.0]",
+        ),
+    );
+    let sc = scene::load(&p).unwrap();
+    let mut sim = SimWorld::new(&sc).unwrap();
+    let tcp0 = sim.truth_tcp_pose();
+    sim.set_base_velocity(-0.1, 0.2);
+    sim.run(120).unwrap();
+    sim.set_base_velocity(0.0, 0.0);
+    sim.run(30).unwrap();
+    let truth = sim.truth_base();
+    let odom = sim.odometry();
+    assert!(truth.x < -0.6, "base must have driven backwards: {truth:?}");
+    assert!((truth.yaw - 0.4).abs() < 0.1, "{truth:?}");
+    let drift = ((truth.x - odom.x).powi(2) + (truth.y - odom.y).powi(2)).sqrt();
+    assert!(
+        drift > 1e-5 && drift < 0.05,
+        "slip makes odometry drift a little: {drift}"
+    );
+    // The arm rides on the base: the hand moved with it, and the model
+    // (from odometry) still places the hand where it is, up to the drift.
+    let tcp1 = sim.truth_tcp_pose();
+    let moved = (tcp1.translation.vector - tcp0.translation.vector).norm();
+    assert!(
+        moved > 0.15,
+        "the hand must ride on the base: moved {moved}"
+    );
+    let predicted = odom.to_iso3() * sc.robot.model.fk(&sim.encoders());
+    assert!((predicted.translation.vector - tcp1.translation.vector).norm() < drift + 0.01);
+}
+
+#[test]
+fn same_seed_same_drift_other_seed_other_drift() {
+    let drive = |seed: u64| {
+        let text = std::fs::read_to_string(common::paper_scene("box"))
+            .unwrap()
+            .replace(
+                "grip_force_n = 15.0",
+                "grip_force_n = 15.0\nodometry_slip_frac = 0.05",
+            )
+            .replace(
+                "base_pose = [0.0, 0.0, 0.0]",
+                "base_pose = [-0.5, 0.0, 0.0]",
+            )
+            .replace("seed = 1", &format!("seed = {seed}"));
+        let dir = tempfile::tempdir().unwrap();
+        let sc = scene::load(&common::write_scene(dir.path(), &text)).unwrap();
+        let mut sim = SimWorld::new(&sc).unwrap();
+        sim.set_base_velocity(-0.1, 0.0);
+        sim.run(60).unwrap();
+        (sim.truth_base().x, sim.odometry().x)
+    };
+    assert_eq!(drive(4), drive(4));
+    assert_ne!(drive(4).0, drive(5).0);
+}
+
+#[test]
+fn cup_is_decomposed_box_is_a_hull_and_plain_variants_have_no_texture() {
+    let sc = scene::load(&common::paper_scene("cup")).unwrap();
+    let (shape, decomposed) = graspbed::sim::object_shape(&sc.objects[0]);
+    assert!(decomposed && shape.as_compound().is_some_and(|c| c.shapes().len() > 4));
+    assert!(sc.objects[0].texture.is_some());
+    let sc = scene::load(&common::paper_scene("box")).unwrap();
+    assert!(!graspbed::sim::object_shape(&sc.objects[0]).1);
+    for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
+        let text = std::fs::read_to_string(common::paper_scene(name))
+            .unwrap()
+            .replace(
+                &format!("catalogue = \"{name}\""),
+                &format!("catalogue = \"{name}\"\ntextured = false"),
+            );
+        let dir = tempfile::tempdir().unwrap();
+        let sc = scene::load(&common::write_scene(dir.path(), &text)).unwrap();
+        assert!(sc.objects[0].texture.is_none(), "{name}");
+        assert!(sc.objects[0]
+            .mesh_path
+            .to_string_lossy()
+            .ends_with("_plain.obj"));
+    }
+}
+
+#[test]
+fn default_grip_force_holds_half_a_kilogram() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::bar_scene(dir.path(), "").to_path_buf();
+    let text = std::fs::read_to_string(&p)
+        .unwrap()
+        .replace("mass_kg = 0.4", "mass_kg = 0.5");
+    std::fs::write(&p, text).unwrap();
+    let sc = scene::load(&p).unwrap();
+    assert_eq!(sc.robot.grip_force_n, 15.0);
+    let o = run_trial(&sc, &TrialOptions::default());
+    assert!(o.success, "{}", o.to_json_line());
+}
+
+#[test]
+fn catalogue_regenerates_identically_from_its_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    graspbed::scene::catalogue::generate_all(dir.path(), 512).unwrap();
+    for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
+        for f in [
+            format!("{name}.obj"),
+            format!("{name}.png"),
+            format!("{name}_plain.mtl"),
+        ] {
+            let a = std::fs::read(dir.path().join(name).join(&f)).unwrap();
+            let b =
+                std::fs::read(common::root().join("assets/objects").join(name).join(&f)).unwrap();
+            assert!(
+                a == b,
+                "{name}/{f} differs from the committed asset: run `graspbed assets`"
+            );
+        }
+    }
+}
