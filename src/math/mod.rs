@@ -12,6 +12,10 @@
 //!   object), `+y` is the closing axis pointing at finger 1 (the "left"
 //!   finger), `x = y × z`.
 
+pub mod camera;
+
+pub use camera::Intrinsics;
+
 use nalgebra as na;
 
 /// A rigid transform in f64 (rotation + translation), metres.
