@@ -2,6 +2,7 @@
 //! ([`motion`]). Later stages add viewpoints, grasp search, reachability
 //! and base paths here.
 
+pub mod base_path;
 pub mod motion;
 
 use crate::math::{Iso3, Vec3};
