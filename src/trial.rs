@@ -9,10 +9,10 @@ use std::time::Instant;
 use crate::eval::judge::{Judge, JudgeCriteria};
 use crate::eval::oracle::oracle_grasp;
 use crate::eval::outcome::{GraspSummary, Outcome};
-use crate::planning::motion::{execute_grasp, settle};
+use crate::planning::motion::{execute_grasp, ExecObserver, Phase};
 use crate::planning::Grasp;
 use crate::scene::Scene;
-use crate::sim::SimWorld;
+use crate::sim::{SimError, SimWorld};
 
 /// Where the grasp comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -71,6 +71,27 @@ fn summary(g: &Grasp, r: &crate::planning::motion::ExecReport) -> GraspSummary {
         ik_position_error_m: r.ik_position_error_m,
         ik_orientation_error_rad: r.ik_orientation_error_rad,
     }
+}
+
+/// Scenario set-up, not a robot decision: lets the world settle with the
+/// arm holding its pose until the objects are still (0.25 s below 5 mm/s,
+/// read from simulator truth) or `max_s` passes.
+pub fn settle(sim: &mut SimWorld, max_s: f64, obs: &mut dyn ExecObserver) -> Result<(), SimError> {
+    let need = (0.25 / sim.dt()).ceil() as usize;
+    let max_steps = (max_s / sim.dt()).ceil() as usize;
+    let min_steps = (0.3 / sim.dt()).ceil() as usize;
+    let mut still = 0;
+    for k in 0..max_steps {
+        sim.step()?;
+        obs.on_step(sim, Phase::Settle);
+        let moving = (0..sim.objects.len()).any(|i| sim.truth_object_speed(i) > 0.005);
+        still = if moving { 0 } else { still + 1 };
+        if still >= need && k >= min_steps {
+            break;
+        }
+    }
+    obs.on_phase_end(sim, Phase::Settle);
+    Ok(())
 }
 
 fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<(), String> {

@@ -173,26 +173,6 @@ fn hold(
     Ok(())
 }
 
-/// Lets the world settle with the arm holding its pose, until the objects
-/// are still (0.25 s below 5 mm/s) or `max_s` passes.
-pub fn settle(sim: &mut SimWorld, max_s: f64, obs: &mut dyn ExecObserver) -> Result<(), SimError> {
-    let need = (0.25 / sim.dt()).ceil() as usize;
-    let max_steps = (max_s / sim.dt()).ceil() as usize;
-    let min_steps = (0.3 / sim.dt()).ceil() as usize;
-    let mut still = 0;
-    for k in 0..max_steps {
-        sim.step()?;
-        obs.on_step(sim, Phase::Settle);
-        let moving = (0..sim.objects.len()).any(|i| sim.truth_object_speed(i) > 0.005);
-        still = if moving { 0 } else { still + 1 };
-        if still >= need && k >= min_steps {
-            break;
-        }
-    }
-    obs.on_phase_end(sim, Phase::Settle);
-    Ok(())
-}
-
 /// Plans and runs a whole grasp trial after settling: pre-grasp, approach,
 /// close, lift, hold, shake. Returns what was planned; physics failures
 /// are errors.

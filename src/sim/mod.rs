@@ -401,22 +401,21 @@ impl SimWorld {
         targets.push((fingers[0], open0));
         targets.push((fingers[1], open0));
         {
-            let (mb, _) = world
+            let ndofs = world
                 .multibody_joints
                 .get(arm[0])
+                .map(|(mb, _)| mb.ndofs())
                 .ok_or_else(|| rerr("arm joint lost".into()))?;
-            let mut disp = vec![0.0f32; mb.ndofs()];
+            let mut disp = vec![0.0f32; ndofs];
             for (h, q) in &targets {
-                let id = link_id(&world, *h).ok_or_else(|| rerr("joint lost".into()))?;
-                let (mb2, _) = world
+                let (mb, id) = world
                     .multibody_joints
                     .get(*h)
                     .ok_or_else(|| rerr("joint lost".into()))?;
-                let a = mb2.link(id).map(|l| l.assembly_id()).unwrap_or(0);
+                let a = mb.link(id).map(|l| l.assembly_id()).unwrap_or(0);
                 if a < disp.len() {
                     disp[a] = *q as f32;
                 }
-                let _ = mb;
             }
             let PhysicsWorld {
                 multibody_joints,
