@@ -11,6 +11,7 @@ pub mod eval;
 pub mod math;
 pub mod mesh;
 pub mod planning;
+pub mod render;
 pub mod robot;
 pub mod scene;
 pub mod sim;

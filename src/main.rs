@@ -38,6 +38,22 @@ enum Cmd {
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
+    /// Render a scene: an overview image and wrist-camera frames (PNG) while
+    /// the arm sweeps the camera around the object, plus frames.json with
+    /// each frame's intrinsics and true pose.
+    Render {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of wrist frames.
+        #[arg(long, default_value_t = 24)]
+        frames: usize,
+        /// Do not write depth PNGs.
+        #[arg(long)]
+        no_depth: bool,
+    },
     /// Regenerate the object catalogue (meshes, materials, textures) from its seeds.
     Assets {
         /// Output folder (default: the catalogue folder, assets/objects).
@@ -114,6 +130,32 @@ fn real_main() -> anyhow::Result<ExitCode> {
             } else {
                 ExitCode::SUCCESS
             })
+        }
+        Cmd::Render {
+            scene: path,
+            out,
+            frames,
+            no_depth,
+        } => {
+            let sc = scene::load(&path)?;
+            let t0 = std::time::Instant::now();
+            let opts = graspbed::render::sweep::SweepOptions {
+                frames,
+                depth: !no_depth,
+                ..Default::default()
+            };
+            let rep = graspbed::render::sweep::render_sweep(&sc, &out, &opts)
+                .with_context(|| format!("rendering {}", path.display()))?;
+            eprintln!(
+                "{}: overview + {} wrist frames in {} ({:.1} s) on {} ({})",
+                path.display(),
+                rep.frames.len(),
+                out.display(),
+                t0.elapsed().as_secs_f64(),
+                rep.adapter.name,
+                rep.adapter.backend
+            );
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Assets { out, texture_size } => {
             let dir = out.unwrap_or_else(scene::catalogue::objects_dir);

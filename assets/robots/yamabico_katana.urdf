@@ -18,16 +18,23 @@
   * `laser` is the scan frame: scan plane = its x-y plane, x = beam at 0 deg.
 -->
 <robot name="yamabico_katana">
+  <!-- Render colours (linear RGB). -->
+  <material name="base_blue"><color rgba="0.10 0.16 0.32 1"/></material>
+  <material name="sensor_black"><color rgba="0.04 0.04 0.045 1"/></material>
+  <material name="arm_silver"><color rgba="0.62 0.64 0.68 1"/></material>
+  <material name="joint_orange"><color rgba="0.80 0.30 0.05 1"/></material>
+  <material name="finger_grey"><color rgba="0.18 0.18 0.20 1"/></material>
+  <material name="pad_rubber"><color rgba="0.35 0.06 0.04 1"/></material>
   <link name="base_link">
     <inertial><origin xyz="0 0 0.15"/><mass value="20.0"/>
       <inertia ixx="0.4" iyy="0.4" izz="0.4" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0 0.165"/><geometry><box size="0.40 0.40 0.27"/></geometry></visual>
+    <visual><origin xyz="0 0 0.165"/><geometry><box size="0.40 0.40 0.27"/></geometry><material name="base_blue"/></visual>
     <collision><origin xyz="0 0 0.165"/><geometry><box size="0.40 0.40 0.27"/></geometry></collision>
   </link>
 
   <link name="laser">
     <inertial><mass value="0.16"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><geometry><cylinder radius="0.025" length="0.04"/></geometry></visual>
+    <visual><geometry><cylinder radius="0.025" length="0.04"/></geometry><material name="sensor_black"/></visual>
     <collision><geometry><cylinder radius="0.025" length="0.04"/></geometry></collision>
   </link>
   <joint name="laser_mount" type="fixed">
@@ -38,7 +45,7 @@
   <link name="link1">
     <inertial><origin xyz="0 0 0.08"/><mass value="1.0"/>
       <inertia ixx="3e-3" iyy="3e-3" izz="2e-3" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0 0.08"/><geometry><cylinder radius="0.05" length="0.16"/></geometry></visual>
+    <visual><origin xyz="0 0 0.08"/><geometry><cylinder radius="0.05" length="0.16"/></geometry><material name="joint_orange"/></visual>
     <collision><origin xyz="0 0 0.08"/><geometry><cylinder radius="0.05" length="0.16"/></geometry></collision>
   </link>
   <joint name="arm_yaw" type="revolute">
@@ -50,7 +57,7 @@
   <link name="link2">
     <inertial><origin xyz="0 0 0.12"/><mass value="0.8"/>
       <inertia ixx="4e-3" iyy="4e-3" izz="4e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0 0.12"/><geometry><box size="0.05 0.05 0.24"/></geometry></visual>
+    <visual><origin xyz="0 0 0.12"/><geometry><box size="0.05 0.05 0.24"/></geometry><material name="arm_silver"/></visual>
     <collision><origin xyz="0 0 0.13"/><geometry><box size="0.05 0.05 0.20"/></geometry></collision>
   </link>
   <joint name="shoulder" type="revolute">
@@ -62,7 +69,7 @@
   <link name="link3">
     <inertial><origin xyz="0 0 0.11"/><mass value="0.6"/>
       <inertia ixx="2.5e-3" iyy="2.5e-3" izz="2.5e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0 0.11"/><geometry><box size="0.045 0.045 0.22"/></geometry></visual>
+    <visual><origin xyz="0 0 0.11"/><geometry><box size="0.045 0.045 0.22"/></geometry><material name="arm_silver"/></visual>
     <collision><origin xyz="0 0 0.115"/><geometry><box size="0.045 0.045 0.17"/></geometry></collision>
   </link>
   <joint name="elbow" type="revolute">
@@ -74,7 +81,7 @@
   <link name="link4">
     <inertial><origin xyz="0 0 0.025"/><mass value="0.3"/>
       <inertia ixx="2e-4" iyy="2e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0 0.025"/><geometry><box size="0.04 0.04 0.05"/></geometry></visual>
+    <visual><origin xyz="0 0 0.025"/><geometry><box size="0.04 0.04 0.05"/></geometry><material name="joint_orange"/></visual>
   </link>
   <joint name="wrist_pitch" type="revolute">
     <parent link="link3"/><child link="link4"/>
@@ -85,7 +92,7 @@
   <link name="palm">
     <inertial><origin xyz="0 0 0.015"/><mass value="0.3"/>
       <inertia ixx="4e-4" iyy="1e-4" izz="4e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0 0.015"/><geometry><box size="0.05 0.13 0.03"/></geometry></visual>
+    <visual><origin xyz="0 0 0.015"/><geometry><box size="0.05 0.13 0.03"/></geometry><material name="finger_grey"/></visual>
     <collision><origin xyz="0 0 0.015"/><geometry><box size="0.05 0.13 0.03"/></geometry></collision>
   </link>
   <joint name="wrist_roll" type="revolute">
@@ -97,7 +104,7 @@
   <link name="finger_left">
     <inertial><origin xyz="0 0.010 0.045"/><mass value="0.1"/>
       <inertia ixx="7e-5" iyy="7e-5" izz="5e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry></visual>
+    <visual><origin xyz="0 0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry><material name="finger_grey"/></visual>
     <collision><origin xyz="0 0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry></collision>
   </link>
   <joint name="finger_left_joint" type="prismatic">
@@ -108,7 +115,7 @@
   <link name="pad_left">
     <inertial><origin xyz="0 0.003 0"/><mass value="0.1"/>
       <inertia ixx="1.1e-5" iyy="1.5e-5" izz="5.5e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0.003 0"/><geometry><box size="0.026 0.006 0.036"/></geometry></visual>
+    <visual><origin xyz="0 0.003 0"/><geometry><box size="0.026 0.006 0.036"/></geometry><material name="pad_rubber"/></visual>
     <collision><origin xyz="0 0.003 0"/><geometry><box size="0.026 0.006 0.036"/></geometry></collision>
   </link>
   <joint name="pad_left_joint" type="prismatic">
@@ -120,7 +127,7 @@
   <link name="finger_right">
     <inertial><origin xyz="0 -0.010 0.045"/><mass value="0.1"/>
       <inertia ixx="7e-5" iyy="7e-5" izz="5e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 -0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry></visual>
+    <visual><origin xyz="0 -0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry><material name="finger_grey"/></visual>
     <collision><origin xyz="0 -0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry></collision>
   </link>
   <joint name="finger_right_joint" type="prismatic">
@@ -132,7 +139,7 @@
   <link name="pad_right">
     <inertial><origin xyz="0 -0.003 0"/><mass value="0.1"/>
       <inertia ixx="1.1e-5" iyy="1.5e-5" izz="5.5e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 -0.003 0"/><geometry><box size="0.026 0.006 0.036"/></geometry></visual>
+    <visual><origin xyz="0 -0.003 0"/><geometry><box size="0.026 0.006 0.036"/></geometry><material name="pad_rubber"/></visual>
     <collision><origin xyz="0 -0.003 0"/><geometry><box size="0.026 0.006 0.036"/></geometry></collision>
   </link>
   <joint name="pad_right_joint" type="prismatic">
@@ -149,7 +156,7 @@
 
   <link name="wrist_camera">
     <inertial><mass value="0.05"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0 -0.01"/><geometry><box size="0.03 0.03 0.03"/></geometry></visual>
+    <visual><origin xyz="0 0 -0.01"/><geometry><box size="0.03 0.03 0.03"/></geometry><material name="sensor_black"/></visual>
   </link>
   <joint name="camera_mount" type="fixed">
     <parent link="palm"/><child link="wrist_camera"/>

@@ -97,6 +97,8 @@ pub struct Furniture {
     pub world_from_box: Iso3,
     /// Friction coefficient.
     pub friction: f64,
+    /// Render colour, linear RGB.
+    pub colour: [f32; 3],
 }
 
 impl Furniture {
@@ -165,6 +167,126 @@ pub struct Scene {
     pub physics: PhysicsSpec,
     /// Trial timing.
     pub trial: TrialSpec,
+    /// Light, background and wrist camera.
+    pub render: RenderSettings,
+}
+
+/// Validated rendering settings of a scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderSettings {
+    /// Unit vector towards the directional light, world frame.
+    pub light_direction: Vec3,
+    /// Light colour times intensity, linear RGB.
+    pub light_colour: [f32; 3],
+    /// Ambient light, linear RGB.
+    pub ambient: [f32; 3],
+    /// Background colour, linear RGB.
+    pub background: [f32; 3],
+    /// Floor checker colours, linear RGB.
+    pub floor_colours: [[f32; 3]; 2],
+    /// Floor checker square side, m.
+    pub floor_tile_m: f64,
+    /// Wrist-camera intrinsics.
+    pub intrinsics: crate::math::camera::Intrinsics,
+    /// Near clipping distance, m.
+    pub near_m: f64,
+    /// Gaussian pixel noise, 8-bit levels (0 = off).
+    pub noise_std: f64,
+    /// Exposure gain on linear radiance (1 = off).
+    pub exposure_gain: f64,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        let spec = spec::RenderSpec::default();
+        let cx = Ctx {
+            path: Path::new("<default>"),
+        };
+        render_settings(&cx, &spec).unwrap_or_else(|e| unreachable!("defaults are valid: {e}"))
+    }
+}
+
+fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, SceneError> {
+    cx.finite("render.light_direction", &r.light_direction)?;
+    let d = Vec3::new(r.light_direction[0], r.light_direction[1], r.light_direction[2]);
+    if d.norm() < 1e-9 {
+        return Err(cx.invalid("render.light_direction", "must not be the zero vector"));
+    }
+    let colours: [(&str, &[f32]); 5] = [
+        ("render.light_colour", &r.light_colour),
+        ("render.ambient", &r.ambient),
+        ("render.background", &r.background),
+        ("render.floor_colours[0]", &r.floor_colours[0]),
+        ("render.floor_colours[1]", &r.floor_colours[1]),
+    ];
+    for (name, c) in colours {
+        if let Some(v) = c.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            return Err(cx.invalid(name, format!("colour components must be finite and >= 0, got {v}")));
+        }
+    }
+    cx.positive("render.floor_tile_m", r.floor_tile_m)?;
+    let c = &r.camera;
+    if c.width == 0 || c.height == 0 || c.width > 8192 || c.height > 8192 {
+        return Err(cx.invalid(
+            "render.camera.width",
+            format!("image size {}x{} must be within 1..=8192 on each side", c.width, c.height),
+        ));
+    }
+    let intrinsics = match (c.hfov_deg, c.fx, c.fy, c.cx, c.cy) {
+        (Some(_), Some(_), ..) => {
+            return Err(cx.invalid("render.camera.hfov_deg", "give either `hfov_deg` or `fx`/`fy`/`cx`/`cy`, not both"))
+        }
+        (h, None, None, None, None) => {
+            let h = h.unwrap_or(60.0);
+            cx.positive("render.camera.hfov_deg", h)?;
+            if h >= 170.0 {
+                return Err(cx.invalid("render.camera.hfov_deg", format!("{h} deg is too wide for a pinhole camera (< 170)")));
+            }
+            crate::math::camera::Intrinsics::from_hfov(c.width, c.height, h.to_radians())
+        }
+        (None, Some(fx), fy, cxp, cyp) => {
+            let missing: Vec<&str> = [("fy", fy), ("cx", cxp), ("cy", cyp)]
+                .iter()
+                .filter(|(_, v)| v.is_none())
+                .map(|(n, _)| *n)
+                .collect();
+            if !missing.is_empty() {
+                return Err(cx.invalid(
+                    format!("render.camera.{}", missing[0]),
+                    format!("explicit intrinsics need fx, fy, cx and cy; missing {}", missing.join(", ")),
+                ));
+            }
+            crate::math::camera::Intrinsics {
+                fx,
+                fy: fy.unwrap_or(fx),
+                cx: cxp.unwrap_or(0.0),
+                cy: cyp.unwrap_or(0.0),
+                width: c.width,
+                height: c.height,
+            }
+        }
+        (_, None, ..) => {
+            return Err(cx.invalid("render.camera.fx", "explicit intrinsics need fx, fy, cx and cy; fx is missing"))
+        }
+    };
+    intrinsics
+        .validate()
+        .map_err(|e| cx.invalid("render.camera", e))?;
+    cx.positive("render.camera.near_m", c.near_m)?;
+    cx.non_negative("render.camera.noise_std", c.noise_std)?;
+    cx.positive("render.camera.exposure_gain", c.exposure_gain)?;
+    Ok(RenderSettings {
+        light_direction: d.normalize(),
+        light_colour: r.light_colour,
+        ambient: r.ambient,
+        background: r.background,
+        floor_colours: r.floor_colours,
+        floor_tile_m: r.floor_tile_m,
+        intrinsics,
+        near_m: c.near_m,
+        noise_std: c.noise_std,
+        exposure_gain: c.exposure_gain,
+    })
 }
 
 struct Ctx<'a> {
@@ -315,11 +437,18 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         cx.finite(&f("position"), &t.position)?;
         cx.finite(&f("rpy_deg"), &t.rpy_deg)?;
         cx.non_negative(&f("friction"), t.friction)?;
+        if let Some(v) = t.colour.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            return Err(cx.invalid(
+                f("colour"),
+                format!("colour components must be finite and >= 0, got {v}"),
+            ));
+        }
         let fur = Furniture {
             name: t.name.clone(),
             half_extents: Vec3::new(t.size[0] / 2.0, t.size[1] / 2.0, t.size[2] / 2.0),
             world_from_box: iso_from_xyz_rpy(t.position, deg(t.rpy_deg)),
             friction: t.friction,
+            colour: t.colour,
         };
         let top = fur.top_z();
         if top > shoulder.z + reach {
@@ -558,6 +687,7 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     ] {
         cx.positive(name, v)?;
     }
+    let render = render_settings(&cx, &spec.render)?;
     let tr = &spec.trial;
     for (name, v) in [
         ("trial.approach_m", tr.approach_m),
@@ -599,5 +729,6 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         objects,
         physics: spec.physics.clone(),
         trial: spec.trial.clone(),
+        render,
     })
 }

@@ -36,6 +36,9 @@ pub struct SceneSpec {
     /// Grasp trial timing (lift, hold, shake).
     #[serde(default)]
     pub trial: TrialSpec,
+    /// Rendering: light, background and the wrist camera.
+    #[serde(default)]
+    pub render: RenderSpec,
 }
 
 /// The robot: which URDF, where it starts, how hard it grips.
@@ -133,6 +136,14 @@ pub struct BoxSpec {
     /// Friction coefficient. Default 0.8.
     #[serde(default = "default_friction")]
     pub friction: f64,
+    /// Colour for rendering, linear RGB in 0..1. Default light wood
+    /// `[0.62, 0.48, 0.32]`.
+    #[serde(default = "default_table_colour")]
+    pub colour: [f32; 3],
+}
+
+fn default_table_colour() -> [f32; 3] {
+    [0.62, 0.48, 0.32]
 }
 
 /// The known occupancy map (built from the furniture boxes).
@@ -374,6 +385,135 @@ impl Default for TrialSpec {
             shake_angle_deg: default_shake_ang(),
             shake_hz: one(),
             shake_s: default_hold(),
+        }
+    }
+}
+
+/// How scenes are rendered (wrist camera and report views).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenderSpec {
+    /// Direction *towards* the directional light, world frame (need not be
+    /// unit length). Default `[0.4, -0.3, 1.0]`: high, slightly to the side.
+    #[serde(default = "default_light_dir")]
+    pub light_direction: [f64; 3],
+    /// Light colour times intensity, linear RGB. Default `[0.85, 0.85, 0.82]`.
+    #[serde(default = "default_light_colour")]
+    pub light_colour: [f32; 3],
+    /// Ambient light, linear RGB. Default `[0.30, 0.30, 0.32]`.
+    #[serde(default = "default_ambient")]
+    pub ambient: [f32; 3],
+    /// Background (sky) colour, linear RGB. Default `[0.55, 0.62, 0.70]`.
+    #[serde(default = "default_background")]
+    pub background: [f32; 3],
+    /// Floor colours of the checker pattern, linear RGB.
+    #[serde(default = "default_floor_colours")]
+    pub floor_colours: [[f32; 3]; 2],
+    /// Side of one floor checker square, m. Default 0.5.
+    #[serde(default = "default_floor_tile")]
+    pub floor_tile_m: f64,
+    /// The wrist camera.
+    #[serde(default)]
+    pub camera: CameraSpec,
+}
+
+fn default_light_dir() -> [f64; 3] {
+    [0.4, -0.3, 1.0]
+}
+fn default_light_colour() -> [f32; 3] {
+    [0.85, 0.85, 0.82]
+}
+fn default_ambient() -> [f32; 3] {
+    [0.30, 0.30, 0.32]
+}
+fn default_background() -> [f32; 3] {
+    [0.55, 0.62, 0.70]
+}
+fn default_floor_colours() -> [[f32; 3]; 2] {
+    [[0.42, 0.42, 0.42], [0.30, 0.30, 0.30]]
+}
+fn default_floor_tile() -> f64 {
+    0.5
+}
+
+impl Default for RenderSpec {
+    fn default() -> Self {
+        Self {
+            light_direction: default_light_dir(),
+            light_colour: default_light_colour(),
+            ambient: default_ambient(),
+            background: default_background(),
+            floor_colours: default_floor_colours(),
+            floor_tile_m: default_floor_tile(),
+            camera: CameraSpec::default(),
+        }
+    }
+}
+
+/// The wrist camera: intrinsics and optional sensor effects. Intrinsics are
+/// either `hfov_deg` (square pixels, centred principal point) or all of
+/// `fx`, `fy`, `cx`, `cy` (pixels, pixel-centre convention of
+/// [`crate::math::camera`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    /// Image width, pixels. Default 640.
+    #[serde(default = "default_width")]
+    pub width: u32,
+    /// Image height, pixels. Default 480.
+    #[serde(default = "default_height")]
+    pub height: u32,
+    /// Horizontal field of view, degrees. Default 60 (when no `fx` is given).
+    #[serde(default)]
+    pub hfov_deg: Option<f64>,
+    /// Focal length along u, pixels.
+    #[serde(default)]
+    pub fx: Option<f64>,
+    /// Focal length along v, pixels.
+    #[serde(default)]
+    pub fy: Option<f64>,
+    /// Principal point u, pixels.
+    #[serde(default)]
+    pub cx: Option<f64>,
+    /// Principal point v, pixels.
+    #[serde(default)]
+    pub cy: Option<f64>,
+    /// Near clipping distance, m. Default 0.01.
+    #[serde(default = "default_near")]
+    pub near_m: f64,
+    /// Gaussian pixel noise, standard deviation in 8-bit levels (0-255),
+    /// added per channel after exposure. Default 0 (off).
+    #[serde(default)]
+    pub noise_std: f64,
+    /// Exposure gain applied to linear radiance before sRGB encoding.
+    /// Default 1 (off).
+    #[serde(default = "one")]
+    pub exposure_gain: f64,
+}
+
+fn default_width() -> u32 {
+    640
+}
+fn default_height() -> u32 {
+    480
+}
+fn default_near() -> f64 {
+    0.01
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        Self {
+            width: default_width(),
+            height: default_height(),
+            hfov_deg: None,
+            fx: None,
+            fy: None,
+            cx: None,
+            cy: None,
+            near_m: default_near(),
+            noise_std: 0.0,
+            exposure_gain: 1.0,
         }
     }
 }

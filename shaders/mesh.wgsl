@@ -1,0 +1,96 @@
+// Lit, optionally textured meshes (robot links, objects, furniture, floor).
+// Lambert + ambient with one directional light; colours are linear and the
+// render target is sRGB, so the hardware encodes them.
+
+struct View {
+    // clip_from_world with reversed, infinite-far depth: ndc z = near / z_cam.
+    clip_from_world: mat4x4<f32>,
+    // xyz: unit vector towards the light, world frame.
+    light_dir: vec4<f32>,
+    // rgb: light colour times intensity (linear).
+    light_rgb: vec4<f32>,
+    // rgb: ambient light (linear).
+    ambient_rgb: vec4<f32>,
+    // xyz: camera centre, world frame.
+    eye: vec4<f32>,
+};
+
+struct Draw {
+    // world_from_model (rigid: rotation + translation).
+    world_from_model: mat4x4<f32>,
+    // rgb: albedo (linear), multiplied by the texture when there is one.
+    colour: vec4<f32>,
+    // x: 0 untextured, 1 UV-mapped texture, 2 planar world-xy mapping
+    //    (floor checker), 3 tri-planar model-space mapping.
+    // y: 1 = unlit (emit the albedo as is).
+    // z: texture repeats per metre for modes 2 and 3.
+    params: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> view: View;
+@group(1) @binding(0) var<uniform> draw: Draw;
+@group(2) @binding(0) var tex: texture_2d<f32>;
+@group(2) @binding(1) var samp: sampler;
+
+struct VsIn {
+    @location(0) position: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+};
+
+struct VsOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) normal_world: vec3<f32>,
+    @location(1) uv: vec2<f32>,
+    @location(2) pos_world: vec3<f32>,
+    @location(3) pos_model: vec3<f32>,
+    @location(4) normal_model: vec3<f32>,
+};
+
+@vertex
+fn vs_main(v: VsIn) -> VsOut {
+    var o: VsOut;
+    let world = draw.world_from_model * vec4<f32>(v.position, 1.0);
+    o.clip = view.clip_from_world * world;
+    let r = mat3x3<f32>(draw.world_from_model[0].xyz, draw.world_from_model[1].xyz, draw.world_from_model[2].xyz);
+    o.normal_world = r * v.normal;
+    o.uv = v.uv;
+    o.pos_world = world.xyz;
+    o.pos_model = v.position;
+    o.normal_model = v.normal;
+    return o;
+}
+
+@fragment
+fn fs_main(i: VsOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    let mode = draw.params.x;
+    let rep = draw.params.z;
+    // OBJ texture coordinates have v up; texture rows go down.
+    let s_uv = textureSample(tex, samp, vec2<f32>(i.uv.x, 1.0 - i.uv.y)).rgb;
+    let s_xy = textureSample(tex, samp, i.pos_world.xy * rep).rgb;
+    let w = abs(normalize(i.normal_model));
+    let wsum = w.x + w.y + w.z + 1e-6;
+    let s_x = textureSample(tex, samp, i.pos_model.yz * rep).rgb;
+    let s_y = textureSample(tex, samp, i.pos_model.xz * rep).rgb;
+    let s_z = textureSample(tex, samp, i.pos_model.xy * rep).rgb;
+    let s_tri = (s_x * w.x + s_y * w.y + s_z * w.z) / wsum;
+    var t = vec3<f32>(1.0, 1.0, 1.0);
+    if (mode > 0.5 && mode < 1.5) {
+        t = s_uv;
+    } else if (mode > 1.5 && mode < 2.5) {
+        t = s_xy;
+    } else if (mode > 2.5) {
+        t = s_tri;
+    }
+    let albedo = draw.colour.rgb * t;
+    if (draw.params.y > 0.5) {
+        return vec4<f32>(albedo, 1.0);
+    }
+    var n = normalize(i.normal_world);
+    if (!front) {
+        n = -n;
+    }
+    let lambert = max(dot(n, view.light_dir.xyz), 0.0);
+    let rgb = albedo * (view.ambient_rgb.rgb + view.light_rgb.rgb * lambert);
+    return vec4<f32>(rgb, 1.0);
+}
