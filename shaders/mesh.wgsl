@@ -20,10 +20,14 @@ struct Draw {
     world_from_model: mat4x4<f32>,
     // rgb: albedo (linear), multiplied by the texture when there is one.
     colour: vec4<f32>,
-    // x: 0 untextured, 1 UV-mapped texture, 2 planar world-xy mapping
-    //    (floor checker), 3 tri-planar model-space mapping.
+    // rgb: second albedo of the procedural checker (mode 2).
+    colour2: vec4<f32>,
+    // x: 0 untextured, 1 UV-mapped texture, 2 procedural checker on world
+    //    x-y (the floor; box-filtered, so it does not alias), 3 tri-planar
+    //    model-space texture mapping.
     // y: 1 = unlit (emit the albedo as is).
-    // z: texture repeats per metre for modes 2 and 3.
+    // z: texture repeats per metre (mode 3) or checker squares per metre
+    //    (mode 2).
     params: vec4<f32>,
 };
 
@@ -65,24 +69,30 @@ fn vs_main(v: VsIn) -> VsOut {
 fn fs_main(i: VsOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
     let mode = draw.params.x;
     let rep = draw.params.z;
-    // OBJ texture coordinates have v up; texture rows go down.
-    let s_uv = textureSample(tex, samp, vec2<f32>(i.uv.x, 1.0 - i.uv.y)).rgb;
-    let s_xy = textureSample(tex, samp, i.pos_world.xy * rep).rgb;
-    let w = abs(normalize(i.normal_model));
-    let wsum = w.x + w.y + w.z + 1e-6;
-    let s_x = textureSample(tex, samp, i.pos_model.yz * rep).rgb;
-    let s_y = textureSample(tex, samp, i.pos_model.xz * rep).rgb;
-    let s_z = textureSample(tex, samp, i.pos_model.xy * rep).rgb;
-    let s_tri = (s_x * w.x + s_y * w.y + s_z * w.z) / wsum;
+    // `mode` is uniform per draw, so each branch samples in uniform control
+    // flow and only the mapping in use costs anything.
     var t = vec3<f32>(1.0, 1.0, 1.0);
+    var albedo = draw.colour.rgb;
     if (mode > 0.5 && mode < 1.5) {
-        t = s_uv;
+        // OBJ texture coordinates have v up; texture rows go down.
+        t = textureSample(tex, samp, vec2<f32>(i.uv.x, 1.0 - i.uv.y)).rgb;
     } else if (mode > 1.5 && mode < 2.5) {
-        t = s_xy;
+        // Box-filtered checker (integral of the square wave over the pixel
+        // footprint): 0.5 on average where squares are far below a pixel.
+        let p = i.pos_world.xy * rep;
+        let w = max(fwidth(p), vec2<f32>(1e-6, 1e-6));
+        let i2 = 2.0 * (abs(fract((p - 0.5 * w) * 0.5) - 0.5) - abs(fract((p + 0.5 * w) * 0.5) - 0.5)) / w;
+        let k = 0.5 - 0.5 * i2.x * i2.y;
+        albedo = mix(draw.colour.rgb, draw.colour2.rgb, k);
     } else if (mode > 2.5) {
-        t = s_tri;
+        let w = abs(normalize(i.normal_model));
+        let wsum = w.x + w.y + w.z + 1e-6;
+        let s_x = textureSample(tex, samp, i.pos_model.yz * rep).rgb;
+        let s_y = textureSample(tex, samp, i.pos_model.xz * rep).rgb;
+        let s_z = textureSample(tex, samp, i.pos_model.xy * rep).rgb;
+        t = (s_x * w.x + s_y * w.y + s_z * w.z) / wsum;
     }
-    let albedo = draw.colour.rgb * t;
+    albedo = albedo * t;
     if (draw.params.y > 0.5) {
         return vec4<f32>(albedo, 1.0);
     }

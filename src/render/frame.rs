@@ -44,15 +44,14 @@ impl FrameTruth {
     /// Writes depth as a 16-bit PNG in millimetres (0 = nothing drawn;
     /// values above 65.535 m saturate).
     pub fn write_depth_png(&self, width: u32, height: u32, path: &Path) -> image::ImageResult<()> {
-        let img: ImageBuffer<Luma<u16>, Vec<u16>> =
-            ImageBuffer::from_fn(width, height, |x, y| {
-                let d = self.depth_at(width, x, y);
-                Luma([if d.is_finite() {
-                    (d * 1000.0).round().clamp(0.0, 65535.0) as u16
-                } else {
-                    0
-                }])
-            });
+        let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_fn(width, height, |x, y| {
+            let d = self.depth_at(width, x, y);
+            Luma([if d.is_finite() {
+                (d * 1000.0).round().clamp(0.0, 65535.0) as u16
+            } else {
+                0
+            }])
+        });
         img.save(path)
     }
 }
@@ -149,11 +148,16 @@ pub fn linear_to_srgb8(l: f32) -> u8 {
 
 /// Rec. 601 luma of an sRGB image, as used for tracking.
 pub fn to_gray(rgb: &RgbImage) -> GrayImage {
-    GrayImage::from_fn(rgb.width(), rgb.height(), |x, y| {
-        let p = rgb.get_pixel(x, y).0;
-        let v = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
-        Luma([v.round().clamp(0.0, 255.0) as u8])
-    })
+    // Fixed-point Rec. 601 (weights sum to 2^16), rounded.
+    let raw: Vec<u8> = rgb
+        .as_raw()
+        .chunks_exact(3)
+        .map(|p| {
+            ((19595 * p[0] as u32 + 38470 * p[1] as u32 + 7471 * p[2] as u32 + 32768) >> 16) as u8
+        })
+        .collect();
+    GrayImage::from_raw(rgb.width(), rgb.height(), raw)
+        .unwrap_or_else(|| unreachable!("one byte per pixel"))
 }
 
 #[cfg(test)]

@@ -56,7 +56,10 @@ impl RenderMesh {
             std::collections::HashMap::new();
         for (f, t) in m.indices.iter().enumerate() {
             for &i in t {
-                around.entry(key(&m.positions[i as usize])).or_default().push(f);
+                around
+                    .entry(key(&m.positions[i as usize]))
+                    .or_default()
+                    .push(f);
             }
         }
         let cos_crease = CREASE_ANGLE_RAD.cos();
@@ -178,11 +181,18 @@ mod tests {
         for v in &b.vertices {
             let n = v.normal;
             let axis_aligned = n.iter().filter(|c| c.abs() > 0.999).count() == 1;
-            assert!(axis_aligned, "box normal {n:?} was smoothed across a crease");
+            assert!(
+                axis_aligned,
+                "box normal {n:?} was smoothed across a crease"
+            );
         }
         let s = sphere(0.05, 24);
         for v in &s.vertices {
-            let p = Vec3::new(v.position[0] as f64, v.position[1] as f64, v.position[2] as f64);
+            let p = Vec3::new(
+                v.position[0] as f64,
+                v.position[1] as f64,
+                v.position[2] as f64,
+            );
             let n = Vec3::new(v.normal[0] as f64, v.normal[1] as f64, v.normal[2] as f64);
             if p.norm() > 1e-6 {
                 assert!(p.normalize().dot(&n) > 0.97, "sphere normal not radial");

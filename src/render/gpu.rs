@@ -34,6 +34,12 @@ impl BackendChoice {
                 Err(_) => return Ok(BackendChoice::Auto),
             },
         };
+        Self::parse(var, &val)
+    }
+
+    /// Parses a backend name (`vulkan`, `gl`, `auto`; case-insensitive) read
+    /// from the environment variable `var`.
+    pub fn parse(var: &str, val: &str) -> Result<BackendChoice, RenderError> {
         match val.trim().to_ascii_lowercase().as_str() {
             "" | "auto" => Ok(BackendChoice::Auto),
             "vulkan" | "vk" => Ok(BackendChoice::Vulkan),
@@ -80,7 +86,9 @@ pub struct Gpu {
 
 impl std::fmt::Debug for Gpu {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Gpu").field("summary", &self.summary).finish()
+        f.debug_struct("Gpu")
+            .field("summary", &self.summary)
+            .finish()
     }
 }
 
@@ -158,7 +166,9 @@ impl Gpu {
                 name: info.name.clone(),
                 backend: format!("{:?}", info.backend),
                 device_type: format!("{:?}", info.device_type),
-                driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+                driver: format!("{} {}", info.driver, info.driver_info)
+                    .trim()
+                    .to_string(),
             },
             adapter,
             device,

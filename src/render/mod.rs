@@ -73,7 +73,13 @@ pub struct ViewCamera {
 impl ViewCamera {
     /// A camera at `eye` looking at `target`, with `up` (world) pointing up
     /// in the image as far as possible.
-    pub fn look_at(eye: Point3, target: Point3, up: Vec3, intrinsics: Intrinsics, near_m: f64) -> Self {
+    pub fn look_at(
+        eye: Point3,
+        target: Point3,
+        up: Vec3,
+        intrinsics: Intrinsics,
+        near_m: f64,
+    ) -> Self {
         ViewCamera {
             intrinsics,
             world_from_cam: look_at(eye, target, up),
@@ -134,11 +140,18 @@ mod tests {
         };
         let cam = ViewCamera {
             intrinsics: k,
-            world_from_cam: look_at(Point3::new(0.3, -0.2, 0.5), Point3::new(0.0, 0.05, 0.0), Vec3::z()),
+            world_from_cam: look_at(
+                Point3::new(0.3, -0.2, 0.5),
+                Point3::new(0.0, 0.05, 0.0),
+                Vec3::z(),
+            ),
             near_m: 0.01,
         };
         let m = cam.clip_from_world();
-        for p in [Point3::new(0.01, 0.02, 0.03), Point3::new(-0.05, 0.1, -0.02)] {
+        for p in [
+            Point3::new(0.01, 0.02, 0.03),
+            Point3::new(-0.05, 0.1, -0.02),
+        ] {
             let c = m * p.to_homogeneous();
             let (xn, yn, zn) = (c.x / c.w, c.y / c.w, c.z / c.w);
             let (u, v) = ((xn + 1.0) / 2.0 * 333.0, (1.0 - yn) / 2.0 * 211.0);
@@ -154,8 +167,12 @@ mod tests {
         let w = look_at(Point3::new(1.0, 0.0, 1.0), Point3::origin(), Vec3::z());
         let cam_from_world = w.inverse();
         let k = Intrinsics::default();
-        let above = k.project(&(cam_from_world * Point3::new(0.0, 0.0, 0.1))).unwrap_or_default();
-        let centre = k.project(&(cam_from_world * Point3::origin())).unwrap_or_default();
+        let above = k
+            .project(&(cam_from_world * Point3::new(0.0, 0.0, 0.1)))
+            .unwrap_or_default();
+        let centre = k
+            .project(&(cam_from_world * Point3::origin()))
+            .unwrap_or_default();
         assert!((centre[0] - 320.0).abs() < 1e-6 && (centre[1] - 240.0).abs() < 1e-6);
         assert!(above[1] < centre[1], "world up is image up");
     }

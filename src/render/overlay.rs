@@ -124,7 +124,8 @@ impl Overlay {
         colour: [f32; 4],
         width_px: f64,
     ) -> &mut Self {
-        let segs: Vec<(Point3, Point3)> = (0..4).map(|i| (corners[i], corners[(i + 1) % 4])).collect();
+        let segs: Vec<(Point3, Point3)> =
+            (0..4).map(|i| (corners[i], corners[(i + 1) % 4])).collect();
         self.segments(&segs, colour, width_px)
     }
 
@@ -368,7 +369,11 @@ mod tests {
                 .iter()
                 .map(|v| {
                     let p = cam_from_world
-                        * Point3::new(v.position[0] as f64, v.position[1] as f64, v.position[2] as f64);
+                        * Point3::new(
+                            v.position[0] as f64,
+                            v.position[1] as f64,
+                            v.position[2] as f64,
+                        );
                     view.intrinsics.project(&p).unwrap_or([0.0, 0.0])
                 })
                 .collect();

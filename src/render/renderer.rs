@@ -36,6 +36,7 @@ struct ViewUniform {
 struct DrawUniform {
     world_from_model: [[f32; 4]; 4],
     colour: [f32; 4],
+    colour2: [f32; 4],
     params: [f32; 4],
 }
 
@@ -44,13 +45,14 @@ struct DrawUniform {
 enum TexMode {
     None = 0,
     Uv = 1,
-    WorldXy = 2,
+    Checker = 2,
     Triplanar = 3,
 }
 
 struct Material {
     bind_group: wgpu::BindGroup,
     colour: [f32; 3],
+    colour2: [f32; 3],
     mode: TexMode,
     repeat_per_m: f32,
 }
@@ -127,7 +129,9 @@ impl BodyPoses {
     pub fn from_sim(sim: &crate::sim::SimWorld) -> BodyPoses {
         BodyPoses {
             links: sim.truth_link_poses().into_iter().collect(),
-            objects: (0..sim.objects.len()).map(|i| sim.truth_object_pose(i)).collect(),
+            objects: (0..sim.objects.len())
+                .map(|i| sim.truth_object_pose(i))
+                .collect(),
         }
     }
 }
@@ -143,6 +147,9 @@ struct Targets {
     depth_bind: wgpu::BindGroup,
     params: wgpu::Buffer,
     padded_row: u32,
+    /// Depth is copied straight to the readback buffer (Vulkan) instead of
+    /// through the compute pass (GL cannot copy depth textures).
+    depth_direct: bool,
 }
 
 /// Draws scenes. One per thread of work; many can share one [`Gpu`].
@@ -170,7 +177,11 @@ fn shader(device: &wgpu::Device, label: &str, src: &str) -> wgpu::ShaderModule {
     })
 }
 
-fn uniform_entry(binding: u32, vis: wgpu::ShaderStages, dynamic: bool) -> wgpu::BindGroupLayoutEntry {
+fn uniform_entry(
+    binding: u32,
+    vis: wgpu::ShaderStages,
+    dynamic: bool,
+) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
         visibility: vis,
@@ -278,8 +289,16 @@ impl Renderer {
             ],
         });
         let mesh_src = shader(device, "mesh.wgsl", include_str!("../../shaders/mesh.wgsl"));
-        let overlay_src = shader(device, "overlay.wgsl", include_str!("../../shaders/overlay.wgsl"));
-        let depth_src = shader(device, "depth.wgsl", include_str!("../../shaders/depth.wgsl"));
+        let overlay_src = shader(
+            device,
+            "overlay.wgsl",
+            include_str!("../../shaders/overlay.wgsl"),
+        );
+        let depth_src = shader(
+            device,
+            "depth.wgsl",
+            include_str!("../../shaders/depth.wgsl"),
+        );
         let mesh_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("mesh"),
             bind_group_layouts: &[Some(&view_layout), Some(&draw_layout), Some(&tex_layout)],
@@ -395,6 +414,9 @@ impl Renderer {
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
             mipmap_filter: wgpu::MipmapFilterMode::Linear,
+            // Trilinear only: anisotropic filtering doubles to triples the
+            // frame time on software rasterisers (measured on llvmpipe).
+            anisotropy_clamp: 1,
             ..Default::default()
         });
         Renderer {
@@ -525,8 +547,7 @@ impl Renderer {
     /// the objects' meshes and textures, the furniture and the floor.
     pub fn load_scene(&mut self, scene: &Scene) -> Result<WorldAssets, RenderError> {
         let g = self.gpu.clone();
-        let r = gpu_scope(&g, || self.load_scene_inner(scene))?;
-        r
+        gpu_scope(&g, || self.load_scene_inner(scene))?
     }
 
     fn load_scene_inner(&mut self, scene: &Scene) -> Result<WorldAssets, RenderError> {
@@ -540,6 +561,7 @@ impl Renderer {
             materials.push(Material {
                 bind_group: white.clone(),
                 colour,
+                colour2: colour,
                 mode: TexMode::None,
                 repeat_per_m: 1.0,
             });
@@ -548,21 +570,12 @@ impl Renderer {
         // Floor.
         if scene.floor_friction.is_some() {
             let [a, b] = settings.floor_colours;
-            let checker = RgbaImage::from_fn(64, 64, |x, y| {
-                let c = if (x / 32 + y / 32) % 2 == 0 { a } else { b };
-                image::Rgba([
-                    linear_to_srgb8(c[0]),
-                    linear_to_srgb8(c[1]),
-                    linear_to_srgb8(c[2]),
-                    255,
-                ])
-            });
-            let bind_group = self.texture(&checker, "floor");
             materials.push(Material {
-                bind_group,
-                colour: [1.0; 3],
-                mode: TexMode::WorldXy,
-                repeat_per_m: (0.5 / settings.floor_tile_m) as f32,
+                bind_group: white.clone(),
+                colour: a,
+                colour2: b,
+                mode: TexMode::Checker,
+                repeat_per_m: (1.0 / settings.floor_tile_m) as f32,
             });
             meshes.push(self.upload_mesh(&geometry::plane(40.0), "floor"));
             drawables.push(Drawable {
@@ -574,7 +587,10 @@ impl Renderer {
         // Furniture.
         for t in &scene.tables {
             let h = t.half_extents;
-            meshes.push(self.upload_mesh(&geometry::cuboid([h.x * 2.0, h.y * 2.0, h.z * 2.0]), &t.name));
+            meshes.push(self.upload_mesh(
+                &geometry::cuboid([h.x * 2.0, h.y * 2.0, h.z * 2.0]),
+                &t.name,
+            ));
             let m = plain(&mut materials, t.colour);
             drawables.push(Drawable {
                 mesh: meshes.len() - 1,
@@ -599,7 +615,12 @@ impl Renderer {
                 materials.push(Material {
                     bind_group: tex,
                     colour: [1.0; 3],
-                    mode: if has_uv { TexMode::Uv } else { TexMode::Triplanar },
+                    colour2: [1.0; 3],
+                    mode: if has_uv {
+                        TexMode::Uv
+                    } else {
+                        TexMode::Triplanar
+                    },
                     repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
                 });
                 textures.insert(path.clone(), materials.len() - 1);
@@ -612,7 +633,12 @@ impl Renderer {
                 materials.push(Material {
                     bind_group: tex,
                     colour: [1.0; 3],
-                    mode: if has_uv { TexMode::Uv } else { TexMode::Triplanar },
+                    colour2: [1.0; 3],
+                    mode: if has_uv {
+                        TexMode::Uv
+                    } else {
+                        TexMode::Triplanar
+                    },
                     repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
                 });
                 materials.len() - 1
@@ -632,7 +658,11 @@ impl Renderer {
             .urdf
             .materials
             .iter()
-            .filter_map(|m| m.color.as_ref().map(|c| (m.name.as_str(), rgba3(&c.rgba.0))))
+            .filter_map(|m| {
+                m.color
+                    .as_ref()
+                    .map(|c| (m.name.as_str(), rgba3(&c.rgba.0)))
+            })
             .collect();
         for link in &model.urdf.links {
             for (k, vis) in link.visual.iter().enumerate() {
@@ -648,12 +678,15 @@ impl Renderer {
                     urdf_rs::Geometry::Sphere { radius } => geometry::sphere(*radius, 24),
                     urdf_rs::Geometry::Mesh { filename, scale } => {
                         let p = resolve_mesh(&urdf_dir, filename);
-                        let tm = crate::mesh::TriMesh::load_obj(&p).map_err(|e| {
-                            RenderError::Asset {
+                        let tm =
+                            crate::mesh::TriMesh::load_obj(&p).map_err(|e| RenderError::Asset {
                                 path: model.path.display().to_string(),
-                                reason: format!("link '{}' visual mesh {}: {e}", link.name, p.display()),
-                            }
-                        })?;
+                                reason: format!(
+                                    "link '{}' visual mesh {}: {e}",
+                                    link.name,
+                                    p.display()
+                                ),
+                            })?;
                         let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
                         RenderMesh::from_trimesh(&tm.scaled(s))
                     }
@@ -705,6 +738,12 @@ impl Renderer {
             return;
         }
         let device = &self.gpu.device;
+        let depth_direct = self
+            .gpu
+            .adapter
+            .get_downlevel_capabilities()
+            .flags
+            .contains(wgpu::DownlevelFlags::DEPTH_TEXTURE_AND_BUFFER_COPIES);
         let size = wgpu::Extent3d {
             width,
             height,
@@ -727,7 +766,13 @@ impl Renderer {
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
             format: DEPTH_FORMAT,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::TEXTURE_BINDING
+                | if depth_direct {
+                    wgpu::TextureUsages::COPY_SRC
+                } else {
+                    wgpu::TextureUsages::empty()
+                },
             view_formats: &[],
         });
         let n = width as u64 * height as u64;
@@ -737,14 +782,18 @@ impl Renderer {
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
+        let padded_row = (width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
         let depth_read = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("depth readback"),
-            size: n * 4,
+            size: if depth_direct {
+                padded_row as u64 * height as u64
+            } else {
+                n * 4
+            },
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let padded_row = (width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
-            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
         let colour_read = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("colour readback"),
             size: padded_row as u64 * height as u64,
@@ -790,6 +839,7 @@ impl Renderer {
             depth_bind,
             params,
             padded_row,
+            depth_direct,
         });
     }
 
@@ -903,6 +953,7 @@ impl Renderer {
             let u = DrawUniform {
                 world_from_model: mat4(&pose.to_homogeneous()),
                 colour: [m.colour[0], m.colour[1], m.colour[2], 1.0],
+                colour2: [m.colour2[0], m.colour2[1], m.colour2[2], 1.0],
                 params: [m.mode as u32 as f32, 0.0, m.repeat_per_m, 0.0],
             };
             let off = i * DRAW_STRIDE as usize;
@@ -930,7 +981,9 @@ impl Renderer {
             0,
             bytemuck::cast_slice(&[width as f32, height as f32, view.near_m as f32, 0.0]),
         );
-        let colour_view = t.colour.create_view(&wgpu::TextureViewDescriptor::default());
+        let colour_view = t
+            .colour
+            .create_view(&wgpu::TextureViewDescriptor::default());
         let depth_view = t.depth.create_view(&wgpu::TextureViewDescriptor::default());
         let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("frame"),
@@ -985,7 +1038,7 @@ impl Renderer {
                 pass.draw(0..overlay_verts.len() as u32, 0..1);
             }
         }
-        {
+        if !t.depth_direct {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("depth copy"),
                 timestamp_writes: None,
@@ -1015,29 +1068,59 @@ impl Renderer {
                 depth_or_array_layers: 1,
             },
         );
-        enc.copy_buffer_to_buffer(&t.depth_linear, 0, &t.depth_read, 0, None);
+        if t.depth_direct {
+            enc.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &t.depth,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::DepthOnly,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &t.depth_read,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(t.padded_row),
+                        rows_per_image: Some(height),
+                    },
+                },
+                wgpu::Extent3d {
+                    width,
+                    height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        } else {
+            enc.copy_buffer_to_buffer(&t.depth_linear, 0, &t.depth_read, 0, None);
+        }
         queue.submit([enc.finish()]);
         let ok = Arc::new(std::sync::Mutex::new((None, None)));
         {
             let a = ok.clone();
-            t.colour_read.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-                if let Ok(mut g) = a.lock() {
-                    g.0 = Some(r.is_ok());
-                }
-            });
+            t.colour_read
+                .slice(..)
+                .map_async(wgpu::MapMode::Read, move |r| {
+                    if let Ok(mut g) = a.lock() {
+                        g.0 = Some(r.is_ok());
+                    }
+                });
             let b = ok.clone();
-            t.depth_read.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-                if let Ok(mut g) = b.lock() {
-                    g.1 = Some(r.is_ok());
-                }
-            });
+            t.depth_read
+                .slice(..)
+                .map_async(wgpu::MapMode::Read, move |r| {
+                    if let Ok(mut g) = b.lock() {
+                        g.1 = Some(r.is_ok());
+                    }
+                });
         }
         device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Gpu(format!("waiting for the frame: {e}")))?;
         let status = ok.lock().map(|g| *g).unwrap_or((None, None));
         if status != (Some(true), Some(true)) {
-            return Err(RenderError::Gpu(format!("readback mapping failed: {status:?}")));
+            return Err(RenderError::Gpu(format!(
+                "readback mapping failed: {status:?}"
+            )));
         }
         let rgb = {
             let data = t
@@ -1063,9 +1146,26 @@ impl Renderer {
                 .get_mapped_range()
                 .map_err(|e| RenderError::Gpu(format!("depth readback: {e}")))?;
             let d: &[f32] = bytemuck::cast_slice(&data);
-            d.iter()
-                .map(|&z| if z > 0.0 { z } else { f32::INFINITY })
-                .collect::<Vec<f32>>()
+            if t.depth_direct {
+                // Raw buffer values are near / z (reversed, infinite far).
+                let near = view.near_m;
+                let row = t.padded_row as usize / 4;
+                let mut out = Vec::with_capacity((width * height) as usize);
+                for y in 0..height as usize {
+                    out.extend(d[y * row..y * row + width as usize].iter().map(|&v| {
+                        if v > 0.0 {
+                            (near / v as f64) as f32
+                        } else {
+                            f32::INFINITY
+                        }
+                    }));
+                }
+                out
+            } else {
+                d.iter()
+                    .map(|&z| if z > 0.0 { z } else { f32::INFINITY })
+                    .collect::<Vec<f32>>()
+            }
         };
         t.depth_read.unmap();
         Ok((rgb, depth))
@@ -1108,7 +1208,9 @@ fn downsample_linear(img: &RgbaImage) -> RgbaImage {
     RgbaImage::from_fn(nw, nh, |x, y| {
         let mut acc = [0f32; 4];
         for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-            let p = img.get_pixel((2 * x + dx).min(w - 1), (2 * y + dy).min(h - 1)).0;
+            let p = img
+                .get_pixel((2 * x + dx).min(w - 1), (2 * y + dy).min(h - 1))
+                .0;
             for c in 0..3 {
                 acc[c] += lut[p[c] as usize];
             }

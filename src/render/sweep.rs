@@ -159,8 +159,8 @@ pub fn arc_poses(centre: Point3, base_xy: [f64; 2], o: &SweepOptions) -> Vec<Iso
                 k as f64 / (n - 1) as f64 - 0.5
             };
             let az = az0 + s * o.arc_deg.to_radians();
-            let eye = centre
-                + Vec3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * o.radius_m;
+            let eye =
+                centre + Vec3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * o.radius_m;
             super::look_at(eye, centre, Vec3::z())
         })
         .collect()
@@ -175,7 +175,11 @@ fn io_err(p: &Path, e: impl std::fmt::Display) -> RenderError {
 
 /// Settles the scene, writes `overview.png`, sweeps the wrist camera and
 /// writes `frame_NNN.png` (+ `depth_NNN.png`) and `frames.json` into `out`.
-pub fn render_sweep(scene: &Scene, out: &Path, o: &SweepOptions) -> Result<SweepReport, RenderError> {
+pub fn render_sweep(
+    scene: &Scene,
+    out: &Path,
+    o: &SweepOptions,
+) -> Result<SweepReport, RenderError> {
     std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
     let mut sim = SimWorld::new(scene).map_err(|e| RenderError::Config(e.to_string()))?;
     crate::trial::settle(&mut sim, scene.physics.settle_s, &mut Quiet)
@@ -185,14 +189,20 @@ pub fn render_sweep(scene: &Scene, out: &Path, o: &SweepOptions) -> Result<Sweep
     let ov = overview_camera(scene, o.overview_size.0, o.overview_size.1);
     let frame = r.render(&world, &BodyPoses::from_sim(&sim), &ov, None)?;
     let ov_path = out.join("overview.png");
-    frame.image.rgb.save(&ov_path).map_err(|e| io_err(&ov_path, e))?;
+    frame
+        .image
+        .rgb
+        .save(&ov_path)
+        .map_err(|e| io_err(&ov_path, e))?;
 
     let model = sim.model().clone();
     let q0 = sim.encoders();
     let tcp_from_cam = model
         .fk_link(&q0, &model.names.camera_link)
         .map(|base_from_cam| model.fk(&q0).inverse() * base_from_cam)
-        .ok_or_else(|| RenderError::Config(format!("no camera link '{}'", model.names.camera_link)))?;
+        .ok_or_else(|| {
+            RenderError::Config(format!("no camera link '{}'", model.names.camera_link))
+        })?;
     let centre = scene
         .objects
         .first()

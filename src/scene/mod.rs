@@ -208,7 +208,11 @@ impl Default for RenderSettings {
 
 fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, SceneError> {
     cx.finite("render.light_direction", &r.light_direction)?;
-    let d = Vec3::new(r.light_direction[0], r.light_direction[1], r.light_direction[2]);
+    let d = Vec3::new(
+        r.light_direction[0],
+        r.light_direction[1],
+        r.light_direction[2],
+    );
     if d.norm() < 1e-9 {
         return Err(cx.invalid("render.light_direction", "must not be the zero vector"));
     }
@@ -221,7 +225,10 @@ fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, Sce
     ];
     for (name, c) in colours {
         if let Some(v) = c.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
-            return Err(cx.invalid(name, format!("colour components must be finite and >= 0, got {v}")));
+            return Err(cx.invalid(
+                name,
+                format!("colour components must be finite and >= 0, got {v}"),
+            ));
         }
     }
     cx.positive("render.floor_tile_m", r.floor_tile_m)?;
@@ -229,18 +236,27 @@ fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, Sce
     if c.width == 0 || c.height == 0 || c.width > 8192 || c.height > 8192 {
         return Err(cx.invalid(
             "render.camera.width",
-            format!("image size {}x{} must be within 1..=8192 on each side", c.width, c.height),
+            format!(
+                "image size {}x{} must be within 1..=8192 on each side",
+                c.width, c.height
+            ),
         ));
     }
     let intrinsics = match (c.hfov_deg, c.fx, c.fy, c.cx, c.cy) {
         (Some(_), Some(_), ..) => {
-            return Err(cx.invalid("render.camera.hfov_deg", "give either `hfov_deg` or `fx`/`fy`/`cx`/`cy`, not both"))
+            return Err(cx.invalid(
+                "render.camera.hfov_deg",
+                "give either `hfov_deg` or `fx`/`fy`/`cx`/`cy`, not both",
+            ))
         }
         (h, None, None, None, None) => {
             let h = h.unwrap_or(60.0);
             cx.positive("render.camera.hfov_deg", h)?;
             if h >= 170.0 {
-                return Err(cx.invalid("render.camera.hfov_deg", format!("{h} deg is too wide for a pinhole camera (< 170)")));
+                return Err(cx.invalid(
+                    "render.camera.hfov_deg",
+                    format!("{h} deg is too wide for a pinhole camera (< 170)"),
+                ));
             }
             crate::math::camera::Intrinsics::from_hfov(c.width, c.height, h.to_radians())
         }
@@ -253,7 +269,10 @@ fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, Sce
             if !missing.is_empty() {
                 return Err(cx.invalid(
                     format!("render.camera.{}", missing[0]),
-                    format!("explicit intrinsics need fx, fy, cx and cy; missing {}", missing.join(", ")),
+                    format!(
+                        "explicit intrinsics need fx, fy, cx and cy; missing {}",
+                        missing.join(", ")
+                    ),
                 ));
             }
             crate::math::camera::Intrinsics {
@@ -266,7 +285,10 @@ fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, Sce
             }
         }
         (_, None, ..) => {
-            return Err(cx.invalid("render.camera.fx", "explicit intrinsics need fx, fy, cx and cy; fx is missing"))
+            return Err(cx.invalid(
+                "render.camera.fx",
+                "explicit intrinsics need fx, fy, cx and cy; fx is missing",
+            ))
         }
     };
     intrinsics
