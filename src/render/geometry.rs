@@ -65,11 +65,16 @@ impl RenderMesh {
         let cos_crease = CREASE_ANGLE_RAD.cos();
         let mut vertices = Vec::with_capacity(m.indices.len() * 3);
         for (f, t) in m.indices.iter().enumerate() {
+            // Degenerate triangles (e.g. at the poles of a lathe) draw nothing
+            // and have no normal.
+            if face_area[f] < 1e-14 {
+                continue;
+            }
             let nf = face_n[f];
             for &i in t {
                 let mut n = Vec3::zeros();
                 for &g in &around[&key(&m.positions[i as usize])] {
-                    if face_n[g].dot(&nf) >= cos_crease {
+                    if face_area[g] >= 1e-14 && face_n[g].dot(&nf) >= cos_crease {
                         n += face_n[g] * face_area[g];
                     }
                 }
