@@ -10,6 +10,7 @@
 pub mod eval;
 pub mod math;
 pub mod mesh;
+pub mod model;
 pub mod planning;
 pub mod render;
 pub mod robot;

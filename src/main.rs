@@ -54,6 +54,19 @@ enum Cmd {
         #[arg(long)]
         no_depth: bool,
     },
+    /// Plan grasps on the oracle voxel model with the hierarchical and the
+    /// flat search and print the paper's Fig. 9 table next to ours.
+    Plan {
+        /// Scene files (TOML).
+        #[arg(required = true)]
+        scenes: Vec<PathBuf>,
+        /// Voxel size, mm.
+        #[arg(long, default_value_t = 3.0)]
+        voxel_mm: f64,
+        /// Print the ranked candidates of the hierarchical search (top N).
+        #[arg(long, default_value_t = 0)]
+        top: usize,
+    },
     /// Regenerate the object catalogue (meshes, materials, textures) from its seeds.
     Assets {
         /// Output folder (default: the catalogue folder, assets/objects).
@@ -155,6 +168,67 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 rep.adapter.name,
                 rep.adapter.backend
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Plan {
+            scenes,
+            voxel_mm,
+            top,
+        } => {
+            let paper: std::collections::BTreeMap<&str, (u32, u32, f64, f64)> = [
+                ("box", (807, 64, 0.96, 9.3)),
+                ("cup", (986, 37, 1.01, 6.3)),
+                ("toy", (966, 49, 0.94, 6.7)),
+                ("stapler", (934, 48, 0.86, 7.2)),
+                ("ornament", (1531, 58, 1.36, 16.3)),
+            ]
+            .into_iter()
+            .collect();
+            println!(
+                "{:<10} {:>7} {:>10} {:>9} {:>9} {:>8} {:>8} {:>8} | paper: {:>6} {:>10} {:>7} {:>7}",
+                "object", "points", "candidates", "A [ms]", "B [ms]", "speedup", "F(A)", "F(B)", "points", "candidates", "A [s]", "B [s]"
+            );
+            let cfg = graspbed::planning::grasp_plan::PlannerConfig::default();
+            for path in scenes {
+                let sc = scene::load(&path)?;
+                let c = graspbed::trial::compare_planners(&sc, voxel_mm / 1000.0, &cfg)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                let name = sc.objects[0].name.clone();
+                let f = |p: &graspbed::planning::grasp_plan::Plan| {
+                    p.best()
+                        .and_then(|b| b.f)
+                        .map(|v| format!("{v:.3}"))
+                        .unwrap_or("-".into())
+                };
+                let pp = paper
+                    .get(name.as_str())
+                    .map(|p| format!("{:>6} {:>10} {:>7.2} {:>7.1}", p.0, p.1, p.2, p.3))
+                    .unwrap_or_else(|| format!("{:>6} {:>10} {:>7} {:>7}", "-", "-", "-", "-"));
+                println!(
+                    "{:<10} {:>7} {:>10} {:>9.2} {:>9.2} {:>7.1}x {:>8} {:>8} | paper: {pp}",
+                    name,
+                    c.model.surface.len(),
+                    c.hierarchical.feasible(),
+                    c.hierarchical.planning_ms,
+                    c.flat.planning_ms,
+                    c.flat.planning_ms / c.hierarchical.planning_ms.max(1e-9),
+                    f(&c.hierarchical),
+                    f(&c.flat),
+                );
+                eprintln!(
+                    "  {name}: hierarchical visited {} P1, {} candidates, {} IK checks, rejected {:?}; flat visited {} P1, {} candidates, {} IK checks",
+                    c.hierarchical.p1_visited,
+                    c.hierarchical.candidates,
+                    c.hierarchical.ik_checks,
+                    c.hierarchical.rejected,
+                    c.flat.p1_visited,
+                    c.flat.candidates,
+                    c.flat.ik_checks
+                );
+                for cand in c.hierarchical.ranked.iter().take(top) {
+                    eprintln!("    {}", serde_json::to_string(cand).unwrap_or_default());
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Assets { out, texture_size } => {

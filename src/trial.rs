@@ -73,6 +73,40 @@ fn summary(g: &Grasp, r: &crate::planning::motion::ExecReport) -> GraspSummary {
     }
 }
 
+/// Height of the surface the target object stands on, from the scene's
+/// KNOWN map (the table whose footprint holds the object's given position,
+/// else the floor). Map knowledge, not simulator truth.
+pub fn support_height(scene: &Scene) -> Option<f64> {
+    let o = scene.objects.first()?;
+    let p = o.world_from_object.translation.vector;
+    let mut best: Option<f64> = None;
+    for t in &scene.tables {
+        let top = t.top_z();
+        let probe = crate::math::Point3::new(p.x, p.y, top - 1e-3);
+        if t.contains(&probe, 0.0) && top <= p.z + 0.05 {
+            best = Some(best.map_or(top, |b: f64| b.max(top)));
+        }
+    }
+    best.or(scene.floor_friction.map(|_| 0.0))
+}
+
+/// The oracle model source: the target's TRUE mesh at its TRUE pose now
+/// (simulator truth), voxelised into the planner's model type.
+pub fn oracle_voxel_model(
+    scene: &Scene,
+    sim: &SimWorld,
+    voxel_m: f64,
+    hierarchy: crate::model::HierarchyConfig,
+) -> crate::model::VoxelModel {
+    crate::eval::oracle_model::oracle_model(
+        &scene.objects[0].mesh,
+        &sim.truth_object_pose(0),
+        voxel_m,
+        support_height(scene),
+        hierarchy,
+    )
+}
+
 /// Scenario set-up, not a robot decision: lets the world settle with the
 /// arm holding its pose until the objects are still (0.25 s below 5 mm/s,
 /// read from simulator truth) or `max_s` passes.
@@ -185,4 +219,51 @@ pub fn run_trial(scene: &Scene, opts: &TrialOptions) -> Outcome {
     }
     out.wall_s = t0.elapsed().as_secs_f64();
     out
+}
+
+/// Planning on the oracle model of a scene, both searches, for the paper's
+/// Fig. 9 comparison (`graspbed plan`).
+pub struct PlanComparison {
+    /// The model planned on.
+    pub model: crate::model::VoxelModel,
+    /// Hierarchical search.
+    pub hierarchical: crate::planning::grasp_plan::Plan,
+    /// Flat search.
+    pub flat: crate::planning::grasp_plan::Plan,
+}
+
+/// Settles the scene, builds the oracle voxel model and plans with both
+/// searches from where the robot stands.
+pub fn compare_planners(
+    scene: &Scene,
+    voxel_m: f64,
+    cfg: &crate::planning::grasp_plan::PlannerConfig,
+) -> Result<PlanComparison, String> {
+    use crate::planning::grasp_plan::{plan, RobotContext, Search};
+    let mut sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
+    settle(
+        &mut sim,
+        scene.physics.settle_s,
+        &mut crate::planning::motion::NoObserver,
+    )
+    .map_err(|e| e.to_string())?;
+    let model = oracle_voxel_model(scene, &sim, voxel_m, Default::default());
+    let robot = &scene.robot.model;
+    let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
+    let map = crate::planning::base_path::OccupancyGrid::from_scene(scene, radius);
+    let ctx = RobotContext {
+        model: robot,
+        base: sim.odometry(),
+        q_now: sim.encoders(),
+        map: Some(&map),
+    };
+    let mut cfg = cfg.clone();
+    cfg.approach_m = scene.trial.approach_m;
+    let hierarchical = plan(&model, &ctx, &cfg, Search::Hierarchical);
+    let flat = plan(&model, &ctx, &cfg, Search::Flat);
+    Ok(PlanComparison {
+        model,
+        hierarchical,
+        flat,
+    })
 }

@@ -5,6 +5,7 @@
 
 pub mod judge;
 pub mod oracle;
+pub mod oracle_model;
 pub mod outcome;
 
 pub use judge::Judge;

@@ -39,6 +39,14 @@ pub trait ExecObserver {
     fn on_phase_end(&mut self, sim: &SimWorld, phase: Phase);
 }
 
+/// An observer that watches nothing.
+pub struct NoObserver;
+
+impl ExecObserver for NoObserver {
+    fn on_step(&mut self, _: &SimWorld, _: Phase) {}
+    fn on_phase_end(&mut self, _: &SimWorld, _: Phase) {}
+}
+
 /// Why an execution stopped before the lift.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ReachFailure {

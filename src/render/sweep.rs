@@ -13,7 +13,6 @@ use serde::Serialize;
 use super::{BodyPoses, RenderError, Renderer, ViewCamera};
 use crate::math::camera::Intrinsics;
 use crate::math::{Iso3, Point3, Vec3};
-use crate::planning::motion::{ExecObserver, Phase};
 use crate::robot::ik::{solve, IkOptions, IkStatus};
 use crate::scene::Scene;
 use crate::sim::SimWorld;
@@ -80,12 +79,6 @@ pub struct SweepReport {
     pub overview: String,
     /// Wrist frames.
     pub frames: Vec<FrameRecord>,
-}
-
-struct Quiet;
-impl ExecObserver for Quiet {
-    fn on_step(&mut self, _: &SimWorld, _: Phase) {}
-    fn on_phase_end(&mut self, _: &SimWorld, _: Phase) {}
 }
 
 /// A camera that shows the robot and the target object from the side and
@@ -182,8 +175,12 @@ pub fn render_sweep(
 ) -> Result<SweepReport, RenderError> {
     std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
     let mut sim = SimWorld::new(scene).map_err(|e| RenderError::Config(e.to_string()))?;
-    crate::trial::settle(&mut sim, scene.physics.settle_s, &mut Quiet)
-        .map_err(|e| RenderError::Config(format!("settling the scene: {e}")))?;
+    crate::trial::settle(
+        &mut sim,
+        scene.physics.settle_s,
+        &mut crate::planning::motion::NoObserver,
+    )
+    .map_err(|e| RenderError::Config(format!("settling the scene: {e}")))?;
     let mut r = Renderer::shared()?;
     let world = r.load_scene(scene)?;
     let ov = overview_camera(scene, o.overview_size.0, o.overview_size.1);

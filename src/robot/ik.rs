@@ -26,6 +26,10 @@ pub struct IkOptions {
     pub max_iters: usize,
     /// Extra pseudo-random seeds after the structured ones.
     pub random_seeds: usize,
+    /// Try at most this many seeds in all (the given seed first, then the
+    /// home pose, then structured seeds aimed at the target). `usize::MAX`
+    /// by default; planning's reachability checks use fewer for speed.
+    pub max_seeds: usize,
 }
 
 impl Default for IkOptions {
@@ -37,6 +41,7 @@ impl Default for IkOptions {
             unreachable_m: 5e-3,
             max_iters: 150,
             random_seeds: 24,
+            max_seeds: usize::MAX,
         }
     }
 }
@@ -164,7 +169,11 @@ pub fn solve(model: &RobotModel, target: &Iso3, seed: &[f64], o: &IkOptions) -> 
         );
     }
     let mut best: Option<(Vec<f64>, f64)> = None;
-    for s in seeds.iter().filter(|s| s.len() == n) {
+    for s in seeds
+        .iter()
+        .filter(|s| s.len() == n)
+        .take(o.max_seeds.max(1))
+    {
         let (q, c) = descend(model, target, s, o);
         let reached = {
             let (dp, dr) = pose_error(target, &model.fk(&q));

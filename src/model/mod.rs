@@ -1,0 +1,285 @@
+//! The voxel object model that grasp planning works on (paper sections 4.2
+//! and 5): thin surface voxels with outward normals (level A), the solid
+//! (volumetric) model, and the hierarchy levels B and C (section 5.2).
+//! Built from images by perception, or from the true mesh by the oracle
+//! model source ([`crate::eval::oracle_model`]). World frame, metres.
+//!
+//! Voxel `[i, j, k]` spans `origin + [i, j, k] * voxel_m` to
+//! `origin + [i + 1, j + 1, k + 1] * voxel_m`.
+
+use std::collections::BTreeMap;
+
+use crate::math::{Point3, Vec3};
+
+/// A level-A (surface) voxel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfaceVoxel {
+    /// Grid index.
+    pub index: [i32; 3],
+    /// Representative surface point inside the voxel (e.g. the mean of the
+    /// points voted into it), world frame, m.
+    pub position: Point3,
+    /// Unit outward normal, world frame.
+    pub normal: Vec3,
+}
+
+/// A voxel of hierarchy level B or C: a group of level-A voxels sharing an
+/// orientation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroupVoxel {
+    /// Index in its own level's grid (voxels `w` or `w^2` times larger).
+    pub index: [i32; 3],
+    /// Mean unit normal of its members.
+    pub normal: Vec3,
+    /// Mean position of its level-A members, world frame, m.
+    pub position: Point3,
+    /// Indices into [`VoxelModel::surface`] of the level-A voxels it holds.
+    pub members: Vec<u32>,
+}
+
+/// How levels B and C are formed.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HierarchyConfig {
+    /// Size ratio between levels (B voxels are `w` A voxels wide). Default 2.
+    pub w: u32,
+    /// Members whose normal is within this angle of the group's mean normal
+    /// count as "similar orientation", degrees. Default 30.
+    pub similar_deg: f64,
+    /// A group is kept when its similar members number at least this
+    /// fraction of `w^2` (what a flat surface crossing the cell fills).
+    /// Default 0.5.
+    pub min_fraction: f64,
+}
+
+impl Default for HierarchyConfig {
+    fn default() -> Self {
+        Self {
+            w: 2,
+            similar_deg: 30.0,
+            min_fraction: 0.5,
+        }
+    }
+}
+
+/// The object model: surface voxels, solid voxels, hierarchy.
+#[derive(Clone, Debug)]
+pub struct VoxelModel {
+    /// Level-A voxel side, m.
+    pub voxel_m: f64,
+    /// World position of the corner of voxel `[0, 0, 0]`, m.
+    pub origin: Point3,
+    /// Level A: the thin surface with normals.
+    pub surface: Vec<SurfaceVoxel>,
+    /// The volumetric model: every voxel inside or on the surface.
+    pub solid: Vec<[i32; 3]>,
+    /// Level B.
+    pub level_b: Vec<GroupVoxel>,
+    /// Level C.
+    pub level_c: Vec<GroupVoxel>,
+    /// The hierarchy settings used.
+    pub hierarchy: HierarchyConfig,
+    /// Height of the plane the object stands on (world z, m), if known.
+    pub support_z: Option<f64>,
+}
+
+fn floor_div(a: i32, b: i32) -> i32 {
+    a.div_euclid(b)
+}
+
+impl VoxelModel {
+    /// Centre of voxel `idx`, world frame.
+    pub fn centre(&self, idx: [i32; 3]) -> Point3 {
+        Point3::new(
+            self.origin.x + (idx[0] as f64 + 0.5) * self.voxel_m,
+            self.origin.y + (idx[1] as f64 + 0.5) * self.voxel_m,
+            self.origin.z + (idx[2] as f64 + 0.5) * self.voxel_m,
+        )
+    }
+
+    /// Centres of the solid voxels, world frame.
+    pub fn solid_centres(&self) -> Vec<Point3> {
+        self.solid.iter().map(|i| self.centre(*i)).collect()
+    }
+
+    /// Builds levels B and C from level A.
+    pub fn build_hierarchy(&mut self, cfg: HierarchyConfig) {
+        let w = cfg.w.max(2) as i32;
+        let cos_sim = cfg.similar_deg.to_radians().cos();
+        let need = ((cfg.min_fraction * (w * w) as f64).ceil() as usize).max(1);
+        // Level B from A.
+        let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
+        for (k, v) in self.surface.iter().enumerate() {
+            let c = v.index.map(|i| floor_div(i, w));
+            cells.entry(c).or_default().push((k as u32, v.normal, 1.0));
+        }
+        let b = group(&cells, cos_sim, need, |k| vec![k]);
+        let b_voxels: Vec<GroupVoxel> = b
+            .into_iter()
+            .map(|(index, normal, members)| self.group_voxel(index, normal, members))
+            .collect();
+        // Level C from B (weights = member counts).
+        let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
+        for (k, g) in b_voxels.iter().enumerate() {
+            let c = g.index.map(|i| floor_div(i, w));
+            cells
+                .entry(c)
+                .or_default()
+                .push((k as u32, g.normal, g.members.len() as f64));
+        }
+        let c = group(&cells, cos_sim, need, |k| {
+            b_voxels[k as usize].members.clone()
+        });
+        self.level_c = c
+            .into_iter()
+            .map(|(index, normal, members)| self.group_voxel(index, normal, members))
+            .collect();
+        self.level_b = b_voxels;
+        self.hierarchy = cfg;
+    }
+
+    fn group_voxel(&self, index: [i32; 3], normal: Vec3, mut members: Vec<u32>) -> GroupVoxel {
+        members.sort_unstable();
+        members.dedup();
+        let n = members.len().max(1) as f64;
+        let position = Point3::from(
+            members
+                .iter()
+                .map(|m| self.surface[*m as usize].position.coords)
+                .sum::<Vec3>()
+                / n,
+        );
+        GroupVoxel {
+            index,
+            normal,
+            position,
+            members,
+        }
+    }
+
+    /// Writes the surface voxels as an ASCII PLY point cloud with normals
+    /// (opens in MeshLab, CloudCompare, Open3D).
+    pub fn write_surface_ply(&self, path: &std::path::Path) -> std::io::Result<()> {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = write!(
+            s,
+            "ply\nformat ascii 1.0\ncomment graspbed surface voxels, world frame, metres, voxel {} m\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nend_header\n",
+            self.voxel_m,
+            self.surface.len()
+        );
+        for v in &self.surface {
+            let _ = writeln!(
+                s,
+                "{:.6} {:.6} {:.6} {:.5} {:.5} {:.5}",
+                v.position.x, v.position.y, v.position.z, v.normal.x, v.normal.y, v.normal.z
+            );
+        }
+        std::fs::write(path, s)
+    }
+}
+
+/// Groups weighted unit vectors per cell: returns (cell, mean normal of the
+/// similar members, expanded members) for cells with at least `need`
+/// similar members.
+fn group(
+    cells: &BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>>,
+    cos_sim: f64,
+    need: usize,
+    expand: impl Fn(u32) -> Vec<u32>,
+) -> Vec<([i32; 3], Vec3, Vec<u32>)> {
+    let mut out = Vec::new();
+    for (cell, items) in cells {
+        if items.len() < need {
+            continue;
+        }
+        // Dominant orientation: start from the weighted mean, then refine
+        // twice on the members within the similarity cone.
+        let mut mean: Vec3 = items.iter().map(|(_, n, w)| n * *w).sum();
+        if mean.norm() < 1e-9 {
+            mean = items[0].1;
+        }
+        let mut mean = mean.normalize();
+        for _ in 0..2 {
+            let s: Vec3 = items
+                .iter()
+                .filter(|(_, n, _)| n.dot(&mean) >= cos_sim)
+                .map(|(_, n, w)| n * *w)
+                .sum();
+            if s.norm() > 1e-9 {
+                mean = s.normalize();
+            }
+        }
+        let similar: Vec<&(u32, Vec3, f64)> = items
+            .iter()
+            .filter(|(_, n, _)| n.dot(&mean) >= cos_sim)
+            .collect();
+        if similar.len() >= need {
+            let members = similar.iter().flat_map(|(k, _, _)| expand(*k)).collect();
+            out.push((*cell, mean, members));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plane_model(noise_every: usize) -> VoxelModel {
+        let mut surface = Vec::new();
+        for i in 0..16 {
+            for j in 0..16 {
+                let n = if noise_every > 0 && (i * 16 + j) % noise_every == 0 {
+                    Vec3::new(1.0, 0.0, 0.2).normalize()
+                } else {
+                    Vec3::z()
+                };
+                surface.push(SurfaceVoxel {
+                    index: [i, j, 0],
+                    position: Point3::new(i as f64 * 0.003, j as f64 * 0.003, 0.0),
+                    normal: n,
+                });
+            }
+        }
+        VoxelModel {
+            voxel_m: 0.003,
+            origin: Point3::origin(),
+            surface,
+            solid: Vec::new(),
+            level_b: Vec::new(),
+            level_c: Vec::new(),
+            hierarchy: HierarchyConfig::default(),
+            support_z: None,
+        }
+    }
+
+    #[test]
+    fn a_flat_patch_groups_into_b_and_c_and_every_c_knows_its_a_voxels() {
+        let mut m = plane_model(0);
+        m.build_hierarchy(HierarchyConfig::default());
+        assert_eq!(m.level_b.len(), 64);
+        assert_eq!(m.level_c.len(), 16);
+        for c in &m.level_c {
+            assert_eq!(c.members.len(), 16);
+            assert!(c.normal.dot(&Vec3::z()) > 0.999);
+            for &a in &c.members {
+                let idx = m.surface[a as usize].index;
+                assert_eq!(idx.map(|i| i.div_euclid(4)), c.index);
+            }
+        }
+    }
+
+    #[test]
+    fn odd_normals_are_left_out_of_their_groups() {
+        let mut m = plane_model(3);
+        m.build_hierarchy(HierarchyConfig::default());
+        for g in m.level_b.iter().chain(&m.level_c) {
+            for &a in &g.members {
+                assert!(m.surface[a as usize].normal.dot(&g.normal) > 30f64.to_radians().cos());
+            }
+        }
+        let in_c: usize = m.level_c.iter().map(|c| c.members.len()).sum();
+        assert!(in_c < 256 && in_c > 100, "{in_c}");
+    }
+}

@@ -1,0 +1,904 @@
+//! Grasp planning on a [`VoxelModel`] (paper sections 4.2, 4.3 and 5.2):
+//! every candidate is scored by F = w1 F1 + w2 F2 + w3 F3 (lowest best).
+//!
+//! * **Candidates** (4.2.1): P1 is a level-A surface voxel. Finger 1's pad
+//!   plane touches P1 with its contact direction along -normal; the closing
+//!   axis is a = -n (the tcp frame's +y: towards finger 2); the hand is
+//!   rotated about the normal in `step_deg` steps (plus, beyond the paper,
+//!   the two rotations whose approach lies in the vertical plane of a
+//!   yaw-first arm, which a 5-DOF arm can take). Finger 2 touches the counter
+//!   side: the farthest surface voxel along a inside the pad's footprint.
+//! * **F1, contact area**: S = number of surface voxels within
+//!   `contact_tolerance_voxels` of both pad planes inside the footprints,
+//!   facing their pad; F1 = c if S >= S0, exp(S0 / S) if 0 < S < S0, infinite
+//!   if S = 0.
+//! * **F2, gravity balance** (4.2.2): the solid model is split by the vertical
+//!   plane through the grasp axis; m_u, m_v are the two parts' gravity
+//!   moments about the axis; M = K |m_u - m_v| / (m_u + m_v); F2 = c if
+//!   M < M0, exp(M) otherwise, infinite if a part is empty.
+//! * **F3, reachability** (4.2.3): 0 if the arm's IK reaches the grasp and
+//!   its pre-grasp (approach start) from where the base stands; otherwise
+//!   base standing poses are searched on the known map and
+//!   F3 = c3 + (base travel) / `base_move_scale_m`; unreachable from anywhere
+//!   is a rejection.
+//! * **Rejections**: contact area too small on a finger, width beyond the
+//!   opening, contact normals not perpendicular to the pad plane, hand in
+//!   collision with the model (at the grasp or while approaching) or with the
+//!   support plane, unreachable.
+//! * **Search**: flat (every level-A voxel) or hierarchical (5.2: level-C
+//!   voxels first, one representative each, then the level-A voxels inside
+//!   the most promising ones). Both skip contact normals that cannot score
+//!   (4.3: near-vertical normals, which would put a finger under the object).
+//!   Reachability is evaluated lazily in order of w1 F1 + w2 F2 (F3 >= 0, so
+//!   once a reachable candidate is found, candidates whose lower bound is
+//!   worse need no IK): branch and bound.
+//!
+//! Planning reads the model, the robot's own model, its odometry and the
+//! scene's known map; never simulator truth.
+
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::base_path::OccupancyGrid;
+use super::Grasp;
+use crate::math::{Iso3, Pose2, Vec3};
+use crate::model::VoxelModel;
+use crate::robot::ik::{solve, IkOptions, IkStatus};
+use crate::robot::RobotModel;
+
+/// Weights, thresholds and constants of the evaluation. Defaults are
+/// justified on each field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// Weight of F1. Default 1: the paper gives no weights; equal weights
+    /// keep each criterion's own scale (c = 1 when satisfied).
+    pub w1: f64,
+    /// Weight of F2. Default 1.
+    pub w2: f64,
+    /// Weight of F3. Default 1.
+    pub w3: f64,
+    /// The paper's c: F1 and F2 when their criterion is satisfied. Default
+    /// 1, below exp(1), the smallest penalised value, so that any satisfied
+    /// criterion beats any penalised one.
+    pub c: f64,
+    /// S0 as a fraction of what two pads flat on a face cover
+    /// (2 x pad area / voxel area). Default 0.5: half the pads in contact
+    /// already holds under the pads' 5 mm compliance.
+    pub s0_fraction: f64,
+    /// Minimum contact per pad, as a fraction of one pad's voxel footprint;
+    /// below it the candidate is rejected. Default 0.1 (a pad touching on a
+    /// corner or an edge only).
+    pub min_pad_fraction: f64,
+    /// Voxels within this many voxel sizes of a pad plane touch it. Default
+    /// 1.0: one voxel of shape error, inside the pads' 5 mm travel.
+    pub contact_tolerance_voxels: f64,
+    /// Mean normal of each pad's contact voxels must be within this angle
+    /// of the pad's normal, degrees. Default 25 (the paper's
+    /// "perpendicular to the finger plane").
+    pub normal_tolerance_deg: f64,
+    /// The paper's K (M spans 0..K). Default 3: an even split gives M = 0,
+    /// all mass on one side M = 3, F2 = exp(3) = 20.
+    pub k: f64,
+    /// The paper's M0. Default 0.3: moments balanced within 10 %.
+    pub m0: f64,
+    /// Hand rotation step about the normal, degrees. Default 15.
+    pub step_deg: f64,
+    /// Also try the rotations whose approach lies in the arm's vertical
+    /// plane (what a yaw-first 5-DOF arm can take). Default true.
+    pub arm_aligned_rotations: bool,
+    /// P1 normals steeper than this above or below horizontal are skipped
+    /// (4.3), degrees. Default 60: the closing axis would point into the
+    /// support or the sky.
+    pub max_normal_elevation_deg: f64,
+    /// Jaws open this much wider than the object to approach (the executor
+    /// uses 20 mm), m.
+    pub open_margin_m: f64,
+    /// Finger thickness behind the pad face (pad + finger), m. Default
+    /// 0.014 (bundled gripper: 6 mm pad + 8 mm finger).
+    pub finger_thickness_m: f64,
+    /// Distance to keep between the hand and the support plane, m. Default
+    /// 0.004.
+    pub support_clearance_m: f64,
+    /// Approach distance checked for collisions, m. Default 0.08 (the
+    /// scene's `trial.approach_m` default).
+    pub approach_m: f64,
+    /// F3 when the base must move: c3 + travel / `base_move_scale_m`.
+    /// Default c3 = 1 (a reachable-where-it-stands grasp beats any grasp
+    /// needing a move of equal F1 + F2).
+    pub c3: f64,
+    /// Default 0.5 m: half a metre of travel costs as much as c3.
+    pub base_move_scale_m: f64,
+    /// Level-C voxels whose members are evaluated in the hierarchical
+    /// search. Default 4 (about the paper's 7-10x fewer evaluations than
+    /// the flat search with the best grasp kept; measured by `graspbed plan`).
+    pub refine_c: usize,
+    /// IK pseudo-random seeds per reachability check. Default 0.
+    pub ik_random_seeds: usize,
+    /// IK seeds in all per reachability check (current joints, home, then
+    /// structured seeds towards the target). Default 12.
+    pub ik_max_seeds: usize,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            w1: 1.0,
+            w2: 1.0,
+            w3: 1.0,
+            c: 1.0,
+            s0_fraction: 0.5,
+            min_pad_fraction: 0.1,
+            contact_tolerance_voxels: 1.0,
+            normal_tolerance_deg: 25.0,
+            k: 3.0,
+            m0: 0.3,
+            step_deg: 15.0,
+            arm_aligned_rotations: true,
+            max_normal_elevation_deg: 60.0,
+            open_margin_m: 0.02,
+            finger_thickness_m: 0.014,
+            support_clearance_m: 0.004,
+            approach_m: 0.08,
+            c3: 1.0,
+            base_move_scale_m: 0.5,
+            refine_c: 4,
+            ik_random_seeds: 0,
+            ik_max_seeds: 12,
+        }
+    }
+}
+
+/// Which search visits the candidates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Search {
+    /// Every level-A voxel (normals filtered first).
+    Flat,
+    /// Level C first, then the level-A voxels inside the best C voxels.
+    Hierarchical,
+}
+
+impl Search {
+    /// Name in records.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Search::Flat => "flat",
+            Search::Hierarchical => "hierarchical",
+        }
+    }
+}
+
+/// Why a candidate was rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rejection {
+    /// A pad touches too few voxels.
+    ContactAreaTooSmall,
+    /// The object is wider than the jaws open.
+    TooWide,
+    /// Contact normals not perpendicular to the pad plane.
+    NormalsNotPerpendicular,
+    /// A finger or the palm runs into the model (grasp or approach).
+    CollisionModel,
+    /// The hand hits the support plane.
+    CollisionSupport,
+    /// No base pose from which the arm reaches it.
+    Unreachable,
+}
+
+impl Rejection {
+    /// Name in records.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Rejection::ContactAreaTooSmall => "contact_area_too_small",
+            Rejection::TooWide => "too_wide",
+            Rejection::NormalsNotPerpendicular => "normals_not_perpendicular",
+            Rejection::CollisionModel => "collision_model",
+            Rejection::CollisionSupport => "collision_support",
+            Rejection::Unreachable => "unreachable",
+        }
+    }
+}
+
+/// One evaluated grasp candidate.
+#[derive(Clone, Debug, Serialize)]
+pub struct Candidate {
+    /// Index of P1 in the model's surface voxels.
+    pub p1: usize,
+    /// Hand rotation about the normal, degrees.
+    pub rotation_deg: f64,
+    /// The grasp (tcp pose at the contact midpoint, object width).
+    #[serde(skip)]
+    pub grasp: Grasp,
+    /// tcp position, world frame, m.
+    pub position_m: [f64; 3],
+    /// Approach direction (tcp +z), world frame.
+    pub approach: [f64; 3],
+    /// Closing axis (tcp +y), world frame.
+    pub closing_axis: [f64; 3],
+    /// Object width between the pad planes, m.
+    pub width_m: f64,
+    /// Contact voxels on finger 1 and finger 2.
+    pub s_pads: [usize; 2],
+    /// S = contact voxels on both pads.
+    pub s: usize,
+    /// M, the normalised moment imbalance.
+    pub m: f64,
+    /// F1.
+    pub f1: f64,
+    /// F2.
+    pub f2: f64,
+    /// F3 (None: not evaluated, its lower bound already lost).
+    pub f3: Option<f64>,
+    /// F (None when F3 is).
+    pub f: Option<f64>,
+    /// w1 F1 + w2 F2: the lower bound of F.
+    pub f_lower: f64,
+    /// Where the base must stand (None: where it is).
+    pub base: Option<[f64; 3]>,
+    /// Whether the reachable assignment of the fingers is the flipped one.
+    pub flipped: bool,
+    /// Whether the rotation is one of the arm-plane-aligned ones.
+    pub arm_aligned: bool,
+    /// Why rejected (None: feasible).
+    pub rejected: Option<Rejection>,
+}
+
+/// The plan: ranked feasible candidates and the rejection counts.
+#[derive(Clone, Debug, Serialize)]
+pub struct Plan {
+    /// Search used.
+    pub search: Search,
+    /// Feasible candidates, best first (those with F3 evaluated first, by
+    /// F; then the pruned ones by their lower bound).
+    pub ranked: Vec<Candidate>,
+    /// Candidates evaluated (feasible + rejected).
+    pub candidates: usize,
+    /// Rejected candidates per reason.
+    pub rejected: BTreeMap<String, usize>,
+    /// P1 voxels visited.
+    pub p1_visited: usize,
+    /// IK reachability checks run.
+    pub ik_checks: usize,
+    /// Planning wall time, ms.
+    pub planning_ms: f64,
+    /// Surface voxels of the model (level A), for reports.
+    pub surface_voxels: usize,
+    /// The hierarchical search found nothing in level C and searched the
+    /// remaining level-A voxels.
+    pub fallback_flat: bool,
+}
+
+impl Plan {
+    /// The best feasible candidate.
+    pub fn best(&self) -> Option<&Candidate> {
+        self.ranked.first().filter(|c| c.f.is_some())
+    }
+
+    /// Feasible candidates (F1 and F2 finite, not rejected), evaluated or pruned.
+    pub fn feasible(&self) -> usize {
+        self.ranked.len()
+    }
+}
+
+/// What the planner knows about the robot and where it stands.
+pub struct RobotContext<'a> {
+    /// The robot's own model.
+    pub model: &'a RobotModel,
+    /// Where the base stands (odometry).
+    pub base: Pose2,
+    /// Joint positions now (IK seed).
+    pub q_now: Vec<f64>,
+    /// The known map for base placement (None: the base may not move).
+    pub map: Option<&'a OccupancyGrid>,
+}
+
+/// Per-P1 data shared by all rotations about the normal. Voxel offsets
+/// from P1 are kept as (t, u, w) = components along a, e1, e2; a hand
+/// rotated by phi has z = e1 cos + e2 sin and x = a x z = e2 cos - e1 sin.
+struct P1Data {
+    a: Vec3,
+    e1: Vec3,
+    e2: Vec3,
+    /// Every surface voxel: (t, u, w, index), sorted by t.
+    rel: Vec<(f64, f64, f64, usize)>,
+    /// Indices into `rel` of the voxels within the pads' reach of the
+    /// closing line.
+    near: Vec<usize>,
+    m: f64,
+    f2: f64,
+}
+
+/// Plans grasps on `model` for the robot in `ctx`.
+pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search: Search) -> Plan {
+    let t0 = Instant::now();
+    let g = ctx.model.gripper;
+    let v = model.voxel_m;
+    let pad_vox = (g.pad_width_m * g.pad_length_m / (v * v)).max(1.0);
+    let s0 = cfg.s0_fraction * 2.0 * pad_vox;
+    let s_min = (cfg.min_pad_fraction * pad_vox).ceil() as usize;
+    let solid = model.solid_centres();
+    let mut state = Eval {
+        model,
+        ctx,
+        cfg,
+        s0,
+        s_min: s_min.max(1),
+        solid: &solid,
+        out: Vec::new(),
+        p1_visited: 0,
+        seen: vec![false; model.surface.len()],
+    };
+    let max_el = cfg.max_normal_elevation_deg.to_radians().sin();
+    let mut fallback_flat = false;
+    let usable = |k: usize| model.surface[k].normal.z.abs() <= max_el;
+    match search {
+        Search::Flat => {
+            for k in 0..model.surface.len() {
+                if usable(k) {
+                    state.p1(k);
+                }
+            }
+        }
+        Search::Hierarchical => {
+            // Level C first; if no C region yields a feasible grasp (a
+            // model with little flat area), the same on level B.
+            for level in [&model.level_c, &model.level_b] {
+                // Stage 1: one representative per group voxel (the member
+                // nearest the group's mean position).
+                let mut scored: Vec<(f64, usize)> = Vec::new();
+                for (ci, c) in level.iter().enumerate() {
+                    let rep = c
+                        .members
+                        .iter()
+                        .map(|&m| m as usize)
+                        .filter(|&m| usable(m))
+                        .min_by(|&a, &b| {
+                            let da = (model.surface[a].position - c.position).norm();
+                            let db = (model.surface[b].position - c.position).norm();
+                            da.total_cmp(&db).then(a.cmp(&b))
+                        });
+                    let Some(rep) = rep else { continue };
+                    if state.visited(rep) {
+                        continue;
+                    }
+                    let before = state.out.len();
+                    state.p1(rep);
+                    let best = state.out[before..]
+                        .iter()
+                        .filter(|c| c.rejected.is_none())
+                        .map(|c| c.f_lower)
+                        .fold(f64::INFINITY, f64::min);
+                    scored.push((best, ci));
+                }
+                // Stage 2: all members of the most promising group voxels.
+                scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                for &(best, ci) in scored.iter().take(cfg.refine_c) {
+                    if !best.is_finite() {
+                        break;
+                    }
+                    for &m in &level[ci].members {
+                        let m = m as usize;
+                        if usable(m) && !state.visited(m) {
+                            state.p1(m);
+                        }
+                    }
+                }
+                if state.out.iter().any(|c| c.rejected.is_none()) {
+                    break;
+                }
+            }
+            // No group gave a feasible grasp: fall back to the remaining
+            // level-A voxels.
+            if state.out.iter().all(|c| c.rejected.is_some()) {
+                fallback_flat = true;
+                for k in 0..model.surface.len() {
+                    if usable(k) && !state.visited(k) {
+                        state.p1(k);
+                    }
+                }
+            }
+        }
+    }
+    let p1_visited = state.p1_visited;
+    let mut all = state.out;
+    // Reachability by branch and bound on F: a candidate's bound is
+    // w1 F1 + w2 F2 until its IK from where the base stands is known; if
+    // that fails its bound rises to + w3 c3 (a base move costs at least
+    // c3) and the base placement runs only if it is popped again. Candidates
+    // whose bound cannot beat the best F found need no IK at all.
+    let mut heap: BinaryHeap<Reverse<(Key, u8)>> = BinaryHeap::new();
+    for (i, c) in all.iter().enumerate() {
+        if c.rejected.is_none() {
+            heap.push(Reverse((Key(c.f_lower, !c.arm_aligned, i), 0)));
+        }
+    }
+    let mut best_f = f64::INFINITY;
+    let mut ik_checks = 0;
+    let reach = Reach::new(ctx, cfg);
+    while let Some(Reverse((Key(bound, aligned, i), stage))) = heap.pop() {
+        if bound >= best_f {
+            break;
+        }
+        ik_checks += 1;
+        let c = &mut all[i];
+        if stage == 0 {
+            if let Some(fl) = reach.reaches(&ctx.base.to_iso3(), &c.grasp) {
+                c.f3 = Some(0.0);
+                c.f = Some(c.f_lower);
+                c.flipped = fl;
+                best_f = best_f.min(c.f_lower);
+            } else if ctx.map.is_some() {
+                heap.push(Reverse((Key(c.f_lower + cfg.w3 * cfg.c3, aligned, i), 1)));
+            } else {
+                c.rejected = Some(Rejection::Unreachable);
+            }
+        } else {
+            match reach.placed(&c.grasp) {
+                Some((f3, base, fl)) => {
+                    c.f3 = Some(f3);
+                    c.f = Some(c.f_lower + cfg.w3 * f3);
+                    c.base = Some(base);
+                    c.flipped = fl;
+                    best_f = best_f.min(c.f_lower + cfg.w3 * f3);
+                }
+                None => c.rejected = Some(Rejection::Unreachable),
+            }
+        }
+    }
+    let mut rejected: BTreeMap<String, usize> = BTreeMap::new();
+    for c in &all {
+        if let Some(r) = c.rejected {
+            *rejected.entry(r.name().to_string()).or_default() += 1;
+        }
+    }
+    let candidates = all.len();
+    let mut ranked: Vec<Candidate> = all.into_iter().filter(|c| c.rejected.is_none()).collect();
+    ranked.sort_by(|a, b| {
+        let ka = (a.f.is_none(), a.f.unwrap_or(a.f_lower));
+        let kb = (b.f.is_none(), b.f.unwrap_or(b.f_lower));
+        ka.0.cmp(&kb.0)
+            .then(ka.1.total_cmp(&kb.1))
+            .then(a.p1.cmp(&b.p1))
+            .then(a.rotation_deg.total_cmp(&b.rotation_deg))
+    });
+    Plan {
+        search,
+        ranked,
+        candidates,
+        rejected,
+        p1_visited,
+        ik_checks,
+        planning_ms: t0.elapsed().as_secs_f64() * 1e3,
+        surface_voxels: model.surface.len(),
+        fallback_flat,
+    }
+}
+
+/// Heap key: bound, not-arm-aligned (aligned first), candidate index.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Key(f64, bool, usize);
+
+impl Eq for Key {}
+
+impl PartialOrd for Key {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+impl Ord for Key {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.0
+            .total_cmp(&o.0)
+            .then(self.1.cmp(&o.1))
+            .then(self.2.cmp(&o.2))
+    }
+}
+
+struct Eval<'a> {
+    model: &'a VoxelModel,
+    ctx: &'a RobotContext<'a>,
+    cfg: &'a PlannerConfig,
+    s0: f64,
+    s_min: usize,
+    solid: &'a [crate::math::Point3],
+    out: Vec<Candidate>,
+    p1_visited: usize,
+    seen: Vec<bool>,
+}
+
+impl Eval<'_> {
+    fn visited(&self, k: usize) -> bool {
+        self.seen[k]
+    }
+
+    fn p1_data(&self, k: usize) -> P1Data {
+        let sv = &self.model.surface[k];
+        let a = -sv.normal;
+        let down = -Vec3::z();
+        let mut e1 = down - a * down.dot(&a);
+        if e1.norm() < 1e-6 {
+            e1 = Vec3::x() - a * a.x;
+        }
+        let e1 = e1.normalize();
+        let e2 = a.cross(&e1);
+        let g = self.ctx.model.gripper;
+        let reach_r = (g.pad_width_m.hypot(g.pad_length_m) / 2.0) + self.model.voxel_m;
+        let tol = self.cfg.contact_tolerance_voxels * self.model.voxel_m;
+        let rel: Vec<(f64, f64, f64, usize)> = self
+            .model
+            .surface
+            .iter()
+            .enumerate()
+            .map(|(j, o)| {
+                let d = o.position - sv.position;
+                (d.dot(&a), d.dot(&e1), d.dot(&e2), j)
+            })
+            .collect();
+        let r2 = reach_r * reach_r;
+        let near: Vec<usize> = rel
+            .iter()
+            .enumerate()
+            .filter(|(_, (t, u, w, _))| {
+                *t >= -(tol + 0.05) && *t <= g.max_opening_m + tol && u * u + w * w <= r2
+            })
+            .map(|(i, _)| i)
+            .collect();
+        // F2: moments of the solid about the grasp axis, split by the
+        // vertical plane through it (independent of the rotation about a).
+        let h = a.cross(&Vec3::z());
+        let (m, f2) = if h.norm() < 1e-6 {
+            (0.0, self.cfg.c)
+        } else {
+            let h = h.normalize();
+            let (mut mu, mut mv) = (0.0, 0.0);
+            for p in self.solid {
+                let r = (p - sv.position).dot(&h);
+                if r > 0.0 {
+                    mu += r;
+                } else {
+                    mv -= r;
+                }
+            }
+            if mu <= 0.0 || mv <= 0.0 {
+                (self.cfg.k, f64::INFINITY)
+            } else {
+                let m = self.cfg.k * (mu - mv).abs() / (mu + mv);
+                (m, if m < self.cfg.m0 { self.cfg.c } else { m.exp() })
+            }
+        };
+        P1Data {
+            a,
+            e1,
+            e2,
+            rel,
+            near,
+            m,
+            f2,
+        }
+    }
+
+    fn rotations(&self, k: usize, d: &P1Data) -> Vec<(f64, bool)> {
+        let mut out: Vec<(f64, bool)> = Vec::new();
+        let n = (360.0 / self.cfg.step_deg).round().max(1.0) as usize;
+        for i in 0..n {
+            out.push((i as f64 * 360.0 / n as f64, false));
+        }
+        if self.cfg.arm_aligned_rotations {
+            // Approach z ⟂ a and in the vertical plane through the shoulder
+            // and P1: z ∥ a × m, m the plane's normal.
+            let shoulder = self.ctx.base.to_iso3()
+                * crate::math::Point3::from(self.ctx.model.shoulder_in_base());
+            let p = self.model.surface[k].position;
+            let mut dir = p - shoulder;
+            dir.z = 0.0;
+            if dir.norm() > 1e-6 {
+                let mplane = Vec3::z().cross(&dir).normalize();
+                let z = d.a.cross(&mplane);
+                if z.norm() > 1e-3 {
+                    let z = z.normalize();
+                    for s in [1.0, -1.0] {
+                        let zz = z * s;
+                        let phi = zz
+                            .dot(&d.e2)
+                            .atan2(zz.dot(&d.e1))
+                            .to_degrees()
+                            .rem_euclid(360.0);
+                        match out.iter_mut().find(|o| (o.0 - phi).abs() < 1e-6) {
+                            Some(o) => o.1 = true,
+                            None => out.push((phi, true)),
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn p1(&mut self, k: usize) {
+        self.p1_visited += 1;
+        self.seen[k] = true;
+        let d = self.p1_data(k);
+        let rots = self.rotations(k, &d);
+        for (phi, aligned) in rots {
+            let mut c = self.candidate(k, &d, phi);
+            c.arm_aligned = aligned;
+            self.out.push(c);
+        }
+    }
+
+    fn candidate(&self, k: usize, d: &P1Data, phi_deg: f64) -> Candidate {
+        let cfg = self.cfg;
+        let g = self.ctx.model.gripper;
+        let vox = self.model.voxel_m;
+        let tol = cfg.contact_tolerance_voxels * vox;
+        let phi = phi_deg.to_radians();
+        let z = d.e1 * phi.cos() + d.e2 * phi.sin();
+        let x = d.a.cross(&z);
+        let (hw, hl) = (g.pad_width_m / 2.0, g.pad_length_m / 2.0);
+        let p1 = self.model.surface[k].position;
+        let (cphi, sphi) = (phi.cos(), phi.sin());
+        let in_pad =
+            |u: f64, w: f64| (cphi * w - sphi * u).abs() <= hw && (cphi * u + sphi * w).abs() <= hl;
+        // Counter side: the farthest voxel along a inside the footprint.
+        let mut t_max = f64::NEG_INFINITY;
+        let mut protrudes = false;
+        let mut inside: Vec<(f64, usize)> = Vec::with_capacity(d.near.len() / 2);
+        for &i in &d.near {
+            let (t, u, w, j) = d.rel[i];
+            if in_pad(u, w) {
+                t_max = t_max.max(t);
+                if t < -tol {
+                    protrudes = true;
+                }
+                inside.push((t, j));
+            }
+        }
+        let width = t_max.max(0.0);
+        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+            x, d.a, z,
+        ]));
+        let tcp = p1 + d.a * (width / 2.0);
+        let grasp = Grasp {
+            world_from_tcp: Iso3::from_parts(
+                tcp.coords.into(),
+                nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+            ),
+            width_m: width,
+        };
+        let mut c = Candidate {
+            p1: k,
+            rotation_deg: phi_deg,
+            grasp,
+            position_m: [tcp.x, tcp.y, tcp.z],
+            approach: [z.x, z.y, z.z],
+            closing_axis: [d.a.x, d.a.y, d.a.z],
+            width_m: width,
+            s_pads: [0, 0],
+            s: 0,
+            m: d.m,
+            f1: f64::INFINITY,
+            f2: d.f2,
+            f3: None,
+            f: None,
+            f_lower: f64::INFINITY,
+            base: None,
+            flipped: false,
+            arm_aligned: false,
+            rejected: None,
+        };
+        // Contact voxels on each pad, and their mean normals.
+        let (mut s1, mut s2) = (0usize, 0usize);
+        let (mut n1, mut n2) = (Vec3::zeros(), Vec3::zeros());
+        for &(t, j) in &inside {
+            let nn = self.model.surface[j].normal;
+            if t.abs() <= tol && nn.dot(&-d.a) > 0.5 {
+                s1 += 1;
+                n1 += nn;
+            }
+            if (t_max - t).abs() <= tol && nn.dot(&d.a) > 0.5 {
+                s2 += 1;
+                n2 += nn;
+            }
+        }
+        c.s_pads = [s1, s2];
+        c.s = s1 + s2;
+        c.f1 = if c.s == 0 {
+            f64::INFINITY
+        } else if c.s as f64 >= self.s0 {
+            cfg.c
+        } else {
+            (self.s0 / c.s as f64).exp()
+        };
+        c.f_lower = cfg.w1 * c.f1 + cfg.w2 * c.f2;
+        let cos_n = cfg.normal_tolerance_deg.to_radians().cos();
+        c.rejected = if width + cfg.open_margin_m > g.max_opening_m + 1e-9 {
+            Some(Rejection::TooWide)
+        } else if s1 < self.s_min || s2 < self.s_min {
+            Some(Rejection::ContactAreaTooSmall)
+        } else if n1.normalize().dot(&-d.a) < cos_n || n2.normalize().dot(&d.a) < cos_n {
+            Some(Rejection::NormalsNotPerpendicular)
+        } else if self.hits_support(&grasp) {
+            Some(Rejection::CollisionSupport)
+        } else if protrudes || self.hits_model(d, cphi, sphi, width) {
+            Some(Rejection::CollisionModel)
+        } else if !c.f2.is_finite() {
+            // An empty side: the balance cannot be judged (the paper's
+            // infinite F2); reported as a contact failure of the model.
+            Some(Rejection::ContactAreaTooSmall)
+        } else {
+            None
+        };
+        c
+    }
+
+    /// Fingers (open, swept along the approach) or palm meet the model.
+    fn hits_model(&self, d: &P1Data, cphi: f64, sphi: f64, width: f64) -> bool {
+        let g = self.ctx.model.gripper;
+        let cfg = self.cfg;
+        let tol = cfg.contact_tolerance_voxels * self.model.voxel_m;
+        let hw = g.pad_width_m / 2.0 + 0.001;
+        let palm_hw = g.pad_width_m / 2.0 + 0.01;
+        let half = width / 2.0;
+        let outer = half + cfg.open_margin_m / 2.0 + cfg.finger_thickness_m;
+        let z_lo = -(g.palm_clearance_m + cfg.approach_m);
+        let z_hi = g.finger_tip_m;
+        // Only voxels with |y| <= outer matter.
+        for &(t, u, w, _) in &d.rel {
+            let y = t - half;
+            if y.abs() > outer {
+                continue;
+            }
+            let z = cphi * u + sphi * w;
+            if z > z_hi || z < z_lo - 0.03 {
+                continue;
+            }
+            let x = (cphi * w - sphi * u).abs();
+            // Finger slabs, from the palm to the tips, over the whole approach.
+            if x <= hw && z >= z_lo && y.abs() > half + tol {
+                return true;
+            }
+            // The palm face (no closer than 2 mm to it at the grasp).
+            if x <= palm_hw && z < -g.palm_clearance_m + 0.002 {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Any hand corner below the support plane (+ clearance) at the grasp
+    /// or at the start of the approach.
+    fn hits_support(&self, gr: &Grasp) -> bool {
+        let Some(zs) = self.model.support_z else {
+            return false;
+        };
+        let g = self.ctx.model.gripper;
+        let cfg = self.cfg;
+        let outer = gr.width_m / 2.0 + cfg.open_margin_m / 2.0 + cfg.finger_thickness_m;
+        let hw = g.pad_width_m / 2.0 + 0.01;
+        for back in [0.0, cfg.approach_m] {
+            for sx in [-hw, hw] {
+                for sy in [-outer, outer] {
+                    for sz in [-g.palm_clearance_m - 0.03, g.finger_tip_m] {
+                        let p = gr.world_from_tcp * crate::math::Point3::new(sx, sy, sz - back);
+                        if p.z < zs + cfg.support_clearance_m {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+/// Reachability (F3) with the base where it stands, then base placement.
+struct Reach<'a> {
+    ctx: &'a RobotContext<'a>,
+    cfg: &'a PlannerConfig,
+    ik: IkOptions,
+}
+
+impl<'a> Reach<'a> {
+    fn new(ctx: &'a RobotContext<'a>, cfg: &'a PlannerConfig) -> Self {
+        Reach {
+            ctx,
+            cfg,
+            ik: IkOptions {
+                random_seeds: cfg.ik_random_seeds,
+                max_seeds: cfg.ik_max_seeds,
+                ..IkOptions::default()
+            },
+        }
+    }
+
+    /// Whether the arm reaches grasp and pre-grasp from `world_from_base`;
+    /// returns whether the flipped finger assignment was needed.
+    fn reaches(&self, world_from_base: &Iso3, g: &Grasp) -> Option<bool> {
+        let base_from_world = world_from_base.inverse();
+        let model = self.ctx.model;
+        let shoulder = crate::math::Point3::from(model.shoulder_in_base());
+        for (gr, flipped) in [(*g, false), (g.flipped(), true)] {
+            let target = base_from_world * gr.world_from_tcp;
+            if (Vec3::from(target.translation.vector) - shoulder.coords).norm()
+                > model.max_reach_m() + 0.01
+            {
+                return None;
+            }
+            let r = solve(model, &target, &self.ctx.q_now, &self.ik);
+            if r.status != IkStatus::Reached {
+                continue;
+            }
+            let pre = Iso3::from_parts(
+                (target.translation.vector - target.rotation * Vec3::z() * self.cfg.approach_m)
+                    .into(),
+                target.rotation,
+            );
+            let rp = solve(model, &pre, &r.q, &self.ik);
+            if rp.status == IkStatus::Reached {
+                return Some(flipped);
+            }
+        }
+        None
+    }
+
+    /// Phase two (4.2.3): a base standing pose on the known map from which
+    /// the arm reaches; F3, that pose and the finger flip.
+    fn placed(&self, g: &Grasp) -> Option<(f64, [f64; 3], bool)> {
+        let map = self.ctx.map?;
+        let model = self.ctx.model;
+        let here = self.ctx.base;
+        let tcp = g.world_from_tcp.translation.vector;
+        let z = g.approach();
+        let zh = Vec3::new(z.x, z.y, 0.0);
+        // Bearings from the tcp back to the shoulder: along the approach's
+        // horizontal part (the arm plane must contain it), or all round for
+        // a vertical approach.
+        let bearings: Vec<f64> = if zh.norm() > 0.15 {
+            vec![(-zh.y).atan2(-zh.x)]
+        } else {
+            (0..24).map(|i| i as f64 * 15f64.to_radians()).collect()
+        };
+        let s = model.shoulder_in_base();
+        let mut options: Vec<(f64, Pose2)> = Vec::new();
+        for b in bearings {
+            for k in 0..9 {
+                let dist = 0.15 + 0.05 * k as f64;
+                let sx = tcp.x + dist * b.cos();
+                let sy = tcp.y + dist * b.sin();
+                let yaw = (tcp.y - sy).atan2(tcp.x - sx);
+                let (c, sn) = (yaw.cos(), yaw.sin());
+                let pose = Pose2 {
+                    x: sx - (c * s.x - sn * s.y),
+                    y: sy - (sn * s.x + c * s.y),
+                    yaw,
+                };
+                let free = map
+                    .cell_of(pose.x, pose.y)
+                    .is_some_and(|(i, j)| !map.is_occupied(i, j));
+                if !free {
+                    continue;
+                }
+                let travel = (pose.x - here.x).hypot(pose.y - here.y)
+                    + 0.1 * crate::math::wrap_angle(pose.yaw - here.yaw).abs();
+                options.push((travel, pose));
+            }
+        }
+        options.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (travel, pose) in options.into_iter().take(6) {
+            if let Some(fl) = self.reaches(&pose.to_iso3(), g) {
+                return Some((
+                    self.cfg.c3 + travel / self.cfg.base_move_scale_m,
+                    [pose.x, pose.y, pose.yaw],
+                    fl,
+                ));
+            }
+        }
+        None
+    }
+}
