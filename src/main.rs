@@ -31,6 +31,9 @@ enum Cmd {
         /// Override the scene's seed.
         #[arg(long)]
         seed: Option<u64>,
+        /// Grasp search.
+        #[arg(long, value_enum, default_value = "hierarchical")]
+        planner: graspbed::planning::grasp_plan::Search,
     },
     /// Validate scene files without running them.
     Check {
@@ -95,6 +98,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
             scenes,
             model,
             seed,
+            planner,
         } => {
             let mut failed = false;
             for path in scenes {
@@ -111,6 +115,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     &TrialOptions {
                         model,
                         seed,
+                        planner,
                         ..Default::default()
                     },
                 );
@@ -214,6 +219,18 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     c.flat.planning_ms / c.hierarchical.planning_ms.max(1e-9),
                     f(&c.hierarchical),
                     f(&c.flat),
+                );
+                let sol = c.model.solid_centres();
+                let com = sol.iter().map(|p| p.coords).sum::<graspbed::math::Vec3>()
+                    / sol.len().max(1) as f64;
+                eprintln!(
+                    "  {name}: {} solid voxels, centre of mass ({:.3}, {:.3}, {:.3}) m, levels B {} C {}",
+                    sol.len(),
+                    com.x,
+                    com.y,
+                    com.z,
+                    c.model.level_b.len(),
+                    c.model.level_c.len()
                 );
                 eprintln!(
                     "  {name}: hierarchical visited {} P1, {} candidates, {} IK checks, rejected {:?}; flat visited {} P1, {} candidates, {} IK checks",

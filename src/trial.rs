@@ -9,6 +9,7 @@ use std::time::Instant;
 use crate::eval::judge::{Judge, JudgeCriteria};
 use crate::eval::oracle::oracle_grasp;
 use crate::eval::outcome::{GraspSummary, Outcome};
+use crate::planning::grasp_plan::{plan, PlannerConfig, RobotContext, Search};
 use crate::planning::motion::{execute_grasp, ExecObserver, Phase};
 use crate::planning::Grasp;
 use crate::scene::Scene;
@@ -18,8 +19,12 @@ use crate::sim::{SimError, SimWorld};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelSource {
-    /// A grasp computed from the object's true geometry (baseline).
+    /// The grasp planner (F1 + F2 + F3) on the true mesh voxelised into the
+    /// planner's model type (baseline for the reconstructed model).
     Oracle,
+    /// The simulated-world issue's direct top-down grasp from the true mesh
+    /// (no planner; a check of the simulator).
+    OracleDirect,
 }
 
 impl ModelSource {
@@ -27,6 +32,7 @@ impl ModelSource {
     pub fn name(&self) -> &'static str {
         match self {
             ModelSource::Oracle => "oracle",
+            ModelSource::OracleDirect => "oracle_direct",
         }
     }
 }
@@ -45,6 +51,14 @@ pub struct TrialOptions<'a> {
     pub grasp_edit: Option<&'a GraspEdit>,
     /// Overrides the grip force, N.
     pub grip_force_n: Option<f64>,
+    /// Grasp search of the planner.
+    pub planner: Search,
+    /// Planner weights and thresholds.
+    pub planner_config: PlannerConfig,
+    /// Voxel size of the oracle model, m.
+    pub voxel_m: f64,
+    /// Most planned candidates tried when IK or the approach fails.
+    pub max_attempts: usize,
 }
 
 impl Default for TrialOptions<'_> {
@@ -54,6 +68,10 @@ impl Default for TrialOptions<'_> {
             seed: None,
             grasp_edit: None,
             grip_force_n: None,
+            planner: Search::Hierarchical,
+            planner_config: PlannerConfig::default(),
+            voxel_m: 0.003,
+            max_attempts: 5,
         }
     }
 }
@@ -141,29 +159,179 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     let res = (|| -> Result<(), String> {
         settle(&mut sim, scene.physics.settle_s, &mut judge).map_err(|e| e.to_string())?;
         let target = &scene.objects[0];
-        let grasp = match opts.model {
-            ModelSource::Oracle => oracle_grasp(
-                &target.mesh,
-                &sim.truth_object_pose(0),
-                &scene.robot.model.gripper,
-            ),
-        };
-        let grasp = match grasp {
-            Ok(g) => g,
-            Err(reason) => {
-                out.failure = Some(format!("plan: {reason}"));
-                return Ok(());
+        // Candidate grasps (with the base pose each needs), best first.
+        let mut queue: Vec<(Grasp, Option<[f64; 3]>)> = Vec::new();
+        let mut summary_plan: Option<crate::eval::outcome::PlanSummary> = None;
+        match opts.model {
+            ModelSource::OracleDirect => {
+                out.planner = "none".into();
+                match oracle_grasp(
+                    &target.mesh,
+                    &sim.truth_object_pose(0),
+                    &scene.robot.model.gripper,
+                ) {
+                    Ok(g) => queue.push((g, None)),
+                    Err(reason) => {
+                        out.failure = Some(format!("plan: {reason}"));
+                        return Ok(());
+                    }
+                }
             }
-        };
-        let grasp = match opts.grasp_edit {
-            Some(f) => f(&grasp),
-            None => grasp,
-        };
-        let report =
-            execute_grasp(&mut sim, &grasp, &scene.trial, &mut judge).map_err(|e| e.to_string())?;
-        out.grasp = Some(summary(&grasp, &report));
-        if let Some(r) = &report.reach_failure {
-            out.failure = Some(format!("reach: {}: {}", r.stage, r.reason));
+            ModelSource::Oracle => {
+                out.planner = opts.planner.name().into();
+                let model = oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default());
+                let robot = &scene.robot.model;
+                let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
+                let map = crate::planning::base_path::OccupancyGrid::from_scene(&scene, radius);
+                let ctx = RobotContext {
+                    model: robot,
+                    base: sim.odometry(),
+                    q_now: sim.encoders(),
+                    map: Some(&map),
+                };
+                let mut cfg = opts.planner_config.clone();
+                cfg.approach_m = scene.trial.approach_m;
+                cfg.lift_m = scene.trial.lift_m;
+                let p = plan(&model, &ctx, &cfg, opts.planner);
+                summary_plan = Some(crate::eval::outcome::PlanSummary {
+                    search: p.search.name().into(),
+                    candidates: p.candidates,
+                    feasible: p.feasible(),
+                    rejected: p.rejected.clone(),
+                    best: p.best().map(|b| crate::eval::outcome::PlanBest {
+                        f1: b.f1,
+                        f2: b.f2,
+                        f3: b.f3.unwrap_or(f64::NAN),
+                        f: b.f.unwrap_or(f64::NAN),
+                        width_m: b.width_m,
+                        s: b.s,
+                        m: b.m,
+                        base: b.base,
+                    }),
+                    planning_ms: p.planning_ms,
+                    surface_voxels: model.surface.len(),
+                    solid_voxels: model.solid.len(),
+                    p1_visited: p.p1_visited,
+                    ik_checks: p.ik_checks,
+                    fallbacks: 0,
+                    base_moved_m: 0.0,
+                });
+                // Evaluated candidates first, then the ones the bound pruned
+                // (fallbacks when execution finds the best unreachable).
+                for c in &p.ranked {
+                    let g = if c.flipped {
+                        c.grasp.flipped()
+                    } else {
+                        c.grasp
+                    };
+                    queue.push((g, c.base));
+                }
+                if queue.is_empty() {
+                    out.plan = summary_plan;
+                    out.failure = Some(format!(
+                        "plan: no feasible grasp among {} candidates (rejected: {})",
+                        p.candidates,
+                        p.rejected
+                            .iter()
+                            .map(|(k, v)| format!("{k} {v}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ));
+                    return Ok(());
+                }
+            }
+        }
+        let mut fallbacks = 0;
+        let mut base_moved = 0.0;
+        let mut last_failure = None;
+        let mut executed = false;
+        // The best plan needs the base elsewhere: drive there on the known
+        // map, then plan again from where the base really stopped (its
+        // odometry), without moving again.
+        if let Some(Some(b)) = queue.first().map(|q| q.1) {
+            let robot = &scene.robot.model;
+            let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
+            let map = crate::planning::base_path::OccupancyGrid::from_scene(&scene, radius);
+            let start = sim.odometry();
+            let goal = crate::math::Pose2 {
+                x: b[0],
+                y: b[1],
+                yaw: b[2],
+            };
+            match crate::planning::drive::drive_to(
+                &mut sim,
+                &map,
+                goal,
+                &Default::default(),
+                &mut judge,
+            ) {
+                Ok(_) => {
+                    let end = sim.odometry();
+                    base_moved += (end.x - start.x).hypot(end.y - start.y);
+                    let model = oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default());
+                    let ctx = RobotContext {
+                        model: robot,
+                        base: end,
+                        q_now: sim.encoders(),
+                        map: None,
+                    };
+                    let mut cfg = opts.planner_config.clone();
+                    cfg.approach_m = scene.trial.approach_m;
+                    cfg.lift_m = scene.trial.lift_m;
+                    let p = plan(&model, &ctx, &cfg, opts.planner);
+                    if let Some(s) = summary_plan.as_mut() {
+                        s.planning_ms += p.planning_ms;
+                        s.ik_checks += p.ik_checks;
+                    }
+                    queue = p
+                        .ranked
+                        .iter()
+                        .map(|c| {
+                            (
+                                if c.flipped {
+                                    c.grasp.flipped()
+                                } else {
+                                    c.grasp
+                                },
+                                None,
+                            )
+                        })
+                        .collect();
+                    if queue.is_empty() {
+                        last_failure = Some(
+                            "reach: no reachable grasp from where the base stopped".to_string(),
+                        );
+                    }
+                }
+                Err(reason) => {
+                    last_failure = Some(format!("reach: drive: {reason}"));
+                    queue.clear();
+                }
+            }
+        }
+        for (grasp, _) in queue.into_iter().take(opts.max_attempts.max(1)) {
+            let grasp = match opts.grasp_edit {
+                Some(f) => f(&grasp),
+                None => grasp,
+            };
+            let report = execute_grasp(&mut sim, &grasp, &scene.trial, &mut judge)
+                .map_err(|e| e.to_string())?;
+            out.grasp = Some(summary(&grasp, &report));
+            if let Some(r) = &report.reach_failure {
+                fallbacks += 1;
+                last_failure = Some(format!("reach: {}: {}", r.stage, r.reason));
+                continue;
+            }
+            executed = true;
+            break;
+        }
+        if let Some(p) = summary_plan.as_mut() {
+            p.fallbacks = fallbacks;
+            p.base_moved_m = base_moved;
+        }
+        out.plan = summary_plan;
+        if !executed {
+            out.failure = last_failure;
             return Ok(());
         }
         let (lift, shake, failure) = judge.verdict();
@@ -259,6 +427,7 @@ pub fn compare_planners(
     };
     let mut cfg = cfg.clone();
     cfg.approach_m = scene.trial.approach_m;
+    cfg.lift_m = scene.trial.lift_m;
     let hierarchical = plan(&model, &ctx, &cfg, Search::Hierarchical);
     let flat = plan(&model, &ctx, &cfg, Search::Flat);
     Ok(PlanComparison {

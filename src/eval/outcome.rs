@@ -61,6 +61,56 @@ pub struct GraspSummary {
     pub ik_orientation_error_rad: f64,
 }
 
+/// The best planned candidate's scores.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PlanBest {
+    /// F1 (contact area).
+    pub f1: f64,
+    /// F2 (gravity balance).
+    pub f2: f64,
+    /// F3 (reachability).
+    pub f3: f64,
+    /// F = w1 F1 + w2 F2 + w3 F3.
+    pub f: f64,
+    /// Object width between the pads, m.
+    pub width_m: f64,
+    /// Contact voxels on both pads.
+    pub s: usize,
+    /// Normalised moment imbalance M.
+    pub m: f64,
+    /// Base standing pose [x m, y m, yaw rad] if the base had to move.
+    pub base: Option<[f64; 3]>,
+}
+
+/// What grasp planning did in a trial.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PlanSummary {
+    /// "hierarchical" or "flat".
+    pub search: String,
+    /// Candidates evaluated.
+    pub candidates: usize,
+    /// Feasible candidates.
+    pub feasible: usize,
+    /// Rejected candidates per reason.
+    pub rejected: std::collections::BTreeMap<String, usize>,
+    /// The best candidate.
+    pub best: Option<PlanBest>,
+    /// Planning wall time, ms.
+    pub planning_ms: f64,
+    /// Surface voxels (level A) of the model.
+    pub surface_voxels: usize,
+    /// Solid voxels of the model.
+    pub solid_voxels: usize,
+    /// P1 voxels visited.
+    pub p1_visited: usize,
+    /// Reachability (IK) checks.
+    pub ik_checks: usize,
+    /// Candidates tried before one could be executed (IK or approach failed).
+    pub fallbacks: usize,
+    /// Distance the base drove to its standing pose, m (0: it stayed).
+    pub base_moved_m: f64,
+}
+
 /// One trial's result.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Outcome {
@@ -68,6 +118,8 @@ pub struct Outcome {
     pub scene: String,
     /// Target object name.
     pub object: String,
+    /// Grasp search ("hierarchical", "flat"; "none" for the direct oracle grasp).
+    pub planner: String,
     /// Seed used.
     pub seed: u64,
     /// Where the grasp came from (`oracle`).
@@ -84,6 +136,8 @@ pub struct Outcome {
     pub shake: Option<ShakeOutcome>,
     /// The executed grasp.
     pub grasp: Option<GraspSummary>,
+    /// Grasp planning, when the grasp came from the planner.
+    pub plan: Option<PlanSummary>,
     /// Simulation steps taken.
     pub sim_steps: u64,
     /// Simulated time, s.

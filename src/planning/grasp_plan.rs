@@ -9,7 +9,7 @@
 //!   yaw-first arm, which a 5-DOF arm can take). Finger 2 touches the counter
 //!   side: the farthest surface voxel along a inside the pad's footprint.
 //! * **F1, contact area**: S = number of surface voxels within
-//!   `contact_tolerance_voxels` of both pad planes inside the footprints,
+//!   `contact_tolerance_m` of both pad planes inside the footprints,
 //!   facing their pad; F1 = c if S >= S0, exp(S0 / S) if 0 < S < S0, infinite
 //!   if S = 0.
 //! * **F2, gravity balance** (4.2.2): the solid model is split by the vertical
@@ -73,9 +73,20 @@ pub struct PlannerConfig {
     /// below it the candidate is rejected. Default 0.1 (a pad touching on a
     /// corner or an edge only).
     pub min_pad_fraction: f64,
-    /// Voxels within this many voxel sizes of a pad plane touch it. Default
-    /// 1.0: one voxel of shape error, inside the pads' 5 mm travel.
-    pub contact_tolerance_voxels: f64,
+    /// Voxels within this distance of a pad plane touch it, m. Default
+    /// 0.002: about what the compliant pads give under the grip (1.5 mm
+    /// at 15 N measured), so S counts area the pads really press on; a
+    /// curved surface then scores less than a flat one, as it should.
+    pub contact_tolerance_m: f64,
+    /// Beyond the paper: M also grows when the centre of mass is not
+    /// safely below the grasp axis (above it the object is an inverted
+    /// pendulum and tips over in the hand, which point-like contacts on
+    /// curved surfaces cannot resist): M += K * max(0, h + margin) / H, h
+    /// the height of the centre of mass above the axis, H the model's
+    /// height. Default true.
+    pub penalise_com_above_axis: bool,
+    /// The margin above, m. Default 0.005.
+    pub com_margin_m: f64,
     /// Mean normal of each pad's contact voxels must be within this angle
     /// of the pad's normal, degrees. Default 25 (the paper's
     /// "perpendicular to the finger plane").
@@ -106,6 +117,9 @@ pub struct PlannerConfig {
     /// Approach distance checked for collisions, m. Default 0.08 (the
     /// scene's `trial.approach_m` default).
     pub approach_m: f64,
+    /// Lift height whose end the arm must reach too, m. Default 0.10 (the
+    /// scene's `trial.lift_m` default).
+    pub lift_m: f64,
     /// F3 when the base must move: c3 + travel / `base_move_scale_m`.
     /// Default c3 = 1 (a reachable-where-it-stands grasp beats any grasp
     /// needing a move of equal F1 + F2).
@@ -116,6 +130,9 @@ pub struct PlannerConfig {
     /// search. Default 4 (about the paper's 7-10x fewer evaluations than
     /// the flat search with the best grasp kept; measured by `graspbed plan`).
     pub refine_c: usize,
+    /// Most base placements (phase two of F3, each several IK solves) per
+    /// plan; candidates left over stay unevaluated (`f3` null). Default 40.
+    pub max_base_placements: usize,
     /// IK pseudo-random seeds per reachability check. Default 0.
     pub ik_random_seeds: usize,
     /// IK seeds in all per reachability check (current joints, home, then
@@ -132,7 +149,9 @@ impl Default for PlannerConfig {
             c: 1.0,
             s0_fraction: 0.5,
             min_pad_fraction: 0.1,
-            contact_tolerance_voxels: 1.0,
+            contact_tolerance_m: 0.002,
+            penalise_com_above_axis: true,
+            com_margin_m: 0.005,
             normal_tolerance_deg: 25.0,
             k: 3.0,
             m0: 0.3,
@@ -143,9 +162,11 @@ impl Default for PlannerConfig {
             finger_thickness_m: 0.014,
             support_clearance_m: 0.004,
             approach_m: 0.08,
+            lift_m: 0.10,
             c3: 1.0,
             base_move_scale_m: 0.5,
             refine_c: 4,
+            max_base_placements: 40,
             ik_random_seeds: 0,
             ik_max_seeds: 12,
         }
@@ -329,6 +350,14 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         s0,
         s_min: s_min.max(1),
         solid: &solid,
+        com: crate::math::Point3::from(
+            solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64,
+        ),
+        height: {
+            let lo = solid.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+            let hi = solid.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
+            (hi - lo + v).max(v)
+        },
         out: Vec::new(),
         p1_visited: 0,
         seen: vec![false; model.surface.len()],
@@ -419,7 +448,14 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
     }
     let mut best_f = f64::INFINITY;
     let mut ik_checks = 0;
+    let mut placements = 0;
     let reach = Reach::new(ctx, cfg);
+    // The base must come at least this close: travel >= distance beyond reach.
+    let shoulder_w = ctx.base.to_iso3() * crate::math::Point3::from(ctx.model.shoulder_in_base());
+    let min_travel = |g: &Grasp| {
+        let d = (Vec3::from(g.world_from_tcp.translation.vector) - shoulder_w.coords).norm();
+        (d - ctx.model.max_reach_m()).max(0.0)
+    };
     while let Some(Reverse((Key(bound, aligned, i), stage))) = heap.pop() {
         if bound >= best_f {
             break;
@@ -433,11 +469,17 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
                 c.flipped = fl;
                 best_f = best_f.min(c.f_lower);
             } else if ctx.map.is_some() {
-                heap.push(Reverse((Key(c.f_lower + cfg.w3 * cfg.c3, aligned, i), 1)));
+                let b =
+                    c.f_lower + cfg.w3 * (cfg.c3 + min_travel(&c.grasp) / cfg.base_move_scale_m);
+                heap.push(Reverse((Key(b, aligned, i), 1)));
             } else {
                 c.rejected = Some(Rejection::Unreachable);
             }
         } else {
+            if placements >= cfg.max_base_placements {
+                continue;
+            }
+            placements += 1;
             match reach.placed(&c.grasp) {
                 Some((f3, base, fl)) => {
                     c.f3 = Some(f3);
@@ -507,6 +549,10 @@ struct Eval<'a> {
     s0: f64,
     s_min: usize,
     solid: &'a [crate::math::Point3],
+    /// Centre of mass of the solid model (uniform density).
+    com: crate::math::Point3,
+    /// Height of the solid model, m.
+    height: f64,
     out: Vec<Candidate>,
     p1_visited: usize,
     seen: Vec<bool>,
@@ -529,7 +575,7 @@ impl Eval<'_> {
         let e2 = a.cross(&e1);
         let g = self.ctx.model.gripper;
         let reach_r = (g.pad_width_m.hypot(g.pad_length_m) / 2.0) + self.model.voxel_m;
-        let tol = self.cfg.contact_tolerance_voxels * self.model.voxel_m;
+        let tol = self.cfg.contact_tolerance_m;
         let rel: Vec<(f64, f64, f64, usize)> = self
             .model
             .surface
@@ -568,7 +614,14 @@ impl Eval<'_> {
             if mu <= 0.0 || mv <= 0.0 {
                 (self.cfg.k, f64::INFINITY)
             } else {
-                let m = self.cfg.k * (mu - mv).abs() / (mu + mv);
+                let mut m = self.cfg.k * (mu - mv).abs() / (mu + mv);
+                if self.cfg.penalise_com_above_axis {
+                    let up = Vec3::z() - a * a.z;
+                    if up.norm() > 1e-6 {
+                        let h = (self.com - sv.position).dot(&up.normalize());
+                        m += self.cfg.k * (h + self.cfg.com_margin_m).max(0.0) / self.height;
+                    }
+                }
                 (m, if m < self.cfg.m0 { self.cfg.c } else { m.exp() })
             }
         };
@@ -635,8 +688,7 @@ impl Eval<'_> {
     fn candidate(&self, k: usize, d: &P1Data, phi_deg: f64) -> Candidate {
         let cfg = self.cfg;
         let g = self.ctx.model.gripper;
-        let vox = self.model.voxel_m;
-        let tol = cfg.contact_tolerance_voxels * vox;
+        let tol = cfg.contact_tolerance_m;
         let phi = phi_deg.to_radians();
         let z = d.e1 * phi.cos() + d.e2 * phi.sin();
         let x = d.a.cross(&z);
@@ -741,7 +793,7 @@ impl Eval<'_> {
     fn hits_model(&self, d: &P1Data, cphi: f64, sphi: f64, width: f64) -> bool {
         let g = self.ctx.model.gripper;
         let cfg = self.cfg;
-        let tol = cfg.contact_tolerance_voxels * self.model.voxel_m;
+        let tol = cfg.contact_tolerance_m;
         let hw = g.pad_width_m / 2.0 + 0.001;
         let palm_hw = g.pad_width_m / 2.0 + 0.01;
         let half = width / 2.0;
@@ -840,7 +892,15 @@ impl<'a> Reach<'a> {
                 target.rotation,
             );
             let rp = solve(model, &pre, &r.q, &self.ik);
-            if rp.status == IkStatus::Reached {
+            if rp.status != IkStatus::Reached {
+                continue;
+            }
+            let up = base_from_world.rotation * Vec3::z();
+            let lift = Iso3::from_parts(
+                (target.translation.vector + up * self.cfg.lift_m).into(),
+                target.rotation,
+            );
+            if solve(model, &lift, &r.q, &self.ik).status == IkStatus::Reached {
                 return Some(flipped);
             }
         }

@@ -17,6 +17,8 @@ use crate::sim::{GripperCommand, SimError, SimWorld};
 pub enum Phase {
     /// Objects settle before anything moves.
     Settle,
+    /// The base drives to a standing position.
+    Drive,
     /// Joint-space move to the pre-grasp pose, jaws opening.
     PreGrasp,
     /// Straight-line approach along the approach axis.

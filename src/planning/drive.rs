@@ -1,0 +1,119 @@
+//! Driving the base along a harmonic-potential path with the base's own
+//! odometry (no simulator truth): pure pursuit to each waypoint, then a
+//! turn on the spot to the goal heading.
+
+use super::base_path::{plan_path, OccupancyGrid};
+use super::motion::{ExecObserver, Phase};
+use crate::math::{wrap_angle, Pose2};
+use crate::sim::SimWorld;
+
+/// Speeds and tolerances of the follower.
+#[derive(Clone, Copy, Debug)]
+pub struct DriveConfig {
+    /// Cruise speed, m/s.
+    pub speed_m_s: f64,
+    /// Largest turn rate, rad/s.
+    pub max_turn_rad_s: f64,
+    /// Pure-pursuit look-ahead, m.
+    pub lookahead_m: f64,
+    /// Position tolerance at the goal, m.
+    pub goal_tol_m: f64,
+    /// Heading tolerance at the goal, rad.
+    pub yaw_tol_rad: f64,
+    /// Give up after this long, s.
+    pub timeout_s: f64,
+}
+
+impl Default for DriveConfig {
+    fn default() -> Self {
+        Self {
+            speed_m_s: 0.25,
+            max_turn_rad_s: 1.0,
+            lookahead_m: 0.12,
+            goal_tol_m: 0.015,
+            yaw_tol_rad: 0.01,
+            timeout_s: 60.0,
+        }
+    }
+}
+
+/// What a drive did.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct DriveReport {
+    /// Path length planned, m.
+    pub path_m: f64,
+    /// Odometry pose at the end.
+    pub end: [f64; 3],
+    /// Time driven, s.
+    pub time_s: f64,
+}
+
+/// Plans a path on `grid` from the odometry pose to `goal` and drives it,
+/// stepping the simulation. Errors: no path, or the timeout.
+pub fn drive_to(
+    sim: &mut SimWorld,
+    grid: &OccupancyGrid,
+    goal: Pose2,
+    cfg: &DriveConfig,
+    obs: &mut dyn ExecObserver,
+) -> Result<DriveReport, String> {
+    let start = sim.odometry();
+    let path = plan_path(grid, [start.x, start.y], [goal.x, goal.y]).map_err(|e| e.to_string())?;
+    let path_m: f64 = path
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum();
+    let t0 = sim.time_s();
+    let mut k = 0usize;
+    let err = |e: crate::sim::SimError| e.to_string();
+    loop {
+        let p = sim.odometry();
+        if sim.time_s() - t0 > cfg.timeout_s {
+            sim.set_base_velocity(0.0, 0.0);
+            return Err(format!(
+                "drive timed out after {:.0} s at ({:.2}, {:.2})",
+                cfg.timeout_s, p.x, p.y
+            ));
+        }
+        let to_goal = (goal.x - p.x).hypot(goal.y - p.y);
+        if to_goal < cfg.goal_tol_m {
+            break;
+        }
+        while k + 1 < path.len() && (path[k][0] - p.x).hypot(path[k][1] - p.y) < cfg.lookahead_m {
+            k += 1;
+        }
+        let target = path[k];
+        let heading = (target[1] - p.y).atan2(target[0] - p.x);
+        let e = wrap_angle(heading - p.yaw);
+        let w = (2.5 * e).clamp(-cfg.max_turn_rad_s, cfg.max_turn_rad_s);
+        let slow = (to_goal / 0.15).clamp(0.25, 1.0);
+        let v = cfg.speed_m_s * e.cos().max(0.0).powi(3) * slow;
+        sim.set_base_velocity(v, w);
+        sim.step().map_err(err)?;
+        obs.on_step(sim, Phase::Drive);
+    }
+    loop {
+        let p = sim.odometry();
+        let e = wrap_angle(goal.yaw - p.yaw);
+        if e.abs() < cfg.yaw_tol_rad || sim.time_s() - t0 > cfg.timeout_s {
+            break;
+        }
+        let w = (2.0 * e).clamp(-cfg.max_turn_rad_s, cfg.max_turn_rad_s);
+        let w = if w.abs() < 0.05 { 0.05 * w.signum() } else { w };
+        sim.set_base_velocity(0.0, w);
+        sim.step().map_err(err)?;
+        obs.on_step(sim, Phase::Drive);
+    }
+    sim.set_base_velocity(0.0, 0.0);
+    for _ in 0..10 {
+        sim.step().map_err(err)?;
+        obs.on_step(sim, Phase::Drive);
+    }
+    obs.on_phase_end(sim, Phase::Drive);
+    let p = sim.odometry();
+    Ok(DriveReport {
+        path_m,
+        end: [p.x, p.y, p.yaw],
+        time_s: sim.time_s() - t0,
+    })
+}
