@@ -15,9 +15,16 @@ fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
 
 #[test]
 fn oracle_grasps_lift_every_catalogue_object() {
+    // The simulator check: the direct top-down oracle grasp (no planner).
     let mut failed = Vec::new();
     for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
-        let o = run(&common::paper_scene(name), &TrialOptions::default());
+        let o = run(
+            &common::paper_scene(name),
+            &TrialOptions {
+                model: graspbed::ModelSource::OracleDirect,
+                ..Default::default()
+            },
+        );
         eprintln!("{}", o.to_json_line());
         assert!(o.error.is_none(), "{name}: {:?}", o.error);
         if !o.success {
@@ -115,8 +122,14 @@ fn same_scene_and_seed_give_bit_identical_outcomes() {
     let p = common::paper_scene("cup");
     let mut a = run(&p, &TrialOptions::default());
     let mut b = run(&p, &TrialOptions::default());
-    a.wall_s = 0.0;
-    b.wall_s = 0.0;
+    // Wall-clock fields aside, everything is identical.
+    for o in [&mut a, &mut b] {
+        o.wall_s = 0.0;
+        if let Some(p) = o.plan.as_mut() {
+            p.planning_ms = 0.0;
+        }
+    }
+    assert!(a.plan.is_some());
     assert_eq!(a.to_json_line(), b.to_json_line());
 }
 

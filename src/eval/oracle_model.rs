@@ -59,8 +59,8 @@ pub fn oracle_model(
     let mut surface = Vec::with_capacity(cells.len());
     for (index, s) in &cells {
         let reference = s[0].1;
-        let (pos_a, neg_a): (Vec<&(Point3, Vec3)>, Vec<&(Point3, Vec3)>) =
-            s.iter().partition(|(_, nn)| nn.dot(&reference) >= 0.0);
+        type Side<'a> = Vec<&'a (Point3, Vec3)>;
+        let (pos_a, neg_a): (Side, Side) = s.iter().partition(|(_, nn)| nn.dot(&reference) >= 0.0);
         let side = if pos_a.len() >= neg_a.len() {
             pos_a
         } else {

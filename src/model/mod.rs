@@ -228,9 +228,9 @@ mod tests {
 
     fn plane_model(noise_every: usize) -> VoxelModel {
         let mut surface = Vec::new();
-        for i in 0..16 {
-            for j in 0..16 {
-                let n = if noise_every > 0 && (i * 16 + j) % noise_every == 0 {
+        for i in 0..16i32 {
+            for j in 0..16i32 {
+                let n = if noise_every > 0 && ((i * 16 + j) as usize).is_multiple_of(noise_every) {
                     Vec3::new(1.0, 0.0, 0.2).normalize()
                 } else {
                     Vec3::z()

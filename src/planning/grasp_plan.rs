@@ -127,8 +127,9 @@ pub struct PlannerConfig {
     /// Default 0.5 m: half a metre of travel costs as much as c3.
     pub base_move_scale_m: f64,
     /// Level-C voxels whose members are evaluated in the hierarchical
-    /// search. Default 4 (about the paper's 7-10x fewer evaluations than
-    /// the flat search with the best grasp kept; measured by `graspbed plan`).
+    /// search (up to twice as many are refined, in order, while no
+    /// candidate has F1 = F2 = c). Default 4 (about the paper's 7-10x fewer evaluations
+    /// than the flat search with the best grasp kept; `graspbed plan`).
     pub refine_c: usize,
     /// Most base placements (phase two of F3, each several IK solves) per
     /// plan; candidates left over stay unevaluated (`f3` null). Default 40.
@@ -279,6 +280,9 @@ pub struct Plan {
     pub ranked: Vec<Candidate>,
     /// Candidates evaluated (feasible + rejected).
     pub candidates: usize,
+    /// The rejected candidates themselves (for reports and analysis).
+    #[serde(skip)]
+    pub rejected_candidates: Vec<Candidate>,
     /// Rejected candidates per reason.
     pub rejected: BTreeMap<String, usize>,
     /// P1 voxels visited.
@@ -404,11 +408,25 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
                         .fold(f64::INFINITY, f64::min);
                     scored.push((best, ci));
                 }
-                // Stage 2: all members of the most promising group voxels.
+                // Stage 2: all members of the most promising group voxels;
+                // past `refine_c` (up to twice as many), go on down the list
+                // only while no candidate satisfies both F1 and F2.
                 scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                for &(best, ci) in scored.iter().take(cfg.refine_c) {
-                    if !best.is_finite() {
+                let ideal = cfg.w1 * cfg.c + cfg.w2 * cfg.c + 1e-9;
+                for (n, &(_, ci)) in scored.iter().enumerate() {
+                    if n >= 2 * cfg.refine_c {
                         break;
+                    }
+                    if n >= cfg.refine_c {
+                        let best = state
+                            .out
+                            .iter()
+                            .filter(|c| c.rejected.is_none())
+                            .map(|c| c.f_lower)
+                            .fold(f64::INFINITY, f64::min);
+                        if best <= ideal {
+                            break;
+                        }
                     }
                     for &m in &level[ci].members {
                         let m = m as usize;
@@ -499,7 +517,8 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         }
     }
     let candidates = all.len();
-    let mut ranked: Vec<Candidate> = all.into_iter().filter(|c| c.rejected.is_none()).collect();
+    let (mut ranked, rejected_candidates): (Vec<Candidate>, Vec<Candidate>) =
+        all.into_iter().partition(|c| c.rejected.is_none());
     ranked.sort_by(|a, b| {
         let ka = (a.f.is_none(), a.f.unwrap_or(a.f_lower));
         let kb = (b.f.is_none(), b.f.unwrap_or(b.f_lower));
@@ -512,6 +531,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         search,
         ranked,
         candidates,
+        rejected_candidates,
         rejected,
         p1_visited,
         ik_checks,

@@ -1,0 +1,364 @@
+//! Issue 6: grasp planning (F1 + F2 + F3, flat and hierarchical search,
+//! base placement) on the oracle voxel model, and what the scores mean when
+//! the grasps are executed in the simulator.
+
+mod common;
+
+use graspbed::eval::judge::{Judge, JudgeCriteria};
+use graspbed::math::{Point3, Vec3};
+use graspbed::model::HierarchyConfig;
+use graspbed::planning::base_path::OccupancyGrid;
+use graspbed::planning::grasp_plan::{plan, Plan, PlannerConfig, RobotContext, Search};
+use graspbed::planning::motion::execute_grasp;
+use graspbed::scene::{self, Scene};
+use graspbed::sim::SimWorld;
+use graspbed::{run_trial, TrialOptions};
+
+/// Plans on the oracle model of the scene's first object at its declared
+/// pose (the planner sees only the voxel model, the robot model, the base
+/// pose and the map).
+fn plan_scene(sc: &Scene, search: Search) -> (graspbed::model::VoxelModel, Plan) {
+    let o = &sc.objects[0];
+    let model = graspbed::eval::oracle_model::oracle_model(
+        &o.mesh,
+        &o.world_from_object,
+        0.003,
+        graspbed::trial::support_height(sc),
+        HierarchyConfig::default(),
+    );
+    let robot = &sc.robot.model;
+    let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
+    let map = OccupancyGrid::from_scene(sc, radius);
+    let ctx = RobotContext {
+        model: robot,
+        base: sc.robot.base_start,
+        q_now: sc.robot.initial_joints.clone(),
+        map: Some(&map),
+    };
+    let p = plan(&model, &ctx, &PlannerConfig::default(), search);
+    (model, p)
+}
+
+fn scene_with(dir: &std::path::Path, object: &str) -> Scene {
+    let p = common::write_scene(dir, &format!("seed = 1\n{}\n{object}\n", common::TABLE));
+    scene::load(&p).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn a_box_is_grasped_across_parallel_faces_near_its_middle() {
+    let sc = scene::load(&common::paper_scene("box")).unwrap();
+    let (_, p) = plan_scene(&sc, Search::Hierarchical);
+    let b = p.best().expect("a feasible grasp");
+    let r = sc.objects[0].world_from_object.rotation;
+    let (bx, by) = (r * Vec3::x(), r * Vec3::y());
+    let a = Vec3::from(b.closing_axis);
+    let across = a.dot(&bx).abs().max(a.dot(&by).abs());
+    assert!(
+        across > 0.97,
+        "closing axis {a:?} is not along a face normal"
+    );
+    let c = sc.objects[0].world_from_object.translation.vector;
+    let off = ((b.position_m[0] - c.x).powi(2) + (b.position_m[1] - c.y).powi(2)).sqrt();
+    assert!(
+        off < 0.012,
+        "grasp {off:.3} m from the box's vertical centre line"
+    );
+    // Corner grasps exist in the candidate set and score worse.
+    let corner = p
+        .ranked
+        .iter()
+        .filter(|k| {
+            let d = ((k.position_m[0] - c.x).powi(2) + (k.position_m[1] - c.y).powi(2)).sqrt();
+            d > 0.03
+        })
+        .map(|k| k.f.unwrap_or(k.f_lower))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        corner > b.f.unwrap(),
+        "an off-centre grasp scores {corner} <= best"
+    );
+}
+
+#[test]
+fn a_cylinder_is_grasped_across_its_diameter_away_from_its_ends() {
+    let dir = tempfile::tempdir().unwrap();
+    let (r, h) = (0.025, 0.12);
+    let mesh = graspbed::scene::shapes::lathe(
+        &[(0.0, 0.0), (r, 0.0), (r, h), (0.0, h)],
+        48,
+        [0.0, 0.0, 1.0, 1.0],
+    );
+    mesh.write_obj(&dir.path().join("cyl.obj"), None).unwrap();
+    let sc = scene_with(
+        dir.path(),
+        "[[objects]]\nname = \"cyl\"\nmesh = \"cyl.obj\"\nmass_kg = 0.2\nposition = [0.45, 0.02, 0.3]\n",
+    );
+    let (_, p) = plan_scene(&sc, Search::Hierarchical);
+    let b = p.best().expect("a feasible grasp");
+    let axis_xy = Point3::new(0.45, 0.02, 0.0);
+    // The closing line passes through the cylinder's axis.
+    let pos = Vec3::from(b.position_m);
+    let a = Vec3::from(b.closing_axis);
+    let rel = Vec3::new(pos.x - axis_xy.x, pos.y - axis_xy.y, 0.0);
+    let miss = (rel - a * rel.dot(&a)).norm();
+    assert!(miss < 0.004, "closing line {miss:.4} m from the axis");
+    assert!((b.width_m - 2.0 * r).abs() < 0.004, "width {}", b.width_m);
+    // Away from the ends: the pads sit between 15 % and 85 % of the height.
+    let z = b.position_m[2] - 0.3;
+    assert!(z > 0.15 * h && z < 0.85 * h, "grasp at {z:.3} m of {h} m");
+}
+
+/// Executes one grasp in a freshly settled world and judges it.
+fn execute(sc: &Scene, g: &graspbed::planning::Grasp) -> graspbed::Outcome {
+    let mut sim = SimWorld::new(sc).unwrap();
+    let mut judge = Judge::new(0, JudgeCriteria::default());
+    graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut judge).unwrap();
+    let rep = execute_grasp(&mut sim, g, &sc.trial, &mut judge).unwrap();
+    assert!(rep.reach_failure.is_none(), "{:?}", rep.reach_failure);
+    let (lift, shake, failure) = judge.verdict();
+    graspbed::Outcome {
+        success: failure.is_none(),
+        failure,
+        lift,
+        shake,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn a_long_bar_is_best_held_at_its_centre_and_end_grasps_score_and_do_worse() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::bar_scene(dir.path(), "");
+    let sc = scene::load(&p).unwrap();
+    let (_, plan) = plan_scene(&sc, Search::Flat);
+    let c = sc.objects[0].world_from_object.translation.vector;
+    let along = sc.objects[0].world_from_object.rotation * Vec3::x();
+    let offset =
+        |k: &graspbed::planning::grasp_plan::Candidate| (Vec3::from(k.position_m) - c).dot(&along);
+    let best = plan.best().expect("a feasible grasp");
+    assert!(
+        offset(best).abs() < 0.02,
+        "best grasp {:.3} m from the centre",
+        offset(best)
+    );
+    // F2 grows towards the ends.
+    let m_at = |lo: f64, hi: f64| {
+        let v: Vec<f64> = plan
+            .ranked
+            .iter()
+            .filter(|k| (lo..hi).contains(&offset(k).abs()))
+            .map(|k| k.m)
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let (m_mid, m_end) = (m_at(0.0, 0.03), m_at(0.09, 0.15));
+    assert!(
+        m_end > 3.0 * m_mid.max(0.01),
+        "M centre {m_mid:.3} vs ends {m_end:.3}"
+    );
+    // Executed, the centre holds and an end grasp does not.
+    let end = plan
+        .ranked
+        .iter()
+        .filter(|k| offset(k).abs() > 0.115 && k.f.is_some())
+        .min_by(|a, b| a.f.unwrap().total_cmp(&b.f.unwrap()))
+        .or_else(|| {
+            plan.ranked
+                .iter()
+                .filter(|k| offset(k).abs() > 0.115)
+                .min_by(|a, b| a.f_lower.total_cmp(&b.f_lower))
+        })
+        .expect("an end candidate");
+    assert!(end.f.unwrap_or(end.f_lower) > best.f.unwrap());
+    let g = |k: &graspbed::planning::grasp_plan::Candidate| {
+        if k.flipped {
+            k.grasp.flipped()
+        } else {
+            k.grasp
+        }
+    };
+    let at_centre = execute(&sc, &g(best));
+    let at_end = execute(&sc, &g(end));
+    assert!(at_centre.success, "centre: {:?}", at_centre.failure);
+    assert!(
+        !at_end.success,
+        "end grasp at {:.3} m held: {:?}",
+        offset(end),
+        at_end.lift
+    );
+}
+
+#[test]
+fn the_cup_is_grasped_on_the_side_without_the_handle() {
+    let sc = scene::load(&common::paper_scene("cup")).unwrap();
+    let (model, p) = plan_scene(&sc, Search::Hierarchical);
+    let o = &sc.objects[0];
+    // The handle: the part of the true mesh beyond the cup's 40 mm radius.
+    let handle: Vec<Point3> = o
+        .mesh
+        .positions
+        .iter()
+        .filter(|q| q.x.hypot(q.y) > 0.043)
+        .map(|q| o.world_from_object * q)
+        .collect();
+    assert!(!handle.is_empty());
+    let axis = o.world_from_object.translation.vector;
+    let hc = handle.iter().map(|q| q.coords).sum::<Vec3>() / handle.len() as f64;
+    let hdir = Vec3::new(hc.x - axis.x, hc.y - axis.y, 0.0).normalize();
+    let angle = |q: &Vec3| {
+        let d = Vec3::new(q.x - axis.x, q.y - axis.y, 0.0).normalize();
+        d.dot(&hdir).clamp(-1.0, 1.0).acos()
+    };
+    // A pad touches the handle side when its footprint (half its width, seen
+    // from the cup's axis) overlaps the handle's angular extent.
+    let handle_half = handle.iter().map(|q| angle(&q.coords)).fold(0.0, f64::max);
+    let pad_half = (sc.robot.model.gripper.pad_width_m / 2.0 / 0.04).asin();
+    let near_handle = |k: &graspbed::planning::grasp_plan::Candidate| {
+        let pos = Vec3::from(k.position_m);
+        let a = Vec3::from(k.closing_axis);
+        [pos - a * (k.width_m / 2.0), pos + a * (k.width_m / 2.0)]
+            .iter()
+            .any(|q| angle(q) < handle_half + pad_half)
+    };
+    eprintln!(
+        "handle spans +-{:.0} deg, pad +-{:.0} deg",
+        handle_half.to_degrees(),
+        pad_half.to_degrees()
+    );
+    let best = p.best().expect("a feasible grasp");
+    assert!(!near_handle(best), "the best grasp touches the handle side");
+    // The handle side is worse: far fewer of its candidates are feasible
+    // (the handle is in the pads' and fingers' way).
+    let rate = |near: bool| {
+        let feasible = p.ranked.iter().filter(|k| near_handle(k) == near).count() as f64;
+        let rejected = p
+            .rejected_candidates
+            .iter()
+            .filter(|k| near_handle(k) == near)
+            .count() as f64;
+        feasible / (feasible + rejected).max(1.0)
+    };
+    let (r_near, r_away) = (rate(true), rate(false));
+    eprintln!(
+        "feasible: {:.1} % on the handle side, {:.1} % elsewhere",
+        r_near * 100.0,
+        r_away * 100.0
+    );
+    assert!(
+        r_near < 0.7 * r_away,
+        "handle side {r_near:.3} vs elsewhere {r_away:.3}"
+    );
+    assert!(model.surface.len() > 500);
+}
+
+#[test]
+fn flat_and_hierarchical_search_agree_on_the_best_score() {
+    // Tolerance: the hierarchical best F within 10 % of the flat best F.
+    for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
+        let sc = scene::load(&common::paper_scene(name)).unwrap();
+        let (_, h) = plan_scene(&sc, Search::Hierarchical);
+        let (_, f) = plan_scene(&sc, Search::Flat);
+        let (fh, ff) = (h.best().unwrap().f.unwrap(), f.best().unwrap().f.unwrap());
+        assert!(
+            fh <= ff * 1.10 + 1e-9,
+            "{name}: hierarchical F {fh} vs flat {ff}"
+        );
+        assert!(
+            ff <= fh + 1e-9,
+            "{name}: flat must be at least as good: {ff} vs {fh}"
+        );
+        assert!(
+            h.p1_visited * 4 < f.p1_visited,
+            "{name}: hierarchical visited {} P1 of the flat search's {}",
+            h.p1_visited,
+            f.p1_visited
+        );
+        eprintln!(
+            "{name}: F hierarchical {fh:.3} flat {ff:.3}; P1 visited {} vs {}",
+            h.p1_visited, f.p1_visited
+        );
+    }
+}
+
+#[test]
+fn rejections_are_counted_by_reason_and_the_plan_is_deterministic() {
+    let sc = scene::load(&common::paper_scene("stapler")).unwrap();
+    let (_, a) = plan_scene(&sc, Search::Hierarchical);
+    let (_, b) = plan_scene(&sc, Search::Hierarchical);
+    assert_eq!(
+        serde_json::to_string(&a.ranked).unwrap(),
+        serde_json::to_string(&b.ranked).unwrap()
+    );
+    let rejected: usize = a.rejected.values().sum();
+    assert_eq!(rejected + a.ranked.len(), a.candidates);
+    for k in ["too_wide", "collision_support"] {
+        assert!(
+            a.rejected.get(k).copied().unwrap_or(0) > 0,
+            "no '{k}' rejections: {:?}",
+            a.rejected
+        );
+    }
+    for c in &a.ranked {
+        assert!(c.width_m + 0.02 <= sc.robot.model.gripper.max_opening_m + 1e-9);
+        assert!(c.s_pads.iter().all(|s| *s > 0));
+    }
+}
+
+#[test]
+fn an_object_out_of_reach_makes_the_base_move_then_the_grasp_lifts() {
+    let text = std::fs::read_to_string(common::paper_scene("box"))
+        .unwrap()
+        .replace(
+            "base_pose = [0.0, 0.0, 0.0]",
+            "base_pose = [-0.45, 0.35, 30.0]",
+        );
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::write_scene(dir.path(), &text);
+    let sc = scene::load(&p).unwrap();
+    let (_, plan) = plan_scene(&sc, Search::Hierarchical);
+    let best = plan.best().expect("reachable after a base move");
+    assert!(best.f3.unwrap() > 0.0 && best.base.is_some(), "{best:?}");
+    let o = run_trial(&sc, &TrialOptions::default());
+    assert!(o.success, "{}", o.to_json_line());
+    let ps = o.plan.as_ref().unwrap();
+    assert!(ps.base_moved_m > 0.2, "base moved {} m", ps.base_moved_m);
+}
+
+#[test]
+fn the_outcome_line_carries_the_plan_for_both_searches() {
+    for search in [Search::Hierarchical, Search::Flat] {
+        let o = run_trial(
+            &scene::load(&common::paper_scene("box")).unwrap(),
+            &TrialOptions {
+                planner: search,
+                ..Default::default()
+            },
+        );
+        assert!(o.success, "{}", o.to_json_line());
+        let v: serde_json::Value = serde_json::from_str(&o.to_json_line()).unwrap();
+        assert_eq!(v["planner"], search.name());
+        let plan = &v["plan"];
+        assert!(plan["candidates"].as_u64().unwrap() > 100);
+        assert!(plan["rejected"].as_object().unwrap().len() >= 2);
+        for k in ["f1", "f2", "f3", "f", "width_m"] {
+            assert!(plan["best"][k].is_number(), "best.{k} missing: {plan}");
+        }
+        assert!(plan["planning_ms"].as_f64().unwrap() > 0.0);
+        assert_eq!(plan["search"], search.name());
+    }
+}
+
+#[test]
+fn the_voxel_model_of_a_mesh_has_a_hierarchy_whose_c_voxels_know_their_a_voxels() {
+    let sc = scene::load(&common::paper_scene("ornament")).unwrap();
+    let (m, _) = plan_scene(&sc, Search::Hierarchical);
+    assert!(!m.level_b.is_empty() && !m.level_c.is_empty());
+    assert!(m.level_c.len() < m.level_b.len() && m.level_b.len() < m.surface.len());
+    let w = m.hierarchy.w as i32;
+    for c in &m.level_c {
+        for &a in &c.members {
+            let idx = m.surface[a as usize].index;
+            assert_eq!(idx.map(|i| i.div_euclid(w * w)), c.index);
+        }
+    }
+}
