@@ -69,6 +69,10 @@ enum Cmd {
         /// Print the ranked candidates of the hierarchical search (top N).
         #[arg(long, default_value_t = 0)]
         top: usize,
+        /// List the flat search's candidates (feasible and rejected, with the
+        /// reason) whose tcp lies within 8 mm of this world point "x,y,z".
+        #[arg(long)]
+        probe: Option<String>,
     },
     /// Regenerate the object catalogue (meshes, materials, textures) from its seeds.
     Assets {
@@ -179,7 +183,16 @@ fn real_main() -> anyhow::Result<ExitCode> {
             scenes,
             voxel_mm,
             top,
+            probe,
         } => {
+            let probe: Option<Vec<f64>> = probe
+                .map(|p| {
+                    p.split(',')
+                        .map(|v| v.trim().parse::<f64>())
+                        .collect::<Result<Vec<_>, _>>()
+                })
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("--probe must be x,y,z in metres: {e}"))?;
             let paper: std::collections::BTreeMap<&str, (u32, u32, f64, f64)> = [
                 ("box", (807, 64, 0.96, 9.3)),
                 ("cup", (986, 37, 1.01, 6.3)),
@@ -233,10 +246,12 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     c.model.level_c.len()
                 );
                 eprintln!(
-                    "  {name}: hierarchical visited {} P1, {} candidates, {} IK checks, rejected {:?}; flat visited {} P1, {} candidates, {} IK checks",
+                    "  {name}: hierarchical visited {} P1, {} candidates ({:.1} ms), {} IK checks ({:.1} ms), rejected {:?}; flat visited {} P1, {} candidates, {} IK checks",
                     c.hierarchical.p1_visited,
                     c.hierarchical.candidates,
+                    c.hierarchical.search_ms,
                     c.hierarchical.ik_checks,
+                    c.hierarchical.reach_ms,
                     c.hierarchical.rejected,
                     c.flat.p1_visited,
                     c.flat.candidates,
@@ -244,6 +259,19 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 );
                 for cand in c.hierarchical.ranked.iter().take(top) {
                     eprintln!("    {}", serde_json::to_string(cand).unwrap_or_default());
+                }
+                if let Some(p) = probe.as_ref().filter(|p| p.len() == 3) {
+                    for cand in c.flat.ranked.iter().chain(&c.flat.rejected_candidates) {
+                        let d = (cand.position_m[0] - p[0])
+                            .hypot(cand.position_m[1] - p[1])
+                            .hypot(cand.position_m[2] - p[2]);
+                        if d < 0.008 {
+                            eprintln!(
+                                "    probe: {}",
+                                serde_json::to_string(cand).unwrap_or_default()
+                            );
+                        }
+                    }
                 }
             }
             Ok(ExitCode::SUCCESS)

@@ -299,7 +299,7 @@ fn rejections_are_counted_by_reason_and_the_plan_is_deterministic() {
         );
     }
     for c in &a.ranked {
-        assert!(c.width_m + 0.02 <= sc.robot.model.gripper.max_opening_m + 1e-9);
+        assert!(c.width_m + 0.01 <= sc.robot.model.gripper.max_opening_m + 1e-9);
         assert!(c.s_pads.iter().all(|s| *s > 0));
     }
 }

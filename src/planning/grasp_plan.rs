@@ -106,8 +106,11 @@ pub struct PlannerConfig {
     /// support or the sky.
     pub max_normal_elevation_deg: f64,
     /// Jaws open this much wider than the object to approach (the executor
-    /// uses 20 mm), m.
+    /// uses 20 mm, less when the jaws cannot open further), m.
     pub open_margin_m: f64,
+    /// Least opening beyond the object's width for the approach, m: wider
+    /// objects are rejected as too wide. Default 0.01 (5 mm each side).
+    pub min_open_margin_m: f64,
     /// Finger thickness behind the pad face (pad + finger), m. Default
     /// 0.014 (bundled gripper: 6 mm pad + 8 mm finger).
     pub finger_thickness_m: f64,
@@ -160,6 +163,7 @@ impl Default for PlannerConfig {
             arm_aligned_rotations: true,
             max_normal_elevation_deg: 60.0,
             open_margin_m: 0.02,
+            min_open_margin_m: 0.01,
             finger_thickness_m: 0.014,
             support_clearance_m: 0.004,
             approach_m: 0.08,
@@ -291,6 +295,10 @@ pub struct Plan {
     pub ik_checks: usize,
     /// Planning wall time, ms.
     pub planning_ms: f64,
+    /// Of which: candidate generation and F1/F2/collision checks, ms.
+    pub search_ms: f64,
+    /// Of which: reachability (IK, base placement), ms.
+    pub reach_ms: f64,
     /// Surface voxels of the model (level A), for reports.
     pub surface_voxels: usize,
     /// The hierarchical search found nothing in level C and searched the
@@ -331,9 +339,9 @@ struct P1Data {
     e2: Vec3,
     /// Every surface voxel: (t, u, w, index), sorted by t.
     rel: Vec<(f64, f64, f64, usize)>,
-    /// Indices into `rel` of the voxels within the pads' reach of the
-    /// closing line.
-    near: Vec<usize>,
+    /// The voxels within the pads' reach of the closing line, (t, u, w,
+    /// index), contiguous for the per-rotation loops.
+    near: Vec<(f64, f64, f64, usize)>,
     m: f64,
     f2: f64,
 }
@@ -453,6 +461,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
     }
     let p1_visited = state.p1_visited;
     let mut all = state.out;
+    let search_ms = t0.elapsed().as_secs_f64() * 1e3;
     // Reachability by branch and bound on F: a candidate's bound is
     // w1 F1 + w2 F2 until its IK from where the base stands is known; if
     // that fails its bound rises to + w3 c3 (a base move costs at least
@@ -536,6 +545,8 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         p1_visited,
         ik_checks,
         planning_ms: t0.elapsed().as_secs_f64() * 1e3,
+        search_ms,
+        reach_ms: t0.elapsed().as_secs_f64() * 1e3 - search_ms,
         surface_voxels: model.surface.len(),
         fallback_flat,
     }
@@ -607,13 +618,12 @@ impl Eval<'_> {
             })
             .collect();
         let r2 = reach_r * reach_r;
-        let near: Vec<usize> = rel
+        let near: Vec<(f64, f64, f64, usize)> = rel
             .iter()
-            .enumerate()
-            .filter(|(_, (t, u, w, _))| {
+            .filter(|(t, u, w, _)| {
                 *t >= -(tol + 0.05) && *t <= g.max_opening_m + tol && u * u + w * w <= r2
             })
-            .map(|(i, _)| i)
+            .copied()
             .collect();
         // F2: moments of the solid about the grasp axis, split by the
         // vertical plane through it (independent of the rotation about a).
@@ -698,14 +708,21 @@ impl Eval<'_> {
         self.seen[k] = true;
         let d = self.p1_data(k);
         let rots = self.rotations(k, &d);
+        let mut inside = Vec::with_capacity(d.near.len());
         for (phi, aligned) in rots {
-            let mut c = self.candidate(k, &d, phi);
+            let mut c = self.candidate(k, &d, phi, &mut inside);
             c.arm_aligned = aligned;
             self.out.push(c);
         }
     }
 
-    fn candidate(&self, k: usize, d: &P1Data, phi_deg: f64) -> Candidate {
+    fn candidate(
+        &self,
+        k: usize,
+        d: &P1Data,
+        phi_deg: f64,
+        inside: &mut Vec<(f64, usize)>,
+    ) -> Candidate {
         let cfg = self.cfg;
         let g = self.ctx.model.gripper;
         let tol = cfg.contact_tolerance_m;
@@ -720,9 +737,8 @@ impl Eval<'_> {
         // Counter side: the farthest voxel along a inside the footprint.
         let mut t_max = f64::NEG_INFINITY;
         let mut protrudes = false;
-        let mut inside: Vec<(f64, usize)> = Vec::with_capacity(d.near.len() / 2);
-        for &i in &d.near {
-            let (t, u, w, j) = d.rel[i];
+        inside.clear();
+        for &(t, u, w, j) in &d.near {
             if in_pad(u, w) {
                 t_max = t_max.max(t);
                 if t < -tol {
@@ -767,7 +783,7 @@ impl Eval<'_> {
         // Contact voxels on each pad, and their mean normals.
         let (mut s1, mut s2) = (0usize, 0usize);
         let (mut n1, mut n2) = (Vec3::zeros(), Vec3::zeros());
-        for &(t, j) in &inside {
+        for &(t, j) in inside.iter() {
             let nn = self.model.surface[j].normal;
             if t.abs() <= tol && nn.dot(&-d.a) > 0.5 {
                 s1 += 1;
@@ -789,7 +805,7 @@ impl Eval<'_> {
         };
         c.f_lower = cfg.w1 * c.f1 + cfg.w2 * c.f2;
         let cos_n = cfg.normal_tolerance_deg.to_radians().cos();
-        c.rejected = if width + cfg.open_margin_m > g.max_opening_m + 1e-9 {
+        c.rejected = if width + cfg.min_open_margin_m > g.max_opening_m + 1e-9 {
             Some(Rejection::TooWide)
         } else if s1 < self.s_min || s2 < self.s_min {
             Some(Rejection::ContactAreaTooSmall)
@@ -817,7 +833,8 @@ impl Eval<'_> {
         let hw = g.pad_width_m / 2.0 + 0.001;
         let palm_hw = g.pad_width_m / 2.0 + 0.01;
         let half = width / 2.0;
-        let outer = half + cfg.open_margin_m / 2.0 + cfg.finger_thickness_m;
+        let margin = cfg.open_margin_m.min(g.max_opening_m - width).max(0.0);
+        let outer = half + margin / 2.0 + cfg.finger_thickness_m;
         let z_lo = -(g.palm_clearance_m + cfg.approach_m);
         let z_hi = g.finger_tip_m;
         // Only voxels with |y| <= outer matter.
@@ -851,7 +868,8 @@ impl Eval<'_> {
         };
         let g = self.ctx.model.gripper;
         let cfg = self.cfg;
-        let outer = gr.width_m / 2.0 + cfg.open_margin_m / 2.0 + cfg.finger_thickness_m;
+        let margin = cfg.open_margin_m.min(g.max_opening_m - gr.width_m).max(0.0);
+        let outer = gr.width_m / 2.0 + margin / 2.0 + cfg.finger_thickness_m;
         let hw = g.pad_width_m / 2.0 + 0.01;
         for back in [0.0, cfg.approach_m] {
             for sx in [-hw, hw] {
