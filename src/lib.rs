@@ -11,6 +11,7 @@ pub mod eval;
 pub mod math;
 pub mod mesh;
 pub mod model;
+pub mod perception;
 pub mod planning;
 pub mod render;
 pub mod robot;

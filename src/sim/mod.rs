@@ -7,6 +7,7 @@
 //! for evaluation and rendering only, never for perception or planning.
 
 pub mod base;
+pub mod lrf;
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, OnceLock};

@@ -1,0 +1,7 @@
+//! Perception: what the robot learns from its own sensors (laser scans,
+//! wrist-camera images, encoders, odometry) and its own model. Never reads
+//! simulator truth.
+//!
+//! * [`localise`]: the target's position and range from a laser scan.
+
+pub mod localise;
