@@ -231,7 +231,7 @@ fn fit_circle(p: &[[f64; 2]]) -> Option<([f64; 2], f64, f64)> {
     let s = a.lu().solve(&b)?;
     let (cx, cy) = (s[0] / 2.0, s[1] / 2.0);
     let r2 = s[2] + cx * cx + cy * cy;
-    if !(r2 > 0.0) {
+    if r2.is_nan() || r2 <= 0.0 {
         return None;
     }
     let r = r2.sqrt();
