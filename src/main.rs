@@ -57,6 +57,20 @@ enum Cmd {
         #[arg(long)]
         no_depth: bool,
     },
+    /// Observe the target: localise it with the laser, plan the observation
+    /// trajectory, move the arm along it and capture the wrist frames. Writes
+    /// frame_NNN.png and observation.json (per frame: intrinsics, encoders,
+    /// odometry, true world_from_cam) and prints one JSON summary line.
+    Observe {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Frames to capture.
+        #[arg(long, default_value_t = 134)]
+        frames: usize,
+    },
     /// Plan grasps on the oracle voxel model with the hierarchical and the
     /// flat search and print the paper's Fig. 9 table next to ours.
     Plan {
@@ -177,6 +191,82 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 rep.adapter.name,
                 rep.adapter.backend
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Observe {
+            scene: path,
+            out,
+            frames,
+        } => {
+            let t0 = std::time::Instant::now();
+            let sc = scene::load(&path)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut sim = graspbed::sim::SimWorld::new(&sc)?;
+            graspbed::trial::settle(
+                &mut sim,
+                sc.physics.settle_s,
+                &mut graspbed::planning::motion::NoObserver,
+            )?;
+            let mut r = graspbed::render::Renderer::shared()?;
+            let world = r.load_scene(&sc)?;
+            let cfg = graspbed::planning::observe::ObservationConfig {
+                frames,
+                ..Default::default()
+            };
+            let o = graspbed::perception::observe::observe(
+                &sc,
+                &mut sim,
+                &mut r,
+                &world,
+                &cfg,
+                &mut graspbed::planning::motion::NoObserver,
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let mut records = Vec::new();
+            for c in &o.captures {
+                let name = format!("frame_{:03}.png", c.index);
+                let p = out.join(&name);
+                c.image
+                    .rgb
+                    .save(&p)
+                    .with_context(|| format!("writing {}", p.display()))?;
+                let cam = graspbed::render::ViewCamera {
+                    intrinsics: c.image.intrinsics,
+                    world_from_cam: c.truth.world_from_cam,
+                    near_m: sc.render.near_m,
+                };
+                let rec = graspbed::render::sweep::pose_record(
+                    c.index,
+                    name,
+                    None,
+                    c.time_s,
+                    &cam,
+                    o.plan.views[c.index].status,
+                );
+                records.push(serde_json::json!({
+                    "frame": rec,
+                    "encoders_rad": c.encoders,
+                    "odometry": [c.odometry.x, c.odometry.y, c.odometry.yaw],
+                }));
+            }
+            let summary = serde_json::json!({
+                "scene": sc.name,
+                "status": "ok",
+                "frames": o.captures.len(),
+                "localised": o.localised,
+                "target": [o.plan.target.x, o.plan.target.y, o.plan.target.z],
+                "adapter": r.gpu().summary.name,
+                "wall_s": t0.elapsed().as_secs_f64(),
+            });
+            let jp = out.join("observation.json");
+            std::fs::write(
+                &jp,
+                serde_json::to_string_pretty(
+                    &serde_json::json!({"summary": summary, "frames": records}),
+                )?,
+            )
+            .with_context(|| format!("writing {}", jp.display()))?;
+            println!("{summary}");
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Plan {

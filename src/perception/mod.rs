@@ -3,5 +3,7 @@
 //! simulator truth.
 //!
 //! * [`localise`]: the target's position and range from a laser scan.
+//! * [`observe`]: localise, plan the observation, capture the frames.
 
 pub mod localise;
+pub mod observe;

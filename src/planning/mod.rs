@@ -6,6 +6,7 @@ pub mod base_path;
 pub mod drive;
 pub mod grasp_plan;
 pub mod motion;
+pub mod observe;
 
 use crate::math::{Iso3, Vec3};
 

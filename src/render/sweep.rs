@@ -108,7 +108,8 @@ pub fn overview_camera(scene: &Scene, width: u32, height: u32) -> ViewCamera {
     )
 }
 
-fn pose_record(
+/// A frame record for `frames.json` from a view camera (true pose).
+pub fn pose_record(
     index: usize,
     image: String,
     depth: Option<String>,

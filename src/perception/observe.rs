@@ -1,0 +1,133 @@
+//! Observing the object: localise it with the laser, plan the observation
+//! trajectory, drive the arm along it with the joint motors and capture a
+//! wrist-camera frame at each capture time (rendered from the simulated
+//! camera's pose at that instant). What perception keeps per frame is the
+//! image, the encoder readings and the odometry; the frame's truth travels
+//! alongside for evaluation only.
+
+use super::localise::{localise, LocaliseConfig, Localised};
+use crate::math::Pose2;
+use crate::planning::motion::{ExecObserver, Phase};
+use crate::planning::observe::{plan_observation, ObservationConfig, ObservationPlan};
+use crate::render::{BodyPoses, CameraImage, FrameTruth, Renderer, WorldAssets};
+use crate::scene::Scene;
+use crate::sim::lrf::LaserSpec;
+use crate::sim::SimWorld;
+
+/// One captured frame.
+#[derive(Clone, Debug)]
+pub struct Capture {
+    /// Frame index.
+    pub index: usize,
+    /// Simulated time of capture, s.
+    pub time_s: f64,
+    /// What the camera saw (perception's input).
+    pub image: CameraImage,
+    /// Joint encoder readings at capture, rad (perception's input).
+    pub encoders: Vec<f64>,
+    /// Base odometry at capture (perception's input).
+    pub odometry: Pose2,
+    /// Depth and true pose (evaluation only).
+    pub truth: FrameTruth,
+}
+
+/// Everything observation produced.
+pub struct Observation {
+    /// The laser's answer.
+    pub localised: Localised,
+    /// The planned trajectory.
+    pub plan: ObservationPlan,
+    /// Captured frames in order.
+    pub captures: Vec<Capture>,
+}
+
+fn lerp(a: &[f64], b: &[f64], t: f64) -> Vec<f64> {
+    a.iter().zip(b).map(|(x, y)| x + (y - x) * t).collect()
+}
+
+/// Localises the scene's target near its given position, plans the
+/// observation and captures the frames. Errors name the stage.
+pub fn observe(
+    scene: &Scene,
+    sim: &mut SimWorld,
+    renderer: &mut Renderer,
+    world: &WorldAssets,
+    cfg: &ObservationConfig,
+    obs: &mut dyn ExecObserver,
+) -> Result<Observation, String> {
+    let model = sim.model().clone();
+    let odo = sim.odometry();
+    let world_from_base = odo.to_iso3();
+    let world_from_laser = world_from_base * model.base_from_laser;
+    let scan = sim.laser_scan(&LaserSpec::default(), scene.seed, 0);
+    let rough = scene
+        .objects
+        .first()
+        .map(|o| o.world_from_object.translation.vector)
+        .ok_or("localise: the scene has no target")?;
+    let localised = localise(
+        &scan,
+        &world_from_laser,
+        &world_from_base,
+        &scene.tables,
+        [rough.x, rough.y],
+        &LocaliseConfig::default(),
+    );
+    let centre = match &localised {
+        Localised::Found { centre_xy, .. } => *centre_xy,
+        Localised::NotFound { reason } => return Err(format!("localise: {reason}")),
+    };
+    let scan_z = world_from_laser.translation.z;
+    let q_now = sim.encoders();
+    let plan = plan_observation(&model, odo, &q_now, centre, scan_z, cfg)
+        .map_err(|e| format!("observe: {e}"))?;
+    let err = |e: crate::sim::SimError| format!("observe: {e}");
+    // Joint-space move to the first view, then settle.
+    let first = plan.views[0].q.clone();
+    let dq = first
+        .iter()
+        .zip(&q_now)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    let n = ((dq / 0.6).max(1.0) / sim.dt()).ceil() as usize;
+    for k in 1..=n {
+        let t = k as f64 / n as f64;
+        sim.set_arm_targets(&lerp(&q_now, &first, t * t * (3.0 - 2.0 * t)));
+        sim.step().map_err(err)?;
+        obs.on_step(sim, Phase::PreGrasp);
+    }
+    for _ in 0..(0.4 / sim.dt()).ceil() as usize {
+        sim.step().map_err(err)?;
+        obs.on_step(sim, Phase::PreGrasp);
+    }
+    let per = ((cfg.frame_interval_s / sim.dt()).round() as usize).max(1);
+    let mut captures = Vec::with_capacity(plan.views.len());
+    for (i, v) in plan.views.iter().enumerate() {
+        if i > 0 {
+            let prev = &plan.views[i - 1].q;
+            for k in 1..=per {
+                sim.set_arm_targets(&lerp(prev, &v.q, k as f64 / per as f64));
+                sim.step().map_err(err)?;
+                obs.on_step(sim, Phase::PreGrasp);
+            }
+        }
+        let poses = BodyPoses::from_sim(sim);
+        let f = renderer
+            .wrist_frame(world, &poses, i as u64)
+            .map_err(|e| format!("observe: frame {i}: {e}"))?;
+        captures.push(Capture {
+            index: i,
+            time_s: sim.time_s(),
+            image: f.image,
+            encoders: sim.encoders(),
+            odometry: sim.odometry(),
+            truth: f.truth,
+        });
+    }
+    obs.on_phase_end(sim, Phase::PreGrasp);
+    Ok(Observation {
+        localised,
+        plan,
+        captures,
+    })
+}

@@ -1,0 +1,236 @@
+//! The observation trajectory (paper 6.2, step iii): via points for the
+//! wrist camera around the localised object at a standoff distance, looking
+//! at it, over the sides the arm can reach from where the base stands;
+//! interpolated smoothly into one camera pose per frame (default 134, as
+//! in the paper) and turned into a joint trajectory by IK with continuity.
+//! Planned from the robot's own model, odometry and the LRF estimate; never
+//! from simulator truth.
+
+use crate::math::{Iso3, Point3, Pose2, Vec3};
+use crate::robot::ik::{solve, IkOptions, IkStatus};
+use crate::robot::RobotModel;
+
+/// Shape of the observation path.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObservationConfig {
+    /// Frames captured along the path. Default 134 (the paper's count).
+    pub frames: usize,
+    /// Camera distance from the object centre, m. Default 0.22.
+    pub standoff_m: f64,
+    /// Azimuth span of the path around the object, degrees, centred on the
+    /// side facing the robot. Default 30: a yaw-first 5-DOF arm points its
+    /// camera along the vertical plane through its yaw axis, so it can
+    /// look at the object only from near that plane (the camera's offset
+    /// from the tool axis and the wrist roll give some sideways freedom).
+    pub arc_deg: f64,
+    /// Elevation of the camera at the start, degrees. Default 25.
+    pub elevation_low_deg: f64,
+    /// Elevation at the end (the path rises over the object), degrees.
+    /// Default 80.
+    pub elevation_high_deg: f64,
+    /// Height of the look-at point above the localised centre, m
+    /// (objects stand on the scan plane's table). Default 0.03.
+    pub aim_height_m: f64,
+    /// Time between frames, s. Default 0.1.
+    pub frame_interval_s: f64,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        Self {
+            frames: 134,
+            standoff_m: 0.22,
+            arc_deg: 30.0,
+            elevation_low_deg: 25.0,
+            elevation_high_deg: 80.0,
+            aim_height_m: 0.03,
+            frame_interval_s: 0.1,
+        }
+    }
+}
+
+/// One planned frame.
+#[derive(Clone, Debug)]
+pub struct PlannedView {
+    /// Desired `world_from_cam`.
+    pub world_from_cam: Iso3,
+    /// Joint positions that realise it (IK), rad.
+    pub q: Vec<f64>,
+    /// IK status (position reached; orientation exact or nearest).
+    pub status: IkStatus,
+    /// Camera position error of the IK solution, m.
+    pub position_error_m: f64,
+}
+
+/// The planned observation.
+#[derive(Clone, Debug)]
+pub struct ObservationPlan {
+    /// The point looked at, world frame.
+    pub target: Point3,
+    /// One view per frame, in order.
+    pub views: Vec<PlannedView>,
+}
+
+/// Why no observation could be planned.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ObserveError {
+    /// Too few frames reachable.
+    #[error("only {reachable} of {wanted} camera poses are reachable from where the base stands")]
+    Unreachable {
+        /// Frames wanted.
+        wanted: usize,
+        /// Frames reachable.
+        reachable: usize,
+    },
+}
+
+fn smoothstep(t: f64) -> f64 {
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Camera poses along the path: azimuth sweeps the arc while the elevation
+/// rises from low to high (smooth, C1 profiles), the camera looks at
+/// `target` with world up at the top of the image.
+pub fn camera_path(target: Point3, base: Pose2, cfg: &ObservationConfig) -> Vec<Iso3> {
+    let az0 = (base.y - target.y).atan2(base.x - target.x);
+    let n = cfg.frames.max(2);
+    (0..n)
+        .map(|k| {
+            let s = k as f64 / (n - 1) as f64;
+            let u = smoothstep(s);
+            let az = az0 + (u - 0.5) * cfg.arc_deg.to_radians();
+            let el = cfg.elevation_low_deg + (cfg.elevation_high_deg - cfg.elevation_low_deg) * u;
+            let el = el.to_radians();
+            let eye = target
+                + Vec3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * cfg.standoff_m;
+            crate::render::look_at(eye, target, Vec3::z())
+        })
+        .collect()
+}
+
+/// Plans the observation of an object localised at `centre_xy` (scan
+/// plane height `scan_z`): camera path, then IK per frame seeded by the
+/// previous one (rolls about the view axis are searched where the arm
+/// cannot take the upright one). Frames whose camera position cannot be
+/// reached are dropped; fewer than half reachable is an error.
+pub fn plan_observation(
+    model: &RobotModel,
+    base: Pose2,
+    q_now: &[f64],
+    centre_xy: [f64; 2],
+    scan_z: f64,
+    cfg: &ObservationConfig,
+) -> Result<ObservationPlan, ObserveError> {
+    let target = Point3::new(centre_xy[0], centre_xy[1], scan_z + cfg.aim_height_m);
+    let path = camera_path(target, base, cfg);
+    let base_from_world = base.to_iso3().inverse();
+    let ik = IkOptions {
+        random_seeds: 4,
+        max_seeds: 16,
+        ..IkOptions::default()
+    };
+    let q0 = model.home();
+    let tcp_from_cam = model
+        .fk_link(&q0, &model.names.camera_link)
+        .map(|b| model.fk(&q0).inverse() * b)
+        .unwrap_or_else(Iso3::identity);
+    let cam_from_tcp = tcp_from_cam.inverse();
+    let mut seed = q_now.to_vec();
+    let mut views = Vec::new();
+    let mut last_roll = 0.0f64;
+    for world_from_cam in path {
+        // Try rolls about the view axis nearest the last one first.
+        let mut best: Option<(f64, crate::robot::IkResult, Iso3, f64)> = None;
+        for k in 0..24 {
+            let off = [
+                0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0, -5.0, 6.0, -6.0, 7.0, -7.0,
+                8.0, -8.0, 9.0, -9.0, 10.0, -10.0, 11.0, -11.0, 12.0,
+            ][k];
+            let roll = last_roll + off * 15f64.to_radians();
+            let cam = world_from_cam
+                * Iso3::from_parts(
+                    nalgebra::Translation3::identity(),
+                    nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), roll),
+                );
+            let want = base_from_world * cam * cam_from_tcp;
+            let r = solve(model, &want, &seed, &ik);
+            if r.status == IkStatus::Unreachable {
+                continue;
+            }
+            let jump =
+                r.q.iter()
+                    .zip(&seed)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+            // Orientation error (the view direction matters, the roll does
+            // not) plus a preference for small joint motion.
+            let achieved_cam = base.to_iso3() * r.achieved * tcp_from_cam;
+            let view_err = (achieved_cam.rotation * Vec3::z()).angle(&(cam.rotation * Vec3::z()));
+            let score = view_err + 0.05 * jump;
+            if best.as_ref().is_none_or(|b| score < b.0) {
+                best = Some((score, r, cam, roll));
+            }
+            if r_is_exact(&best) {
+                break;
+            }
+        }
+        let Some((_, r, cam, roll)) = best else {
+            continue;
+        };
+        last_roll = roll;
+        seed = r.q.clone();
+        views.push(PlannedView {
+            world_from_cam: cam,
+            q: r.q,
+            status: r.status,
+            position_error_m: r.position_error_m,
+        });
+    }
+    if views.len() * 2 < cfg.frames.max(2) {
+        return Err(ObserveError::Unreachable {
+            wanted: cfg.frames,
+            reachable: views.len(),
+        });
+    }
+    Ok(ObservationPlan { target, views })
+}
+
+fn r_is_exact(best: &Option<(f64, crate::robot::IkResult, Iso3, f64)>) -> bool {
+    best.as_ref()
+        .is_some_and(|b| b.1.status == IkStatus::Reached && b.0 < 0.02)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_path_circles_the_target_at_the_standoff_looking_at_it() {
+        let t = Point3::new(0.45, 0.0, 0.33);
+        let cfg = ObservationConfig::default();
+        let path = camera_path(
+            t,
+            Pose2 {
+                x: 0.0,
+                y: 0.0,
+                yaw: 0.0,
+            },
+            &cfg,
+        );
+        assert_eq!(path.len(), 134);
+        for w in &path {
+            let eye = Point3::from(w.translation.vector);
+            assert!(((eye - t).norm() - 0.22).abs() < 1e-9);
+            let view = w.rotation * Vec3::z();
+            assert!(view.angle(&(t - eye)) < 1e-6);
+        }
+        for p in path.windows(2) {
+            let step = (p[1].translation.vector - p[0].translation.vector).norm();
+            assert!(step < 0.006, "{step} m between frames");
+        }
+        // The path starts low on the robot's side of the object and rises.
+        let (a, b) = (path[0].translation.vector, path[133].translation.vector);
+        assert!(a.x < t.x && b.z > a.z + 0.1);
+    }
+}
