@@ -10,7 +10,6 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use graspbed::model::HierarchyConfig;
-use graspbed::planning::base_path::OccupancyGrid;
 use graspbed::planning::grasp_plan::{plan, PlannerConfig, RobotContext, Search};
 use graspbed::scene;
 
@@ -31,8 +30,7 @@ fn bench(c: &mut Criterion) {
                 HierarchyConfig::default(),
             );
             let robot = &sc.robot.model;
-            let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
-            let map = OccupancyGrid::from_scene(&sc, radius);
+            let map = graspbed::trial::base_map(&sc);
             let ctx = RobotContext {
                 model: robot,
                 base: sc.robot.base_start,

@@ -176,7 +176,12 @@ fn real_main() -> anyhow::Result<ExitCode> {
             let sc = scene::load(&path)?;
             let t0 = std::time::Instant::now();
             let opts = graspbed::render::sweep::SweepOptions {
-                frames,
+                observation: graspbed::planning::observe::ObservationConfig {
+                    frames,
+                    // The whole path takes as long as a full observation.
+                    frame_interval_s: (13.4 / frames.max(1) as f64).max(0.1),
+                    ..Default::default()
+                },
                 depth: !no_depth,
                 ..Default::default()
             };

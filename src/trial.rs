@@ -108,6 +108,23 @@ pub fn support_height(scene: &Scene) -> Option<f64> {
     best.or(scene.floor_friction.map(|_| 0.0))
 }
 
+/// The known map as the base planner sees it: furniture inflated by the
+/// base's circumscribed radius.
+pub fn base_map(scene: &Scene) -> crate::planning::base_path::OccupancyGrid {
+    let robot = &scene.robot.model;
+    let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
+    crate::planning::base_path::OccupancyGrid::from_scene(scene, radius)
+}
+
+/// The planner settings with the scene's approach and lift distances.
+pub fn planner_config(cfg: &PlannerConfig, scene: &Scene) -> PlannerConfig {
+    PlannerConfig {
+        approach_m: scene.trial.approach_m,
+        lift_m: scene.trial.lift_m,
+        ..cfg.clone()
+    }
+}
+
 /// The oracle model source: the target's TRUE mesh at its TRUE pose now
 /// (simulator truth), voxelised into the planner's model type.
 pub fn oracle_voxel_model(
@@ -181,17 +198,14 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                 out.planner = opts.planner.name().into();
                 let model = oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default());
                 let robot = &scene.robot.model;
-                let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
-                let map = crate::planning::base_path::OccupancyGrid::from_scene(&scene, radius);
+                let map = base_map(&scene);
                 let ctx = RobotContext {
                     model: robot,
                     base: sim.odometry(),
                     q_now: sim.encoders(),
                     map: Some(&map),
                 };
-                let mut cfg = opts.planner_config.clone();
-                cfg.approach_m = scene.trial.approach_m;
-                cfg.lift_m = scene.trial.lift_m;
+                let cfg = planner_config(&opts.planner_config, &scene);
                 let p = plan(&model, &ctx, &cfg, opts.planner);
                 summary_plan = Some(crate::eval::outcome::PlanSummary {
                     search: p.search.name().into(),
@@ -250,8 +264,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
         // odometry), without moving again.
         if let Some(Some(b)) = queue.first().map(|q| q.1) {
             let robot = &scene.robot.model;
-            let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
-            let map = crate::planning::base_path::OccupancyGrid::from_scene(&scene, radius);
+            let map = base_map(&scene);
             let start = sim.odometry();
             let goal = crate::math::Pose2 {
                 x: b[0],
@@ -275,9 +288,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                         q_now: sim.encoders(),
                         map: None,
                     };
-                    let mut cfg = opts.planner_config.clone();
-                    cfg.approach_m = scene.trial.approach_m;
-                    cfg.lift_m = scene.trial.lift_m;
+                    let cfg = planner_config(&opts.planner_config, &scene);
                     let p = plan(&model, &ctx, &cfg, opts.planner);
                     if let Some(s) = summary_plan.as_mut() {
                         s.planning_ms += p.planning_ms;
@@ -417,17 +428,14 @@ pub fn compare_planners(
     .map_err(|e| e.to_string())?;
     let model = oracle_voxel_model(scene, &sim, voxel_m, Default::default());
     let robot = &scene.robot.model;
-    let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
-    let map = crate::planning::base_path::OccupancyGrid::from_scene(scene, radius);
+    let map = base_map(scene);
     let ctx = RobotContext {
         model: robot,
         base: sim.odometry(),
         q_now: sim.encoders(),
         map: Some(&map),
     };
-    let mut cfg = cfg.clone();
-    cfg.approach_m = scene.trial.approach_m;
-    cfg.lift_m = scene.trial.lift_m;
+    let cfg = planner_config(cfg, scene);
     let hierarchical = plan(&model, &ctx, &cfg, Search::Hierarchical);
     let flat = plan(&model, &ctx, &cfg, Search::Flat);
     Ok(PlanComparison {

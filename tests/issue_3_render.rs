@@ -749,9 +749,16 @@ fn the_render_command_writes_an_overview_frames_and_their_poses() {
             .unwrap()
             .to_luma16();
         let dz = depth.get_pixel(uv[0] as u32, uv[1] as u32).0[0] as f64 / 1000.0;
+        // On the bottle: within its size of its origin (bottom centre).
+        let size = sc.objects[0]
+            .mesh
+            .positions
+            .iter()
+            .map(|q| q.coords.norm())
+            .fold(0.0, f64::max);
         assert!(
-            (dz - p_cam.z).abs() < 0.08,
-            "depth {dz} m vs bottle centre at {} m",
+            (dz - p_cam.z).abs() < size,
+            "depth {dz} m vs bottle origin at {} m (size {size} m)",
             p_cam.z
         );
         poses.push(t);

@@ -7,7 +7,6 @@ mod common;
 use graspbed::eval::judge::{Judge, JudgeCriteria};
 use graspbed::math::{Point3, Vec3};
 use graspbed::model::HierarchyConfig;
-use graspbed::planning::base_path::OccupancyGrid;
 use graspbed::planning::grasp_plan::{plan, Plan, PlannerConfig, RobotContext, Search};
 use graspbed::planning::motion::execute_grasp;
 use graspbed::scene::{self, Scene};
@@ -27,8 +26,7 @@ fn plan_scene(sc: &Scene, search: Search) -> (graspbed::model::VoxelModel, Plan)
         HierarchyConfig::default(),
     );
     let robot = &sc.robot.model;
-    let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
-    let map = OccupancyGrid::from_scene(sc, radius);
+    let map = graspbed::trial::base_map(sc);
     let ctx = RobotContext {
         model: robot,
         base: sc.robot.base_start,

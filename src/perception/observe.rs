@@ -81,9 +81,30 @@ pub fn observe(
     let q_now = sim.encoders();
     let plan = plan_observation(&model, odo, &q_now, centre, scan_z, cfg)
         .map_err(|e| format!("observe: {e}"))?;
+    let captures = capture(sim, renderer, world, &plan, cfg, obs)?;
+    Ok(Observation {
+        localised,
+        plan,
+        captures,
+    })
+}
+
+/// Moves the arm to the plan's first view (joint space, then a short
+/// settle) and along the planned joint trajectory, one view per
+/// `frame_interval_s`, capturing a wrist frame at each view.
+pub fn capture(
+    sim: &mut SimWorld,
+    renderer: &mut Renderer,
+    world: &WorldAssets,
+    plan: &ObservationPlan,
+    cfg: &ObservationConfig,
+    obs: &mut dyn ExecObserver,
+) -> Result<Vec<Capture>, String> {
     let err = |e: crate::sim::SimError| format!("observe: {e}");
-    // Joint-space move to the first view, then settle.
-    let first = plan.views[0].q.clone();
+    let q_now = sim.encoders();
+    let Some(first) = plan.views.first().map(|v| v.q.clone()) else {
+        return Ok(Vec::new());
+    };
     let dq = first
         .iter()
         .zip(&q_now)
@@ -125,9 +146,5 @@ pub fn observe(
         });
     }
     obs.on_phase_end(sim, Phase::PreGrasp);
-    Ok(Observation {
-        localised,
-        plan,
-        captures,
-    })
+    Ok(captures)
 }

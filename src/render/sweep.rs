@@ -1,9 +1,10 @@
 //! `graspbed render`: an overview image and a simple camera sweep.
 //!
-//! The sweep moves the real simulated arm (IK to camera poses on an arc
-//! around the object's *given* position, joint motors, no teleport) and
-//! renders the wrist camera at each stop. It is a renderer demonstration;
-//! the observation trajectory proper belongs to perception.
+//! The sweep moves the real simulated arm along an observation path
+//! ([`crate::planning::observe`]) aimed at the object's position *given in
+//! the scene* (no laser), with the joint motors, and renders the wrist
+//! camera at each capture time. `graspbed observe` is the same with the
+//! laser localising the object first.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -12,22 +13,17 @@ use serde::Serialize;
 
 use super::{BodyPoses, RenderError, Renderer, ViewCamera};
 use crate::math::camera::Intrinsics;
-use crate::math::{Iso3, Point3, Vec3};
-use crate::robot::ik::{solve, IkOptions, IkStatus};
+use crate::math::{Point3, Vec3};
+use crate::robot::ik::IkStatus;
 use crate::scene::Scene;
 use crate::sim::SimWorld;
 
 /// Options of a render sweep.
 #[derive(Clone, Debug)]
 pub struct SweepOptions {
-    /// Number of wrist frames.
-    pub frames: usize,
-    /// Camera distance from the object, m.
-    pub radius_m: f64,
-    /// Camera elevation above the object, degrees.
-    pub elevation_deg: f64,
-    /// Total azimuth range of the arc, degrees (centred on the robot side).
-    pub arc_deg: f64,
+    /// The camera path (frames, standoff, arc, elevations), as for an
+    /// observation; aimed at the target's position given in the scene.
+    pub observation: crate::planning::observe::ObservationConfig,
     /// Overview image size, pixels.
     pub overview_size: (u32, u32),
     /// Also write 16-bit depth PNGs (mm).
@@ -37,10 +33,10 @@ pub struct SweepOptions {
 impl Default for SweepOptions {
     fn default() -> Self {
         Self {
-            frames: 24,
-            radius_m: 0.25,
-            elevation_deg: 50.0,
-            arc_deg: 80.0,
+            observation: crate::planning::observe::ObservationConfig {
+                frames: 24,
+                ..Default::default()
+            },
             overview_size: (1280, 960),
             depth: true,
         }
@@ -139,27 +135,6 @@ pub fn pose_record(
     }
 }
 
-/// Camera poses on an arc around `centre`, looking at it, on the side of
-/// the base at `base_xy`.
-pub fn arc_poses(centre: Point3, base_xy: [f64; 2], o: &SweepOptions) -> Vec<Iso3> {
-    let az0 = (base_xy[1] - centre.y).atan2(base_xy[0] - centre.x);
-    let el = o.elevation_deg.to_radians();
-    let n = o.frames.max(1);
-    (0..n)
-        .map(|k| {
-            let s = if n == 1 {
-                0.0
-            } else {
-                k as f64 / (n - 1) as f64 - 0.5
-            };
-            let az = az0 + s * o.arc_deg.to_radians();
-            let eye =
-                centre + Vec3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * o.radius_m;
-            super::look_at(eye, centre, Vec3::z())
-        })
-        .collect()
-}
-
 fn io_err(p: &Path, e: impl std::fmt::Display) -> RenderError {
     RenderError::Asset {
         path: p.display().to_string(),
@@ -194,84 +169,51 @@ pub fn render_sweep(
         .map_err(|e| io_err(&ov_path, e))?;
 
     let model = sim.model().clone();
-    let q0 = sim.encoders();
-    let tcp_from_cam = model
-        .fk_link(&q0, &model.names.camera_link)
-        .map(|base_from_cam| model.fk(&q0).inverse() * base_from_cam)
-        .ok_or_else(|| {
-            RenderError::Config(format!("no camera link '{}'", model.names.camera_link))
-        })?;
-    let centre = scene
+    let target = scene
         .objects
         .first()
-        .map(|ob| Point3::from(ob.world_from_object.translation.vector))
-        .unwrap_or(Point3::new(0.5, 0.0, 0.35));
-    let odo = sim.odometry();
-    let targets = arc_poses(centre, [odo.x, odo.y], o);
-    let ik = IkOptions::default();
+        .map(|ob| ob.world_from_object.translation.vector)
+        .unwrap_or(Vec3::new(0.5, 0.0, 0.32));
+    let plan = crate::planning::observe::plan_observation(
+        &model,
+        sim.odometry(),
+        &sim.encoders(),
+        [target.x, target.y],
+        target.z,
+        &o.observation,
+    )
+    .map_err(|e| RenderError::Config(format!("camera sweep: {e}")))?;
+    let captures = crate::perception::observe::capture(
+        &mut sim,
+        &mut r,
+        &world,
+        &plan,
+        &o.observation,
+        &mut crate::planning::motion::NoObserver,
+    )
+    .map_err(RenderError::Config)?;
     let mut frames = Vec::new();
-    let settle_steps = (2.0 / sim.dt()).ceil() as usize;
-    for (k, world_from_cam) in targets.iter().enumerate() {
-        let base_from_world = sim.odometry().to_iso3().inverse();
-        let seed = sim.encoders();
-        // A 5-DOF arm cannot take every roll about the view axis: try rolls
-        // in 15 degree steps and keep the best reachable one.
-        let mut best: Option<(crate::robot::IkResult, Iso3)> = None;
-        for r in 0..24 {
-            let roll = nalgebra::UnitQuaternion::from_axis_angle(
-                &Vec3::z_axis(),
-                r as f64 * 15f64.to_radians(),
-            );
-            let cam = world_from_cam * Iso3::from_parts(nalgebra::Translation3::identity(), roll);
-            let want = base_from_world * cam * tcp_from_cam.inverse();
-            let sol = solve(&model, &want, &seed, &ik);
-            let key = |s: &crate::robot::IkResult| {
-                let rank = match s.status {
-                    IkStatus::Reached => 0.0,
-                    IkStatus::Approximate => 1.0,
-                    IkStatus::Unreachable => 2.0,
-                };
-                rank * 10.0 + s.orientation_error_rad + s.position_error_m * 10.0
-            };
-            if best.as_ref().is_none_or(|(b, _)| key(&sol) < key(b)) {
-                best = Some((sol, cam));
-            }
-        }
-        let Some((sol, _)) = best else {
-            unreachable!("24 rolls were tried")
-        };
-        if sol.status != IkStatus::Unreachable {
-            sim.set_arm_targets(&sol.q);
-            for _ in 0..settle_steps {
-                sim.step().map_err(|e| RenderError::Config(e.to_string()))?;
-                let q = sim.encoders();
-                let err = q
-                    .iter()
-                    .zip(&sol.q)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f64::max);
-                if err < 2e-3 {
-                    break;
-                }
-            }
-        }
-        let poses = BodyPoses::from_sim(&sim);
-        let f = r.wrist_frame(&world, &poses, k as u64)?;
+    for (c, v) in captures.iter().zip(&plan.views) {
+        let k = c.index;
         let name = format!("frame_{k:03}.png");
         let p = out.join(&name);
-        f.image.rgb.save(&p).map_err(|e| io_err(&p, e))?;
+        c.image.rgb.save(&p).map_err(|e| io_err(&p, e))?;
         let depth = if o.depth {
             let dn = format!("depth_{k:03}.png");
             let dp = out.join(&dn);
-            f.truth
-                .write_depth_png(f.image.intrinsics.width, f.image.intrinsics.height, &dp)
+            c.truth
+                .write_depth_png(c.image.intrinsics.width, c.image.intrinsics.height, &dp)
                 .map_err(|e| io_err(&dp, e))?;
             Some(dn)
         } else {
             None
         };
-        let cam = world.wrist_camera(&poses)?;
-        frames.push(pose_record(k, name, depth, sim.time_s(), &cam, sol.status));
+        let cam = ViewCamera {
+            intrinsics: c.image.intrinsics,
+            world_from_cam: c.truth.world_from_cam,
+            near_m: scene.render.near_m,
+        };
+        frames.push(pose_record(k, name, depth, c.time_s, &cam, v.status));
     }
     let report = SweepReport {
         adapter: r.gpu().summary.clone(),
