@@ -4,6 +4,8 @@
 //!
 //! * [`localise`]: the target's position and range from a laser scan.
 //! * [`observe`]: localise, plan the observation, capture the frames.
+//! * [`klt`]: Shi-Tomasi features and pyramidal Lucas-Kanade tracking.
 
+pub mod klt;
 pub mod localise;
 pub mod observe;

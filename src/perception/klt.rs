@@ -1,0 +1,517 @@
+//! KLT feature tracking: Shi-Tomasi corners (minimum eigenvalue of the
+//! gradient structure tensor) in a window around the object, pyramidal
+//! Lucas-Kanade tracking frame to frame (Bouguet's formulation, bilinear
+//! interpolation), a forward-backward check, and replenishment as features
+//! are lost (default 150 per image, as in the paper). Pixel coordinates use
+//! the project's convention ([`crate::math::camera`]): the centre of the
+//! top-left pixel is (0.5, 0.5).
+
+use image::GrayImage;
+
+/// A float grayscale image, row-major.
+#[derive(Clone, Debug)]
+pub struct FloatImage {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Intensities (0-255 scale).
+    pub data: Vec<f32>,
+}
+
+impl FloatImage {
+    /// From an 8-bit image.
+    pub fn from_gray(g: &GrayImage) -> FloatImage {
+        FloatImage {
+            width: g.width() as usize,
+            height: g.height() as usize,
+            data: g.as_raw().iter().map(|&v| v as f32).collect(),
+        }
+    }
+
+    #[inline]
+    fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
+    }
+
+    /// Bilinear sample at array coordinates (x, y) = pixel centre at
+    /// integer values; clamped at the border.
+    #[inline]
+    pub fn sample(&self, x: f32, y: f32) -> f32 {
+        let xm = (self.width - 1) as f32;
+        let ym = (self.height - 1) as f32;
+        let x = x.clamp(0.0, xm);
+        let y = y.clamp(0.0, ym);
+        let x0 = x.floor() as usize;
+        let y0 = y.floor() as usize;
+        let x1 = (x0 + 1).min(self.width - 1);
+        let y1 = (y0 + 1).min(self.height - 1);
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let a = self.at(x0, y0) * (1.0 - fx) + self.at(x1, y0) * fx;
+        let b = self.at(x0, y1) * (1.0 - fx) + self.at(x1, y1) * fx;
+        a * (1.0 - fy) + b * fy
+    }
+
+    /// Half-size image, smoothed with a [1 2 1] / 4 kernel in each direction.
+    fn half(&self) -> FloatImage {
+        let (w, h) = ((self.width / 2).max(1), (self.height / 2).max(1));
+        let mut data = vec![0f32; w * h];
+        let k = [0.25f32, 0.5, 0.25];
+        for y in 0..h {
+            for x in 0..w {
+                let mut s = 0.0;
+                for (j, kj) in k.iter().enumerate() {
+                    let yy = (2 * y + j).saturating_sub(1).min(self.height - 1);
+                    for (i, ki) in k.iter().enumerate() {
+                        let xx = (2 * x + i).saturating_sub(1).min(self.width - 1);
+                        s += kj * ki * self.at(xx, yy);
+                    }
+                }
+                data[y * w + x] = s;
+            }
+        }
+        FloatImage {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+}
+
+/// An image pyramid: level 0 is the full image.
+#[derive(Clone, Debug)]
+pub struct Pyramid {
+    /// Levels, finest first.
+    pub levels: Vec<FloatImage>,
+}
+
+impl Pyramid {
+    /// Builds `n` levels (at least 1).
+    pub fn new(g: &GrayImage, n: usize) -> Pyramid {
+        let mut levels = vec![FloatImage::from_gray(g)];
+        while levels.len() < n.max(1) {
+            let next = levels[levels.len() - 1].half();
+            if next.width < 16 || next.height < 16 {
+                break;
+            }
+            levels.push(next);
+        }
+        Pyramid { levels }
+    }
+}
+
+/// Settings of the tracker.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KltConfig {
+    /// Features kept per image. Default 150 (the paper).
+    pub max_features: usize,
+    /// New corners need at least this score relative to the best corner.
+    /// Default 0.05.
+    pub quality: f32,
+    /// Least distance between features, pixels. Default 8.
+    pub min_distance: f32,
+    /// Half size of the LK window, pixels (window 2 r + 1). Default 7
+    /// (15 x 15).
+    pub half_window: usize,
+    /// Pyramid levels. Default 3.
+    pub levels: usize,
+    /// LK iterations per level. Default 20.
+    pub iterations: usize,
+    /// Forward-backward error above which a track is dropped, pixels.
+    /// Default 0.5.
+    pub fb_threshold: f32,
+    /// Smallest eigenvalue of the window's gradient matrix per pixel
+    /// (intensity levels squared per pixel squared) for LK to trust it.
+    /// Default 1.0: below it the window is an edge or flat (aperture problem).
+    pub min_eigen: f32,
+}
+
+impl Default for KltConfig {
+    fn default() -> Self {
+        Self {
+            max_features: 150,
+            quality: 0.05,
+            min_distance: 8.0,
+            half_window: 7,
+            levels: 3,
+            iterations: 20,
+            fb_threshold: 0.5,
+            min_eigen: 1.0,
+        }
+    }
+}
+
+/// Shi-Tomasi corners inside `roi` = [x0, y0, x1, y1] (pixels), strongest
+/// first, at least `min_distance` apart and from `avoid`, at most `max`.
+/// Returns pixel coordinates (pixel-centre convention).
+pub fn good_features(
+    img: &FloatImage,
+    roi: [f32; 4],
+    max: usize,
+    quality: f32,
+    min_distance: f32,
+    avoid: &[[f32; 2]],
+) -> Vec<[f32; 2]> {
+    let (w, h) = (img.width, img.height);
+    if w < 8 || h < 8 || max == 0 {
+        return Vec::new();
+    }
+    let x0 = (roi[0].max(3.0) as usize).min(w - 3);
+    let y0 = (roi[1].max(3.0) as usize).min(h - 3);
+    let x1 = (roi[2].min((w - 3) as f32) as usize).max(x0);
+    let y1 = (roi[3].min((h - 3) as f32) as usize).max(y0);
+    // Gradient products summed over a 5 x 5 window, min eigenvalue.
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    if cw == 0 || ch == 0 {
+        return Vec::new();
+    }
+    let mut gxx = vec![0f32; cw * ch];
+    let mut gxy = vec![0f32; cw * ch];
+    let mut gyy = vec![0f32; cw * ch];
+    for y in 0..ch {
+        for x in 0..cw {
+            let (px, py) = (x + x0, y + y0);
+            let ix = (img.at(px + 1, py) - img.at(px - 1, py)) * 0.5;
+            let iy = (img.at(px, py + 1) - img.at(px, py - 1)) * 0.5;
+            let k = y * cw + x;
+            gxx[k] = ix * ix;
+            gxy[k] = ix * iy;
+            gyy[k] = iy * iy;
+        }
+    }
+    // 5 x 5 box sums by separable running sums (O(1) per pixel).
+    let box5 = |src: &[f32]| {
+        let mut rows = vec![0f32; cw * ch];
+        for y in 0..ch {
+            let r = &src[y * cw..(y + 1) * cw];
+            let mut acc: f32 = r.iter().take(5).sum();
+            for x in 2..cw.saturating_sub(2) {
+                rows[y * cw + x] = acc;
+                if x + 3 < cw {
+                    acc += r[x + 3] - r[x - 2];
+                }
+            }
+        }
+        let mut out = vec![0f32; cw * ch];
+        for x in 0..cw {
+            let mut acc: f32 = (0..5.min(ch)).map(|y| rows[y * cw + x]).sum();
+            for y in 2..ch.saturating_sub(2) {
+                out[y * cw + x] = acc;
+                if y + 3 < ch {
+                    acc += rows[(y + 3) * cw + x] - rows[(y - 2) * cw + x];
+                }
+            }
+        }
+        out
+    };
+    let (sa, sb, sc) = (box5(&gxx), box5(&gxy), box5(&gyy));
+    let mut score = vec![0f32; cw * ch];
+    let mut best = 0f32;
+    for y in 2..ch.saturating_sub(2) {
+        for x in 2..cw.saturating_sub(2) {
+            let k = y * cw + x;
+            let (a, b, c) = (sa[k], sb[k], sc[k]);
+            let tr = (a + c) * 0.5;
+            let l = tr - ((a - c) * (a - c) * 0.25 + b * b).sqrt();
+            score[k] = l;
+            best = best.max(l);
+        }
+    }
+    if best <= 0.0 {
+        return Vec::new();
+    }
+    let thr = best * quality;
+    let mut cand: Vec<(f32, usize, usize)> = Vec::new();
+    for y in 3..ch.saturating_sub(3) {
+        for x in 3..cw.saturating_sub(3) {
+            let s = score[y * cw + x];
+            if s < thr {
+                continue;
+            }
+            // 3 x 3 local maximum.
+            let mut is_max = true;
+            'n: for dy in -1i32..=1 {
+                for dx in -1i32..=1 {
+                    if (dx, dy) != (0, 0)
+                        && score[((y as i32 + dy) as usize) * cw + (x as i32 + dx) as usize] > s
+                    {
+                        is_max = false;
+                        break 'n;
+                    }
+                }
+            }
+            if is_max {
+                cand.push((s, x + x0, y + y0));
+            }
+        }
+    }
+    cand.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
+    let d2 = min_distance * min_distance;
+    let mut out: Vec<[f32; 2]> = Vec::new();
+    for (_, x, y) in cand {
+        let p = [x as f32 + 0.5, y as f32 + 0.5];
+        let far = |q: &[f32; 2]| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) >= d2;
+        if out.iter().all(far) && avoid.iter().all(far) {
+            out.push(p);
+            if out.len() >= max {
+                break;
+            }
+        }
+    }
+    out
+}
+
+/// Tracks `pts` (pixel coordinates) from `prev` to `next`; `None` where
+/// tracking failed (flat window, left the image, no convergence).
+pub fn track(
+    prev: &Pyramid,
+    next: &Pyramid,
+    pts: &[[f32; 2]],
+    cfg: &KltConfig,
+) -> Vec<Option<[f32; 2]>> {
+    let nl = prev.levels.len().min(next.levels.len());
+    let r = cfg.half_window as i32;
+    pts.iter()
+        .map(|p| {
+            // Array coordinates (pixel centre at integers).
+            let (px, py) = (p[0] - 0.5, p[1] - 0.5);
+            let mut g = [0f32, 0f32];
+            for lvl in (0..nl).rev() {
+                let s = (1u32 << lvl) as f32;
+                let (ux, uy) = (px / s, py / s);
+                let a = &prev.levels[lvl];
+                let b = &next.levels[lvl];
+                // Template and gradients.
+                let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+                let mut tpl = Vec::with_capacity(n);
+                let mut gx = Vec::with_capacity(n);
+                let mut gy = Vec::with_capacity(n);
+                let (mut sxx, mut sxy, mut syy) = (0f32, 0f32, 0f32);
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let (x, y) = (ux + dx as f32, uy + dy as f32);
+                        let ix = (a.sample(x + 1.0, y) - a.sample(x - 1.0, y)) * 0.5;
+                        let iy = (a.sample(x, y + 1.0) - a.sample(x, y - 1.0)) * 0.5;
+                        tpl.push(a.sample(x, y));
+                        gx.push(ix);
+                        gy.push(iy);
+                        sxx += ix * ix;
+                        sxy += ix * iy;
+                        syy += iy * iy;
+                    }
+                }
+                let det = sxx * syy - sxy * sxy;
+                let min_eig = ((sxx + syy) - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt()) * 0.5;
+                if det.abs() < 1e-6 || min_eig / (n as f32) < cfg.min_eigen {
+                    return None;
+                }
+                let mut v = [0f32, 0f32];
+                for _ in 0..cfg.iterations {
+                    let (mut bx, mut by) = (0f32, 0f32);
+                    let mut k = 0;
+                    for dy in -r..=r {
+                        for dx in -r..=r {
+                            let x = ux + g[0] + v[0] + dx as f32;
+                            let y = uy + g[1] + v[1] + dy as f32;
+                            let e = tpl[k] - b.sample(x, y);
+                            bx += e * gx[k];
+                            by += e * gy[k];
+                            k += 1;
+                        }
+                    }
+                    let dvx = (syy * bx - sxy * by) / det;
+                    let dvy = (sxx * by - sxy * bx) / det;
+                    v[0] += dvx;
+                    v[1] += dvy;
+                    if dvx * dvx + dvy * dvy < 1e-4 {
+                        break;
+                    }
+                }
+                if lvl > 0 {
+                    g = [2.0 * (g[0] + v[0]), 2.0 * (g[1] + v[1])];
+                } else {
+                    g = [g[0] + v[0], g[1] + v[1]];
+                }
+            }
+            let q = [px + g[0] + 0.5, py + g[1] + 0.5];
+            let (w, h) = (next.levels[0].width as f32, next.levels[0].height as f32);
+            (q[0].is_finite()
+                && q[1].is_finite()
+                && q[0] >= r as f32
+                && q[1] >= r as f32
+                && q[0] <= w - r as f32
+                && q[1] <= h - r as f32)
+                .then_some(q)
+        })
+        .collect()
+}
+
+/// One feature track: its id and its positions by frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Track {
+    /// Unique id.
+    pub id: usize,
+    /// (frame index, pixel position) in order.
+    pub points: Vec<(usize, [f32; 2])>,
+    /// Still being tracked.
+    pub alive: bool,
+}
+
+/// The tracker's state over a sequence.
+#[derive(Clone, Debug)]
+pub struct Tracker {
+    /// Settings.
+    pub cfg: KltConfig,
+    /// All tracks, alive and lost.
+    pub tracks: Vec<Track>,
+    prev: Option<(usize, Pyramid)>,
+}
+
+/// What one frame did to the tracks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct FrameStats {
+    /// Tracks carried into this frame.
+    pub tracked: usize,
+    /// Tracks lost in this frame (failed or forward-backward check).
+    pub lost: usize,
+    /// New features detected.
+    pub added: usize,
+}
+
+impl Tracker {
+    /// A tracker with no tracks.
+    pub fn new(cfg: KltConfig) -> Tracker {
+        Tracker {
+            cfg,
+            tracks: Vec::new(),
+            prev: None,
+        }
+    }
+
+    /// Tracks alive features into frame `index` and replenishes them inside
+    /// `roi` ([x0, y0, x1, y1] pixels; the whole image if None).
+    pub fn process(&mut self, index: usize, gray: &GrayImage, roi: Option<[f32; 4]>) -> FrameStats {
+        let pyr = Pyramid::new(gray, self.cfg.levels);
+        let mut stats = FrameStats::default();
+        if let Some((_, prev)) = &self.prev {
+            let alive: Vec<usize> = (0..self.tracks.len())
+                .filter(|&i| self.tracks[i].alive)
+                .collect();
+            let pts: Vec<[f32; 2]> = alive
+                .iter()
+                .map(|&i| {
+                    self.tracks[i]
+                        .points
+                        .last()
+                        .map(|p| p.1)
+                        .unwrap_or([0.0, 0.0])
+                })
+                .collect();
+            let fwd = track(prev, &pyr, &pts, &self.cfg);
+            let ok: Vec<[f32; 2]> = fwd.iter().map(|q| q.unwrap_or([0.0, 0.0])).collect();
+            let back = track(&pyr, prev, &ok, &self.cfg);
+            for (k, &i) in alive.iter().enumerate() {
+                let good = match (fwd[k], back[k]) {
+                    (Some(q), Some(b)) => {
+                        let e = ((b[0] - pts[k][0]).powi(2) + (b[1] - pts[k][1]).powi(2)).sqrt();
+                        (e <= self.cfg.fb_threshold).then_some(q)
+                    }
+                    _ => None,
+                };
+                match good {
+                    Some(q) => {
+                        self.tracks[i].points.push((index, q));
+                        stats.tracked += 1;
+                    }
+                    None => {
+                        self.tracks[i].alive = false;
+                        stats.lost += 1;
+                    }
+                }
+            }
+        }
+        let alive_pts: Vec<[f32; 2]> = self
+            .tracks
+            .iter()
+            .filter(|t| t.alive)
+            .filter_map(|t| t.points.last().map(|p| p.1))
+            .collect();
+        let want = self.cfg.max_features.saturating_sub(alive_pts.len());
+        if want > 0 {
+            let (w, h) = (gray.width() as f32, gray.height() as f32);
+            let roi = roi.unwrap_or([0.0, 0.0, w, h]);
+            let new = good_features(
+                &pyr.levels[0],
+                roi,
+                want,
+                self.cfg.quality,
+                self.cfg.min_distance,
+                &alive_pts,
+            );
+            stats.added = new.len();
+            for p in new {
+                let id = self.tracks.len();
+                self.tracks.push(Track {
+                    id,
+                    points: vec![(index, p)],
+                    alive: true,
+                });
+            }
+        }
+        self.prev = Some((index, pyr));
+        stats
+    }
+
+    /// The positions of the alive tracks in the latest frame.
+    pub fn alive(&self) -> Vec<&Track> {
+        self.tracks.iter().filter(|t| t.alive).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn blobs(dx: f32, dy: f32) -> GrayImage {
+        GrayImage::from_fn(160, 120, |x, y| {
+            let (x, y) = (x as f32 + 0.5 - dx, y as f32 + 0.5 - dy);
+            let v = 128.0
+                + 60.0 * ((x * 0.21).sin() * (y * 0.17).cos())
+                + 40.0 * ((x * 0.05 + y * 0.08).sin());
+            image::Luma([v.clamp(0.0, 255.0) as u8])
+        })
+    }
+
+    #[test]
+    fn lk_recovers_a_known_subpixel_shift() {
+        let (a, b) = (blobs(0.0, 0.0), blobs(2.3, -1.6));
+        let cfg = KltConfig::default();
+        let pa = Pyramid::new(&a, 3);
+        let pb = Pyramid::new(&b, 3);
+        let pts = good_features(
+            &pa.levels[0],
+            [20.0, 20.0, 140.0, 100.0],
+            40,
+            0.01,
+            8.0,
+            &[],
+        );
+        assert!(pts.len() >= 20, "{} corners", pts.len());
+        let out = track(&pa, &pb, &pts, &cfg);
+        let mut errs: Vec<f32> = pts
+            .iter()
+            .zip(&out)
+            .filter_map(|(p, q)| {
+                q.map(|q| ((q[0] - p[0] - 2.3).powi(2) + (q[1] - p[1] + 1.6).powi(2)).sqrt())
+            })
+            .collect();
+        assert!(errs.len() * 10 >= pts.len() * 9);
+        errs.sort_by(f32::total_cmp);
+        assert!(
+            errs[errs.len() / 2] < 0.15,
+            "median error {} px",
+            errs[errs.len() / 2]
+        );
+    }
+}

@@ -1,0 +1,122 @@
+//! Issue 4, stage 3: KLT tracking on rendered observation frames, measured
+//! against the true projections of the tracked surface points.
+
+mod common;
+
+use graspbed::math::Point3;
+use graspbed::perception::klt::{KltConfig, Tracker};
+use graspbed::perception::observe::observe;
+use graspbed::planning::motion::NoObserver;
+use graspbed::planning::observe::ObservationConfig;
+use graspbed::render::Renderer;
+use graspbed::scene;
+use graspbed::sim::SimWorld;
+
+#[test]
+fn tracks_follow_the_true_projections_of_surface_points() {
+    let sc = scene::load(&common::paper_scene("box")).unwrap();
+    let mut sim = SimWorld::new(&sc).unwrap();
+    graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut NoObserver).unwrap();
+    let mut r = Renderer::shared().unwrap();
+    let world = r.load_scene(&sc).unwrap();
+    let o = observe(
+        &sc,
+        &mut sim,
+        &mut r,
+        &world,
+        &ObservationConfig::default(),
+        &mut NoObserver,
+    )
+    .unwrap();
+    let model = &sc.robot.model;
+    let mut tracker = Tracker::new(KltConfig::default());
+    let mut alive = Vec::new();
+    for c in &o.captures {
+        // The window around the object from what the robot knows: the
+        // laser's target and its own camera pose (FK of the encoders).
+        let k = c.image.intrinsics;
+        let world_from_cam = c.odometry.to_iso3()
+            * model
+                .fk_link(&c.encoders, &model.names.camera_link)
+                .unwrap();
+        let uv = k
+            .project(&(world_from_cam.inverse() * o.plan.target))
+            .unwrap_or([k.cx, k.cy]);
+        let roi = [
+            (uv[0] - 140.0) as f32,
+            (uv[1] - 140.0) as f32,
+            (uv[0] + 140.0) as f32,
+            (uv[1] + 140.0) as f32,
+        ];
+        tracker.process(c.index, &c.image.gray, Some(roi));
+        alive.push(tracker.alive().len());
+    }
+    // Evaluation with the frames' truth.
+    let obj_from_world = sim.truth_object_pose(0).inverse();
+    let (lo, hi) = sc.objects[0].mesh.bounds();
+    let mut errs: Vec<f64> = Vec::new();
+    let mut first_step: Vec<f64> = Vec::new();
+    let mut lengths = Vec::new();
+    for t in &tracker.tracks {
+        let (f0, p0) = t.points[0];
+        let c0 = &o.captures[f0];
+        let k = c0.image.intrinsics;
+        let (x, y) = (p0[0] as u32, p0[1] as u32);
+        if x < 2 || y < 2 || x + 2 >= k.width || y + 2 >= k.height {
+            continue;
+        }
+        // Only features whose whole 11 x 11 neighbourhood lies on the
+        // object (not on its outline against the table, where a corner is
+        // made by two surfaces and slides as the view changes).
+        let on_object = (0..121).all(|i| {
+            let (xx, yy) = (
+                (x + i % 11).saturating_sub(5),
+                (y + i / 11).saturating_sub(5),
+            );
+            if xx >= k.width || yy >= k.height {
+                return false;
+            }
+            let d = c0.truth.depth_at(k.width, xx, yy) as f64;
+            if !d.is_finite() {
+                return false;
+            }
+            let q = obj_from_world
+                * (c0.truth.world_from_cam * k.unproject([xx as f64 + 0.5, yy as f64 + 0.5], d));
+            (0..3).all(|a| q[a] >= lo[a] - 1e-3 && q[a] <= hi[a] + 1e-3)
+        });
+        if !on_object {
+            continue;
+        }
+        let z = c0.truth.depth_at(k.width, x, y) as f64;
+        let xw: Point3 = c0.truth.world_from_cam * k.unproject([p0[0] as f64, p0[1] as f64], z);
+        lengths.push(t.points.len());
+        for &(f, p) in &t.points[1..] {
+            let c = &o.captures[f];
+            let pc = c.truth.world_from_cam.inverse() * xw;
+            let Some(e) = k.project(&pc) else { continue };
+            let err = ((e[0] - p[0] as f64).powi(2) + (e[1] - p[1] as f64).powi(2)).sqrt();
+            errs.push(err);
+            if f == f0 + 1 {
+                first_step.push(err);
+            }
+        }
+    }
+    errs.sort_by(f64::total_cmp);
+    first_step.sort_by(f64::total_cmp);
+    let med = errs[errs.len() / 2];
+    let p95 = errs[errs.len() * 95 / 100];
+    let step_p95 = first_step[first_step.len() * 95 / 100];
+    let mean_alive = alive.iter().sum::<usize>() as f64 / alive.len() as f64;
+    lengths.sort_unstable();
+    eprintln!(
+        "{} tracks, {} tracked points on the object; error median {med:.3} px, p95 {p95:.3} px (drift over the whole track); one frame after birth p95 {step_p95:.3} px; {mean_alive:.0} features per frame; median track length {} frames",
+        tracker.tracks.len(),
+        errs.len(),
+        lengths[lengths.len() / 2]
+    );
+    assert!(errs.len() > 3000, "only {} tracked points", errs.len());
+    assert!(med < 0.5, "median track error {med} px");
+    assert!(step_p95 < 1.5, "p95 one-frame track error {step_p95} px");
+    assert!(p95 < 8.0, "p95 track error {p95} px");
+    assert!(mean_alive > 100.0, "{mean_alive} features per frame");
+}
