@@ -52,22 +52,70 @@ impl FloatImage {
         a * (1.0 - fy) + b * fy
     }
 
-    /// Half-size image, smoothed with a [1 2 1] / 4 kernel in each direction.
+    /// The (2 r + 1)^2 patch centred on array coordinates (x, y), row-major,
+    /// bilinearly interpolated: all samples share one fractional offset, so
+    /// the weights are computed once (fast path when the patch lies inside;
+    /// clamped samples otherwise).
+    fn patch(&self, x: f32, y: f32, r: i32, out: &mut Vec<f32>) {
+        out.clear();
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let (xi, yi) = (x0 as i64, y0 as i64);
+        let inside = xi - r as i64 >= 0
+            && yi - r as i64 >= 0
+            && xi + r as i64 + 1 < self.width as i64
+            && yi + r as i64 + 1 < self.height as i64;
+        if !inside {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    out.push(self.sample(x + dx as f32, y + dy as f32));
+                }
+            }
+            return;
+        }
+        let (w00, w10, w01, w11) = (
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        );
+        let w = self.width;
+        for dy in -r..=r {
+            let row = (yi + dy as i64) as usize * w;
+            let base = row + (xi - r as i64) as usize;
+            let a = &self.data[base..base + (2 * r + 2) as usize];
+            let b = &self.data[base + w..base + w + (2 * r + 2) as usize];
+            for i in 0..(2 * r + 1) as usize {
+                out.push(a[i] * w00 + a[i + 1] * w10 + b[i] * w01 + b[i + 1] * w11);
+            }
+        }
+    }
+
+    /// Half-size image, smoothed with a [1 2 1] / 4 kernel in each direction
+    /// (separable; borders repeat the edge pixels).
     fn half(&self) -> FloatImage {
         let (w, h) = ((self.width / 2).max(1), (self.height / 2).max(1));
-        let mut data = vec![0f32; w * h];
-        let k = [0.25f32, 0.5, 0.25];
-        for y in 0..h {
+        let (sw, sh) = (self.width, self.height);
+        // Horizontal pass at the even columns.
+        let mut tmp = vec![0f32; w * sh];
+        for y in 0..sh {
+            let r = &self.data[y * sw..(y + 1) * sw];
             for x in 0..w {
-                let mut s = 0.0;
-                for (j, kj) in k.iter().enumerate() {
-                    let yy = (2 * y + j).saturating_sub(1).min(self.height - 1);
-                    for (i, ki) in k.iter().enumerate() {
-                        let xx = (2 * x + i).saturating_sub(1).min(self.width - 1);
-                        s += kj * ki * self.at(xx, yy);
-                    }
-                }
-                data[y * w + x] = s;
+                let c = 2 * x;
+                let l = r[c.saturating_sub(1)];
+                let m = r[c.min(sw - 1)];
+                let rr = r[(c + 1).min(sw - 1)];
+                tmp[y * w + x] = 0.25 * l + 0.5 * m + 0.25 * rr;
+            }
+        }
+        // Vertical pass at the even rows.
+        let mut data = vec![0f32; w * h];
+        for y in 0..h {
+            let c = 2 * y;
+            let (u, m, d) = (c.saturating_sub(1), c.min(sh - 1), (c + 1).min(sh - 1));
+            for x in 0..w {
+                data[y * w + x] =
+                    0.25 * tmp[u * w + x] + 0.5 * tmp[m * w + x] + 0.25 * tmp[d * w + x];
             }
         }
         FloatImage {
@@ -272,8 +320,10 @@ pub fn track(
 ) -> Vec<Option<[f32; 2]>> {
     let nl = prev.levels.len().min(next.levels.len());
     let r = cfg.half_window as i32;
+    let mut ext = Vec::new();
+    let mut cur = Vec::new();
     pts.iter()
-        .map(|p| {
+        .map(move |p| {
             // Array coordinates (pixel centre at integers).
             let (px, py) = (p[0] - 0.5, p[1] - 0.5);
             let mut g = [0f32, 0f32];
@@ -282,18 +332,21 @@ pub fn track(
                 let (ux, uy) = (px / s, py / s);
                 let a = &prev.levels[lvl];
                 let b = &next.levels[lvl];
-                // Template and gradients.
-                let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+                // Template with a one-pixel border, gradients by central
+                // differences on it.
+                let side = (2 * r + 1) as usize;
+                let big = side + 2;
+                a.patch(ux, uy, r + 1, &mut ext);
+                let n = side * side;
                 let mut tpl = Vec::with_capacity(n);
                 let mut gx = Vec::with_capacity(n);
                 let mut gy = Vec::with_capacity(n);
                 let (mut sxx, mut sxy, mut syy) = (0f32, 0f32, 0f32);
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let (x, y) = (ux + dx as f32, uy + dy as f32);
-                        let ix = (a.sample(x + 1.0, y) - a.sample(x - 1.0, y)) * 0.5;
-                        let iy = (a.sample(x, y + 1.0) - a.sample(x, y - 1.0)) * 0.5;
-                        tpl.push(a.sample(x, y));
+                for j in 1..=side {
+                    for i in 1..=side {
+                        let ix = (ext[j * big + i + 1] - ext[j * big + i - 1]) * 0.5;
+                        let iy = (ext[(j + 1) * big + i] - ext[(j - 1) * big + i]) * 0.5;
+                        tpl.push(ext[j * big + i]);
                         gx.push(ix);
                         gy.push(iy);
                         sxx += ix * ix;
@@ -309,16 +362,11 @@ pub fn track(
                 let mut v = [0f32, 0f32];
                 for _ in 0..cfg.iterations {
                     let (mut bx, mut by) = (0f32, 0f32);
-                    let mut k = 0;
-                    for dy in -r..=r {
-                        for dx in -r..=r {
-                            let x = ux + g[0] + v[0] + dx as f32;
-                            let y = uy + g[1] + v[1] + dy as f32;
-                            let e = tpl[k] - b.sample(x, y);
-                            bx += e * gx[k];
-                            by += e * gy[k];
-                            k += 1;
-                        }
+                    b.patch(ux + g[0] + v[0], uy + g[1] + v[1], r, &mut cur);
+                    for k in 0..n {
+                        let e = tpl[k] - cur[k];
+                        bx += e * gx[k];
+                        by += e * gy[k];
                     }
                     let dvx = (syy * bx - sxy * by) / det;
                     let dvy = (sxx * by - sxy * bx) / det;
