@@ -5,7 +5,9 @@
 //! * [`localise`]: the target's position and range from a laser scan.
 //! * [`observe`]: localise, plan the observation, capture the frames.
 //! * [`klt`]: Shi-Tomasi features and pyramidal Lucas-Kanade tracking.
+//! * [`factorize`]: Tomasi-Kanade factorisation with the metric upgrade.
 
+pub mod factorize;
 pub mod klt;
 pub mod localise;
 pub mod observe;
