@@ -356,7 +356,9 @@ pub fn track(
                 }
                 let det = sxx * syy - sxy * sxy;
                 let min_eig = ((sxx + syy) - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt()) * 0.5;
-                if det.abs() < 1e-6 || min_eig / (n as f32) < cfg.min_eigen {
+                // The aperture test at full resolution; coarse levels only
+                // need a solvable system.
+                if det.abs() < 1e-6 || (lvl == 0 && min_eig / (n as f32) < cfg.min_eigen) {
                     return None;
                 }
                 let mut v = [0f32, 0f32];

@@ -85,12 +85,8 @@ pub enum ObserveError {
     },
 }
 
-fn smoothstep(t: f64) -> f64 {
-    t * t * (3.0 - 2.0 * t)
-}
-
 /// Camera poses along the path: azimuth sweeps the arc while the elevation
-/// rises from low to high (smooth, C1 profiles), the camera looks at
+/// rises from low to high, at constant speed; the camera looks at
 /// `target` with world up at the top of the image.
 pub fn camera_path(target: Point3, base: Pose2, cfg: &ObservationConfig) -> Vec<Iso3> {
     let az0 = (base.y - target.y).atan2(base.x - target.x);
@@ -98,7 +94,10 @@ pub fn camera_path(target: Point3, base: Pose2, cfg: &ObservationConfig) -> Vec<
     (0..n)
         .map(|k| {
             let s = k as f64 / (n - 1) as f64;
-            let u = smoothstep(s);
+            // Constant speed along the path (the arm has already moved to
+            // the first view and settled), so that the first frames, which
+            // the factorisation uses, already see the object turn.
+            let u = s;
             let az = az0 + (u - 0.5) * cfg.arc_deg.to_radians();
             let el = cfg.elevation_low_deg + (cfg.elevation_high_deg - cfg.elevation_low_deg) * u;
             let el = el.to_radians();
@@ -167,11 +166,15 @@ pub fn plan_observation(
             // not) plus a preference for small joint motion.
             let achieved_cam = base.to_iso3() * r.achieved * tcp_from_cam;
             let view_err = (achieved_cam.rotation * Vec3::z()).angle(&(cam.rotation * Vec3::z()));
-            let score = view_err + 0.05 * jump;
+            // Rolls away from the last one turn the image about its centre
+            // between frames (tracking loses everything): they must buy a
+            // clearly better view.
+            let score = view_err + 0.05 * jump + 0.5 * (roll - last_roll).abs();
+            let good_enough = view_err < 0.035 && jump < 0.2;
             if best.as_ref().is_none_or(|b| score < b.0) {
                 best = Some((score, r, cam, roll));
             }
-            if r_is_exact(&best) {
+            if good_enough {
                 break;
             }
         }
@@ -194,11 +197,6 @@ pub fn plan_observation(
         });
     }
     Ok(ObservationPlan { target, views })
-}
-
-fn r_is_exact(best: &Option<(f64, crate::robot::IkResult, Iso3, f64)>) -> bool {
-    best.as_ref()
-        .is_some_and(|b| b.1.status == IkStatus::Reached && b.0 < 0.02)
 }
 
 #[cfg(test)]
