@@ -2,18 +2,7 @@
 // Lambert + ambient with one directional light; colours are linear and the
 // render target is sRGB, so the hardware encodes them.
 
-struct View {
-    // clip_from_world with reversed, infinite-far depth: ndc z = near / z_cam.
-    clip_from_world: mat4x4<f32>,
-    // xyz: unit vector towards the light, world frame.
-    light_dir: vec4<f32>,
-    // rgb: light colour times intensity (linear).
-    light_rgb: vec4<f32>,
-    // rgb: ambient light (linear).
-    ambient_rgb: vec4<f32>,
-    // xyz: camera centre, world frame.
-    eye: vec4<f32>,
-};
+// `View` and its binding come from view.wgsl, prepended at load time.
 
 struct Draw {
     // world_from_model (rigid: rotation + translation).
@@ -31,7 +20,6 @@ struct Draw {
     params: vec4<f32>,
 };
 
-@group(0) @binding(0) var<uniform> view: View;
 @group(1) @binding(0) var<uniform> draw: Draw;
 @group(2) @binding(0) var tex: texture_2d<f32>;
 @group(2) @binding(1) var samp: sampler;

@@ -2,15 +2,8 @@
 // per-vertex colour (linear RGB + alpha). Boxes are lit by their face
 // normal; points, segments and quads are drawn flat (normal = 0).
 
-struct View {
-    clip_from_world: mat4x4<f32>,
-    light_dir: vec4<f32>,
-    light_rgb: vec4<f32>,
-    ambient_rgb: vec4<f32>,
-    eye: vec4<f32>,
-};
+// `View` and its binding come from view.wgsl, prepended at load time.
 
-@group(0) @binding(0) var<uniform> view: View;
 
 struct VsIn {
     @location(0) position: vec3<f32>,

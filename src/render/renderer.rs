@@ -173,7 +173,7 @@ pub struct Renderer {
 fn shader(device: &wgpu::Device, label: &str, src: &str) -> wgpu::ShaderModule {
     device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(label),
-        source: wgpu::ShaderSource::Wgsl(std::borrow::Cow::Borrowed(src)),
+        source: wgpu::ShaderSource::Wgsl(std::borrow::Cow::Owned(src.to_string())),
     })
 }
 
@@ -192,6 +192,56 @@ fn uniform_entry(
         },
         count: None,
     }
+}
+
+/// A render pipeline drawing into the colour + depth targets (reversed Z,
+/// depth test GreaterEqual) with one vertex buffer.
+#[allow(clippy::too_many_arguments)]
+fn scene_pipeline(
+    device: &wgpu::Device,
+    label: &str,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    stride: u64,
+    attributes: &[wgpu::VertexAttribute],
+    depth_write: bool,
+    blend: wgpu::BlendState,
+) -> wgpu::RenderPipeline {
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(label),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: stride,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes,
+            })],
+        },
+        primitive: wgpu::PrimitiveState::default(),
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(depth_write),
+            depth_compare: Some(wgpu::CompareFunction::GreaterEqual),
+            stencil: wgpu::StencilState::default(),
+            bias: wgpu::DepthBiasState::default(),
+        }),
+        multisample: wgpu::MultisampleState::default(),
+        fragment: Some(wgpu::FragmentState {
+            module,
+            entry_point: Some("fs_main"),
+            compilation_options: Default::default(),
+            targets: &[Some(wgpu::ColorTargetState {
+                format: COLOUR_FORMAT,
+                blend: Some(blend),
+                write_mask: wgpu::ColorWrites::ALL,
+            })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
 }
 
 fn mat4(m: &nalgebra::Matrix4<f64>) -> [[f32; 4]; 4] {
@@ -288,11 +338,16 @@ impl Renderer {
                 uniform_entry(2, wgpu::ShaderStages::COMPUTE, false),
             ],
         });
-        let mesh_src = shader(device, "mesh.wgsl", include_str!("../../shaders/mesh.wgsl"));
+        const VIEW: &str = include_str!("../../shaders/view.wgsl");
+        let mesh_src = shader(
+            device,
+            "mesh.wgsl",
+            &format!("{VIEW}{}", include_str!("../../shaders/mesh.wgsl")),
+        );
         let overlay_src = shader(
             device,
             "overlay.wgsl",
-            include_str!("../../shaders/overlay.wgsl"),
+            &format!("{VIEW}{}", include_str!("../../shaders/overlay.wgsl")),
         );
         let depth_src = shader(
             device,
@@ -314,74 +369,29 @@ impl Renderer {
             bind_group_layouts: &[Some(&depth_layout)],
             immediate_size: 0,
         });
-        let depth_state = |write: bool| wgpu::DepthStencilState {
-            format: DEPTH_FORMAT,
-            depth_write_enabled: Some(write),
-            depth_compare: Some(wgpu::CompareFunction::GreaterEqual),
-            stencil: wgpu::StencilState::default(),
-            bias: wgpu::DepthBiasState::default(),
-        };
         let mesh_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
-        let mesh_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("mesh"),
-            layout: Some(&mesh_layout),
-            vertex: wgpu::VertexState {
-                module: &mesh_src,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<Vertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &mesh_attrs,
-                })],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: Some(depth_state(true)),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &mesh_src,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: COLOUR_FORMAT,
-                    blend: Some(wgpu::BlendState::REPLACE),
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let mesh_pipeline = scene_pipeline(
+            device,
+            "mesh",
+            &mesh_layout,
+            &mesh_src,
+            std::mem::size_of::<Vertex>() as u64,
+            &mesh_attrs,
+            true,
+            wgpu::BlendState::REPLACE,
+        );
         let overlay_attrs =
             wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x4];
-        let overlay_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("overlay"),
-            layout: Some(&overlay_layout),
-            vertex: wgpu::VertexState {
-                module: &overlay_src,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<OverlayVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &overlay_attrs,
-                })],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: Some(depth_state(false)),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &overlay_src,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: COLOUR_FORMAT,
-                    blend: Some(wgpu::BlendState::ALPHA_BLENDING),
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let overlay_pipeline = scene_pipeline(
+            device,
+            "overlay",
+            &overlay_layout,
+            &overlay_src,
+            std::mem::size_of::<OverlayVertex>() as u64,
+            &overlay_attrs,
+            false,
+            wgpu::BlendState::ALPHA_BLENDING,
+        );
         let depth_pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("depth copy"),
             layout: Some(&depth_pl),
