@@ -179,6 +179,9 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
         // Candidate grasps (with the base pose each needs), best first.
         let mut queue: Vec<(Grasp, Option<[f64; 3]>)> = Vec::new();
         let mut summary_plan: Option<crate::eval::outcome::PlanSummary> = None;
+        // The voxel model (world frame) is built once; a re-plan after a
+        // base move reuses it.
+        let mut voxel_model: Option<crate::model::VoxelModel> = None;
         match opts.model {
             ModelSource::OracleDirect => {
                 out.planner = "none".into();
@@ -196,7 +199,12 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
             }
             ModelSource::Oracle => {
                 out.planner = opts.planner.name().into();
-                let model = oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default());
+                let model = voxel_model.insert(oracle_voxel_model(
+                    &scene,
+                    &sim,
+                    opts.voxel_m,
+                    Default::default(),
+                ));
                 let robot = &scene.robot.model;
                 let map = base_map(&scene);
                 let ctx = RobotContext {
@@ -206,7 +214,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                     map: Some(&map),
                 };
                 let cfg = planner_config(&opts.planner_config, &scene);
-                let p = plan(&model, &ctx, &cfg, opts.planner);
+                let p = plan(model, &ctx, &cfg, opts.planner);
                 summary_plan = Some(crate::eval::outcome::PlanSummary {
                     search: p.search.name().into(),
                     candidates: p.candidates,
@@ -281,7 +289,10 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                 Ok(_) => {
                     let end = sim.odometry();
                     base_moved += (end.x - start.x).hypot(end.y - start.y);
-                    let model = oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default());
+                    let model = match voxel_model.take() {
+                        Some(m) => m,
+                        None => oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default()),
+                    };
                     let ctx = RobotContext {
                         model: robot,
                         base: end,

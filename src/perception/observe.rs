@@ -7,7 +7,7 @@
 
 use super::localise::{localise, LocaliseConfig, Localised};
 use crate::math::Pose2;
-use crate::planning::motion::{ExecObserver, Phase};
+use crate::planning::motion::{hold, lerp, run_joint_move, ExecObserver, Phase};
 use crate::planning::observe::{plan_observation, ObservationConfig, ObservationPlan};
 use crate::render::{BodyPoses, CameraImage, FrameTruth, Renderer, WorldAssets};
 use crate::scene::Scene;
@@ -39,10 +39,6 @@ pub struct Observation {
     pub plan: ObservationPlan,
     /// Captured frames in order.
     pub captures: Vec<Capture>,
-}
-
-fn lerp(a: &[f64], b: &[f64], t: f64) -> Vec<f64> {
-    a.iter().zip(b).map(|(x, y)| x + (y - x) * t).collect()
 }
 
 /// Localises the scene's target near its given position, plans the
@@ -110,17 +106,16 @@ pub fn capture(
         .zip(&q_now)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
-    let n = ((dq / 0.6).max(1.0) / sim.dt()).ceil() as usize;
-    for k in 1..=n {
-        let t = k as f64 / n as f64;
-        sim.set_arm_targets(&lerp(&q_now, &first, t * t * (3.0 - 2.0 * t)));
-        sim.step().map_err(err)?;
-        obs.on_step(sim, Phase::PreGrasp);
-    }
-    for _ in 0..(0.4 / sim.dt()).ceil() as usize {
-        sim.step().map_err(err)?;
-        obs.on_step(sim, Phase::PreGrasp);
-    }
+    run_joint_move(
+        sim,
+        &q_now,
+        &first,
+        (dq / 0.6).max(1.0),
+        Phase::PreGrasp,
+        obs,
+    )
+    .map_err(err)?;
+    hold(sim, 0.4, Phase::PreGrasp, obs).map_err(err)?;
     let per = ((cfg.frame_interval_s / sim.dt()).round() as usize).max(1);
     let mut captures = Vec::with_capacity(plan.views.len());
     for (i, v) in plan.views.iter().enumerate() {

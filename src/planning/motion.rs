@@ -78,7 +78,8 @@ fn min_jerk(s: f64) -> f64 {
     s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 }
 
-fn lerp(a: &[f64], b: &[f64], t: f64) -> Vec<f64> {
+/// Joint-wise linear interpolation from `a` to `b` at `t` in [0, 1].
+pub(crate) fn lerp(a: &[f64], b: &[f64], t: f64) -> Vec<f64> {
     a.iter().zip(b).map(|(x, y)| x + (y - x) * t).collect()
 }
 
@@ -127,7 +128,8 @@ fn cartesian_path(
     Ok(out)
 }
 
-fn run_joint_move(
+/// A minimum-jerk joint-space move over `duration` seconds.
+pub(crate) fn run_joint_move(
     sim: &mut SimWorld,
     from: &[f64],
     to: &[f64],
@@ -169,7 +171,8 @@ fn run_waypoints(
     Ok(())
 }
 
-fn hold(
+/// Steps the simulation for `duration` seconds with the targets unchanged.
+pub(crate) fn hold(
     sim: &mut SimWorld,
     duration: f64,
     phase: Phase,
