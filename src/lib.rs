@@ -13,6 +13,7 @@ pub mod mesh;
 pub mod model;
 pub mod perception;
 pub mod planning;
+pub mod reconstruction;
 pub mod render;
 pub mod robot;
 pub mod scene;

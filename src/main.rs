@@ -71,6 +71,29 @@ enum Cmd {
         #[arg(long, default_value_t = 134)]
         frames: usize,
     },
+    /// Sparse reconstruction (paper 3.3): localise with the laser, observe
+    /// with the wrist camera, track (KLT), reconstruct (factorisation,
+    /// bundle adjustment, sequential reconstruction, laser scale,
+    /// registration) and evaluate against the truth. Writes points.ply,
+    /// cameras.json, evaluation.json and tracks_NNN.png; prints one JSON
+    /// line per scene.
+    Reconstruct {
+        /// Scene files (TOML).
+        #[arg(required = true)]
+        scenes: Vec<PathBuf>,
+        /// Output folder (one sub-folder per scene when several are given).
+        #[arg(long)]
+        out: PathBuf,
+        /// Frames to capture.
+        #[arg(long, default_value_t = 134)]
+        frames: usize,
+        /// Skip the final global bundle adjustment.
+        #[arg(long)]
+        no_global_ba: bool,
+        /// Do not write the per-frame track images.
+        #[arg(long)]
+        no_images: bool,
+    },
     /// Plan grasps on the oracle voxel model with the hierarchical and the
     /// flat search and print the paper's Fig. 9 table next to ours.
     Plan {
@@ -273,6 +296,64 @@ fn real_main() -> anyhow::Result<ExitCode> {
             .with_context(|| format!("writing {}", jp.display()))?;
             println!("{summary}");
             Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Reconstruct {
+            scenes,
+            out,
+            frames,
+            no_global_ba,
+            no_images,
+        } => {
+            let mut r = graspbed::render::Renderer::shared()?;
+            let mut failed = false;
+            for path in &scenes {
+                let t0 = std::time::Instant::now();
+                let dir = if scenes.len() > 1 {
+                    out.join(path.file_stem().unwrap_or_default())
+                } else {
+                    out.clone()
+                };
+                let sc = match scene::load(path) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        failed = true;
+                        println!(
+                            "{}",
+                            serde_json::json!({"scene": path.display().to_string(), "status": "error", "reason": e.to_string()})
+                        );
+                        continue;
+                    }
+                };
+                let mut opts = graspbed::reconstruction::ReconOptions::default();
+                opts.observation.frames = frames;
+                opts.reconstruct.global_ba = !no_global_ba;
+                match graspbed::reconstruction::run_reconstruction(&sc, &mut r, &opts) {
+                    Ok(run) => {
+                        let summary = run.summary(&sc.name, t0.elapsed().as_secs_f64());
+                        if no_images {
+                            run.write_data(&dir, &summary)
+                        } else {
+                            run.write(&dir, &summary)
+                        }
+                        .map_err(|e| anyhow::anyhow!(e))?;
+                        failed |=
+                            run.model.status != graspbed::perception::reconstruct::ReconStatus::Ok;
+                        println!("{summary}");
+                    }
+                    Err(e) => {
+                        failed = true;
+                        println!(
+                            "{}",
+                            serde_json::json!({"scene": sc.name, "status": "error", "reason": format!("{}: {e}", path.display())})
+                        );
+                    }
+                }
+            }
+            Ok(if failed {
+                ExitCode::from(1)
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Cmd::Plan {
             scenes,

@@ -1,12 +1,13 @@
 //! Evaluation from simulator ground truth: the lift judge ([`judge`]), the
 //! oracle grasp computed from the true geometry ([`oracle`], the only
 //! place ground truth may feed a grasp), and the trial outcome record
-//! ([`outcome`]).
+//! ([`outcome`]), and the sparse reconstruction against truth ([`recon`]).
 
 pub mod judge;
 pub mod oracle;
 pub mod oracle_model;
 pub mod outcome;
+pub mod recon;
 
 pub use judge::Judge;
 pub use outcome::{LiftOutcome, Outcome, ShakeOutcome};

@@ -166,6 +166,9 @@ pub struct KltConfig {
     pub levels: usize,
     /// LK iterations per level. Default 20.
     pub iterations: usize,
+    /// LK stops iterating at a level when the update is below this, px.
+    /// Default 0.01.
+    pub epsilon_px: f32,
     /// Forward-backward error above which a track is dropped, pixels.
     /// Default 0.5.
     pub fb_threshold: f32,
@@ -184,6 +187,7 @@ impl Default for KltConfig {
             half_window: 7,
             levels: 3,
             iterations: 20,
+            epsilon_px: 0.01,
             fb_threshold: 0.5,
             min_eigen: 1.0,
         }
@@ -374,7 +378,7 @@ pub fn track(
                     let dvy = (sxx * by - sxy * bx) / det;
                     v[0] += dvx;
                     v[1] += dvy;
-                    if dvx * dvx + dvy * dvy < 1e-4 {
+                    if dvx * dvx + dvy * dvy < cfg.epsilon_px * cfg.epsilon_px {
                         break;
                     }
                 }

@@ -6,8 +6,16 @@
 //! * [`observe`]: localise, plan the observation, capture the frames.
 //! * [`klt`]: Shi-Tomasi features and pyramidal Lucas-Kanade tracking.
 //! * [`factorize`]: Tomasi-Kanade factorisation with the metric upgrade.
+//! * [`ba`]: bundle adjustment (Schur complement), pose solver, motion
+//!   stereo.
+//! * [`reconstruct`]: initial + sequential reconstruction, laser scale,
+//!   registration: the [`reconstruct::SparseModel`].
+//! * [`synthetic`]: a rendered-free synthetic sequence for tests and benches.
 
+pub mod ba;
 pub mod factorize;
 pub mod klt;
 pub mod localise;
 pub mod observe;
+pub mod reconstruct;
+pub mod synthetic;

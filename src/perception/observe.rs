@@ -6,7 +6,7 @@
 //! alongside for evaluation only.
 
 use super::localise::{localise, LocaliseConfig, Localised};
-use crate::math::Pose2;
+use crate::math::{Iso3, Pose2};
 use crate::planning::motion::{hold, lerp, run_joint_move, ExecObserver, Phase};
 use crate::planning::observe::{plan_observation, ObservationConfig, ObservationPlan};
 use crate::render::{BodyPoses, CameraImage, FrameTruth, Renderer, WorldAssets};
@@ -35,6 +35,9 @@ pub struct Capture {
 pub struct Observation {
     /// The laser's answer.
     pub localised: Localised,
+    /// The laser's pose when it scanned, as the robot estimates it
+    /// (odometry x mounting), world frame.
+    pub world_from_laser: Iso3,
     /// The planned trajectory.
     pub plan: ObservationPlan,
     /// Captured frames in order.
@@ -80,6 +83,7 @@ pub fn observe(
     let captures = capture(sim, renderer, world, &plan, cfg, obs)?;
     Ok(Observation {
         localised,
+        world_from_laser,
         plan,
         captures,
     })

@@ -1,0 +1,645 @@
+//! Bundle adjustment and its two small relatives (paper 3.3): the
+//! reprojection cost of the paper's equations, minimised by
+//! Levenberg-Marquardt with a Huber loss.
+//!
+//! * [`bundle_adjust`]: cameras and points together; the normal equations
+//!   are reduced to the cameras by the Schur complement (points eliminated
+//!   block by block), solved densely by Cholesky, and the points recovered
+//!   by back-substitution.
+//! * [`solve_pose`]: one camera from points of known position (paper
+//!   3.3.2 A, "Newton method" on the same cost).
+//! * [`triangulate`]: the paper's two-view least-squares motion stereo
+//!   (3.3.2 B), the midpoint of the two rays' closest approach.
+//!
+//! Conventions: a camera is `cam_from_ref` (an [`Iso3`] taking points of the
+//! reconstruction's reference frame into the camera's optical frame, +z
+//! forward); residuals are in pixels through the camera's [`Intrinsics`].
+
+use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix6, SMatrix, Vector2, Vector3, Vector6};
+
+use crate::math::{Intrinsics, Iso3, UnitQuat};
+
+/// One image measurement: `point` seen by `camera` at pixel `uv`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Measurement {
+    /// Camera index.
+    pub camera: usize,
+    /// Point index.
+    pub point: usize,
+    /// Pixel position (x right, y down; pixel centres at +0.5).
+    pub uv: [f64; 2],
+}
+
+/// Settings of the Levenberg-Marquardt solvers.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaConfig {
+    /// Most LM iterations (accepted steps). Default 15.
+    pub max_iterations: usize,
+    /// Huber threshold, px: residuals above it count linearly. Default 2.
+    pub huber_px: f64,
+    /// Stop when an accepted step lowers the cost by less than this
+    /// fraction. Default 1e-5.
+    pub tolerance: f64,
+    /// First damping factor (times the diagonal). Default 1e-3.
+    pub initial_lambda: f64,
+}
+
+impl Default for BaConfig {
+    fn default() -> Self {
+        Self {
+            max_iterations: 15,
+            huber_px: 2.0,
+            tolerance: 1e-5,
+            initial_lambda: 1e-3,
+        }
+    }
+}
+
+/// What a solve did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BaReport {
+    /// Accepted LM steps.
+    pub iterations: usize,
+    /// RMS reprojection error before, px (over the measurements used).
+    pub initial_rms_px: f64,
+    /// RMS reprojection error after, px.
+    pub final_rms_px: f64,
+    /// Measurements used.
+    pub measurements: usize,
+    /// Free cameras.
+    pub cameras: usize,
+    /// Free points.
+    pub points: usize,
+}
+
+/// Projects a reference-frame point through a camera; None behind it.
+pub fn project(k: &Intrinsics, cam_from_ref: &Iso3, x: &Vector3<f64>) -> Option<[f64; 2]> {
+    let c = cam_from_ref.rotation * x + cam_from_ref.translation.vector;
+    (c.z > 1e-6).then(|| [k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy])
+}
+
+/// Reprojection error of one measurement, px (infinite behind the camera).
+pub fn reprojection_error(
+    k: &Intrinsics,
+    cam_from_ref: &Iso3,
+    x: &Vector3<f64>,
+    uv: [f64; 2],
+) -> f64 {
+    project(k, cam_from_ref, x)
+        .map(|p| ((p[0] - uv[0]).powi(2) + (p[1] - uv[1]).powi(2)).sqrt())
+        .unwrap_or(f64::INFINITY)
+}
+
+/// Residual (predicted - measured, px) and Jacobians with respect to the
+/// camera's left perturbation (rotation vector, translation) and the point.
+fn linearise(
+    k: &Intrinsics,
+    cam: &Iso3,
+    x: &Vector3<f64>,
+    uv: [f64; 2],
+) -> Option<(Vector2<f64>, SMatrix<f64, 2, 6>, Matrix2x3<f64>)> {
+    let r = cam.rotation.to_rotation_matrix();
+    let c = r * x + cam.translation.vector;
+    if c.z <= 1e-6 {
+        return None;
+    }
+    let iz = 1.0 / c.z;
+    let res = Vector2::new(
+        k.fx * c.x * iz + k.cx - uv[0],
+        k.fy * c.y * iz + k.cy - uv[1],
+    );
+    let dp = Matrix2x3::new(
+        k.fx * iz,
+        0.0,
+        -k.fx * c.x * iz * iz,
+        0.0,
+        k.fy * iz,
+        -k.fy * c.y * iz * iz,
+    );
+    // d c / d omega = -[c]x, d c / d t = I.
+    let skew = Matrix3::new(0.0, -c.z, c.y, c.z, 0.0, -c.x, -c.y, c.x, 0.0);
+    let mut jc = SMatrix::<f64, 2, 6>::zeros();
+    jc.fixed_view_mut::<2, 3>(0, 0).copy_from(&(dp * -skew));
+    jc.fixed_view_mut::<2, 3>(0, 3).copy_from(&dp);
+    let jp = dp * r.matrix();
+    Some((res, jc, jp))
+}
+
+/// Huber weight and cost of a residual of norm `e` (px).
+fn huber(e: f64, d: f64) -> (f64, f64) {
+    if e <= d {
+        (1.0, e * e)
+    } else {
+        (d / e, 2.0 * d * e - d * d)
+    }
+}
+
+/// Applies a left perturbation (rotation vector, translation).
+fn perturb(cam: &Iso3, d: &Vector6<f64>) -> Iso3 {
+    let q = UnitQuat::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
+    Iso3::from_parts(
+        (q * cam.translation.vector + Vector3::new(d[3], d[4], d[5])).into(),
+        q * cam.rotation,
+    )
+}
+
+/// Robust cost and squared-error sum (for the RMS) over the measurements.
+fn total_cost(
+    k: &Intrinsics,
+    cams: &[Iso3],
+    pts: &[Vector3<f64>],
+    ms: &[&Measurement],
+    d: f64,
+) -> (f64, f64) {
+    let mut cost = 0.0;
+    let mut sq = 0.0;
+    for m in ms {
+        let e = reprojection_error(k, &cams[m.camera], &pts[m.point], m.uv);
+        let e = if e.is_finite() { e } else { 1e3 };
+        cost += huber(e, d).1;
+        sq += e * e;
+    }
+    (cost, sq)
+}
+
+/// Adjusts the cameras and points not marked fixed so as to minimise the
+/// robust reprojection cost over `measurements`. Cameras and points are
+/// changed in place; measurements touching only fixed unknowns are ignored.
+/// Fix at least one camera (the pose gauge); the scale gauge is fixed by
+/// `scale_anchor` = (camera, distance): a stiff prior (1 mm = 10 px) holding
+/// that camera's translation length |t| (its distance from the reference
+/// origin when camera 0 is the reference) at the given distance.
+#[allow(clippy::too_many_arguments)]
+pub fn bundle_adjust(
+    k: &Intrinsics,
+    cameras: &mut [Iso3],
+    points: &mut [Vector3<f64>],
+    measurements: &[Measurement],
+    camera_fixed: &[bool],
+    point_fixed: &[bool],
+    scale_anchor: Option<(usize, f64)>,
+    cfg: &BaConfig,
+) -> BaReport {
+    let mut cam_index = vec![usize::MAX; cameras.len()];
+    let mut nc = 0;
+    for (i, f) in camera_fixed.iter().enumerate() {
+        if !f {
+            cam_index[i] = nc;
+            nc += 1;
+        }
+    }
+    let mut pt_index = vec![usize::MAX; points.len()];
+    let mut np = 0;
+    for (i, f) in point_fixed.iter().enumerate() {
+        if !f {
+            pt_index[i] = np;
+            np += 1;
+        }
+    }
+    let ms: Vec<&Measurement> = measurements
+        .iter()
+        .filter(|m| cam_index[m.camera] != usize::MAX || pt_index[m.point] != usize::MAX)
+        .collect();
+    let mut report = BaReport {
+        measurements: ms.len(),
+        cameras: nc,
+        points: np,
+        ..Default::default()
+    };
+    if ms.is_empty() {
+        return report;
+    }
+    let d = cfg.huber_px;
+    let anchor = scale_anchor.filter(|a| a.0 < cameras.len() && cam_index[a.0] != usize::MAX);
+    const ANCHOR_W: f64 = 1e4;
+    let anchor_cost = |cams: &[Iso3]| {
+        anchor
+            .map(|(c, dist)| (ANCHOR_W * (cams[c].translation.vector.norm() - dist)).powi(2))
+            .unwrap_or(0.0)
+    };
+    let (mut cost, sq) = total_cost(k, cameras, points, &ms, d);
+    cost += anchor_cost(cameras);
+    report.initial_rms_px = (sq / ms.len() as f64).sqrt();
+    report.final_rms_px = report.initial_rms_px;
+    // Measurements grouped by free point, for the Schur complement.
+    let mut by_point: Vec<Vec<usize>> = vec![Vec::new(); np];
+    for (i, m) in ms.iter().enumerate() {
+        if pt_index[m.point] != usize::MAX {
+            by_point[pt_index[m.point]].push(i);
+        }
+    }
+    let mut lambda = cfg.initial_lambda;
+    let nr = 6 * nc;
+    for _ in 0..cfg.max_iterations {
+        let mut u = vec![Matrix6::<f64>::zeros(); nc];
+        let mut bc = vec![Vector6::<f64>::zeros(); nc];
+        let mut v = vec![Matrix3::<f64>::zeros(); np];
+        let mut bp = vec![Vector3::<f64>::zeros(); np];
+        let mut w: Vec<SMatrix<f64, 6, 3>> = vec![SMatrix::zeros(); ms.len()];
+        for (i, m) in ms.iter().enumerate() {
+            let Some((r, jc, jp)) = linearise(k, &cameras[m.camera], &points[m.point], m.uv) else {
+                continue;
+            };
+            let (wt, _) = huber(r.norm(), d);
+            let (ci, pi) = (cam_index[m.camera], pt_index[m.point]);
+            if ci != usize::MAX {
+                u[ci] += wt * jc.transpose() * jc;
+                bc[ci] -= wt * jc.transpose() * r;
+            }
+            if pi != usize::MAX {
+                v[pi] += wt * jp.transpose() * jp;
+                bp[pi] -= wt * jp.transpose() * r;
+            }
+            if ci != usize::MAX && pi != usize::MAX {
+                w[i] = wt * jc.transpose() * jp;
+            }
+        }
+        if let Some((c, dist)) = anchor {
+            let t = cameras[c].translation.vector;
+            let n = t.norm().max(1e-12);
+            let mut j = Vector6::<f64>::zeros();
+            j.fixed_rows_mut::<3>(3).copy_from(&(t / n * ANCHOR_W));
+            let r = ANCHOR_W * (n - dist);
+            let ci = cam_index[c];
+            u[ci] += j * j.transpose();
+            bc[ci] -= j * r;
+        }
+        let mut accepted = false;
+        for _ in 0..10 {
+            let vinv: Vec<Matrix3<f64>> = v
+                .iter()
+                .map(|vp| {
+                    let mut a = *vp;
+                    for j in 0..3 {
+                        a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
+                    }
+                    a.try_inverse().unwrap_or_else(Matrix3::zeros)
+                })
+                .collect();
+            let mut s = DMatrix::<f64>::zeros(nr, nr);
+            let mut rhs = DVector::<f64>::zeros(nr);
+            for (ci, (uc, b)) in u.iter().zip(&bc).enumerate() {
+                let mut a = *uc;
+                for j in 0..6 {
+                    a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
+                }
+                {
+                    let mut v = s.fixed_view_mut::<6, 6>(6 * ci, 6 * ci);
+                    v += &a;
+                }
+                {
+                    let mut v = rhs.fixed_rows_mut::<6>(6 * ci);
+                    v += b;
+                }
+            }
+            for (pi, list) in by_point.iter().enumerate() {
+                let ys: Vec<(usize, SMatrix<f64, 6, 3>)> = list
+                    .iter()
+                    .filter_map(|&i| {
+                        let ci = cam_index[ms[i].camera];
+                        (ci != usize::MAX).then(|| (i, w[i] * vinv[pi]))
+                    })
+                    .collect();
+                for (a, (ia, ya)) in ys.iter().enumerate() {
+                    let ca = cam_index[ms[*ia].camera];
+                    let sub = ya * bp[pi];
+                    {
+                        let mut v = rhs.fixed_rows_mut::<6>(6 * ca);
+                        v += &-sub;
+                    }
+                    for (ib, _) in &ys[a..] {
+                        let cb = cam_index[ms[*ib].camera];
+                        let blk = ya * w[*ib].transpose();
+                        {
+                            let mut v = s.fixed_view_mut::<6, 6>(6 * ca, 6 * cb);
+                            v += &-blk;
+                        }
+                        if ca != cb {
+                            {
+                                let mut v = s.fixed_view_mut::<6, 6>(6 * cb, 6 * ca);
+                                v += &-blk.transpose();
+                            }
+                        }
+                    }
+                }
+            }
+            let dc = if nr > 0 {
+                match s.cholesky() {
+                    Some(ch) => ch.solve(&rhs),
+                    None => {
+                        lambda *= 10.0;
+                        continue;
+                    }
+                }
+            } else {
+                DVector::zeros(0)
+            };
+            let mut new_cams = cameras.to_vec();
+            for (i, c) in new_cams.iter_mut().enumerate() {
+                let ci = cam_index[i];
+                if ci != usize::MAX {
+                    *c = perturb(c, &dc.fixed_rows::<6>(6 * ci).into_owned());
+                }
+            }
+            let mut new_pts = points.to_vec();
+            for (i, p) in new_pts.iter_mut().enumerate() {
+                let pi = pt_index[i];
+                if pi == usize::MAX {
+                    continue;
+                }
+                let mut b = bp[pi];
+                for &mi in &by_point[pi] {
+                    let ci = cam_index[ms[mi].camera];
+                    if ci != usize::MAX {
+                        b -= w[mi].transpose() * dc.fixed_rows::<6>(6 * ci);
+                    }
+                }
+                *p += vinv[pi] * b;
+            }
+            let (c2, sq2) = total_cost(k, &new_cams, &new_pts, &ms, d);
+            let c2 = c2 + anchor_cost(&new_cams);
+            if c2 < cost {
+                let rel = (cost - c2) / cost.max(1e-300);
+                cameras.copy_from_slice(&new_cams);
+                points.copy_from_slice(&new_pts);
+                cost = c2;
+                report.final_rms_px = (sq2 / ms.len() as f64).sqrt();
+                report.iterations += 1;
+                lambda = (lambda / 3.0).max(1e-9);
+                accepted = true;
+                if rel < cfg.tolerance {
+                    return report;
+                }
+                break;
+            }
+            lambda *= 4.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    report
+}
+
+/// Estimates one camera (`cam_from_ref`) from points of known position and
+/// their pixels, starting from `init`. Returns the pose and each
+/// measurement's final reprojection error, px.
+pub fn solve_pose(
+    k: &Intrinsics,
+    points: &[Vector3<f64>],
+    uvs: &[[f64; 2]],
+    init: Iso3,
+    cfg: &BaConfig,
+) -> (Iso3, Vec<f64>) {
+    let d = cfg.huber_px;
+    let cost_of = |cam: &Iso3| {
+        points
+            .iter()
+            .zip(uvs)
+            .map(|(x, uv)| {
+                let e = reprojection_error(k, cam, x, *uv);
+                huber(if e.is_finite() { e } else { 1e3 }, d).1
+            })
+            .sum::<f64>()
+    };
+    let mut cam = init;
+    let mut cost = cost_of(&cam);
+    let mut lambda = cfg.initial_lambda;
+    for _ in 0..cfg.max_iterations.max(1) * 2 {
+        let mut h = Matrix6::<f64>::zeros();
+        let mut g = Vector6::<f64>::zeros();
+        for (x, uv) in points.iter().zip(uvs) {
+            if let Some((r, jc, _)) = linearise(k, &cam, x, *uv) {
+                let (wt, _) = huber(r.norm(), d);
+                h += wt * jc.transpose() * jc;
+                g -= wt * jc.transpose() * r;
+            }
+        }
+        let mut accepted = false;
+        for _ in 0..10 {
+            let mut a = h;
+            for j in 0..6 {
+                a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
+            }
+            let Some(step) = a.cholesky().map(|c| c.solve(&g)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let next = perturb(&cam, &step);
+            let c2 = cost_of(&next);
+            if c2 < cost {
+                let rel = (cost - c2) / cost.max(1e-300);
+                cam = next;
+                cost = c2;
+                lambda = (lambda / 3.0).max(1e-9);
+                accepted = rel >= cfg.tolerance;
+                break;
+            }
+            lambda *= 4.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    let errs = points
+        .iter()
+        .zip(uvs)
+        .map(|(x, uv)| reprojection_error(k, &cam, x, *uv))
+        .collect();
+    (cam, errs)
+}
+
+/// The camera centre of `cam_from_ref`, reference frame.
+pub fn centre(cam_from_ref: &Iso3) -> Vector3<f64> {
+    -(cam_from_ref.rotation.inverse() * cam_from_ref.translation.vector)
+}
+
+/// Two-view least-squares triangulation (the paper's motion stereo):
+/// minimises |X - (c_a + s_a d_a)|^2 + |X - (c_b + s_b d_b)|^2 over the two
+/// ray parameters, i.e. the midpoint of the rays' closest approach. Rays
+/// come from pixels `uv_a`, `uv_b` in cameras `a`, `b` (`cam_from_ref`).
+/// Returns the point and the angle between the rays (rad); None when the
+/// rays are parallel or the point lies behind either camera.
+pub fn triangulate(
+    k: &Intrinsics,
+    a: &Iso3,
+    uv_a: [f64; 2],
+    b: &Iso3,
+    uv_b: [f64; 2],
+) -> Option<(Vector3<f64>, f64)> {
+    let ray = |cam: &Iso3, uv: [f64; 2]| {
+        let m = Vector3::new((uv[0] - k.cx) / k.fx, (uv[1] - k.cy) / k.fy, 1.0);
+        (cam.rotation.inverse() * m).normalize()
+    };
+    let (ca, cb) = (centre(a), centre(b));
+    let (da, db) = (ray(a, uv_a), ray(b, uv_b));
+    let cosang = da.dot(&db);
+    let den = 1.0 - cosang * cosang;
+    if den < 1e-10 {
+        return None;
+    }
+    let w0 = ca - cb;
+    let (p, q) = (da.dot(&w0), db.dot(&w0));
+    let sa = (cosang * q - p) / den;
+    let sb = (q - cosang * p) / den;
+    if sa <= 0.0 || sb <= 0.0 {
+        return None;
+    }
+    let x = 0.5 * ((ca + sa * da) + (cb + sb * db));
+    Some((x, cosang.clamp(-1.0, 1.0).acos()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn k() -> Intrinsics {
+        Intrinsics::from_hfov(640, 480, 60f64.to_radians())
+    }
+
+    /// Cameras on an arc 0.25 m from a cloud of points, looking at it.
+    fn scene(seed: u64, ncam: usize, npts: usize) -> (Vec<Iso3>, Vec<Vector3<f64>>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let pts = (0..npts)
+            .map(|_| {
+                Vector3::new(
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.05..0.05),
+                )
+            })
+            .collect();
+        let cams = (0..ncam)
+            .map(|i| {
+                let a = -0.4 + 0.8 * i as f64 / (ncam - 1) as f64;
+                let eye = nalgebra::Point3::new(0.25 * a.sin(), 0.05 * a, -0.25 * a.cos());
+                let world_from_cam = Iso3::face_towards(
+                    &eye,
+                    &nalgebra::Point3::origin(),
+                    &Vector3::new(0.0, -1.0, 0.0),
+                );
+                world_from_cam.inverse()
+            })
+            .collect();
+        (cams, pts)
+    }
+
+    fn measure(cams: &[Iso3], pts: &[Vector3<f64>], noise: f64, seed: u64) -> Vec<Measurement> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let nd = rand_distr::Normal::new(0.0, noise.max(1e-300)).unwrap();
+        let mut ms = Vec::new();
+        for (c, cam) in cams.iter().enumerate() {
+            for (p, x) in pts.iter().enumerate() {
+                let uv = project(&k(), cam, x).unwrap();
+                let e = |r: &mut ChaCha8Rng| {
+                    if noise > 0.0 {
+                        rand_distr::Distribution::sample(&nd, r)
+                    } else {
+                        0.0
+                    }
+                };
+                ms.push(Measurement {
+                    camera: c,
+                    point: p,
+                    uv: [uv[0] + e(&mut rng), uv[1] + e(&mut rng)],
+                });
+            }
+        }
+        ms
+    }
+
+    #[test]
+    fn bundle_adjustment_reaches_the_noise_floor() {
+        let (cams, pts) = scene(1, 12, 80);
+        let noise = 0.5;
+        let ms = measure(&cams, &pts, noise, 2);
+        // Perturb everything but the first two cameras (gauge: pose and
+        // scale), by 5 mm / 1 deg and 5 mm per point.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut c2 = cams.clone();
+        for c in c2.iter_mut().skip(2) {
+            let d = Vector6::from_fn(|i, _| {
+                if i < 3 {
+                    rng.random_range(-0.017..0.017)
+                } else {
+                    rng.random_range(-0.005..0.005)
+                }
+            });
+            *c = perturb(c, &d);
+        }
+        let mut p2: Vec<Vector3<f64>> = pts
+            .iter()
+            .map(|p| p + Vector3::from_fn(|_, _| rng.random_range(-0.005..0.005)))
+            .collect();
+        let mut fixed = vec![false; cams.len()];
+        fixed[0] = true;
+        fixed[1] = true;
+        let r = bundle_adjust(
+            &k(),
+            &mut c2,
+            &mut p2,
+            &ms,
+            &fixed,
+            &vec![false; pts.len()],
+            None,
+            &BaConfig {
+                max_iterations: 30,
+                ..Default::default()
+            },
+        );
+        // Noise floor: sigma * sqrt((2N - unknowns) / 2N) per axis, times
+        // sqrt(2) for the norm.
+        let n = 2.0 * ms.len() as f64;
+        let dof = 6.0 * 10.0 + 3.0 * 80.0;
+        let floor = noise * (2.0 * (n - dof) / n).sqrt();
+        assert!(r.initial_rms_px > 10.0 * floor, "{r:?}");
+        assert!(
+            (r.final_rms_px - floor).abs() < 0.05 * floor,
+            "final {} px vs floor {floor} px ({r:?})",
+            r.final_rms_px
+        );
+        let worst = c2
+            .iter()
+            .zip(&cams)
+            .map(|(a, b)| (centre(a) - centre(b)).norm())
+            .fold(0.0, f64::max);
+        // 0.5 px noise over 80 points: the centres land within about a
+        // millimetre of the truth (measured 1.1 mm worst of 10).
+        assert!(worst < 2e-3, "camera centre error {worst} m");
+    }
+
+    #[test]
+    fn pose_solver_recovers_a_known_pose() {
+        let (cams, pts) = scene(4, 5, 40);
+        let ms = measure(&cams[2..3], &pts, 0.3, 5);
+        let uvs: Vec<[f64; 2]> = ms.iter().map(|m| m.uv).collect();
+        let init = perturb(
+            &cams[2],
+            &Vector6::new(0.05, -0.04, 0.03, 0.02, -0.01, 0.015),
+        );
+        let (est, errs) = solve_pose(&k(), &pts, &uvs, init, &BaConfig::default());
+        let dc = (centre(&est) - centre(&cams[2])).norm();
+        let da = est.rotation.angle_to(&cams[2].rotation);
+        assert!(dc < 1e-3 && da < 2e-3, "{dc} m, {da} rad");
+        let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+        assert!(rms < 0.6, "{rms} px");
+    }
+
+    #[test]
+    fn triangulation_recovers_a_known_point() {
+        let (cams, _) = scene(6, 5, 1);
+        let x = Vector3::new(0.012, -0.03, 0.021);
+        let (ua, ub) = (
+            project(&k(), &cams[0], &x).unwrap(),
+            project(&k(), &cams[4], &x).unwrap(),
+        );
+        let (est, ang) = triangulate(&k(), &cams[0], ua, &cams[4], ub).unwrap();
+        assert!((est - x).norm() < 1e-9, "{}", (est - x).norm());
+        assert!(ang > 0.5, "{ang} rad between the rays");
+        // Parallel rays (same camera) are refused.
+        assert!(triangulate(&k(), &cams[0], ua, &cams[0], ua).is_none());
+    }
+}

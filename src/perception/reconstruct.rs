@@ -1,0 +1,1291 @@
+//! Sparse reconstruction from the wrist-camera tracks (paper 3.3):
+//!
+//! 1. **Initial reconstruction** from the first frames: Tomasi-Kanade
+//!    factorisation of the tracks seen in all of `init_frames` frames taken
+//!    every `init_stride`, turned into perspective cameras (each frame's
+//!    weak-perspective scale is its inverse depth), both depth-reversal
+//!    solutions bundle-adjusted on the paper's reprojection cost, the
+//!    better one kept.
+//! 2. **Sequential reconstruction** of every other frame in order: (A) the
+//!    camera pose by Levenberg-Marquardt on the reprojection error of the
+//!    tracked points whose 3-D position is known, measurements beyond
+//!    `max_reprojection_px` rejected; (B) new points by two-view motion
+//!    stereo against the track's posed frame with the widest baseline,
+//!    kept only if they reproject within the threshold in every posed
+//!    frame of the track. Beyond the paper: a windowed bundle adjustment
+//!    every `window_every` frames and a final global one (Schur
+//!    complement), after which outliers are dropped and it is re-run.
+//! 3. **Scale** from the laser (paper 3.3, item 2): the reconstruction is
+//!    scaled about the first camera so that its points at the height of the
+//!    scan plane lie on the laser's outline of the object (1-D robust
+//!    search); the laser's range to the object's centre gives the first
+//!    guess.
+//! 4. **Registration**: the reference frame is the first camera's; it is
+//!    put in the world through the first capture's camera pose from the
+//!    robot's own forward kinematics and odometry.
+//!
+//! Reads only tracks (pixels), intrinsics, the laser's outline and the
+//! robot's own pose estimate.
+
+use std::time::Instant;
+
+use nalgebra::Vector3;
+
+use super::ba::{self, BaConfig, BaReport, Measurement};
+use super::factorize::factorize;
+use super::klt::{FrameStats, KltConfig, Track, Tracker};
+use super::localise::Localised;
+use super::observe::{Capture, Observation};
+use crate::math::{Intrinsics, Iso3, Point3, UnitQuat};
+use crate::robot::RobotModel;
+
+/// Settings of the reconstruction.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReconstructConfig {
+    /// Frames used by the factorisation. Default 10 (the paper's ~10).
+    pub init_frames: usize,
+    /// Take every `init_stride`-th frame for the factorisation (frames 0,
+    /// stride, 2 stride, ...). Default 3: ten consecutive frames of the
+    /// default path turn the view by only ~2.5 deg, too little for the
+    /// metric upgrade; every third spans ~8 deg.
+    pub init_stride: usize,
+    /// Fewest tracks through all initial frames. Default 20.
+    pub min_init_points: usize,
+    /// Fewest known points to solve a frame's pose. Default 8.
+    pub min_pose_points: usize,
+    /// Measurements farther than this from their projection are
+    /// outliers, px. Default 4 (frame-to-frame tracks drift by a few
+    /// pixels over their life; 3 rejects too much and bends the path).
+    pub max_reprojection_px: f64,
+    /// A new point is kept if it reprojects within `max_reprojection_px`
+    /// in at least this fraction of its track's posed frames. Default 0.8.
+    pub min_inlier_fraction: f64,
+    /// Fewest degrees between two rays to triangulate a new point.
+    /// Default 3.
+    pub min_parallax_deg: f64,
+    /// Windowed bundle adjustment after every this many posed frames
+    /// (0: never). Default 10.
+    pub window_every: usize,
+    /// Frames adjusted by a windowed bundle adjustment. Default 20.
+    pub window_frames: usize,
+    /// Run the final global bundle adjustment. Default true.
+    pub global_ba: bool,
+    /// The global bundle adjustment adjusts every `keyframe_stride`-th
+    /// frame (and the initial ones) with the points; the other frames'
+    /// poses are then re-solved against the adjusted points. Default 3.
+    pub keyframe_stride: usize,
+    /// Most LM iterations of each global bundle adjustment. Default 60.
+    pub global_iterations: usize,
+    /// More consecutive frames than this without a pose is divergence.
+    /// Default 5.
+    pub max_unposed_run: usize,
+    /// Solver settings.
+    pub ba: BaConfig,
+    /// Laser scale fit settings.
+    pub scale: ScaleConfig,
+}
+
+impl Default for ReconstructConfig {
+    fn default() -> Self {
+        Self {
+            init_frames: 10,
+            init_stride: 3,
+            min_init_points: 20,
+            min_pose_points: 8,
+            max_reprojection_px: 4.0,
+            min_inlier_fraction: 0.8,
+            min_parallax_deg: 3.0,
+            window_every: 10,
+            window_frames: 20,
+            global_ba: true,
+            keyframe_stride: 3,
+            global_iterations: 60,
+            max_unposed_run: 5,
+            ba: BaConfig::default(),
+            scale: ScaleConfig::default(),
+        }
+    }
+}
+
+/// Settings of the scale fit against the laser outline.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScaleConfig {
+    /// Distance (3-D) from a point to the outline at the scan plane's
+    /// height beyond which the point does not count, m. Default 0.006.
+    pub truncation_m: f64,
+    /// The outline is smoothed over this many beams either side (laser
+    /// range noise ~10 mm; beams ~2 mm apart on the object). Default 5.
+    pub smooth_beams: usize,
+    /// Scale factors searched (log-spaced), relative to the first guess.
+    /// Default [0.3, 3.0].
+    pub search: [f64; 2],
+    /// Fewest points on the outline for the fit to count. Default 5.
+    pub min_matches: usize,
+}
+
+impl Default for ScaleConfig {
+    fn default() -> Self {
+        Self {
+            truncation_m: 0.006,
+            smooth_beams: 5,
+            search: [0.3, 3.0],
+            min_matches: 5,
+        }
+    }
+}
+
+/// What the laser contributes: its outline of the object and the centre.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct LaserReference {
+    /// The object's scan points in beam order, world x, y (m).
+    pub points_xy: Vec<[f64; 2]>,
+    /// Height of the scan plane, world z (m).
+    pub scan_z: f64,
+    /// Estimated object centre in the scan plane, world x, y (m).
+    pub centre_xy: [f64; 2],
+}
+
+/// The reconstruction's inputs (all perception-side).
+#[derive(Clone, Debug)]
+pub struct ReconstructInput<'a> {
+    /// The camera's intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Number of frames.
+    pub frames: usize,
+    /// The feature tracks (frame index, pixel).
+    pub tracks: &'a [Track],
+    /// The first frame's camera pose from the robot's FK and odometry.
+    pub world_from_first_cam: Iso3,
+    /// The laser's outline; None leaves the scale at a 0.25 m guess.
+    pub laser: Option<LaserReference>,
+}
+
+/// How the reconstruction ended.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(tag = "status", content = "reason", rename_all = "snake_case")]
+pub enum ReconStatus {
+    /// A model was built.
+    Ok,
+    /// Too few features to start (texture-less object, object not in view).
+    TooFewFeatures(String),
+    /// The reconstruction broke down.
+    Diverged(String),
+}
+
+impl ReconStatus {
+    /// The status's short name (`ok`, `too_few_features`, `diverged`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            ReconStatus::Ok => "ok",
+            ReconStatus::TooFewFeatures(_) => "too_few_features",
+            ReconStatus::Diverged(_) => "diverged",
+        }
+    }
+}
+
+/// Where the metric scale came from.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScaleSource {
+    /// Points fitted to the laser outline of the object.
+    LrfSurface,
+    /// Only the laser's range to the object's centre (too few points on
+    /// the outline).
+    LrfCentre,
+    /// No laser: an assumed 0.25 m to the points' centroid.
+    Assumed,
+}
+
+/// The scale estimate.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ScaleEstimate {
+    /// Where it came from.
+    pub source: ScaleSource,
+    /// Depth of the initial points' centroid in the first camera, m.
+    pub first_depth_m: f64,
+    /// Correction the outline fit applied to the centre-range guess.
+    pub correction: f64,
+    /// Points on the outline at the chosen scale.
+    pub matched_points: usize,
+    /// RMS horizontal distance of those points to the outline, mm.
+    pub outline_rms_mm: f64,
+}
+
+/// One reconstructed point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SparsePoint {
+    /// The track it came from.
+    pub track: usize,
+    /// Position, world frame (m).
+    pub position: Point3,
+    /// Inlier measurements (frame, pixel).
+    pub observations: Vec<(usize, [f64; 2])>,
+    /// RMS reprojection error over those, px.
+    pub reprojection_rms_px: f64,
+}
+
+/// A start for the initial bundle adjustment: cameras and points.
+type Candidate = (InitMethod, Vec<Iso3>, Vec<Vector3<f64>>);
+
+/// Where the initial reconstruction started from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitMethod {
+    /// The factorisation (paper 3.3).
+    Factorisation,
+    /// Its depth-reversed twin.
+    FactorisationReversed,
+    /// All initial cameras at the first, points on their first rays.
+    SmallMotion,
+}
+
+/// Timings and solver reports of each stage.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ReconReport {
+    /// Initial frames used.
+    pub init_frames: Vec<usize>,
+    /// Tracks through all of them.
+    pub init_points: usize,
+    /// Factorisation's W residual (normalised units).
+    pub factorisation_residual: f64,
+    /// Why the factorisation failed, if it did.
+    pub factorisation_error: Option<String>,
+    /// Which start the initial bundle adjustment kept.
+    pub init_method: Option<InitMethod>,
+    /// Bundle adjustment of the initial reconstruction.
+    pub init_ba: BaReport,
+    /// Frames posed by the sequential stage.
+    pub sequential_frames: usize,
+    /// Frames left without a pose.
+    pub unposed_frames: Vec<usize>,
+    /// Windowed bundle adjustments run.
+    pub windowed_ba: usize,
+    /// Points triangulated by motion stereo.
+    pub triangulated: usize,
+    /// Points added by retriangulation after the first global adjustment.
+    pub retriangulated: usize,
+    /// Measurements rejected as outliers.
+    pub rejected_measurements: usize,
+    /// The global bundle adjustment (after outlier removal), if run.
+    pub global_ba: Option<BaReport>,
+    /// RMS reprojection error before the global bundle adjustment, px.
+    pub before_global_rms_px: f64,
+    /// Factorisation + initial bundle adjustment, ms.
+    pub init_ms: f64,
+    /// Sequential stage, ms (all frames).
+    pub sequential_ms: f64,
+    /// Global bundle adjustment, ms.
+    pub global_ms: f64,
+    /// Everything, ms.
+    pub total_ms: f64,
+}
+
+/// The sparse model: cameras, points, scale and status.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SparseModel {
+    /// How it ended.
+    pub status: ReconStatus,
+    /// Camera pose per frame, world frame (None: not posed).
+    pub world_from_cam: Vec<Option<Iso3>>,
+    /// Points.
+    pub points: Vec<SparsePoint>,
+    /// The scale estimate.
+    pub scale: Option<ScaleEstimate>,
+    /// RMS reprojection error over all inlier measurements, px.
+    pub reprojection_rms_px: f64,
+    /// Stage reports.
+    pub report: ReconReport,
+}
+
+impl SparseModel {
+    fn failed(status: ReconStatus, frames: usize, report: ReconReport) -> SparseModel {
+        SparseModel {
+            status,
+            world_from_cam: vec![None; frames],
+            points: Vec::new(),
+            scale: None,
+            reprojection_rms_px: f64::NAN,
+            report,
+        }
+    }
+
+    /// Writes the points as an ASCII PLY (x y z in metres, world frame,
+    /// plus the track id and RMS reprojection error).
+    pub fn write_ply(&self, path: &std::path::Path) -> std::io::Result<()> {
+        use std::io::Write;
+        let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+        writeln!(
+            f,
+            "ply\nformat ascii 1.0\ncomment graspbed sparse model, world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty int track\nproperty float reprojection_rms_px\nend_header",
+            self.points.len()
+        )?;
+        for p in &self.points {
+            writeln!(
+                f,
+                "{} {} {} {} {}",
+                p.position.x, p.position.y, p.position.z, p.track, p.reprojection_rms_px
+            )?;
+        }
+        f.flush()
+    }
+
+    /// The cameras and summary as JSON: per frame the world_from_cam
+    /// translation (m) and quaternion (x, y, z, w), or null.
+    pub fn cameras_json(&self) -> serde_json::Value {
+        let cams: Vec<serde_json::Value> = self
+            .world_from_cam
+            .iter()
+            .enumerate()
+            .map(|(i, c)| match c {
+                Some(c) => {
+                    let q = c.rotation.coords;
+                    serde_json::json!({
+                        "frame": i,
+                        "translation_m": [c.translation.x, c.translation.y, c.translation.z],
+                        "quaternion_xyzw": [q.x, q.y, q.z, q.w],
+                    })
+                }
+                None => serde_json::json!({"frame": i, "pose": null}),
+            })
+            .collect();
+        serde_json::json!({
+            "status": self.status,
+            "frame": "world_from_cam (camera optical frame: +z forward, +x right, +y down)",
+            "cameras": cams,
+            "points": self.points.len(),
+            "scale": self.scale,
+            "reprojection_rms_px": self.reprojection_rms_px,
+            "report": self.report,
+        })
+    }
+}
+
+fn uv_at(t: &Track, frame: usize) -> Option<[f64; 2]> {
+    t.points
+        .binary_search_by_key(&frame, |p| p.0)
+        .ok()
+        .map(|i| [t.points[i].1[0] as f64, t.points[i].1[1] as f64])
+}
+
+/// The working state: everything in the first camera's frame.
+struct State<'a> {
+    k: Intrinsics,
+    tracks: &'a [Track],
+    cams: Vec<Iso3>,
+    posed: Vec<bool>,
+    pts: Vec<Vector3<f64>>,
+    has_pt: Vec<bool>,
+    /// (track, frame) measurements rejected as outliers.
+    outlier: std::collections::HashSet<(usize, usize)>,
+    /// Tracks seen per frame: (track, pixel).
+    frame_obs: Vec<Vec<(usize, [f64; 2])>>,
+}
+
+impl State<'_> {
+    fn measurements(&self, cam_filter: impl Fn(usize) -> bool) -> Vec<Measurement> {
+        let mut ms = Vec::new();
+        for (ti, t) in self.tracks.iter().enumerate() {
+            if !self.has_pt[ti] {
+                continue;
+            }
+            for &(f, p) in &t.points {
+                if f < self.posed.len()
+                    && self.posed[f]
+                    && cam_filter(f)
+                    && !self.outlier.contains(&(ti, f))
+                {
+                    ms.push(Measurement {
+                        camera: f,
+                        point: ti,
+                        uv: [p[0] as f64, p[1] as f64],
+                    });
+                }
+            }
+        }
+        ms
+    }
+
+    fn rms(&self) -> f64 {
+        let ms = self.measurements(|_| true);
+        let sq: f64 = ms
+            .iter()
+            .map(|m| {
+                ba::reprojection_error(&self.k, &self.cams[m.camera], &self.pts[m.point], m.uv)
+                    .powi(2)
+            })
+            .sum();
+        (sq / ms.len().max(1) as f64).sqrt()
+    }
+
+    /// Motion stereo for track `ti` seen at `uv` in posed frame `f`: the
+    /// two-view least-squares point against the track's posed frame with
+    /// the widest ray angle (at least `min_parallax_deg`). Kept if it
+    /// reprojects within `max_reprojection_px` in at least
+    /// `min_inlier_fraction` of the track's posed frames (tracks drift
+    /// slowly; the frames that disagree become outliers).
+    fn triangulate(&mut self, ti: usize, f: usize, uv: [f64; 2], cfg: &ReconstructConfig) -> bool {
+        let n = self.posed.len();
+        let t = &self.tracks[ti];
+        let k = self.k;
+        let mut best: Option<(Vector3<f64>, f64)> = None;
+        for &(g, p) in &t.points {
+            if g == f || g >= n || !self.posed[g] {
+                continue;
+            }
+            if let Some((x, ang)) = ba::triangulate(
+                &k,
+                &self.cams[g],
+                [p[0] as f64, p[1] as f64],
+                &self.cams[f],
+                uv,
+            ) {
+                if ang >= cfg.min_parallax_deg.to_radians()
+                    && best.as_ref().is_none_or(|b| ang > b.1)
+                {
+                    best = Some((x, ang));
+                }
+            }
+        }
+        let Some((x, _)) = best else {
+            return false;
+        };
+        let errs: Vec<(usize, f64)> = t
+            .points
+            .iter()
+            .filter(|&&(g, _)| g < n && self.posed[g])
+            .map(|&(g, p)| {
+                (
+                    g,
+                    ba::reprojection_error(&k, &self.cams[g], &x, [p[0] as f64, p[1] as f64]),
+                )
+            })
+            .collect();
+        let good = errs
+            .iter()
+            .filter(|e| e.1 <= cfg.max_reprojection_px)
+            .count();
+        if good < 2 || (good as f64) < cfg.min_inlier_fraction * errs.len() as f64 {
+            return false;
+        }
+        for (g, e) in errs {
+            if e > cfg.max_reprojection_px {
+                self.outlier.insert((ti, g));
+            } else {
+                self.outlier.remove(&(ti, g));
+            }
+        }
+        self.pts[ti] = x;
+        self.has_pt[ti] = true;
+        true
+    }
+
+    /// Re-solves frame `f`'s pose from its inlier measurements of known
+    /// points, starting from its current pose.
+    fn refine_pose(&mut self, f: usize, cfg: &ReconstructConfig) {
+        let (xs, uvs): (Vec<Vector3<f64>>, Vec<[f64; 2]>) = self.frame_obs[f]
+            .iter()
+            .filter(|(ti, _)| self.has_pt[*ti] && !self.outlier.contains(&(*ti, f)))
+            .map(|(ti, uv)| (self.pts[*ti], *uv))
+            .unzip();
+        if xs.len() >= cfg.min_pose_points {
+            self.cams[f] = ba::solve_pose(&self.k, &xs, &uvs, self.cams[f], &cfg.ba).0;
+        }
+    }
+
+    /// Marks measurements beyond `thr` as outliers and drops points left
+    /// with fewer than two; returns how many were rejected.
+    fn reject(&mut self, thr: f64) -> usize {
+        let mut n = 0;
+        for ti in 0..self.tracks.len() {
+            if !self.has_pt[ti] {
+                continue;
+            }
+            let mut good = 0;
+            for &(f, p) in &self.tracks[ti].points {
+                if f >= self.posed.len() || !self.posed[f] || self.outlier.contains(&(ti, f)) {
+                    continue;
+                }
+                let e = ba::reprojection_error(
+                    &self.k,
+                    &self.cams[f],
+                    &self.pts[ti],
+                    [p[0] as f64, p[1] as f64],
+                );
+                if e > thr {
+                    self.outlier.insert((ti, f));
+                    n += 1;
+                } else {
+                    good += 1;
+                }
+            }
+            if good < 2 {
+                self.has_pt[ti] = false;
+            }
+        }
+        n
+    }
+
+    /// Bundle adjustment of the free cameras and points over the
+    /// measurements of the cameras `use_cam` passes.
+    fn adjust(
+        &mut self,
+        free_cams: &[bool],
+        free_pts: &[bool],
+        use_cam: impl Fn(usize) -> bool,
+        anchor: Option<(usize, f64)>,
+        cfg: &BaConfig,
+    ) -> BaReport {
+        let ms = self.measurements(use_cam);
+        let cam_fixed: Vec<bool> = free_cams.iter().map(|f| !f).collect();
+        let pt_fixed: Vec<bool> = free_pts.iter().map(|f| !f).collect();
+        ba::bundle_adjust(
+            &self.k,
+            &mut self.cams,
+            &mut self.pts,
+            &ms,
+            &cam_fixed,
+            &pt_fixed,
+            anchor,
+            cfg,
+        )
+    }
+}
+
+/// Perspective cameras (`cam_from_obj`) and points from a factorisation,
+/// with the shape in units where frame 0's centroid depth is 1; `reverse`
+/// picks the depth-reversed solution.
+fn perspective_from_factorisation(
+    fac: &super::factorize::Factorization,
+    reverse: bool,
+) -> Option<(Vec<Iso3>, Vec<Vector3<f64>>)> {
+    let flip = |v: Vector3<f64>| {
+        if reverse {
+            Vector3::new(v.x, v.y, -v.z)
+        } else {
+            v
+        }
+    };
+    let mut cams = Vec::with_capacity(fac.motion.len());
+    let s0 = 0.5 * (fac.motion[0][0].norm() + fac.motion[0][1].norm());
+    for (m, t) in fac.motion.iter().zip(&fac.translation) {
+        let (a, b) = (flip(m[0]) / s0, flip(m[1]) / s0);
+        let s = 0.5 * (a.norm() + b.norm());
+        if s.is_nan() || s <= 1e-9 {
+            return None;
+        }
+        let i = a.normalize();
+        let j = (b - b.dot(&i) * i).normalize();
+        let kk = i.cross(&j);
+        let r = nalgebra::Matrix3::from_rows(&[i.transpose(), j.transpose(), kk.transpose()]);
+        let rot = UnitQuat::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r));
+        let z = 1.0 / s;
+        cams.push(Iso3::from_parts(
+            Vector3::new(t[0] * z, t[1] * z, z).into(),
+            rot,
+        ));
+    }
+    let pts = fac.shape.iter().map(|p| flip(*p) * s0).collect();
+    Some((cams, pts))
+}
+
+/// Runs the whole sparse reconstruction.
+pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseModel {
+    let t_all = Instant::now();
+    let k = input.intrinsics;
+    let n = input.frames;
+    let mut report = ReconReport::default();
+    // The initial frames: every `init_stride`-th; if too few tracks last
+    // that long, a shorter stride (down to consecutive frames).
+    let mut chosen: Option<(Vec<usize>, Vec<usize>)> = None;
+    let mut counts = Vec::new();
+    for stride in (1..=cfg.init_stride.max(1)).rev() {
+        let picks: Vec<usize> = (0..cfg.init_frames.max(3)).map(|i| i * stride).collect();
+        let last = *picks.last().unwrap_or(&0);
+        if n <= last {
+            continue;
+        }
+        let full: Vec<usize> = (0..input.tracks.len())
+            .filter(|&ti| picks.iter().all(|&f| uv_at(&input.tracks[ti], f).is_some()))
+            .collect();
+        counts.push(format!("{} through frames 0..={last}", full.len()));
+        if full.len() >= cfg.min_init_points {
+            chosen = Some((picks, full));
+            break;
+        }
+    }
+    let Some((picks, full)) = chosen else {
+        return SparseModel::failed(
+            ReconStatus::TooFewFeatures(if counts.is_empty() {
+                format!("{n} frames are too few for the initial reconstruction")
+            } else {
+                format!(
+                    "too few features tracked for the initial reconstruction ({}; need {}): the object shows too little texture",
+                    counts.join(", "),
+                    cfg.min_init_points
+                )
+            }),
+            n,
+            report,
+        );
+    };
+    let last = *picks.last().unwrap_or(&0);
+    report.init_frames = picks.clone();
+    report.init_points = full.len();
+    let obs: Vec<Vec<[f64; 2]>> = picks
+        .iter()
+        .map(|&f| {
+            full.iter()
+                .map(|&ti| {
+                    let p = uv_at(&input.tracks[ti], f).unwrap_or([0.0, 0.0]);
+                    [(p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy]
+                })
+                .collect()
+        })
+        .collect();
+    let fac = factorize(&obs);
+    match &fac {
+        Ok(f) => report.factorisation_residual = f.residual_rms,
+        Err(e) => report.factorisation_error = Some(e.to_string()),
+    }
+
+    // First guess of the metric depth of the points' centroid: the laser's
+    // range from the first camera to the object's centre.
+    let cam0_from_world = input.world_from_first_cam.inverse();
+    let first_depth = match &input.laser {
+        Some(l) => {
+            let c = cam0_from_world * Point3::new(l.centre_xy[0], l.centre_xy[1], l.scan_z);
+            c.coords.norm()
+        }
+        None => 0.25,
+    };
+
+    let mut st = State {
+        k,
+        tracks: input.tracks,
+        cams: vec![Iso3::identity(); n],
+        posed: vec![false; n],
+        pts: vec![Vector3::zeros(); input.tracks.len()],
+        has_pt: vec![false; input.tracks.len()],
+        outlier: Default::default(),
+        frame_obs: vec![Vec::new(); n],
+    };
+    for (ti, t) in input.tracks.iter().enumerate() {
+        for &(f, p) in &t.points {
+            if f < n {
+                st.frame_obs[f].push((ti, [p[0] as f64, p[1] as f64]));
+            }
+        }
+    }
+
+    // Candidates: both depth-reversal solutions of the factorisation and a
+    // small-motion start (every initial camera at the first one, points on
+    // their first rays at the laser's depth), which wins when the metric
+    // upgrade fails on too little rotation or its solutions fit worse
+    // (measured: stapler). Each is bundle-adjusted; the lowest
+    // reprojection error wins.
+    let mut candidates: Vec<Candidate> = Vec::new();
+    if let Ok(fac) = &fac {
+        for reverse in [false, true] {
+            let Some((cams, pts)) = perspective_from_factorisation(fac, reverse) else {
+                continue;
+            };
+            let t0_inv = cams[0].inverse();
+            let mut cams_ref: Vec<Iso3> = cams.iter().map(|c| c * t0_inv).collect();
+            let mut pts_ref: Vec<Vector3<f64>> = pts
+                .iter()
+                .map(|p| (cams[0] * Point3::from(*p)).coords)
+                .collect();
+            // Metric guess: centroid depth 1 -> first_depth.
+            for c in &mut cams_ref {
+                c.translation.vector *= first_depth;
+            }
+            for p in &mut pts_ref {
+                *p *= first_depth;
+            }
+            let method = if reverse {
+                InitMethod::FactorisationReversed
+            } else {
+                InitMethod::Factorisation
+            };
+            candidates.push((method, cams_ref, pts_ref));
+        }
+    }
+    let small_motion: Candidate = (
+        InitMethod::SmallMotion,
+        vec![Iso3::identity(); picks.len()],
+        full.iter()
+            .map(|&ti| {
+                let p = uv_at(&input.tracks[ti], 0).unwrap_or([k.cx, k.cy]);
+                Vector3::new((p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy, 1.0) * first_depth
+            })
+            .collect(),
+    );
+    candidates.push(small_motion);
+    let mut best: Option<(f64, Candidate, BaReport)> = None;
+    for (method, mut cams_ref, mut pts_ref) in candidates {
+        let ms: Vec<Measurement> = picks
+            .iter()
+            .enumerate()
+            .flat_map(|(ci, &f)| {
+                full.iter().enumerate().filter_map(move |(pi, &ti)| {
+                    uv_at(&input.tracks[ti], f).map(|uv| Measurement {
+                        camera: ci,
+                        point: pi,
+                        uv,
+                    })
+                })
+            })
+            .collect();
+        let mut fixed = vec![false; picks.len()];
+        fixed[0] = true;
+        let pts_free = vec![false; pts_ref.len()];
+        let d_last = cams_ref[picks.len() - 1].translation.vector.norm();
+        let anchor = (d_last > 1e-6).then_some((picks.len() - 1, d_last));
+        let r = ba::bundle_adjust(
+            &k,
+            &mut cams_ref,
+            &mut pts_ref,
+            &ms,
+            &fixed,
+            &pts_free,
+            anchor,
+            &BaConfig {
+                max_iterations: cfg.ba.max_iterations * 2,
+                ..cfg.ba
+            },
+        );
+        if best.as_ref().is_none_or(|b| r.final_rms_px < b.0) {
+            best = Some((r.final_rms_px, (method, cams_ref, pts_ref), r));
+        }
+    }
+    let Some((_, (method, cams_ref, pts_ref), init_ba)) = best else {
+        return SparseModel::failed(
+            ReconStatus::Diverged("initial reconstruction: degenerate motion".into()),
+            n,
+            report,
+        );
+    };
+    report.init_method = Some(method);
+    report.init_ba = init_ba;
+    for (ci, &f) in picks.iter().enumerate() {
+        st.cams[f] = cams_ref[ci];
+        st.posed[f] = true;
+    }
+    for (pi, &ti) in full.iter().enumerate() {
+        st.pts[ti] = pts_ref[pi];
+        st.has_pt[ti] = true;
+    }
+    report.rejected_measurements += st.reject(cfg.max_reprojection_px);
+    report.init_ms = t_all.elapsed().as_secs_f64() * 1e3;
+    if init_ba.final_rms_px > 4.0 * cfg.max_reprojection_px {
+        return SparseModel::failed(
+            ReconStatus::Diverged(format!(
+                "initial bundle adjustment left {:.1} px RMS",
+                init_ba.final_rms_px
+            )),
+            n,
+            report,
+        );
+    }
+
+    // Sequential reconstruction.
+    let t_seq = Instant::now();
+    let mut order: Vec<usize> = Vec::new();
+    let mut unposed_run = 0;
+    for f in 1..n {
+        if st.posed[f] {
+            order.push(f);
+            continue;
+        }
+        // (A) the pose from known points.
+        let known: Vec<(usize, [f64; 2])> = st.frame_obs[f]
+            .iter()
+            .filter(|(ti, _)| st.has_pt[*ti])
+            .cloned()
+            .collect();
+        let init = (0..n)
+            .filter(|&g| st.posed[g])
+            .min_by_key(|&g| g.abs_diff(f))
+            .map(|g| st.cams[g])
+            .unwrap_or_else(Iso3::identity);
+        let mut ok = known.len() >= cfg.min_pose_points;
+        if ok {
+            let xs: Vec<Vector3<f64>> = known.iter().map(|(ti, _)| st.pts[*ti]).collect();
+            let uvs: Vec<[f64; 2]> = known.iter().map(|(_, uv)| *uv).collect();
+            let (pose, errs) = ba::solve_pose(&k, &xs, &uvs, init, &cfg.ba);
+            let inl: Vec<usize> = (0..errs.len())
+                .filter(|&i| errs[i] <= cfg.max_reprojection_px)
+                .collect();
+            if inl.len() >= cfg.min_pose_points {
+                let xi: Vec<Vector3<f64>> = inl.iter().map(|&i| xs[i]).collect();
+                let ui: Vec<[f64; 2]> = inl.iter().map(|&i| uvs[i]).collect();
+                let (pose, _) = ba::solve_pose(&k, &xi, &ui, pose, &cfg.ba);
+                for (i, e) in errs.iter().enumerate() {
+                    if *e > cfg.max_reprojection_px {
+                        st.outlier.insert((known[i].0, f));
+                        report.rejected_measurements += 1;
+                    }
+                }
+                st.cams[f] = pose;
+                st.posed[f] = true;
+            } else {
+                ok = false;
+            }
+        }
+        if !ok {
+            report.unposed_frames.push(f);
+            unposed_run += 1;
+            if unposed_run > cfg.max_unposed_run {
+                let mut m = SparseModel::failed(
+                    ReconStatus::Diverged(format!(
+                        "frames {}..={f}: too few tracked points with known 3-D position to find the camera",
+                        f + 1 - unposed_run
+                    )),
+                    n,
+                    report,
+                );
+                m.report.total_ms = t_all.elapsed().as_secs_f64() * 1e3;
+                return m;
+            }
+            continue;
+        }
+        unposed_run = 0;
+        order.push(f);
+        report.sequential_frames += 1;
+        // (B) new points by motion stereo.
+        let cands: Vec<(usize, [f64; 2])> = st.frame_obs[f]
+            .iter()
+            .filter(|(ti, _)| !st.has_pt[*ti])
+            .cloned()
+            .collect();
+        for (ti, uv) in cands {
+            if st.triangulate(ti, f, uv, cfg) {
+                report.triangulated += 1;
+            }
+        }
+        // Windowed bundle adjustment.
+        if cfg.window_every > 0 && report.sequential_frames % cfg.window_every == 0 {
+            let window: Vec<usize> = order
+                .iter()
+                .rev()
+                .take(cfg.window_frames)
+                .cloned()
+                .collect();
+            let mut free_cams = vec![false; n];
+            for &g in &window {
+                free_cams[g] = g != 0;
+            }
+            let mut free_pts = vec![false; input.tracks.len()];
+            for &g in &window {
+                for (ti, _) in &st.frame_obs[g] {
+                    if st.has_pt[*ti] {
+                        free_pts[*ti] = true;
+                    }
+                }
+            }
+            st.adjust(&free_cams, &free_pts, |_| true, None, &cfg.ba);
+            report.rejected_measurements += st.reject(cfg.max_reprojection_px);
+            report.windowed_ba += 1;
+        }
+    }
+    report.sequential_ms = t_seq.elapsed().as_secs_f64() * 1e3;
+    report.before_global_rms_px = st.rms();
+
+    // Global bundle adjustment over keyframes (the initial frames and every
+    // `keyframe_stride`-th), the other frames' poses refined against the
+    // adjusted points; outlier removal; once more.
+    if cfg.global_ba {
+        let t_g = Instant::now();
+        let stride = cfg.keyframe_stride.max(1);
+        let key: Vec<bool> = (0..n)
+            .map(|f| st.posed[f] && (f % stride == 0 || picks.contains(&f) || f + 1 == n))
+            .collect();
+        let free_cams: Vec<bool> = (0..n).map(|f| f != 0 && key[f]).collect();
+        let mut r = BaReport::default();
+        for round in 0..2 {
+            let free_pts = st.has_pt.clone();
+            r = st.adjust(
+                &free_cams,
+                &free_pts,
+                |f| key[f],
+                Some((last, st.cams[last].translation.vector.norm())),
+                &BaConfig {
+                    max_iterations: cfg.global_iterations,
+                    ..cfg.ba
+                },
+            );
+            for (f, &is_key) in key.iter().enumerate() {
+                if st.posed[f] && !is_key {
+                    st.refine_pose(f, cfg);
+                }
+            }
+            if round == 0 {
+                report.rejected_measurements += st.reject(cfg.max_reprojection_px);
+                // Retriangulation with the adjusted poses: every track
+                // still without a point, from its last posed frame.
+                for ti in 0..input.tracks.len() {
+                    if st.has_pt[ti] {
+                        continue;
+                    }
+                    let last_posed = input.tracks[ti]
+                        .points
+                        .iter()
+                        .rev()
+                        .find(|p| p.0 < n && st.posed[p.0])
+                        .map(|p| (p.0, [p.1[0] as f64, p.1[1] as f64]));
+                    if let Some((f, uv)) = last_posed {
+                        if st.triangulate(ti, f, uv, cfg) {
+                            report.retriangulated += 1;
+                        }
+                    }
+                }
+            }
+        }
+        r.initial_rms_px = report.before_global_rms_px;
+        r.final_rms_px = st.rms();
+        report.global_ba = Some(r);
+        report.global_ms = t_g.elapsed().as_secs_f64() * 1e3;
+    }
+
+    // Scale from the laser outline, then registration.
+    let scale = fit_scale(&st, input, &full, &cfg.scale);
+    let world_from_ref = input.world_from_first_cam;
+    let s = scale.correction;
+    let world_from_cam: Vec<Option<Iso3>> = (0..n)
+        .map(|f| {
+            st.posed[f].then(|| {
+                let mut c = st.cams[f];
+                c.translation.vector *= s;
+                world_from_ref * c.inverse()
+            })
+        })
+        .collect();
+    let mut points = Vec::new();
+    let mut sq_all = 0.0;
+    let mut n_all = 0usize;
+    for (ti, t) in input.tracks.iter().enumerate() {
+        if !st.has_pt[ti] {
+            continue;
+        }
+        let mut o = Vec::new();
+        let mut sq = 0.0;
+        for &(f, p) in &t.points {
+            if f < n && st.posed[f] && !st.outlier.contains(&(ti, f)) {
+                let uv = [p[0] as f64, p[1] as f64];
+                sq += ba::reprojection_error(&k, &st.cams[f], &st.pts[ti], uv).powi(2);
+                o.push((f, uv));
+            }
+        }
+        sq_all += sq;
+        n_all += o.len();
+        points.push(SparsePoint {
+            track: ti,
+            position: world_from_ref * Point3::from(st.pts[ti] * s),
+            reprojection_rms_px: (sq / o.len().max(1) as f64).sqrt(),
+            observations: o,
+        });
+    }
+    report.total_ms = t_all.elapsed().as_secs_f64() * 1e3;
+    SparseModel {
+        status: ReconStatus::Ok,
+        world_from_cam,
+        points,
+        scale: Some(scale),
+        reprojection_rms_px: (sq_all / n_all.max(1) as f64).sqrt(),
+        report,
+    }
+}
+
+/// Scales the reference-frame reconstruction about the first camera so that
+/// its points near the scan plane lie on the laser's outline.
+fn fit_scale(
+    st: &State,
+    input: &ReconstructInput,
+    init_tracks: &[usize],
+    cfg: &ScaleConfig,
+) -> ScaleEstimate {
+    let centroid_depth = {
+        let c: Vector3<f64> = init_tracks
+            .iter()
+            .map(|&ti| st.pts[ti])
+            .sum::<Vector3<f64>>()
+            / init_tracks.len().max(1) as f64;
+        c.z
+    };
+    let mut est = ScaleEstimate {
+        source: if input.laser.is_some() {
+            ScaleSource::LrfCentre
+        } else {
+            ScaleSource::Assumed
+        },
+        first_depth_m: centroid_depth,
+        correction: 1.0,
+        matched_points: 0,
+        outline_rms_mm: f64::NAN,
+    };
+    let Some(l) = &input.laser else {
+        return est;
+    };
+    if l.points_xy.len() < 2 {
+        return est;
+    }
+    // Smoothed outline.
+    let m = l.points_xy.len();
+    let h = cfg.smooth_beams;
+    let outline: Vec<[f64; 2]> = (0..m)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(h), (i + h + 1).min(m));
+            let n = (b - a) as f64;
+            let sx: f64 = l.points_xy[a..b].iter().map(|p| p[0]).sum();
+            let sy: f64 = l.points_xy[a..b].iter().map(|p| p[1]).sum();
+            [sx / n, sy / n]
+        })
+        .collect();
+    // Distance in 3-D from a world point to the outline (at the scan
+    // plane's height).
+    let dist = |p: &Point3| {
+        let dz = p.z - l.scan_z;
+        let mut best = f64::INFINITY;
+        for w in outline.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let len2 = dx * dx + dy * dy;
+            let t = if len2 > 0.0 {
+                (((p.x - a[0]) * dx + (p.y - a[1]) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let (qx, qy) = (a[0] + t * dx - p.x, a[1] + t * dy - p.y);
+            best = best.min(qx * qx + qy * qy);
+        }
+        (best + dz * dz).sqrt()
+    };
+    let wr = input.world_from_first_cam;
+    let pts: Vec<Vector3<f64>> = (0..st.pts.len())
+        .filter(|&ti| st.has_pt[ti])
+        .map(|ti| st.pts[ti])
+        .collect();
+    let eval = |s: f64| {
+        let mut cost = 0.0;
+        let mut matched = 0;
+        let mut sq = 0.0;
+        let tau = cfg.truncation_m;
+        for p in &pts {
+            let w = wr * Point3::from(p * s);
+            if (w.z - l.scan_z).abs() > tau {
+                cost += tau * tau;
+                continue;
+            }
+            let d = dist(&w);
+            if d < tau {
+                cost += d * d;
+                matched += 1;
+                sq += d * d;
+            } else {
+                cost += tau * tau;
+            }
+        }
+        (cost, matched, sq)
+    };
+    // Log-spaced grid over the search range, then a finer pass about the
+    // best.
+    let mut best = (f64::INFINITY, 1.0);
+    let (l0, l1) = (cfg.search[0].max(1e-3).ln(), cfg.search[1].max(1e-3).ln());
+    let steps = 800;
+    let step = (l1 - l0) / steps as f64;
+    for i in 0..=steps {
+        let s = (l0 + step * i as f64).exp();
+        let c = eval(s).0;
+        if c < best.0 {
+            best = (c, s);
+        }
+    }
+    let centre = best.1.ln();
+    for i in -20..=20 {
+        let s = (centre + step * i as f64 / 20.0).exp();
+        let c = eval(s).0;
+        if c < best.0 {
+            best = (c, s);
+        }
+    }
+    let (_, matched, sq) = eval(best.1);
+    if matched >= cfg.min_matches {
+        est.source = ScaleSource::LrfSurface;
+        est.correction = best.1;
+        est.matched_points = matched;
+        est.outline_rms_mm = (sq / matched as f64).sqrt() * 1e3;
+        est.first_depth_m = centroid_depth * best.1;
+    } else {
+        est.matched_points = matched;
+    }
+    est
+}
+
+/// Per-frame windows around the object: the laser's target projected with
+/// the robot's own camera pose (FK of the encoders and odometry), +- half
+/// pixels.
+pub fn object_window(
+    k: &Intrinsics,
+    world_from_cam: &Iso3,
+    target: &Point3,
+    half_px: f64,
+) -> [f32; 4] {
+    let uv = k
+        .project(&(world_from_cam.inverse() * target))
+        .unwrap_or([k.cx, k.cy]);
+    [
+        (uv[0] - half_px) as f32,
+        (uv[1] - half_px) as f32,
+        (uv[0] + half_px) as f32,
+        (uv[1] + half_px) as f32,
+    ]
+}
+
+/// The tracks of a captured sequence and what each frame did to them.
+#[derive(Clone, Debug)]
+pub struct Tracked {
+    /// The tracker after the last frame (all tracks).
+    pub tracker: Tracker,
+    /// Per frame.
+    pub stats: Vec<FrameStats>,
+    /// Tracking time over all frames, ms.
+    pub klt_ms: f64,
+}
+
+/// Tracks features through the captured frames, each frame's features
+/// replenished inside the window around the laser's target (`half_px`
+/// either side of its projection through the robot's own camera pose).
+pub fn track_observation(
+    obs: &Observation,
+    model: &RobotModel,
+    cfg: &KltConfig,
+    half_px: f64,
+) -> Tracked {
+    let t0 = Instant::now();
+    let mut tracker = Tracker::new(*cfg);
+    let mut stats = Vec::with_capacity(obs.captures.len());
+    for c in &obs.captures {
+        let roi = own_camera_pose(model, c)
+            .map(|w| object_window(&c.image.intrinsics, &w, &obs.plan.target, half_px));
+        stats.push(tracker.process(c.index, &c.image.gray, roi));
+    }
+    Tracked {
+        tracker,
+        stats,
+        klt_ms: t0.elapsed().as_secs_f64() * 1e3,
+    }
+}
+
+/// The camera pose the robot believes in at a capture: odometry times the
+/// forward kinematics of the encoders to the camera link.
+pub fn own_camera_pose(model: &RobotModel, c: &Capture) -> Option<Iso3> {
+    model
+        .fk_link(&c.encoders, &model.names.camera_link)
+        .map(|p| c.odometry.to_iso3() * p)
+}
+
+/// The reconstruction's input from an observation and its tracks: the
+/// first capture's own camera pose and the laser's outline (None if the
+/// observation has no frames).
+pub fn input_from_observation<'a>(
+    obs: &Observation,
+    model: &RobotModel,
+    tracks: &'a [Track],
+) -> Option<ReconstructInput<'a>> {
+    let first = obs.captures.first()?;
+    let laser = match &obs.localised {
+        Localised::Found {
+            centre_xy,
+            points_xy,
+            ..
+        } => Some(LaserReference {
+            points_xy: points_xy.clone(),
+            scan_z: obs.world_from_laser.translation.z,
+            centre_xy: *centre_xy,
+        }),
+        Localised::NotFound { .. } => None,
+    };
+    Some(ReconstructInput {
+        intrinsics: first.image.intrinsics,
+        frames: obs.captures.len(),
+        tracks,
+        world_from_first_cam: own_camera_pose(model, first)?,
+        laser,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::perception::synthetic::sequence;
+
+    #[test]
+    fn synthetic_sequence_is_reconstructed_to_scale() {
+        let seq = sequence(7, 0.3);
+        let (truth, pts) = (&seq.world_from_cam, &seq.points);
+        let input = seq.input();
+        let m = reconstruct(&input, &ReconstructConfig::default());
+        // Deterministic: the same input gives the same model.
+        let again = reconstruct(&input, &ReconstructConfig::default());
+        assert_eq!(m.world_from_cam, again.world_from_cam);
+        assert_eq!(m.points, again.points);
+        assert_eq!(m.status, ReconStatus::Ok, "{:?}", m.report);
+        let e = crate::eval::recon::trajectory_error(&m.world_from_cam, truth).unwrap();
+        let d: Vec<f64> = m
+            .points
+            .iter()
+            .map(|p| {
+                pts.iter()
+                    .map(|q| (p.position.coords - q).norm())
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        eprintln!(
+            "{e:?}; {} points, reprojection {:.2} px, scale {:?}; report {:?}",
+            m.points.len(),
+            m.reprojection_rms_px,
+            m.scale,
+            m.report
+        );
+        assert!(e.frames == truth.len());
+        assert!(e.ate_mm < 2.0, "ATE {} mm", e.ate_mm);
+        assert!(
+            e.scale_error_pct.abs() < 2.0,
+            "scale {} %",
+            e.scale_error_pct
+        );
+        assert!(m.reprojection_rms_px < 0.6, "{} px", m.reprojection_rms_px);
+        assert!(d.iter().all(|x| *x < 1e-2));
+        assert_eq!(m.scale.unwrap().source, ScaleSource::LrfSurface);
+    }
+}
+
+#[cfg(test)]
+mod failure_tests {
+    use super::*;
+    use crate::perception::synthetic::sequence;
+
+    #[test]
+    fn too_few_tracks_is_a_too_few_features_status() {
+        let mut seq = sequence(3, 0.3);
+        seq.tracks.truncate(10);
+        let m = reconstruct(&seq.input(), &ReconstructConfig::default());
+        assert!(
+            matches!(&m.status, ReconStatus::TooFewFeatures(r) if r.contains("too little texture")),
+            "{:?}",
+            m.status
+        );
+        assert!(m.points.is_empty() && m.world_from_cam.iter().all(|c| c.is_none()));
+    }
+
+    #[test]
+    fn a_short_sequence_is_a_clear_status() {
+        let seq = sequence(3, 0.3);
+        let mut input = seq.input();
+        input.frames = 2;
+        let m = reconstruct(&input, &ReconstructConfig::default());
+        assert_eq!(m.status.name(), "too_few_features", "{:?}", m.status);
+    }
+}
