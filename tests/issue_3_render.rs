@@ -376,7 +376,7 @@ fn object_gradient_energy(sc: &Scene) -> (f64, usize) {
             return false;
         }
         let q = obj_from_cam * k.unproject([x as f64 + 0.5, y as f64 + 0.5], z as f64);
-        (0..3).all(|i| q[i] >= lo[i] - 1e-3 && q[i] <= hi[i] + 1e-3)
+        (0..4).all(|i| q[i] >= lo[i] - 1e-3 && q[i] <= hi[i] + 1e-3)
     };
     let g = &f.image.gray;
     let mut e: Vec<f64> = Vec::new();
@@ -459,6 +459,40 @@ fn an_unchanged_world_renders_identical_frames() {
     let bg = sc.render.background.map(linear_to_srgb8);
     let non_bg = a.image.rgb.pixels().filter(|p| p.0 != bg).count();
     assert!(non_bg > 1000, "{non_bg} non-background pixels");
+}
+
+#[test]
+fn renderers_on_several_threads_share_one_device() {
+    // Test binaries and suites draw from several threads on the shared
+    // device; every frame must read back (CI once saw "readback mapping
+    // failed" when another thread's poll ran this frame's callbacks).
+    let sc = scene::load(&common::paper_scene("box")).unwrap();
+    let sim = SimWorld::new(&sc).unwrap();
+    let poses = BodyPoses::from_sim(&sim);
+    let reference = {
+        let mut r = Renderer::shared().unwrap();
+        let world = r.load_scene(&sc).unwrap();
+        r.wrist_frame(&world, &poses, 0).unwrap().image.rgb
+    };
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..4)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut r = Renderer::shared().unwrap();
+                    let world = r.load_scene(&sc).unwrap();
+                    for i in 0..40 {
+                        let f = r
+                            .wrist_frame(&world, &poses, i)
+                            .unwrap_or_else(|e| panic!("frame {i}: {e}"));
+                        assert_eq!(f.image.rgb.dimensions(), reference.dimensions());
+                    }
+                })
+            })
+            .collect();
+        for h in handles {
+            h.join().unwrap();
+        }
+    });
 }
 
 #[test]

@@ -1123,10 +1123,21 @@ impl Renderer {
                     }
                 });
         }
-        device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| RenderError::Gpu(format!("waiting for the frame: {e}")))?;
-        let status = ok.lock().map(|g| *g).unwrap_or((None, None));
+        // The device may be shared by renderers on several threads (tests,
+        // suites): another thread's poll can pick up this frame's map
+        // callbacks and run them just after our poll returns. Poll again
+        // until both callbacks have run (or a generous deadline passes).
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        let status = loop {
+            device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| RenderError::Gpu(format!("waiting for the frame: {e}")))?;
+            let status = ok.lock().map(|g| *g).unwrap_or((None, None));
+            if (status.0.is_some() && status.1.is_some()) || std::time::Instant::now() > deadline {
+                break status;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        };
         if status != (Some(true), Some(true)) {
             return Err(RenderError::Gpu(format!(
                 "readback mapping failed: {status:?}"
