@@ -10,9 +10,13 @@
 //!   stereo.
 //! * [`reconstruct`]: initial + sequential reconstruction, laser scale,
 //!   registration: the [`reconstruct::SparseModel`].
+//! * [`dense`]: affine triangle patches, oriented points, voxel voting,
+//!   thinning, the solid model and the hierarchy: the planner's
+//!   [`crate::model::VoxelModel`] from images.
 //! * [`synthetic`]: a rendered-free synthetic sequence for tests and benches.
 
 pub mod ba;
+pub mod dense;
 pub mod factorize;
 pub mod klt;
 pub mod localise;

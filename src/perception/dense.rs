@@ -1,0 +1,1646 @@
+//! Dense shape from images (paper 3.3.3, 4.2 and 5.1): affine triangle
+//! patches between close frame pairs -> oriented points -> voxel voting ->
+//! thinning -> volumetric (solid) model -> hierarchy, all in the world
+//! frame (metres), from the sparse model's cameras and points and the
+//! frames' pixels only.
+//!
+//! * **Patches** ([`patch_pair`]): the object's sparse features seen in
+//!   both frames of a pair are Delaunay-triangulated in frame A; every
+//!   pixel P inside a triangle gets its affine invariants (alpha, beta)
+//!   from `P = alpha (p2 - p1) + beta (p3 - p1) + p1` and its presumed
+//!   pixel `Q = alpha (p2' - p1') + beta (p3' - p1') + p1'` in frame B.
+//!   Q is kept when it lies within [`DenseConfig::epipolar_px`] of P's
+//!   epipolar line and its intensity matches P's within
+//!   [`DenseConfig::intensity_tol`]; P and Q are then triangulated (motion
+//!   stereo) and the point takes the patch's normal, turned towards the
+//!   cameras: an **oriented point**.
+//! * **Voting** ([`vote`]): every oriented point votes its voxel and the
+//!   six face-adjacent voxels (the paper votes "the adjacent voxels too");
+//!   voxels with enough votes from enough pairs are kept with the mean
+//!   position and normal of their votes. Points from one pair's affine error
+//!   (phantoms) rarely gather votes from several pairs.
+//! * **Thinning** ([`thin`], paper 5.1): from the most voted voxel, a
+//!   cylinder along its normal collects, recursively over 26-neighbours,
+//!   the voxels inside it; their vote-weighted mean position and normal
+//!   become one surface voxel. The thick voted shell becomes one voxel
+//!   thick.
+//! * **Volume** ([`fill_solid`], paper 4.2): a voxel box around the model,
+//!   carved by the cameras (cells outside the model's silhouette in a view,
+//!   and cells crossed by a ray from a camera to a surface voxel facing it),
+//!   above the support plane; what is left is solid.
+//! * **Hierarchy** (paper 5.2): [`VoxelModel::build_hierarchy`].
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use image::GrayImage;
+use nalgebra::{Matrix3, Vector3};
+
+use crate::math::{Intrinsics, Iso3, Point3, Vec3};
+use crate::model::{HierarchyConfig, SurfaceVoxel, VoxelModel};
+use crate::perception::klt::FloatImage;
+use crate::perception::reconstruct::SparsePoint;
+
+/// Settings of the dense stage. Defaults are for the 640 x 480 wrist camera
+/// about 0.3 m from a hand-size object.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DenseConfig {
+    /// Frame pairs used. Default 55 (the paper's).
+    pub pairs: usize,
+    /// A pair's second frame is the first later frame whose camera centre
+    /// is at least this many degrees round the object from the first's.
+    /// Default 4: enough parallax for ~1 mm depth from a 0.5 px match
+    /// error at 0.3 m, close enough that the patches barely deform.
+    pub min_parallax_deg: f64,
+    /// Largest frame gap of a pair. Default 30.
+    pub max_gap: usize,
+    /// Longest triangle edge in the image, px. Default 60 (neighbouring
+    /// features only; longer triangles bridge depth jumps).
+    pub max_edge_px: f64,
+    /// Longest triangle edge in space, m. Default 0.03.
+    pub max_edge_m: f64,
+    /// Smallest triangle area in frame A, px^2. Default 6.
+    pub min_area_px: f64,
+    /// Smallest angle of a patch's 3-D triangle, degrees. Default 15:
+    /// slivers (three points along a curve) have normals at random to the
+    /// surface.
+    pub min_angle_deg: f64,
+    /// A presumed pixel Q is kept within this distance of P's epipolar line
+    /// in frame B, px. Default 1.0: the affine transfer of a planar
+    /// patch is exact up to perspective, which at these sizes moves Q well
+    /// under a pixel; more means the patch is not flat (or its features
+    /// drifted) and Q is wrong.
+    pub epipolar_px: f64,
+    /// P's and Q's grey levels (0-255) must agree within this. Default 12:
+    /// the Lambertian shading of a point changes little between close views
+    /// and the sensor noise is ~2 levels, while a Q landing on different
+    /// texture differs by tens of levels.
+    pub intensity_tol: f32,
+    /// Pixels sampled inside triangles every this many pixels. Default 1.
+    pub sample_step_px: usize,
+    /// A triangulated point farther than this from its patch's plane is
+    /// dropped, m. Default 0.008.
+    pub max_plane_offset_m: f64,
+    /// A patch is used only if its normal is within acos(this) of both
+    /// viewing directions. Default 0.2 (~78 deg).
+    pub min_view_cos: f64,
+    /// Sparse points farther than this (horizontally) from the laser's
+    /// object centre are not the object, m. Default 0.15.
+    pub object_radius_m: f64,
+    /// Sparse points lower than the support plane + this are the support,
+    /// m. Default 0.003.
+    pub support_margin_m: f64,
+    /// Sparse points reprojecting worse than this are not used, px.
+    /// Default 2.
+    pub max_point_rms_px: f64,
+    /// Voxel side, m. Default 0.003 (the paper advises 2-5 mm).
+    pub voxel_m: f64,
+    /// Weight of a vote in each face-adjacent voxel (0: own voxel only).
+    /// Default 0.5.
+    pub neighbour_vote: f32,
+    /// A voxel is kept when voted by at least this many pairs. Default 3.
+    pub min_pairs: u32,
+    /// ... and its votes reach this fraction of the 90th percentile of all
+    /// voxels' votes. Default 0.05.
+    pub vote_fraction: f32,
+    /// Thinning cylinder radius, voxels. Default 0.75.
+    pub thin_radius_vox: f64,
+    /// Thinning cylinder half-length along the normal, voxels. Default 3.
+    pub thin_half_length_vox: f64,
+    /// Voxels whose normal differs from the cylinder's by more than this
+    /// are not collected (keeps the two sides of a thin wall apart),
+    /// degrees. Default 60.
+    pub thin_max_angle_deg: f64,
+    /// The solid model is carved with every this-many-th posed camera.
+    /// Default 4.
+    pub carve_every: usize,
+    /// Levels B and C.
+    pub hierarchy: HierarchyConfig,
+}
+
+impl Default for DenseConfig {
+    fn default() -> Self {
+        Self {
+            pairs: 55,
+            min_parallax_deg: 4.0,
+            max_gap: 30,
+            max_edge_px: 60.0,
+            max_edge_m: 0.03,
+            min_area_px: 6.0,
+            min_angle_deg: 15.0,
+            epipolar_px: 1.0,
+            intensity_tol: 12.0,
+            sample_step_px: 1,
+            max_plane_offset_m: 0.008,
+            min_view_cos: 0.2,
+            object_radius_m: 0.15,
+            support_margin_m: 0.003,
+            max_point_rms_px: 2.0,
+            voxel_m: 0.003,
+            neighbour_vote: 0.5,
+            min_pairs: 3,
+            vote_fraction: 0.05,
+            thin_radius_vox: 0.75,
+            thin_half_length_vox: 3.0,
+            thin_max_angle_deg: 60.0,
+            carve_every: 4,
+            hierarchy: HierarchyConfig::default(),
+        }
+    }
+}
+
+impl DenseConfig {
+    /// Checks the settings; the error names the field and why.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("dense.{name} must be a positive number, got {v}"))
+            }
+        };
+        pos("voxel_m", self.voxel_m)?;
+        pos("epipolar_px", self.epipolar_px)?;
+        pos("intensity_tol", self.intensity_tol as f64)?;
+        pos("max_edge_px", self.max_edge_px)?;
+        pos("max_edge_m", self.max_edge_m)?;
+        pos("max_plane_offset_m", self.max_plane_offset_m)?;
+        pos("thin_radius_vox", self.thin_radius_vox)?;
+        pos("thin_half_length_vox", self.thin_half_length_vox)?;
+        pos("min_parallax_deg", self.min_parallax_deg)?;
+        if self.pairs == 0 {
+            return Err("dense.pairs must be at least 1".into());
+        }
+        if self.sample_step_px == 0 {
+            return Err("dense.sample_step_px must be at least 1".into());
+        }
+        if !(0.001..=0.02).contains(&self.voxel_m) {
+            return Err(format!(
+                "dense.voxel_m {} m is outside 0.001-0.02 m (the paper advises 0.002-0.005)",
+                self.voxel_m
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A point of the dense shape with its patch's unit normal, world frame
+/// (m). Stored in f32: there are hundreds of thousands.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OrientedPoint {
+    /// Position, world frame, m.
+    pub position: [f32; 3],
+    /// Unit normal towards the cameras, world frame.
+    pub normal: [f32; 3],
+    /// Index of the pair (in [`DenseReport::pairs`]) that made it.
+    pub pair: u16,
+}
+
+/// A voxel that passed the vote (before thinning).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VotedVoxel {
+    /// Grid index (same grid as the model: [`VoxelModel::origin`]).
+    pub index: [i32; 3],
+    /// Total vote weight.
+    pub votes: f32,
+    /// Distinct pairs that voted it.
+    pub pairs: u32,
+    /// Vote-weighted mean position, world frame, m.
+    pub position: Point3,
+    /// Vote-weighted mean unit normal.
+    pub normal: Vec3,
+}
+
+/// What the dense stage did, stage by stage.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DenseReport {
+    /// The frame pairs used (frame indices).
+    pub pairs: Vec<(usize, usize)>,
+    /// Sparse points taken as the object's (after the support and radius
+    /// filters).
+    pub object_features: usize,
+    /// Delaunay triangles over all pairs.
+    pub triangles: usize,
+    /// Triangles used as patches.
+    pub patches: usize,
+    /// Pixels tried inside patches.
+    pub pixels: usize,
+    /// Presumed pixels rejected by the epipolar test.
+    pub rejected_epipolar: usize,
+    /// ... by the intensity test.
+    pub rejected_intensity: usize,
+    /// ... by triangulation (behind a camera, off the patch plane).
+    pub rejected_geometry: usize,
+    /// Oriented points made.
+    pub oriented_points: usize,
+    /// Voxels that received any vote.
+    pub voted_voxels: usize,
+    /// Voxels that passed the vote threshold.
+    pub kept_voxels: usize,
+    /// The vote threshold used.
+    pub vote_threshold: f32,
+    /// Surface voxels after thinning (level A).
+    pub surface_voxels: usize,
+    /// Solid voxels.
+    pub solid_voxels: usize,
+    /// Level-B voxels.
+    pub level_b: usize,
+    /// Level-C voxels.
+    pub level_c: usize,
+    /// Patches + affine transfer + triangulation, ms.
+    pub patch_ms: f64,
+    /// Voting, ms.
+    pub vote_ms: f64,
+    /// Thinning, ms.
+    pub thin_ms: f64,
+    /// Volumetric fill, ms.
+    pub fill_ms: f64,
+    /// Hierarchy, ms.
+    pub hierarchy_ms: f64,
+    /// Everything, ms.
+    pub total_ms: f64,
+}
+
+/// How the dense stage ended.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub enum DenseStatus {
+    /// A model was built.
+    Ok,
+    /// Too little to build a model from; the reason says what.
+    Failed(String),
+}
+
+impl DenseStatus {
+    /// Short name for records: `ok` or `failed`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            DenseStatus::Ok => "ok",
+            DenseStatus::Failed(_) => "failed",
+        }
+    }
+}
+
+/// The dense stage's result.
+#[derive(Clone, Debug)]
+pub struct DenseModel {
+    /// Outcome.
+    pub status: DenseStatus,
+    /// The raw oriented points.
+    pub oriented: Vec<OrientedPoint>,
+    /// The voxels that passed the vote (the thick shell).
+    pub voted: Vec<VotedVoxel>,
+    /// The planner's model (empty surface if the stage failed).
+    pub model: VoxelModel,
+    /// Counts and timings.
+    pub report: DenseReport,
+}
+
+/// What the dense stage reads: the frames' pixels and the sparse model.
+pub struct DenseInput<'a> {
+    /// Camera intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Grey frames, indexed by frame.
+    pub images: &'a [GrayImage],
+    /// Estimated `world_from_cam` per frame (None: unposed).
+    pub world_from_cam: &'a [Option<Iso3>],
+    /// The sparse points (world frame) with their measurements.
+    pub points: &'a [SparsePoint],
+    /// Height of the support plane (world z, m) from the known map.
+    pub support_z: Option<f64>,
+    /// The object's centre from the laser (world x, y, m).
+    pub centre_xy: Option<[f64; 2]>,
+}
+
+/// The sparse points taken as the object's: above the support, near the
+/// laser's centre, well measured.
+pub fn object_points<'a>(input: &DenseInput<'a>, cfg: &DenseConfig) -> Vec<&'a SparsePoint> {
+    input
+        .points
+        .iter()
+        .filter(|p| {
+            p.reprojection_rms_px <= cfg.max_point_rms_px
+                && input
+                    .support_z
+                    .is_none_or(|z| p.position.z > z + cfg.support_margin_m)
+                && input.centre_xy.is_none_or(|c| {
+                    (p.position.x - c[0]).hypot(p.position.y - c[1]) < cfg.object_radius_m
+                })
+        })
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Chooses up to `cfg.pairs` frame pairs (a, b), a < b: for each posed
+/// frame a, b is the first later posed frame within `max_gap` whose centre
+/// is `min_parallax_deg` round `centre` from a's; the pairs are spread
+/// evenly over the frames that have such a partner.
+pub fn select_pairs(
+    world_from_cam: &[Option<Iso3>],
+    centre: &Point3,
+    cfg: &DenseConfig,
+) -> Vec<(usize, usize)> {
+    let posed: Vec<(usize, Vec3)> = world_from_cam
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.map(|c| (i, c.translation.vector - centre.coords)))
+        .collect();
+    let cos_min = cfg.min_parallax_deg.to_radians().cos();
+    let mut candidates = Vec::new();
+    for (k, (a, da)) in posed.iter().enumerate() {
+        for (b, db) in &posed[k + 1..] {
+            if b - a > cfg.max_gap {
+                break;
+            }
+            let c = da.dot(db) / (da.norm() * db.norm()).max(1e-12);
+            if c <= cos_min {
+                candidates.push((*a, *b));
+                break;
+            }
+        }
+    }
+    let n = candidates.len();
+    if n <= cfg.pairs {
+        return candidates;
+    }
+    let mut out: Vec<(usize, usize)> = (0..cfg.pairs)
+        .map(|i| {
+            candidates[(i as f64 * (n - 1) as f64 / (cfg.pairs - 1).max(1) as f64).round() as usize]
+        })
+        .collect();
+    out.dedup();
+    out
+}
+
+/// The camera of one frame in the form the inner loops want.
+#[derive(Clone, Copy)]
+struct Cam {
+    centre: Vector3<f64>,
+    /// World direction of pixel (u, v) = ray * [u, v, 1].
+    ray: Matrix3<f64>,
+}
+
+impl Cam {
+    fn new(k: &Intrinsics, world_from_cam: &Iso3) -> Cam {
+        let kinv = k.k().try_inverse().unwrap_or_else(Matrix3::identity);
+        Cam {
+            centre: world_from_cam.translation.vector,
+            ray: world_from_cam.rotation.to_rotation_matrix().into_inner() * kinv,
+        }
+    }
+}
+
+/// Fundamental matrix taking pixels of A to epipolar lines in B
+/// (`l_b = F [u_a, v_a, 1]`).
+fn fundamental(k: &Intrinsics, a: &Iso3, b: &Iso3) -> Matrix3<f64> {
+    let b_from_a = b.inverse() * a;
+    let t = b_from_a.translation.vector;
+    let tx = Matrix3::new(0.0, -t.z, t.y, t.z, 0.0, -t.x, -t.y, t.x, 0.0);
+    let e = tx * b_from_a.rotation.to_rotation_matrix().into_inner();
+    let kinv = k.k().try_inverse().unwrap_or_else(Matrix3::identity);
+    kinv.transpose() * e * kinv
+}
+
+/// Counts of one pair's patch stage.
+#[derive(Clone, Copy, Debug, Default)]
+struct PatchCounts {
+    triangles: usize,
+    patches: usize,
+    pixels: usize,
+    epipolar: usize,
+    intensity: usize,
+    geometry: usize,
+}
+
+/// Runs the patch stage on one pair (frame `fa`, frame `fb`, both posed):
+/// appends the oriented points to `out`.
+#[allow(clippy::too_many_arguments)]
+fn patch_pair(
+    k: &Intrinsics,
+    img_a: &FloatImage,
+    img_b: &FloatImage,
+    cam_a: &Iso3,
+    cam_b: &Iso3,
+    feats: &[([f64; 2], [f64; 2], Point3)],
+    pair: u16,
+    cfg: &DenseConfig,
+    out: &mut Vec<OrientedPoint>,
+) -> PatchCounts {
+    let mut n = PatchCounts::default();
+    if feats.len() < 3 {
+        return n;
+    }
+    let pts: Vec<delaunator::Point> = feats
+        .iter()
+        .map(|f| delaunator::Point {
+            x: f.0[0],
+            y: f.0[1],
+        })
+        .collect();
+    let tri = delaunator::triangulate(&pts);
+    let (ca, cb) = (Cam::new(k, cam_a), Cam::new(k, cam_b));
+    let f = fundamental(k, cam_a, cam_b);
+    let step = cfg.sample_step_px as f64;
+    let (w, h) = (k.width as f64, k.height as f64);
+    for t in tri.triangles.chunks_exact(3) {
+        n.triangles += 1;
+        let (i1, i2, i3) = (t[0], t[1], t[2]);
+        let (p1, p2, p3) = (feats[i1].0, feats[i2].0, feats[i3].0);
+        let (q1, q2, q3) = (feats[i1].1, feats[i2].1, feats[i3].1);
+        let (x1, x2, x3) = (feats[i1].2, feats[i2].2, feats[i3].2);
+        let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        if d(p1, p2).max(d(p2, p3)).max(d(p3, p1)) > cfg.max_edge_px {
+            continue;
+        }
+        if (x1 - x2).norm().max((x2 - x3).norm()).max((x3 - x1).norm()) > cfg.max_edge_m {
+            continue;
+        }
+        // Frame-A basis (e1 = p2 - p1, e2 = p3 - p1) and its inverse.
+        let (e1, e2) = (
+            [p2[0] - p1[0], p2[1] - p1[1]],
+            [p3[0] - p1[0], p3[1] - p1[1]],
+        );
+        let det = e1[0] * e2[1] - e1[1] * e2[0];
+        if det.abs() * 0.5 < cfg.min_area_px {
+            continue;
+        }
+        let (g1, g2) = (
+            [q2[0] - q1[0], q2[1] - q1[1]],
+            [q3[0] - q1[0], q3[1] - q1[1]],
+        );
+        let det_b = g1[0] * g2[1] - g1[1] * g2[0];
+        if det_b * det <= 0.0 {
+            // Folded in B: the patch is occluded or seen edge-on there.
+            continue;
+        }
+        let sin_min = cfg.min_angle_deg.to_radians().sin();
+        let corner = |a: &Point3, b: &Point3, c: &Point3| {
+            let (u, w) = (b - a, c - a);
+            u.cross(&w).norm() / (u.norm() * w.norm()).max(1e-18)
+        };
+        // The smallest angle is below 90 deg, so its sine orders it.
+        if corner(&x1, &x2, &x3)
+            .min(corner(&x2, &x3, &x1))
+            .min(corner(&x3, &x1, &x2))
+            < sin_min
+        {
+            continue;
+        }
+        let Some(mut normal) = (x2 - x1).cross(&(x3 - x1)).try_normalize(1e-12) else {
+            continue;
+        };
+        let mid = Point3::from((x1.coords + x2.coords + x3.coords) / 3.0);
+        let va = (Point3::from(ca.centre) - mid).normalize();
+        let vb = (Point3::from(cb.centre) - mid).normalize();
+        if normal.dot(&va) < 0.0 {
+            normal = -normal;
+        }
+        if normal.dot(&va) < cfg.min_view_cos || normal.dot(&vb) < cfg.min_view_cos {
+            continue;
+        }
+        n.patches += 1;
+        let nf = [normal.x as f32, normal.y as f32, normal.z as f32];
+        let plane_d = normal.dot(&x1.coords);
+        let inv = 1.0 / det;
+        let lo_x = p1[0].min(p2[0]).min(p3[0]).max(0.0);
+        let hi_x = p1[0].max(p2[0]).max(p3[0]).min(w);
+        let lo_y = p1[1].min(p2[1]).min(p3[1]).max(0.0);
+        let hi_y = p1[1].max(p2[1]).max(p3[1]).min(h);
+        // Pixel centres (x + 0.5, y + 0.5) inside the bounding box.
+        let mut y = (lo_y - 0.5).ceil() + 0.5;
+        while y <= hi_y {
+            let mut x = (lo_x - 0.5).ceil() + 0.5;
+            while x <= hi_x {
+                let (rx, ry) = (x - p1[0], y - p1[1]);
+                let alpha = (rx * e2[1] - ry * e2[0]) * inv;
+                let beta = (e1[0] * ry - e1[1] * rx) * inv;
+                if alpha < 0.0 || beta < 0.0 || alpha + beta > 1.0 {
+                    x += step;
+                    continue;
+                }
+                n.pixels += 1;
+                let qx = q1[0] + alpha * g1[0] + beta * g2[0];
+                let qy = q1[1] + alpha * g1[1] + beta * g2[1];
+                if !(0.5..w - 0.5).contains(&qx) || !(0.5..h - 0.5).contains(&qy) {
+                    n.geometry += 1;
+                    x += step;
+                    continue;
+                }
+                // (a) Q near P's epipolar line.
+                let l = f * Vector3::new(x, y, 1.0);
+                let dist = (l.x * qx + l.y * qy + l.z).abs() / l.x.hypot(l.y).max(1e-12);
+                if dist > cfg.epipolar_px {
+                    n.epipolar += 1;
+                    x += step;
+                    continue;
+                }
+                // (b) Q's radiance matches P's.
+                let ia = img_a.sample((x - 0.5) as f32, (y - 0.5) as f32);
+                let ib = img_b.sample((qx - 0.5) as f32, (qy - 0.5) as f32);
+                if (ia - ib).abs() > cfg.intensity_tol {
+                    n.intensity += 1;
+                    x += step;
+                    continue;
+                }
+                // Motion stereo: midpoint of the two rays.
+                let da = (ca.ray * Vector3::new(x, y, 1.0)).normalize();
+                let db = (cb.ray * Vector3::new(qx, qy, 1.0)).normalize();
+                let c = da.dot(&db);
+                let den = 1.0 - c * c;
+                let w0 = ca.centre - cb.centre;
+                let (pp, qq) = (da.dot(&w0), db.dot(&w0));
+                let sa = (c * qq - pp) / den;
+                let sb = (qq - c * pp) / den;
+                if den < 1e-10 || sa <= 0.0 || sb <= 0.0 {
+                    n.geometry += 1;
+                    x += step;
+                    continue;
+                }
+                let xw = 0.5 * ((ca.centre + sa * da) + (cb.centre + sb * db));
+                if (normal.dot(&xw) - plane_d).abs() > cfg.max_plane_offset_m {
+                    n.geometry += 1;
+                    x += step;
+                    continue;
+                }
+                out.push(OrientedPoint {
+                    position: [xw.x as f32, xw.y as f32, xw.z as f32],
+                    normal: nf,
+                    pair,
+                });
+                x += step;
+            }
+            y += step;
+        }
+    }
+    n
+}
+
+/// The oriented points of all pairs. Returns the points, the pairs used
+/// and the counts (filled into `report`).
+pub fn oriented_points(
+    input: &DenseInput,
+    cfg: &DenseConfig,
+    report: &mut DenseReport,
+) -> Vec<OrientedPoint> {
+    let objs = object_points(input, cfg);
+    report.object_features = objs.len();
+    if objs.len() < 3 {
+        return Vec::new();
+    }
+    let centre = Point3::new(
+        median(objs.iter().map(|p| p.position.x).collect()),
+        median(objs.iter().map(|p| p.position.y).collect()),
+        median(objs.iter().map(|p| p.position.z).collect()),
+    );
+    let pairs = select_pairs(input.world_from_cam, &centre, cfg);
+    let mut grey: BTreeMap<usize, FloatImage> = BTreeMap::new();
+    let mut out = Vec::new();
+    for (pi, &(a, b)) in pairs.iter().enumerate() {
+        let (Some(Some(cam_a)), Some(Some(cam_b))) =
+            (input.world_from_cam.get(a), input.world_from_cam.get(b))
+        else {
+            continue;
+        };
+        if a >= input.images.len() || b >= input.images.len() {
+            continue;
+        }
+        // The vertices: features measured in both frames, placed where
+        // their bundle-adjusted points project (the tracker's pixel noise
+        // would otherwise become depth noise of the whole patch; at 4 deg
+        // of parallax 1 px is ~8 mm of depth).
+        let (cfw_a, cfw_b) = (cam_a.inverse(), cam_b.inverse());
+        let k = &input.intrinsics;
+        let feats: Vec<([f64; 2], [f64; 2], Point3)> = objs
+            .iter()
+            .filter_map(|p| {
+                let ma = p.observations.iter().find(|o| o.0 == a)?.1;
+                let mb = p.observations.iter().find(|o| o.0 == b)?.1;
+                let ua = k.project(&(cfw_a * p.position))?;
+                let ub = k.project(&(cfw_b * p.position))?;
+                let near = |u: [f64; 2], m: [f64; 2]| {
+                    (u[0] - m[0]).hypot(u[1] - m[1]) <= 2.0 * cfg.max_point_rms_px
+                };
+                (near(ua, ma) && near(ub, mb)).then_some((ua, ub, p.position))
+            })
+            .collect();
+        for f in [a, b] {
+            grey.entry(f)
+                .or_insert_with(|| FloatImage::from_gray(&input.images[f]));
+        }
+        let c = patch_pair(
+            &input.intrinsics,
+            &grey[&a],
+            &grey[&b],
+            cam_a,
+            cam_b,
+            &feats,
+            pi as u16,
+            cfg,
+            &mut out,
+        );
+        report.triangles += c.triangles;
+        report.patches += c.patches;
+        report.pixels += c.pixels;
+        report.rejected_epipolar += c.epipolar;
+        report.rejected_intensity += c.intensity;
+        report.rejected_geometry += c.geometry;
+        // Free frames no later pair needs (pairs are in frame order).
+        let next_a = pairs.get(pi + 1).map_or(usize::MAX, |p| p.0);
+        grey.retain(|&f, _| f >= next_a);
+    }
+    report.pairs = pairs;
+    report.oriented_points = out.len();
+    out
+}
+
+/// A voxel origin aligned to multiples of `voxel_m`, one voxel below `lo`.
+pub fn aligned_origin(lo: &Point3, voxel_m: f64) -> Point3 {
+    Point3::new(
+        ((lo.x / voxel_m).floor() - 1.0) * voxel_m,
+        ((lo.y / voxel_m).floor() - 1.0) * voxel_m,
+        ((lo.z / voxel_m).floor() - 1.0) * voxel_m,
+    )
+}
+
+#[derive(Clone, Copy, Default)]
+struct Cell {
+    votes: f32,
+    pairs: u32,
+    last_pair: u32,
+    pos: [f32; 3],
+    nrm: [f32; 3],
+}
+
+/// Votes the oriented points into the grid at `origin` (see the module
+/// doc); returns the kept voxels (index order), the number of voxels voted
+/// and the vote threshold.
+pub fn vote(
+    points: &[OrientedPoint],
+    origin: &Point3,
+    cfg: &DenseConfig,
+) -> (Vec<VotedVoxel>, usize, f32) {
+    if points.is_empty() {
+        return (Vec::new(), 0, 0.0);
+    }
+    let v = cfg.voxel_m;
+    let mut lo = [i32::MAX; 3];
+    let mut hi = [i32::MIN; 3];
+    let idx = |p: &[f32; 3]| {
+        [
+            ((p[0] as f64 - origin.x) / v).floor() as i32,
+            ((p[1] as f64 - origin.y) / v).floor() as i32,
+            ((p[2] as f64 - origin.z) / v).floor() as i32,
+        ]
+    };
+    for p in points {
+        let i = idx(&p.position);
+        for a in 0..3 {
+            lo[a] = lo[a].min(i[a] - 1);
+            hi[a] = hi[a].max(i[a] + 1);
+        }
+    }
+    let dims = [0, 1, 2].map(|a| (hi[a] - lo[a] + 1) as usize);
+    let ncell = dims[0] * dims[1] * dims[2];
+    if ncell > 50_000_000 {
+        // A degenerate spread (a wild point); keep it bounded by voting
+        // sparsely instead.
+        return vote_sparse(points, origin, cfg);
+    }
+    let mut grid = vec![Cell::default(); ncell];
+    let lin = |i: [i32; 3]| {
+        ((i[2] - lo[2]) as usize * dims[1] + (i[1] - lo[1]) as usize) * dims[0]
+            + (i[0] - lo[0]) as usize
+    };
+    let add = |c: &mut Cell, w: f32, p: &OrientedPoint| {
+        c.votes += w;
+        let tag = p.pair as u32 + 1;
+        if c.last_pair != tag {
+            c.last_pair = tag;
+            c.pairs += 1;
+        }
+        for a in 0..3 {
+            c.pos[a] += w * p.position[a];
+            c.nrm[a] += w * p.normal[a];
+        }
+    };
+    for p in points {
+        let i = idx(&p.position);
+        add(&mut grid[lin(i)], 1.0, p);
+        if cfg.neighbour_vote > 0.0 {
+            for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
+                let mut j = i;
+                j[a] += d;
+                add(&mut grid[lin(j)], cfg.neighbour_vote, p);
+            }
+        }
+    }
+    let mut cells = Vec::new();
+    for z in lo[2]..=hi[2] {
+        for y in lo[1]..=hi[1] {
+            for x in lo[0]..=hi[0] {
+                let c = grid[lin([x, y, z])];
+                if c.votes > 0.0 {
+                    cells.push(([x, y, z], c));
+                }
+            }
+        }
+    }
+    keep_cells(cells, cfg)
+}
+
+fn vote_sparse(
+    points: &[OrientedPoint],
+    origin: &Point3,
+    cfg: &DenseConfig,
+) -> (Vec<VotedVoxel>, usize, f32) {
+    let v = cfg.voxel_m;
+    let mut map: BTreeMap<[i32; 3], Cell> = BTreeMap::new();
+    for p in points {
+        let i = [
+            ((p.position[0] as f64 - origin.x) / v).floor() as i32,
+            ((p.position[1] as f64 - origin.y) / v).floor() as i32,
+            ((p.position[2] as f64 - origin.z) / v).floor() as i32,
+        ];
+        let mut targets = vec![(i, 1.0)];
+        if cfg.neighbour_vote > 0.0 {
+            for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
+                let mut j = i;
+                j[a] += d;
+                targets.push((j, cfg.neighbour_vote));
+            }
+        }
+        for (j, w) in targets {
+            let c = map.entry(j).or_default();
+            c.votes += w;
+            let tag = p.pair as u32 + 1;
+            if c.last_pair != tag {
+                c.last_pair = tag;
+                c.pairs += 1;
+            }
+            for a in 0..3 {
+                c.pos[a] += w * p.position[a];
+                c.nrm[a] += w * p.normal[a];
+            }
+        }
+    }
+    keep_cells(map.into_iter().collect(), cfg)
+}
+
+fn keep_cells(cells: Vec<([i32; 3], Cell)>, cfg: &DenseConfig) -> (Vec<VotedVoxel>, usize, f32) {
+    let mut votes: Vec<f32> = cells.iter().map(|c| c.1.votes).collect();
+    votes.sort_by(f32::total_cmp);
+    let p90 = votes
+        .get(((votes.len().saturating_sub(1)) as f64 * 0.9) as usize)
+        .copied()
+        .unwrap_or(0.0);
+    let threshold = cfg.vote_fraction * p90;
+    let n = cells.len();
+    let kept = cells
+        .into_iter()
+        .filter(|(_, c)| c.votes >= threshold && c.pairs >= cfg.min_pairs)
+        .filter_map(|(index, c)| {
+            let nrm = Vec3::new(c.nrm[0] as f64, c.nrm[1] as f64, c.nrm[2] as f64);
+            let normal = nrm.try_normalize(1e-9)?;
+            let s = 1.0 / c.votes as f64;
+            Some(VotedVoxel {
+                index,
+                votes: c.votes,
+                pairs: c.pairs,
+                position: Point3::new(
+                    c.pos[0] as f64 * s,
+                    c.pos[1] as f64 * s,
+                    c.pos[2] as f64 * s,
+                ),
+                normal,
+            })
+        })
+        .collect();
+    (kept, n, threshold)
+}
+
+/// The paper's thinning (5.1) of voted voxels in the grid at `origin`:
+/// returns one-voxel-thick surface voxels (see the module doc), sorted by
+/// index.
+pub fn thin(voted: &[VotedVoxel], origin: &Point3, cfg: &DenseConfig) -> Vec<SurfaceVoxel> {
+    let v = cfg.voxel_m;
+    let at: std::collections::HashMap<[i32; 3], usize> = voted
+        .iter()
+        .enumerate()
+        .map(|(k, x)| (x.index, k))
+        .collect();
+    let mut order: Vec<usize> = (0..voted.len()).collect();
+    order.sort_by(|&a, &b| {
+        voted[b]
+            .votes
+            .total_cmp(&voted[a].votes)
+            .then(voted[a].index.cmp(&voted[b].index))
+    });
+    let r = cfg.thin_radius_vox * v;
+    let hl = cfg.thin_half_length_vox * v;
+    let cos_max = cfg.thin_max_angle_deg.to_radians().cos();
+    let cell_centre = |i: [i32; 3]| {
+        Point3::new(
+            origin.x + (i[0] as f64 + 0.5) * v,
+            origin.y + (i[1] as f64 + 0.5) * v,
+            origin.z + (i[2] as f64 + 0.5) * v,
+        )
+    };
+    // owner[k]: the cluster voxel k went to (NONE: not yet collected).
+    const NONE: u32 = u32::MAX;
+    let mut owner = vec![NONE; voted.len()];
+    // Per cluster: sum of vote-weighted positions, of weighted normals,
+    // of weights.
+    let mut clusters: Vec<(Vec3, Vec3, f64)> = Vec::new();
+    let mut stack = Vec::new();
+    let mut members = Vec::new();
+    for &s in &order {
+        if owner[s] != NONE {
+            continue;
+        }
+        // The cylinder is centred on the seed cell's centre; cells are in
+        // it when their centres are (the paper's "voxels included in the
+        // cylindrical region").
+        let seed = voted[s];
+        let (c, n) = (cell_centre(seed.index), seed.normal);
+        let id = clusters.len() as u32;
+        owner[s] = id;
+        members.clear();
+        members.push(s);
+        stack.clear();
+        stack.push(s);
+        // An earlier cluster already inside this cylinder: these voxels are
+        // its stragglers (outer layers of the shell its cylinder missed).
+        let mut join: Option<u32> = None;
+        // Grow recursively over 26-neighbours inside the cylinder.
+        while let Some(k) = stack.pop() {
+            let i = voted[k].index;
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let j = [i[0] + dx, i[1] + dy, i[2] + dz];
+                        let Some(&m) = at.get(&j) else { continue };
+                        if owner[m] == id || voted[m].normal.dot(&n) < cos_max {
+                            continue;
+                        }
+                        let d = cell_centre(j) - c;
+                        let along = d.dot(&n);
+                        if along.abs() > hl || (d - n * along).norm() > r {
+                            continue;
+                        }
+                        if owner[m] != NONE {
+                            if join.is_none() {
+                                join = Some(owner[m]);
+                            }
+                            continue;
+                        }
+                        owner[m] = id;
+                        members.push(m);
+                        stack.push(m);
+                    }
+                }
+            }
+        }
+        let target = join.unwrap_or(id);
+        if join.is_none() {
+            clusters.push((Vec3::zeros(), Vec3::zeros(), 0.0));
+        }
+        let e = &mut clusters[target as usize];
+        for &m in &members {
+            let w = voted[m].votes as f64;
+            e.0 += voted[m].position.coords * w;
+            e.1 += voted[m].normal * w;
+            e.2 += w;
+            owner[m] = target;
+        }
+    }
+    // One surface voxel per cluster; clusters whose means fall into the
+    // same voxel are merged.
+    let mut merged: BTreeMap<[i32; 3], (Vec3, Vec3, f64)> = BTreeMap::new();
+    for (p, nrm, w) in clusters {
+        let pos = p / w;
+        let index = [
+            ((pos.x - origin.x) / v).floor() as i32,
+            ((pos.y - origin.y) / v).floor() as i32,
+            ((pos.z - origin.z) / v).floor() as i32,
+        ];
+        let e = merged
+            .entry(index)
+            .or_insert((Vec3::zeros(), Vec3::zeros(), 0.0));
+        e.0 += p;
+        e.1 += nrm;
+        e.2 += w;
+    }
+    merged
+        .into_iter()
+        .filter_map(|(index, (p, n, w))| {
+            Some(SurfaceVoxel {
+                index,
+                position: Point3::from(p / w),
+                normal: n.try_normalize(1e-12)?,
+            })
+        })
+        .collect()
+}
+
+/// The volumetric model (paper 4.2): the voxels of the grid at `origin`
+/// inside the box around `surface` (one voxel of margin, nothing whose
+/// centre is below `support_z`) that no camera carves: a cell is carved
+/// when, in some view where it is in the image, it projects outside the
+/// model's silhouette (the surface voxels' projections, holes filled), or
+/// when a ray from a camera to a surface voxel facing that camera crosses
+/// it in front of the surface. A surface voxel is solid when its centre is
+/// behind its surface point. Sorted by index.
+pub fn fill_solid(
+    surface: &[SurfaceVoxel],
+    origin: &Point3,
+    voxel_m: f64,
+    support_z: Option<f64>,
+    k: &Intrinsics,
+    cameras: &[Iso3],
+) -> Vec<[i32; 3]> {
+    if surface.is_empty() {
+        return Vec::new();
+    }
+    let v = voxel_m;
+    let mut lo = [i32::MAX; 3];
+    let mut hi = [i32::MIN; 3];
+    for s in surface {
+        for a in 0..3 {
+            lo[a] = lo[a].min(s.index[a] - 1);
+            hi[a] = hi[a].max(s.index[a] + 1);
+        }
+    }
+    if let Some(z) = support_z {
+        // Nothing below the support: first cell whose centre is above it.
+        let kz = ((z - origin.z) / v - 0.5).ceil() as i32;
+        lo[2] = lo[2].max(kz);
+    }
+    if (0..3).any(|a| lo[a] > hi[a]) {
+        return Vec::new();
+    }
+    let dims = [0, 1, 2].map(|a| (hi[a] - lo[a] + 1) as usize);
+    let lin = |i: [i32; 3]| {
+        ((i[2] - lo[2]) as usize * dims[1] + (i[1] - lo[1]) as usize) * dims[0]
+            + (i[0] - lo[0]) as usize
+    };
+    let inside = |i: [i32; 3]| (0..3).all(|a| i[a] >= lo[a] && i[a] <= hi[a]);
+    let centre = |i: [i32; 3]| {
+        Vector3::new(
+            origin.x + (i[0] as f64 + 0.5) * v,
+            origin.y + (i[1] as f64 + 0.5) * v,
+            origin.z + (i[2] as f64 + 0.5) * v,
+        )
+    };
+    let mut carved = vec![false; dims[0] * dims[1] * dims[2]];
+    let surf: std::collections::HashMap<[i32; 3], usize> = surface
+        .iter()
+        .enumerate()
+        .map(|(n, s)| (s.index, n))
+        .collect();
+    // Silhouette carving on quarter-resolution masks.
+    const SUB: f64 = 4.0;
+    let (mw, mh) = (
+        (k.width as f64 / SUB).ceil() as usize,
+        (k.height as f64 / SUB).ceil() as usize,
+    );
+    for cam in cameras {
+        let cfw = cam.inverse();
+        let mut mask = vec![false; mw * mh];
+        for s in surface {
+            let pc = cfw * s.position;
+            if pc.z <= 1e-3 {
+                continue;
+            }
+            let Some(uv) = k.project(&pc) else { continue };
+            let rad = (k.fx * v * 0.9 / pc.z / SUB).max(0.75);
+            let (cx, cy) = (uv[0] / SUB, uv[1] / SUB);
+            let (x0, x1) = ((cx - rad).floor().max(0.0), (cx + rad).ceil());
+            let (y0, y1) = ((cy - rad).floor().max(0.0), (cy + rad).ceil());
+            let mut y = y0 as usize;
+            while (y as f64) <= y1 && y < mh {
+                let mut x = x0 as usize;
+                while (x as f64) <= x1 && x < mw {
+                    let (dx, dy) = (x as f64 + 0.5 - cx, y as f64 + 0.5 - cy);
+                    if dx * dx + dy * dy <= rad * rad {
+                        mask[y * mw + x] = true;
+                    }
+                    x += 1;
+                }
+                y += 1;
+            }
+        }
+        // Fill holes: everything the border cannot reach is inside.
+        let mut outside = vec![false; mw * mh];
+        let mut q: Vec<usize> = Vec::new();
+        for x in 0..mw {
+            for y in [0, mh - 1] {
+                let i = y * mw + x;
+                if !mask[i] && !outside[i] {
+                    outside[i] = true;
+                    q.push(i);
+                }
+            }
+        }
+        for y in 0..mh {
+            for x in [0, mw - 1] {
+                let i = y * mw + x;
+                if !mask[i] && !outside[i] {
+                    outside[i] = true;
+                    q.push(i);
+                }
+            }
+        }
+        while let Some(i) = q.pop() {
+            let (x, y) = (i % mw, i / mw);
+            let mut push = |j: usize| {
+                if !mask[j] && !outside[j] {
+                    outside[j] = true;
+                    q.push(j);
+                }
+            };
+            if x > 0 {
+                push(i - 1);
+            }
+            if x + 1 < mw {
+                push(i + 1);
+            }
+            if y > 0 {
+                push(i - mw);
+            }
+            if y + 1 < mh {
+                push(i + mw);
+            }
+        }
+        for z in lo[2]..=hi[2] {
+            for y in lo[1]..=hi[1] {
+                for x in lo[0]..=hi[0] {
+                    let i = [x, y, z];
+                    let li = lin(i);
+                    if carved[li] || surf.contains_key(&i) {
+                        continue;
+                    }
+                    let pc = cfw * Point3::from(centre(i));
+                    let Some(uv) = k.project(&pc) else { continue };
+                    if pc.z <= 0.0 || !k.contains(uv) {
+                        continue;
+                    }
+                    let (mx, my) = ((uv[0] / SUB) as usize, (uv[1] / SUB) as usize);
+                    if mx < mw && my < mh && outside[my * mw + mx] {
+                        carved[li] = true;
+                    }
+                }
+            }
+        }
+        // Free-space carving along rays to the surface voxels facing this
+        // camera.
+        let cc = cam.translation.vector;
+        for s in surface {
+            let to_cam = cc - s.position.coords;
+            let dist = to_cam.norm();
+            let dir = to_cam / dist.max(1e-12);
+            if s.normal.dot(&dir) < 0.2 {
+                continue;
+            }
+            let mut t = 0.5 * v;
+            while t < dist {
+                let p = s.position.coords + dir * t;
+                let i = [
+                    ((p.x - origin.x) / v).floor() as i32,
+                    ((p.y - origin.y) / v).floor() as i32,
+                    ((p.z - origin.z) / v).floor() as i32,
+                ];
+                if !inside(i) {
+                    break;
+                }
+                if !surf.contains_key(&i) && (centre(i) - s.position.coords).dot(&s.normal) > 0.0 {
+                    carved[lin(i)] = true;
+                }
+                t += 0.5 * v;
+            }
+        }
+    }
+    let mut solid = Vec::new();
+    for z in lo[2]..=hi[2] {
+        for y in lo[1]..=hi[1] {
+            for x in lo[0]..=hi[0] {
+                let i = [x, y, z];
+                let keep = match surf.get(&i) {
+                    Some(&n) => {
+                        (centre(i) - surface[n].position.coords).dot(&surface[n].normal) <= 0.0
+                    }
+                    None => !carved[lin(i)],
+                };
+                if keep {
+                    solid.push(i);
+                }
+            }
+        }
+    }
+    solid
+}
+
+/// The whole dense stage (see the module doc).
+pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
+    let t0 = Instant::now();
+    let mut report = DenseReport::default();
+    let empty_model = |origin: Point3| VoxelModel {
+        voxel_m: cfg.voxel_m,
+        origin,
+        surface: Vec::new(),
+        solid: Vec::new(),
+        level_b: Vec::new(),
+        level_c: Vec::new(),
+        hierarchy: cfg.hierarchy,
+        support_z: input.support_z,
+    };
+    if let Err(e) = cfg.validate() {
+        return DenseModel {
+            status: DenseStatus::Failed(e),
+            oriented: Vec::new(),
+            voted: Vec::new(),
+            model: empty_model(Point3::origin()),
+            report,
+        };
+    }
+    let oriented = oriented_points(input, cfg, &mut report);
+    report.patch_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let fail = |why: String, oriented: Vec<OrientedPoint>, mut report: DenseReport| {
+        report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+        DenseModel {
+            status: DenseStatus::Failed(why),
+            oriented,
+            voted: Vec::new(),
+            model: empty_model(Point3::origin()),
+            report,
+        }
+    };
+    if oriented.len() < 100 {
+        let why = format!(
+            "{} oriented points from {} pairs ({} object features, {} patches); need 100",
+            oriented.len(),
+            report.pairs.len(),
+            report.object_features,
+            report.patches
+        );
+        return fail(why, oriented, report);
+    }
+    let lo = oriented.iter().fold([f64::MAX; 3], |a, p| {
+        [0, 1, 2].map(|k| a[k].min(p.position[k] as f64))
+    });
+    let origin = aligned_origin(&Point3::new(lo[0], lo[1], lo[2]), cfg.voxel_m);
+    let t1 = Instant::now();
+    let (voted, n_voted, threshold) = vote(&oriented, &origin, cfg);
+    report.voted_voxels = n_voted;
+    report.kept_voxels = voted.len();
+    report.vote_threshold = threshold;
+    report.vote_ms = t1.elapsed().as_secs_f64() * 1e3;
+    let t2 = Instant::now();
+    let surface = thin(&voted, &origin, cfg);
+    report.surface_voxels = surface.len();
+    report.thin_ms = t2.elapsed().as_secs_f64() * 1e3;
+    if surface.is_empty() {
+        let why = format!(
+            "no voxel passed the vote ({n_voted} voted, threshold {threshold:.1} votes from {} pairs)",
+            cfg.min_pairs
+        );
+        return fail(why, oriented, report);
+    }
+    let t3 = Instant::now();
+    let cams: Vec<Iso3> = input
+        .world_from_cam
+        .iter()
+        .flatten()
+        .step_by(cfg.carve_every.max(1))
+        .copied()
+        .collect();
+    let solid = fill_solid(
+        &surface,
+        &origin,
+        cfg.voxel_m,
+        input.support_z,
+        &input.intrinsics,
+        &cams,
+    );
+    report.solid_voxels = solid.len();
+    report.fill_ms = t3.elapsed().as_secs_f64() * 1e3;
+    let t4 = Instant::now();
+    let mut model = VoxelModel {
+        surface,
+        solid,
+        ..empty_model(origin)
+    };
+    model.build_hierarchy(cfg.hierarchy);
+    report.level_b = model.level_b.len();
+    report.level_c = model.level_c.len();
+    report.hierarchy_ms = t4.elapsed().as_secs_f64() * 1e3;
+    report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+    DenseModel {
+        status: DenseStatus::Ok,
+        oriented,
+        voted,
+        model,
+        report,
+    }
+}
+
+/// Writes oriented points as a binary little-endian PLY with normals
+/// (MeshLab, CloudCompare, Open3D), world frame, metres.
+pub fn write_oriented_ply(points: &[OrientedPoint], path: &std::path::Path) -> std::io::Result<()> {
+    let header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment graspbed oriented points, world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty ushort pair\nend_header\n",
+        points.len()
+    );
+    let mut buf = Vec::with_capacity(header.len() + points.len() * 26);
+    buf.extend_from_slice(header.as_bytes());
+    for p in points {
+        for x in p.position.iter().chain(&p.normal) {
+            buf.extend_from_slice(&x.to_le_bytes());
+        }
+        buf.extend_from_slice(&p.pair.to_le_bytes());
+    }
+    std::fs::write(path, buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A smooth, feature-rich texture on surface coordinates (s, t) in m.
+    fn texture(s: f64, t: f64) -> f64 {
+        let mut v = 128.0;
+        for (k, (fs, ft, ph)) in [
+            (97.0, 31.0, 0.3),
+            (41.0, 113.0, 1.1),
+            (173.0, 89.0, 2.0),
+            (61.0, 211.0, 0.7),
+        ]
+        .iter()
+        .enumerate()
+        {
+            v += (30.0 / (k as f64 + 1.0).sqrt())
+                * (fs * s + ft * t + ph).sin()
+                * (0.7 * ft * s - 0.9 * fs * t).cos();
+        }
+        v.clamp(0.0, 255.0)
+    }
+
+    /// A surface for the ray caster: hit distance along the ray, surface
+    /// coordinates for the texture, outward normal.
+    trait Surface {
+        fn hit(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, [f64; 2])>;
+        fn normal(&self, p: &Point3) -> Vec3;
+        fn sample(&self, rng: &mut impl Rng) -> Point3;
+        fn distance(&self, p: &Point3) -> f64;
+    }
+
+    /// The plane z = 0, |x|, |y| < half.
+    struct Plane {
+        half: f64,
+    }
+    impl Surface for Plane {
+        fn hit(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, [f64; 2])> {
+            let t = -o.z / d.z;
+            let p = o + d * t;
+            (t > 0.0 && p.x.abs() < self.half && p.y.abs() < self.half).then_some((t, [p.x, p.y]))
+        }
+        fn normal(&self, _: &Point3) -> Vec3 {
+            Vec3::z()
+        }
+        fn sample(&self, rng: &mut impl Rng) -> Point3 {
+            Point3::new(
+                rng.random_range(-self.half..self.half) * 0.95,
+                rng.random_range(-self.half..self.half) * 0.95,
+                0.0,
+            )
+        }
+        fn distance(&self, p: &Point3) -> f64 {
+            p.z.abs()
+        }
+    }
+
+    /// The cylinder x^2 + y^2 = r^2, 0 < z < height.
+    struct Cylinder {
+        r: f64,
+        height: f64,
+    }
+    impl Surface for Cylinder {
+        fn hit(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, [f64; 2])> {
+            let a = d.x * d.x + d.y * d.y;
+            let b = 2.0 * (o.x * d.x + o.y * d.y);
+            let c = o.x * o.x + o.y * o.y - self.r * self.r;
+            let disc = b * b - 4.0 * a * c;
+            if disc < 0.0 {
+                return None;
+            }
+            let t = (-b - disc.sqrt()) / (2.0 * a);
+            let p = o + d * t;
+            (t > 0.0 && p.z > 0.0 && p.z < self.height).then(|| (t, [p.y.atan2(p.x) * self.r, p.z]))
+        }
+        fn normal(&self, p: &Point3) -> Vec3 {
+            Vec3::new(p.x, p.y, 0.0).normalize()
+        }
+        fn sample(&self, rng: &mut impl Rng) -> Point3 {
+            let a: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let z = rng.random_range(0.05..0.95) * self.height;
+            Point3::new(self.r * a.cos(), self.r * a.sin(), z)
+        }
+        fn distance(&self, p: &Point3) -> f64 {
+            (p.x.hypot(p.y) - self.r).abs()
+        }
+    }
+
+    struct Scene {
+        k: Intrinsics,
+        cams: Vec<Option<Iso3>>,
+        images: Vec<GrayImage>,
+        points: Vec<SparsePoint>,
+    }
+
+    /// Frames on an arc round `target` (60 deg of azimuth, 35 deg up), the
+    /// surface ray-cast with its texture, and sparse points: exact
+    /// projections of random surface points plus 0.2 px noise.
+    fn scene(surf: &impl Surface, target: Point3, seed: u64) -> Scene {
+        let k = Intrinsics::from_hfov(320, 240, 60f64.to_radians());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let n = 40;
+        let cams: Vec<Option<Iso3>> = (0..n)
+            .map(|i| {
+                let az = (-30.0 + 60.0 * i as f64 / (n - 1) as f64).to_radians();
+                let el = 35f64.to_radians();
+                let eye =
+                    target + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * 0.28;
+                Some(crate::render::look_at(eye, target, Vec3::z()))
+            })
+            .collect();
+        let images = cams
+            .iter()
+            .map(|c| {
+                let c = c.unwrap();
+                let cam = Cam::new(&k, &c);
+                GrayImage::from_fn(k.width, k.height, |x, y| {
+                    let d =
+                        (cam.ray * Vector3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0)).normalize();
+                    let v = surf
+                        .hit(&cam.centre, &d)
+                        .map_or(20.0, |(_, st)| texture(st[0], st[1]));
+                    image::Luma([v.round() as u8])
+                })
+            })
+            .collect();
+        let mut points = Vec::new();
+        for track in 0..400 {
+            let p = surf.sample(&mut rng);
+            let nrm = surf.normal(&p);
+            let mut obs = Vec::new();
+            for (f, c) in cams.iter().enumerate() {
+                let c = c.unwrap();
+                let to = (c.translation.vector - p.coords).normalize();
+                if nrm.dot(&to) < 0.15 {
+                    continue;
+                }
+                let Some(uv) = k.project(&(c.inverse() * p)) else {
+                    continue;
+                };
+                if !k.contains(uv) {
+                    continue;
+                }
+                let (nu, nv): (f64, f64) =
+                    (rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2));
+                obs.push((f, [uv[0] + nu, uv[1] + nv]));
+            }
+            if obs.len() >= 2 {
+                points.push(SparsePoint {
+                    track,
+                    position: p,
+                    observations: obs,
+                    reprojection_rms_px: 0.2,
+                });
+            }
+        }
+        Scene {
+            k,
+            cams,
+            images,
+            points,
+        }
+    }
+
+    fn input(s: &Scene) -> DenseInput<'_> {
+        DenseInput {
+            intrinsics: s.k,
+            images: &s.images,
+            world_from_cam: &s.cams,
+            points: &s.points,
+            support_z: None,
+            centre_xy: None,
+        }
+    }
+
+    fn check_oriented(surf: &impl Surface, s: &Scene, what: &str) -> DenseModel {
+        let m = dense(&input(s), &DenseConfig::default());
+        assert_eq!(m.status, DenseStatus::Ok, "{what}: {:?}", m.report);
+        let r = &m.report;
+        assert!(r.pairs.len() >= 10, "{what}: {} pairs", r.pairs.len());
+        assert!(
+            m.oriented.len() > 20_000,
+            "{what}: {} points",
+            m.oriented.len()
+        );
+        let mut d: Vec<f64> = Vec::new();
+        let mut cosn: Vec<f64> = Vec::new();
+        for p in &m.oriented {
+            let x = Point3::new(
+                p.position[0] as f64,
+                p.position[1] as f64,
+                p.position[2] as f64,
+            );
+            d.push(surf.distance(&x));
+            let n = Vec3::new(p.normal[0] as f64, p.normal[1] as f64, p.normal[2] as f64);
+            cosn.push(n.dot(&surf.normal(&x)));
+        }
+        let md = median(d.clone());
+        let mut d90 = d.clone();
+        d90.sort_by(f64::total_cmp);
+        let p90 = d90[d90.len() * 9 / 10];
+        let mc = median(cosn.clone());
+        let outward = cosn.iter().filter(|c| **c > 0.0).count() as f64 / cosn.len() as f64;
+        eprintln!(
+            "{what}: {} points, median {:.2} mm, p90 {:.2} mm, median normal {:.1} deg, outward {:.3}, {} surface voxels, report {:?}",
+            m.oriented.len(),
+            md * 1e3,
+            p90 * 1e3,
+            mc.acos().to_degrees(),
+            outward,
+            m.model.surface.len(),
+            r
+        );
+        assert!(md < 0.5e-3, "{what}: median {md}");
+        assert!(p90 < 2e-3, "{what}: p90 {p90}");
+        assert!(mc.acos().to_degrees() < 10.0, "{what}: normals {mc}");
+        assert!(outward > 0.99, "{what}: outward {outward}");
+        // The thinned model lies on the surface with outward normals.
+        let vd = median(
+            m.model
+                .surface
+                .iter()
+                .map(|v| surf.distance(&v.position))
+                .collect(),
+        );
+        assert!(vd < 1e-3, "{what}: voxels median {vd}");
+        for v in &m.model.surface {
+            assert!(
+                v.normal.dot(&surf.normal(&v.position)) > 0.5,
+                "{what}: {v:?}"
+            );
+        }
+        m
+    }
+
+    #[test]
+    fn a_plane_seen_by_known_cameras_is_recovered_with_its_normal() {
+        let surf = Plane { half: 0.06 };
+        let s = scene(&surf, Point3::origin(), 1);
+        let m = check_oriented(&surf, &s, "plane");
+        // One voxel thick: a plane z = 0 lands in at most two z layers.
+        let zs: std::collections::BTreeSet<i32> =
+            m.model.surface.iter().map(|v| v.index[2]).collect();
+        assert!(zs.len() <= 2, "{zs:?}");
+    }
+
+    #[test]
+    fn a_cylinder_seen_by_known_cameras_is_recovered_with_outward_normals() {
+        let surf = Cylinder {
+            r: 0.035,
+            height: 0.1,
+        };
+        let s = scene(&surf, Point3::new(0.0, 0.0, 0.05), 2);
+        check_oriented(&surf, &s, "cylinder");
+    }
+
+    #[test]
+    fn the_dense_stage_is_deterministic() {
+        let surf = Plane { half: 0.05 };
+        let s = scene(&surf, Point3::origin(), 3);
+        let a = dense(&input(&s), &DenseConfig::default());
+        let b = dense(&input(&s), &DenseConfig::default());
+        assert_eq!(a.oriented, b.oriented);
+        assert_eq!(a.model.surface, b.model.surface);
+        assert_eq!(a.model.solid, b.model.solid);
+    }
+
+    #[test]
+    fn too_few_features_is_a_clear_failure() {
+        let surf = Plane { half: 0.05 };
+        let mut s = scene(&surf, Point3::origin(), 4);
+        s.points.truncate(2);
+        let m = dense(&input(&s), &DenseConfig::default());
+        match m.status {
+            DenseStatus::Failed(why) => assert!(why.contains("object features"), "{why}"),
+            DenseStatus::Ok => panic!("two features made a model"),
+        }
+    }
+
+    #[test]
+    fn thinning_turns_a_thick_shell_into_one_layer() {
+        // A 20 x 20 plane five voxels thick, votes peaked on the middle
+        // layer, positions jittered, normals +z.
+        let v = 0.003;
+        let origin = Point3::origin();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut voted = Vec::new();
+        for x in 0..20 {
+            for y in 0..20 {
+                for z in 0..5 {
+                    let c = Point3::new(
+                        (x as f64 + 0.5) * v,
+                        (y as f64 + 0.5) * v,
+                        (z as f64 + 0.5) * v,
+                    );
+                    let j = Vec3::new(
+                        rng.random_range(-0.3..0.3),
+                        rng.random_range(-0.3..0.3),
+                        rng.random_range(-0.3..0.3),
+                    ) * v;
+                    let n = Vec3::new(
+                        rng.random_range(-0.1..0.1),
+                        rng.random_range(-0.1..0.1),
+                        1.0,
+                    )
+                    .normalize();
+                    voted.push(VotedVoxel {
+                        index: [x, y, z],
+                        votes: [1.0, 4.0, 10.0, 4.0, 1.0][z as usize],
+                        pairs: 5,
+                        position: c + j,
+                        normal: n,
+                    });
+                }
+            }
+        }
+        let thin = thin(&voted, &origin, &DenseConfig::default());
+        let zs: std::collections::BTreeSet<i32> = thin.iter().map(|s| s.index[2]).collect();
+        assert_eq!(zs.len(), 1, "layers {zs:?}");
+        assert!(zs.contains(&2));
+        // Every column is represented once: no holes, no doubles.
+        assert!(thin.len() >= 360 && thin.len() <= 400, "{}", thin.len());
+        for s in &thin {
+            assert!(s.normal.z > 0.98);
+        }
+    }
+
+    #[test]
+    fn the_solid_of_a_closed_box_has_its_volume() {
+        // A box turned 30 deg about z, its surface voxels from the mesh,
+        // carved by cameras all round at two heights.
+        let size = [0.09, 0.06, 0.05];
+        let mesh = crate::scene::shapes::box_mesh(size);
+        let pose = Iso3::new(
+            Vec3::new(0.4, 0.1, 0.025 + 0.3),
+            Vec3::z() * 30f64.to_radians(),
+        );
+        let oracle = crate::eval::oracle_model::oracle_model(
+            &mesh,
+            &pose,
+            0.003,
+            Some(0.3),
+            HierarchyConfig::default(),
+        );
+        let target = Point3::new(0.4, 0.1, 0.325);
+        let cams: Vec<Iso3> = (0..24)
+            .flat_map(|i| {
+                let az = (i as f64 * 15.0).to_radians();
+                [20.0f64, 55.0].map(|el| {
+                    let el = el.to_radians();
+                    let eye = target
+                        + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * 0.3;
+                    crate::render::look_at(eye, target, Vec3::z())
+                })
+            })
+            .collect();
+        let k = Intrinsics::default();
+        let solid = fill_solid(&oracle.surface, &oracle.origin, 0.003, Some(0.3), &k, &cams);
+        let vol = solid.len() as f64 * 0.003f64.powi(3);
+        let truth = size[0] * size[1] * size[2];
+        eprintln!(
+            "solid {vol:.3e} m^3 vs {truth:.3e}: {:+.1} %",
+            (vol / truth - 1.0) * 100.0
+        );
+        assert!((vol / truth - 1.0).abs() < 0.05, "{vol} vs {truth}");
+        // Every solid voxel centre is near or inside the true box.
+        let inv = pose.inverse();
+        for i in &solid {
+            let c = inv * oracle.centre(*i);
+            for a in 0..3 {
+                assert!(c[a].abs() < size[a] / 2.0 + 0.003, "{i:?} at {c:?}");
+            }
+        }
+    }
+}
