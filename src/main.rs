@@ -71,12 +71,14 @@ enum Cmd {
         #[arg(long, default_value_t = 134)]
         frames: usize,
     },
-    /// Sparse reconstruction (paper 3.3): localise with the laser, observe
+    /// Reconstruction (paper 3.3, 4.2, 5): localise with the laser, observe
     /// with the wrist camera, track (KLT), reconstruct (factorisation,
     /// bundle adjustment, sequential reconstruction, laser scale,
-    /// registration) and evaluate against the truth. Writes points.ply,
-    /// cameras.json, evaluation.json and tracks_NNN.png; prints one JSON
-    /// line per scene.
+    /// registration), then the dense stage (affine triangle patches,
+    /// oriented points, voxel voting, thinning, solid, hierarchy), and
+    /// evaluate against the truth. Writes points.ply, cameras.json,
+    /// oriented_points.ply, voxels.ply, evaluation.json, model.png and
+    /// tracks_NNN.png; prints one JSON line per scene.
     Reconstruct {
         /// Scene files (TOML).
         #[arg(required = true)]
@@ -90,9 +92,15 @@ enum Cmd {
         /// Skip the final global bundle adjustment.
         #[arg(long)]
         no_global_ba: bool,
-        /// Do not write the per-frame track images.
+        /// Do not write the per-frame track images and the model image.
         #[arg(long)]
         no_images: bool,
+        /// Stop after the sparse reconstruction.
+        #[arg(long)]
+        sparse_only: bool,
+        /// Voxel size of the dense model, mm.
+        #[arg(long, default_value_t = 3.0)]
+        voxel_mm: f64,
     },
     /// Plan grasps on the oracle voxel model with the hierarchical and the
     /// flat search and print the paper's Fig. 9 table next to ours.
@@ -303,6 +311,8 @@ fn real_main() -> anyhow::Result<ExitCode> {
             frames,
             no_global_ba,
             no_images,
+            sparse_only,
+            voxel_mm,
         } => {
             let mut r = graspbed::render::Renderer::shared()?;
             let mut failed = false;
@@ -327,6 +337,11 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 let mut opts = graspbed::reconstruction::ReconOptions::default();
                 opts.observation.frames = frames;
                 opts.reconstruct.global_ba = !no_global_ba;
+                opts.sparse_only = sparse_only;
+                opts.dense.voxel_m = voxel_mm * 1e-3;
+                opts.dense
+                    .validate()
+                    .map_err(|e| anyhow::anyhow!("--voxel-mm: {e}"))?;
                 match graspbed::reconstruction::run_reconstruction(&sc, &mut r, &opts) {
                     Ok(run) => {
                         let summary = run.summary(&sc.name, t0.elapsed().as_secs_f64());
@@ -336,8 +351,21 @@ fn real_main() -> anyhow::Result<ExitCode> {
                             run.write(&dir, &summary)
                         }
                         .map_err(|e| anyhow::anyhow!(e))?;
-                        failed |=
-                            run.model.status != graspbed::perception::reconstruct::ReconStatus::Ok;
+                        if !no_images {
+                            if let Some(img) =
+                                graspbed::reconstruction::render_model_image(&sc, &mut r, &run)
+                                    .map_err(|e| anyhow::anyhow!("rendering the model: {e}"))?
+                            {
+                                let p = dir.join("model.png");
+                                img.save(&p)
+                                    .with_context(|| format!("writing {}", p.display()))?;
+                            }
+                        }
+                        failed |= run.model.status
+                            != graspbed::perception::reconstruct::ReconStatus::Ok
+                            || run.dense.as_ref().is_some_and(|d| {
+                                d.status != graspbed::perception::dense::DenseStatus::Ok
+                            });
                         println!("{summary}");
                     }
                     Err(e) => {

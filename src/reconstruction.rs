@@ -1,13 +1,16 @@
-//! The sparse-reconstruction job on one scene (paper 3.3, end to end):
-//! settle, localise with the laser, observe with the wrist camera, track,
-//! reconstruct, and evaluate against the simulator's truth. The
+//! The reconstruction job on one scene (paper 3.3, end to end): settle,
+//! localise with the laser, observe with the wrist camera, track,
+//! reconstruct (sparse, then dense: oriented points, voxels, thinning,
+//! solid, hierarchy), and evaluate against the simulator's truth. The
 //! perception side ([`crate::perception`]) sees only the sensors; the
 //! truth enters in [`crate::eval::recon`] alone.
 
 use std::path::Path;
 use std::time::Instant;
 
+use crate::eval::dense::{evaluate_dense, DenseEval};
 use crate::eval::recon::{evaluate, ReconEval};
+use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel, DenseStatus};
 use crate::perception::klt::KltConfig;
 use crate::perception::observe::{observe, Observation};
 use crate::perception::reconstruct::{
@@ -32,6 +35,10 @@ pub struct ReconOptions {
     pub window_half_px: f64,
     /// The reconstruction.
     pub reconstruct: ReconstructConfig,
+    /// The dense stage.
+    pub dense: DenseConfig,
+    /// Skip the dense stage (sparse only).
+    pub sparse_only: bool,
 }
 
 /// Everything the job produced.
@@ -44,6 +51,10 @@ pub struct ReconRun {
     pub model: SparseModel,
     /// Against the truth.
     pub eval: ReconEval,
+    /// The dense model (None: sparse only, or the sparse stage failed).
+    pub dense: Option<DenseModel>,
+    /// The dense model against the truth.
+    pub dense_eval: Option<DenseEval>,
     /// Observation (simulation + rendering), s.
     pub observe_s: f64,
     /// Tracking + reconstruction, s.
@@ -84,11 +95,45 @@ pub fn run_reconstruction(
         Some(input) => reconstruct(&input, &opts.reconstruct),
         None => return Err("observe: no frames captured".into()),
     };
+    let dense_model = if model.status == ReconStatus::Ok && !opts.sparse_only {
+        let grey: Vec<image::GrayImage> = observation
+            .captures
+            .iter()
+            .map(|c| crate::render::frame::to_gray(&c.image.rgb))
+            .collect();
+        let centre_xy = match &observation.localised {
+            crate::perception::localise::Localised::Found { centre_xy, .. } => Some(*centre_xy),
+            _ => None,
+        };
+        let input = DenseInput {
+            intrinsics: observation.captures[0].image.intrinsics,
+            images: &grey,
+            world_from_cam: &model.world_from_cam,
+            points: &model.points,
+            // The known map's table under the object's given position.
+            support_z: crate::trial::support_height(scene),
+            centre_xy,
+        };
+        Some(dense(&input, &opts.dense))
+    } else {
+        None
+    };
     let perception_s = t1.elapsed().as_secs_f64();
     let obj = scene
         .objects
         .first()
         .ok_or("the scene has no target object")?;
+    let dense_eval = dense_model
+        .as_ref()
+        .filter(|d| d.status == DenseStatus::Ok)
+        .map(|d| {
+            evaluate_dense(
+                d,
+                &observation.captures,
+                &obj.mesh,
+                &sim.truth_object_pose(0),
+            )
+        });
     let eval = evaluate(
         &model,
         &observation.captures,
@@ -102,6 +147,8 @@ pub fn run_reconstruction(
         tracked,
         model,
         eval,
+        dense: dense_model,
+        dense_eval,
         observe_s,
         perception_s,
     })
@@ -116,7 +163,7 @@ impl ReconRun {
             ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r) => Some(r.clone()),
         };
         let nan_null = |x: f64| if x.is_finite() { Some(x) } else { None };
-        serde_json::json!({
+        let mut base = serde_json::json!({
             "scene": scene,
             "status": self.model.status.name(),
             "reason": reason,
@@ -145,7 +192,43 @@ impl ReconRun {
             "global_ba_ms": self.model.report.global_ms,
             "observe_s": self.observe_s,
             "wall_s": wall_s,
-        })
+        });
+        let d = self.dense.as_ref();
+        let e = self.dense_eval.as_ref();
+        let obj = serde_json::json!({
+            "dense_status": d.map(|d| d.status.name()),
+            "dense_reason": d.and_then(|d| match &d.status {
+                DenseStatus::Failed(r) => Some(r.clone()),
+                DenseStatus::Ok => None,
+            }),
+            "pairs": d.map(|d| d.report.pairs.len()),
+            "oriented_points": d.map(|d| d.oriented.len()),
+            "voted_voxels": d.map(|d| d.report.voted_voxels),
+            "kept_voxels": d.map(|d| d.report.kept_voxels),
+            "surface_voxels": d.map(|d| d.model.surface.len()),
+            "solid_voxels": d.map(|d| d.model.solid.len()),
+            "level_b": d.map(|d| d.model.level_b.len()),
+            "level_c": d.map(|d| d.model.level_c.len()),
+            "accuracy_mm": e.and_then(|e| nan_null(e.accuracy_mm)),
+            "accuracy_p90_mm": e.and_then(|e| nan_null(e.accuracy_p90_mm)),
+            "completeness_pct": e.and_then(|e| nan_null(e.completeness_pct)),
+            "normal_error_deg": e.and_then(|e| nan_null(e.normal_error_deg)),
+            "oriented_median_mm": e.and_then(|e| nan_null(e.oriented_median_mm)),
+            "phantom_oriented_pct": e.and_then(|e| nan_null(e.phantom_oriented_pct)),
+            "phantom_voted_pct": e.and_then(|e| nan_null(e.phantom_voted_pct)),
+            "phantom_surface_pct": e.and_then(|e| nan_null(e.phantom_surface_pct)),
+            "solid_cm3": e.map(|e| e.solid_cm3),
+            "true_cm3": e.map(|e| e.true_cm3),
+            "paper_points": paper_points(scene),
+            "dense_ms": d.map(|d| d.report.total_ms),
+            "dense_patch_ms": d.map(|d| d.report.patch_ms),
+            "dense_vote_ms": d.map(|d| d.report.vote_ms),
+            "thin_fill_hierarchy_ms": d.map(|d| d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms),
+        });
+        if let (Some(a), serde_json::Value::Object(b)) = (base.as_object_mut(), obj) {
+            a.extend(b);
+        }
+        base
     }
 
     /// Writes points.ply, cameras.json and evaluation.json only.
@@ -183,11 +266,22 @@ impl ReconRun {
             serde_json::to_string_pretty(&serde_json::json!({
                 "summary": summary,
                 "evaluation": self.eval,
+                "dense": self.dense_eval,
+                "dense_report": self.dense.as_ref().map(|d| &d.report),
                 "frame_stats": self.tracked.stats,
             }))
             .unwrap_or_default(),
         )
         .map_err(|e| io(&ej, &e))?;
+        if let Some(d) = &self.dense {
+            let p = dir.join("oriented_points.ply");
+            crate::perception::dense::write_oriented_ply(&d.oriented, &p)
+                .map_err(|e| io(&p, &e))?;
+            if d.status == DenseStatus::Ok {
+                let p = dir.join("voxels.ply");
+                d.model.write_surface_ply(&p).map_err(|e| io(&p, &e))?;
+            }
+        }
         if !images {
             return Ok(());
         }
@@ -233,4 +327,70 @@ impl ReconRun {
         }
         Ok(())
     }
+}
+
+/// The paper's "Points" figure (Fig. 9: points after voxelisation) for the
+/// catalogue object a scene shows, if the paper has one.
+pub fn paper_points(scene: &str) -> Option<u32> {
+    let name = Path::new(scene)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or(scene);
+    match name {
+        "box" => Some(807),
+        "cup" => Some(986),
+        "toy" => Some(966),
+        "stapler" => Some(934),
+        "ornament" => Some(1531),
+        _ => None,
+    }
+}
+
+/// Renders the dense model from the first frame's direction (a little
+/// closer), with the object itself hidden: surface voxels (level A)
+/// in orange, their normals as short blue segments, level-C voxels'
+/// outlines in green. None if there is no dense model.
+pub fn render_model_image(
+    scene: &Scene,
+    renderer: &mut Renderer,
+    run: &ReconRun,
+) -> Result<Option<image::RgbImage>, String> {
+    use crate::math::{Point3, Vec3};
+    let Some(d) = run.dense.as_ref().filter(|d| d.status == DenseStatus::Ok) else {
+        return Ok(None);
+    };
+    let Some(first) = run.observation.captures.first() else {
+        return Ok(None);
+    };
+    let world = renderer.load_scene(scene).map_err(|e| e.to_string())?;
+    let m = &d.model;
+    let n = m.surface.len().max(1) as f64;
+    let centre = Point3::from(m.surface.iter().map(|v| v.position.coords).sum::<Vec3>() / n);
+    // The robot's own estimate of the first camera (no truth).
+    let eye0 = run.model.world_from_cam[0]
+        .map(|c| Point3::from(c.translation.vector))
+        .unwrap_or(centre + Vec3::new(-0.3, 0.0, 0.2));
+    let back = (eye0 - centre).normalize();
+    let eye = centre + back * (0.8 * (eye0 - centre).norm()).max(0.12);
+    let view =
+        crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), first.image.intrinsics, 0.02);
+    let mut ov = crate::render::overlay::Overlay::new();
+    let pts: Vec<Point3> = m.surface.iter().map(|v| v.position).collect();
+    ov.voxels(&pts, m.voxel_m * 0.9, [1.0, 0.55, 0.1, 1.0]);
+    let segs: Vec<(Point3, Point3)> = m
+        .surface
+        .iter()
+        .step_by(3)
+        .map(|v| (v.position, v.position + v.normal * 0.008))
+        .collect();
+    ov.segments(&segs, [0.1, 0.3, 1.0, 1.0], 1.0);
+    // Hide the object: the picture is of the model only.
+    let poses = crate::render::BodyPoses {
+        links: Default::default(),
+        objects: vec![crate::math::Iso3::translation(0.0, 0.0, -100.0); scene.objects.len()],
+    };
+    let f = renderer
+        .render(&world, &poses, &view, Some(&ov))
+        .map_err(|e| e.to_string())?;
+    Ok(Some(f.image.rgb))
 }

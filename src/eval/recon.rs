@@ -153,27 +153,42 @@ pub fn closest_on_triangle(p: &Point3, a: &Point3, b: &Point3, c: &Point3) -> Po
 /// Distance of each world point to the surface of `mesh` posed at
 /// `world_from_object`, m.
 pub fn surface_distances(points: &[Point3], mesh: &TriMesh, world_from_object: &Iso3) -> Vec<f64> {
+    closest_surface(points, mesh, world_from_object)
+        .into_iter()
+        .map(|c| c.0)
+        .collect()
+}
+
+/// For each world point: its distance to the surface of `mesh` posed at
+/// `world_from_object` (m) and the world unit normal of the closest
+/// triangle (outward for a mesh wound counter-clockwise seen from outside).
+pub fn closest_surface(
+    points: &[Point3],
+    mesh: &TriMesh,
+    world_from_object: &Iso3,
+) -> Vec<(f64, Vec3)> {
     let v: Vec<Point3> = mesh
         .positions
         .iter()
         .map(|p| world_from_object * p)
         .collect();
+    let normals: Vec<Vec3> = (0..mesh.indices.len())
+        .map(|i| world_from_object * mesh.tri_normal(i))
+        .collect();
     points
         .iter()
         .map(|p| {
-            mesh.indices
-                .iter()
-                .map(|t| {
-                    let q = closest_on_triangle(
-                        p,
-                        &v[t[0] as usize],
-                        &v[t[1] as usize],
-                        &v[t[2] as usize],
-                    );
-                    (q - p).norm_squared()
-                })
-                .fold(f64::INFINITY, f64::min)
-                .sqrt()
+            let (mut best, mut at) = (f64::INFINITY, 0);
+            for (i, t) in mesh.indices.iter().enumerate() {
+                let q =
+                    closest_on_triangle(p, &v[t[0] as usize], &v[t[1] as usize], &v[t[2] as usize]);
+                let d = (q - p).norm_squared();
+                if d < best {
+                    best = d;
+                    at = i;
+                }
+            }
+            (best.sqrt(), normals.get(at).copied().unwrap_or_default())
         })
         .collect()
 }

@@ -141,7 +141,7 @@ impl Default for DenseConfig {
             neighbour_vote: 0.5,
             min_pairs: 3,
             vote_fraction: 0.05,
-            thin_radius_vox: 0.75,
+            thin_radius_vox: 0.55,
             thin_half_length_vox: 3.0,
             thin_max_angle_deg: 60.0,
             carve_every: 4,

@@ -1,0 +1,187 @@
+//! The dense model measured against the true object surface (evaluation
+//! only): accuracy of the model's points, completeness of the surface the
+//! cameras saw, normal error, and how many phantom points the vote removed.
+
+use std::collections::HashMap;
+
+use rand::SeedableRng;
+
+use crate::eval::recon::closest_surface;
+use crate::math::{Iso3, Point3, Vec3};
+use crate::mesh::TriMesh;
+use crate::perception::dense::DenseModel;
+use crate::perception::observe::Capture;
+
+/// Points farther than this from the true surface count as phantoms, m.
+pub const PHANTOM_M: f64 = 0.005;
+/// A seen surface sample within this of a model point counts as
+/// reconstructed (the completeness radius), m.
+pub const COMPLETE_M: f64 = 0.005;
+
+/// The dense model against the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DenseEval {
+    /// Mean distance of the surface voxels' points to the true surface, mm.
+    pub accuracy_mm: f64,
+    /// 90th percentile of that distance, mm.
+    pub accuracy_p90_mm: f64,
+    /// Median distance of the raw oriented points (a subsample), mm.
+    pub oriented_median_mm: f64,
+    /// 90th percentile of the oriented points' distance, mm.
+    pub oriented_p90_mm: f64,
+    /// Oriented points farther than 5 mm from the surface, %.
+    pub phantom_oriented_pct: f64,
+    /// Voxels that passed the vote lying farther than 5 mm, %.
+    pub phantom_voted_pct: f64,
+    /// Surface voxels farther than 5 mm, %.
+    pub phantom_surface_pct: f64,
+    /// Fraction of the true surface the cameras saw that lies within 5 mm
+    /// of a surface voxel, %.
+    pub completeness_pct: f64,
+    /// Surface samples the cameras saw (of those drawn).
+    pub seen_samples: usize,
+    /// Median angle between the surface voxels' normals and the normal of
+    /// the closest true triangle, degrees.
+    pub normal_error_deg: f64,
+    /// 90th percentile of that angle, degrees.
+    pub normal_error_p90_deg: f64,
+    /// Solid volume of the model, cm^3 (1e-6 m^3).
+    pub solid_cm3: f64,
+    /// Volume of the true mesh, cm^3.
+    pub true_cm3: f64,
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn pct(n: usize, of: usize) -> f64 {
+    if of == 0 {
+        f64::NAN
+    } else {
+        100.0 * n as f64 / of as f64
+    }
+}
+
+/// Evaluates `dm` (built from `captures`) against `mesh` truly at
+/// `world_from_object`.
+pub fn evaluate_dense(
+    dm: &DenseModel,
+    captures: &[Capture],
+    mesh: &TriMesh,
+    world_from_object: &Iso3,
+) -> DenseEval {
+    let m = &dm.model;
+    let surf: Vec<Point3> = m.surface.iter().map(|v| v.position).collect();
+    let close = closest_surface(&surf, mesh, world_from_object);
+    let mut d: Vec<f64> = close.iter().map(|c| c.0).collect();
+    let mut ang: Vec<f64> = m
+        .surface
+        .iter()
+        .zip(&close)
+        .map(|(v, c)| v.normal.dot(&c.1).clamp(-1.0, 1.0).acos().to_degrees())
+        .collect();
+    let accuracy_mm = d.iter().sum::<f64>() / d.len().max(1) as f64 * 1e3;
+    let phantom_surface = d.iter().filter(|x| **x > PHANTOM_M).count();
+    // Oriented points: a deterministic subsample of about 8 000.
+    let step = (dm.oriented.len() / 8_000).max(1);
+    let op: Vec<Point3> = dm
+        .oriented
+        .iter()
+        .step_by(step)
+        .map(|p| {
+            Point3::new(
+                p.position[0] as f64,
+                p.position[1] as f64,
+                p.position[2] as f64,
+            )
+        })
+        .collect();
+    let mut od = crate::eval::recon::surface_distances(&op, mesh, world_from_object);
+    let phantom_oriented = od.iter().filter(|x| **x > PHANTOM_M).count();
+    let vstep = (dm.voted.len() / 5_000).max(1);
+    let vp: Vec<Point3> = dm.voted.iter().step_by(vstep).map(|v| v.position).collect();
+    let vd = crate::eval::recon::surface_distances(&vp, mesh, world_from_object);
+    let phantom_voted = vd.iter().filter(|x| **x > PHANTOM_M).count();
+    // Completeness over the surface the cameras saw.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xc0_31e7e);
+    let samples: Vec<(Point3, Vec3)> = mesh
+        .sample_surface(6000, &mut rng)
+        .into_iter()
+        .map(|(p, n)| (world_from_object * p, world_from_object * n))
+        .collect();
+    let cell = COMPLETE_M;
+    let key = |p: &Point3| {
+        [
+            (p.x / cell).floor() as i64,
+            (p.y / cell).floor() as i64,
+            (p.z / cell).floor() as i64,
+        ]
+    };
+    let mut grid: HashMap<[i64; 3], Vec<Point3>> = HashMap::new();
+    for p in &surf {
+        grid.entry(key(p)).or_default().push(*p);
+    }
+    let near_model = |p: &Point3| {
+        let k = key(p);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if let Some(v) = grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
+                        if v.iter().any(|q| (q - p).norm() <= COMPLETE_M) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    };
+    let (mut seen, mut covered) = (0, 0);
+    for (p, n) in &samples {
+        let visible = captures.iter().step_by(3).any(|c| {
+            let k = c.image.intrinsics;
+            let cam = c.truth.world_from_cam;
+            if n.dot(&(cam.translation.vector - p.coords)) <= 0.0 {
+                return false;
+            }
+            let pc = cam.inverse() * p;
+            let Some(uv) = k.project(&pc) else {
+                return false;
+            };
+            if !k.contains(uv) {
+                return false;
+            }
+            let (x, y) = (uv[0].floor() as u32, uv[1].floor() as u32);
+            if x >= k.width || y >= k.height {
+                return false;
+            }
+            (c.truth.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003
+        });
+        if visible {
+            seen += 1;
+            if near_model(p) {
+                covered += 1;
+            }
+        }
+    }
+    DenseEval {
+        accuracy_mm,
+        accuracy_p90_mm: quantile(&mut d, 0.9) * 1e3,
+        oriented_median_mm: quantile(&mut od, 0.5) * 1e3,
+        oriented_p90_mm: quantile(&mut od, 0.9) * 1e3,
+        phantom_oriented_pct: pct(phantom_oriented, od.len()),
+        phantom_voted_pct: pct(phantom_voted, vd.len()),
+        phantom_surface_pct: pct(phantom_surface, surf.len()),
+        completeness_pct: pct(covered, seen),
+        seen_samples: seen,
+        normal_error_deg: quantile(&mut ang, 0.5),
+        normal_error_p90_deg: quantile(&mut ang, 0.9),
+        solid_cm3: m.solid.len() as f64 * m.voxel_m.powi(3) * 1e6,
+        true_cm3: mesh.signed_volume().abs() * 1e6,
+    }
+}

@@ -1,0 +1,138 @@
+//! Issue 5 on the command line and on the hierarchy: `graspbed reconstruct`
+//! writes the dense model's exports and reports its metrics; the hierarchy
+//! of a box keeps big voxels on the faces and none across the edges; bad
+//! settings name the option. (The dense metrics of all six rendered
+//! objects are checked in `issue_4_reconstruct.rs`, on the same runs.)
+
+mod common;
+
+use graspbed::eval::oracle_model::oracle_model;
+use graspbed::math::{Iso3, Vec3};
+use graspbed::model::HierarchyConfig;
+
+fn graspbed() -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+#[test]
+fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = graspbed()
+        .arg("reconstruct")
+        .arg(common::paper_scene("box"))
+        .arg("--out")
+        .arg(dir.path())
+        .arg("--frames")
+        .arg("134")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(line["dense_status"], "ok", "{line}");
+    let n = line["oriented_points"].as_u64().unwrap();
+    assert!(n > 100_000, "{line}");
+    assert!(line["surface_voxels"].as_u64().unwrap() > 300, "{line}");
+    assert!(line["accuracy_mm"].as_f64().unwrap() < 2.0, "{line}");
+    assert_eq!(line["paper_points"], 807);
+    // The oriented points' PLY says how many points it holds and holds them.
+    let ply = std::fs::read(dir.path().join("oriented_points.ply")).unwrap();
+    let text = String::from_utf8_lossy(&ply[..400.min(ply.len())]).to_string();
+    assert!(text.contains(&format!("element vertex {n}\n")), "{text}");
+    assert!(text.contains("property float nx"));
+    let header_len = text.find("end_header\n").unwrap() + "end_header\n".len();
+    assert_eq!(ply.len(), header_len + n as usize * 26);
+    let vox = std::fs::read_to_string(dir.path().join("voxels.ply")).unwrap();
+    assert!(vox.contains(&format!(
+        "element vertex {}\n",
+        line["surface_voxels"].as_u64().unwrap()
+    )));
+    // The model image shows the orange voxels.
+    let img = image::open(dir.path().join("model.png")).unwrap().to_rgb8();
+    let orange = img
+        .pixels()
+        .filter(|p| p.0[0] > 150 && p.0[1] > 60 && p.0[1] < 190 && p.0[2] < 90)
+        .count();
+    assert!(orange > 2000, "{orange} orange pixels");
+    let ev: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap())
+            .unwrap();
+    assert!(ev["dense"]["completeness_pct"].is_number(), "{ev}");
+    assert!(ev["dense_report"]["pairs"].as_array().unwrap().len() >= 40);
+}
+
+#[test]
+fn a_bad_voxel_size_names_the_option() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = graspbed()
+        .arg("reconstruct")
+        .arg(common::paper_scene("box"))
+        .arg("--out")
+        .arg(dir.path())
+        .arg("--voxel-mm")
+        .arg("50")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--voxel-mm") && err.contains("voxel_m"),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_hierarchy_of_a_box_has_big_voxels_on_its_faces_and_none_on_its_edges() {
+    let size = [0.09, 0.06, 0.05];
+    let mesh = graspbed::scene::shapes::box_mesh(size);
+    let pose = Iso3::new(Vec3::new(0.4, 0.0, 0.33), Vec3::z() * 0.4);
+    let m = oracle_model(&mesh, &pose, 0.003, None, HierarchyConfig::default());
+    let axes = [0, 1, 2].map(|a| pose * Vec3::ith(a, 1.0));
+    let mut faces = std::collections::BTreeSet::new();
+    for c in &m.level_c {
+        // Its normal is a face normal ...
+        let (face, dot) = axes
+            .iter()
+            .enumerate()
+            .map(|(a, n)| (a, c.normal.dot(n)))
+            .max_by(|x, y| x.1.abs().total_cmp(&y.1.abs()))
+            .unwrap();
+        assert!(dot.abs() > 0.95, "C voxel normal {:?}", c.normal);
+        faces.insert((face, dot > 0.0));
+        // ... and every level-A voxel it holds lies on that one face, not
+        // round an edge.
+        for &a in &c.members {
+            let v = &m.surface[a as usize];
+            assert!(v.normal.dot(&c.normal) > 0.9, "edge voxel in a C voxel");
+            let local = pose.inverse() * v.position;
+            assert!(
+                (local[face].abs() - size[face] / 2.0).abs() < 0.004,
+                "C member off its face: {local:?}"
+            );
+        }
+        assert!(c.members.len() >= 8, "{} members", c.members.len());
+    }
+    // All six faces have coarse voxels.
+    assert_eq!(faces.len(), 6, "{faces:?}");
+    // Edge voxels (normals between two faces) are in no C voxel.
+    let in_c: std::collections::HashSet<u32> = m
+        .level_c
+        .iter()
+        .flat_map(|c| c.members.iter().copied())
+        .collect();
+    for (k, v) in m.surface.iter().enumerate() {
+        let best = axes
+            .iter()
+            .map(|n| v.normal.dot(n).abs())
+            .fold(0.0, f64::max);
+        if best < 0.8 {
+            assert!(!in_c.contains(&(k as u32)), "edge voxel {v:?} in level C");
+        }
+    }
+}
