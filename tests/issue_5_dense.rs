@@ -109,15 +109,23 @@ fn the_hierarchy_of_a_box_has_big_voxels_on_its_faces_and_none_on_its_edges() {
         // round an edge.
         for &a in &c.members {
             let v = &m.surface[a as usize];
-            assert!(v.normal.dot(&c.normal) > 0.9, "edge voxel in a C voxel");
+            // Within the hierarchy's similarity cone (30 deg).
+            assert!(
+                v.normal.dot(&c.normal) > 30f64.to_radians().cos() - 1e-9,
+                "edge voxel in a C voxel"
+            );
             let local = pose.inverse() * v.position;
             assert!(
                 (local[face].abs() - size[face] / 2.0).abs() < 0.004,
                 "C member off its face: {local:?}"
             );
         }
-        assert!(c.members.len() >= 8, "{} members", c.members.len());
     }
+    // Big: a C voxel is 4 x 4 A voxels; inside a face it holds all 16 of a
+    // flat patch (those cut by a face's border hold fewer).
+    let mut sizes: Vec<usize> = m.level_c.iter().map(|c| c.members.len()).collect();
+    sizes.sort_unstable();
+    assert!(sizes[sizes.len() / 2] >= 12, "member counts {sizes:?}");
     // All six faces have coarse voxels.
     assert_eq!(faces.len(), 6, "{faces:?}");
     // Edge voxels (normals between two faces) are in no C voxel.

@@ -130,8 +130,18 @@ impl VoxelModel {
         let c = group(&cells, cos_sim, need, |k| {
             b_voxels[k as usize].members.clone()
         });
+        // A C voxel holds only the level-A voxels of its orientation (its B
+        // members' own members may lean up to twice the cone away).
         self.level_c = c
             .into_iter()
+            .map(|(index, normal, members)| {
+                let members: Vec<u32> = members
+                    .into_iter()
+                    .filter(|&m| self.surface[m as usize].normal.dot(&normal) >= cos_sim)
+                    .collect();
+                (index, normal, members)
+            })
+            .filter(|(_, _, members)| !members.is_empty())
             .map(|(index, normal, members)| self.group_voxel(index, normal, members))
             .collect();
         self.level_b = b_voxels;
@@ -193,23 +203,31 @@ fn group(
         if items.len() < need {
             continue;
         }
-        // Dominant orientation: start from the weighted mean, then refine
-        // twice on the members within the similarity cone.
-        let mut mean: Vec3 = items.iter().map(|(_, n, w)| n * *w).sum();
-        if mean.norm() < 1e-9 {
-            mean = items[0].1;
-        }
-        let mut mean = mean.normalize();
-        for _ in 0..2 {
-            let s: Vec3 = items
+        // Dominant orientation: the member normal with the most weight
+        // within the similarity cone (a face's normal beats the blended
+        // normal of an edge voxel), then the mean of the members in that
+        // cone.
+        let support = |axis: &Vec3| -> f64 {
+            items
                 .iter()
-                .filter(|(_, n, _)| n.dot(&mean) >= cos_sim)
-                .map(|(_, n, w)| n * *w)
-                .sum();
-            if s.norm() > 1e-9 {
-                mean = s.normalize();
+                .filter(|(_, n, _)| n.dot(axis) >= cos_sim)
+                .map(|(_, _, w)| *w)
+                .sum()
+        };
+        let mut best = (items[0].1, f64::MIN);
+        for (_, n, _) in items {
+            let s = support(n);
+            if s > best.1 {
+                best = (*n, s);
             }
         }
+        let axis = best.0;
+        let s: Vec3 = items
+            .iter()
+            .filter(|(_, n, _)| n.dot(&axis) >= cos_sim)
+            .map(|(_, n, w)| n * *w)
+            .sum();
+        let mean = s.try_normalize(1e-12).unwrap_or(axis);
         let similar: Vec<&(u32, Vec3, f64)> = items
             .iter()
             .filter(|(_, n, _)| n.dot(&mean) >= cos_sim)
