@@ -69,19 +69,26 @@ pub fn run_reconstruction(
     renderer: &mut Renderer,
     opts: &ReconOptions,
 ) -> Result<ReconRun, String> {
-    let t0 = Instant::now();
     let mut sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
     crate::trial::settle(&mut sim, scene.physics.settle_s, &mut NoObserver)
         .map_err(|e| e.to_string())?;
+    reconstruct_in(scene, &mut sim, renderer, opts, &mut NoObserver)
+}
+
+/// The job on a world that has already settled (an episode's): observes
+/// with `sim`'s robot (the arm ends where the observation path ends),
+/// reconstructs, evaluates. Errors start with the stage (`localise:`,
+/// `observe:`).
+pub fn reconstruct_in(
+    scene: &Scene,
+    sim: &mut SimWorld,
+    renderer: &mut Renderer,
+    opts: &ReconOptions,
+    observer: &mut dyn crate::planning::motion::ExecObserver,
+) -> Result<ReconRun, String> {
+    let t0 = Instant::now();
     let world = renderer.load_scene(scene).map_err(|e| e.to_string())?;
-    let observation = observe(
-        scene,
-        &mut sim,
-        renderer,
-        &world,
-        &opts.observation,
-        &mut NoObserver,
-    )?;
+    let observation = observe(scene, sim, renderer, &world, &opts.observation, observer)?;
     let observe_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let model_r = sim.model().clone();
@@ -205,7 +212,9 @@ impl ReconRun {
             "oriented_points": d.map(|d| d.oriented.len()),
             "voted_voxels": d.map(|d| d.report.voted_voxels),
             "kept_voxels": d.map(|d| d.report.kept_voxels),
-            "surface_voxels": d.map(|d| d.model.surface.len()),
+            "surface_voxels": d.map(|d| d.observed_surface),
+            "closure_voxels": d.map(|d| d.report.closure_voxels),
+            "model_surface_voxels": d.map(|d| d.model.surface.len()),
             "solid_voxels": d.map(|d| d.model.solid.len()),
             "level_b": d.map(|d| d.model.level_b.len()),
             "level_c": d.map(|d| d.model.level_c.len()),

@@ -25,6 +25,10 @@ pub enum ModelSource {
     /// The simulated-world issue's direct top-down grasp from the true mesh
     /// (no planner; a check of the simulator).
     OracleDirect,
+    /// The robot's own model: laser localisation, wrist-camera observation,
+    /// sparse + dense reconstruction, then the planner. No ground truth
+    /// reaches perception or planning.
+    Reconstructed,
 }
 
 impl ModelSource {
@@ -33,6 +37,7 @@ impl ModelSource {
         match self {
             ModelSource::Oracle => "oracle",
             ModelSource::OracleDirect => "oracle_direct",
+            ModelSource::Reconstructed => "reconstructed",
         }
     }
 }
@@ -197,14 +202,17 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                     }
                 }
             }
-            ModelSource::Oracle => {
+            ModelSource::Oracle | ModelSource::Reconstructed => {
                 out.planner = opts.planner.name().into();
-                let model = voxel_model.insert(oracle_voxel_model(
-                    &scene,
-                    &sim,
-                    opts.voxel_m,
-                    Default::default(),
-                ));
+                let built = if opts.model == ModelSource::Reconstructed {
+                    match reconstructed_model(&scene, &mut sim, opts, &mut judge, out)? {
+                        Some(m) => m,
+                        None => return Ok(()),
+                    }
+                } else {
+                    oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default())
+                };
+                let model = voxel_model.insert(built);
                 let robot = &scene.robot.model;
                 let map = base_map(&scene);
                 let ctx = RobotContext {
@@ -368,6 +376,78 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     res
 }
 
+/// The reconstructed model source: observe with the wrist camera from
+/// where the robot stands, reconstruct (sparse + dense), keep the metrics
+/// (evaluated against the truth for the record only) in `out`. Ok(None)
+/// with `out.failure` set when a stage fails (`localise`, `observe`,
+/// `reconstruct`); Err only when the renderer cannot start.
+fn reconstructed_model(
+    scene: &Scene,
+    sim: &mut SimWorld,
+    opts: &TrialOptions,
+    judge: &mut Judge,
+    out: &mut Outcome,
+) -> Result<Option<crate::model::VoxelModel>, String> {
+    use crate::perception::dense::DenseStatus;
+    use crate::perception::reconstruct::ReconStatus;
+    let mut renderer = crate::render::Renderer::shared().map_err(|e| e.to_string())?;
+    let mut ropts = crate::reconstruction::ReconOptions::default();
+    ropts.dense.voxel_m = opts.voxel_m;
+    ropts.dense.validate()?;
+    let t0 = Instant::now();
+    let run = match crate::reconstruction::reconstruct_in(scene, sim, &mut renderer, &ropts, judge)
+    {
+        Ok(r) => r,
+        Err(e) => {
+            out.failure = Some(if e.starts_with("localise:") || e.starts_with("observe:") {
+                e
+            } else {
+                format!("observe: {e}")
+            });
+            return Ok(None);
+        }
+    };
+    out.reconstruction = Some(run.summary(&scene.name, t0.elapsed().as_secs_f64()));
+    if let ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r) = &run.model.status {
+        out.failure = Some(format!("reconstruct: {}: {r}", run.model.status.name()));
+        return Ok(None);
+    }
+    match run.dense {
+        Some(d) if d.status == DenseStatus::Ok => Ok(Some(d.model)),
+        Some(d) => {
+            let why = match d.status {
+                DenseStatus::Failed(r) => r,
+                DenseStatus::Ok => String::new(),
+            };
+            out.failure = Some(format!("reconstruct: dense: {why}"));
+            Ok(None)
+        }
+        None => {
+            out.failure = Some("reconstruct: no dense model".into());
+            Ok(None)
+        }
+    }
+}
+
+/// The stage a failure string belongs to (its prefix): `localise`,
+/// `observe`, `reconstruct`, `plan`, `reach`, `execute` (the grasp was
+/// executed and judged a failure) or `error`.
+pub fn failure_stage(failure: &str) -> &'static str {
+    for s in [
+        "localise",
+        "observe",
+        "reconstruct",
+        "plan",
+        "reach",
+        "error",
+    ] {
+        if failure.starts_with(s) && failure[s.len()..].starts_with(':') {
+            return s;
+        }
+    }
+    "execute"
+}
+
 /// Runs one trial. Never panics: a panic or a physics blow-up is returned
 /// as an outcome with `error` set.
 pub fn run_trial(scene: &Scene, opts: &TrialOptions) -> Outcome {
@@ -407,6 +487,7 @@ pub fn run_trial(scene: &Scene, opts: &TrialOptions) -> Outcome {
             out.failure = Some("error: panic in the simulation".into());
         }
     }
+    out.failure_stage = out.failure.as_deref().map(|f| failure_stage(f).to_string());
     out.wall_s = t0.elapsed().as_secs_f64();
     out
 }

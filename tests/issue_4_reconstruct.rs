@@ -109,10 +109,10 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         !m.level_c.is_empty() && m.level_c.len() < m.level_b.len(),
         "{name}: {s}"
     );
-    assert!(m.solid.len() > m.surface.len() / 2, "{name}: {s}");
+    assert!(m.solid.len() > d.observed_surface / 2, "{name}: {s}");
     // Thinning: far fewer voxels than the voted shell, each one voxel
     // apart from the next along its normal.
-    assert!(m.surface.len() * 2 < d.voted.len(), "{name}: {s}");
+    assert!(d.observed_surface * 2 < d.voted.len(), "{name}: {s}");
     assert!(e.accuracy_mm < 10.0, "{name}: {s}");
     assert!(e.completeness_pct > 10.0, "{name}: {s}");
     assert!(e.normal_error_deg < 40.0, "{name}: {s}");

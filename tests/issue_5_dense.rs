@@ -51,8 +51,12 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     let vox = std::fs::read_to_string(dir.path().join("voxels.ply")).unwrap();
     assert!(vox.contains(&format!(
         "element vertex {}\n",
-        line["surface_voxels"].as_u64().unwrap()
+        line["model_surface_voxels"].as_u64().unwrap()
     )));
+    assert_eq!(
+        line["model_surface_voxels"].as_u64().unwrap(),
+        line["surface_voxels"].as_u64().unwrap() + line["closure_voxels"].as_u64().unwrap()
+    );
     // The model image shows the orange voxels.
     let img = image::open(dir.path().join("model.png")).unwrap().to_rgb8();
     let orange = img

@@ -21,7 +21,8 @@ pub const COMPLETE_M: f64 = 0.005;
 /// The dense model against the truth.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct DenseEval {
-    /// Mean distance of the surface voxels' points to the true surface, mm.
+    /// Mean distance of the reconstructed surface voxels' points (the
+    /// closure of the unseen side excluded) to the true surface, mm.
     pub accuracy_mm: f64,
     /// 90th percentile of that distance, mm.
     pub accuracy_p90_mm: f64,
@@ -76,11 +77,12 @@ pub fn evaluate_dense(
     world_from_object: &Iso3,
 ) -> DenseEval {
     let m = &dm.model;
-    let surf: Vec<Point3> = m.surface.iter().map(|v| v.position).collect();
+    // The reconstructed voxels only (not the closure of the unseen side).
+    let seen_surface = &m.surface[..dm.observed_surface.min(m.surface.len())];
+    let surf: Vec<Point3> = seen_surface.iter().map(|v| v.position).collect();
     let close = closest_surface(&surf, mesh, world_from_object);
     let mut d: Vec<f64> = close.iter().map(|c| c.0).collect();
-    let mut ang: Vec<f64> = m
-        .surface
+    let mut ang: Vec<f64> = seen_surface
         .iter()
         .zip(&close)
         .map(|(v, c)| v.normal.dot(&c.1).clamp(-1.0, 1.0).acos().to_degrees())

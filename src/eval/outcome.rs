@@ -122,12 +122,15 @@ pub struct Outcome {
     pub planner: String,
     /// Seed used.
     pub seed: u64,
-    /// Where the grasp came from (`oracle`).
+    /// Where the model came from (`oracle`, `reconstructed`, `oracle_direct`).
     pub model: String,
     /// Lifted >= 0.08 m with slip < 10 mm and tilt < 15 deg at the end of the hold.
     pub success: bool,
     /// Why not, in a few words; null on success.
     pub failure: Option<String>,
+    /// The stage that failed: null, `localise`, `observe`, `reconstruct`,
+    /// `plan`, `reach`, `execute` or `error`.
+    pub failure_stage: Option<String>,
     /// Set when the trial broke (physics blew up, panic); the grasp was not judged.
     pub error: Option<String>,
     /// Lift judgement.
@@ -138,6 +141,10 @@ pub struct Outcome {
     pub grasp: Option<GraspSummary>,
     /// Grasp planning, when the grasp came from the planner.
     pub plan: Option<PlanSummary>,
+    /// The reconstruction's summary (the `graspbed reconstruct` line:
+    /// status, sparse and dense metrics against the truth, stage times)
+    /// when the model was reconstructed.
+    pub reconstruction: Option<serde_json::Value>,
     /// Simulation steps taken.
     pub sim_steps: u64,
     /// Simulated time, s.

@@ -112,6 +112,13 @@ pub struct DenseConfig {
     /// are not collected (keeps the two sides of a thin wall apart),
     /// degrees. Default 60.
     pub thin_max_angle_deg: f64,
+    /// Close the model: the solid's boundary voxels that no camera saw
+    /// (farther than 1.5 voxels from every reconstructed surface voxel,
+    /// not on the support) become surface voxels too, with the outward
+    /// normal of the boundary. The wrist camera sees one side of the
+    /// object; without them the far finger has nothing to touch. Default
+    /// true.
+    pub close_unseen: bool,
     /// The solid model is carved with every this-many-th posed camera.
     /// Default 4.
     pub carve_every: usize,
@@ -144,6 +151,7 @@ impl Default for DenseConfig {
             thin_radius_vox: 0.55,
             thin_half_length_vox: 3.0,
             thin_max_angle_deg: 60.0,
+            close_unseen: true,
             carve_every: 4,
             hierarchy: HierarchyConfig::default(),
         }
@@ -240,8 +248,10 @@ pub struct DenseReport {
     pub kept_voxels: usize,
     /// The vote threshold used.
     pub vote_threshold: f32,
-    /// Surface voxels after thinning (level A).
+    /// Surface voxels after thinning (level A), seen ones only.
     pub surface_voxels: usize,
+    /// Surface voxels added on the solid's unseen boundary.
+    pub closure_voxels: usize,
     /// Solid voxels.
     pub solid_voxels: usize,
     /// Level-B voxels.
@@ -290,8 +300,13 @@ pub struct DenseModel {
     pub oriented: Vec<OrientedPoint>,
     /// The voxels that passed the vote (the thick shell).
     pub voted: Vec<VotedVoxel>,
-    /// The planner's model (empty surface if the stage failed).
+    /// The planner's model (empty surface if the stage failed). Its first
+    /// [`DenseModel::observed_surface`] surface voxels were seen; the rest
+    /// close the unseen side (see [`DenseConfig::close_unseen`]).
     pub model: VoxelModel,
+    /// Surface voxels reconstructed from the images (the rest of
+    /// `model.surface` is closure).
+    pub observed_surface: usize,
     /// Counts and timings.
     pub report: DenseReport,
 }
@@ -1146,6 +1161,67 @@ pub fn fill_solid(
     solid
 }
 
+/// Surface voxels on the unseen boundary of `solid` (see
+/// [`DenseConfig::close_unseen`]), sorted by index.
+pub fn closure_voxels(
+    surface: &[SurfaceVoxel],
+    solid: &[[i32; 3]],
+    origin: &Point3,
+    voxel_m: f64,
+    support_z: Option<f64>,
+) -> Vec<SurfaceVoxel> {
+    let solid_set: std::collections::HashSet<[i32; 3]> = solid.iter().copied().collect();
+    let seen: std::collections::HashSet<[i32; 3]> = surface.iter().map(|s| s.index).collect();
+    let near_seen = |i: [i32; 3]| {
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if seen.contains(&[i[0] + dx, i[1] + dy, i[2] + dz]) {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    };
+    let mut out = Vec::new();
+    for &i in solid {
+        if near_seen(i) {
+            continue;
+        }
+        let mut n = Vec3::zeros();
+        for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
+            let mut j = i;
+            j[a] += d;
+            if solid_set.contains(&j) {
+                continue;
+            }
+            // Below: the support holds the object there, not a face.
+            if a == 2 && d < 0 {
+                if let Some(z) = support_z {
+                    if origin.z + j[2] as f64 * voxel_m + 0.5 * voxel_m < z + voxel_m {
+                        continue;
+                    }
+                }
+            }
+            n[a] += d as f64;
+        }
+        if let Some(normal) = n.try_normalize(1e-9) {
+            let c = Point3::new(
+                origin.x + (i[0] as f64 + 0.5) * voxel_m,
+                origin.y + (i[1] as f64 + 0.5) * voxel_m,
+                origin.z + (i[2] as f64 + 0.5) * voxel_m,
+            );
+            out.push(SurfaceVoxel {
+                index: i,
+                position: c,
+                normal,
+            });
+        }
+    }
+    out
+}
+
 /// The whole dense stage (see the module doc).
 pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     let t0 = Instant::now();
@@ -1163,6 +1239,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     if let Err(e) = cfg.validate() {
         return DenseModel {
             status: DenseStatus::Failed(e),
+            observed_surface: 0,
             oriented: Vec::new(),
             voted: Vec::new(),
             model: empty_model(Point3::origin()),
@@ -1175,6 +1252,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
         DenseModel {
             status: DenseStatus::Failed(why),
+            observed_surface: 0,
             oriented,
             voted: Vec::new(),
             model: empty_model(Point3::origin()),
@@ -1230,6 +1308,13 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     );
     report.solid_voxels = solid.len();
     report.fill_ms = t3.elapsed().as_secs_f64() * 1e3;
+    let observed = surface.len();
+    let mut surface = surface;
+    if cfg.close_unseen {
+        let closure = closure_voxels(&surface, &solid, &origin, cfg.voxel_m, input.support_z);
+        report.closure_voxels = closure.len();
+        surface.extend(closure);
+    }
     let t4 = Instant::now();
     let mut model = VoxelModel {
         surface,
@@ -1243,6 +1328,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
     DenseModel {
         status: DenseStatus::Ok,
+        observed_surface: observed,
         oriented,
         voted,
         model,

@@ -1,0 +1,52 @@
+//! Issue 7, the episode on the camera path: `graspbed run --model
+//! reconstructed` localises, observes, reconstructs (sparse + dense),
+//! plans on the robot's own model and lifts the object; a stage that fails
+//! is named in `failure_stage`.
+
+mod common;
+
+fn run(scene: &std::path::Path) -> serde_json::Value {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .args(["run", "--model", "reconstructed"])
+        .arg(scene)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(stdout.lines().last().unwrap_or("null"))
+        .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)))
+}
+
+#[test]
+fn the_bottle_is_lifted_on_its_reconstructed_model() {
+    let o = run(&common::paper_scene("bottle"));
+    assert_eq!(o["model"], "reconstructed", "{o}");
+    assert_eq!(o["success"], true, "{o}");
+    assert!(o["failure_stage"].is_null(), "{o}");
+    let r = &o["reconstruction"];
+    assert_eq!(r["status"], "ok", "{o}");
+    assert_eq!(r["dense_status"], "ok", "{o}");
+    assert!(r["surface_voxels"].as_u64().unwrap() > 300, "{o}");
+    assert!(o["plan"]["feasible"].as_u64().unwrap() > 0, "{o}");
+    assert!(o["lift"]["lifted_m"].as_f64().unwrap() > 0.08, "{o}");
+}
+
+#[test]
+fn a_texture_less_object_fails_at_the_reconstruct_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::paper_scene("box"))
+        .unwrap()
+        .replace(
+            "catalogue = \"box\"",
+            "catalogue = \"box\"\ntextured = false",
+        );
+    let p = common::write_scene(dir.path(), &text);
+    let o = run(&p);
+    assert_eq!(o["success"], false, "{o}");
+    assert_eq!(o["failure_stage"], "reconstruct", "{o}");
+    assert!(
+        o["failure"].as_str().unwrap().contains("too_few_features"),
+        "{o}"
+    );
+    assert!(o["plan"].is_null(), "{o}");
+}
