@@ -376,7 +376,7 @@ fn object_gradient_energy(sc: &Scene) -> (f64, usize) {
             return false;
         }
         let q = obj_from_cam * k.unproject([x as f64 + 0.5, y as f64 + 0.5], z as f64);
-        (0..4).all(|i| q[i] >= lo[i] - 1e-3 && q[i] <= hi[i] + 1e-3)
+        (0..3).all(|i| q[i] >= lo[i] - 1e-3 && q[i] <= hi[i] + 1e-3)
     };
     let g = &f.image.gray;
     let mut e: Vec<f64> = Vec::new();

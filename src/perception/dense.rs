@@ -693,6 +693,53 @@ struct Cell {
     nrm: [f32; 3],
 }
 
+impl Cell {
+    /// One vote of weight `w` from `p` (pairs counted once each).
+    fn add(&mut self, w: f32, p: &OrientedPoint) {
+        self.votes += w;
+        let tag = p.pair as u32 + 1;
+        if self.last_pair != tag {
+            self.last_pair = tag;
+            self.pairs += 1;
+        }
+        for a in 0..3 {
+            self.pos[a] += w * p.position[a];
+            self.nrm[a] += w * p.normal[a];
+        }
+    }
+}
+
+/// The voxel holding world point `p` in the grid at `origin` (side `v`, m).
+fn index_of(p: &Point3, origin: &Point3, v: f64) -> [i32; 3] {
+    [
+        ((p.x - origin.x) / v).floor() as i32,
+        ((p.y - origin.y) / v).floor() as i32,
+        ((p.z - origin.z) / v).floor() as i32,
+    ]
+}
+
+/// The voxel holding `p` in the grid at `origin`.
+fn voxel_of(p: &[f32; 3], origin: &Point3, v: f64) -> [i32; 3] {
+    [
+        ((p[0] as f64 - origin.x) / v).floor() as i32,
+        ((p[1] as f64 - origin.y) / v).floor() as i32,
+        ((p[2] as f64 - origin.z) / v).floor() as i32,
+    ]
+}
+
+/// The voxels a point votes: its own (weight 1) and, if `neighbour` > 0,
+/// the six face-adjacent ones.
+fn vote_targets(i: [i32; 3], neighbour: f32) -> impl Iterator<Item = ([i32; 3], f32)> {
+    let faces = [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)];
+    std::iter::once((i, 1.0)).chain(faces.into_iter().filter(move |_| neighbour > 0.0).map(
+        move |(a, d)| {
+            let mut j = i;
+            j[a] += d;
+            (j, neighbour)
+        },
+    ))
+}
+
 /// Votes the oriented points into the grid at `origin` (see the module
 /// doc); returns the kept voxels (index order), the number of voxels voted
 /// and the vote threshold.
@@ -707,15 +754,8 @@ pub fn vote(
     let v = cfg.voxel_m;
     let mut lo = [i32::MAX; 3];
     let mut hi = [i32::MIN; 3];
-    let idx = |p: &[f32; 3]| {
-        [
-            ((p[0] as f64 - origin.x) / v).floor() as i32,
-            ((p[1] as f64 - origin.y) / v).floor() as i32,
-            ((p[2] as f64 - origin.z) / v).floor() as i32,
-        ]
-    };
     for p in points {
-        let i = idx(&p.position);
+        let i = voxel_of(&p.position, origin, v);
         for a in 0..3 {
             lo[a] = lo[a].min(i[a] - 1);
             hi[a] = hi[a].max(i[a] + 1);
@@ -733,27 +773,9 @@ pub fn vote(
         ((i[2] - lo[2]) as usize * dims[1] + (i[1] - lo[1]) as usize) * dims[0]
             + (i[0] - lo[0]) as usize
     };
-    let add = |c: &mut Cell, w: f32, p: &OrientedPoint| {
-        c.votes += w;
-        let tag = p.pair as u32 + 1;
-        if c.last_pair != tag {
-            c.last_pair = tag;
-            c.pairs += 1;
-        }
-        for a in 0..3 {
-            c.pos[a] += w * p.position[a];
-            c.nrm[a] += w * p.normal[a];
-        }
-    };
     for p in points {
-        let i = idx(&p.position);
-        add(&mut grid[lin(i)], 1.0, p);
-        if cfg.neighbour_vote > 0.0 {
-            for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
-                let mut j = i;
-                j[a] += d;
-                add(&mut grid[lin(j)], cfg.neighbour_vote, p);
-            }
+        for (j, w) in vote_targets(voxel_of(&p.position, origin, v), cfg.neighbour_vote) {
+            grid[lin(j)].add(w, p);
         }
     }
     let mut cells = Vec::new();
@@ -775,34 +797,11 @@ fn vote_sparse(
     origin: &Point3,
     cfg: &DenseConfig,
 ) -> (Vec<VotedVoxel>, usize, f32) {
-    let v = cfg.voxel_m;
     let mut map: BTreeMap<[i32; 3], Cell> = BTreeMap::new();
     for p in points {
-        let i = [
-            ((p.position[0] as f64 - origin.x) / v).floor() as i32,
-            ((p.position[1] as f64 - origin.y) / v).floor() as i32,
-            ((p.position[2] as f64 - origin.z) / v).floor() as i32,
-        ];
-        let mut targets = vec![(i, 1.0)];
-        if cfg.neighbour_vote > 0.0 {
-            for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
-                let mut j = i;
-                j[a] += d;
-                targets.push((j, cfg.neighbour_vote));
-            }
-        }
-        for (j, w) in targets {
-            let c = map.entry(j).or_default();
-            c.votes += w;
-            let tag = p.pair as u32 + 1;
-            if c.last_pair != tag {
-                c.last_pair = tag;
-                c.pairs += 1;
-            }
-            for a in 0..3 {
-                c.pos[a] += w * p.position[a];
-                c.nrm[a] += w * p.normal[a];
-            }
+        let i = voxel_of(&p.position, origin, cfg.voxel_m);
+        for (j, w) in vote_targets(i, cfg.neighbour_vote) {
+            map.entry(j).or_default().add(w, p);
         }
     }
     keep_cells(map.into_iter().collect(), cfg)
@@ -940,11 +939,7 @@ pub fn thin(voted: &[VotedVoxel], origin: &Point3, cfg: &DenseConfig) -> Vec<Sur
     let mut merged: BTreeMap<[i32; 3], (Vec3, Vec3, f64)> = BTreeMap::new();
     for (p, nrm, w) in clusters {
         let pos = p / w;
-        let index = [
-            ((pos.x - origin.x) / v).floor() as i32,
-            ((pos.y - origin.y) / v).floor() as i32,
-            ((pos.z - origin.z) / v).floor() as i32,
-        ];
+        let index = index_of(&Point3::from(pos), origin, v);
         let e = merged
             .entry(index)
             .or_insert((Vec3::zeros(), Vec3::zeros(), 0.0));
@@ -1126,11 +1121,7 @@ pub fn fill_solid(
             let mut t = 0.5 * v;
             while t < dist {
                 let p = s.position.coords + dir * t;
-                let i = [
-                    ((p.x - origin.x) / v).floor() as i32,
-                    ((p.y - origin.y) / v).floor() as i32,
-                    ((p.z - origin.z) / v).floor() as i32,
-                ];
+                let i = index_of(&Point3::from(p), origin, v);
                 if !inside(i) {
                     break;
                 }
@@ -1573,15 +1564,13 @@ mod tests {
         assert!(mc.acos().to_degrees() < 10.0, "{what}: normals {mc}");
         assert!(outward > 0.99, "{what}: outward {outward}");
         // The thinned model lies on the surface with outward normals.
-        let vd = median(
-            m.model
-                .surface
-                .iter()
-                .map(|v| surf.distance(&v.position))
-                .collect(),
-        );
+        // The reconstructed part of the model (not the closure of the
+        // unseen side) lies on the surface with outward normals.
+        let seen = &m.model.surface[..m.observed_surface];
+        assert!(!seen.is_empty());
+        let vd = median(seen.iter().map(|v| surf.distance(&v.position)).collect());
         assert!(vd < 1e-3, "{what}: voxels median {vd}");
-        for v in &m.model.surface {
+        for v in seen {
             assert!(
                 v.normal.dot(&surf.normal(&v.position)) > 0.5,
                 "{what}: {v:?}"
@@ -1596,8 +1585,10 @@ mod tests {
         let s = scene(&surf, Point3::origin(), 1);
         let m = check_oriented(&surf, &s, "plane");
         // One voxel thick: a plane z = 0 lands in at most two z layers.
-        let zs: std::collections::BTreeSet<i32> =
-            m.model.surface.iter().map(|v| v.index[2]).collect();
+        let zs: std::collections::BTreeSet<i32> = m.model.surface[..m.observed_surface]
+            .iter()
+            .map(|v| v.index[2])
+            .collect();
         assert!(zs.len() <= 2, "{zs:?}");
     }
 
