@@ -69,13 +69,7 @@ fn every_catalogue_object_is_reconstructed_and_measured() {
 #[test]
 fn the_texture_less_object_fails_with_too_few_features() {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(common::paper_scene("box"))
-        .unwrap()
-        .replace(
-            "catalogue = \"box\"",
-            "catalogue = \"box\"\ntextured = false",
-        );
-    let p = common::write_scene(dir.path(), &text);
+    let p = common::textureless_box_scene(dir.path());
     let sc = scene::load(&p).unwrap();
     let mut r = Renderer::shared().unwrap();
     let run = run_reconstruction(&sc, &mut r, &ReconOptions::default()).unwrap();

@@ -34,13 +34,7 @@ fn the_bottle_is_lifted_on_its_reconstructed_model() {
 #[test]
 fn a_texture_less_object_fails_at_the_reconstruct_stage() {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(common::paper_scene("box"))
-        .unwrap()
-        .replace(
-            "catalogue = \"box\"",
-            "catalogue = \"box\"\ntextured = false",
-        );
-    let p = common::write_scene(dir.path(), &text);
+    let p = common::textureless_box_scene(dir.path());
     let o = run(&p);
     assert_eq!(o["success"], false, "{o}");
     assert_eq!(o["failure_stage"], "reconstruct", "{o}");

@@ -29,6 +29,18 @@ pub fn write_scene(dir: &Path, text: &str) -> PathBuf {
     p
 }
 
+/// The paper's box scene with the plain (texture-less) box, written into
+/// `dir`.
+pub fn textureless_box_scene(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(paper_scene("box"))
+        .unwrap()
+        .replace(
+            "catalogue = \"box\"",
+            "catalogue = \"box\"\ntextured = false",
+        );
+    write_scene(dir, &text)
+}
+
 /// Copies the bar test mesh into `dir`.
 pub fn copy_bar(dir: &Path) {
     std::fs::copy(root().join("tests/data/bar.obj"), dir.join("bar.obj")).unwrap();
