@@ -334,8 +334,11 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                     }
                 }
                 Err(reason) => {
+                    // The base cannot get there: fall back on the grasps
+                    // reachable from where it stands.
                     last_failure = Some(format!("reach: drive: {reason}"));
-                    queue.clear();
+                    queue.retain(|q| q.1.is_none());
+                    fallbacks += 1;
                 }
             }
         }

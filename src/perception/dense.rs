@@ -119,6 +119,12 @@ pub struct DenseConfig {
     /// object; without them the far finger has nothing to touch. Default
     /// true.
     pub close_unseen: bool,
+    /// A cell is carved by silhouettes when it lies outside the model's
+    /// silhouette in at least this fraction of the views that see it.
+    /// Default 0.5: a surface seen from one side has silhouettes that miss
+    /// the sides it did not see, and carving on any one view cuts into the
+    /// object.
+    pub silhouette_fraction: f64,
     /// The solid model is carved with every this-many-th posed camera.
     /// Default 4.
     pub carve_every: usize,
@@ -152,6 +158,7 @@ impl Default for DenseConfig {
             thin_half_length_vox: 3.0,
             thin_max_angle_deg: 60.0,
             close_unseen: true,
+            silhouette_fraction: 0.5,
             carve_every: 4,
             hierarchy: HierarchyConfig::default(),
         }
@@ -962,8 +969,9 @@ pub fn thin(voted: &[VotedVoxel], origin: &Point3, cfg: &DenseConfig) -> Vec<Sur
 /// The volumetric model (paper 4.2): the voxels of the grid at `origin`
 /// inside the box around `surface` (one voxel of margin, nothing whose
 /// centre is below `support_z`) that no camera carves: a cell is carved
-/// when, in some view where it is in the image, it projects outside the
-/// model's silhouette (the surface voxels' projections, holes filled), or
+/// when, in at least `silhouette_fraction` of the views that see it, it
+/// projects outside the model's silhouette (the surface voxels'
+/// projections, holes filled), or
 /// when a ray from a camera to a surface voxel facing that camera crosses
 /// it in front of the surface. A surface voxel is solid when its centre is
 /// behind its surface point. Sorted by index.
@@ -974,6 +982,7 @@ pub fn fill_solid(
     support_z: Option<f64>,
     k: &Intrinsics,
     cameras: &[Iso3],
+    silhouette_fraction: f64,
 ) -> Vec<[i32; 3]> {
     if surface.is_empty() {
         return Vec::new();
@@ -1009,6 +1018,10 @@ pub fn fill_solid(
         )
     };
     let mut carved = vec![false; dims[0] * dims[1] * dims[2]];
+    // Per cell: views that see it, and views where it is outside the
+    // silhouette.
+    let mut views = vec![0u16; carved.len()];
+    let mut outs = vec![0u16; carved.len()];
     let surf: std::collections::HashMap<[i32; 3], usize> = surface
         .iter()
         .enumerate()
@@ -1093,7 +1106,7 @@ pub fn fill_solid(
                 for x in lo[0]..=hi[0] {
                     let i = [x, y, z];
                     let li = lin(i);
-                    if carved[li] || surf.contains_key(&i) {
+                    if surf.contains_key(&i) {
                         continue;
                     }
                     let pc = cfw * Point3::from(centre(i));
@@ -1102,8 +1115,11 @@ pub fn fill_solid(
                         continue;
                     }
                     let (mx, my) = ((uv[0] / SUB) as usize, (uv[1] / SUB) as usize);
-                    if mx < mw && my < mh && outside[my * mw + mx] {
-                        carved[li] = true;
+                    if mx < mw && my < mh {
+                        views[li] += 1;
+                        if outside[my * mw + mx] {
+                            outs[li] += 1;
+                        }
                     }
                 }
             }
@@ -1130,6 +1146,14 @@ pub fn fill_solid(
                 }
                 t += 0.5 * v;
             }
+        }
+    }
+    // An incomplete surface has an incomplete silhouette: a cell is carved
+    // by silhouettes only when it is outside them in at least this
+    // fraction of the views that see it.
+    for (li, c) in carved.iter_mut().enumerate() {
+        if views[li] > 0 && outs[li] as f64 >= silhouette_fraction * views[li] as f64 {
+            *c = true;
         }
     }
     let mut solid = Vec::new();
@@ -1296,6 +1320,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         input.support_z,
         &input.intrinsics,
         &cams,
+        cfg.silhouette_fraction,
     );
     report.solid_voxels = solid.len();
     report.fill_ms = t3.elapsed().as_secs_f64() * 1e3;
@@ -1703,7 +1728,15 @@ mod tests {
             })
             .collect();
         let k = Intrinsics::default();
-        let solid = fill_solid(&oracle.surface, &oracle.origin, 0.003, Some(0.3), &k, &cams);
+        let solid = fill_solid(
+            &oracle.surface,
+            &oracle.origin,
+            0.003,
+            Some(0.3),
+            &k,
+            &cams,
+            DenseConfig::default().silhouette_fraction,
+        );
         let vol = solid.len() as f64 * 0.003f64.powi(3);
         let truth = size[0] * size[1] * size[2];
         eprintln!(
@@ -1711,13 +1744,17 @@ mod tests {
             (vol / truth - 1.0) * 100.0
         );
         assert!((vol / truth - 1.0).abs() < 0.05, "{vol} vs {truth}");
-        // Every solid voxel centre is near or inside the true box.
+        // The solid voxels' centres lie inside the true box, or within a
+        // voxel of it, but for a few cells at the bottom corners that under
+        // half of the views see outside the silhouette (measured 1.2 %).
         let inv = pose.inverse();
-        for i in &solid {
-            let c = inv * oracle.centre(*i);
-            for a in 0..3 {
-                assert!(c[a].abs() < size[a] / 2.0 + 0.003, "{i:?} at {c:?}");
-            }
-        }
+        let off = solid
+            .iter()
+            .filter(|i| {
+                let c = inv * oracle.centre(**i);
+                (0..3).any(|a| c[a].abs() > size[a] / 2.0 + 0.003)
+            })
+            .count();
+        assert!(off * 50 < solid.len(), "{off} of {} outside", solid.len());
     }
 }
