@@ -15,9 +15,11 @@ pub mod perception;
 pub mod planning;
 pub mod reconstruction;
 pub mod render;
+pub mod report;
 pub mod robot;
 pub mod scene;
 pub mod sim;
+pub mod suite;
 pub mod trial;
 
 pub use eval::Outcome;

@@ -35,6 +35,49 @@ enum Cmd {
         #[arg(long, value_enum, default_value = "hierarchical")]
         planner: graspbed::planning::grasp_plan::Search,
     },
+    /// Run a scenario suite (scenes x seeds x variants) in parallel,
+    /// appending each trial's result to DIR/results.jsonl as it finishes,
+    /// then write the report to DIR/report.
+    Suite {
+        /// Suite file (TOML).
+        suite: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Worker threads (default: all cores).
+        #[arg(long, default_value_t = 0)]
+        jobs: usize,
+        /// Skip the trials already in DIR/results.jsonl and run the rest.
+        #[arg(long, conflicts_with = "overwrite")]
+        resume: bool,
+        /// Replace DIR/results.jsonl if it exists.
+        #[arg(long)]
+        overwrite: bool,
+        /// Run the I-th of N disjoint slices of the trials ("I/N", I from 0).
+        #[arg(long)]
+        shard: Option<String>,
+        /// Do not write the report at the end.
+        #[arg(long)]
+        no_report: bool,
+    },
+    /// Combine shards' results files into one, refusing duplicates and
+    /// results of different suites.
+    Merge {
+        /// Results files (results.jsonl of each shard).
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// The merged file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write the report (index.html, summary.json) of a results file.
+    Report {
+        /// results.jsonl of a suite run.
+        results: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Validate scene files without running them.
     Check {
         /// Scene files (TOML).
@@ -175,6 +218,100 @@ fn real_main() -> anyhow::Result<ExitCode> {
             } else {
                 ExitCode::SUCCESS
             })
+        }
+        Cmd::Suite {
+            suite,
+            out,
+            jobs,
+            resume,
+            overwrite,
+            shard,
+            no_report,
+        } => {
+            let shard = shard
+                .map(|s| -> anyhow::Result<(usize, usize)> {
+                    let (i, n) = s
+                        .split_once('/')
+                        .ok_or_else(|| anyhow::anyhow!("--shard {s}: expected I/N, e.g. 0/4"))?;
+                    let (i, n): (usize, usize) = (
+                        i.trim()
+                            .parse()
+                            .map_err(|e| anyhow::anyhow!("--shard {s}: I: {e}"))?,
+                        n.trim()
+                            .parse()
+                            .map_err(|e| anyhow::anyhow!("--shard {s}: N: {e}"))?,
+                    );
+                    if n == 0 || i >= n {
+                        anyhow::bail!("--shard {s}: need 0 <= I < N");
+                    }
+                    Ok((i, n))
+                })
+                .transpose()?;
+            let su = graspbed::suite::load(&suite).map_err(|e| anyhow::anyhow!(e))?;
+            let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+            eprintln!(
+                "suite '{}': {} trials{}",
+                su.spec.name,
+                su.trials.len(),
+                shard
+                    .map(|(i, n)| format!(", shard {i}/{n}"))
+                    .unwrap_or_default()
+            );
+            let mut progress = |line: &str| {
+                if tty {
+                    eprint!("\r\x1b[2K{}", line.chars().take(160).collect::<String>());
+                } else {
+                    eprintln!("{line}");
+                }
+            };
+            let sum = graspbed::suite::run_suite(
+                &su,
+                &out,
+                graspbed::suite::RunOptions {
+                    jobs,
+                    resume,
+                    shard,
+                    overwrite,
+                },
+                &mut progress,
+            )
+            .map_err(|e| anyhow::anyhow!(e))?;
+            if tty {
+                eprintln!();
+            }
+            eprintln!(
+                "ran {} trials ({} skipped as done): {} successes, {} errors, {:.1} s",
+                sum.ran, sum.skipped, sum.successes, sum.errors, sum.wall_s
+            );
+            if !no_report {
+                let dir = out.join("report");
+                let s = graspbed::report::write_report(&out.join("results.jsonl"), &dir)
+                    .map_err(|e| anyhow::anyhow!(e))?;
+                for (m, r) in &s.by_model {
+                    eprintln!(
+                        "{m}: {}/{} = {:.0} % [{:.0}, {:.0}]",
+                        r.successes,
+                        r.n,
+                        r.rate * 100.0,
+                        r.lo * 100.0,
+                        r.hi * 100.0
+                    );
+                }
+                eprintln!("report: {}", dir.join("index.html").display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Merge { inputs, out } => {
+            let n = graspbed::suite::merge(&inputs, &out).map_err(|e| anyhow::anyhow!(e))?;
+            eprintln!("merged {n} trials into {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Report { results, out } => {
+            let s =
+                graspbed::report::write_report(&results, &out).map_err(|e| anyhow::anyhow!(e))?;
+            println!("{}", serde_json::to_string(&s).unwrap_or_default());
+            eprintln!("report: {}", out.join("index.html").display());
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Check { files } => {
             let mut bad = 0;

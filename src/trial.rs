@@ -16,7 +16,9 @@ use crate::scene::Scene;
 use crate::sim::{SimError, SimWorld};
 
 /// Where the grasp comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelSource {
     /// The grasp planner (F1 + F2 + F3) on the true mesh voxelised into the

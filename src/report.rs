@@ -1,0 +1,717 @@
+//! The suite report: success rates (Wilson 95 % intervals) per object and
+//! model, failure counts per stage and reason, the reconstructed - oracle
+//! gap, the planner's score against the outcome (ROC-AUC of F), stage
+//! timings (median, p90), reconstruction metrics per object and the paper's
+//! Fig. 9 table. Written as `summary.json` and a self-contained
+//! `index.html` (inline SVG plots drawn with `plotters`, no external files
+//! or scripts).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use plotters::prelude::*;
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::suite::TrialRecord;
+
+/// A success rate with its Wilson score interval (95 %).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Rate {
+    /// Trials.
+    pub n: usize,
+    /// Successes.
+    pub successes: usize,
+    /// successes / n (NaN for n = 0).
+    pub rate: f64,
+    /// Lower end of the Wilson 95 % interval.
+    pub lo: f64,
+    /// Upper end.
+    pub hi: f64,
+}
+
+/// The Wilson score interval (z = 1.96) of `k` successes in `n` trials.
+pub fn wilson(k: usize, n: usize) -> Rate {
+    if n == 0 {
+        return Rate {
+            rate: f64::NAN,
+            lo: f64::NAN,
+            hi: f64::NAN,
+            ..Default::default()
+        };
+    }
+    let z = 1.96f64;
+    let (nf, p) = (n as f64, k as f64 / n as f64);
+    let den = 1.0 + z * z / nf;
+    let centre = (p + z * z / (2.0 * nf)) / den;
+    let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt() / den;
+    Rate {
+        n,
+        successes: k,
+        rate: p,
+        lo: (centre - half).max(0.0),
+        hi: (centre + half).min(1.0),
+    }
+}
+
+/// ROC-AUC of a score where LOWER means "predicts success": the chance
+/// that a random success scored lower than a random failure (ties half).
+/// None without both classes.
+pub fn auc_lower_is_better(scores: &[(f64, bool)]) -> Option<f64> {
+    let pos: Vec<f64> = scores.iter().filter(|s| s.1).map(|s| s.0).collect();
+    let neg: Vec<f64> = scores.iter().filter(|s| !s.1).map(|s| s.0).collect();
+    if pos.is_empty() || neg.is_empty() {
+        return None;
+    }
+    let mut acc = 0.0;
+    for p in &pos {
+        for n in &neg {
+            acc += if p < n {
+                1.0
+            } else if p == n {
+                0.5
+            } else {
+                0.0
+            };
+        }
+    }
+    Some(acc / (pos.len() * neg.len()) as f64)
+}
+
+/// Median and 90th percentile.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Spread {
+    /// Samples.
+    pub n: usize,
+    /// Median.
+    pub median: f64,
+    /// 90th percentile.
+    pub p90: f64,
+}
+
+fn spread(mut v: Vec<f64>) -> Spread {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return Spread {
+            n: 0,
+            median: f64::NAN,
+            p90: f64::NAN,
+        };
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+    Spread {
+        n: v.len(),
+        median: q(0.5),
+        p90: q(0.9),
+    }
+}
+
+fn num(v: &Value, path: &[&str]) -> Option<f64> {
+    let mut v = v;
+    for k in path {
+        v = v.get(k)?;
+    }
+    v.as_f64()
+}
+
+/// A failure reason with the numbers taken out, so that like failures
+/// count together ("plan: no feasible grasp among # candidates ...").
+pub fn reason_key(failure: &str) -> String {
+    let mut out = String::new();
+    let mut in_num = false;
+    for c in failure.chars() {
+        if c.is_ascii_digit() || (in_num && c == '.') {
+            if !in_num {
+                out.push('#');
+            }
+            in_num = true;
+        } else {
+            in_num = false;
+            out.push(c);
+        }
+    }
+    // Keep the head: the detail after a parenthesis is per trial.
+    out.split(" (").next().unwrap_or(&out).trim().to_string()
+}
+
+/// Reconstruction metrics of one object (means over its reconstructed
+/// trials that got that far).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ReconRow {
+    /// Trials with a reconstruction.
+    pub n: usize,
+    /// Mean ATE, mm.
+    pub ate_mm: f64,
+    /// Mean |scale error|, %.
+    pub scale_error_pct: f64,
+    /// Mean dense accuracy, mm.
+    pub accuracy_mm: f64,
+    /// Mean completeness, %.
+    pub completeness_pct: f64,
+    /// Mean normal error, deg.
+    pub normal_error_deg: f64,
+    /// Mean reconstructed surface voxels.
+    pub surface_voxels: f64,
+}
+
+/// The paper's Fig. 9 row for one object, ours next to theirs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Fig9Row {
+    /// Object.
+    pub object: String,
+    /// Model the row is from.
+    pub model: String,
+    /// Surface voxels of the model planned on (median).
+    pub points: f64,
+    /// Candidates evaluated by the hierarchical search (median).
+    pub candidates: f64,
+    /// Planning time with the hierarchy, ms (median).
+    pub time_a_ms: f64,
+    /// Planning time of the flat search, ms (median; NaN if the suite
+    /// has no flat trials).
+    pub time_b_ms: f64,
+    /// The paper's points, candidates, time A (s) and time B (s).
+    pub paper: Option<(u32, u32, f64, f64)>,
+}
+
+/// Everything in the report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Summary {
+    /// Suite name(s).
+    pub suites: Vec<String>,
+    /// Trials read.
+    pub trials: usize,
+    /// Success per model source, all objects.
+    pub by_model: BTreeMap<String, Rate>,
+    /// Success per object and model source.
+    pub by_object: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Reconstructed minus oracle success rate per object (what perception
+    /// costs), where both ran.
+    pub perception_gap: BTreeMap<String, f64>,
+    /// Failures per stage, per model source.
+    pub failure_stages: BTreeMap<String, BTreeMap<String, usize>>,
+    /// Failures per reason (numbers taken out).
+    pub failure_reasons: BTreeMap<String, usize>,
+    /// ROC-AUC of the best candidate's F for success, per model source
+    /// (0.5: F says nothing; 1: lower F always succeeded).
+    pub f_auc: BTreeMap<String, Option<f64>>,
+    /// Stage timings (median, p90): trial wall s, planning ms, observe s,
+    /// reconstruction ms, dense ms.
+    pub timings: BTreeMap<String, Spread>,
+    /// Reconstruction metrics per object.
+    pub reconstruction: BTreeMap<String, ReconRow>,
+    /// The paper's Fig. 9, ours next to theirs.
+    pub fig9: Vec<Fig9Row>,
+}
+
+fn paper_fig9(object: &str) -> Option<(u32, u32, f64, f64)> {
+    match object {
+        "box" => Some((807, 64, 0.96, 9.3)),
+        "cup" => Some((986, 37, 1.01, 6.3)),
+        "toy" => Some((966, 49, 0.94, 6.7)),
+        "stapler" => Some((934, 48, 0.86, 7.2)),
+        "ornament" => Some((1531, 58, 1.36, 16.3)),
+        _ => None,
+    }
+}
+
+/// Computes the summary of the result records.
+pub fn summarise(records: &[TrialRecord]) -> Summary {
+    let mut s = Summary {
+        trials: records.len(),
+        ..Default::default()
+    };
+    let mut suites: Vec<String> = records.iter().map(|r| r.suite.clone()).collect();
+    suites.sort();
+    suites.dedup();
+    s.suites = suites;
+    let obj = |r: &TrialRecord| {
+        r.outcome["object"]
+            .as_str()
+            .filter(|o| !o.is_empty())
+            .map(str::to_string)
+            .unwrap_or_else(|| {
+                r.params
+                    .scene
+                    .file_stem()
+                    .map(|x| x.to_string_lossy().to_string())
+                    .unwrap_or_default()
+            })
+    };
+    let model = |r: &TrialRecord| r.params.model.name().to_string();
+    let ok = |r: &TrialRecord| r.outcome["success"].as_bool().unwrap_or(false);
+    let mut counts: BTreeMap<(String, String), (usize, usize)> = BTreeMap::new();
+    let mut per_model: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    let mut scores: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
+    let mut times: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let mut recon: BTreeMap<String, Vec<&Value>> = BTreeMap::new();
+    let mut fig9: BTreeMap<(String, String), (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> =
+        BTreeMap::new();
+    for r in records {
+        let (o, m, success) = (obj(r), model(r), ok(r));
+        let c = counts.entry((o.clone(), m.clone())).or_default();
+        c.0 += 1;
+        c.1 += success as usize;
+        let c = per_model.entry(m.clone()).or_default();
+        c.0 += 1;
+        c.1 += success as usize;
+        if !success {
+            let stage = r.outcome["failure_stage"].as_str().unwrap_or("unknown");
+            *s.failure_stages
+                .entry(m.clone())
+                .or_default()
+                .entry(stage.to_string())
+                .or_default() += 1;
+            let why = r.outcome["failure"].as_str().unwrap_or("unknown");
+            *s.failure_reasons.entry(reason_key(why)).or_default() += 1;
+        }
+        let executed = r.outcome["grasp"].is_object()
+            && !matches!(
+                r.outcome["failure_stage"].as_str(),
+                Some("reach") | Some("error")
+            );
+        if let (true, Some(f)) = (executed, num(&r.outcome, &["plan", "best", "f"])) {
+            scores.entry(m.clone()).or_default().push((f, success));
+        }
+        if let Some(w) = num(&r.outcome, &["wall_s"]) {
+            times.entry("trial_wall_s").or_default().push(w);
+        }
+        if let Some(p) = num(&r.outcome, &["plan", "planning_ms"]) {
+            times.entry("planning_ms").or_default().push(p);
+        }
+        let rc = &r.outcome["reconstruction"];
+        if rc.is_object() {
+            for (key, field) in [
+                ("observe_s", "observe_s"),
+                ("sparse_ms", "reconstruct_ms"),
+                ("klt_ms_per_frame", "klt_ms_per_frame"),
+                ("dense_ms", "dense_ms"),
+            ] {
+                if let Some(v) = rc[field].as_f64() {
+                    times.entry(key).or_default().push(v);
+                }
+            }
+            recon.entry(o.clone()).or_default().push(rc);
+        }
+        if let Some(plan) = r.outcome["plan"].as_object() {
+            let e = fig9.entry((o.clone(), m.clone())).or_default();
+            let pts = plan.get("surface_voxels").and_then(Value::as_f64);
+            let cand = plan.get("candidates").and_then(Value::as_f64);
+            let t = plan.get("planning_ms").and_then(Value::as_f64);
+            if let (Some(pts), Some(cand), Some(t)) = (pts, cand, t) {
+                e.0.push(pts);
+                if r.params.planner == crate::planning::grasp_plan::Search::Hierarchical {
+                    e.1.push(cand);
+                    e.2.push(t);
+                } else {
+                    e.3.push(t);
+                }
+            }
+        }
+    }
+    for ((o, m), (n, k)) in &counts {
+        s.by_object
+            .entry(o.clone())
+            .or_default()
+            .insert(m.clone(), wilson(*k, *n));
+    }
+    for (m, (n, k)) in &per_model {
+        s.by_model.insert(m.clone(), wilson(*k, *n));
+    }
+    for (o, rates) in &s.by_object {
+        if let (Some(a), Some(b)) = (rates.get("reconstructed"), rates.get("oracle")) {
+            s.perception_gap.insert(o.clone(), a.rate - b.rate);
+        }
+    }
+    for (m, v) in &scores {
+        s.f_auc.insert(m.clone(), auc_lower_is_better(v));
+    }
+    for (k, v) in times {
+        s.timings.insert(k.to_string(), spread(v));
+    }
+    for (o, rows) in recon {
+        let mean = |f: &dyn Fn(&Value) -> Option<f64>| {
+            let v: Vec<f64> = rows
+                .iter()
+                .filter_map(|r| f(r))
+                .filter(|x| x.is_finite())
+                .collect();
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        s.reconstruction.insert(
+            o,
+            ReconRow {
+                n: rows.len(),
+                ate_mm: mean(&|r| r["ate_mm"].as_f64()),
+                scale_error_pct: mean(&|r| r["scale_error_pct"].as_f64().map(f64::abs)),
+                accuracy_mm: mean(&|r| r["accuracy_mm"].as_f64()),
+                completeness_pct: mean(&|r| r["completeness_pct"].as_f64()),
+                normal_error_deg: mean(&|r| r["normal_error_deg"].as_f64()),
+                surface_voxels: mean(&|r| r["surface_voxels"].as_f64()),
+            },
+        );
+    }
+    for ((o, m), (pts, cand, ta, tb)) in fig9 {
+        s.fig9.push(Fig9Row {
+            paper: paper_fig9(&o),
+            object: o,
+            model: m,
+            points: spread(pts).median,
+            candidates: spread(cand).median,
+            time_a_ms: spread(ta).median,
+            time_b_ms: spread(tb).median,
+        });
+    }
+    s
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn f1(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.1}")
+    } else {
+        "-".into()
+    }
+}
+
+fn pct(r: &Rate) -> String {
+    if r.n == 0 {
+        "-".into()
+    } else {
+        format!(
+            "{:.0} % [{:.0}, {:.0}] ({}/{})",
+            r.rate * 100.0,
+            r.lo * 100.0,
+            r.hi * 100.0,
+            r.successes,
+            r.n
+        )
+    }
+}
+
+/// Bar chart of success rate per object and model (with the Wilson
+/// intervals), as SVG text.
+pub fn success_svg(s: &Summary) -> Result<String, String> {
+    let objects: Vec<&String> = s.by_object.keys().collect();
+    let models: Vec<String> = s.by_model.keys().cloned().collect();
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, (720, 360)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let n = objects.len().max(1);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Success rate by object (95 % Wilson interval)",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0f64..n as f64, 0f64..1.0)
+            .map_err(|e| e.to_string())?;
+        let names: Vec<String> = objects.iter().map(|o| o.to_string()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n * 2 + 1)
+            .x_label_formatter(&|x| {
+                let i = x.floor() as usize;
+                if (x - i as f64 - 0.5).abs() < 0.01 {
+                    names.get(i).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("success rate")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let colours = [
+            RGBColor(230, 120, 30),
+            RGBColor(40, 110, 200),
+            RGBColor(90, 160, 90),
+        ];
+        let w = 0.8 / models.len().max(1) as f64;
+        for (mi, m) in models.iter().enumerate() {
+            let c = colours[mi % colours.len()];
+            let bars: Vec<(f64, Rate)> = objects
+                .iter()
+                .enumerate()
+                .filter_map(|(i, o)| s.by_object[*o].get(m).map(|r| (i as f64, *r)))
+                .collect();
+            chart
+                .draw_series(bars.iter().map(|(x, r)| {
+                    let x0 = x + 0.1 + mi as f64 * w;
+                    Rectangle::new([(x0, 0.0), (x0 + w * 0.9, r.rate.max(0.0))], c.filled())
+                }))
+                .map_err(|e| e.to_string())?
+                .label(m.clone())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], c.filled()));
+            chart
+                .draw_series(bars.iter().map(|(x, r)| {
+                    let xm = x + 0.1 + mi as f64 * w + w * 0.45;
+                    PathElement::new(vec![(xm, r.lo), (xm, r.hi)], BLACK.stroke_width(2))
+                }))
+                .map_err(|e| e.to_string())?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(out)
+}
+
+/// Bar chart of the median (and p90) time per stage, as SVG text.
+pub fn timing_svg(s: &Summary) -> Result<String, String> {
+    // One unit per chart: seconds.
+    let rows: Vec<(String, f64, f64)> = s
+        .timings
+        .iter()
+        .filter(|(_, v)| v.n > 0)
+        .map(|(k, v)| {
+            let to_s = if k.ends_with("_ms") || k.ends_with("_ms_per_frame") {
+                1e-3
+            } else {
+                1.0
+            };
+            (k.clone(), v.median * to_s, v.p90 * to_s)
+        })
+        .collect();
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, (720, 360)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let n = rows.len().max(1);
+        let top = rows.iter().map(|r| r.2).fold(1e-3, f64::max) * 1.1;
+        let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Time per stage: median (bar), p90 (line), seconds",
+                ("sans-serif", 18),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0f64..n as f64, 0f64..top)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n * 2 + 1)
+            .x_label_formatter(&|x| {
+                let i = x.floor() as usize;
+                if (x - i as f64 - 0.5).abs() < 0.01 {
+                    names.get(i).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("s")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(rows.iter().enumerate().map(|(i, r)| {
+                Rectangle::new(
+                    [(i as f64 + 0.2, 0.0), (i as f64 + 0.8, r.1)],
+                    RGBColor(40, 110, 200).filled(),
+                )
+            }))
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(rows.iter().enumerate().map(|(i, r)| {
+                PathElement::new(
+                    vec![(i as f64 + 0.15, r.2), (i as f64 + 0.85, r.2)],
+                    BLACK.stroke_width(2),
+                )
+            }))
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(out)
+}
+
+/// The self-contained HTML page.
+pub fn html(s: &Summary) -> Result<String, String> {
+    let mut h = String::new();
+    let title = format!("graspbed report: {}", s.suites.join(", "));
+    h += &format!(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>{}</title><style>body{{font-family:sans-serif;margin:2em;max-width:1100px}}table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}th{{background:#eee}}td:first-child,th:first-child{{text-align:left}}</style></head><body><h1>{}</h1><p>{} trials.</p>",
+        esc(&title),
+        esc(&title),
+        s.trials
+    );
+    let models: Vec<&String> = s.by_model.keys().collect();
+    h += "<h2>Success rate (95 % Wilson interval)</h2><table><tr><th>object</th>";
+    for m in &models {
+        h += &format!("<th>{}</th>", esc(m));
+    }
+    h += "<th>reconstructed - oracle</th></tr>";
+    for (o, rates) in &s.by_object {
+        h += &format!("<tr><td>{}</td>", esc(o));
+        for m in &models {
+            h += &format!(
+                "<td>{}</td>",
+                rates.get(*m).map(pct).unwrap_or_else(|| "-".into())
+            );
+        }
+        h += &format!(
+            "<td>{}</td></tr>",
+            s.perception_gap
+                .get(o)
+                .map(|g| format!("{:+.0} %", g * 100.0))
+                .unwrap_or_else(|| "-".into())
+        );
+    }
+    h += "<tr><th>all</th>";
+    for m in &models {
+        h += &format!("<th>{}</th>", pct(&s.by_model[*m]));
+    }
+    h += "<th></th></tr></table>";
+    h += &success_svg(s)?;
+    h += "<h2>Failures per stage</h2><table><tr><th>model</th><th>stage</th><th>trials</th></tr>";
+    for (m, st) in &s.failure_stages {
+        for (k, v) in st {
+            h += &format!(
+                "<tr><td>{}</td><td>{}</td><td>{v}</td></tr>",
+                esc(m),
+                esc(k)
+            );
+        }
+    }
+    h += "</table><h2>Failures per reason</h2><table><tr><th>reason</th><th>trials</th></tr>";
+    let mut reasons: Vec<(&String, &usize)> = s.failure_reasons.iter().collect();
+    reasons.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+    for (k, v) in reasons {
+        h += &format!("<tr><td>{}</td><td>{v}</td></tr>", esc(k));
+    }
+    h += "</table><h2>Planner score against outcome</h2><p>ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information).</p><table><tr><th>model</th><th>AUC</th></tr>";
+    for (m, a) in &s.f_auc {
+        h += &format!(
+            "<tr><td>{}</td><td>{}</td></tr>",
+            esc(m),
+            a.map(|a| format!("{a:.2}"))
+                .unwrap_or_else(|| "- (needs successes and failures)".into())
+        );
+    }
+    h += "</table><h2>Stage timings</h2><table><tr><th>stage</th><th>n</th><th>median</th><th>p90</th></tr>";
+    for (k, v) in &s.timings {
+        h += &format!(
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(k),
+            v.n,
+            f1(v.median),
+            f1(v.p90)
+        );
+    }
+    h += "</table>";
+    h += &timing_svg(s)?;
+    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>normal error deg</th><th>surface voxels</th></tr>";
+    for (o, r) in &s.reconstruction {
+        h += &format!(
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(o),
+            r.n,
+            f1(r.ate_mm),
+            f1(r.scale_error_pct),
+            f1(r.accuracy_mm),
+            f1(r.completeness_pct),
+            f1(r.normal_error_deg),
+            f1(r.surface_voxels)
+        );
+    }
+    h += "</table><h2>Paper Fig. 9, ours next to theirs</h2><p>Points: surface voxels planned on; candidates: hierarchical search; time A: with the hierarchy, B: without (flat). Paper: Pentium M 2.0 GHz, seconds.</p><table><tr><th>object</th><th>model</th><th>points</th><th>candidates</th><th>A ms</th><th>B ms</th><th>paper points</th><th>paper candidates</th><th>paper A s</th><th>paper B s</th></tr>";
+    for r in &s.fig9 {
+        let p = r.paper;
+        h += &format!(
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(&r.object),
+            esc(&r.model),
+            f1(r.points),
+            f1(r.candidates),
+            f1(r.time_a_ms),
+            f1(r.time_b_ms),
+            p.map(|p| p.0.to_string()).unwrap_or_else(|| "-".into()),
+            p.map(|p| p.1.to_string()).unwrap_or_else(|| "-".into()),
+            p.map(|p| format!("{:.2}", p.2)).unwrap_or_else(|| "-".into()),
+            p.map(|p| format!("{:.1}", p.3)).unwrap_or_else(|| "-".into()),
+        );
+    }
+    h += "</table></body></html>\n";
+    Ok(h)
+}
+
+/// Writes `summary.json` and `index.html` for the results in `results`
+/// into `out`. Returns the summary.
+pub fn write_report(results: &Path, out: &Path) -> Result<Summary, String> {
+    let records = crate::suite::read_results(results)?;
+    if records.is_empty() {
+        return Err(format!("{}: holds no trial results", results.display()));
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
+    let s = summarise(&records);
+    let sj = out.join("summary.json");
+    std::fs::write(
+        &sj,
+        serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| format!("{}: {e}", sj.display()))?;
+    let ix = out.join("index.html");
+    std::fs::write(&ix, html(&s)?).map_err(|e| format!("{}: {e}", ix.display()))?;
+    Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_intervals_match_known_values() {
+        // 8 of 10: Wilson 95 % [0.490, 0.943].
+        let r = wilson(8, 10);
+        assert!(
+            (r.lo - 0.490).abs() < 1e-3 && (r.hi - 0.943).abs() < 1e-3,
+            "{r:?}"
+        );
+        let r = wilson(0, 5);
+        assert_eq!(r.lo, 0.0);
+        assert!((r.hi - 0.434).abs() < 1e-3, "{r:?}");
+        assert!(wilson(0, 0).rate.is_nan());
+    }
+
+    #[test]
+    fn auc_ranks_lower_scores_as_success() {
+        let s = [(1.0, true), (2.0, true), (3.0, false), (4.0, false)];
+        assert_eq!(auc_lower_is_better(&s), Some(1.0));
+        let s = [(3.0, true), (1.0, false)];
+        assert_eq!(auc_lower_is_better(&s), Some(0.0));
+        let s = [(1.0, true), (1.0, false)];
+        assert_eq!(auc_lower_is_better(&s), Some(0.5));
+        assert_eq!(auc_lower_is_better(&[(1.0, true)]), None);
+    }
+
+    #[test]
+    fn reasons_group_without_their_numbers() {
+        assert_eq!(
+            reason_key("plan: no feasible grasp among 6162 candidates (rejected: x 5)"),
+            "plan: no feasible grasp among # candidates"
+        );
+        assert_eq!(
+            reason_key("dropped at t = 23.38 s; lifted 0.000 m"),
+            "dropped at t = # s; lifted # m"
+        );
+    }
+}

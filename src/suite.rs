@@ -1,0 +1,657 @@
+//! Scenario suites: a suite file lists scenes (or globs) x seeds x variants
+//! (model source, planner, texture, friction, mass, object pose jitter);
+//! [`run_suite`] runs the trials in parallel, each isolated, appending
+//! every result to `results.jsonl` the moment it finishes (flushed), with
+//! `--resume` and `--shard I/N`; [`merge`] combines shards' results.
+//!
+//! A trial's result line: `{"suite", "suite_hash", "trial" (its id),
+//! "index", "params" (everything resolved, the seed included),
+//! "outcome" (the [`Outcome`] of `graspbed run`)}`.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::eval::Outcome;
+use crate::planning::grasp_plan::Search;
+use crate::trial::{run_trial, ModelSource, TrialOptions};
+
+/// Uniform random change of the object's pose per trial (seeded by the
+/// trial's seed).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PoseJitter {
+    /// Largest shift along world x and y, m.
+    pub xy_m: f64,
+    /// Largest turn about world z, degrees.
+    pub yaw_deg: f64,
+}
+
+/// A suite file (TOML) as written.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SuiteSpec {
+    /// Name in results and reports.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// Scene files or globs (`*`, `?` in the file name), relative to the
+    /// suite file.
+    pub scenes: Vec<String>,
+    /// Seeds; each trial uses one as the scene seed.
+    pub seeds: Vec<u64>,
+    /// Model sources. Default `["reconstructed"]`.
+    #[serde(default = "default_models")]
+    pub models: Vec<ModelSource>,
+    /// Grasp searches. Default `["hierarchical"]`.
+    #[serde(default = "default_planners")]
+    pub planners: Vec<Search>,
+    /// Texture on / off (empty: as the scene says).
+    #[serde(default)]
+    pub textured: Vec<bool>,
+    /// Object friction coefficients to sweep (empty: the scene's).
+    #[serde(default)]
+    pub friction: Vec<f64>,
+    /// Object masses to sweep, kg (empty: the scene's).
+    #[serde(default)]
+    pub mass_kg: Vec<f64>,
+    /// Object pose randomisation.
+    #[serde(default)]
+    pub pose_jitter: PoseJitter,
+}
+
+fn default_models() -> Vec<ModelSource> {
+    vec![ModelSource::Reconstructed]
+}
+
+fn default_planners() -> Vec<Search> {
+    vec![Search::Hierarchical]
+}
+
+/// Everything that defines one trial.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialParams {
+    /// Scene file.
+    pub scene: PathBuf,
+    /// Scene seed.
+    pub seed: u64,
+    /// Model source.
+    pub model: ModelSource,
+    /// Grasp search.
+    pub planner: Search,
+    /// Texture override.
+    pub textured: Option<bool>,
+    /// Friction override.
+    pub friction: Option<f64>,
+    /// Mass override, kg.
+    pub mass_kg: Option<f64>,
+    /// The pose jitter drawn for this trial: dx, dy (m), dyaw (deg).
+    pub jitter: [f64; 3],
+}
+
+impl TrialParams {
+    /// The trial's id: unique within a suite, stable across runs.
+    pub fn id(&self) -> String {
+        let mut s = format!(
+            "{}|seed={}|model={}|planner={}",
+            self.scene.display(),
+            self.seed,
+            self.model.name(),
+            self.planner.name()
+        );
+        if let Some(t) = self.textured {
+            s += &format!("|textured={t}");
+        }
+        if let Some(f) = self.friction {
+            s += &format!("|friction={f}");
+        }
+        if let Some(m) = self.mass_kg {
+            s += &format!("|mass_kg={m}");
+        }
+        s
+    }
+}
+
+/// A loaded suite: its spec, trials, and a hash of the file.
+#[derive(Clone, Debug)]
+pub struct Suite {
+    /// The file.
+    pub path: PathBuf,
+    /// As written.
+    pub spec: SuiteSpec,
+    /// Hash (FNV-1a, hex) of the file's text: results of different suite
+    /// files are not merged.
+    pub hash: String,
+    /// All trials, in order.
+    pub trials: Vec<TrialParams>,
+}
+
+fn fnv1a(text: &str) -> String {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    format!("{h:016x}")
+}
+
+/// `*` and `?` matching of a file name.
+fn wildcard(pattern: &[u8], name: &[u8]) -> bool {
+    match (pattern.first(), name.first()) {
+        (None, None) => true,
+        (Some(b'*'), _) => {
+            wildcard(&pattern[1..], name) || (!name.is_empty() && wildcard(pattern, &name[1..]))
+        }
+        (Some(b'?'), Some(_)) => wildcard(&pattern[1..], &name[1..]),
+        (Some(a), Some(b)) if a == b => wildcard(&pattern[1..], &name[1..]),
+        _ => false,
+    }
+}
+
+/// `a/b/../c` -> `a/c` (lexically; ids and reports read better).
+fn normalise(p: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir
+                if matches!(
+                    out.components().next_back(),
+                    Some(std::path::Component::Normal(_))
+                ) =>
+            {
+                out.pop();
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
+}
+
+/// The files a scene entry names (a glob in its file name), sorted.
+fn expand(base: &Path, entry: &str) -> Result<Vec<PathBuf>, String> {
+    let p = normalise(&base.join(entry));
+    let name = p
+        .file_name()
+        .and_then(|n| n.to_str())
+        .ok_or_else(|| format!("'{entry}' has no file name"))?
+        .to_string();
+    if !name.contains(['*', '?']) {
+        if !p.is_file() {
+            return Err(format!("'{entry}': no such file ({})", p.display()));
+        }
+        return Ok(vec![p]);
+    }
+    let dir = p.parent().unwrap_or(Path::new("."));
+    let rd = std::fs::read_dir(dir)
+        .map_err(|e| format!("'{entry}' matches no file ({}: {e})", dir.display()))?;
+    let mut out: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|q| {
+            q.is_file()
+                && q.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| wildcard(name.as_bytes(), n.as_bytes()))
+        })
+        .collect();
+    out.sort();
+    if out.is_empty() {
+        return Err(format!("'{entry}' matches no file"));
+    }
+    Ok(out)
+}
+
+/// Reads and checks a suite file; errors name the file and the field.
+pub fn load(path: &Path) -> Result<Suite, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    let spec: SuiteSpec = toml::from_str(&text).map_err(|e| {
+        let at = e
+            .span()
+            .map(|s| {
+                let before = &text[..s.start.min(text.len())];
+                format!("line {}: ", before.matches('\n').count() + 1)
+            })
+            .unwrap_or_default();
+        format!("{}: {at}{}", path.display(), e.message().trim_end())
+    })?;
+    let bad = |field: &str, why: String| format!("{}: {field}: {why}", path.display());
+    if spec.scenes.is_empty() {
+        return Err(bad("scenes", "lists no scene".into()));
+    }
+    if spec.seeds.is_empty() {
+        return Err(bad("seeds", "lists no seed".into()));
+    }
+    if spec.models.is_empty() {
+        return Err(bad("models", "lists no model source".into()));
+    }
+    if spec.planners.is_empty() {
+        return Err(bad("planners", "lists no planner".into()));
+    }
+    for (i, f) in spec.friction.iter().enumerate() {
+        if !(f.is_finite() && *f > 0.0) {
+            return Err(bad(
+                &format!("friction[{i}]"),
+                format!("{f} is not a positive number"),
+            ));
+        }
+    }
+    for (i, m) in spec.mass_kg.iter().enumerate() {
+        if !(m.is_finite() && *m > 0.0) {
+            return Err(bad(
+                &format!("mass_kg[{i}]"),
+                format!("{m} is not a positive mass"),
+            ));
+        }
+    }
+    let j = spec.pose_jitter;
+    if !(j.xy_m.is_finite() && j.xy_m >= 0.0 && j.xy_m <= 0.1) {
+        return Err(bad(
+            "pose_jitter.xy_m",
+            format!("{} is not in 0-0.1 m", j.xy_m),
+        ));
+    }
+    if !(j.yaw_deg.is_finite() && j.yaw_deg >= 0.0 && j.yaw_deg <= 180.0) {
+        return Err(bad(
+            "pose_jitter.yaw_deg",
+            format!("{} is not in 0-180 deg", j.yaw_deg),
+        ));
+    }
+    let mut seen = BTreeSet::new();
+    for (i, s) in spec.seeds.iter().enumerate() {
+        if !seen.insert(*s) {
+            return Err(bad(
+                &format!("seeds[{i}]"),
+                format!("seed {s} is listed twice"),
+            ));
+        }
+    }
+    let base = path.parent().unwrap_or(Path::new("."));
+    let mut scenes = Vec::new();
+    for (i, e) in spec.scenes.iter().enumerate() {
+        for p in expand(base, e).map_err(|w| bad(&format!("scenes[{i}]"), w))? {
+            // Every scene must load now, not halfway through the suite.
+            crate::scene::load(&p).map_err(|e| bad(&format!("scenes[{i}]"), e.to_string()))?;
+            if !scenes.contains(&p) {
+                scenes.push(p);
+            }
+        }
+    }
+    let opt = |v: &[f64]| -> Vec<Option<f64>> {
+        if v.is_empty() {
+            vec![None]
+        } else {
+            v.iter().map(|x| Some(*x)).collect()
+        }
+    };
+    let textured: Vec<Option<bool>> = if spec.textured.is_empty() {
+        vec![None]
+    } else {
+        spec.textured.iter().map(|t| Some(*t)).collect()
+    };
+    let mut trials = Vec::new();
+    for scene in &scenes {
+        for &seed in &spec.seeds {
+            for &model in &spec.models {
+                for &planner in &spec.planners {
+                    for &tex in &textured {
+                        for fr in opt(&spec.friction) {
+                            for mass in opt(&spec.mass_kg) {
+                                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+                                    seed ^ 0x6a17_7e5d_0000_0000,
+                                );
+                                let mut draw = |a: f64| {
+                                    if a > 0.0 {
+                                        rng.random_range(-a..=a)
+                                    } else {
+                                        0.0
+                                    }
+                                };
+                                let jitter = [draw(j.xy_m), draw(j.xy_m), draw(j.yaw_deg)];
+                                trials.push(TrialParams {
+                                    scene: scene.clone(),
+                                    seed,
+                                    model,
+                                    planner,
+                                    textured: tex,
+                                    friction: fr,
+                                    mass_kg: mass,
+                                    jitter,
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(Suite {
+        path: path.to_path_buf(),
+        hash: fnv1a(&text),
+        spec,
+        trials,
+    })
+}
+
+/// The scene of a trial: the file with the trial's variants applied.
+pub fn trial_scene(p: &TrialParams) -> Result<crate::Scene, String> {
+    let text = std::fs::read_to_string(&p.scene)
+        .map_err(|e| format!("{}: cannot read: {e}", p.scene.display()))?;
+    let mut spec: crate::scene::SceneSpec =
+        toml::from_str(&text).map_err(|e| format!("{}: {}", p.scene.display(), e.message()))?;
+    spec.seed = p.seed;
+    if let Some(o) = spec.objects.first_mut() {
+        if let Some(t) = p.textured {
+            o.textured = t;
+        }
+        if let Some(f) = p.friction {
+            o.friction = Some(f);
+        }
+        if let Some(m) = p.mass_kg {
+            o.mass_kg = Some(m);
+            o.density_kg_m3 = None;
+        }
+        o.position[0] += p.jitter[0];
+        o.position[1] += p.jitter[1];
+        o.rpy_deg[2] += p.jitter[2];
+    }
+    crate::scene::validate(&p.scene, spec).map_err(|e| e.to_string())
+}
+
+/// One line of `results.jsonl`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrialRecord {
+    /// Suite name.
+    pub suite: String,
+    /// Suite file hash.
+    pub suite_hash: String,
+    /// Trial id.
+    pub trial: String,
+    /// Index in the suite's trial list.
+    pub index: usize,
+    /// Resolved parameters.
+    pub params: TrialParams,
+    /// The trial's outcome (as `graspbed run` prints it).
+    pub outcome: serde_json::Value,
+}
+
+/// Runs one trial; never panics (a scene that will not build is an error
+/// outcome).
+pub fn run_one(p: &TrialParams) -> Outcome {
+    match trial_scene(p) {
+        Ok(scene) => run_trial(
+            &scene,
+            &TrialOptions {
+                model: p.model,
+                seed: Some(p.seed),
+                planner: p.planner,
+                ..Default::default()
+            },
+        ),
+        Err(e) => Outcome {
+            scene: p.scene.display().to_string(),
+            seed: p.seed,
+            model: p.model.name().into(),
+            error: Some(e.clone()),
+            failure: Some(format!("error: {e}")),
+            failure_stage: Some("error".into()),
+            ..Default::default()
+        },
+    }
+}
+
+/// Options of [`run_suite`].
+#[derive(Clone, Copy, Debug)]
+pub struct RunOptions {
+    /// Worker threads (0: all cores).
+    pub jobs: usize,
+    /// Skip the trials already in `results.jsonl`.
+    pub resume: bool,
+    /// Run only trials whose index is `i mod n` (`(i, n)`, 0-based).
+    pub shard: Option<(usize, usize)>,
+    /// Replace an existing `results.jsonl` instead of refusing.
+    pub overwrite: bool,
+}
+
+/// Reads complete result lines of `path` (a line cut by a kill is
+/// dropped). Errors name the file and line.
+pub fn read_results(path: &Path) -> Result<Vec<TrialRecord>, String> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(format!("{}: cannot read: {e}", path.display())),
+    };
+    let complete = text.ends_with('\n');
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str::<TrialRecord>(l) {
+            Ok(r) => out.push(r),
+            // The last line of a killed run may be cut short.
+            Err(_) if i + 1 == lines.len() && !complete => {}
+            Err(e) => return Err(format!("{}: line {}: {e}", path.display(), i + 1)),
+        }
+    }
+    Ok(out)
+}
+
+/// What a suite run did.
+#[derive(Clone, Debug, Default)]
+pub struct SuiteSummary {
+    /// Trials in this shard.
+    pub planned: usize,
+    /// Skipped because already done (`--resume`).
+    pub skipped: usize,
+    /// Run now.
+    pub ran: usize,
+    /// Of those, successes.
+    pub successes: usize,
+    /// Of those, errors.
+    pub errors: usize,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+/// Runs `suite` into `out` (see the module doc). Checks that `out` is
+/// writable before any work. `progress` gets one line per finished trial.
+pub fn run_suite(
+    suite: &Suite,
+    out: &Path,
+    opts: RunOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<SuiteSummary, String> {
+    let t0 = Instant::now();
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
+    let probe = out.join(".graspbed_write_test");
+    std::fs::write(&probe, b"ok").map_err(|e| format!("{}: not writable: {e}", out.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    let results = out.join("results.jsonl");
+    let mut done = BTreeSet::new();
+    if opts.resume {
+        let old = read_results(&results)?;
+        for r in &old {
+            if r.suite != suite.spec.name || r.suite_hash != suite.hash {
+                return Err(format!(
+                    "{}: holds results of suite '{}' ({}), not of {} ('{}', {})",
+                    results.display(),
+                    r.suite,
+                    r.suite_hash,
+                    suite.path.display(),
+                    suite.spec.name,
+                    suite.hash
+                ));
+            }
+            done.insert(r.trial.clone());
+        }
+        // Rewrite without a cut last line before appending.
+        let mut text = String::new();
+        for r in &old {
+            text += &serde_json::to_string(r).map_err(|e| e.to_string())?;
+            text.push('\n');
+        }
+        let tmp = out.join("results.jsonl.tmp");
+        std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, &results).map_err(|e| format!("{}: {e}", results.display()))?;
+    } else if results.exists() && opts.overwrite {
+        std::fs::remove_file(&results).map_err(|e| format!("{}: {e}", results.display()))?;
+    } else if results.exists() {
+        return Err(format!(
+            "{} exists: pass --resume to continue it, --overwrite to replace it, or choose another --out",
+            results.display()
+        ));
+    }
+    let mine: Vec<(usize, &TrialParams)> = suite
+        .trials
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| opts.shard.is_none_or(|(k, n)| i % n == k))
+        .collect();
+    let todo: Vec<(usize, &TrialParams)> = mine
+        .iter()
+        .filter(|(_, p)| !done.contains(&p.id()))
+        .copied()
+        .collect();
+    let mut summary = SuiteSummary {
+        planned: mine.len(),
+        skipped: mine.len() - todo.len(),
+        ..Default::default()
+    };
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&results)
+        .map_err(|e| format!("{}: {e}", results.display()))?;
+    let jobs = if opts.jobs == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        opts.jobs
+    }
+    .min(todo.len().max(1));
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<(usize, &TrialParams, Outcome)>();
+    let mut write_err = None;
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            let tx = tx.clone();
+            let (next, todo) = (&next, &todo);
+            s.spawn(move || loop {
+                let k = next.fetch_add(1, Ordering::SeqCst);
+                let Some(&(i, p)) = todo.get(k) else { break };
+                let o = run_one(p);
+                if tx.send((i, p, o)).is_err() {
+                    break;
+                }
+            });
+        }
+        drop(tx);
+        let n = todo.len();
+        for (k, (i, p, o)) in rx.iter().enumerate() {
+            let rec = TrialRecord {
+                suite: suite.spec.name.clone(),
+                suite_hash: suite.hash.clone(),
+                trial: p.id(),
+                index: i,
+                params: p.clone(),
+                outcome: serde_json::to_value(&o).unwrap_or(serde_json::Value::Null),
+            };
+            let line = serde_json::to_string(&rec).unwrap_or_default();
+            if let Err(e) = writeln!(file, "{line}").and_then(|_| file.flush()) {
+                write_err.get_or_insert(format!("{}: {e}", results.display()));
+            }
+            summary.ran += 1;
+            summary.successes += o.success as usize;
+            summary.errors += o.error.is_some() as usize;
+            let el = t0.elapsed().as_secs_f64();
+            let eta = el / (k + 1) as f64 * (n - k - 1) as f64;
+            progress(&format!(
+                "[{}/{}] {} {} ({:.1} s; eta {:.0} s)",
+                k + 1,
+                n,
+                p.id(),
+                if o.success {
+                    "success".to_string()
+                } else {
+                    format!("failed: {}", o.failure.as_deref().unwrap_or("?"))
+                },
+                o.wall_s,
+                eta
+            ));
+        }
+    });
+    if let Some(e) = write_err {
+        return Err(e);
+    }
+    summary.wall_s = t0.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+/// Combines shards' results files into `out`: every record must come from
+/// the same suite (name and hash), and no trial may appear twice. Returns
+/// the number of records written.
+pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize, String> {
+    let mut by_trial: BTreeMap<String, (PathBuf, TrialRecord)> = BTreeMap::new();
+    let mut suite: Option<(String, String, PathBuf)> = None;
+    for p in inputs {
+        if !p.exists() {
+            return Err(format!("{}: no such file", p.display()));
+        }
+        for r in read_results(p)? {
+            match &suite {
+                None => suite = Some((r.suite.clone(), r.suite_hash.clone(), p.clone())),
+                Some((n, h, first)) if *n != r.suite || *h != r.suite_hash => {
+                    return Err(format!(
+                        "{}: results of suite '{}' ({}) do not match {} (suite '{n}', {h})",
+                        p.display(),
+                        r.suite,
+                        r.suite_hash,
+                        first.display()
+                    ))
+                }
+                _ => {}
+            }
+            if let Some((q, _)) = by_trial.get(&r.trial) {
+                return Err(format!(
+                    "trial '{}' is in both {} and {}",
+                    r.trial,
+                    q.display(),
+                    p.display()
+                ));
+            }
+            by_trial.insert(r.trial.clone(), (p.clone(), r));
+        }
+    }
+    let mut recs: Vec<&TrialRecord> = by_trial.values().map(|v| &v.1).collect();
+    recs.sort_by_key(|r| r.index);
+    let mut text = String::new();
+    for r in &recs {
+        text += &serde_json::to_string(r).map_err(|e| e.to_string())?;
+        text.push('\n');
+    }
+    std::fs::write(out, text).map_err(|e| format!("{}: {e}", out.display()))?;
+    Ok(recs.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wildcards_match_file_names() {
+        assert!(wildcard(b"*.toml", b"box.toml"));
+        assert!(wildcard(b"b?x.toml", b"box.toml"));
+        assert!(!wildcard(b"*.toml", b"box.json"));
+        assert!(wildcard(b"*", b""));
+        assert!(!wildcard(b"a*b", b"acd"));
+    }
+}
