@@ -216,6 +216,10 @@ fn paper_fig9(object: &str) -> Option<(u32, u32, f64, f64)> {
     }
 }
 
+/// Per (object, model): surface voxels, hierarchical candidates,
+/// hierarchical planning ms, flat planning ms.
+type Fig9Samples = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
 /// Computes the summary of the result records.
 pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut s = Summary {
@@ -246,8 +250,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut scores: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
     let mut times: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
     let mut recon: BTreeMap<String, Vec<&Value>> = BTreeMap::new();
-    let mut fig9: BTreeMap<(String, String), (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> =
-        BTreeMap::new();
+    let mut fig9: BTreeMap<(String, String), Fig9Samples> = BTreeMap::new();
     for r in records {
         let (o, m, success) = (obj(r), model(r), ok(r));
         let c = counts.entry((o.clone(), m.clone())).or_default();

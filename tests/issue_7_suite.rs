@@ -180,10 +180,7 @@ fn a_killed_suite_resumes_without_losing_or_repeating_a_trial() {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let before = std::fs::read_to_string(&results).unwrap().lines().count();
-    assert!(
-        before >= 2 && before < 6,
-        "{before} results before the kill"
-    );
+    assert!((2..6).contains(&before), "{before} results before the kill");
     // Without --resume the folder is not overwritten.
     let o = run_suite(&s, &out, &["--no-report"]);
     assert!(!o.status.success());
