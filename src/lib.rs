@@ -7,6 +7,7 @@
 //! -> grasp ([`planning`]) -> execution -> judgement ([`eval`]). Only
 //! [`eval`] reads simulator ground truth.
 
+pub mod bench;
 pub mod eval;
 pub mod math;
 pub mod mesh;

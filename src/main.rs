@@ -78,6 +78,17 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Time every stage on the bundled objects and print one table: stage,
+    /// median, target from its issue, the paper's figure, ratios.
+    Bench {
+        /// Print the rows as JSON lines instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Objects (paper scenes) to run, comma-separated; the full episode
+        /// runs on the first.
+        #[arg(long, default_value = "bottle,box,cup,ornament,stapler,toy")]
+        objects: String,
+    },
     /// Validate scene files without running them.
     Check {
         /// Scene files (TOML).
@@ -298,6 +309,29 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     );
                 }
                 eprintln!("report: {}", dir.join("index.html").display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Bench { json, objects } => {
+            let objs: Vec<&str> = objects
+                .split(',')
+                .map(str::trim)
+                .filter(|o| !o.is_empty())
+                .collect();
+            let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper");
+            let dir = if dir.is_dir() {
+                dir
+            } else {
+                PathBuf::from("scenes/paper")
+            };
+            let rows = graspbed::bench::run_bench(&dir, &objs, &mut |l| eprintln!("{l}"))
+                .map_err(|e| anyhow::anyhow!(e))?;
+            if json {
+                for r in &rows {
+                    println!("{}", serde_json::to_string(r).unwrap_or_default());
+                }
+            } else {
+                print!("{}", graspbed::bench::table(&rows));
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -65,6 +65,8 @@ pub struct TrialOptions<'a> {
     /// Voxel size of the oracle model, m.
     pub voxel_m: f64,
     /// Most planned candidates tried when IK or the approach fails.
+    /// Default 20 (a one-sided reconstructed model often ranks grasps the
+    /// arm cannot take first).
     pub max_attempts: usize,
 }
 
@@ -78,7 +80,7 @@ impl Default for TrialOptions<'_> {
             planner: Search::Hierarchical,
             planner_config: PlannerConfig::default(),
             voxel_m: 0.003,
-            max_attempts: 5,
+            max_attempts: 20,
         }
     }
 }

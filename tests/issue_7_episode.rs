@@ -44,3 +44,46 @@ fn a_texture_less_object_fails_at_the_reconstruct_stage() {
     );
     assert!(o["plan"].is_null(), "{o}");
 }
+
+#[test]
+fn the_bench_command_times_every_stage() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .args(["bench", "--json", "--objects", "box"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for stage in [
+        "render wrist frame",
+        "KLT per frame",
+        "initial reconstruction",
+        "sequential per frame",
+        "sparse reconstruction",
+        "dense patches + voting",
+        "thinning + solid + hierarchy",
+        "planning, hierarchical",
+        "hierarchy speed-up",
+        "full episode",
+    ] {
+        let r = rows
+            .iter()
+            .find(|r| r["stage"] == stage)
+            .unwrap_or_else(|| panic!("no row {stage}: {stdout}"));
+        assert!(r["median"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    let paper = rows
+        .iter()
+        .find(|r| r["stage"] == "initial reconstruction")
+        .unwrap();
+    assert_eq!(paper["paper"], 300.0);
+    assert_eq!(paper["target"], 10.0);
+}

@@ -1,0 +1,305 @@
+//! `graspbed bench`: every stage's speed on the bundled objects, in one
+//! table next to the target its issue names and the paper's figure
+//! (Pentium M 2.0 GHz) where the paper gives one. This is what a user runs
+//! to see where the time goes on their machine; the criterion benches
+//! (`benches/`) stay for development.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::reconstruction::{run_reconstruction, ReconOptions};
+use crate::render::Renderer;
+
+/// One row of the table.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BenchRow {
+    /// Stage.
+    pub stage: String,
+    /// Unit of the figures.
+    pub unit: &'static str,
+    /// Samples (objects or frames).
+    pub n: usize,
+    /// Median over the samples.
+    pub median: f64,
+    /// Largest sample.
+    pub max: f64,
+    /// The issue's target (upper bound), same unit.
+    pub target: Option<f64>,
+    /// The paper's figure, same unit.
+    pub paper: Option<f64>,
+    /// median / target (<= 1: met).
+    pub ratio_target: Option<f64>,
+    /// paper / median (the speed-up over the paper).
+    pub speedup_vs_paper: Option<f64>,
+    /// What is measured.
+    pub note: &'static str,
+}
+
+fn row(
+    stage: &str,
+    unit: &'static str,
+    mut v: Vec<f64>,
+    target: Option<f64>,
+    paper: Option<f64>,
+    note: &'static str,
+) -> BenchRow {
+    v.retain(|x| x.is_finite());
+    v.sort_by(f64::total_cmp);
+    let median = v.get(v.len() / 2).copied().unwrap_or(f64::NAN);
+    BenchRow {
+        stage: stage.into(),
+        unit,
+        n: v.len(),
+        median,
+        max: v.last().copied().unwrap_or(f64::NAN),
+        target,
+        paper,
+        ratio_target: target.map(|t| median / t),
+        speedup_vs_paper: paper.map(|p| p / median),
+        note,
+    }
+}
+
+/// Runs the benchmarks on the paper scenes named (catalogue objects under
+/// `scenes/paper/`, found from `scenes_dir`); `progress` gets a line per
+/// step. One reconstruction per object, planning on the oracle model with
+/// both searches, one full episode on the first object.
+pub fn run_bench(
+    scenes_dir: &std::path::Path,
+    objects: &[&str],
+    progress: &mut dyn FnMut(&str),
+) -> Result<Vec<BenchRow>, String> {
+    let mut renderer = Renderer::shared().map_err(|e| e.to_string())?;
+    let load = |o: &str| {
+        let p = scenes_dir.join(format!("{o}.toml"));
+        crate::scene::load(&p).map_err(|e| e.to_string())
+    };
+    // Rendering: 20 wrist frames of the first scene.
+    let first = objects.first().ok_or("no objects to benchmark")?;
+    let sc = load(first)?;
+    let sim = crate::sim::SimWorld::new(&sc).map_err(|e| e.to_string())?;
+    let poses = crate::render::BodyPoses::from_sim(&sim);
+    let world = renderer.load_scene(&sc).map_err(|e| e.to_string())?;
+    let mut render_ms = Vec::new();
+    for i in 0..21 {
+        let t = Instant::now();
+        renderer
+            .wrist_frame(&world, &poses, i)
+            .map_err(|e| e.to_string())?;
+        if i > 0 {
+            render_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    progress(&format!("render: {} frames", render_ms.len()));
+    let (mut klt, mut init, mut seq, mut global, mut sparse) =
+        (vec![], vec![], vec![], vec![], vec![]);
+    let (mut patch_vote, mut thin_fill, mut observe) = (vec![], vec![], vec![]);
+    let (mut hier, mut flat, mut speedup, mut cand_per_s) = (vec![], vec![], vec![], vec![]);
+    for o in objects {
+        let sc = load(o)?;
+        let run = run_reconstruction(&sc, &mut renderer, &ReconOptions::default())?;
+        let r = &run.model.report;
+        let frames = run.observation.captures.len().max(1) as f64;
+        klt.push(run.tracked.klt_ms / frames);
+        init.push(r.init_ms);
+        seq.push(r.sequential_ms / r.sequential_frames.max(1) as f64);
+        global.push(r.global_ms);
+        sparse.push(r.total_ms);
+        observe.push(run.observe_s);
+        if let Some(d) = &run.dense {
+            patch_vote.push(d.report.patch_ms + d.report.vote_ms);
+            thin_fill.push(d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms);
+        }
+        let cmp = crate::trial::compare_planners(&sc, 0.003, &Default::default())?;
+        hier.push(cmp.hierarchical.planning_ms);
+        flat.push(cmp.flat.planning_ms);
+        speedup.push(cmp.flat.planning_ms / cmp.hierarchical.planning_ms.max(1e-9));
+        cand_per_s.push(cmp.flat.candidates as f64 / (cmp.flat.planning_ms * 1e-3).max(1e-9));
+        progress(&format!("{o}: reconstructed and planned"));
+    }
+    // One full episode on the robot's own model.
+    let t = Instant::now();
+    let out = crate::trial::run_trial(
+        &sc,
+        &crate::trial::TrialOptions {
+            model: crate::trial::ModelSource::Reconstructed,
+            ..Default::default()
+        },
+    );
+    let episode_s = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "{first}: episode {} in {episode_s:.1} s",
+        if out.success { "succeeded" } else { "failed" }
+    ));
+    let mut rows = vec![
+        row(
+            "render wrist frame",
+            "ms",
+            render_ms,
+            Some(15.0),
+            None,
+            "640x480 wrist frame incl. readback",
+        ),
+        row(
+            "KLT per frame",
+            "ms",
+            klt,
+            Some(1.5),
+            None,
+            "track + replenish, object window",
+        ),
+        row(
+            "initial reconstruction",
+            "ms",
+            init,
+            Some(10.0),
+            Some(300.0),
+            "factorisation + BA, 10 frames",
+        ),
+        row(
+            "sequential per frame",
+            "ms",
+            seq,
+            Some(2.0),
+            Some(30.0),
+            "pose + motion stereo + windowed BA",
+        ),
+        row(
+            "global bundle adjustment",
+            "ms",
+            global,
+            None,
+            None,
+            "keyframes + re-solve + retriangulate",
+        ),
+        row(
+            "sparse reconstruction",
+            "ms",
+            sparse,
+            Some(500.0),
+            None,
+            "initial + sequential + global + scale",
+        ),
+        row(
+            "dense patches + voting",
+            "ms",
+            patch_vote,
+            Some(250.0),
+            Some(2400.0),
+            "55 pairs, affine transfer, voting",
+        ),
+        row(
+            "thinning + solid + hierarchy",
+            "ms",
+            thin_fill,
+            Some(50.0),
+            None,
+            "paper 5.1, 4.2, 5.2",
+        ),
+        row(
+            "planning, hierarchical",
+            "ms",
+            hier,
+            Some(10.0),
+            Some(960.0),
+            "oracle model, F1+F2+F3 (paper: median of Fig. 9 A)",
+        ),
+        row(
+            "planning, flat",
+            "ms",
+            flat,
+            None,
+            Some(7200.0),
+            "oracle model, every level-A voxel (paper: median of Fig. 9 B)",
+        ),
+        row(
+            "hierarchy speed-up",
+            "x",
+            speedup.clone(),
+            None,
+            Some(8.5),
+            "flat / hierarchical time",
+        ),
+        row(
+            "flat candidates per second",
+            "1/s",
+            cand_per_s,
+            None,
+            None,
+            "evaluated candidates",
+        ),
+        row(
+            "observation (sim + render)",
+            "s",
+            observe,
+            None,
+            None,
+            "134 frames on the software driver",
+        ),
+        row(
+            "full episode",
+            "s",
+            vec![episode_s],
+            Some(10.0),
+            None,
+            "localise to judged lift, reconstructed model",
+        ),
+    ];
+    // The speed-up is a lower bound target (at least 7x).
+    if let Some(r) = rows.iter_mut().find(|r| r.stage == "hierarchy speed-up") {
+        r.target = Some(7.0);
+        r.ratio_target = Some(7.0 / r.median);
+        r.speedup_vs_paper = None;
+    }
+    Ok(rows)
+}
+
+/// The table as text.
+pub fn table(rows: &[BenchRow]) -> String {
+    let f = |x: Option<f64>| x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+    let mut s = format!(
+        "{:<30} {:>5} {:>3} {:>10} {:>10} {:>8} {:>9} {:>8} {:>9}\n",
+        "stage", "unit", "n", "median", "max", "target", "med/tgt", "paper", "paper/med"
+    );
+    for r in rows {
+        s += &format!(
+            "{:<30} {:>5} {:>3} {:>10.2} {:>10.2} {:>8} {:>9} {:>8} {:>9}\n",
+            r.stage,
+            r.unit,
+            r.n,
+            r.median,
+            r.max,
+            f(r.target),
+            f(r.ratio_target),
+            f(r.paper),
+            f(r.speedup_vs_paper)
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_take_the_median_and_compare_with_target_and_paper() {
+        let r = row(
+            "x",
+            "ms",
+            vec![3.0, 1.0, f64::NAN, 2.0],
+            Some(4.0),
+            Some(20.0),
+            "",
+        );
+        assert_eq!((r.n, r.median, r.max), (3, 2.0, 3.0));
+        assert_eq!(r.ratio_target, Some(0.5));
+        assert_eq!(r.speedup_vs_paper, Some(10.0));
+        let t = table(&[r]);
+        assert!(
+            t.lines().count() == 2 && t.contains("20.00") && t.contains("0.50"),
+            "{t}"
+        );
+    }
+}
