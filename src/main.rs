@@ -59,6 +59,10 @@ enum Cmd {
         /// Do not write the report at the end.
         #[arg(long)]
         no_report: bool,
+        /// Do not render report images (model, tracks, lift) for the trials
+        /// of the first seed.
+        #[arg(long)]
+        no_images: bool,
     },
     /// Combine shards' results files into one, refusing duplicates and
     /// results of different suites.
@@ -238,6 +242,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
             overwrite,
             shard,
             no_report,
+            no_images,
         } => {
             let shard = shard
                 .map(|s| -> anyhow::Result<(usize, usize)> {
@@ -283,6 +288,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     resume,
                     shard,
                     overwrite,
+                    images: !no_images,
                 },
                 &mut progress,
             )

@@ -253,6 +253,49 @@ impl ReconRun {
         self.write_files(dir, summary, true)
     }
 
+    /// Frame `f` with its tracks drawn: green trails (last 10 frames), red
+    /// circles for points with a 3-D position, yellow for the rest, blue
+    /// crosses where the model reprojects. None if there is no such frame.
+    pub fn tracks_image(&self, f: usize) -> Option<image::RgbImage> {
+        use crate::render::overlay::draw2d;
+        let c = self.observation.captures.iter().find(|c| c.index == f)?;
+        let by_track: std::collections::HashMap<
+            usize,
+            &crate::perception::reconstruct::SparsePoint,
+        > = self.model.points.iter().map(|p| (p.track, p)).collect();
+        let mut img = c.image.rgb.clone();
+        for t in &self.tracked.tracker.tracks {
+            let Ok(i) = t.points.binary_search_by_key(&f, |p| p.0) else {
+                continue;
+            };
+            let trail: Vec<[f64; 2]> = t.points[i.saturating_sub(10)..=i]
+                .iter()
+                .map(|p| [p.1[0] as f64, p.1[1] as f64])
+                .collect();
+            for w in trail.windows(2) {
+                draw2d::line(&mut img, w[0], w[1], [40, 220, 40]);
+            }
+            let last = trail[trail.len() - 1];
+            let sp = by_track.get(&t.id);
+            draw2d::circle(
+                &mut img,
+                last,
+                3.0,
+                if sp.is_some() {
+                    [230, 30, 30]
+                } else {
+                    [230, 210, 30]
+                },
+            );
+            if let (Some(sp), Some(Some(cam))) = (sp, self.model.world_from_cam.get(f)) {
+                if let Some(uv) = c.image.intrinsics.project(&(cam.inverse() * sp.position)) {
+                    draw2d::cross(&mut img, uv, 2.0, [40, 90, 240]);
+                }
+            }
+        }
+        Some(img)
+    }
+
     fn write_files(
         &self,
         dir: &Path,
@@ -294,43 +337,11 @@ impl ReconRun {
         if !images {
             return Ok(());
         }
-        use crate::render::overlay::draw2d;
-        let by_track: std::collections::HashMap<
-            usize,
-            &crate::perception::reconstruct::SparsePoint,
-        > = self.model.points.iter().map(|p| (p.track, p)).collect();
         for c in &self.observation.captures {
-            let mut img = c.image.rgb.clone();
             let f = c.index;
-            for t in &self.tracked.tracker.tracks {
-                let Ok(i) = t.points.binary_search_by_key(&f, |p| p.0) else {
-                    continue;
-                };
-                let trail: Vec<[f64; 2]> = t.points[i.saturating_sub(10)..=i]
-                    .iter()
-                    .map(|p| [p.1[0] as f64, p.1[1] as f64])
-                    .collect();
-                for w in trail.windows(2) {
-                    draw2d::line(&mut img, w[0], w[1], [40, 220, 40]);
-                }
-                let last = trail[trail.len() - 1];
-                let sp = by_track.get(&t.id);
-                draw2d::circle(
-                    &mut img,
-                    last,
-                    3.0,
-                    if sp.is_some() {
-                        [230, 30, 30]
-                    } else {
-                        [230, 210, 30]
-                    },
-                );
-                if let (Some(sp), Some(cam)) = (sp, self.model.world_from_cam[f]) {
-                    if let Some(uv) = c.image.intrinsics.project(&(cam.inverse() * sp.position)) {
-                        draw2d::cross(&mut img, uv, 2.0, [40, 90, 240]);
-                    }
-                }
-            }
+            let Some(img) = self.tracks_image(f) else {
+                continue;
+            };
             let p = dir.join(format!("tracks_{f:03}.png"));
             img.save(&p).map_err(|e| io(&p, &e))?;
         }
@@ -356,50 +367,84 @@ pub fn paper_points(scene: &str) -> Option<u32> {
 }
 
 /// Renders the dense model from the first frame's direction (a little
-/// closer), with the object itself hidden: surface voxels (level A)
-/// in orange, their normals as short blue segments, level-C voxels'
-/// outlines in green. None if there is no dense model.
+/// closer), with the object itself hidden (see [`model_image`]). None if
+/// there is no dense model.
 pub fn render_model_image(
     scene: &Scene,
     renderer: &mut Renderer,
     run: &ReconRun,
 ) -> Result<Option<image::RgbImage>, String> {
-    use crate::math::{Point3, Vec3};
     let Some(d) = run.dense.as_ref().filter(|d| d.status == DenseStatus::Ok) else {
         return Ok(None);
     };
-    let Some(first) = run.observation.captures.first() else {
-        return Ok(None);
-    };
+    // The robot's own estimate of the first camera (no truth).
+    let eye = run.model.world_from_cam[0].map(|c| crate::math::Point3::from(c.translation.vector));
+    model_image(scene, renderer, &d.model, d.observed_surface, &[], eye).map(Some)
+}
+
+/// Renders a voxel model with the object itself hidden: the first
+/// `observed` surface voxels orange with blue normals, the rest (the
+/// closure of the unseen side) grey, and each grasp's two finger planes
+/// (pad-sized rectangles, tcp frame) in blue, the first one filled. The
+/// view looks at the model from `eye` (default: from the robot's side,
+/// above), 0.8 times as far.
+pub fn model_image(
+    scene: &Scene,
+    renderer: &mut Renderer,
+    model: &crate::model::VoxelModel,
+    observed: usize,
+    grasps: &[crate::planning::Grasp],
+    eye: Option<crate::math::Point3>,
+) -> Result<image::RgbImage, String> {
+    use crate::math::{Iso3, Point3, Vec3};
     let world = renderer.load_scene(scene).map_err(|e| e.to_string())?;
-    let m = &d.model;
+    let m = model;
     let n = m.surface.len().max(1) as f64;
     let centre = Point3::from(m.surface.iter().map(|v| v.position.coords).sum::<Vec3>() / n);
-    // The robot's own estimate of the first camera (no truth).
-    let eye0 = run.model.world_from_cam[0]
-        .map(|c| Point3::from(c.translation.vector))
-        .unwrap_or(centre + Vec3::new(-0.3, 0.0, 0.2));
+    let b = scene.robot.base_start;
+    let eye0 = eye.unwrap_or_else(|| {
+        let towards = Vec3::new(b.x - centre.x, b.y - centre.y, 0.0)
+            .try_normalize(1e-9)
+            .unwrap_or(-Vec3::x());
+        centre + towards * 0.25 + Vec3::new(0.0, 0.0, 0.2)
+    });
     let back = (eye0 - centre).normalize();
     let eye = centre + back * (0.8 * (eye0 - centre).norm()).max(0.12);
     let view =
-        crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), first.image.intrinsics, 0.02);
+        crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), scene.render.intrinsics, 0.02);
     let mut ov = crate::render::overlay::Overlay::new();
-    let pts: Vec<Point3> = m.surface.iter().map(|v| v.position).collect();
-    ov.voxels(&pts, m.voxel_m * 0.9, [1.0, 0.55, 0.1, 1.0]);
-    let segs: Vec<(Point3, Point3)> = m
-        .surface
+    let k = observed.min(m.surface.len());
+    let seen: Vec<Point3> = m.surface[..k].iter().map(|v| v.position).collect();
+    let unseen: Vec<Point3> = m.surface[k..].iter().map(|v| v.position).collect();
+    ov.voxels(&seen, m.voxel_m * 0.9, [1.0, 0.55, 0.1, 1.0]);
+    ov.voxels(&unseen, m.voxel_m * 0.6, [0.55, 0.55, 0.55, 1.0]);
+    let segs: Vec<(Point3, Point3)> = m.surface[..k]
         .iter()
         .step_by(3)
         .map(|v| (v.position, v.position + v.normal * 0.008))
         .collect();
     ov.segments(&segs, [0.1, 0.3, 1.0, 1.0], 1.0);
-    // Hide the object: the picture is of the model only.
+    let g = scene.robot.model.gripper;
+    for (i, gr) in grasps.iter().enumerate() {
+        for side in [-1.0, 1.0] {
+            let pad = gr.world_from_tcp
+                * Iso3::translation(0.0, side * gr.width_m / 2.0, 0.0)
+                * Iso3::rotation(Vec3::x() * std::f64::consts::FRAC_PI_2);
+            ov.rectangle(
+                &pad,
+                [g.pad_width_m, g.pad_length_m],
+                (i == 0).then_some([0.2, 0.4, 1.0, 0.45]),
+                [0.1, 0.2, 0.9, 1.0],
+                2.0,
+            );
+        }
+    }
     let poses = crate::render::BodyPoses {
         links: Default::default(),
-        objects: vec![crate::math::Iso3::translation(0.0, 0.0, -100.0); scene.objects.len()],
+        objects: vec![Iso3::translation(0.0, 0.0, -100.0); scene.objects.len()],
     };
     let f = renderer
         .render(&world, &poses, &view, Some(&ov))
         .map_err(|e| e.to_string())?;
-    Ok(Some(f.image.rgb))
+    Ok(f.image.rgb)
 }

@@ -547,8 +547,98 @@ pub fn timing_svg(s: &Summary) -> Result<String, String> {
     Ok(out)
 }
 
+/// Standard base64 (RFC 4648, with padding).
+pub fn base64(data: &[u8]) -> String {
+    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(data.len().div_ceil(3) * 4);
+    for c in data.chunks(3) {
+        let b = [c[0], *c.get(1).unwrap_or(&0), *c.get(2).unwrap_or(&0)];
+        let n = ((b[0] as u32) << 16) | ((b[1] as u32) << 8) | b[2] as u32;
+        for k in 0..4 {
+            if k <= c.len() {
+                out.push(T[((n >> (18 - 6 * k)) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+/// What the report shows of one (object, model): the images of its first
+/// trial that has them and the distribution of F over its candidates.
+#[derive(Clone, Debug, Default)]
+pub struct Showcase {
+    /// Trial id.
+    pub trial: String,
+    /// (caption, PNG bytes).
+    pub images: Vec<(String, Vec<u8>)>,
+    /// F of the feasible candidates.
+    pub f_values: Vec<f64>,
+    /// Whether that trial succeeded.
+    pub success: bool,
+}
+
+/// Histogram of F over the candidates (the paper's Fig. 11, right), SVG.
+pub fn f_histogram_svg(title: &str, f: &[f64]) -> Result<String, String> {
+    let v: Vec<f64> = f.iter().copied().filter(|x| x.is_finite()).collect();
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, (420, 260)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, x| {
+            (a.0.min(*x), a.1.max(*x))
+        });
+        let (lo, hi) = if lo.is_finite() && hi > lo {
+            (lo, hi)
+        } else {
+            (0.0, 1.0)
+        };
+        let bins = 20;
+        let w = (hi - lo) / bins as f64;
+        let mut counts = vec![0usize; bins];
+        for x in &v {
+            counts[(((x - lo) / w) as usize).min(bins - 1)] += 1;
+        }
+        let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 14))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
+            .build_cartesian_2d(lo..hi, 0f64..top)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("F (lower is better)")
+            .y_desc("candidates")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(counts.iter().enumerate().map(|(i, c)| {
+                let x0 = lo + i as f64 * w;
+                Rectangle::new(
+                    [(x0, 0.0), (x0 + w * 0.95, *c as f64)],
+                    RGBColor(40, 110, 200).filled(),
+                )
+            }))
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(out)
+}
+
 /// The self-contained HTML page.
 pub fn html(s: &Summary) -> Result<String, String> {
+    html_with(s, &BTreeMap::new())
+}
+
+/// The page with the per-object showcases ((object, model) -> images and
+/// F values) embedded.
+pub fn html_with(
+    s: &Summary,
+    show: &BTreeMap<(String, String), Showcase>,
+) -> Result<String, String> {
     let mut h = String::new();
     let title = format!("graspbed report: {}", s.suites.join(", "));
     h += &format!(
@@ -653,7 +743,34 @@ pub fn html(s: &Summary) -> Result<String, String> {
             p.map(|p| format!("{:.1}", p.3)).unwrap_or_else(|| "-".into()),
         );
     }
-    h += "</table></body></html>\n";
+    h += "</table>";
+    if !show.is_empty() {
+        h += "<h2>Per object</h2><p>For each object and model source, the first seed's trial: a wrist frame with its tracks (green trails, red: points with a 3-D position), the model planned on with the best grasps' finger planes (paper Fig. 11, left; orange: reconstructed surface voxels, grey: closure of the unseen side, blue: finger planes, the best filled), the distribution of F over the candidates (Fig. 11, right) and the scene at the end of the trial.</p>";
+        for ((o, m), sc) in show {
+            h += &format!(
+                "<h3>{} ({}): {}</h3><p>{}</p><div>",
+                esc(o),
+                esc(m),
+                if sc.success { "lifted" } else { "failed" },
+                esc(&sc.trial)
+            );
+            for (cap, png) in &sc.images {
+                h += &format!(
+                    "<figure style=\"display:inline-block;margin:4px\"><img width=\"320\" alt=\"{c}\" src=\"data:image/png;base64,{}\"><figcaption>{c}</figcaption></figure>",
+                    base64(png),
+                    c = esc(cap)
+                );
+            }
+            if !sc.f_values.is_empty() {
+                h += &f_histogram_svg(
+                    &format!("F over {} candidates", sc.f_values.len()),
+                    &sc.f_values,
+                )?;
+            }
+            h += "</div>";
+        }
+    }
+    h += "</body></html>\n";
     Ok(h)
 }
 
@@ -672,8 +789,44 @@ pub fn write_report(results: &Path, out: &Path) -> Result<Summary, String> {
         serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?,
     )
     .map_err(|e| format!("{}: {e}", sj.display()))?;
+    // Per (object, model): the first trial (by index) with images.
+    let base = results.parent().unwrap_or(Path::new("."));
+    let mut show: BTreeMap<(String, String), Showcase> = BTreeMap::new();
+    let mut sorted: Vec<&TrialRecord> = records.iter().collect();
+    sorted.sort_by_key(|r| r.index);
+    for r in sorted {
+        let Some(a) = &r.artifacts else { continue };
+        let object = r.outcome["object"].as_str().unwrap_or("?").to_string();
+        let key = (object, r.params.model.name().to_string());
+        if show.contains_key(&key) {
+            continue;
+        }
+        let mut images = Vec::new();
+        for (file, cap) in [
+            ("tracks.png", "wrist frame with tracks"),
+            ("model.png", "model and best grasps"),
+            ("lift.png", "end of the trial"),
+        ] {
+            if let Ok(png) = std::fs::read(base.join(a).join(file)) {
+                images.push((cap.to_string(), png));
+            }
+        }
+        let f_values = r.outcome["plan"]["f_values"]
+            .as_array()
+            .map(|v| v.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default();
+        show.insert(
+            key,
+            Showcase {
+                trial: r.trial.clone(),
+                images,
+                f_values,
+                success: r.outcome["success"].as_bool().unwrap_or(false),
+            },
+        );
+    }
     let ix = out.join("index.html");
-    std::fs::write(&ix, html(&s)?).map_err(|e| format!("{}: {e}", ix.display()))?;
+    std::fs::write(&ix, html_with(&s, &show)?).map_err(|e| format!("{}: {e}", ix.display()))?;
     Ok(s)
 }
 
@@ -704,6 +857,19 @@ mod tests {
         let s = [(1.0, true), (1.0, false)];
         assert_eq!(auc_lower_is_better(&s), Some(0.5));
         assert_eq!(auc_lower_is_better(&[(1.0, true)]), None);
+    }
+
+    #[test]
+    fn base64_matches_the_rfc_examples() {
+        for (a, b) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(a.as_bytes()), b);
+        }
     }
 
     #[test]

@@ -381,11 +381,15 @@ pub struct TrialRecord {
     pub params: TrialParams,
     /// The trial's outcome (as `graspbed run` prints it).
     pub outcome: serde_json::Value,
+    /// Folder of the trial's report images, relative to the results
+    /// file's folder (trials of the suite's first seed have them).
+    #[serde(default)]
+    pub artifacts: Option<String>,
 }
 
-/// Runs one trial; never panics (a scene that will not build is an error
-/// outcome).
-pub fn run_one(p: &TrialParams) -> Outcome {
+/// Runs one trial, writing its report images into `artifacts` if given;
+/// never panics (a scene that will not build is an error outcome).
+pub fn run_one(p: &TrialParams, artifacts: Option<PathBuf>) -> Outcome {
     match trial_scene(p) {
         Ok(scene) => run_trial(
             &scene,
@@ -393,6 +397,7 @@ pub fn run_one(p: &TrialParams) -> Outcome {
                 model: p.model,
                 seed: Some(p.seed),
                 planner: p.planner,
+                artifacts,
                 ..Default::default()
             },
         ),
@@ -419,6 +424,8 @@ pub struct RunOptions {
     pub shard: Option<(usize, usize)>,
     /// Replace an existing `results.jsonl` instead of refusing.
     pub overwrite: bool,
+    /// Write report images for the trials of the suite's first seed.
+    pub images: bool,
 }
 
 /// Reads complete result lines of `path` (a line cut by a kill is
@@ -548,7 +555,9 @@ pub fn run_suite(
             s.spawn(move || loop {
                 let k = next.fetch_add(1, Ordering::SeqCst);
                 let Some(&(i, p)) = todo.get(k) else { break };
-                let o = run_one(p);
+                let art = (Some(&p.seed) == suite.spec.seeds.first() && opts.images)
+                    .then(|| out.join(format!("trials/{i:05}")));
+                let o = run_one(p, art);
                 if tx.send((i, p, o)).is_err() {
                     break;
                 }
@@ -563,6 +572,7 @@ pub fn run_suite(
                 trial: p.id(),
                 index: i,
                 params: p.clone(),
+                artifacts: (!o.artifacts.is_empty()).then(|| format!("trials/{i:05}")),
                 outcome: serde_json::to_value(&o).unwrap_or(serde_json::Value::Null),
             };
             let line = serde_json::to_string(&rec).unwrap_or_default();

@@ -64,6 +64,11 @@ pub struct TrialOptions<'a> {
     pub planner_config: PlannerConfig,
     /// Voxel size of the oracle model, m.
     pub voxel_m: f64,
+    /// Write report images of the trial into this folder: `tracks.png`
+    /// (a wrist frame with its tracks, reconstructed model only),
+    /// `model.png` (the model planned on with the best grasps' finger
+    /// planes, object hidden) and `lift.png` (an overview at the end).
+    pub artifacts: Option<std::path::PathBuf>,
     /// Most planned candidates tried when IK or the approach fails.
     /// Default 20 (a one-sided reconstructed model often ranks grasps the
     /// arm cannot take first).
@@ -80,6 +85,7 @@ impl Default for TrialOptions<'_> {
             planner: Search::Hierarchical,
             planner_config: PlannerConfig::default(),
             voxel_m: 0.003,
+            artifacts: None,
             max_attempts: 20,
         }
     }
@@ -208,13 +214,15 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
             }
             ModelSource::Oracle | ModelSource::Reconstructed => {
                 out.planner = opts.planner.name().into();
-                let built = if opts.model == ModelSource::Reconstructed {
+                let (built, observed, eye) = if opts.model == ModelSource::Reconstructed {
                     match reconstructed_model(&scene, &mut sim, opts, &mut judge, out)? {
                         Some(m) => m,
                         None => return Ok(()),
                     }
                 } else {
-                    oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default())
+                    let m = oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default());
+                    let n = m.surface.len();
+                    (m, n, None)
                 };
                 let model = voxel_model.insert(built);
                 let robot = &scene.robot.model;
@@ -249,6 +257,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                     ik_checks: p.ik_checks,
                     fallbacks: 0,
                     base_moved_m: 0.0,
+                    f_values: p.ranked.iter().filter_map(|c| c.f).take(500).collect(),
                 });
                 // Evaluated candidates first, then the ones the bound pruned
                 // (fallbacks when execution finds the best unreachable).
@@ -259,6 +268,17 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                         c.grasp
                     };
                     queue.push((g, c.base));
+                }
+                if let Some(dir) = &opts.artifacts {
+                    let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.0).collect();
+                    let r = crate::render::Renderer::shared()
+                        .map_err(|e| e.to_string())
+                        .and_then(|mut r| {
+                            crate::reconstruction::model_image(
+                                &scene, &mut r, model, observed, &top, eye,
+                            )
+                        });
+                    save_artifact(out, dir, "model.png", r);
                 }
                 if queue.is_empty() {
                     out.plan = summary_plan;
@@ -380,21 +400,63 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     })();
     out.sim_steps = sim.steps();
     out.sim_time_s = sim.time_s();
+    if let Some(dir) = &opts.artifacts {
+        let r = crate::render::Renderer::shared()
+            .map_err(|e| e.to_string())
+            .and_then(|mut r| {
+                let world = r.load_scene(&scene).map_err(|e| e.to_string())?;
+                let cam = crate::render::sweep::overview_camera(&scene, 640, 480);
+                r.render(
+                    &world,
+                    &crate::render::BodyPoses::from_sim(&sim),
+                    &cam,
+                    None,
+                )
+                .map(|f| f.image.rgb)
+                .map_err(|e| e.to_string())
+            });
+        save_artifact(out, dir, "lift.png", r);
+    }
     res
 }
+
+/// Saves one report image of a trial; the file (or why not) goes into
+/// `out.artifacts`. Never fails the trial.
+fn save_artifact(
+    out: &mut Outcome,
+    dir: &std::path::Path,
+    name: &str,
+    img: Result<image::RgbImage, String>,
+) {
+    let p = dir.join(name);
+    let r = img.and_then(|img| {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        img.save(&p).map_err(|e| format!("{}: {e}", p.display()))
+    });
+    out.artifacts.push(match r {
+        Ok(()) => name.to_string(),
+        Err(e) => format!("error: {name}: {e}"),
+    });
+}
+
+/// A reconstructed model, its seen surface voxels, the first camera's
+/// estimated centre; None when a stage failed.
+type ReconstructedModel = Option<(crate::model::VoxelModel, usize, Option<crate::math::Point3>)>;
 
 /// The reconstructed model source: observe with the wrist camera from
 /// where the robot stands, reconstruct (sparse + dense), keep the metrics
 /// (evaluated against the truth for the record only) in `out`. Ok(None)
 /// with `out.failure` set when a stage fails (`localise`, `observe`,
-/// `reconstruct`); Err only when the renderer cannot start.
+/// `reconstruct`); Err only when the renderer cannot start. Returns the
+/// model, how many of its surface voxels were seen, and the robot's
+/// estimate of its first camera centre (for the model image).
 fn reconstructed_model(
     scene: &Scene,
     sim: &mut SimWorld,
     opts: &TrialOptions,
     judge: &mut Judge,
     out: &mut Outcome,
-) -> Result<Option<crate::model::VoxelModel>, String> {
+) -> Result<ReconstructedModel, String> {
     use crate::perception::dense::DenseStatus;
     use crate::perception::reconstruct::ReconStatus;
     let mut renderer = crate::render::Renderer::shared().map_err(|e| e.to_string())?;
@@ -415,12 +477,24 @@ fn reconstructed_model(
         }
     };
     out.reconstruction = Some(run.summary(&scene.name, t0.elapsed().as_secs_f64()));
+    if let Some(dir) = &opts.artifacts {
+        let mid = run.observation.captures.len() / 2;
+        let img = run.tracks_image(mid).ok_or_else(|| "no frames".to_string());
+        save_artifact(out, dir, "tracks.png", img);
+    }
+    let eye = run
+        .model
+        .world_from_cam
+        .first()
+        .copied()
+        .flatten()
+        .map(|c| crate::math::Point3::from(c.translation.vector));
     if let ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r) = &run.model.status {
         out.failure = Some(format!("reconstruct: {}: {r}", run.model.status.name()));
         return Ok(None);
     }
     match run.dense {
-        Some(d) if d.status == DenseStatus::Ok => Ok(Some(d.model)),
+        Some(d) if d.status == DenseStatus::Ok => Ok(Some((d.model, d.observed_surface, eye))),
         Some(d) => {
             let why = match d.status {
                 DenseStatus::Failed(r) => r,

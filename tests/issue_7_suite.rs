@@ -129,9 +129,16 @@ fn results_do_not_depend_on_jobs_and_shards_merge_back() {
     // Works offline: no scripts, nothing fetched.
     assert!(!html.contains("<script"), "script in the report");
     assert!(
-        !html.contains("src=\"") && !html.contains("href=\"http") && !html.contains("<link"),
+        html.matches("src=\"").count() == html.matches("src=\"data:image/png;base64,").count()
+            && !html.contains("href=\"http")
+            && !html.contains("<link"),
         "external resource"
     );
+    // The first seed's trials carry their images, embedded in the page.
+    assert!(a.join("trials/00000/model.png").exists());
+    assert!(a.join("trials/00000/lift.png").exists());
+    assert!(html.contains("data:image/png;base64,"), "no embedded images");
+    assert!(html.contains("F over"), "no F distribution");
     let sum: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("report/summary.json")).unwrap())
             .unwrap();

@@ -109,6 +109,9 @@ pub struct PlanSummary {
     pub fallbacks: usize,
     /// Distance the base drove to its standing pose, m (0: it stayed).
     pub base_moved_m: f64,
+    /// F of the evaluated feasible candidates, best first (at most 500):
+    /// the distribution of the paper's Fig. 11, right.
+    pub f_values: Vec<f64>,
 }
 
 /// One trial's result.
@@ -145,6 +148,9 @@ pub struct Outcome {
     /// status, sparse and dense metrics against the truth, stage times)
     /// when the model was reconstructed.
     pub reconstruction: Option<serde_json::Value>,
+    /// Report images written (file names in the trial's artifacts folder;
+    /// "error: ..." for one that could not be written).
+    pub artifacts: Vec<String>,
     /// Simulation steps taken.
     pub sim_steps: u64,
     /// Simulated time, s.
