@@ -299,6 +299,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
         let mut base_moved = 0.0;
         let mut last_failure = None;
         let mut executed = false;
+        let mut executed_grasp: Option<Grasp> = None;
         // The best plan needs the base elsewhere: drive there on the known
         // map, then plan again from where the base really stopped (its
         // odometry), without moving again.
@@ -380,6 +381,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                 continue;
             }
             executed = true;
+            executed_grasp = Some(grasp);
             break;
         }
         if let Some(p) = summary_plan.as_mut() {
@@ -396,6 +398,33 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
         out.shake = shake;
         out.success = failure.is_none();
         out.failure = failure;
+        if let (true, Some(d), Some(g)) = (out.success, &scene.delivery, executed_grasp) {
+            let map = base_map(&scene);
+            let support = support_height(&scene).unwrap_or(0.0);
+            let rep = crate::planning::deliver::deliver(
+                &mut sim,
+                d,
+                &map,
+                &g,
+                support,
+                &mut crate::planning::motion::NoObserver,
+            )
+            .map_err(|e| e.to_string())?;
+            let j = crate::eval::judge::judge_delivery(&sim, &scene.objects[0].mesh, d, rep);
+            if !j.delivered {
+                out.success = false;
+                out.failure = Some(match &j.report.failure {
+                    Some(f) => f.clone(),
+                    None => format!(
+                        "deliver: the object ended {:.0} mm from the zone centre (radius {:.0} mm), {:.0} mm above its floor",
+                        j.distance_m * 1e3,
+                        d.zone_radius_m * 1e3,
+                        j.height_m * 1e3
+                    ),
+                });
+            }
+            out.delivery = Some(j);
+        }
         Ok(())
     })();
     out.sim_steps = sim.steps();
@@ -512,7 +541,7 @@ fn reconstructed_model(
 
 /// The stage a failure string belongs to (its prefix): `localise`,
 /// `observe`, `reconstruct`, `plan`, `reach`, `execute` (the grasp was
-/// executed and judged a failure) or `error`.
+/// executed and judged a failure), `deliver` or `error`.
 pub fn failure_stage(failure: &str) -> &'static str {
     for s in [
         "localise",
@@ -520,6 +549,7 @@ pub fn failure_stage(failure: &str) -> &'static str {
         "reconstruct",
         "plan",
         "reach",
+        "deliver",
         "error",
     ] {
         if failure.starts_with(s) && failure[s.len()..].starts_with(':') {

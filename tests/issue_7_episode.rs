@@ -87,3 +87,51 @@ fn the_bench_command_times_every_stage() {
     assert_eq!(paper["paper"], 300.0);
     assert_eq!(paper["target"], 10.0);
 }
+
+#[test]
+fn the_delivery_scene_drives_to_the_person_and_judges_the_zone() {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .args(["run", "--model", "oracle"])
+        .arg(common::root().join("scenes/delivery/bottle.toml"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    // The lift succeeded, so the delivery ran: the base drove its path and
+    // the zone was judged from the object's final pose.
+    assert!(v["lift"]["lifted_m"].as_f64().unwrap() > 0.08, "{v}");
+    let d = &v["delivery"];
+    assert!(d["report"]["drive_m"].as_f64().unwrap() > 0.3, "{v}");
+    let inside = d["distance_m"].as_f64().unwrap() <= 0.08;
+    assert_eq!(d["delivered"] == true, v["success"] == true, "{v}");
+    if d["delivered"] == true {
+        assert!(inside, "{v}");
+    } else {
+        assert_eq!(v["failure_stage"], "deliver", "{v}");
+    }
+}
+
+#[test]
+fn a_delivery_outside_the_map_names_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::root().join("scenes/delivery/bottle.toml"))
+        .unwrap()
+        .replace("person = [-0.2, 1.4]", "person = [-0.2, 9.0]");
+    let p = common::write_scene(dir.path(), &text);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .arg("check")
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let all = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        all.contains("delivery.person") && all.contains("outside the map"),
+        "{all}"
+    );
+}

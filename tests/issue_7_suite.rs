@@ -137,7 +137,10 @@ fn results_do_not_depend_on_jobs_and_shards_merge_back() {
     // The first seed's trials carry their images, embedded in the page.
     assert!(a.join("trials/00000/model.png").exists());
     assert!(a.join("trials/00000/lift.png").exists());
-    assert!(html.contains("data:image/png;base64,"), "no embedded images");
+    assert!(
+        html.contains("data:image/png;base64,"),
+        "no embedded images"
+    );
     assert!(html.contains("F over"), "no F distribution");
     let sum: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("report/summary.json")).unwrap())

@@ -189,3 +189,49 @@ impl ExecObserver for Judge {
         }
     }
 }
+
+/// The delivery judged from simulator truth.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DeliveryOutcome {
+    /// The object rests in the zone: within its radius of the centre
+    /// (horizontally), its lowest point within 2 cm of the zone floor,
+    /// slower than 5 mm/s.
+    pub delivered: bool,
+    /// Horizontal distance of the object's centre from the zone centre, m.
+    pub distance_m: f64,
+    /// Height of the object's centre above the zone floor, m.
+    pub height_m: f64,
+    /// The object's speed at the end, m/s.
+    pub speed_m_s: f64,
+    /// What the robot did (goal, drive length, its own failure).
+    pub report: crate::planning::deliver::DeliveryReport,
+}
+
+/// Judges a delivery into `d`'s zone of object 0 (whose mesh is `mesh`)
+/// after `report`.
+pub fn judge_delivery(
+    sim: &crate::sim::SimWorld,
+    mesh: &crate::mesh::TriMesh,
+    d: &crate::scene::DeliverySpec,
+    report: crate::planning::deliver::DeliveryReport,
+) -> DeliveryOutcome {
+    let pose = sim.truth_object_pose(0);
+    let p = pose.translation.vector;
+    let lowest = mesh
+        .positions
+        .iter()
+        .map(|v| (pose * v).z)
+        .fold(f64::INFINITY, f64::min);
+    let distance_m = (p.x - d.zone_centre[0]).hypot(p.y - d.zone_centre[1]);
+    let speed_m_s = sim.truth_object_speed(0);
+    DeliveryOutcome {
+        delivered: report.failure.is_none()
+            && distance_m <= d.zone_radius_m
+            && (lowest - d.zone_centre[2]).abs() < 0.02
+            && speed_m_s < 0.005,
+        distance_m,
+        height_m: p.z - d.zone_centre[2],
+        speed_m_s,
+        report,
+    }
+}

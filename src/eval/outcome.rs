@@ -148,6 +148,9 @@ pub struct Outcome {
     /// status, sparse and dense metrics against the truth, stage times)
     /// when the model was reconstructed.
     pub reconstruction: Option<serde_json::Value>,
+    /// The delivery (paper 6.4), when the scene has one and the lift
+    /// succeeded.
+    pub delivery: Option<crate::eval::judge::DeliveryOutcome>,
     /// Report images written (file names in the trial's artifacts folder;
     /// "error: ..." for one that could not be written).
     pub artifacts: Vec<String>,

@@ -172,9 +172,48 @@ pub fn harmonic_field(
     HarmonicField { phi, sweeps }
 }
 
+/// How far a start inside an inflated obstacle may back out, m.
+pub const ESCAPE_M: f64 = 0.4;
+
+/// The free cell nearest to `c` (breadth-first over 8-neighbours, at most
+/// `max_cells` rings away).
+fn nearest_free(
+    grid: &OccupancyGrid,
+    c: (usize, usize),
+    max_cells: usize,
+) -> Option<(usize, usize)> {
+    let mut seen = vec![false; grid.nx * grid.ny];
+    let mut q = std::collections::VecDeque::from([(c, 0usize)]);
+    seen[c.1 * grid.nx + c.0] = true;
+    while let Some(((i, j), d)) = q.pop_front() {
+        if !grid.is_occupied(i, j) {
+            return Some((i, j));
+        }
+        if d >= max_cells {
+            continue;
+        }
+        for dj in -1isize..=1 {
+            for di in -1isize..=1 {
+                let (a, b) = (i as isize + di, j as isize + dj);
+                if a < 0 || b < 0 || a as usize >= grid.nx || b as usize >= grid.ny {
+                    continue;
+                }
+                let k = b as usize * grid.nx + a as usize;
+                if !seen[k] {
+                    seen[k] = true;
+                    q.push_back(((a as usize, b as usize), d + 1));
+                }
+            }
+        }
+    }
+    None
+}
+
 /// Plans a path from `start` to `goal` (world x, y in metres) by steepest
 /// descent of the harmonic potential over 8-connected cells. Returns the
-/// cell centres along the way, ending with the goal point.
+/// cell centres along the way, ending with the goal point. A start inside an
+/// inflated obstacle backs out to the nearest free cell first (at most
+/// [`ESCAPE_M`]).
 pub fn plan_path(
     grid: &OccupancyGrid,
     start: [f64; 2],
@@ -195,11 +234,38 @@ pub fn plan_path(
         }
         Ok(c)
     };
-    let s = cell("start", start)?;
+    // A start inside the inflation margin (the robot stands close to a
+    // table; its real footprint is clear, the scene checks that) first
+    // backs out to the nearest free cell, at most ESCAPE_M away.
+    let mut path = vec![start];
+    let s = match cell("start", start) {
+        Ok(c) => c,
+        Err(PathError::InObstacle { .. }) => {
+            let c0 = grid
+                .cell_of(start[0], start[1])
+                .ok_or(PathError::OutsideMap {
+                    what: "start",
+                    x: start[0],
+                    y: start[1],
+                })?;
+            let free = nearest_free(grid, c0, (ESCAPE_M / grid.cell_m).ceil() as usize).ok_or(
+                PathError::InObstacle {
+                    what: "start",
+                    x: start[0],
+                    y: start[1],
+                },
+            )?;
+            path.push([
+                grid.origin[0] + (free.0 as f64 + 0.5) * grid.cell_m,
+                grid.origin[1] + (free.1 as f64 + 0.5) * grid.cell_m,
+            ]);
+            free
+        }
+        Err(e) => return Err(e),
+    };
     let g = cell("goal", goal)?;
     let field = harmonic_field(grid, g, 20 * (grid.nx + grid.ny) * 10);
     let nx = grid.nx;
-    let mut path = vec![start];
     let mut cur = s;
     let mut steps = 0;
     while cur != g {

@@ -22,6 +22,10 @@ pub struct DriveConfig {
     pub yaw_tol_rad: f64,
     /// Give up after this long, s.
     pub timeout_s: f64,
+    /// Largest change of the forward speed, m/s^2.
+    pub max_accel_m_s2: f64,
+    /// Largest change of the turn rate, rad/s^2.
+    pub max_turn_accel_rad_s2: f64,
 }
 
 impl Default for DriveConfig {
@@ -33,6 +37,8 @@ impl Default for DriveConfig {
             goal_tol_m: 0.015,
             yaw_tol_rad: 0.01,
             timeout_s: 60.0,
+            max_accel_m_s2: 0.5,
+            max_turn_accel_rad_s2: 2.0,
         }
     }
 }
@@ -66,6 +72,18 @@ pub fn drive_to(
     let t0 = sim.time_s();
     let mut k = 0usize;
     let err = |e: crate::sim::SimError| e.to_string();
+    // Commands change no faster than the acceleration limits (a carried
+    // object or a swinging arm would not survive a step change).
+    let (dv, dw) = (
+        cfg.max_accel_m_s2 * sim.dt(),
+        cfg.max_turn_accel_rad_s2 * sim.dt(),
+    );
+    let mut cmd = (0.0f64, 0.0f64);
+    let mut limited = |v: f64, w: f64| {
+        cmd.0 += (v - cmd.0).clamp(-dv, dv);
+        cmd.1 += (w - cmd.1).clamp(-dw, dw);
+        cmd
+    };
     loop {
         let p = sim.odometry();
         if sim.time_s() - t0 > cfg.timeout_s {
@@ -88,6 +106,7 @@ pub fn drive_to(
         let w = (2.5 * e).clamp(-cfg.max_turn_rad_s, cfg.max_turn_rad_s);
         let slow = (to_goal / 0.15).clamp(0.25, 1.0);
         let v = cfg.speed_m_s * e.cos().max(0.0).powi(3) * slow;
+        let (v, w) = limited(v, w);
         sim.set_base_velocity(v, w);
         sim.step().map_err(err)?;
         obs.on_step(sim, Phase::Drive);
@@ -100,7 +119,8 @@ pub fn drive_to(
         }
         let w = (2.0 * e).clamp(-cfg.max_turn_rad_s, cfg.max_turn_rad_s);
         let w = if w.abs() < 0.05 { 0.05 * w.signum() } else { w };
-        sim.set_base_velocity(0.0, w);
+        let (v, w) = limited(0.0, w);
+        sim.set_base_velocity(v, w);
         sim.step().map_err(err)?;
         obs.on_step(sim, Phase::Drive);
     }

@@ -3,6 +3,7 @@
 //! and base paths here.
 
 pub mod base_path;
+pub mod deliver;
 pub mod drive;
 pub mod grasp_plan;
 pub mod motion;

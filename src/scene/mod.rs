@@ -13,7 +13,7 @@ pub mod texture;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-pub use spec::{CollisionSpec, PhysicsSpec, SceneSpec, TrialSpec};
+pub use spec::{CollisionSpec, DeliverySpec, PhysicsSpec, SceneSpec, TrialSpec};
 
 use crate::math::{iso_from_xyz_rpy, Iso3, Point3, Pose2, Vec3};
 use crate::mesh::TriMesh;
@@ -169,6 +169,8 @@ pub struct Scene {
     pub trial: TrialSpec,
     /// Light, background and wrist camera.
     pub render: RenderSettings,
+    /// The delivery task after the lift, if any (paper 6.4).
+    pub delivery: Option<DeliverySpec>,
 }
 
 /// Validated rendering settings of a scene.
@@ -729,6 +731,8 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     ] {
         cx.non_negative(name, v)?;
     }
+    delivery(&cx, &spec.delivery, &env.map)?;
+    let delivery = spec.delivery.clone();
     Ok(Scene {
         path: path.to_path_buf(),
         name: path
@@ -752,5 +756,44 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         physics: spec.physics.clone(),
         trial: spec.trial.clone(),
         render,
+        delivery,
     })
+}
+
+fn delivery(cx: &Ctx, d: &Option<DeliverySpec>, map: &spec::MapSpec) -> Result<(), SceneError> {
+    let Some(d) = d else { return Ok(()) };
+    let finite = d.person.iter().chain(&d.zone_centre).all(|v| v.is_finite());
+    if !finite {
+        return Err(cx.invalid("delivery", "person and zone_centre must be finite numbers"));
+    }
+    let b = map.bounds_m;
+    let inside = |x: f64, y: f64| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3];
+    if !inside(d.person[0], d.person[1]) {
+        return Err(cx.invalid(
+            "delivery.person",
+            format!("{:?} lies outside the map {b:?}", d.person),
+        ));
+    }
+    if !inside(d.zone_centre[0], d.zone_centre[1]) {
+        return Err(cx.invalid(
+            "delivery.zone_centre",
+            format!("{:?} lies outside the map {b:?}", d.zone_centre),
+        ));
+    }
+    if !(d.zone_centre[2] >= 0.0 && d.zone_centre[2] <= 1.5) {
+        return Err(cx.invalid("delivery.zone_centre", "height must be 0-1.5 m"));
+    }
+    if !(d.zone_radius_m > 0.0 && d.zone_radius_m <= 0.5) {
+        return Err(cx.invalid(
+            "delivery.zone_radius_m",
+            format!("{} is not in (0, 0.5] m", d.zone_radius_m),
+        ));
+    }
+    if !(d.standoff_m >= 0.2 && d.standoff_m <= 1.0) {
+        return Err(cx.invalid(
+            "delivery.standoff_m",
+            format!("{} is not in [0.2, 1] m", d.standoff_m),
+        ));
+    }
+    Ok(())
 }

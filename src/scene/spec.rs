@@ -39,6 +39,34 @@ pub struct SceneSpec {
     /// Rendering: light, background and the wrist camera.
     #[serde(default)]
     pub render: RenderSpec,
+    /// A delivery task after the lift (paper 6.4); none by default.
+    #[serde(default)]
+    pub delivery: Option<DeliverySpec>,
+}
+
+/// The delivery task (paper 6.4): after the lift, the robot drives to the
+/// person and puts the object down in the hand-over zone.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeliverySpec {
+    /// Where the person stands, world x, y, m.
+    pub person: [f64; 2],
+    /// Centre of the hand-over zone's floor, world frame, m (on a table
+    /// top: the object is put down there).
+    pub zone_centre: [f64; 3],
+    /// Zone radius, m. Default 0.08.
+    #[serde(default = "default_zone_radius")]
+    pub zone_radius_m: f64,
+    /// The base stops this far from the zone centre, m. Default 0.45.
+    #[serde(default = "default_standoff")]
+    pub standoff_m: f64,
+}
+
+fn default_zone_radius() -> f64 {
+    0.08
+}
+fn default_standoff() -> f64 {
+    0.45
 }
 
 /// The robot: which URDF, where it starts, how hard it grips.

@@ -1,0 +1,112 @@
+//! The delivery task (paper 6.4): with the object lifted, drive to the
+//! person on the known map (harmonic potential path), then put the object
+//! down in the hand-over zone and let go. Uses the robot's own state
+//! (odometry, encoders) and the grasp it planned; never simulator truth.
+
+use crate::math::{Iso3, Pose2, Vec3};
+use crate::planning::base_path::OccupancyGrid;
+use crate::planning::drive::drive_to;
+use crate::planning::motion::{hold, run_joint_move, ExecObserver, Phase};
+use crate::planning::Grasp;
+use crate::robot::ik::{solve, IkOptions, IkStatus};
+use crate::scene::DeliverySpec;
+use crate::sim::{GripperCommand, SimWorld};
+
+/// What the delivery did (the robot's side; the judgement is in
+/// [`crate::eval::judge::judge_delivery`]).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DeliveryReport {
+    /// Where the base was sent: x, y (m), yaw (rad).
+    pub goal: [f64; 3],
+    /// Path length driven, m.
+    pub drive_m: f64,
+    /// Why the robot could not finish (drive or reach), if so.
+    pub failure: Option<String>,
+}
+
+/// Carries the grasped object to the zone: the base stops `standoff_m`
+/// from the zone centre on the side it comes from, facing it; the arm puts
+/// the tcp over the zone centre at the height it had above the support when
+/// it grasped (+ 1 cm), opens, waits, and lifts away.
+pub fn deliver(
+    sim: &mut SimWorld,
+    d: &DeliverySpec,
+    map: &OccupancyGrid,
+    grasp: &Grasp,
+    support_z: f64,
+    obs: &mut dyn ExecObserver,
+) -> Result<DeliveryReport, crate::sim::SimError> {
+    let mut rep = DeliveryReport::default();
+    let start = sim.odometry();
+    let (zx, zy) = (d.zone_centre[0], d.zone_centre[1]);
+    let away = Vec3::new(start.x - zx, start.y - zy, 0.0)
+        .try_normalize(1e-9)
+        .unwrap_or(
+            Vec3::new(d.person[0] - zx, d.person[1] - zy, 0.0)
+                .try_normalize(1e-9)
+                .unwrap_or(-Vec3::x()),
+        );
+    let goal = Pose2 {
+        x: zx + away.x * d.standoff_m,
+        y: zy + away.y * d.standoff_m,
+        yaw: (-away.y).atan2(-away.x),
+    };
+    rep.goal = [goal.x, goal.y, goal.yaw];
+    // Gently: the object is in the hand at the end of the arm.
+    let carry = crate::planning::drive::DriveConfig {
+        speed_m_s: 0.15,
+        max_turn_rad_s: 0.4,
+        max_accel_m_s2: 0.2,
+        max_turn_accel_rad_s2: 0.5,
+        ..Default::default()
+    };
+    match drive_to(sim, map, goal, &carry, obs) {
+        Ok(r) => rep.drive_m = r.path_m,
+        Err(e) => {
+            rep.failure = Some(format!("deliver: drive: {e}"));
+            return Ok(rep);
+        }
+    }
+    // The tcp over the zone, the grasp's height above the support kept,
+    // its orientation turned with the base.
+    let world_from_base = sim.odometry().to_iso3();
+    let q_now = sim.encoders();
+    let model = sim.model().clone();
+    let tcp_now = world_from_base * model.fk(&q_now);
+    let height = grasp.world_from_tcp.translation.z - support_z;
+    let place = Iso3::from_parts(
+        Vec3::new(zx, zy, d.zone_centre[2] + height + 0.01).into(),
+        tcp_now.rotation,
+    );
+    let ik = IkOptions::default();
+    let r = solve(&model, &(world_from_base.inverse() * place), &q_now, &ik);
+    if r.status != IkStatus::Reached {
+        rep.failure = Some(format!(
+            "deliver: reach: the place pose is out of reach ({:.1} mm, {:.1} deg off)",
+            r.position_error_m * 1e3,
+            r.orientation_error_rad.to_degrees()
+        ));
+        return Ok(rep);
+    }
+    let dq =
+        r.q.iter()
+            .zip(&q_now)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+    run_joint_move(sim, &q_now, &r.q, (dq / 0.4).max(1.5), Phase::Lift, obs)?;
+    hold(sim, 0.5, Phase::Hold, obs)?;
+    let open = model.gripper.max_opening_m;
+    sim.set_gripper(GripperCommand::Open(open));
+    hold(sim, 1.0, Phase::Hold, obs)?;
+    // Lift the hand away.
+    let up = Iso3::from_parts(
+        (place.translation.vector + Vec3::new(0.0, 0.0, 0.06)).into(),
+        place.rotation,
+    );
+    let r2 = solve(&model, &(world_from_base.inverse() * up), &r.q, &ik);
+    if r2.status == IkStatus::Reached {
+        run_joint_move(sim, &r.q, &r2.q, 1.0, Phase::Hold, obs)?;
+    }
+    hold(sim, 1.0, Phase::Hold, obs)?;
+    Ok(rep)
+}
