@@ -95,6 +95,7 @@ pub fn run_bench(
     let (mut klt, mut init, mut seq, mut global, mut sparse) =
         (vec![], vec![], vec![], vec![], vec![]);
     let (mut patch_vote, mut thin_fill, mut observe) = (vec![], vec![], vec![]);
+    let (mut obs_plan, mut obs_capture) = (vec![], vec![]);
     let (mut hier, mut flat, mut speedup, mut cand_per_s) = (vec![], vec![], vec![], vec![]);
     for o in objects {
         let sc = load(o)?;
@@ -107,6 +108,8 @@ pub fn run_bench(
         global.push(r.global_ms);
         sparse.push(r.total_ms);
         observe.push(run.observe_s);
+        obs_plan.push(run.observation.plan_s);
+        obs_capture.push(run.observation.capture_s);
         if let Some(d) = &run.dense {
             patch_vote.push(d.report.patch_ms + d.report.vote_ms);
             thin_fill.push(d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms);
@@ -230,12 +233,28 @@ pub fn run_bench(
             "evaluated candidates",
         ),
         row(
-            "observation (sim + render)",
+            "observation, all",
             "s",
             observe,
             None,
             None,
-            "134 frames on the software driver",
+            "settle + localise + plan + capture",
+        ),
+        row(
+            "observation, path planning",
+            "s",
+            obs_plan,
+            None,
+            None,
+            "IK for 134 views, up to 24 rolls each",
+        ),
+        row(
+            "observation, capture",
+            "s",
+            obs_capture,
+            None,
+            None,
+            "arm motion + 134 rendered frames",
         ),
         row(
             "full episode",

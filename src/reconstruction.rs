@@ -198,6 +198,8 @@ impl ReconRun {
                 / self.model.report.sequential_frames.max(1) as f64,
             "global_ba_ms": self.model.report.global_ms,
             "observe_s": self.observe_s,
+            "observe_plan_s": self.observation.plan_s,
+            "observe_capture_s": self.observation.capture_s,
             "wall_s": wall_s,
         });
         let d = self.dense.as_ref();

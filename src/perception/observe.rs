@@ -42,6 +42,10 @@ pub struct Observation {
     pub plan: ObservationPlan,
     /// Captured frames in order.
     pub captures: Vec<Capture>,
+    /// Wall time of planning the path (IK per view), s.
+    pub plan_s: f64,
+    /// Wall time of moving the arm and rendering the frames, s.
+    pub capture_s: f64,
 }
 
 /// Localises the scene's target near its given position, plans the
@@ -78,14 +82,19 @@ pub fn observe(
     };
     let scan_z = world_from_laser.translation.z;
     let q_now = sim.encoders();
+    let t = std::time::Instant::now();
     let plan = plan_observation(&model, odo, &q_now, centre, scan_z, cfg)
         .map_err(|e| format!("observe: {e}"))?;
+    let plan_s = t.elapsed().as_secs_f64();
+    let t = std::time::Instant::now();
     let captures = capture(sim, renderer, world, &plan, cfg, obs)?;
     Ok(Observation {
         localised,
         world_from_laser,
         plan,
         captures,
+        plan_s,
+        capture_s: t.elapsed().as_secs_f64(),
     })
 }
 
