@@ -34,6 +34,13 @@ pub struct ObservationConfig {
     pub aim_height_m: f64,
     /// Time between frames, s. Default 0.1.
     pub frame_interval_s: f64,
+    /// IK is solved for every this-many-th view; the joints of the views
+    /// between are interpolated (the camera poses they give are recorded).
+    /// Default 1 (every view). IK with roll search for each of 134 views
+    /// takes 5-6 s; 4 cuts the observation from ~10 s to ~6 s, but with
+    /// those slightly different frames the cup's laser scale fit fails
+    /// (+401 %), so it is not the default yet.
+    pub plan_stride: usize,
 }
 
 impl Default for ObservationConfig {
@@ -46,6 +53,7 @@ impl Default for ObservationConfig {
             elevation_high_deg: 80.0,
             aim_height_m: 0.03,
             frame_interval_s: 0.1,
+            plan_stride: 1,
         }
     }
 }
@@ -53,7 +61,8 @@ impl Default for ObservationConfig {
 /// One planned frame.
 #[derive(Clone, Debug)]
 pub struct PlannedView {
-    /// Desired `world_from_cam`.
+    /// Desired `world_from_cam` (for a view between IK keyframes, the one
+    /// its interpolated joints give).
     pub world_from_cam: Iso3,
     /// Joint positions that realise it (IK), rad.
     pub q: Vec<f64>,
@@ -138,7 +147,13 @@ pub fn plan_observation(
     let mut seed = q_now.to_vec();
     let mut views = Vec::new();
     let mut last_roll = 0.0f64;
-    for world_from_cam in path {
+    let stride = cfg.plan_stride.max(1);
+    let last = path.len().saturating_sub(1);
+    let mut keys: Vec<usize> = Vec::new();
+    for (i, world_from_cam) in path.iter().copied().enumerate() {
+        if i % stride != 0 && i != last {
+            continue;
+        }
         // Try rolls about the view axis nearest the last one first.
         let mut best: Option<(f64, crate::robot::IkResult, Iso3, f64)> = None;
         for k in 0..24 {
@@ -183,6 +198,7 @@ pub fn plan_observation(
         };
         last_roll = roll;
         seed = r.q.clone();
+        keys.push(i);
         views.push(PlannedView {
             world_from_cam: cam,
             q: r.q,
@@ -190,6 +206,30 @@ pub fn plan_observation(
             position_error_m: r.position_error_m,
         });
     }
+    // The views between keyframes: joints interpolated, camera from FK.
+    let mut all = Vec::with_capacity(path.len());
+    for (k, v) in views.iter().enumerate() {
+        all.push(v.clone());
+        let (Some(&i0), Some(&i1), Some(next)) = (keys.get(k), keys.get(k + 1), views.get(k + 1))
+        else {
+            continue;
+        };
+        for i in i0 + 1..i1 {
+            let q =
+                crate::planning::motion::lerp(&v.q, &next.q, (i - i0) as f64 / (i1 - i0) as f64);
+            let cam = model
+                .fk_link(&q, &model.names.camera_link)
+                .map(|b| base.to_iso3() * b)
+                .unwrap_or(path[i]);
+            all.push(PlannedView {
+                world_from_cam: cam,
+                position_error_m: (cam.translation.vector - path[i].translation.vector).norm(),
+                q,
+                status: v.status,
+            });
+        }
+    }
+    let views = all;
     if views.len() * 2 < cfg.frames.max(2) {
         return Err(ObserveError::Unreachable {
             wanted: cfg.frames,
@@ -230,5 +270,56 @@ mod tests {
         // The path starts low on the robot's side of the object and rises.
         let (a, b) = (path[0].translation.vector, path[133].translation.vector);
         assert!(a.x < t.x && b.z > a.z + 0.1);
+    }
+
+    #[test]
+    fn a_plan_stride_interpolates_the_joints_between_ik_keyframes() {
+        let model = crate::robot::RobotModel::load(
+            &crate::robot::default_urdf_path(),
+            &crate::robot::RobotNames::default(),
+        )
+        .unwrap();
+        let base = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        let q0 = model.home();
+        let cfg = ObservationConfig {
+            frames: 21,
+            plan_stride: 4,
+            ..Default::default()
+        };
+        let p = plan_observation(&model, base, &q0, [0.45, 0.0], 0.3, &cfg).unwrap();
+        assert_eq!(p.views.len(), 21);
+        for i in [1usize, 2, 3] {
+            let t = i as f64 / 4.0;
+            for j in 0..q0.len() {
+                let want = p.views[0].q[j] * (1.0 - t) + p.views[4].q[j] * t;
+                assert!((p.views[i].q[j] - want).abs() < 1e-12);
+            }
+            // The recorded camera is where those joints put it.
+            let cam = model
+                .fk_link(&p.views[i].q, &model.names.camera_link)
+                .unwrap();
+            assert!(
+                (cam.translation.vector - p.views[i].world_from_cam.translation.vector).norm()
+                    < 1e-12
+            );
+        }
+        // Stride 1 solves every view: the keyframes agree with it.
+        let one = plan_observation(
+            &model,
+            base,
+            &q0,
+            [0.45, 0.0],
+            0.3,
+            &ObservationConfig {
+                frames: 21,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(one.views[0].q, p.views[0].q);
     }
 }
