@@ -214,16 +214,16 @@ pub fn plan_observation(
         else {
             continue;
         };
-        for i in i0 + 1..i1 {
+        for (i, want) in path.iter().enumerate().take(i1).skip(i0 + 1) {
             let q =
                 crate::planning::motion::lerp(&v.q, &next.q, (i - i0) as f64 / (i1 - i0) as f64);
             let cam = model
                 .fk_link(&q, &model.names.camera_link)
                 .map(|b| base.to_iso3() * b)
-                .unwrap_or(path[i]);
+                .unwrap_or(*want);
             all.push(PlannedView {
                 world_from_cam: cam,
-                position_error_m: (cam.translation.vector - path[i].translation.vector).norm(),
+                position_error_m: (cam.translation.vector - want.translation.vector).norm(),
                 q,
                 status: v.status,
             });
