@@ -118,8 +118,9 @@ pub struct ScaleConfig {
     /// The outline is smoothed over this many beams either side (laser
     /// range noise ~10 mm; beams ~2 mm apart on the object). Default 5.
     pub smooth_beams: usize,
-    /// Scale factors searched (log-spaced), relative to the first guess.
-    /// Default [0.3, 3.0].
+    /// Scale factors searched (log-spaced), relative to the first guess
+    /// (the initial points' centroid at the laser's range from the first
+    /// camera). Default [0.3, 3.0].
     pub search: [f64; 2],
     /// Fewest points on the outline for the fit to count. Default 5.
     pub min_matches: usize,
@@ -205,7 +206,9 @@ pub struct ScaleEstimate {
     pub source: ScaleSource,
     /// Depth of the initial points' centroid in the first camera, m.
     pub first_depth_m: f64,
-    /// Correction the outline fit applied to the centre-range guess.
+    /// Factor applied to the reconstruction: the laser centre-range guess
+    /// (the initial points at that range from the first camera), refined
+    /// by the outline fit when it matches.
     pub correction: f64,
     /// Points on the outline at the chosen scale.
     pub matched_points: usize,
@@ -1006,13 +1009,28 @@ fn fit_scale(
     init_tracks: &[usize],
     cfg: &ScaleConfig,
 ) -> ScaleEstimate {
-    let centroid_depth = {
-        let c: Vector3<f64> = init_tracks
-            .iter()
-            .map(|&ti| st.pts[ti])
-            .sum::<Vector3<f64>>()
-            / init_tracks.len().max(1) as f64;
-        c.z
+    let centroid = init_tracks
+        .iter()
+        .map(|&ti| st.pts[ti])
+        .sum::<Vector3<f64>>()
+        / init_tracks.len().max(1) as f64;
+    let centroid_depth = centroid.z;
+    // The first guess: the initial points' centroid at the laser's range
+    // from the first camera to the object's centre (the initial
+    // reconstruction was scaled so; the sequential stage and the bundle
+    // adjustments let the scale drift since).
+    let guess = match &input.laser {
+        Some(l) => {
+            let c = input.world_from_first_cam.inverse()
+                * Point3::new(l.centre_xy[0], l.centre_xy[1], l.scan_z);
+            let r = centroid.norm();
+            if r > 1e-9 && c.coords.norm().is_finite() {
+                c.coords.norm() / r
+            } else {
+                1.0
+            }
+        }
+        None => 1.0,
     };
     let mut est = ScaleEstimate {
         source: if input.laser.is_some() {
@@ -1020,8 +1038,8 @@ fn fit_scale(
         } else {
             ScaleSource::Assumed
         },
-        first_depth_m: centroid_depth,
-        correction: 1.0,
+        first_depth_m: centroid_depth * guess,
+        correction: guess,
         matched_points: 0,
         outline_rms_mm: f64::NAN,
     };
@@ -1092,7 +1110,10 @@ fn fit_scale(
     // Log-spaced grid over the search range, then a finer pass about the
     // best.
     let mut best = (f64::INFINITY, 1.0);
-    let (l0, l1) = (cfg.search[0].max(1e-3).ln(), cfg.search[1].max(1e-3).ln());
+    let (l0, l1) = (
+        (cfg.search[0].max(1e-3) * guess).ln(),
+        (cfg.search[1].max(1e-3) * guess).ln(),
+    );
     let steps = 800;
     let step = (l1 - l0) / steps as f64;
     for i in 0..=steps {

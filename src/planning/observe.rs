@@ -37,9 +37,10 @@ pub struct ObservationConfig {
     /// IK is solved for every this-many-th view; the joints of the views
     /// between are interpolated (the camera poses they give are recorded).
     /// Default 1 (every view). IK with roll search for each of 134 views
-    /// takes 5-6 s; 4 cuts the observation from ~10 s to ~6 s, but with
-    /// those slightly different frames the cup's laser scale fit fails
-    /// (+401 %), so it is not the default yet.
+    /// takes 5-6 s; 4 cuts the observation from 9-11 s to 4-5 s and all
+    /// six objects still reconstruct, but the cup's dense normals are then
+    /// 67 deg off (median) and the stapler's points 5.3 mm from the
+    /// surface (2.8 with 1), so it is not the default yet.
     pub plan_stride: usize,
 }
 
@@ -287,7 +288,7 @@ mod tests {
         let q0 = model.home();
         let cfg = ObservationConfig {
             frames: 21,
-            plan_stride: 4,
+            plan_stride: 1,
             ..Default::default()
         };
         let p = plan_observation(&model, base, &q0, [0.45, 0.0], 0.3, &cfg).unwrap();
