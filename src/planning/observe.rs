@@ -288,7 +288,7 @@ mod tests {
         let q0 = model.home();
         let cfg = ObservationConfig {
             frames: 21,
-            plan_stride: 1,
+            plan_stride: 4,
             ..Default::default()
         };
         let p = plan_observation(&model, base, &q0, [0.45, 0.0], 0.3, &cfg).unwrap();
