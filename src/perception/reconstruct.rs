@@ -1243,6 +1243,62 @@ mod tests {
     use crate::perception::synthetic::sequence;
 
     #[test]
+    fn the_laser_scale_fit_searches_about_the_centre_range_guess() {
+        // A map 5x too small (the scale drifted): points on a 4 cm cylinder
+        // about the laser's centre, in the first camera's frame / 5. The
+        // fit must find ~5, beyond the [0.3, 3] search about 1 alone.
+        let centre = [0.45, 0.0];
+        let scan_z = 0.33;
+        let cam0 = crate::render::look_at(
+            Point3::new(0.25, 0.0, 0.45),
+            Point3::new(centre[0], centre[1], scan_z),
+            crate::math::Vec3::z(),
+        );
+        let world: Vec<Point3> = (0..60)
+            .map(|i| {
+                let a = std::f64::consts::PI * (0.5 + i as f64 / 60.0);
+                let z = scan_z + 0.004 * ((i % 5) as f64 - 2.0);
+                Point3::new(centre[0] + 0.04 * a.cos(), centre[1] + 0.04 * a.sin(), z)
+            })
+            .collect();
+        let outline: Vec<[f64; 2]> = (0..200)
+            .map(|i| {
+                let a = std::f64::consts::PI * (0.5 + i as f64 / 200.0);
+                [centre[0] + 0.04 * a.cos(), centre[1] + 0.04 * a.sin()]
+            })
+            .collect();
+        let tracks: Vec<Track> = Vec::new();
+        let st = State {
+            k: Intrinsics::default(),
+            tracks: &tracks,
+            cams: vec![Iso3::identity()],
+            posed: vec![true],
+            pts: world
+                .iter()
+                .map(|p| (cam0.inverse() * p).coords / 5.0)
+                .collect(),
+            has_pt: vec![true; world.len()],
+            outlier: Default::default(),
+            frame_obs: vec![Vec::new()],
+        };
+        let input = ReconstructInput {
+            intrinsics: Intrinsics::default(),
+            frames: 1,
+            tracks: &tracks,
+            world_from_first_cam: cam0,
+            laser: Some(LaserReference {
+                points_xy: outline,
+                scan_z,
+                centre_xy: centre,
+            }),
+        };
+        let init: Vec<usize> = (0..world.len()).collect();
+        let e = fit_scale(&st, &input, &init, &ScaleConfig::default());
+        assert_eq!(e.source, ScaleSource::LrfSurface, "{e:?}");
+        assert!((e.correction / 5.0 - 1.0).abs() < 0.02, "{e:?}");
+    }
+
+    #[test]
     fn synthetic_sequence_is_reconstructed_to_scale() {
         let seq = sequence(7, 0.3);
         let (truth, pts) = (&seq.world_from_cam, &seq.points);
