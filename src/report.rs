@@ -403,6 +403,17 @@ fn pct(r: &Rate) -> String {
     }
 }
 
+/// The category name whose bar is centred at `x` (bars span [i, i + 1)),
+/// empty between them.
+fn category_label(names: &[String], x: f64) -> String {
+    let i = x.floor() as usize;
+    if (x - i as f64 - 0.5).abs() < 0.01 {
+        names.get(i).cloned().unwrap_or_default()
+    } else {
+        String::new()
+    }
+}
+
 /// Bar chart of success rate per object and model (with the Wilson
 /// intervals), as SVG text.
 pub fn success_svg(s: &Summary) -> Result<String, String> {
@@ -428,14 +439,7 @@ pub fn success_svg(s: &Summary) -> Result<String, String> {
             .configure_mesh()
             .disable_x_mesh()
             .x_labels(n * 2 + 1)
-            .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
-                if (x - i as f64 - 0.5).abs() < 0.01 {
-                    names.get(i).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&|x| category_label(&names, *x))
             .y_desc("success rate")
             .draw()
             .map_err(|e| e.to_string())?;
@@ -515,14 +519,7 @@ pub fn timing_svg(s: &Summary) -> Result<String, String> {
             .configure_mesh()
             .disable_x_mesh()
             .x_labels(n * 2 + 1)
-            .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
-                if (x - i as f64 - 0.5).abs() < 0.01 {
-                    names.get(i).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&|x| category_label(&names, *x))
             .y_desc("s")
             .draw()
             .map_err(|e| e.to_string())?;
