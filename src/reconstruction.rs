@@ -103,11 +103,8 @@ pub fn reconstruct_in(
         None => return Err("observe: no frames captured".into()),
     };
     let dense_model = if model.status == ReconStatus::Ok && !opts.sparse_only {
-        let grey: Vec<image::GrayImage> = observation
-            .captures
-            .iter()
-            .map(|c| crate::render::frame::to_gray(&c.image.rgb))
-            .collect();
+        let grey: Vec<&image::GrayImage> =
+            observation.captures.iter().map(|c| &c.image.gray).collect();
         let centre_xy = match &observation.localised {
             crate::perception::localise::Localised::Found { centre_xy, .. } => Some(*centre_xy),
             _ => None,

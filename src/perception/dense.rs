@@ -323,7 +323,7 @@ pub struct DenseInput<'a> {
     /// Camera intrinsics.
     pub intrinsics: Intrinsics,
     /// Grey frames, indexed by frame.
-    pub images: &'a [GrayImage],
+    pub images: &'a [&'a GrayImage],
     /// Estimated `world_from_cam` per frame (None: unposed).
     pub world_from_cam: &'a [Option<Iso3>],
     /// The sparse points (world frame) with their measurements.
@@ -654,7 +654,7 @@ pub fn oriented_points(
             .collect();
         for f in [a, b] {
             grey.entry(f)
-                .or_insert_with(|| FloatImage::from_gray(&input.images[f]));
+                .or_insert_with(|| FloatImage::from_gray(input.images[f]));
         }
         let c = patch_pair(
             &input.intrinsics,
@@ -1535,10 +1535,10 @@ mod tests {
         }
     }
 
-    fn input(s: &Scene) -> DenseInput<'_> {
+    fn input<'a>(s: &'a Scene, images: &'a [&'a GrayImage]) -> DenseInput<'a> {
         DenseInput {
             intrinsics: s.k,
-            images: &s.images,
+            images,
             world_from_cam: &s.cams,
             points: &s.points,
             support_z: None,
@@ -1547,7 +1547,8 @@ mod tests {
     }
 
     fn check_oriented(surf: &impl Surface, s: &Scene, what: &str) -> DenseModel {
-        let m = dense(&input(s), &DenseConfig::default());
+        let imgs: Vec<&GrayImage> = s.images.iter().collect();
+        let m = dense(&input(s, &imgs), &DenseConfig::default());
         assert_eq!(m.status, DenseStatus::Ok, "{what}: {:?}", m.report);
         let r = &m.report;
         assert!(r.pairs.len() >= 10, "{what}: {} pairs", r.pairs.len());
@@ -1631,8 +1632,9 @@ mod tests {
     fn the_dense_stage_is_deterministic() {
         let surf = Plane { half: 0.05 };
         let s = scene(&surf, Point3::origin(), 3);
-        let a = dense(&input(&s), &DenseConfig::default());
-        let b = dense(&input(&s), &DenseConfig::default());
+        let imgs: Vec<&GrayImage> = s.images.iter().collect();
+        let a = dense(&input(&s, &imgs), &DenseConfig::default());
+        let b = dense(&input(&s, &imgs), &DenseConfig::default());
         assert_eq!(a.oriented, b.oriented);
         assert_eq!(a.model.surface, b.model.surface);
         assert_eq!(a.model.solid, b.model.solid);
@@ -1643,7 +1645,8 @@ mod tests {
         let surf = Plane { half: 0.05 };
         let mut s = scene(&surf, Point3::origin(), 4);
         s.points.truncate(2);
-        let m = dense(&input(&s), &DenseConfig::default());
+        let imgs: Vec<&GrayImage> = s.images.iter().collect();
+        let m = dense(&input(&s, &imgs), &DenseConfig::default());
         match m.status {
             DenseStatus::Failed(why) => assert!(why.contains("object features"), "{why}"),
             DenseStatus::Ok => panic!("two features made a model"),
