@@ -7,7 +7,7 @@
 
 use super::localise::{localise, LocaliseConfig, Localised};
 use crate::math::{Iso3, Pose2};
-use crate::planning::motion::{hold, lerp, run_joint_move, ExecObserver, Phase};
+use crate::planning::motion::{hold, lerp, paced_joint_move, ExecObserver, Phase};
 use crate::planning::observe::{plan_observation, ObservationConfig, ObservationPlan};
 use crate::render::{BodyPoses, CameraImage, FrameTruth, Renderer, WorldAssets};
 use crate::scene::Scene;
@@ -114,20 +114,7 @@ pub fn capture(
     let Some(first) = plan.views.first().map(|v| v.q.clone()) else {
         return Ok(Vec::new());
     };
-    let dq = first
-        .iter()
-        .zip(&q_now)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
-    run_joint_move(
-        sim,
-        &q_now,
-        &first,
-        (dq / 0.6).max(1.0),
-        Phase::PreGrasp,
-        obs,
-    )
-    .map_err(err)?;
+    paced_joint_move(sim, &q_now, &first, 0.6, 1.0, Phase::PreGrasp, obs).map_err(err)?;
     hold(sim, 0.4, Phase::PreGrasp, obs).map_err(err)?;
     let per = ((cfg.frame_interval_s / sim.dt()).round() as usize).max(1);
     let mut captures = Vec::with_capacity(plan.views.len());

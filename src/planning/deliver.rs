@@ -6,7 +6,7 @@
 use crate::math::{Iso3, Pose2, Vec3};
 use crate::planning::base_path::OccupancyGrid;
 use crate::planning::drive::drive_to;
-use crate::planning::motion::{hold, run_joint_move, ExecObserver, Phase};
+use crate::planning::motion::{hold, paced_joint_move, run_joint_move, ExecObserver, Phase};
 use crate::planning::Grasp;
 use crate::robot::ik::{solve, IkOptions, IkStatus};
 use crate::scene::DeliverySpec;
@@ -88,12 +88,7 @@ pub fn deliver(
         ));
         return Ok(rep);
     }
-    let dq =
-        r.q.iter()
-            .zip(&q_now)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-    run_joint_move(sim, &q_now, &r.q, (dq / 0.4).max(1.5), Phase::Lift, obs)?;
+    paced_joint_move(sim, &q_now, &r.q, 0.4, 1.5, Phase::Lift, obs)?;
     hold(sim, 0.5, Phase::Hold, obs)?;
     let open = model.gripper.max_opening_m;
     sim.set_gripper(GripperCommand::Open(open));

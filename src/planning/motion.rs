@@ -111,11 +111,7 @@ fn cartesian_path(
         }
         // Keep joint continuity: reject big jumps between waypoints.
         if i > 0 {
-            let jump =
-                r.q.iter()
-                    .zip(&q)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f64::max);
+            let jump = max_joint_change(&r.q, &q);
             if jump > 0.5 {
                 return Err(format!(
                     "waypoint {i}/{n} needs a joint jump of {jump:.2} rad"
@@ -126,6 +122,29 @@ fn cartesian_path(
         out.push(r.q);
     }
     Ok(out)
+}
+
+/// Largest absolute joint difference between `a` and `b`, rad.
+pub(crate) fn max_joint_change(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+/// A minimum-jerk joint-space move paced so that the joint moving most
+/// turns at `rad_s` on average, taking at least `min_s` seconds.
+pub(crate) fn paced_joint_move(
+    sim: &mut SimWorld,
+    from: &[f64],
+    to: &[f64],
+    rad_s: f64,
+    min_s: f64,
+    phase: Phase,
+    obs: &mut dyn ExecObserver,
+) -> Result<(), SimError> {
+    let duration = (max_joint_change(from, to) / rad_s).max(min_s);
+    run_joint_move(sim, from, to, duration, phase, obs)
 }
 
 /// A minimum-jerk joint-space move over `duration` seconds.
@@ -294,19 +313,7 @@ pub fn execute_grasp(
     let open = (g.width_m + 0.02).min(max_open);
     // Pre-grasp: joint-space move, jaws opening.
     sim.set_gripper(GripperCommand::Open(open));
-    let dq = q_pre
-        .iter()
-        .zip(&q_now)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
-    run_joint_move(
-        sim,
-        &q_now,
-        &q_pre,
-        (dq / 0.6).max(1.0),
-        Phase::PreGrasp,
-        obs,
-    )?;
+    paced_joint_move(sim, &q_now, &q_pre, 0.6, 1.0, Phase::PreGrasp, obs)?;
     hold(sim, 0.25, Phase::PreGrasp, obs)?;
     obs.on_phase_end(sim, Phase::PreGrasp);
     // Approach.

@@ -173,11 +173,7 @@ pub fn plan_observation(
             if r.status == IkStatus::Unreachable {
                 continue;
             }
-            let jump =
-                r.q.iter()
-                    .zip(&seed)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f64::max);
+            let jump = crate::planning::motion::max_joint_change(&r.q, &seed);
             // Orientation error (the view direction matters, the roll does
             // not) plus a preference for small joint motion.
             let achieved_cam = base.to_iso3() * r.achieved * tcp_from_cam;
