@@ -188,6 +188,9 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     }
     let mut sim = SimWorld::new(&scene).map_err(|e| e.to_string())?;
     let mut judge = Judge::new(0, JudgeCriteria::default());
+    // One renderer per trial, made when first needed (observation, report
+    // images).
+    let mut renderer: Option<crate::render::Renderer> = None;
     let res = (|| -> Result<(), String> {
         settle(&mut sim, scene.physics.settle_s, &mut judge).map_err(|e| e.to_string())?;
         let target = &scene.objects[0];
@@ -215,7 +218,14 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
             ModelSource::Oracle | ModelSource::Reconstructed => {
                 out.planner = opts.planner.name().into();
                 let (built, observed, eye) = if opts.model == ModelSource::Reconstructed {
-                    match reconstructed_model(&scene, &mut sim, opts, &mut judge, out)? {
+                    match reconstructed_model(
+                        &scene,
+                        &mut sim,
+                        opts,
+                        &mut judge,
+                        out,
+                        &mut renderer,
+                    )? {
                         Some(m) => m,
                         None => return Ok(()),
                     }
@@ -271,13 +281,9 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                 }
                 if let Some(dir) = &opts.artifacts {
                     let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.0).collect();
-                    let r = crate::render::Renderer::shared()
-                        .map_err(|e| e.to_string())
-                        .and_then(|mut r| {
-                            crate::reconstruction::model_image(
-                                &scene, &mut r, model, observed, &top, eye,
-                            )
-                        });
+                    let r = renderer_in(&mut renderer).and_then(|r| {
+                        crate::reconstruction::model_image(&scene, r, model, observed, &top, eye)
+                    });
                     save_artifact(out, dir, "model.png", r);
                 }
                 if queue.is_empty() {
@@ -430,23 +436,31 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     out.sim_steps = sim.steps();
     out.sim_time_s = sim.time_s();
     if let Some(dir) = &opts.artifacts {
-        let r = crate::render::Renderer::shared()
+        let r = renderer_in(&mut renderer).and_then(|r| {
+            let world = r.load_scene(&scene).map_err(|e| e.to_string())?;
+            let cam = crate::render::sweep::overview_camera(&scene, 640, 480);
+            r.render(
+                &world,
+                &crate::render::BodyPoses::from_sim(&sim),
+                &cam,
+                None,
+            )
+            .map(|f| f.image.rgb)
             .map_err(|e| e.to_string())
-            .and_then(|mut r| {
-                let world = r.load_scene(&scene).map_err(|e| e.to_string())?;
-                let cam = crate::render::sweep::overview_camera(&scene, 640, 480);
-                r.render(
-                    &world,
-                    &crate::render::BodyPoses::from_sim(&sim),
-                    &cam,
-                    None,
-                )
-                .map(|f| f.image.rgb)
-                .map_err(|e| e.to_string())
-            });
+        });
         save_artifact(out, dir, "lift.png", r);
     }
     res
+}
+
+/// The trial's renderer, made on first use (on the shared GPU).
+fn renderer_in(
+    slot: &mut Option<crate::render::Renderer>,
+) -> Result<&mut crate::render::Renderer, String> {
+    if slot.is_none() {
+        *slot = Some(crate::render::Renderer::shared().map_err(|e| e.to_string())?);
+    }
+    slot.as_mut().ok_or_else(|| "no renderer".to_string())
 }
 
 /// Saves one report image of a trial; the file (or why not) goes into
@@ -485,16 +499,16 @@ fn reconstructed_model(
     opts: &TrialOptions,
     judge: &mut Judge,
     out: &mut Outcome,
+    renderer: &mut Option<crate::render::Renderer>,
 ) -> Result<ReconstructedModel, String> {
     use crate::perception::dense::DenseStatus;
     use crate::perception::reconstruct::ReconStatus;
-    let mut renderer = crate::render::Renderer::shared().map_err(|e| e.to_string())?;
+    let renderer = renderer_in(renderer)?;
     let mut ropts = crate::reconstruction::ReconOptions::default();
     ropts.dense.voxel_m = opts.voxel_m;
     ropts.dense.validate()?;
     let t0 = Instant::now();
-    let run = match crate::reconstruction::reconstruct_in(scene, sim, &mut renderer, &ropts, judge)
-    {
+    let run = match crate::reconstruction::reconstruct_in(scene, sim, renderer, &ropts, judge) {
         Ok(r) => r,
         Err(e) => {
             out.failure = Some(if e.starts_with("localise:") || e.starts_with("observe:") {
