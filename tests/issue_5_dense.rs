@@ -16,18 +16,22 @@ fn graspbed() -> std::process::Command {
     c
 }
 
-#[test]
-fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = graspbed()
+/// `graspbed reconstruct` on the paper's box into `out`, with `extra` args.
+fn reconstruct_box(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    graspbed()
         .arg("reconstruct")
         .arg(common::paper_scene("box"))
         .arg("--out")
-        .arg(dir.path())
-        .arg("--frames")
-        .arg("134")
+        .arg(out)
+        .args(extra)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = reconstruct_box(dir.path(), &["--frames", "134"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -74,15 +78,7 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
 #[test]
 fn a_bad_voxel_size_names_the_option() {
     let dir = tempfile::tempdir().unwrap();
-    let out = graspbed()
-        .arg("reconstruct")
-        .arg(common::paper_scene("box"))
-        .arg("--out")
-        .arg(dir.path())
-        .arg("--voxel-mm")
-        .arg("50")
-        .output()
-        .unwrap();
+    let out = reconstruct_box(dir.path(), &["--voxel-mm", "50"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

@@ -41,6 +41,18 @@ fn run_suite(suite: &Path, out: &Path, args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// `graspbed merge a b --out out`.
+fn merge(a: &Path, b: &Path, out: &Path) -> std::process::Output {
+    graspbed()
+        .arg("merge")
+        .arg(a)
+        .arg(b)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 /// trial id -> the outcome without its timings.
 fn outcomes(results: &Path) -> BTreeMap<String, serde_json::Value> {
     let text = std::fs::read_to_string(results).unwrap();
@@ -86,25 +98,19 @@ fn results_do_not_depend_on_jobs_and_shards_merge_back() {
     let n0 = outcomes(&s0.join("results.jsonl")).len();
     assert_eq!(n0, 2);
     let merged = dir.path().join("merged.jsonl");
-    let o = graspbed()
-        .arg("merge")
-        .arg(s0.join("results.jsonl"))
-        .arg(s1.join("results.jsonl"))
-        .arg("--out")
-        .arg(&merged)
-        .output()
-        .unwrap();
+    let o = merge(
+        &s0.join("results.jsonl"),
+        &s1.join("results.jsonl"),
+        &merged,
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(outcomes(&merged), ra);
     // The same shard twice is refused, naming the trial and both files.
-    let o = graspbed()
-        .arg("merge")
-        .arg(s0.join("results.jsonl"))
-        .arg(a.join("results.jsonl"))
-        .arg("--out")
-        .arg(dir.path().join("dup.jsonl"))
-        .output()
-        .unwrap();
+    let o = merge(
+        &s0.join("results.jsonl"),
+        &a.join("results.jsonl"),
+        &dir.path().join("dup.jsonl"),
+    );
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("is in both"), "{err}");
@@ -112,14 +118,11 @@ fn results_do_not_depend_on_jobs_and_shards_merge_back() {
     let other = write_suite(dir.path(), "other", &scenes(&["box"]), &[1], "");
     let od = dir.path().join("other_out");
     assert!(run_suite(&other, &od, &["--no-report"]).status.success());
-    let o = graspbed()
-        .arg("merge")
-        .arg(s1.join("results.jsonl"))
-        .arg(od.join("results.jsonl"))
-        .arg("--out")
-        .arg(dir.path().join("mixed.jsonl"))
-        .output()
-        .unwrap();
+    let o = merge(
+        &s1.join("results.jsonl"),
+        &od.join("results.jsonl"),
+        &dir.path().join("mixed.jsonl"),
+    );
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("do not match"), "{err}");
