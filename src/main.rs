@@ -159,6 +159,20 @@ enum Cmd {
         /// Voxel size of the dense model, mm.
         #[arg(long, default_value_t = 3.0)]
         voxel_mm: f64,
+        /// Where the metric scale comes from: `kinematic` (camera centres
+        /// fitted to the arm's own FK path) or `laser` (the paper's LRF
+        /// outline fit).
+        #[arg(long, value_enum)]
+        scale: Option<graspbed::perception::reconstruct::ScaleMode>,
+        /// Tie every camera centre to the arm's own FK camera centre with
+        /// this standard deviation, mm (default 2; 0: vision only, as in
+        /// the paper).
+        #[arg(long)]
+        kinematic_prior_mm: Option<f64>,
+        /// The same prior on the camera rotations, degrees (default 0.5;
+        /// 0: centres only).
+        #[arg(long)]
+        kinematic_prior_deg: Option<f64>,
     },
     /// Plan grasps on the oracle voxel model with the hierarchical and the
     /// flat search and print the paper's Fig. 9 table next to ours.
@@ -490,6 +504,9 @@ fn real_main() -> anyhow::Result<ExitCode> {
             no_images,
             sparse_only,
             voxel_mm,
+            scale,
+            kinematic_prior_mm,
+            kinematic_prior_deg,
         } => {
             let mut r = graspbed::render::Renderer::shared()?;
             let mut failed = false;
@@ -514,6 +531,28 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 let mut opts = graspbed::reconstruction::ReconOptions::default();
                 opts.observation.frames = frames;
                 opts.reconstruct.global_ba = !no_global_ba;
+                if let Some(s) = scale {
+                    opts.reconstruct.scale.source = s;
+                }
+                for (name, v, slot) in [
+                    (
+                        "--kinematic-prior-mm",
+                        kinematic_prior_mm,
+                        &mut opts.reconstruct.kinematic_prior_mm,
+                    ),
+                    (
+                        "--kinematic-prior-deg",
+                        kinematic_prior_deg,
+                        &mut opts.reconstruct.kinematic_prior_deg,
+                    ),
+                ] {
+                    if let Some(x) = v {
+                        if !(x.is_finite() && x >= 0.0) {
+                            anyhow::bail!("{name}: must be a finite number >= 0, got {x}");
+                        }
+                        *slot = x;
+                    }
+                }
                 opts.sparse_only = sparse_only;
                 opts.dense.voxel_m = voxel_mm * 1e-3;
                 opts.dense

@@ -159,6 +159,41 @@ pub fn reconstruct_in(
 }
 
 impl ReconRun {
+    /// How far the target moved while it was observed (truth, evaluation
+    /// only): the largest displacement of any point of its bounding sphere
+    /// of 0.1 m radius from its pose at the first capture, mm.
+    pub fn object_moved_mm(&self) -> Option<f64> {
+        let poses: Vec<crate::math::Iso3> = self
+            .observation
+            .captures
+            .iter()
+            .filter_map(|c| c.truth_world_from_object)
+            .collect();
+        let first = poses.first()?;
+        Some(
+            poses
+                .iter()
+                .map(|p| {
+                    let d = first.inverse() * p;
+                    (d.translation.vector.norm() + 0.1 * d.rotation.angle()) * 1e3
+                })
+                .fold(0.0, f64::max),
+        )
+    }
+
+    /// The scale error (against truth, %) the reconstruction would have had
+    /// with another of the scale estimate's factors applied.
+    fn alt_scale_error_pct(
+        &self,
+        factor: impl Fn(&crate::perception::reconstruct::ScaleEstimate) -> Option<f64>,
+    ) -> Option<f64> {
+        let t = self.eval.trajectory?;
+        let s = self.model.scale?;
+        let f = factor(&s)?;
+        let size = (1.0 + t.scale_error_pct / 100.0) * f / s.correction;
+        size.is_finite().then_some((size - 1.0) * 100.0)
+    }
+
     /// The one-line JSON summary printed by `graspbed reconstruct`.
     pub fn summary(&self, scene: &str, wall_s: f64) -> serde_json::Value {
         let t = self.eval.trajectory;
@@ -188,6 +223,11 @@ impl ReconRun {
             "tracks_lost_per_frame": self.eval.tracks.lost_per_frame,
             "features_per_frame": self.eval.tracks.features_per_frame,
             "scale": self.model.scale,
+            "scale_source": self.model.scale.map(|s| s.source),
+            "kinematic_prior": self.model.report.kinematic_prior,
+            "object_moved_mm": self.object_moved_mm(),
+            "laser_scale_error_pct": self.alt_scale_error_pct(|s| Some(s.laser_correction)),
+            "kinematic_scale_error_pct": self.alt_scale_error_pct(|s| s.kinematic_correction),
             "klt_ms_per_frame": self.tracked.klt_ms / self.observation.captures.len().max(1) as f64,
             "reconstruct_ms": self.model.report.total_ms,
             "init_ms": self.model.report.init_ms,

@@ -73,6 +73,63 @@ pub struct BaReport {
     pub points: usize,
 }
 
+/// A soft prior on a camera's centre (reference frame): the camera's
+/// position as another sensor gives it (here the robot's own forward
+/// kinematics of its encoders).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CentrePrior {
+    /// Camera index.
+    pub camera: usize,
+    /// Expected centre, reference frame (m).
+    pub centre: Vector3<f64>,
+    /// Expected rotation (`cam_from_ref`), if known.
+    pub rotation: Option<UnitQuat>,
+}
+
+/// What holds the gauge (and, beyond it, what else is known of the
+/// cameras) besides the fixed cameras.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Gauge<'a> {
+    /// (camera, distance): a stiff prior (1 mm = 10 px) holding that
+    /// camera's translation length |t| (its distance from the reference
+    /// origin when camera 0 is the reference) at the given distance (m).
+    pub scale_anchor: Option<(usize, f64)>,
+    /// Camera-centre priors; they fix the scale too.
+    pub centres: &'a [CentrePrior],
+    /// Weight of the centre priors, px per m of centre error (1 / sigma:
+    /// 500 means 2 mm counts as 1 px).
+    pub centre_weight: f64,
+    /// Weight of the rotation priors, px per rad (1 / sigma).
+    pub rotation_weight: f64,
+}
+
+impl CentrePrior {
+    /// The prior's cost (px^2), and its Gauss-Newton block and gradient
+    /// for the left perturbation (rotation q, then translation dt) of
+    /// `cam`: the centre -R^T t moves by -R^T dt and not with q; the
+    /// rotation error log(R Rp^T) moves by the rotation part.
+    fn terms(&self, cam: &Iso3, cw: f64, rw: f64) -> (f64, Matrix6<f64>, Vector6<f64>) {
+        let mut h = Matrix6::zeros();
+        let mut g = Vector6::zeros();
+        let r = cw * (centre(cam) - self.centre);
+        let mut cost = r.norm_squared();
+        let mut j = SMatrix::<f64, 3, 6>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-cw * cam.rotation.to_rotation_matrix().matrix().transpose()));
+        h += j.transpose() * j;
+        g -= j.transpose() * r;
+        if let Some(q) = self.rotation.filter(|_| rw > 0.0) {
+            let e = (cam.rotation * q.inverse()).scaled_axis();
+            cost += (rw * e).norm_squared();
+            for a in 0..3 {
+                h[(a, a)] += rw * rw;
+                g[a] -= rw * rw * e[a];
+            }
+        }
+        (cost, h, g)
+    }
+}
+
 /// Projects a reference-frame point through a camera; None behind it.
 pub fn project(k: &Intrinsics, cam_from_ref: &Iso3, x: &Vector3<f64>) -> Option<[f64; 2]> {
     let c = cam_from_ref.rotation * x + cam_from_ref.translation.vector;
@@ -167,9 +224,8 @@ fn total_cost(
 /// robust reprojection cost over `measurements`. Cameras and points are
 /// changed in place; measurements touching only fixed unknowns are ignored.
 /// Fix at least one camera (the pose gauge); the scale gauge is fixed by
-/// `scale_anchor` = (camera, distance): a stiff prior (1 mm = 10 px) holding
-/// that camera's translation length |t| (its distance from the reference
-/// origin when camera 0 is the reference) at the given distance.
+/// `gauge` (a scale anchor, or camera-centre priors, which are squared
+/// into the cost as `(weight * |centre - prior|)^2`, px^2).
 #[allow(clippy::too_many_arguments)]
 pub fn bundle_adjust(
     k: &Intrinsics,
@@ -178,9 +234,10 @@ pub fn bundle_adjust(
     measurements: &[Measurement],
     camera_fixed: &[bool],
     point_fixed: &[bool],
-    scale_anchor: Option<(usize, f64)>,
+    gauge: &Gauge,
     cfg: &BaConfig,
 ) -> BaReport {
+    let scale_anchor = gauge.scale_anchor;
     let mut cam_index = vec![usize::MAX; cameras.len()];
     let mut nc = 0;
     for (i, f) in camera_fixed.iter().enumerate() {
@@ -213,10 +270,21 @@ pub fn bundle_adjust(
     let d = cfg.huber_px;
     let anchor = scale_anchor.filter(|a| a.0 < cameras.len() && cam_index[a.0] != usize::MAX);
     const ANCHOR_W: f64 = 1e4;
+    let priors: Vec<CentrePrior> = gauge
+        .centres
+        .iter()
+        .filter(|p| p.camera < cameras.len() && cam_index[p.camera] != usize::MAX)
+        .copied()
+        .collect();
+    let (cw, rw) = (gauge.centre_weight, gauge.rotation_weight);
     let anchor_cost = |cams: &[Iso3]| {
         anchor
             .map(|(c, dist)| (ANCHOR_W * (cams[c].translation.vector.norm() - dist)).powi(2))
             .unwrap_or(0.0)
+            + priors
+                .iter()
+                .map(|p| p.terms(&cams[p.camera], cw, rw).0)
+                .sum::<f64>()
     };
     let (mut cost, sq) = total_cost(k, cameras, points, &ms, d);
     cost += anchor_cost(cameras);
@@ -264,6 +332,12 @@ pub fn bundle_adjust(
             let ci = cam_index[c];
             u[ci] += j * j.transpose();
             bc[ci] -= j * r;
+        }
+        for p in &priors {
+            let (_, h, g) = p.terms(&cameras[p.camera], cw, rw);
+            let ci = cam_index[p.camera];
+            u[ci] += h;
+            bc[ci] += g;
         }
         let mut accepted = false;
         for _ in 0..10 {
@@ -392,6 +466,19 @@ pub fn solve_pose(
     init: Iso3,
     cfg: &BaConfig,
 ) -> (Iso3, Vec<f64>) {
+    solve_pose_with_prior(k, points, uvs, init, None, cfg)
+}
+
+/// [`solve_pose`] with a pose prior (the prior's `camera` is ignored) and
+/// its weights (px per m of centre error, px per rad of rotation error).
+pub fn solve_pose_with_prior(
+    k: &Intrinsics,
+    points: &[Vector3<f64>],
+    uvs: &[[f64; 2]],
+    init: Iso3,
+    prior: Option<(CentrePrior, f64, f64)>,
+    cfg: &BaConfig,
+) -> (Iso3, Vec<f64>) {
     let d = cfg.huber_px;
     let cost_of = |cam: &Iso3| {
         points
@@ -402,6 +489,9 @@ pub fn solve_pose(
                 huber(if e.is_finite() { e } else { 1e3 }, d).1
             })
             .sum::<f64>()
+            + prior
+                .map(|(p, cw, rw)| p.terms(cam, cw, rw).0)
+                .unwrap_or(0.0)
     };
     let mut cam = init;
     let mut cost = cost_of(&cam);
@@ -415,6 +505,11 @@ pub fn solve_pose(
                 h += wt * jc.transpose() * jc;
                 g -= wt * jc.transpose() * r;
             }
+        }
+        if let Some((p, cw, rw)) = prior {
+            let (_, hp, gp) = p.terms(&cam, cw, rw);
+            h += hp;
+            g += gp;
         }
         let mut accepted = false;
         for _ in 0..10 {
@@ -584,7 +679,7 @@ mod tests {
             &ms,
             &fixed,
             &vec![false; pts.len()],
-            None,
+            &Gauge::default(),
             &BaConfig {
                 max_iterations: 30,
                 ..Default::default()
@@ -641,5 +736,73 @@ mod tests {
         assert!(ang > 0.5, "{ang} rad between the rays");
         // Parallel rays (same camera) are refused.
         assert!(triangulate(&k(), &cams[0], ua, &cams[0], ua).is_none());
+    }
+
+    #[test]
+    fn centre_priors_hold_the_scale_and_rotation_priors_the_rotation() {
+        // The cameras' true centres (and rotations) as priors; the start is
+        // the true scene 30 % too big with one camera fixed and no anchor:
+        // only the priors say how big it is.
+        let (cams, pts) = scene(5, 8, 60);
+        let ms = measure(&cams, &pts, 0.3, 6);
+        let s0 = 1.3;
+        let mut c2: Vec<Iso3> = cams
+            .iter()
+            .map(|c| Iso3::from_parts((c.translation.vector * s0).into(), c.rotation))
+            .collect();
+        let mut p2: Vec<Vector3<f64>> = pts.iter().map(|p| p * s0).collect();
+        // Pin camera 0 at its true pose (the reference).
+        c2[0] = cams[0];
+        let priors: Vec<CentrePrior> = cams
+            .iter()
+            .enumerate()
+            .map(|(i, c)| CentrePrior {
+                camera: i,
+                centre: centre(c),
+                rotation: Some(c.rotation),
+            })
+            .collect();
+        let mut fixed = vec![false; cams.len()];
+        fixed[0] = true;
+        let r = bundle_adjust(
+            &k(),
+            &mut c2,
+            &mut p2,
+            &ms,
+            &fixed,
+            &vec![false; pts.len()],
+            &Gauge {
+                scale_anchor: None,
+                centres: &priors,
+                centre_weight: 1000.0,
+                rotation_weight: 1.0 / 0.5f64.to_radians(),
+            },
+            &BaConfig {
+                max_iterations: 50,
+                ..Default::default()
+            },
+        );
+        assert!(r.final_rms_px < 0.5, "{r:?}");
+        for (a, b) in c2.iter().zip(&cams) {
+            assert!((centre(a) - centre(b)).norm() < 1e-3, "{a} vs {b}");
+            assert!(a.rotation.angle_to(&b.rotation) < 0.2f64.to_radians());
+        }
+        let worst = p2
+            .iter()
+            .zip(&pts)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(worst < 2e-3, "worst point {worst} m");
+        // A pose solve with the prior alone (no points) lands on the prior.
+        let (pose, _) = solve_pose_with_prior(
+            &k(),
+            &[],
+            &[],
+            Iso3::identity(),
+            Some((priors[3], 1000.0, 100.0)),
+            &BaConfig::default(),
+        );
+        assert!((centre(&pose) - centre(&cams[3])).norm() < 1e-4);
+        assert!(pose.rotation.angle_to(&cams[3].rotation) < 1e-3);
     }
 }

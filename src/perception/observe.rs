@@ -29,6 +29,10 @@ pub struct Capture {
     pub odometry: Pose2,
     /// Depth and true pose (evaluation only).
     pub truth: FrameTruth,
+    /// True `world_from_object` of the target (scene object 0) at capture
+    /// (evaluation only: a target that moves while it is observed spoils
+    /// the reconstruction).
+    pub truth_world_from_object: Option<Iso3>,
 }
 
 /// Everything observation produced.
@@ -138,6 +142,7 @@ pub fn capture(
             encoders: sim.encoders(),
             odometry: sim.odometry(),
             truth: f.truth,
+            truth_world_from_object: (!sim.objects.is_empty()).then(|| sim.truth_object_pose(0)),
         });
     }
     obs.on_phase_end(sim, Phase::PreGrasp);

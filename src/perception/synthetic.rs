@@ -30,7 +30,8 @@ pub struct Sequence {
 
 impl Sequence {
     /// The reconstruction's input (first camera pose taken as known, as the
-    /// robot's FK gives it).
+    /// robot's FK gives it; no FK poses for the other frames, so the scale
+    /// comes from the laser outline).
     pub fn input(&self) -> ReconstructInput<'_> {
         ReconstructInput {
             intrinsics: self.intrinsics,
@@ -38,6 +39,7 @@ impl Sequence {
             tracks: &self.tracks,
             world_from_first_cam: self.world_from_cam[0],
             laser: Some(self.laser.clone()),
+            own_cams: Vec::new(),
         }
     }
 }

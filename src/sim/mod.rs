@@ -134,7 +134,8 @@ pub fn object_shape(o: &ObjectDesc) -> (SharedShape, bool) {
         return (s, dec);
     }
     let verts = o.mesh.rapier_vertices();
-    let hull = SharedShape::convex_hull(&verts);
+    let max_v = COLLISION_HULL_MAX_VERTICES;
+    let hull = SharedShape::convex_hull(&sparse_hull_points(&verts, max_v));
     let hull_volume = hull.as_ref().map(|h| h.mass_properties(1.0).mass() as f64);
     let mesh_volume = o.mesh.signed_volume().abs();
     let decompose = match o.collision {
@@ -143,7 +144,26 @@ pub fn object_shape(o: &ObjectDesc) -> (SharedShape, bool) {
         CollisionSpec::Auto => hull_volume.is_none_or(|hv| hv > 1.10 * mesh_volume),
     };
     let shape = if decompose || hull.is_none() {
-        SharedShape::convex_decomposition(&verts, &o.mesh.indices)
+        let dec = SharedShape::convex_decomposition(&verts, &o.mesh.indices);
+        match dec.as_compound() {
+            Some(c) => {
+                let parts: Vec<_> = c
+                    .shapes()
+                    .iter()
+                    .map(|(pose, part)| {
+                        let sparse = part
+                            .as_convex_polyhedron()
+                            .and_then(|p| {
+                                SharedShape::convex_hull(&sparse_hull_points(p.points(), max_v))
+                            })
+                            .unwrap_or_else(|| part.clone());
+                        (*pose, sparse)
+                    })
+                    .collect();
+                SharedShape::compound(parts)
+            }
+            None => dec,
+        }
     } else {
         hull.unwrap_or_else(|| SharedShape::ball(0.01))
     };
@@ -151,6 +171,41 @@ pub fn object_shape(o: &ObjectDesc) -> (SharedShape, bool) {
         c.insert(key, shape.clone());
     }
     (shape, decompose)
+}
+
+/// Most vertices of a collision hull (and of each part of a convex
+/// decomposition). Rapier rebuilds the contact patch of a many-vertex flat
+/// face from different vertices every step: measured, the 120 mm bottle's
+/// full hull (a 64-gon bottom) and the ornament's parts bounced on the
+/// table at 0.01-0.13 m/s and crept 3 mm during a 13 s observation (96
+/// vertices: 15 mm); with 48 every catalogue object rests (0.0000 m/s).
+/// The vertices kept are spread by farthest-point sampling.
+pub const COLLISION_HULL_MAX_VERTICES: usize = 48;
+
+/// At most `max` of the convex hull's vertices of `verts`, spread by
+/// farthest-point sampling (deterministic: it starts at the lowest vertex).
+fn sparse_hull_points(verts: &[Vector], max: usize) -> Vec<Vector> {
+    let (hv, _) = rapier3d::parry::transformation::convex_hull(verts);
+    if hv.len() <= max {
+        return hv;
+    }
+    let mut chosen = Vec::with_capacity(max);
+    let start = (0..hv.len())
+        .min_by(|&a, &b| hv[a].z.total_cmp(&hv[b].z))
+        .unwrap_or(0);
+    let mut dist: Vec<f32> = vec![f32::INFINITY; hv.len()];
+    let mut next = start;
+    for _ in 0..max {
+        chosen.push(hv[next]);
+        let p = hv[next];
+        for (d, q) in dist.iter_mut().zip(&hv) {
+            *d = d.min((*q - p).length_squared());
+        }
+        next = (0..hv.len())
+            .max_by(|&a, &b| dist[a].total_cmp(&dist[b]))
+            .unwrap_or(0);
+    }
+    chosen
 }
 
 /// The simulated world and the robot's controllers and sensors.
