@@ -25,8 +25,9 @@ enum Cmd {
         /// Scene files (TOML).
         #[arg(required = true)]
         scenes: Vec<PathBuf>,
-        /// Where the grasp comes from.
-        #[arg(long, value_enum, default_value = "oracle")]
+        /// Where the model comes from: `reconstructed` (the robot's own
+        /// camera), `oracle` (the true mesh voxelised) or `oracle-direct`.
+        #[arg(long, value_enum, default_value = "reconstructed")]
         model: ModelSource,
         /// Override the scene's seed.
         #[arg(long)]
@@ -34,6 +35,10 @@ enum Cmd {
         /// Grasp search.
         #[arg(long, value_enum, default_value = "hierarchical")]
         planner: graspbed::planning::grasp_plan::Search,
+        /// Write the episode's images here (`tracks.png`, `model.png`,
+        /// `lift.png`; one sub-folder per scene when several are given).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Run a scenario suite (scenes x seeds x variants) in parallel,
     /// appending each trial's result to DIR/results.jsonl as it finishes,
@@ -220,9 +225,22 @@ fn real_main() -> anyhow::Result<ExitCode> {
             model,
             seed,
             planner,
+            out,
         } => {
             let mut failed = false;
+            let several = scenes.len() > 1;
+            if let Some(dir) = &out {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("--out {}: cannot create it", dir.display()))?;
+            }
             for path in scenes {
+                let artifacts = out.as_ref().map(|d| {
+                    if several {
+                        d.join(path.file_stem().unwrap_or_default())
+                    } else {
+                        d.clone()
+                    }
+                });
                 let sc = match scene::load(&path) {
                     Ok(s) => s,
                     Err(e) => {
@@ -237,6 +255,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                         model,
                         seed,
                         planner,
+                        artifacts,
                         ..Default::default()
                     },
                 );

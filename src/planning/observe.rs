@@ -155,8 +155,24 @@ pub fn plan_observation(
         if i % stride != 0 && i != last {
             continue;
         }
-        // Try rolls about the view axis nearest the last one first.
+        // Try rolls about the view axis nearest the last one first. After
+        // the first view, IK starts from the last view's joints alone (the
+        // views are ~1.5 mm apart, and continuity is the point); only if
+        // no roll is reachable so are all seeds tried.
         let mut best: Option<(f64, crate::robot::IkResult, Iso3, f64)> = None;
+        let continuing = IkOptions {
+            max_seeds: 1,
+            ..ik
+        };
+        let tries: &[IkOptions] = if views.is_empty() {
+            &[ik]
+        } else {
+            &[continuing, ik]
+        };
+        for ik in tries {
+            if best.is_some() {
+                break;
+            }
         for k in 0..24 {
             let off = [
                 0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0, -5.0, 6.0, -6.0, 7.0, -7.0,
@@ -169,7 +185,7 @@ pub fn plan_observation(
                     nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), roll),
                 );
             let want = base_from_world * cam * cam_from_tcp;
-            let r = solve(model, &want, &seed, &ik);
+            let r = solve(model, &want, &seed, ik);
             if r.status == IkStatus::Unreachable {
                 continue;
             }
@@ -189,6 +205,7 @@ pub fn plan_observation(
             if good_enough {
                 break;
             }
+        }
         }
         let Some((_, r, cam, roll)) = best else {
             continue;

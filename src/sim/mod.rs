@@ -134,8 +134,7 @@ pub fn object_shape(o: &ObjectDesc) -> (SharedShape, bool) {
         return (s, dec);
     }
     let verts = o.mesh.rapier_vertices();
-    let max_v = COLLISION_HULL_MAX_VERTICES;
-    let hull = SharedShape::convex_hull(&sparse_hull_points(&verts, max_v));
+    let hull = steady_hull(&verts);
     let hull_volume = hull.as_ref().map(|h| h.mass_properties(1.0).mass() as f64);
     let mesh_volume = o.mesh.signed_volume().abs();
     let decompose = match o.collision {
@@ -153,9 +152,7 @@ pub fn object_shape(o: &ObjectDesc) -> (SharedShape, bool) {
                     .map(|(pose, part)| {
                         let sparse = part
                             .as_convex_polyhedron()
-                            .and_then(|p| {
-                                SharedShape::convex_hull(&sparse_hull_points(p.points(), max_v))
-                            })
+                            .and_then(|p| steady_hull(p.points()))
                             .unwrap_or_else(|| part.clone());
                         (*pose, sparse)
                     })
@@ -173,39 +170,98 @@ pub fn object_shape(o: &ObjectDesc) -> (SharedShape, bool) {
     (shape, decompose)
 }
 
-/// Most vertices of a collision hull (and of each part of a convex
-/// decomposition). Rapier rebuilds the contact patch of a many-vertex flat
-/// face from different vertices every step: measured, the 120 mm bottle's
-/// full hull (a 64-gon bottom) and the ornament's parts bounced on the
-/// table at 0.01-0.13 m/s and crept 3 mm during a 13 s observation (96
-/// vertices: 15 mm); with 48 every catalogue object rests (0.0000 m/s).
-/// The vertices kept are spread by farthest-point sampling.
-pub const COLLISION_HULL_MAX_VERTICES: usize = 48;
+/// Most vertices on one flat face of a collision hull (and of each part of
+/// a convex decomposition). Rapier rebuilds the contact patch of a
+/// many-vertex flat face from different vertices every step: measured, the
+/// 120 mm bottle's hull (a 64-gon bottom) and the ornament's bottom part
+/// bounced on the table at 0.01-0.13 m/s and crept 3 mm during a 13 s
+/// observation. A face with more vertices keeps this many of them, spread
+/// by farthest-point sampling (an inscribed polygon: on the bottle's 29 mm
+/// radius bottom, 1 mm in at most); the rest of the hull is untouched.
+pub const COLLISION_FACE_MAX_VERTICES: usize = 12;
 
-/// At most `max` of the convex hull's vertices of `verts`, spread by
-/// farthest-point sampling (deterministic: it starts at the lowest vertex).
-fn sparse_hull_points(verts: &[Vector], max: usize) -> Vec<Vector> {
-    let (hv, _) = rapier3d::parry::transformation::convex_hull(verts);
-    if hv.len() <= max {
-        return hv;
+/// The points of `verts`' convex hull with every flat face thinned to at
+/// most `max` vertices, or None when no face has more (the hull stays as
+/// it is).
+fn thin_flat_faces(verts: &[Vector], max: usize) -> Option<Vec<Vector>> {
+    let (hv, tris) = rapier3d::parry::transformation::convex_hull(verts);
+    if hv.len() < 4 {
+        return None;
     }
+    // Planes of the hull's triangles, grouped (normals within ~0.5 deg,
+    // offsets within 0.1 mm).
+    let mut planes: Vec<(Vector, f32, std::collections::BTreeSet<u32>)> = Vec::new();
+    for t in &tris {
+        let (a, b, c) = (hv[t[0] as usize], hv[t[1] as usize], hv[t[2] as usize]);
+        let n = (b - a).cross(c - a);
+        if n.length() < 1e-12 {
+            continue;
+        }
+        let n = n.normalize();
+        let d = n.dot(a);
+        let slot = planes
+            .iter_mut()
+            .find(|(pn, pd, _)| pn.dot(n) > 0.99996 && (pd - d).abs() < 1e-4);
+        let set = match slot {
+            Some(p) => &mut p.2,
+            None => {
+                planes.push((n, d, Default::default()));
+                &mut planes.last_mut()?.2
+            }
+        };
+        set.extend(t.iter().copied());
+    }
+    let mut drop = vec![false; hv.len()];
+    let mut any = false;
+    for (_, _, set) in &planes {
+        if set.len() <= max {
+            continue;
+        }
+        let face: Vec<usize> = set.iter().map(|&i| i as usize).collect();
+        let pts: Vec<Vector> = face.iter().map(|&i| hv[i]).collect();
+        let keep = farthest_points(&pts, max);
+        for (k, &i) in face.iter().enumerate() {
+            if !keep.contains(&k) {
+                drop[i] = true;
+                any = true;
+            }
+        }
+    }
+    any.then(|| {
+        hv.iter()
+            .zip(&drop)
+            .filter(|(_, d)| !**d)
+            .map(|(p, _)| *p)
+            .collect()
+    })
+}
+
+/// Indices of `max` of `pts` spread by farthest-point sampling
+/// (deterministic: it starts at the first point).
+fn farthest_points(pts: &[Vector], max: usize) -> Vec<usize> {
     let mut chosen = Vec::with_capacity(max);
-    let start = (0..hv.len())
-        .min_by(|&a, &b| hv[a].z.total_cmp(&hv[b].z))
-        .unwrap_or(0);
-    let mut dist: Vec<f32> = vec![f32::INFINITY; hv.len()];
-    let mut next = start;
-    for _ in 0..max {
-        chosen.push(hv[next]);
-        let p = hv[next];
-        for (d, q) in dist.iter_mut().zip(&hv) {
+    let mut dist: Vec<f32> = vec![f32::INFINITY; pts.len()];
+    let mut next = 0;
+    while chosen.len() < max.min(pts.len()) {
+        chosen.push(next);
+        let p = pts[next];
+        for (d, q) in dist.iter_mut().zip(pts) {
             *d = d.min((*q - p).length_squared());
         }
-        next = (0..hv.len())
+        next = (0..pts.len())
             .max_by(|&a, &b| dist[a].total_cmp(&dist[b]))
             .unwrap_or(0);
     }
     chosen
+}
+
+/// A convex collision shape for `verts` with its flat faces thinned
+/// ([`COLLISION_FACE_MAX_VERTICES`]).
+fn steady_hull(verts: &[Vector]) -> Option<SharedShape> {
+    match thin_flat_faces(verts, COLLISION_FACE_MAX_VERTICES) {
+        Some(v) => SharedShape::convex_hull(&v),
+        None => SharedShape::convex_hull(verts),
+    }
 }
 
 /// The simulated world and the robot's controllers and sensors.
