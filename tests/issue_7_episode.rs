@@ -98,18 +98,37 @@ fn the_delivery_scene_drives_to_the_person_and_judges_the_zone() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
-    // The lift succeeded, so the delivery ran: the base drove its path and
-    // the zone was judged from the object's final pose.
+    // The lift succeeded, so the delivery ran: the base drove its path
+    // carrying the bottle (held by friction: the base is a moving link to
+    // the contact solver) and put it down in the zone, judged from the
+    // object's final pose. Measured: 1.5 mm from the zone centre.
     assert!(v["lift"]["lifted_m"].as_f64().unwrap() > 0.08, "{v}");
     let d = &v["delivery"];
     assert!(d["report"]["drive_m"].as_f64().unwrap() > 0.3, "{v}");
-    let inside = d["distance_m"].as_f64().unwrap() <= 0.08;
-    assert_eq!(d["delivered"] == true, v["success"] == true, "{v}");
-    if d["delivered"] == true {
-        assert!(inside, "{v}");
-    } else {
-        assert_eq!(v["failure_stage"], "deliver", "{v}");
-    }
+    assert_eq!(d["delivered"], true, "{v}");
+    assert_eq!(v["success"], true, "{v}");
+    assert!(d["distance_m"].as_f64().unwrap() <= 0.08, "{v}");
+    assert!(d["height_m"].as_f64().unwrap().abs() < 0.02, "{v}");
+}
+
+#[test]
+fn the_whole_delivery_task_succeeds_on_the_reconstructed_model() {
+    // Paper 6.4 end to end, the robot's own model (the `run` default):
+    // localise, observe, reconstruct, plan, lift, drive to the person, put
+    // it down in the zone.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .arg("run")
+        .arg(common::root().join("scenes/delivery/bottle.toml"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(v["model"], "reconstructed", "{v}");
+    assert_eq!(v["success"], true, "{v}");
+    assert!(v["failure_stage"].is_null(), "{v}");
+    assert_eq!(v["delivery"]["delivered"], true, "{v}");
+    assert_eq!(v["reconstruction"]["status"], "ok", "{v}");
 }
 
 #[test]

@@ -361,7 +361,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         cfg,
         s0,
         s_min: s_min.max(1),
-        solid: &solid,
+        solid_columns: solid_columns(&solid, v),
         com: crate::math::Point3::from(
             solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64,
         ),
@@ -573,13 +573,35 @@ impl Ord for Key {
     }
 }
 
+/// The solid voxel centres grouped into vertical columns of the voxel
+/// grid: (x, y, count), in a deterministic order.
+fn solid_columns(solid: &[crate::math::Point3], voxel_m: f64) -> Vec<(f64, f64, f64)> {
+    let mut cols: std::collections::BTreeMap<(i64, i64), (f64, f64, f64)> = Default::default();
+    for p in solid {
+        let key = (
+            (p.x / voxel_m).round() as i64,
+            (p.y / voxel_m).round() as i64,
+        );
+        let e = cols.entry(key).or_insert((0.0, 0.0, 0.0));
+        e.0 += p.x;
+        e.1 += p.y;
+        e.2 += 1.0;
+    }
+    cols.into_values()
+        .map(|(x, y, n)| (x / n, y / n, n))
+        .collect()
+}
+
 struct Eval<'a> {
     model: &'a VoxelModel,
     ctx: &'a RobotContext<'a>,
     cfg: &'a PlannerConfig,
     s0: f64,
     s_min: usize,
-    solid: &'a [crate::math::Point3],
+    /// The solid model as vertical columns: (x, y, voxels in the column).
+    /// F2's moments about a horizontal axis depend only on x, y, so the
+    /// columns give them exactly, ~20x faster than the voxels.
+    solid_columns: Vec<(f64, f64, f64)>,
     /// Centre of mass of the solid model (uniform density).
     com: crate::math::Point3,
     /// Height of the solid model, m.
@@ -633,8 +655,9 @@ impl Eval<'_> {
         } else {
             let h = h.normalize();
             let (mut mu, mut mv) = (0.0, 0.0);
-            for p in self.solid {
-                let r = (p - sv.position).dot(&h);
+            let (sx, sy) = (sv.position.x, sv.position.y);
+            for &(x, y, n) in &self.solid_columns {
+                let r = ((x - sx) * h.x + (y - sy) * h.y) * n;
                 if r > 0.0 {
                     mu += r;
                 } else {

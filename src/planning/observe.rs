@@ -160,10 +160,7 @@ pub fn plan_observation(
         // views are ~1.5 mm apart, and continuity is the point); only if
         // no roll is reachable so are all seeds tried.
         let mut best: Option<(f64, crate::robot::IkResult, Iso3, f64)> = None;
-        let continuing = IkOptions {
-            max_seeds: 1,
-            ..ik
-        };
+        let continuing = IkOptions { max_seeds: 1, ..ik };
         let tries: &[IkOptions] = if views.is_empty() {
             &[ik]
         } else {
@@ -173,39 +170,40 @@ pub fn plan_observation(
             if best.is_some() {
                 break;
             }
-        for k in 0..24 {
-            let off = [
-                0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0, -5.0, 6.0, -6.0, 7.0, -7.0,
-                8.0, -8.0, 9.0, -9.0, 10.0, -10.0, 11.0, -11.0, 12.0,
-            ][k];
-            let roll = last_roll + off * 15f64.to_radians();
-            let cam = world_from_cam
-                * Iso3::from_parts(
-                    nalgebra::Translation3::identity(),
-                    nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), roll),
-                );
-            let want = base_from_world * cam * cam_from_tcp;
-            let r = solve(model, &want, &seed, ik);
-            if r.status == IkStatus::Unreachable {
-                continue;
+            for k in 0..24 {
+                let off = [
+                    0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0, -5.0, 6.0, -6.0, 7.0,
+                    -7.0, 8.0, -8.0, 9.0, -9.0, 10.0, -10.0, 11.0, -11.0, 12.0,
+                ][k];
+                let roll = last_roll + off * 15f64.to_radians();
+                let cam = world_from_cam
+                    * Iso3::from_parts(
+                        nalgebra::Translation3::identity(),
+                        nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), roll),
+                    );
+                let want = base_from_world * cam * cam_from_tcp;
+                let r = solve(model, &want, &seed, ik);
+                if r.status == IkStatus::Unreachable {
+                    continue;
+                }
+                let jump = crate::planning::motion::max_joint_change(&r.q, &seed);
+                // Orientation error (the view direction matters, the roll does
+                // not) plus a preference for small joint motion.
+                let achieved_cam = base.to_iso3() * r.achieved * tcp_from_cam;
+                let view_err =
+                    (achieved_cam.rotation * Vec3::z()).angle(&(cam.rotation * Vec3::z()));
+                // Rolls away from the last one turn the image about its centre
+                // between frames (tracking loses everything): they must buy a
+                // clearly better view.
+                let score = view_err + 0.05 * jump + 0.5 * (roll - last_roll).abs();
+                let good_enough = view_err < 0.035 && jump < 0.2;
+                if best.as_ref().is_none_or(|b| score < b.0) {
+                    best = Some((score, r, cam, roll));
+                }
+                if good_enough {
+                    break;
+                }
             }
-            let jump = crate::planning::motion::max_joint_change(&r.q, &seed);
-            // Orientation error (the view direction matters, the roll does
-            // not) plus a preference for small joint motion.
-            let achieved_cam = base.to_iso3() * r.achieved * tcp_from_cam;
-            let view_err = (achieved_cam.rotation * Vec3::z()).angle(&(cam.rotation * Vec3::z()));
-            // Rolls away from the last one turn the image about its centre
-            // between frames (tracking loses everything): they must buy a
-            // clearly better view.
-            let score = view_err + 0.05 * jump + 0.5 * (roll - last_roll).abs();
-            let good_enough = view_err < 0.035 && jump < 0.2;
-            if best.as_ref().is_none_or(|b| score < b.0) {
-                best = Some((score, r, cam, roll));
-            }
-            if good_enough {
-                break;
-            }
-        }
         }
         let Some((_, r, cam, roll)) = best else {
             continue;

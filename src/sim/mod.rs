@@ -16,7 +16,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rapier3d::prelude::*;
-use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+use rapier3d_urdf::{urdf_rs, UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 
 pub use base::{BaseDrive, DriveState};
 
@@ -84,11 +84,110 @@ pub struct ObjectHandles {
     pub collider: ColliderHandle,
 }
 
+/// The fixed anchor of the base's planar joints (added to the robot's
+/// URDF for the simulator only).
+const PLANAR_WORLD_LINK: &str = "graspbed_planar_world";
+/// The base's planar joints: x and y (prismatic, in the start pose's
+/// frame), then yaw (continuous) into the URDF's root link.
+const PLANAR_JOINTS: [&str; 3] = [
+    "graspbed_planar_x",
+    "graspbed_planar_y",
+    "graspbed_planar_yaw",
+];
+/// Stiffness of the base's planar joint servos (acceleration-based, 1/s^2).
+const BASE_MOTOR_K: f64 = 1e5;
+/// Their damping (1/s): critically damped with [`BASE_MOTOR_K`].
+const BASE_MOTOR_D: f64 = 632.0;
+
+/// The robot's URDF with the base on three planar joints (x, y, yaw) from a
+/// fixed anchor, as simulators model mobile bases (MuJoCo slide and hinge
+/// joints). The base is then a moving link of the arm's multibody whose
+/// velocity rapier knows, so that what the hand holds is carried by
+/// friction when the base drives (a base moved by setting its pose, as a
+/// kinematic multibody root must be, has zero velocity to the contact
+/// solver: a carried object slipped out in the first 10-20 cm).
+fn with_planar_base(robot: &urdf_rs::Robot, root: &str) -> urdf_rs::Robot {
+    let mut r = robot.clone();
+    let inertial = urdf_rs::Inertial {
+        origin: Default::default(),
+        mass: urdf_rs::Mass { value: 1.0 },
+        inertia: urdf_rs::Inertia {
+            ixx: 0.01,
+            iyy: 0.01,
+            izz: 0.01,
+            ..Default::default()
+        },
+    };
+    let link = |name: &str| urdf_rs::Link {
+        name: name.to_string(),
+        inertial: inertial.clone(),
+        visual: Vec::new(),
+        collision: Vec::new(),
+    };
+    let names = [
+        PLANAR_WORLD_LINK,
+        "graspbed_planar_x_link",
+        "graspbed_planar_y_link",
+    ];
+    for n in names {
+        r.links.push(link(n));
+    }
+    let joint = |name: &str, kind, parent: &str, child: &str, axis: [f64; 3]| urdf_rs::Joint {
+        name: name.to_string(),
+        joint_type: kind,
+        origin: Default::default(),
+        parent: urdf_rs::LinkName {
+            link: parent.to_string(),
+        },
+        child: urdf_rs::LinkName {
+            link: child.to_string(),
+        },
+        axis: urdf_rs::Axis {
+            xyz: urdf_rs::Vec3(axis),
+        },
+        limit: urdf_rs::JointLimit {
+            lower: -1.0e4,
+            upper: 1.0e4,
+            effort: 1.0e6,
+            velocity: 1.0e3,
+        },
+        calibration: None,
+        dynamics: None,
+        mimic: None,
+        safety_controller: None,
+    };
+    r.joints.push(joint(
+        PLANAR_JOINTS[0],
+        urdf_rs::JointType::Prismatic,
+        names[0],
+        names[1],
+        [1.0, 0.0, 0.0],
+    ));
+    r.joints.push(joint(
+        PLANAR_JOINTS[1],
+        urdf_rs::JointType::Prismatic,
+        names[1],
+        names[2],
+        [0.0, 1.0, 0.0],
+    ));
+    r.joints.push(joint(
+        PLANAR_JOINTS[2],
+        urdf_rs::JointType::Continuous,
+        names[2],
+        root,
+        [0.0, 0.0, 1.0],
+    ));
+    r
+}
+
 /// Handles of the robot's parts in the rapier sets.
 #[derive(Clone, Debug)]
 pub struct RobotHandles {
-    /// The base (root link) body, kinematic.
+    /// The base (the URDF's root link) body, on the planar joints.
     pub base: RigidBodyHandle,
+    /// The base's planar joints: x, y (prismatic, m, in the start pose's
+    /// frame) and yaw (rad, from the start heading).
+    pub planar: [MultibodyJointHandle; 3],
     /// Arm joints, base to tip.
     pub arm: Vec<MultibodyJointHandle>,
     /// Finger joints: left, right.
@@ -278,6 +377,10 @@ pub struct SimWorld {
     pub drive: BaseDrive,
     model: Arc<crate::robot::RobotModel>,
     palm_from_tcp: Iso3,
+    /// The base's start pose (its planar joints' zero).
+    base_start: Pose2,
+    /// The planar joints' last targets: x, y (m), yaw (rad, unwrapped).
+    planar_target: [f64; 3],
     arm_targets: Vec<f64>,
     arm_setpoint: Vec<f64>,
     gripper: GripperCommand,
@@ -357,7 +460,8 @@ impl SimWorld {
             .parent()
             .map(|p| p.to_path_buf())
             .unwrap_or_default();
-        let mut urdf = UrdfRobot::from_robot(&model.urdf, opts, &mesh_dir);
+        let sim_urdf = with_planar_base(&model.urdf, &model.root_link);
+        let mut urdf = UrdfRobot::from_robot(&sim_urdf, opts, &mesh_dir);
         let names = &model.names;
         let root_index = model
             .urdf
@@ -374,11 +478,11 @@ impl SimWorld {
             .map(|l| l.name.clone())
             .collect();
         for link in &mut urdf.links {
-            let lname = model.urdf.links[link.urdf_link_index].name.clone();
-            if link.urdf_link_index == root_index {
-                link.body
-                    .set_body_type(RigidBodyType::KinematicPositionBased, false);
+            let lname = sim_urdf.links[link.urdf_link_index].name.clone();
+            if lname == PLANAR_WORLD_LINK {
+                link.body.set_body_type(RigidBodyType::Fixed, false);
             }
+            let _ = root_index;
             let is_hand = hand_links.contains(&lname);
             let is_pad = names.pad_links.contains(&lname);
             for c in &mut link.colliders {
@@ -400,8 +504,16 @@ impl SimWorld {
         let open0 = model.gripper.max_opening_m / 2.0;
         let mut joint_names = Vec::new();
         for j in &mut urdf.joints {
-            let jname = model.urdf.joints[j.urdf_joint_index].name.clone();
-            if let Some(i) = model.arm_joints.iter().position(|n| *n == jname) {
+            let jname = sim_urdf.joints[j.urdf_joint_index].name.clone();
+            if let Some(axis) = PLANAR_JOINTS
+                .iter()
+                .position(|n| *n == jname)
+                .map(|i| [JointAxis::LinX, JointAxis::LinX, JointAxis::AngX][i])
+            {
+                j.joint.set_motor_model(axis, MotorModel::AccelerationBased);
+                j.joint
+                    .set_motor(axis, 0.0, 0.0, BASE_MOTOR_K as f32, BASE_MOTOR_D as f32);
+            } else if let Some(i) = model.arm_joints.iter().position(|n| *n == jname) {
                 j.joint
                     .set_motor_model(JointAxis::AngX, MotorModel::AccelerationBased);
                 j.joint.set_motor_position(
@@ -431,7 +543,7 @@ impl SimWorld {
         let link_names: Vec<String> = urdf
             .links
             .iter()
-            .map(|l| model.urdf.links[l.urdf_link_index].name.clone())
+            .map(|l| sim_urdf.links[l.urdf_link_index].name.clone())
             .collect();
         let handles = urdf.insert_using_multibody_joints(
             &mut world.bodies,
@@ -459,6 +571,11 @@ impl SimWorld {
         };
         let arm: Vec<MultibodyJointHandle> =
             model.arm_joints.iter().map(jh).collect::<Result<_, _>>()?;
+        let planar = [
+            jh(&PLANAR_JOINTS[0].to_string())?,
+            jh(&PLANAR_JOINTS[1].to_string())?,
+            jh(&PLANAR_JOINTS[2].to_string())?,
+        ];
         let fingers = [jh(&names.finger_joints[0])?, jh(&names.finger_joints[1])?];
         let pads = [jh(&names.pad_joints[0])?, jh(&names.pad_joints[1])?];
         let base = *link_bodies
@@ -585,6 +702,7 @@ impl SimWorld {
             world,
             robot: RobotHandles {
                 base,
+                planar,
                 arm,
                 fingers,
                 pads,
@@ -597,6 +715,8 @@ impl SimWorld {
             tables,
             drive,
             palm_from_tcp,
+            base_start: scene.robot.base_start,
+            planar_target: [0.0; 3],
             arm_targets: q0.clone(),
             arm_setpoint: q0,
             gripper: GripperCommand::Open(model.gripper.max_opening_m),
@@ -709,16 +829,35 @@ impl SimWorld {
     pub fn step(&mut self) -> Result<(), SimError> {
         let dt = self.dt;
         let truth = self.drive.advance(dt);
-        // The base is the multibody's kinematic root: rapier re-reads the
-        // root body's pose at the start of each step (and overwrites its
-        // next kinematic position with the link pose), so the base is
-        // moved by setting its pose; the arm follows through the root joint.
-        let base_pose = to_rapier(&truth.to_iso3());
-        if let Some(b) = self.world.bodies.get_mut(self.robot.base) {
-            if (b.position().translation - base_pose.translation).length() > 0.0
-                || b.position().rotation != base_pose.rotation
-            {
-                b.set_position(base_pose, true);
+        // The base follows the drive's true pose through its planar joints'
+        // servos (position in the start pose's frame, yaw unwrapped, with
+        // the velocity fed forward), so rapier knows its velocity.
+        let st = self.base_start;
+        let (dx, dy) = (truth.x - st.x, truth.y - st.y);
+        let (c, sn) = (st.yaw.cos(), st.yaw.sin());
+        let last = self.planar_target;
+        let target = [
+            c * dx + sn * dy,
+            -sn * dx + c * dy,
+            last[2] + crate::math::wrap_angle(truth.yaw - st.yaw - last[2]),
+        ];
+        self.planar_target = target;
+        for (i, h) in self.robot.planar.iter().enumerate() {
+            let axis = if i < 2 {
+                JointAxis::LinX
+            } else {
+                JointAxis::AngX
+            };
+            if let Some((mb, id)) = self.world.multibody_joints.get_mut(*h) {
+                if let Some(link) = mb.link_mut(id) {
+                    link.joint.data.set_motor(
+                        axis,
+                        target[i] as f32,
+                        ((target[i] - last[i]) / dt) as f32,
+                        BASE_MOTOR_K as f32,
+                        BASE_MOTOR_D as f32,
+                    );
+                }
             }
         }
         let (k, d) = self.arm_gains;
