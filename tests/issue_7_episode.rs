@@ -112,6 +112,29 @@ fn the_delivery_scene_drives_to_the_person_and_judges_the_zone() {
 }
 
 #[test]
+fn a_base_moved_by_pose_drops_what_it_carries() {
+    // Why the delivery scene's base rides on planar joints (physics
+    // `base_joints = "auto"`): the same task with the base as a kinematic
+    // root moved by setting its pose drops the bottle on the way.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::root().join("scenes/delivery/bottle.toml")).unwrap()
+        + "\n[physics]\nbase_joints = \"kinematic\"\n";
+    let p = common::write_scene(dir.path(), &text);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .args(["run", "--model", "oracle"])
+        .arg(&p)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert!(v["lift"]["lifted_m"].as_f64().unwrap() > 0.08, "{v}");
+    assert_eq!(v["success"], false, "{v}");
+    assert_eq!(v["failure_stage"], "deliver", "{v}");
+    assert!(v["delivery"]["distance_m"].as_f64().unwrap() > 0.08, "{v}");
+}
+
+#[test]
 fn the_whole_delivery_task_succeeds_on_the_reconstructed_model() {
     // Paper 6.4 end to end, the robot's own model (the `run` default):
     // localise, observe, reconstruct, plan, lift, drive to the person, put

@@ -295,6 +295,30 @@ pub struct PhysicsSpec {
     /// Pad damping, N s/m. Default 50.
     #[serde(default = "default_pad_d")]
     pub pad_damping_n_s_m: f64,
+    /// How the simulator moves the base: `planar` (a link of the arm's
+    /// multibody on x, y, yaw joints driven by servos: the contact solver
+    /// knows its velocity, so a held object is carried), `kinematic` (the
+    /// multibody's kinematic root, moved by setting its pose: zero velocity
+    /// to the contact solver) or `auto` (default: `planar` when the scene
+    /// has a `[delivery]`, else `kinematic`). Measured: `kinematic` drops
+    /// the carried bottle within 10-20 cm of driving; `planar` delivers it,
+    /// but its oracle grasps of the stapler and the toy rotate in the pads
+    /// (tilt 85-90 deg against 7 deg), for a reason not yet found.
+    #[serde(default)]
+    pub base_joints: BaseJoints,
+}
+
+/// See [`PhysicsSpec::base_joints`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseJoints {
+    /// `planar` with a delivery task, else `kinematic`.
+    #[default]
+    Auto,
+    /// x, y, yaw joints with servos.
+    Planar,
+    /// A kinematic root moved by pose.
+    Kinematic,
 }
 
 fn default_dt() -> f64 {
@@ -337,6 +361,7 @@ impl Default for PhysicsSpec {
             arm_damping: default_arm_d(),
             pad_stiffness_n_m: default_pad_k(),
             pad_damping_n_s_m: default_pad_d(),
+            base_joints: BaseJoints::Auto,
         }
     }
 }

@@ -186,8 +186,9 @@ pub struct RobotHandles {
     /// The base (the URDF's root link) body, on the planar joints.
     pub base: RigidBodyHandle,
     /// The base's planar joints: x, y (prismatic, m, in the start pose's
-    /// frame) and yaw (rad, from the start heading).
-    pub planar: [MultibodyJointHandle; 3],
+    /// frame) and yaw (rad, from the start heading); None when the base is
+    /// the kinematic root ([`crate::scene::spec::PhysicsSpec::base_joints`]).
+    pub planar: Option<[MultibodyJointHandle; 3]>,
     /// Arm joints, base to tip.
     pub arm: Vec<MultibodyJointHandle>,
     /// Finger joints: left, right.
@@ -460,7 +461,16 @@ impl SimWorld {
             .parent()
             .map(|p| p.to_path_buf())
             .unwrap_or_default();
-        let sim_urdf = with_planar_base(&model.urdf, &model.root_link);
+        let planar_base = match ph.base_joints {
+            crate::scene::spec::BaseJoints::Planar => true,
+            crate::scene::spec::BaseJoints::Kinematic => false,
+            crate::scene::spec::BaseJoints::Auto => scene.delivery.is_some(),
+        };
+        let sim_urdf = if planar_base {
+            with_planar_base(&model.urdf, &model.root_link)
+        } else {
+            model.urdf.clone()
+        };
         let mut urdf = UrdfRobot::from_robot(&sim_urdf, opts, &mesh_dir);
         let names = &model.names;
         let root_index = model
@@ -482,7 +492,10 @@ impl SimWorld {
             if lname == PLANAR_WORLD_LINK {
                 link.body.set_body_type(RigidBodyType::Fixed, false);
             }
-            let _ = root_index;
+            if !planar_base && link.urdf_link_index == root_index {
+                link.body
+                    .set_body_type(RigidBodyType::KinematicPositionBased, false);
+            }
             let is_hand = hand_links.contains(&lname);
             let is_pad = names.pad_links.contains(&lname);
             for c in &mut link.colliders {
@@ -491,6 +504,17 @@ impl SimWorld {
                 } else {
                     GROUP_ARM
                 }));
+                if planar_base && lname == model.root_link {
+                    // The base stands on the floor by its planar joints:
+                    // contacts with the floor and furniture (which the
+                    // base never meets: its paths keep clear of them)
+                    // would only shake it against its servos.
+                    c.collider.set_collision_groups(InteractionGroups::new(
+                        GROUP_ARM,
+                        GROUP_OBJECT,
+                        InteractionTestMode::And,
+                    ));
+                }
                 if is_pad {
                     c.collider.set_friction(1.0);
                     c.collider
@@ -571,11 +595,15 @@ impl SimWorld {
         };
         let arm: Vec<MultibodyJointHandle> =
             model.arm_joints.iter().map(jh).collect::<Result<_, _>>()?;
-        let planar = [
-            jh(&PLANAR_JOINTS[0].to_string())?,
-            jh(&PLANAR_JOINTS[1].to_string())?,
-            jh(&PLANAR_JOINTS[2].to_string())?,
-        ];
+        let planar = if planar_base {
+            Some([
+                jh(&PLANAR_JOINTS[0].to_string())?,
+                jh(&PLANAR_JOINTS[1].to_string())?,
+                jh(&PLANAR_JOINTS[2].to_string())?,
+            ])
+        } else {
+            None
+        };
         let fingers = [jh(&names.finger_joints[0])?, jh(&names.finger_joints[1])?];
         let pads = [jh(&names.pad_joints[0])?, jh(&names.pad_joints[1])?];
         let base = *link_bodies
@@ -829,34 +857,51 @@ impl SimWorld {
     pub fn step(&mut self) -> Result<(), SimError> {
         let dt = self.dt;
         let truth = self.drive.advance(dt);
-        // The base follows the drive's true pose through its planar joints'
-        // servos (position in the start pose's frame, yaw unwrapped, with
-        // the velocity fed forward), so rapier knows its velocity.
-        let st = self.base_start;
-        let (dx, dy) = (truth.x - st.x, truth.y - st.y);
-        let (c, sn) = (st.yaw.cos(), st.yaw.sin());
-        let last = self.planar_target;
-        let target = [
-            c * dx + sn * dy,
-            -sn * dx + c * dy,
-            last[2] + crate::math::wrap_angle(truth.yaw - st.yaw - last[2]),
-        ];
-        self.planar_target = target;
-        for (i, h) in self.robot.planar.iter().enumerate() {
-            let axis = if i < 2 {
-                JointAxis::LinX
-            } else {
-                JointAxis::AngX
-            };
-            if let Some((mb, id)) = self.world.multibody_joints.get_mut(*h) {
-                if let Some(link) = mb.link_mut(id) {
-                    link.joint.data.set_motor(
-                        axis,
-                        target[i] as f32,
-                        ((target[i] - last[i]) / dt) as f32,
-                        BASE_MOTOR_K as f32,
-                        BASE_MOTOR_D as f32,
-                    );
+        if let Some(planar) = self.robot.planar {
+            // The base follows the drive's true pose through its planar
+            // joints' servos (position in the start pose's frame, yaw
+            // unwrapped, with the velocity fed forward), so rapier knows
+            // its velocity.
+            let st = self.base_start;
+            let (dx, dy) = (truth.x - st.x, truth.y - st.y);
+            let (c, sn) = (st.yaw.cos(), st.yaw.sin());
+            let last = self.planar_target;
+            let target = [
+                c * dx + sn * dy,
+                -sn * dx + c * dy,
+                last[2] + crate::math::wrap_angle(truth.yaw - st.yaw - last[2]),
+            ];
+            self.planar_target = target;
+            for (i, h) in planar.iter().enumerate() {
+                let axis = if i < 2 {
+                    JointAxis::LinX
+                } else {
+                    JointAxis::AngX
+                };
+                if let Some((mb, id)) = self.world.multibody_joints.get_mut(*h) {
+                    if let Some(link) = mb.link_mut(id) {
+                        link.joint.data.set_motor(
+                            axis,
+                            target[i] as f32,
+                            ((target[i] - last[i]) / dt) as f32,
+                            BASE_MOTOR_K as f32,
+                            BASE_MOTOR_D as f32,
+                        );
+                    }
+                }
+            }
+        } else {
+            // The base is the multibody's kinematic root: rapier re-reads
+            // the root body's pose at the start of each step (and
+            // overwrites its next kinematic position with the link pose),
+            // so the base is moved by setting its pose; the arm follows
+            // through the root joint.
+            let base_pose = to_rapier(&truth.to_iso3());
+            if let Some(b) = self.world.bodies.get_mut(self.robot.base) {
+                if (b.position().translation - base_pose.translation).length() > 0.0
+                    || b.position().rotation != base_pose.rotation
+                {
+                    b.set_position(base_pose, true);
                 }
             }
         }
