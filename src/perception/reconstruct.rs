@@ -60,7 +60,9 @@ pub struct ReconstructConfig {
     /// default path turn the view by only ~2.5 deg, too little for the
     /// metric upgrade; every third spans ~8 deg.
     pub init_stride: usize,
-    /// Fewest tracks through all initial frames. Default 20.
+    /// Fewest tracks through all initial frames. Default 16: the narrow
+    /// stapler keeps 16-18 through the initial frames (the texture-less
+    /// box at most 14); the factorisation itself needs only a handful.
     pub min_init_points: usize,
     /// Fewest known points to solve a frame's pose. Default 8.
     pub min_pose_points: usize,
@@ -115,7 +117,7 @@ impl Default for ReconstructConfig {
         Self {
             init_frames: 10,
             init_stride: 3,
-            min_init_points: 20,
+            min_init_points: 16,
             min_pose_points: 8,
             max_reprojection_px: 4.0,
             min_inlier_fraction: 0.8,
@@ -307,6 +309,10 @@ pub enum InitMethod {
     FactorisationReversed,
     /// All initial cameras at the first, points on their first rays.
     SmallMotion,
+    /// The initial cameras at their FK poses, points triangulated between
+    /// the first and the last initial frame (only with the kinematic
+    /// prior on).
+    Kinematic,
 }
 
 /// Timings and solver reports of each stage.
@@ -846,6 +852,64 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
             .collect(),
     );
     candidates.push(small_motion);
+    // With the kinematic prior, the robot's own FK poses of the initial
+    // frames are a start too (metric; it wins where the factorisation and
+    // the small-motion start both fall into a wrong depth, as on the
+    // narrow stapler).
+    if cfg.kinematic_prior_mm > 0.0 {
+        let ref_from_world = input.world_from_first_cam.inverse();
+        let fk: Option<Vec<Iso3>> = picks
+            .iter()
+            .map(|&f| {
+                input
+                    .own_cams
+                    .get(f)
+                    .copied()
+                    .flatten()
+                    .map(|c| (ref_from_world * c).inverse())
+            })
+            .collect();
+        if let Some(cams) = fk {
+            let (a, b) = (cams[0], cams[cams.len() - 1]);
+            let (fa, fb) = (picks[0], picks[picks.len() - 1]);
+            let pts = full
+                .iter()
+                .map(|&ti| {
+                    let t = &input.tracks[ti];
+                    let (ua, ub) = (uv_at(t, fa), uv_at(t, fb));
+                    match (ua, ub) {
+                        (Some(ua), Some(ub)) => ba::triangulate(&k, &a, ua, &b, ub)
+                            .filter(|(x, _)| x.z > 0.0)
+                            .map(|(x, _)| x),
+                        _ => None,
+                    }
+                    .unwrap_or_else(|| {
+                        let p = ua.unwrap_or([k.cx, k.cy]);
+                        Vector3::new((p[0] - k.cx) / k.fx, (p[1] - k.cy) / k.fy, 1.0) * first_depth
+                    })
+                })
+                .collect();
+            candidates.push((InitMethod::Kinematic, cams, pts));
+        }
+    }
+    // The FK camera centres of the initial frames in the reference frame
+    // (with the kinematic prior on and every initial frame's FK known).
+    let fk_centres: Option<Vec<Vector3<f64>>> = (cfg.kinematic_prior_mm > 0.0)
+        .then(|| {
+            let ref_from_world = input.world_from_first_cam.inverse();
+            picks
+                .iter()
+                .map(|&f| {
+                    input
+                        .own_cams
+                        .get(f)
+                        .copied()
+                        .flatten()
+                        .map(|c| (ref_from_world * c).translation.vector)
+                })
+                .collect()
+        })
+        .flatten();
     let mut best: Option<(f64, Candidate, BaReport)> = None;
     for (method, mut cams_ref, mut pts_ref) in candidates {
         let ms: Vec<Measurement> = picks
@@ -882,11 +946,33 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
                 ..cfg.ba
             },
         );
-        if best.as_ref().is_none_or(|b| r.final_rms_px < b.0) {
-            best = Some((r.final_rms_px, (method, cams_ref, pts_ref), r));
+        // With the kinematic prior, a start must also agree with the FK
+        // camera path (scaled to it: the depth-reversed solution runs
+        // backwards, negative scale), its centre misfit counting like
+        // reprojection error (kinematic_prior_mm = 1 px).
+        let mut score = r.final_rms_px;
+        if let Some(fk) = &fk_centres {
+            let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = cams_ref
+                .iter()
+                .zip(fk)
+                .map(|(c, k)| (c.inverse().translation.vector, *k))
+                .collect();
+            let num: f64 = pairs.iter().map(|(a, b)| a.dot(b)).sum();
+            let den: f64 = pairs.iter().map(|(a, _)| a.norm_squared()).sum();
+            if den > 1e-12 && num > 0.0 {
+                let sc = num / den;
+                let sq: f64 = pairs.iter().map(|(a, b)| (a * sc - b).norm_squared()).sum();
+                score += (sq / pairs.len() as f64).sqrt() / (cfg.kinematic_prior_mm * 1e-3);
+            } else if method != InitMethod::SmallMotion {
+                // Moving the wrong way (or not at all) against the arm.
+                score = f64::INFINITY;
+            }
+        }
+        if best.as_ref().is_none_or(|b| score < b.0) {
+            best = Some((score, (method, cams_ref, pts_ref), r));
         }
     }
-    let Some((_, (method, cams_ref, pts_ref), init_ba)) = best else {
+    let Some((_, (method, cams_ref, pts_ref), init_ba)) = best.filter(|b| b.0.is_finite()) else {
         return SparseModel::failed(
             ReconStatus::Diverged("initial reconstruction: degenerate motion".into()),
             n,
