@@ -119,6 +119,13 @@ pub struct DenseConfig {
     /// object; without them the far finger has nothing to touch. Default
     /// true.
     pub close_unseen: bool,
+    /// Thinned surface voxels are grouped into islands (voxels within two
+    /// cells of each other); islands smaller than this fraction of the
+    /// largest are dropped before the solid is filled. Default 0.1:
+    /// measured on the stapler, a stray patch of 5-10 voxels 8 cm above
+    /// the object filled into a blob the planner then grasped (0: keep
+    /// all).
+    pub island_fraction: f64,
     /// A cell is carved by silhouettes when it lies outside the model's
     /// silhouette in at least this fraction of the views that see it.
     /// Default 0.5: a surface seen from one side has silhouettes that miss
@@ -158,6 +165,7 @@ impl Default for DenseConfig {
             thin_half_length_vox: 3.0,
             thin_max_angle_deg: 60.0,
             close_unseen: true,
+            island_fraction: 0.1,
             silhouette_fraction: 0.5,
             carve_every: 4,
             hierarchy: HierarchyConfig::default(),
@@ -257,6 +265,8 @@ pub struct DenseReport {
     pub vote_threshold: f32,
     /// Surface voxels after thinning (level A), seen ones only.
     pub surface_voxels: usize,
+    /// Thinned voxels dropped as small islands.
+    pub island_voxels_dropped: usize,
     /// Surface voxels added on the solid's unseen boundary.
     pub closure_voxels: usize,
     /// Solid voxels.
@@ -846,6 +856,54 @@ fn keep_cells(cells: Vec<([i32; 3], Cell)>, cfg: &DenseConfig) -> (Vec<VotedVoxe
     (kept, n, threshold)
 }
 
+/// Drops the islands of `surface` (voxels linked when within two cells in
+/// every axis) smaller than `fraction` of the largest island. Order kept.
+pub fn drop_islands(surface: Vec<SurfaceVoxel>, fraction: f64) -> Vec<SurfaceVoxel> {
+    if fraction <= 0.0 || surface.is_empty() {
+        return surface;
+    }
+    let at: std::collections::HashMap<[i32; 3], usize> = surface
+        .iter()
+        .enumerate()
+        .map(|(k, v)| (v.index, k))
+        .collect();
+    let mut label = vec![usize::MAX; surface.len()];
+    let mut sizes = Vec::new();
+    for start in 0..surface.len() {
+        if label[start] != usize::MAX {
+            continue;
+        }
+        let id = sizes.len();
+        let mut stack = vec![start];
+        label[start] = id;
+        let mut n = 0;
+        while let Some(k) = stack.pop() {
+            n += 1;
+            let c = surface[k].index;
+            for dx in -2..=2 {
+                for dy in -2..=2 {
+                    for dz in -2..=2 {
+                        if let Some(&j) = at.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
+                            if label[j] == usize::MAX {
+                                label[j] = id;
+                                stack.push(j);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        sizes.push(n);
+    }
+    let largest = sizes.iter().copied().max().unwrap_or(0) as f64;
+    surface
+        .into_iter()
+        .zip(label)
+        .filter(|(_, l)| sizes[*l] as f64 >= fraction * largest)
+        .map(|(v, _)| v)
+        .collect()
+}
+
 /// The paper's thinning (5.1) of voted voxels in the grid at `origin`:
 /// returns one-voxel-thick surface voxels (see the module doc), sorted by
 /// index.
@@ -1296,6 +1354,9 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     report.vote_ms = t1.elapsed().as_secs_f64() * 1e3;
     let t2 = Instant::now();
     let surface = thin(&voted, &origin, cfg);
+    let before = surface.len();
+    let surface = drop_islands(surface, cfg.island_fraction);
+    report.island_voxels_dropped = before - surface.len();
     report.surface_voxels = surface.len();
     report.thin_ms = t2.elapsed().as_secs_f64() * 1e3;
     if surface.is_empty() {
@@ -1759,5 +1820,26 @@ mod tests {
             })
             .count();
         assert!(off * 50 < solid.len(), "{off} of {} outside", solid.len());
+    }
+
+    #[test]
+    fn small_islands_are_dropped_and_the_object_kept() {
+        let vox = |i: i32, j: i32, k: i32| SurfaceVoxel {
+            index: [i, j, k],
+            position: Point3::new(i as f64, j as f64, k as f64),
+            normal: Vec3::z(),
+        };
+        // A 10 x 10 sheet with a one-cell gap row (still one island), and a
+        // 3-voxel patch 10 cells away.
+        let mut s: Vec<SurfaceVoxel> = (0..10)
+            .flat_map(|i| (0..10).filter(|j| *j != 5).map(move |j| vox(i, j, 0)))
+            .collect();
+        s.extend([vox(20, 0, 0), vox(21, 0, 0), vox(20, 1, 0)]);
+        let kept = drop_islands(s.clone(), 0.1);
+        assert_eq!(kept.len(), 90);
+        assert!(kept.iter().all(|v| v.index[0] < 10));
+        assert_eq!(drop_islands(s.clone(), 0.0).len(), 93);
+        // An island of a fraction's size survives.
+        assert_eq!(drop_islands(s, 0.03).len(), 93);
     }
 }
