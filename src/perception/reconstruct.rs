@@ -779,6 +779,18 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     // First guess of the metric depth of the points' centroid: the laser's
     // range from the first camera to the object's centre.
     let cam0_from_world = input.world_from_first_cam.inverse();
+    // Each frame's FK camera pose in the reference (first camera) frame,
+    // `ref_from_cam` (None where the robot's own pose is unknown).
+    let fk_ref: Vec<Option<Iso3>> = (0..n)
+        .map(|f| {
+            input
+                .own_cams
+                .get(f)
+                .copied()
+                .flatten()
+                .map(|c| cam0_from_world * c)
+        })
+        .collect();
     let first_depth = match &input.laser {
         Some(l) => {
             let c = cam0_from_world * Point3::new(l.centre_xy[0], l.centre_xy[1], l.scan_z);
@@ -857,17 +869,9 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     // the small-motion start both fall into a wrong depth, as on the
     // narrow stapler).
     if cfg.kinematic_prior_mm > 0.0 {
-        let ref_from_world = input.world_from_first_cam.inverse();
         let fk: Option<Vec<Iso3>> = picks
             .iter()
-            .map(|&f| {
-                input
-                    .own_cams
-                    .get(f)
-                    .copied()
-                    .flatten()
-                    .map(|c| (ref_from_world * c).inverse())
-            })
+            .map(|&f| fk_ref[f].map(|p| p.inverse()))
             .collect();
         if let Some(cams) = fk {
             let (a, b) = (cams[0], cams[cams.len() - 1]);
@@ -896,17 +900,9 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     // (with the kinematic prior on and every initial frame's FK known).
     let fk_centres: Option<Vec<Vector3<f64>>> = (cfg.kinematic_prior_mm > 0.0)
         .then(|| {
-            let ref_from_world = input.world_from_first_cam.inverse();
             picks
                 .iter()
-                .map(|&f| {
-                    input
-                        .own_cams
-                        .get(f)
-                        .copied()
-                        .flatten()
-                        .map(|c| (ref_from_world * c).translation.vector)
-                })
+                .map(|&f| fk_ref[f].map(|p| p.translation.vector))
                 .collect()
         })
         .flatten();
@@ -957,12 +953,8 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
                 .zip(fk)
                 .map(|(c, k)| (c.inverse().translation.vector, *k))
                 .collect();
-            let num: f64 = pairs.iter().map(|(a, b)| a.dot(b)).sum();
-            let den: f64 = pairs.iter().map(|(a, _)| a.norm_squared()).sum();
-            if den > 1e-12 && num > 0.0 {
-                let sc = num / den;
-                let sq: f64 = pairs.iter().map(|(a, b)| (a * sc - b).norm_squared()).sum();
-                score += (sq / pairs.len() as f64).sqrt() / (cfg.kinematic_prior_mm * 1e-3);
+            if let Some((_, rms)) = centre_scale_fit(&pairs) {
+                score += rms / (cfg.kinematic_prior_mm * 1e-3);
             } else if method != InitMethod::SmallMotion {
                 // Moving the wrong way (or not at all) against the arm.
                 score = f64::INFINITY;
@@ -1003,17 +995,9 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
             for p in &mut st.pts {
                 *p *= s0;
             }
-            let ref_from_world = input.world_from_first_cam.inverse();
-            st.centre_targets = (0..n)
-                .map(|f| {
-                    input.own_cams.get(f).copied().flatten().map(|c| {
-                        let ref_from_cam = ref_from_world * c;
-                        (
-                            ref_from_cam.translation.vector,
-                            ref_from_cam.rotation.inverse(),
-                        )
-                    })
-                })
+            st.centre_targets = fk_ref
+                .iter()
+                .map(|p| p.map(|p| (p.translation.vector, p.rotation.inverse())))
                 .collect();
             st.prior_weight = 1.0 / (cfg.kinematic_prior_mm * 1e-3);
             if cfg.kinematic_prior_deg > 0.0 {
@@ -1276,6 +1260,14 @@ fn kinematic_scale(st: &State, input: &ReconstructInput) -> Option<(f64, f64, us
     if pairs.len() < 3 {
         return None;
     }
+    centre_scale_fit(&pairs).map(|(s, rms)| (s, rms, pairs.len()))
+}
+
+/// The positive factor `s` minimising `sum |s a - b|^2` over `pairs`
+/// (a: reconstructed camera centres, b: FK ones, same origin) and the RMS
+/// residual there (m); None when the centres have no baseline or the fit
+/// is not positive (a path running backwards).
+fn centre_scale_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<(f64, f64)> {
     let num: f64 = pairs.iter().map(|(a, b)| a.dot(b)).sum();
     let den: f64 = pairs.iter().map(|(a, _)| a.norm_squared()).sum();
     if den <= 1e-12 || !(num / den).is_finite() || num <= 0.0 {
@@ -1283,7 +1275,7 @@ fn kinematic_scale(st: &State, input: &ReconstructInput) -> Option<(f64, f64, us
     }
     let s = num / den;
     let sq: f64 = pairs.iter().map(|(a, b)| (a * s - b).norm_squared()).sum();
-    Some((s, (sq / pairs.len() as f64).sqrt(), pairs.len()))
+    Some((s, (sq / pairs.len().max(1) as f64).sqrt()))
 }
 
 /// Scales the reference-frame reconstruction about the first camera so that
