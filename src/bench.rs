@@ -131,9 +131,15 @@ pub fn run_bench(
         },
     );
     let episode_s = t.elapsed().as_secs_f64();
+    let stages: Vec<String> = out
+        .stage_s
+        .iter()
+        .map(|(n, t)| format!("{n} {t:.2} s"))
+        .collect();
     progress(&format!(
-        "{first}: episode {} in {episode_s:.1} s",
-        if out.success { "succeeded" } else { "failed" }
+        "{first}: episode {} in {episode_s:.1} s ({})",
+        if out.success { "succeeded" } else { "failed" },
+        stages.join(", ")
     ));
     let mut rows = vec![
         row(

@@ -283,6 +283,24 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         if let Some(p) = num(&r.outcome, &["plan", "planning_ms"]) {
             times.entry("planning_ms").or_default().push(p);
         }
+        // Per-stage wall times of the trial (`stage_s`: [name, s] pairs).
+        if let Some(st) = r.outcome["stage_s"].as_array() {
+            for (name, key) in [
+                ("settle", "stage_settle_s"),
+                ("model", "stage_model_s"),
+                ("plan", "stage_plan_s"),
+                ("execute", "stage_execute_s"),
+                ("deliver", "stage_deliver_s"),
+            ] {
+                if let Some(t) = st
+                    .iter()
+                    .find(|e| e[0].as_str() == Some(name))
+                    .and_then(|e| e[1].as_f64())
+                {
+                    times.entry(key).or_default().push(t);
+                }
+            }
+        }
         let rc = &r.outcome["reconstruction"];
         if rc.is_object() {
             for (key, field) in [

@@ -191,8 +191,19 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     // One renderer per trial, made when first needed (observation, report
     // images).
     let mut renderer: Option<crate::render::Renderer> = None;
+    let mut mark = Instant::now();
+    // Wall time per stage, added up under each name.
+    let mut stage = |out: &mut Outcome, name: &str| {
+        let dt = mark.elapsed().as_secs_f64();
+        match out.stage_s.iter_mut().find(|(n, _)| n == name) {
+            Some(e) => e.1 += dt,
+            None => out.stage_s.push((name.to_string(), dt)),
+        }
+        mark = Instant::now();
+    };
     let res = (|| -> Result<(), String> {
         settle(&mut sim, scene.physics.settle_s, &mut judge).map_err(|e| e.to_string())?;
+        stage(out, "settle");
         let target = &scene.objects[0];
         // Candidate grasps (with the base pose each needs), best first.
         let mut queue: Vec<(Grasp, Option<[f64; 3]>)> = Vec::new();
@@ -234,6 +245,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                     let n = m.surface.len();
                     (m, n, None)
                 };
+                stage(out, "model");
                 let model = voxel_model.insert(built);
                 let robot = &scene.robot.model;
                 let map = base_map(&scene);
@@ -245,6 +257,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                 };
                 let cfg = planner_config(&opts.planner_config, &scene);
                 let p = plan(model, &ctx, &cfg, opts.planner);
+                stage(out, "plan");
                 summary_plan = Some(crate::eval::outcome::PlanSummary {
                     search: p.search.name().into(),
                     candidates: p.candidates,
@@ -285,6 +298,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                         crate::reconstruction::model_image(&scene, r, model, observed, &top, eye)
                     });
                     save_artifact(out, dir, "model.png", r);
+                    stage(out, "images");
                 }
                 if queue.is_empty() {
                     out.plan = summary_plan;
@@ -399,6 +413,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
             out.failure = last_failure;
             return Ok(());
         }
+        stage(out, "execute");
         let (lift, shake, failure) = judge.verdict();
         out.lift = lift;
         out.shake = shake;
@@ -430,6 +445,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
                 });
             }
             out.delivery = Some(j);
+            stage(out, "deliver");
         }
         Ok(())
     })();
@@ -449,6 +465,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
             .map_err(|e| e.to_string())
         });
         save_artifact(out, dir, "lift.png", r);
+        stage(out, "images");
     }
     res
 }

@@ -29,6 +29,13 @@ fn the_bottle_is_lifted_on_its_reconstructed_model() {
     assert!(r["surface_voxels"].as_u64().unwrap() > 300, "{o}");
     assert!(o["plan"]["feasible"].as_u64().unwrap() > 0, "{o}");
     assert!(o["lift"]["lifted_m"].as_f64().unwrap() > 0.08, "{o}");
+    // Every stage's wall time, in order, adding up to the trial's.
+    let stages: Vec<(String, f64)> = serde_json::from_value(o["stage_s"].clone()).unwrap();
+    let names: Vec<&str> = stages.iter().map(|s| s.0.as_str()).collect();
+    assert_eq!(names, ["settle", "model", "plan", "execute"], "{o}");
+    let sum: f64 = stages.iter().map(|s| s.1).sum();
+    let wall = o["wall_s"].as_f64().unwrap();
+    assert!(sum <= wall && sum > 0.9 * wall, "{sum} of {wall} s: {o}");
 }
 
 #[test]

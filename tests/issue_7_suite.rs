@@ -62,6 +62,7 @@ fn outcomes(results: &Path) -> BTreeMap<String, serde_json::Value> {
         let id = v["trial"].as_str().unwrap().to_string();
         let o = v["outcome"].as_object_mut().unwrap();
         o.remove("wall_s");
+        o.remove("stage_s");
         if let Some(p) = o.get_mut("plan").and_then(|p| p.as_object_mut()) {
             p.remove("planning_ms");
         }

@@ -160,6 +160,12 @@ pub struct Outcome {
     pub sim_time_s: f64,
     /// Wall-clock time of the trial, s.
     pub wall_s: f64,
+    /// Wall-clock time of each stage the trial went through, s, in order:
+    /// `settle`, `model` (the oracle voxel model, or localise + observe +
+    /// reconstruct: the `reconstruction` summary splits that further),
+    /// `plan`, `execute` (base drive, approach, grasp, lift, hold, shake,
+    /// with the fallbacks), `deliver`, `images` (report images).
+    pub stage_s: Vec<(String, f64)>,
 }
 
 impl Outcome {
