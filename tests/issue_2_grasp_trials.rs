@@ -128,8 +128,12 @@ fn same_scene_and_seed_give_bit_identical_outcomes() {
         if let Some(p) = o.plan.as_mut() {
             p.planning_ms = 0.0;
         }
+        for s in &mut o.stage_s {
+            s.1 = 0.0;
+        }
     }
     assert!(a.plan.is_some());
+    assert!(!a.stage_s.is_empty());
     assert_eq!(a.to_json_line(), b.to_json_line());
 }
 
