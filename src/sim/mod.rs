@@ -156,27 +156,29 @@ fn with_planar_base(robot: &urdf_rs::Robot, root: &str) -> urdf_rs::Robot {
         mimic: None,
         safety_controller: None,
     };
-    r.joints.push(joint(
-        PLANAR_JOINTS[0],
-        urdf_rs::JointType::Prismatic,
-        names[0],
-        names[1],
-        [1.0, 0.0, 0.0],
-    ));
-    r.joints.push(joint(
-        PLANAR_JOINTS[1],
-        urdf_rs::JointType::Prismatic,
-        names[1],
-        names[2],
-        [0.0, 1.0, 0.0],
-    ));
-    r.joints.push(joint(
-        PLANAR_JOINTS[2],
-        urdf_rs::JointType::Continuous,
-        names[2],
-        root,
-        [0.0, 0.0, 1.0],
-    ));
+    let chain = [
+        (
+            urdf_rs::JointType::Prismatic,
+            names[0],
+            names[1],
+            [1.0, 0.0, 0.0],
+        ),
+        (
+            urdf_rs::JointType::Prismatic,
+            names[1],
+            names[2],
+            [0.0, 1.0, 0.0],
+        ),
+        (
+            urdf_rs::JointType::Continuous,
+            names[2],
+            root,
+            [0.0, 0.0, 1.0],
+        ),
+    ];
+    for (name, (kind, parent, child, axis)) in PLANAR_JOINTS.iter().zip(chain) {
+        r.joints.push(joint(name, kind, parent, child, axis));
+    }
     r
 }
 
