@@ -303,7 +303,7 @@ pub struct PhysicsSpec {
     /// has a `[delivery]`, else `kinematic`). Measured: `kinematic` drops
     /// the carried bottle within 10-20 cm of driving; `planar` delivers it,
     /// but its oracle grasps of the stapler and the toy rotate in the pads
-    /// (tilt 85-90 deg against 7 deg), for a reason not yet found.
+    /// (tilt 84-104 deg against 7-10 deg), for a reason not yet found.
     #[serde(default)]
     pub base_joints: BaseJoints,
 }
