@@ -89,7 +89,18 @@ fn descend(model: &RobotModel, target: &Iso3, q0: &[f64], o: &IkOptions) -> (Vec
     };
     let mut c = cost(&q);
     let mut lambda = 1e-3;
-    for _ in 0..o.max_iters {
+    // Cost 10 iterations ago: the descent stops when it has gained less
+    // than 1 % over the last 10 (a pose out of the arm's reach in
+    // orientation converges to a floor above the tolerance; crawling on
+    // would cost iterations without changing the answer).
+    let mut c_back = c;
+    for it in 0..o.max_iters {
+        if it % 10 == 9 {
+            if c > 0.99 * c_back {
+                break;
+            }
+            c_back = c;
+        }
         let (cur, jac) = model.fk_jacobian(&q);
         let (dp, dr) = pose_error(target, &cur);
         let mut e = nalgebra::DVector::zeros(6);
