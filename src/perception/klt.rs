@@ -52,24 +52,26 @@ impl FloatImage {
         a * (1.0 - fy) + b * fy
     }
 
-    /// The (2 r + 1)^2 patch centred on array coordinates (x, y), row-major,
-    /// bilinearly interpolated: all samples share one fractional offset, so
-    /// the weights are computed once (fast path when the patch lies inside;
+    /// The patch of 2 r + 1 rows and `cols` columns whose top-left sample
+    /// is at array coordinates (x - r, y - r), row-major, bilinearly
+    /// interpolated: all samples share one fractional offset, so the
+    /// weights are computed once (fast path when the patch lies inside;
     /// clamped samples otherwise).
-    fn patch(&self, x: f32, y: f32, r: i32, out: &mut Vec<f32>) {
+    fn patch(&self, x: f32, y: f32, r: i32, cols: usize, out: &mut Vec<f32>) {
+        let rows = (2 * r + 1) as usize;
         out.clear();
+        out.resize(rows * cols, 0.0);
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = (x - x0, y - y0);
         let (xi, yi) = (x0 as i64, y0 as i64);
         let inside = xi - r as i64 >= 0
             && yi - r as i64 >= 0
-            && xi + r as i64 + 1 < self.width as i64
+            && xi - r as i64 + (cols as i64) < self.width as i64
             && yi + r as i64 + 1 < self.height as i64;
         if !inside {
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    out.push(self.sample(x + dx as f32, y + dy as f32));
-                }
+            for (k, o) in out.iter_mut().enumerate() {
+                let (dx, dy) = ((k % cols) as f32 - r as f32, (k / cols) as f32 - r as f32);
+                *o = self.sample(x + dx, y + dy);
             }
             return;
         }
@@ -80,15 +82,69 @@ impl FloatImage {
             fx * fy,
         );
         let w = self.width;
-        for dy in -r..=r {
-            let row = (yi + dy as i64) as usize * w;
-            let base = row + (xi - r as i64) as usize;
-            let a = &self.data[base..base + (2 * r + 2) as usize];
-            let b = &self.data[base + w..base + w + (2 * r + 2) as usize];
-            for i in 0..(2 * r + 1) as usize {
-                out.push(a[i] * w00 + a[i + 1] * w10 + b[i] * w01 + b[i + 1] * w11);
+        for (row, o) in out.chunks_exact_mut(cols).enumerate() {
+            let base = (yi - r as i64 + row as i64) as usize * w + (xi - r as i64) as usize;
+            let a = &self.data[base..base + cols + 1];
+            let b = &self.data[base + w..base + w + cols + 1];
+            for i in 0..cols {
+                o[i] = a[i] * w00 + a[i + 1] * w10 + b[i] * w01 + b[i + 1] * w11;
             }
         }
+    }
+
+    /// The LK mismatch vector (see [`mismatch`]) of the window of half size
+    /// `r` centred on array coordinates (x, y) against the template `tpl`
+    /// with gradients `gx`, `gy` (row-major, (2 r + 1)^2), sampled
+    /// bilinearly on the fly; `None` if the window is not wholly inside the
+    /// image. `lanes` is scratch space. Accumulates per window column, so
+    /// that every row is one vectorisable pass.
+    #[allow(clippy::too_many_arguments)]
+    fn mismatch_inside(
+        &self,
+        x: f32,
+        y: f32,
+        r: i32,
+        tpl: &[f32],
+        gx: &[f32],
+        gy: &[f32],
+        lanes: &mut Vec<f32>,
+    ) -> Option<(f32, f32)> {
+        let side = (2 * r + 1) as usize;
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let (xi, yi) = (x0 as i64, y0 as i64);
+        let inside = xi - r as i64 >= 0
+            && yi - r as i64 >= 0
+            && xi - r as i64 + (side as i64) < self.width as i64
+            && yi + r as i64 + 1 < self.height as i64;
+        let n = side * side;
+        if !inside || tpl.len() < n || gx.len() < n || gy.len() < n {
+            return None;
+        }
+        let (w00, w10, w01, w11) = (
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        );
+        lanes.clear();
+        lanes.resize(2 * side, 0.0);
+        let (ax, ay) = lanes.split_at_mut(side);
+        let w = self.width;
+        for row in 0..side {
+            let base = (yi - r as i64 + row as i64) as usize * w + (xi - r as i64) as usize;
+            let a = &self.data[base..base + side + 1];
+            let b = &self.data[base + w..base + w + side + 1];
+            let k = row * side;
+            let (t, ggx, ggy) = (&tpl[k..k + side], &gx[k..k + side], &gy[k..k + side]);
+            for i in 0..side {
+                let cur = a[i] * w00 + a[i + 1] * w10 + b[i] * w01 + b[i + 1] * w11;
+                let e = t[i] - cur;
+                ax[i] += e * ggx[i];
+                ay[i] += e * ggy[i];
+            }
+        }
+        Some((ax.iter().sum(), ay.iter().sum()))
     }
 
     /// Half-size image, smoothed with a [1 2 1] / 4 kernel in each direction
@@ -96,26 +152,35 @@ impl FloatImage {
     fn half(&self) -> FloatImage {
         let (w, h) = ((self.width / 2).max(1), (self.height / 2).max(1));
         let (sw, sh) = (self.width, self.height);
-        // Horizontal pass at the even columns.
-        let mut tmp = vec![0f32; w * sh];
-        for y in 0..sh {
-            let r = &self.data[y * sw..(y + 1) * sw];
-            for x in 0..w {
-                let c = 2 * x;
-                let l = r[c.saturating_sub(1)];
-                let m = r[c.min(sw - 1)];
-                let rr = r[(c + 1).min(sw - 1)];
-                tmp[y * w + x] = 0.25 * l + 0.5 * m + 0.25 * rr;
-            }
-        }
-        // Vertical pass at the even rows.
-        let mut data = vec![0f32; w * h];
-        for y in 0..h {
+        // Vertical pass at the even rows (whole rows: vectorisable), then
+        // the horizontal pass at the even columns of those rows only.
+        let mut tmp = vec![0f32; sw * h];
+        for (y, out) in tmp.chunks_exact_mut(sw).enumerate() {
             let c = 2 * y;
             let (u, m, d) = (c.saturating_sub(1), c.min(sh - 1), (c + 1).min(sh - 1));
-            for x in 0..w {
-                data[y * w + x] =
-                    0.25 * tmp[u * w + x] + 0.5 * tmp[m * w + x] + 0.25 * tmp[d * w + x];
+            let (ru, rm, rd) = (
+                &self.data[u * sw..(u + 1) * sw],
+                &self.data[m * sw..(m + 1) * sw],
+                &self.data[d * sw..(d + 1) * sw],
+            );
+            for x in 0..sw {
+                out[x] = 0.25 * ru[x] + 0.5 * rm[x] + 0.25 * rd[x];
+            }
+        }
+        let mut data = vec![0f32; w * h];
+        let edge = |r: &[f32], x: usize| {
+            let c = 2 * x;
+            0.25 * r[c.saturating_sub(1)] + 0.5 * r[c.min(sw - 1)] + 0.25 * r[(c + 1).min(sw - 1)]
+        };
+        for (r, t) in tmp.chunks_exact(sw).zip(data.chunks_exact_mut(w)) {
+            // Interior columns need no clamping.
+            let inner = ((sw - 1) / 2).min(w);
+            for x in 1..inner {
+                t[x] = 0.25 * r[2 * x - 1] + 0.5 * r[2 * x] + 0.25 * r[2 * x + 1];
+            }
+            t[0] = edge(r, 0);
+            for x in inner.max(1)..w {
+                t[x] = edge(r, x);
             }
         }
         FloatImage {
@@ -218,58 +283,49 @@ pub fn good_features(
     if cw == 0 || ch == 0 {
         return Vec::new();
     }
-    let mut gxx = vec![0f32; cw * ch];
-    let mut gxy = vec![0f32; cw * ch];
-    let mut gyy = vec![0f32; cw * ch];
-    for y in 0..ch {
-        for x in 0..cw {
-            let (px, py) = (x + x0, y + y0);
-            let ix = (img.at(px + 1, py) - img.at(px - 1, py)) * 0.5;
-            let iy = (img.at(px, py + 1) - img.at(px, py - 1)) * 0.5;
-            let k = y * cw + x;
-            gxx[k] = ix * ix;
-            gxy[k] = ix * iy;
-            gyy[k] = iy * iy;
-        }
-    }
-    // 5 x 5 box sums by separable running sums (O(1) per pixel).
-    let box5 = |src: &[f32]| {
-        let mut rows = vec![0f32; cw * ch];
-        for y in 0..ch {
-            let r = &src[y * cw..(y + 1) * cw];
-            let mut acc: f32 = r.iter().take(5).sum();
-            for x in 2..cw.saturating_sub(2) {
-                rows[y * cw + x] = acc;
-                if x + 3 < cw {
-                    acc += r[x + 3] - r[x - 2];
-                }
-            }
-        }
-        let mut out = vec![0f32; cw * ch];
-        for x in 0..cw {
-            let mut acc: f32 = (0..5.min(ch)).map(|y| rows[y * cw + x]).sum();
-            for y in 2..ch.saturating_sub(2) {
-                out[y * cw + x] = acc;
-                if y + 3 < ch {
-                    acc += rows[(y + 3) * cw + x] - rows[(y - 2) * cw + x];
-                }
-            }
-        }
-        out
-    };
-    let (sa, sb, sc) = (box5(&gxx), box5(&gxy), box5(&gyy));
+    // One pass down the window: the gradient products (central
+    // differences) of each row go into a ring of the last five rows, whose
+    // column sums are kept running; five columns of those sums are the
+    // 5 x 5 box sums of the row two above, whose minimum eigenvalue is
+    // its score (zero within 2 pixels of the window's border).
     let mut score = vec![0f32; cw * ch];
-    let mut best = 0f32;
-    for y in 2..ch.saturating_sub(2) {
-        for x in 2..cw.saturating_sub(2) {
-            let k = y * cw + x;
-            let (a, b, c) = (sa[k], sb[k], sc[k]);
+    let mut ring = vec![0f32; 5 * 3 * cw];
+    let mut cols = vec![0f32; 3 * cw];
+    for y in 0..ch {
+        let py = y + y0;
+        let mid = &img.data[py * w + x0 - 1..py * w + x1 + 1];
+        let up = &img.data[(py - 1) * w + x0..(py - 1) * w + x1];
+        let down = &img.data[(py + 1) * w + x0..(py + 1) * w + x1];
+        let slot = &mut ring[(y % 5) * 3 * cw..(y % 5 + 1) * 3 * cw];
+        let (cxx, rest) = cols.split_at_mut(cw);
+        let (cxy, cyy) = rest.split_at_mut(cw);
+        let (rxx, rest) = slot.split_at_mut(cw);
+        let (rxy, ryy) = rest.split_at_mut(cw);
+        for x in 0..cw {
+            let ix = (mid[x + 2] - mid[x]) * 0.5;
+            let iy = (down[x] - up[x]) * 0.5;
+            let (pxx, pxy, pyy) = (ix * ix, ix * iy, iy * iy);
+            // The row leaving the ring (zero for the first five).
+            cxx[x] += pxx - rxx[x];
+            cxy[x] += pxy - rxy[x];
+            cyy[x] += pyy - ryy[x];
+            rxx[x] = pxx;
+            rxy[x] = pxy;
+            ryy[x] = pyy;
+        }
+        if y < 4 || cw < 5 {
+            continue;
+        }
+        let out = &mut score[(y - 2) * cw..(y - 1) * cw];
+        for x in 2..cw - 2 {
+            let a = cxx[x - 2] + cxx[x - 1] + cxx[x] + cxx[x + 1] + cxx[x + 2];
+            let b = cxy[x - 2] + cxy[x - 1] + cxy[x] + cxy[x + 1] + cxy[x + 2];
+            let c = cyy[x - 2] + cyy[x - 1] + cyy[x] + cyy[x + 1] + cyy[x + 2];
             let tr = (a + c) * 0.5;
-            let l = tr - ((a - c) * (a - c) * 0.25 + b * b).sqrt();
-            score[k] = l;
-            best = best.max(l);
+            out[x] = tr - ((a - c) * (a - c) * 0.25 + b * b).sqrt();
         }
     }
+    let best = score.iter().copied().fold(0f32, f32::max);
     if best <= 0.0 {
         return Vec::new();
     }
@@ -326,6 +382,8 @@ pub fn track(
     let r = cfg.half_window as i32;
     let mut ext = Vec::new();
     let mut cur = Vec::new();
+    let (mut tpl, mut gx, mut gy) = (Vec::new(), Vec::new(), Vec::new());
+    let mut lanes = Vec::new();
     pts.iter()
         .map(move |p| {
             // Array coordinates (pixel centre at integers).
@@ -340,24 +398,22 @@ pub fn track(
                 // differences on it.
                 let side = (2 * r + 1) as usize;
                 let big = side + 2;
-                a.patch(ux, uy, r + 1, &mut ext);
+                a.patch(ux, uy, r + 1, big, &mut ext);
                 let n = side * side;
-                let mut tpl = Vec::with_capacity(n);
-                let mut gx = Vec::with_capacity(n);
-                let mut gy = Vec::with_capacity(n);
-                let (mut sxx, mut sxy, mut syy) = (0f32, 0f32, 0f32);
+                tpl.clear();
+                gx.clear();
+                gy.clear();
                 for j in 1..=side {
-                    for i in 1..=side {
-                        let ix = (ext[j * big + i + 1] - ext[j * big + i - 1]) * 0.5;
-                        let iy = (ext[(j + 1) * big + i] - ext[(j - 1) * big + i]) * 0.5;
-                        tpl.push(ext[j * big + i]);
-                        gx.push(ix);
-                        gy.push(iy);
-                        sxx += ix * ix;
-                        sxy += ix * iy;
-                        syy += iy * iy;
-                    }
+                    let (up, mid, down) = (
+                        &ext[(j - 1) * big..j * big],
+                        &ext[j * big..(j + 1) * big],
+                        &ext[(j + 1) * big..(j + 2) * big],
+                    );
+                    tpl.extend_from_slice(&mid[1..=side]);
+                    gx.extend((1..=side).map(|i| (mid[i + 1] - mid[i - 1]) * 0.5));
+                    gy.extend((1..=side).map(|i| (down[i] - up[i]) * 0.5));
                 }
+                let (sxx, sxy, syy) = structure(&gx, &gy);
                 let det = sxx * syy - sxy * sxy;
                 let min_eig = ((sxx + syy) - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt()) * 0.5;
                 // The aperture test at full resolution; coarse levels only
@@ -366,19 +422,21 @@ pub fn track(
                     return None;
                 }
                 let mut v = [0f32, 0f32];
+                let eps2 = cfg.epsilon_px * cfg.epsilon_px;
                 for _ in 0..cfg.iterations {
-                    let (mut bx, mut by) = (0f32, 0f32);
-                    b.patch(ux + g[0] + v[0], uy + g[1] + v[1], r, &mut cur);
-                    for k in 0..n {
-                        let e = tpl[k] - cur[k];
-                        bx += e * gx[k];
-                        by += e * gy[k];
-                    }
+                    let (qx, qy) = (ux + g[0] + v[0], uy + g[1] + v[1]);
+                    let (bx, by) = match b.mismatch_inside(qx, qy, r, &tpl, &gx, &gy, &mut lanes) {
+                        Some(m) => m,
+                        None => {
+                            b.patch(qx, qy, r, side, &mut cur);
+                            mismatch(&tpl, &cur, &gx, &gy)
+                        }
+                    };
                     let dvx = (syy * bx - sxy * by) / det;
                     let dvy = (sxx * by - sxy * bx) / det;
                     v[0] += dvx;
                     v[1] += dvy;
-                    if dvx * dvx + dvy * dvy < cfg.epsilon_px * cfg.epsilon_px {
+                    if dvx * dvx + dvy * dvy < eps2 {
                         break;
                     }
                 }
@@ -399,6 +457,60 @@ pub fn track(
                 .then_some(q)
         })
         .collect()
+}
+
+/// The image mismatch vector of one LK step: sum over the window of
+/// (template - current) times the template's x and y gradients. Summed in
+/// eight independent lanes so that the compiler can use SIMD.
+#[inline]
+fn mismatch(tpl: &[f32], cur: &[f32], gx: &[f32], gy: &[f32]) -> (f32, f32) {
+    const L: usize = 8;
+    let n = tpl.len().min(cur.len()).min(gx.len()).min(gy.len());
+    let (mut ax, mut ay) = ([0f32; L], [0f32; L]);
+    let m = n / L * L;
+    for ((t, c), (x, y)) in tpl[..m]
+        .chunks_exact(L)
+        .zip(cur[..m].chunks_exact(L))
+        .zip(gx[..m].chunks_exact(L).zip(gy[..m].chunks_exact(L)))
+    {
+        for i in 0..L {
+            let e = t[i] - c[i];
+            ax[i] += e * x[i];
+            ay[i] += e * y[i];
+        }
+    }
+    let (mut bx, mut by): (f32, f32) = (ax.iter().sum(), ay.iter().sum());
+    for k in m..n {
+        let e = tpl[k] - cur[k];
+        bx += e * gx[k];
+        by += e * gy[k];
+    }
+    (bx, by)
+}
+
+/// The window's gradient structure tensor (sum gx^2, sum gx gy, sum gy^2),
+/// summed in eight lanes like [`mismatch`].
+#[inline]
+fn structure(gx: &[f32], gy: &[f32]) -> (f32, f32, f32) {
+    const L: usize = 8;
+    let n = gx.len().min(gy.len());
+    let m = n / L * L;
+    let (mut a, mut b, mut c) = ([0f32; L], [0f32; L], [0f32; L]);
+    for (x, y) in gx[..m].chunks_exact(L).zip(gy[..m].chunks_exact(L)) {
+        for i in 0..L {
+            a[i] += x[i] * x[i];
+            b[i] += x[i] * y[i];
+            c[i] += y[i] * y[i];
+        }
+    }
+    let (mut sa, mut sb, mut sc): (f32, f32, f32) =
+        (a.iter().sum(), b.iter().sum(), c.iter().sum());
+    for k in m..n {
+        sa += gx[k] * gx[k];
+        sb += gx[k] * gy[k];
+        sc += gy[k] * gy[k];
+    }
+    (sa, sb, sc)
 }
 
 /// One feature track: its id and its positions by frame.
@@ -463,10 +575,12 @@ impl Tracker {
                 })
                 .collect();
             let fwd = track(prev, &pyr, &pts, &self.cfg);
-            let ok: Vec<[f32; 2]> = fwd.iter().map(|q| q.unwrap_or([0.0, 0.0])).collect();
-            let back = track(&pyr, prev, &ok, &self.cfg);
+            // Back only what went forward.
+            let ok: Vec<[f32; 2]> = fwd.iter().flatten().copied().collect();
+            let mut back = track(&pyr, prev, &ok, &self.cfg).into_iter();
             for (k, &i) in alive.iter().enumerate() {
-                let good = match (fwd[k], back[k]) {
+                let b = fwd[k].and_then(|_| back.next().flatten());
+                let good = match (fwd[k], b) {
                     (Some(q), Some(b)) => {
                         let e = ((b[0] - pts[k][0]).powi(2) + (b[1] - pts[k][1]).powi(2)).sqrt();
                         (e <= self.cfg.fb_threshold).then_some(q)
