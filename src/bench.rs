@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::perception::reconstruct::{input_from_observation, reconstruct, track_observation};
 use crate::reconstruction::{run_reconstruction, ReconOptions};
 use crate::render::Renderer;
 
@@ -63,8 +64,9 @@ fn row(
 
 /// Runs the benchmarks on the paper scenes named (catalogue objects under
 /// `scenes/paper/`, found from `scenes_dir`); `progress` gets a line per
-/// step. One reconstruction per object, planning on the oracle model with
-/// both searches, one full episode on the first object.
+/// step. One reconstruction per object (tracking and the sparse stage timed
+/// as the fastest of three runs on the same frames), planning on the
+/// oracle model with both searches, one full episode on the first object.
 pub fn run_bench(
     scenes_dir: &std::path::Path,
     objects: &[&str],
@@ -97,12 +99,32 @@ pub fn run_bench(
     let (mut patch_vote, mut thin_fill, mut observe) = (vec![], vec![], vec![]);
     let (mut obs_plan, mut obs_capture) = (vec![], vec![]);
     let (mut hier, mut flat, mut speedup, mut cand_per_s) = (vec![], vec![], vec![], vec![]);
+    let (mut hier3, mut flat3, mut surface5) = (vec![], vec![], vec![]);
     for o in objects {
         let sc = load(o)?;
-        let run = run_reconstruction(&sc, &mut renderer, &ReconOptions::default())?;
-        let r = &run.model.report;
+        let opts = ReconOptions::default();
+        let run = run_reconstruction(&sc, &mut renderer, &opts)?;
         let frames = run.observation.captures.len().max(1) as f64;
-        klt.push(run.tracked.klt_ms / frames);
+        // Tracking and the sparse reconstruction again on the same frames:
+        // each figure is the fastest of three identical runs (the results
+        // are deterministic; these machines are noisy).
+        let robot = &sc.robot.model;
+        let mut klt_ms = run.tracked.klt_ms;
+        let mut rep = run.model.report.clone();
+        for _ in 0..2 {
+            let t = track_observation(&run.observation, robot, &opts.klt, opts.window_half());
+            klt_ms = klt_ms.min(t.klt_ms);
+            if let Some(input) = input_from_observation(&run.observation, robot, &t.tracker.tracks)
+            {
+                let r = reconstruct(&input, &opts.reconstruct).report;
+                rep.init_ms = rep.init_ms.min(r.init_ms);
+                rep.sequential_ms = rep.sequential_ms.min(r.sequential_ms);
+                rep.global_ms = rep.global_ms.min(r.global_ms);
+                rep.total_ms = rep.total_ms.min(r.total_ms);
+            }
+        }
+        let r = &rep;
+        klt.push(klt_ms / frames);
         init.push(r.init_ms);
         seq.push(r.sequential_ms / r.sequential_frames.max(1) as f64);
         global.push(r.global_ms);
@@ -114,11 +136,18 @@ pub fn run_bench(
             patch_vote.push(d.report.patch_ms + d.report.vote_ms);
             thin_fill.push(d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms);
         }
-        let cmp = crate::trial::compare_planners(&sc, 0.003, &Default::default())?;
+        // The target is for models of 800-1500 surface voxels: the
+        // 5 mm oracle models (949-2271 voxels); the 3 mm ones (2663-6893)
+        // are reported beside them.
+        let cmp = crate::trial::compare_planners(&sc, 0.005, &Default::default())?;
         hier.push(cmp.hierarchical.planning_ms);
         flat.push(cmp.flat.planning_ms);
         speedup.push(cmp.flat.planning_ms / cmp.hierarchical.planning_ms.max(1e-9));
         cand_per_s.push(cmp.flat.candidates as f64 / (cmp.flat.planning_ms * 1e-3).max(1e-9));
+        surface5.push(cmp.model.surface.len() as f64);
+        let cmp3 = crate::trial::compare_planners(&sc, 0.003, &Default::default())?;
+        hier3.push(cmp3.hierarchical.planning_ms);
+        flat3.push(cmp3.flat.planning_ms);
         progress(&format!("{o}: reconstructed and planned"));
     }
     // One full episode on the robot's own model.
@@ -207,12 +236,20 @@ pub fn run_bench(
             "paper 5.1, 4.2, 5.2",
         ),
         row(
+            "model surface voxels, 5 mm",
+            "",
+            surface5,
+            None,
+            None,
+            "oracle model planned on below (paper Fig. 9: 807-1531 points)",
+        ),
+        row(
             "planning, hierarchical",
             "ms",
             hier,
             Some(10.0),
             Some(960.0),
-            "oracle model, F1+F2+F3 (paper: median of Fig. 9 A)",
+            "5 mm oracle model, F1+F2+F3 (paper: median of Fig. 9 A)",
         ),
         row(
             "planning, flat",
@@ -220,7 +257,23 @@ pub fn run_bench(
             flat,
             None,
             Some(7200.0),
-            "oracle model, every level-A voxel (paper: median of Fig. 9 B)",
+            "5 mm oracle model, every level-A voxel (paper: median of Fig. 9 B)",
+        ),
+        row(
+            "planning, hierarchical, 3 mm",
+            "ms",
+            hier3,
+            None,
+            None,
+            "3 mm oracle model (2663-6893 voxels)",
+        ),
+        row(
+            "planning, flat, 3 mm",
+            "ms",
+            flat3,
+            None,
+            None,
+            "3 mm oracle model",
         ),
         row(
             "hierarchy speed-up",

@@ -41,6 +41,17 @@ pub struct ReconOptions {
     pub sparse_only: bool,
 }
 
+impl ReconOptions {
+    /// Half the side of the feature window, px (`window_half_px`, or 140).
+    pub fn window_half(&self) -> f64 {
+        if self.window_half_px > 0.0 {
+            self.window_half_px
+        } else {
+            140.0
+        }
+    }
+}
+
 /// Everything the job produced.
 pub struct ReconRun {
     /// Frames and the laser's answer.
@@ -92,11 +103,7 @@ pub fn reconstruct_in(
     let observe_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let model_r = sim.model().clone();
-    let half = if opts.window_half_px > 0.0 {
-        opts.window_half_px
-    } else {
-        140.0
-    };
+    let half = opts.window_half();
     let tracked = track_observation(&observation, &model_r, &opts.klt, half);
     let model = match input_from_observation(&observation, &model_r, &tracked.tracker.tracks) {
         Some(input) => reconstruct(&input, &opts.reconstruct),
