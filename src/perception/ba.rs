@@ -299,6 +299,9 @@ pub fn bundle_adjust(
     }
     let mut lambda = cfg.initial_lambda;
     let nr = 6 * nc;
+    let mut blocks: Vec<Matrix6<f64>> = Vec::new();
+    let mut ys: Vec<(usize, SMatrix<f64, 6, 3>, SMatrix<f64, 6, 3>)> = Vec::new();
+    let (mut new_cams, mut new_pts) = (cameras.to_vec(), points.to_vec());
     for _ in 0..cfg.max_iterations {
         let mut u = vec![Matrix6::<f64>::zeros(); nc];
         let mut bc = vec![Vector6::<f64>::zeros(); nc];
@@ -351,49 +354,48 @@ pub fn bundle_adjust(
                     a.try_inverse().unwrap_or_else(Matrix3::zeros)
                 })
                 .collect();
-            let mut s = DMatrix::<f64>::zeros(nr, nr);
+            // The reduced camera system, assembled as 6 x 6 blocks (upper
+            // triangle, row-major by camera) and copied into one matrix.
+            blocks.clear();
+            blocks.resize(nc * nc, Matrix6::zeros());
             let mut rhs = DVector::<f64>::zeros(nr);
             for (ci, (uc, b)) in u.iter().zip(&bc).enumerate() {
                 let mut a = *uc;
                 for j in 0..6 {
                     a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
                 }
-                {
-                    let mut v = s.fixed_view_mut::<6, 6>(6 * ci, 6 * ci);
-                    v += &a;
-                }
-                {
-                    let mut v = rhs.fixed_rows_mut::<6>(6 * ci);
-                    v += b;
-                }
+                blocks[ci * nc + ci] += a;
+                let mut v = rhs.fixed_rows_mut::<6>(6 * ci);
+                v += b;
             }
             for (pi, list) in by_point.iter().enumerate() {
-                let ys: Vec<(usize, SMatrix<f64, 6, 3>)> = list
-                    .iter()
-                    .filter_map(|&i| {
-                        let ci = cam_index[ms[i].camera];
-                        (ci != usize::MAX).then(|| (i, w[i] * vinv[pi]))
-                    })
-                    .collect();
-                for (a, (ia, ya)) in ys.iter().enumerate() {
-                    let ca = cam_index[ms[*ia].camera];
+                ys.clear();
+                ys.extend(list.iter().filter_map(|&i| {
+                    let ci = cam_index[ms[i].camera];
+                    (ci != usize::MAX).then(|| (ci, w[i] * vinv[pi], w[i]))
+                }));
+                for (a, (ca, ya, _)) in ys.iter().enumerate() {
                     let sub = ya * bp[pi];
-                    {
-                        let mut v = rhs.fixed_rows_mut::<6>(6 * ca);
-                        v += &-sub;
-                    }
-                    for (ib, _) in &ys[a..] {
-                        let cb = cam_index[ms[*ib].camera];
-                        let blk = ya * w[*ib].transpose();
-                        {
-                            let mut v = s.fixed_view_mut::<6, 6>(6 * ca, 6 * cb);
-                            v += &-blk;
+                    let mut v = rhs.fixed_rows_mut::<6>(6 * ca);
+                    v -= sub;
+                    for (cb, _, wb) in &ys[a..] {
+                        let blk = ya * wb.transpose();
+                        if ca <= cb {
+                            blocks[ca * nc + cb] -= blk;
+                        } else {
+                            blocks[cb * nc + ca] -= blk.transpose();
                         }
-                        if ca != cb {
-                            {
-                                let mut v = s.fixed_view_mut::<6, 6>(6 * cb, 6 * ca);
-                                v += &-blk.transpose();
-                            }
+                    }
+                }
+            }
+            let mut s = DMatrix::<f64>::zeros(nr, nr);
+            for ca in 0..nc {
+                for cb in ca..nc {
+                    let b = &blocks[ca * nc + cb];
+                    for c in 0..6 {
+                        for r in 0..6 {
+                            s[(6 * ca + r, 6 * cb + c)] = b[(r, c)];
+                            s[(6 * cb + c, 6 * ca + r)] = b[(r, c)];
                         }
                     }
                 }
@@ -409,14 +411,14 @@ pub fn bundle_adjust(
             } else {
                 DVector::zeros(0)
             };
-            let mut new_cams = cameras.to_vec();
+            new_cams.copy_from_slice(cameras);
             for (i, c) in new_cams.iter_mut().enumerate() {
                 let ci = cam_index[i];
                 if ci != usize::MAX {
                     *c = perturb(c, &dc.fixed_rows::<6>(6 * ci).into_owned());
                 }
             }
-            let mut new_pts = points.to_vec();
+            new_pts.copy_from_slice(points);
             for (i, p) in new_pts.iter_mut().enumerate() {
                 let pi = pt_index[i];
                 if pi == usize::MAX {
