@@ -64,6 +64,12 @@ pub struct ReconstructConfig {
     /// stapler keeps 16-18 through the initial frames (the texture-less
     /// box at most 14); the factorisation itself needs only a handful.
     pub min_init_points: usize,
+    /// Every start of the initial reconstruction is first bundle-adjusted
+    /// for at most this many LM iterations and scored; only the best goes
+    /// on to convergence. Default 6 (on the six catalogue objects the
+    /// same start wins as with every start converged, at a third of the
+    /// time). 0: every start converges before the choice.
+    pub init_screen_iterations: usize,
     /// Fewest known points to solve a frame's pose. Default 8.
     pub min_pose_points: usize,
     /// Measurements farther than this from their projection are
@@ -118,6 +124,7 @@ impl Default for ReconstructConfig {
             init_frames: 10,
             init_stride: 3,
             min_init_points: 16,
+            init_screen_iterations: 6,
             min_pose_points: 8,
             max_reprojection_px: 4.0,
             min_inlier_fraction: 0.8,
@@ -906,30 +913,29 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
                 .collect()
         })
         .flatten();
-    let mut best: Option<(f64, Candidate, BaReport)> = None;
-    for (method, mut cams_ref, mut pts_ref) in candidates {
-        let ms: Vec<Measurement> = picks
-            .iter()
-            .enumerate()
-            .flat_map(|(ci, &f)| {
-                full.iter().enumerate().filter_map(move |(pi, &ti)| {
-                    uv_at(&input.tracks[ti], f).map(|uv| Measurement {
-                        camera: ci,
-                        point: pi,
-                        uv,
-                    })
+    let ms: Vec<Measurement> = picks
+        .iter()
+        .enumerate()
+        .flat_map(|(ci, &f)| {
+            full.iter().enumerate().filter_map(move |(pi, &ti)| {
+                uv_at(&input.tracks[ti], f).map(|uv| Measurement {
+                    camera: ci,
+                    point: pi,
+                    uv,
                 })
             })
-            .collect();
-        let mut fixed = vec![false; picks.len()];
-        fixed[0] = true;
-        let pts_free = vec![false; pts_ref.len()];
+        })
+        .collect();
+    let mut fixed = vec![false; picks.len()];
+    fixed[0] = true;
+    let pts_free = vec![false; full.len()];
+    let adjust = |cams_ref: &mut Vec<Iso3>, pts_ref: &mut Vec<Vector3<f64>>, iterations: usize| {
         let d_last = cams_ref[picks.len() - 1].translation.vector.norm();
         let anchor = (d_last > 1e-6).then_some((picks.len() - 1, d_last));
-        let r = ba::bundle_adjust(
+        ba::bundle_adjust(
             &k,
-            &mut cams_ref,
-            &mut pts_ref,
+            cams_ref,
+            pts_ref,
             &ms,
             &fixed,
             &pts_free,
@@ -938,14 +944,16 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
                 ..Default::default()
             },
             &BaConfig {
-                max_iterations: cfg.ba.max_iterations * 2,
+                max_iterations: iterations,
                 ..cfg.ba
             },
-        );
-        // With the kinematic prior, a start must also agree with the FK
-        // camera path (scaled to it: the depth-reversed solution runs
-        // backwards, negative scale), its centre misfit counting like
-        // reprojection error (kinematic_prior_mm = 1 px).
+        )
+    };
+    // With the kinematic prior, a start must also agree with the FK
+    // camera path (scaled to it: the depth-reversed solution runs
+    // backwards, negative scale), its centre misfit counting like
+    // reprojection error (kinematic_prior_mm = 1 px).
+    let score = |method: InitMethod, cams_ref: &[Iso3], r: &BaReport| {
         let mut score = r.final_rms_px;
         if let Some(fk) = &fk_centres {
             let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = cams_ref
@@ -960,8 +968,29 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
                 score = f64::INFINITY;
             }
         }
-        if best.as_ref().is_none_or(|b| score < b.0) {
-            best = Some((score, (method, cams_ref, pts_ref), r));
+        score
+    };
+    let full_iterations = cfg.ba.max_iterations * 2;
+    let screen = if candidates.len() > 1 && cfg.init_screen_iterations > 0 {
+        cfg.init_screen_iterations.min(full_iterations)
+    } else {
+        full_iterations
+    };
+    let mut best: Option<(f64, Candidate, BaReport)> = None;
+    for (method, mut cams_ref, mut pts_ref) in candidates {
+        let r = adjust(&mut cams_ref, &mut pts_ref, screen);
+        let sc = score(method, &cams_ref, &r);
+        if best.as_ref().is_none_or(|b| sc < b.0) {
+            best = Some((sc, (method, cams_ref, pts_ref), r));
+        }
+    }
+    // The chosen start goes on to convergence.
+    if let Some((sc, (method, cams_ref, pts_ref), r)) = &mut best {
+        if screen < full_iterations && sc.is_finite() && r.iterations == screen {
+            let more = adjust(cams_ref, pts_ref, full_iterations - screen);
+            r.iterations += more.iterations;
+            r.final_rms_px = more.final_rms_px;
+            *sc = score(*method, cams_ref, r);
         }
     }
     let Some((_, (method, cams_ref, pts_ref), init_ba)) = best.filter(|b| b.0.is_finite()) else {
