@@ -379,11 +379,10 @@ pub fn bundle_adjust(
                     let mut v = rhs.fixed_rows_mut::<6>(6 * ca);
                     v -= sub;
                     for (cb, _, wb) in &ys[a..] {
-                        let blk = ya * wb.transpose();
                         if ca <= cb {
-                            blocks[ca * nc + cb] -= blk;
+                            sub_outer(&mut blocks[ca * nc + cb], ya, wb);
                         } else {
-                            blocks[cb * nc + ca] -= blk.transpose();
+                            sub_outer(&mut blocks[cb * nc + ca], wb, ya);
                         }
                     }
                 }
@@ -456,6 +455,22 @@ pub fn bundle_adjust(
         }
     }
     report
+}
+
+/// `dst -= a b^T` for 6 x 3 blocks, written out over the column-major
+/// storage (the generic product is not inlined and dominated the Schur
+/// complement). Same products and sums in the same order as
+/// `dst -= a * b.transpose()`.
+#[inline]
+fn sub_outer(dst: &mut Matrix6<f64>, a: &SMatrix<f64, 6, 3>, b: &SMatrix<f64, 6, 3>) {
+    let (a, b) = (a.as_slice(), b.as_slice());
+    let d = dst.as_mut_slice();
+    for c in 0..6 {
+        let (b0, b1, b2) = (b[c], b[6 + c], b[12 + c]);
+        for r in 0..6 {
+            d[6 * c + r] -= a[r] * b0 + a[6 + r] * b1 + a[12 + r] * b2;
+        }
+    }
 }
 
 /// Estimates one camera (`cam_from_ref`) from points of known position and
