@@ -66,9 +66,10 @@ pub struct ReconstructConfig {
     pub min_init_points: usize,
     /// Every start of the initial reconstruction is first bundle-adjusted
     /// for at most this many LM iterations and scored; only the best goes
-    /// on to convergence. Default 6 (on the six catalogue objects the
-    /// same start wins as with every start converged, at a third of the
-    /// time). 0: every start converges before the choice.
+    /// on (to `ba.max_iterations` in all). Default 4: on the six catalogue
+    /// objects the trajectories come out as with every start converged
+    /// over twice as many iterations (ATE within 0.1 mm), in a fifth of
+    /// the time. 0: every start converges before the choice.
     pub init_screen_iterations: usize,
     /// Fewest known points to solve a frame's pose. Default 8.
     pub min_pose_points: usize,
@@ -124,7 +125,7 @@ impl Default for ReconstructConfig {
             init_frames: 10,
             init_stride: 3,
             min_init_points: 16,
-            init_screen_iterations: 6,
+            init_screen_iterations: 4,
             min_pose_points: 8,
             max_reprojection_px: 4.0,
             min_inlier_fraction: 0.8,
@@ -970,7 +971,7 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
         }
         score
     };
-    let full_iterations = cfg.ba.max_iterations * 2;
+    let full_iterations = cfg.ba.max_iterations;
     let screen = if candidates.len() > 1 && cfg.init_screen_iterations > 0 {
         cfg.init_screen_iterations.min(full_iterations)
     } else {

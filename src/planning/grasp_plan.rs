@@ -925,6 +925,7 @@ impl<'a> Reach<'a> {
             ik: IkOptions {
                 random_seeds: cfg.ik_random_seeds,
                 max_seeds: cfg.ik_max_seeds,
+                stall_iterations: 10,
                 ..IkOptions::default()
             },
         }

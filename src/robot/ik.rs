@@ -30,6 +30,12 @@ pub struct IkOptions {
     /// home pose, then structured seeds aimed at the target). `usize::MAX`
     /// by default; planning's reachability checks use fewer for speed.
     pub max_seeds: usize,
+    /// Stop a descent that gained less than 1 % over this many iterations
+    /// (0: never; the default). A pose out of the arm's reach in
+    /// orientation converges to a floor above the tolerance, and crawling
+    /// on costs iterations without changing the verdict: planning's
+    /// reachability checks use 10.
+    pub stall_iterations: usize,
 }
 
 impl Default for IkOptions {
@@ -42,6 +48,7 @@ impl Default for IkOptions {
             max_iters: 150,
             random_seeds: 24,
             max_seeds: usize::MAX,
+            stall_iterations: 0,
         }
     }
 }
@@ -89,13 +96,11 @@ fn descend(model: &RobotModel, target: &Iso3, q0: &[f64], o: &IkOptions) -> (Vec
     };
     let mut c = cost(&q);
     let mut lambda = 1e-3;
-    // Cost 10 iterations ago: the descent stops when it has gained less
-    // than 1 % over the last 10 (a pose out of the arm's reach in
-    // orientation converges to a floor above the tolerance; crawling on
-    // would cost iterations without changing the answer).
+    // Cost `stall_iterations` ago (see [`IkOptions::stall_iterations`]).
     let mut c_back = c;
+    let stall = o.stall_iterations;
     for it in 0..o.max_iters {
-        if it % 10 == 9 {
+        if stall > 0 && it % stall == stall - 1 {
             if c > 0.99 * c_back {
                 break;
             }
