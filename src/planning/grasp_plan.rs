@@ -337,11 +337,13 @@ struct P1Data {
     a: Vec3,
     e1: Vec3,
     e2: Vec3,
-    /// Every surface voxel: (t, u, w, index), sorted by t.
-    rel: Vec<(f64, f64, f64, usize)>,
-    /// The voxels within the pads' reach of the closing line, (t, u, w,
-    /// index), contiguous for the per-rotation loops.
-    near: Vec<(f64, f64, f64, usize)>,
+    /// Every surface voxel relative to P1 (t along a, u along e1, w along
+    /// e2), in model order, as separate arrays for the per-rotation loops.
+    rel: Soa,
+    /// The voxels within the pads' reach of the closing line, likewise,
+    /// with their model indices.
+    near: Soa,
+    near_index: Vec<usize>,
     m: f64,
     f2: f64,
 }
@@ -552,6 +554,29 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
     }
 }
 
+/// Points as separate coordinate arrays (t, u, w), m.
+struct Soa {
+    t: Vec<f64>,
+    u: Vec<f64>,
+    w: Vec<f64>,
+}
+
+impl Soa {
+    fn with_capacity(n: usize) -> Soa {
+        Soa {
+            t: Vec::with_capacity(n),
+            u: Vec::with_capacity(n),
+            w: Vec::with_capacity(n),
+        }
+    }
+
+    fn push(&mut self, t: f64, u: f64, w: f64) {
+        self.t.push(t);
+        self.u.push(u);
+        self.w.push(w);
+    }
+}
+
 /// Heap key: bound, not-arm-aligned (aligned first), candidate index.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Key(f64, bool, usize);
@@ -629,24 +654,22 @@ impl Eval<'_> {
         let g = self.ctx.model.gripper;
         let reach_r = (g.pad_width_m.hypot(g.pad_length_m) / 2.0) + self.model.voxel_m;
         let tol = self.cfg.contact_tolerance_m;
-        let rel: Vec<(f64, f64, f64, usize)> = self
-            .model
-            .surface
-            .iter()
-            .enumerate()
-            .map(|(j, o)| {
-                let d = o.position - sv.position;
-                (d.dot(&a), d.dot(&e1), d.dot(&e2), j)
-            })
-            .collect();
+        let nsurf = self.model.surface.len();
+        let mut rel = Soa::with_capacity(nsurf);
+        for o in &self.model.surface {
+            let d = o.position - sv.position;
+            rel.push(d.dot(&a), d.dot(&e1), d.dot(&e2));
+        }
         let r2 = reach_r * reach_r;
-        let near: Vec<(f64, f64, f64, usize)> = rel
-            .iter()
-            .filter(|(t, u, w, _)| {
-                *t >= -(tol + 0.05) && *t <= g.max_opening_m + tol && u * u + w * w <= r2
-            })
-            .copied()
-            .collect();
+        let mut near = Soa::with_capacity(nsurf / 4);
+        let mut near_index = Vec::with_capacity(nsurf / 4);
+        for j in 0..nsurf {
+            let (t, u, w) = (rel.t[j], rel.u[j], rel.w[j]);
+            if t >= -(tol + 0.05) && t <= g.max_opening_m + tol && u * u + w * w <= r2 {
+                near.push(t, u, w);
+                near_index.push(j);
+            }
+        }
         // F2: moments of the solid about the grasp axis, split by the
         // vertical plane through it (independent of the rotation about a).
         let h = a.cross(&Vec3::z());
@@ -684,6 +707,7 @@ impl Eval<'_> {
             e2,
             rel,
             near,
+            near_index,
             m,
             f2,
         }
@@ -731,7 +755,7 @@ impl Eval<'_> {
         self.seen[k] = true;
         let d = self.p1_data(k);
         let rots = self.rotations(k, &d);
-        let mut inside = Vec::with_capacity(d.near.len());
+        let mut inside = Vec::with_capacity(d.near.t.len());
         for (phi, aligned) in rots {
             let mut c = self.candidate(k, &d, phi, &mut inside);
             c.arm_aligned = aligned;
@@ -755,19 +779,28 @@ impl Eval<'_> {
         let (hw, hl) = (g.pad_width_m / 2.0, g.pad_length_m / 2.0);
         let p1 = self.model.surface[k].position;
         let (cphi, sphi) = (phi.cos(), phi.sin());
-        let in_pad =
-            |u: f64, w: f64| (cphi * w - sphi * u).abs() <= hw && (cphi * u + sphi * w).abs() <= hl;
-        // Counter side: the farthest voxel along a inside the footprint.
+        // Counter side: the farthest voxel along a inside the footprint
+        // (the footprint test in chunks, branch-free, then the members).
         let mut t_max = f64::NEG_INFINITY;
         let mut protrudes = false;
         inside.clear();
-        for &(t, u, w, j) in &d.near {
-            if in_pad(u, w) {
-                t_max = t_max.max(t);
-                if t < -tol {
-                    protrudes = true;
+        const L: usize = 8;
+        let n = d.near.t.len();
+        for c0 in (0..n).step_by(L) {
+            let c1 = (c0 + L).min(n);
+            let (us, ws) = (&d.near.u[c0..c1], &d.near.w[c0..c1]);
+            let mut mask = [false; L];
+            for (k, m) in mask.iter_mut().enumerate().take(c1 - c0) {
+                let (u, w) = (us[k], ws[k]);
+                *m = ((cphi * w - sphi * u).abs() <= hw) & ((cphi * u + sphi * w).abs() <= hl);
+            }
+            for (k, &m) in mask.iter().enumerate().take(c1 - c0) {
+                if m {
+                    let t = d.near.t[c0 + k];
+                    t_max = t_max.max(t);
+                    protrudes |= t < -tol;
+                    inside.push((t, d.near_index[c0 + k]));
                 }
-                inside.push((t, j));
             }
         }
         let width = t_max.max(0.0);
@@ -860,23 +893,29 @@ impl Eval<'_> {
         let outer = half + margin / 2.0 + cfg.finger_thickness_m;
         let z_lo = -(g.palm_clearance_m + cfg.approach_m);
         let z_hi = g.finger_tip_m;
-        // Only voxels with |y| <= outer matter.
-        for &(t, u, w, _) in &d.rel {
-            let y = t - half;
-            if y.abs() > outer {
-                continue;
+        // In the hand's frame (x across the pad, y along the closing axis
+        // from the grasp centre, z along the approach), chunk by chunk,
+        // branch-free: only voxels with |y| <= outer and z within the
+        // hand's span matter; the finger slabs reach from the palm to the
+        // tips over the whole approach; the palm face must stay 2 mm clear
+        // at the grasp.
+        const L: usize = 8;
+        let n = d.rel.t.len();
+        let palm_z = -g.palm_clearance_m + 0.002;
+        for c0 in (0..n).step_by(L) {
+            let c1 = (c0 + L).min(n);
+            let (ts, us, ws) = (&d.rel.t[c0..c1], &d.rel.u[c0..c1], &d.rel.w[c0..c1]);
+            let mut hit = false;
+            for k in 0..c1 - c0 {
+                let y = (ts[k] - half).abs();
+                let z = cphi * us[k] + sphi * ws[k];
+                let x = (cphi * ws[k] - sphi * us[k]).abs();
+                let near = (y <= outer) & (z <= z_hi) & (z >= z_lo - 0.03);
+                let finger = (x <= hw) & (z >= z_lo) & (y > half + tol);
+                let palm = (x <= palm_hw) & (z < palm_z);
+                hit |= near & (finger | palm);
             }
-            let z = cphi * u + sphi * w;
-            if z > z_hi || z < z_lo - 0.03 {
-                continue;
-            }
-            let x = (cphi * w - sphi * u).abs();
-            // Finger slabs, from the palm to the tips, over the whole approach.
-            if x <= hw && z >= z_lo && y.abs() > half + tol {
-                return true;
-            }
-            // The palm face (no closer than 2 mm to it at the grasp).
-            if x <= palm_hw && z < -g.palm_clearance_m + 0.002 {
+            if hit {
                 return true;
             }
         }
