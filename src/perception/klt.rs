@@ -231,8 +231,9 @@ pub struct KltConfig {
     pub levels: usize,
     /// LK iterations per level. Default 20.
     pub iterations: usize,
-    /// LK stops iterating at a level when the update is below this, px.
-    /// Default 0.01.
+    /// LK stops iterating at full resolution when the update is below
+    /// this, px (at coarser levels, which only seed the finer ones, below
+    /// four times this). Default 0.01.
     pub epsilon_px: f32,
     /// Forward-backward error above which a track is dropped, pixels.
     /// Default 0.5.
@@ -378,6 +379,20 @@ pub fn track(
     pts: &[[f32; 2]],
     cfg: &KltConfig,
 ) -> Vec<Option<[f32; 2]>> {
+    track_from(prev, next, pts, None, cfg)
+}
+
+/// [`track`] from initial displacements (pixels, one per point; zero where
+/// `guess` is None): the pyramid search starts at the guess scaled to its
+/// coarsest level, so that a good prediction (a track's last motion) needs
+/// fewer iterations. The answer is still the local optimum found by LK.
+pub fn track_from(
+    prev: &Pyramid,
+    next: &Pyramid,
+    pts: &[[f32; 2]],
+    guess: Option<&[[f32; 2]]>,
+    cfg: &KltConfig,
+) -> Vec<Option<[f32; 2]>> {
     let nl = prev.levels.len().min(next.levels.len());
     let r = cfg.half_window as i32;
     let mut ext = Vec::new();
@@ -385,10 +400,17 @@ pub fn track(
     let (mut tpl, mut gx, mut gy) = (Vec::new(), Vec::new(), Vec::new());
     let mut lanes = Vec::new();
     pts.iter()
-        .map(move |p| {
+        .enumerate()
+        .map(move |(i, p)| {
             // Array coordinates (pixel centre at integers).
             let (px, py) = (p[0] - 0.5, p[1] - 0.5);
-            let mut g = [0f32, 0f32];
+            // The guess at the coarsest level.
+            let top = (1u32 << nl.saturating_sub(1)) as f32;
+            let mut g = guess
+                .and_then(|g| g.get(i))
+                .filter(|g| g[0].is_finite() && g[1].is_finite())
+                .map(|g| [g[0] / top, g[1] / top])
+                .unwrap_or([0.0, 0.0]);
             for lvl in (0..nl).rev() {
                 let s = (1u32 << lvl) as f32;
                 let (ux, uy) = (px / s, py / s);
@@ -422,7 +444,14 @@ pub fn track(
                     return None;
                 }
                 let mut v = [0f32, 0f32];
-                let eps2 = cfg.epsilon_px * cfg.epsilon_px;
+                // Coarse levels only seed the finer ones: they stop at a
+                // four times larger step (0.04 px at the default).
+                let eps = if lvl > 0 {
+                    cfg.epsilon_px * 4.0
+                } else {
+                    cfg.epsilon_px
+                };
+                let eps2 = eps * eps;
                 for _ in 0..cfg.iterations {
                     let (qx, qy) = (ux + g[0] + v[0], uy + g[1] + v[1]);
                     let (bx, by) = match b.mismatch_inside(qx, qy, r, &tpl, &gx, &gy, &mut lanes) {
@@ -574,7 +603,21 @@ impl Tracker {
                         .unwrap_or([0.0, 0.0])
                 })
                 .collect();
-            let fwd = track(prev, &pyr, &pts, &self.cfg);
+            // Each track's last motion predicts this frame's (the camera
+            // moves smoothly).
+            let guess: Vec<[f32; 2]> = alive
+                .iter()
+                .map(|&i| {
+                    let p = &self.tracks[i].points;
+                    match p.len() {
+                        n if n >= 2 && p[n - 2].0 + 1 == p[n - 1].0 => {
+                            [p[n - 1].1[0] - p[n - 2].1[0], p[n - 1].1[1] - p[n - 2].1[1]]
+                        }
+                        _ => [0.0, 0.0],
+                    }
+                })
+                .collect();
+            let fwd = track_from(prev, &pyr, &pts, Some(&guess), &self.cfg);
             // Back only what went forward.
             let ok: Vec<[f32; 2]> = fwd.iter().flatten().copied().collect();
             let mut back = track(&pyr, prev, &ok, &self.cfg).into_iter();
