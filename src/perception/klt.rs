@@ -179,8 +179,9 @@ impl FloatImage {
                 t[x] = 0.25 * r[2 * x - 1] + 0.5 * r[2 * x] + 0.25 * r[2 * x + 1];
             }
             t[0] = edge(r, 0);
-            for x in inner.max(1)..w {
-                t[x] = edge(r, x);
+            let from = inner.max(1);
+            for (x, o) in t.iter_mut().enumerate().skip(from) {
+                *o = edge(r, x);
             }
         }
         FloatImage {
