@@ -1080,11 +1080,14 @@ pub fn fill_solid(
     // silhouette.
     let mut views = vec![0u16; carved.len()];
     let mut outs = vec![0u16; carved.len()];
-    let surf: std::collections::HashMap<[i32; 3], usize> = surface
-        .iter()
-        .enumerate()
-        .map(|(n, s)| (s.index, n))
-        .collect();
+    // The surface voxel in each cell (usize::MAX: none), a dense grid
+    // (the loops below look cells up per camera).
+    let mut surf_at = vec![usize::MAX; carved.len()];
+    for (n, s) in surface.iter().enumerate() {
+        if inside(s.index) {
+            surf_at[lin(s.index)] = n;
+        }
+    }
     // Silhouette carving on quarter-resolution masks.
     const SUB: f64 = 4.0;
     let (mw, mh) = (
@@ -1159,17 +1162,21 @@ pub fn fill_solid(
                 push(i + mw);
             }
         }
+        // The cell centres in the camera frame, stepped along x.
+        let step_x = cfw.rotation * Vector3::new(v, 0.0, 0.0);
         for z in lo[2]..=hi[2] {
             for y in lo[1]..=hi[1] {
-                for x in lo[0]..=hi[0] {
-                    let i = [x, y, z];
-                    let li = lin(i);
-                    if surf.contains_key(&i) {
+                let row = lin([lo[0], y, z]);
+                let mut pc = cfw * Point3::from(centre([lo[0], y, z]));
+                for xi in 0..dims[0] {
+                    let li = row + xi;
+                    let here = pc;
+                    pc += step_x;
+                    if surf_at[li] != usize::MAX {
                         continue;
                     }
-                    let pc = cfw * Point3::from(centre(i));
-                    let Some(uv) = k.project(&pc) else { continue };
-                    if pc.z <= 0.0 || !k.contains(uv) {
+                    let Some(uv) = k.project(&here) else { continue };
+                    if here.z <= 0.0 || !k.contains(uv) {
                         continue;
                     }
                     let (mx, my) = ((uv[0] / SUB) as usize, (uv[1] / SUB) as usize);
@@ -1199,8 +1206,10 @@ pub fn fill_solid(
                 if !inside(i) {
                     break;
                 }
-                if !surf.contains_key(&i) && (centre(i) - s.position.coords).dot(&s.normal) > 0.0 {
-                    carved[lin(i)] = true;
+                let li = lin(i);
+                if surf_at[li] == usize::MAX && (centre(i) - s.position.coords).dot(&s.normal) > 0.0
+                {
+                    carved[li] = true;
                 }
                 t += 0.5 * v;
             }
@@ -1219,11 +1228,10 @@ pub fn fill_solid(
         for y in lo[1]..=hi[1] {
             for x in lo[0]..=hi[0] {
                 let i = [x, y, z];
-                let keep = match surf.get(&i) {
-                    Some(&n) => {
-                        (centre(i) - surface[n].position.coords).dot(&surface[n].normal) <= 0.0
-                    }
-                    None => !carved[lin(i)],
+                let li = lin(i);
+                let keep = match surf_at[li] {
+                    usize::MAX => !carved[li],
+                    n => (centre(i) - surface[n].position.coords).dot(&surface[n].normal) <= 0.0,
                 };
                 if keep {
                     solid.push(i);
