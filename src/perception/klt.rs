@@ -433,8 +433,18 @@ pub fn track_from(
                         &ext[(j + 1) * big..(j + 2) * big],
                     );
                     tpl.extend_from_slice(&mid[1..=side]);
-                    gx.extend((1..=side).map(|i| (mid[i + 1] - mid[i - 1]) * 0.5));
-                    gy.extend((1..=side).map(|i| (down[i] - up[i]) * 0.5));
+                    gx.extend(
+                        mid[2..side + 2]
+                            .iter()
+                            .zip(&mid[..side])
+                            .map(|(r, l)| (r - l) * 0.5),
+                    );
+                    gy.extend(
+                        down[1..=side]
+                            .iter()
+                            .zip(&up[1..=side])
+                            .map(|(d, u)| (d - u) * 0.5),
+                    );
                 }
                 let (sxx, sxy, syy) = structure(&gx, &gy);
                 let det = sxx * syy - sxy * sxy;
