@@ -52,6 +52,33 @@ impl FloatImage {
         a * (1.0 - fy) + b * fy
     }
 
+    /// For a window of 2 r + 1 rows and `cols` columns whose top-left
+    /// sample is at array coordinates (x - r, y - r): the data index of the
+    /// pixel at or left-above that sample and the bilinear weights (w00,
+    /// w10, w01, w11) shared by every sample; `None` unless the window and
+    /// its right and lower neighbours lie inside the image.
+    #[inline]
+    fn window(&self, x: f32, y: f32, r: i32, cols: usize) -> Option<(usize, [f32; 4])> {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let (xi, yi) = (x0 as i64 - r as i64, y0 as i64 - r as i64);
+        let inside = xi >= 0
+            && yi >= 0
+            && xi + (cols as i64) < self.width as i64
+            && yi + 2 * r as i64 + 1 < self.height as i64;
+        inside.then(|| {
+            (
+                yi as usize * self.width + xi as usize,
+                [
+                    (1.0 - fx) * (1.0 - fy),
+                    fx * (1.0 - fy),
+                    (1.0 - fx) * fy,
+                    fx * fy,
+                ],
+            )
+        })
+    }
+
     /// The patch of 2 r + 1 rows and `cols` columns whose top-left sample
     /// is at array coordinates (x - r, y - r), row-major, bilinearly
     /// interpolated: all samples share one fractional offset, so the
@@ -61,29 +88,16 @@ impl FloatImage {
         let rows = (2 * r + 1) as usize;
         out.clear();
         out.resize(rows * cols, 0.0);
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = (x - x0, y - y0);
-        let (xi, yi) = (x0 as i64, y0 as i64);
-        let inside = xi - r as i64 >= 0
-            && yi - r as i64 >= 0
-            && xi - r as i64 + (cols as i64) < self.width as i64
-            && yi + r as i64 + 1 < self.height as i64;
-        if !inside {
+        let Some((first, [w00, w10, w01, w11])) = self.window(x, y, r, cols) else {
             for (k, o) in out.iter_mut().enumerate() {
                 let (dx, dy) = ((k % cols) as f32 - r as f32, (k / cols) as f32 - r as f32);
                 *o = self.sample(x + dx, y + dy);
             }
             return;
-        }
-        let (w00, w10, w01, w11) = (
-            (1.0 - fx) * (1.0 - fy),
-            fx * (1.0 - fy),
-            (1.0 - fx) * fy,
-            fx * fy,
-        );
+        };
         let w = self.width;
         for (row, o) in out.chunks_exact_mut(cols).enumerate() {
-            let base = (yi - r as i64 + row as i64) as usize * w + (xi - r as i64) as usize;
+            let base = first + row * w;
             let a = &self.data[base..base + cols + 1];
             let b = &self.data[base + w..base + w + cols + 1];
             for i in 0..cols {
@@ -110,29 +124,17 @@ impl FloatImage {
         lanes: &mut Vec<f32>,
     ) -> Option<(f32, f32)> {
         let side = (2 * r + 1) as usize;
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = (x - x0, y - y0);
-        let (xi, yi) = (x0 as i64, y0 as i64);
-        let inside = xi - r as i64 >= 0
-            && yi - r as i64 >= 0
-            && xi - r as i64 + (side as i64) < self.width as i64
-            && yi + r as i64 + 1 < self.height as i64;
         let n = side * side;
-        if !inside || tpl.len() < n || gx.len() < n || gy.len() < n {
+        if tpl.len() < n || gx.len() < n || gy.len() < n {
             return None;
         }
-        let (w00, w10, w01, w11) = (
-            (1.0 - fx) * (1.0 - fy),
-            fx * (1.0 - fy),
-            (1.0 - fx) * fy,
-            fx * fy,
-        );
+        let (first, [w00, w10, w01, w11]) = self.window(x, y, r, side)?;
         lanes.clear();
         lanes.resize(2 * side, 0.0);
         let (ax, ay) = lanes.split_at_mut(side);
         let w = self.width;
         for row in 0..side {
-            let base = (yi - r as i64 + row as i64) as usize * w + (xi - r as i64) as usize;
+            let base = first + row * w;
             let a = &self.data[base..base + side + 1];
             let b = &self.data[base + w..base + w + side + 1];
             let k = row * side;
