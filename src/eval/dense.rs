@@ -39,6 +39,12 @@ pub struct DenseEval {
     /// Fraction of the true surface the cameras saw that lies within 5 mm
     /// of a surface voxel, %.
     pub completeness_pct: f64,
+    /// The same fraction against the raw oriented points (what the patches
+    /// reached before the vote), %.
+    pub completeness_oriented_pct: f64,
+    /// The same fraction against the voxels that passed the vote (the thick
+    /// shell before thinning), %.
+    pub completeness_voted_pct: f64,
     /// Surface samples the cameras saw (of those drawn).
     pub seen_samples: usize,
     /// Median angle between the surface voxels' normals and the normal of
@@ -116,33 +122,21 @@ pub fn evaluate_dense(
         .into_iter()
         .map(|(p, n)| (world_from_object * p, world_from_object * n))
         .collect();
-    let cell = COMPLETE_M;
-    let key = |p: &Point3| {
-        [
-            (p.x / cell).floor() as i64,
-            (p.y / cell).floor() as i64,
-            (p.z / cell).floor() as i64,
-        ]
-    };
-    let mut grid: HashMap<[i64; 3], Vec<Point3>> = HashMap::new();
-    for p in &surf {
-        grid.entry(key(p)).or_default().push(*p);
-    }
-    let near_model = |p: &Point3| {
-        let k = key(p);
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    if let Some(v) = grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
-                        if v.iter().any(|q| (q - p).norm() <= COMPLETE_M) {
-                            return true;
-                        }
-                    }
-                }
-            }
-        }
-        false
-    };
+    let near_surface = NearIndex::new(&surf);
+    let near_voted = NearIndex::new(&dm.voted.iter().map(|v| v.position).collect::<Vec<_>>());
+    let near_oriented = NearIndex::new(
+        &dm.oriented
+            .iter()
+            .map(|p| {
+                Point3::new(
+                    p.position[0] as f64,
+                    p.position[1] as f64,
+                    p.position[2] as f64,
+                )
+            })
+            .collect::<Vec<_>>(),
+    );
+    let (mut covered_oriented, mut covered_voted) = (0, 0);
     let (mut seen, mut covered) = (0, 0);
     for (p, n) in &samples {
         let visible = captures.iter().step_by(3).any(|c| {
@@ -166,9 +160,9 @@ pub fn evaluate_dense(
         });
         if visible {
             seen += 1;
-            if near_model(p) {
-                covered += 1;
-            }
+            covered += near_surface.near(p) as usize;
+            covered_voted += near_voted.near(p) as usize;
+            covered_oriented += near_oriented.near(p) as usize;
         }
     }
     DenseEval {
@@ -180,10 +174,49 @@ pub fn evaluate_dense(
         phantom_voted_pct: pct(phantom_voted, vd.len()),
         phantom_surface_pct: pct(phantom_surface, surf.len()),
         completeness_pct: pct(covered, seen),
+        completeness_oriented_pct: pct(covered_oriented, seen),
+        completeness_voted_pct: pct(covered_voted, seen),
         seen_samples: seen,
         normal_error_deg: quantile(&mut ang, 0.5),
         normal_error_p90_deg: quantile(&mut ang, 0.9),
         solid_cm3: m.solid.len() as f64 * m.voxel_m.powi(3) * 1e6,
         true_cm3: mesh.signed_volume().abs() * 1e6,
+    }
+}
+
+/// Points hashed into cells of [`COMPLETE_M`] for "is any within
+/// [`COMPLETE_M`]" queries.
+struct NearIndex {
+    grid: HashMap<[i64; 3], Vec<Point3>>,
+}
+
+impl NearIndex {
+    fn key(p: &Point3) -> [i64; 3] {
+        [p.x, p.y, p.z].map(|c| (c / COMPLETE_M).floor() as i64)
+    }
+
+    fn new(points: &[Point3]) -> Self {
+        let mut grid: HashMap<[i64; 3], Vec<Point3>> = HashMap::new();
+        for p in points {
+            grid.entry(Self::key(p)).or_default().push(*p);
+        }
+        NearIndex { grid }
+    }
+
+    /// Whether a point lies within [`COMPLETE_M`] of `p`.
+    fn near(&self, p: &Point3) -> bool {
+        let k = Self::key(p);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if let Some(v) = self.grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
+                        if v.iter().any(|q| (q - p).norm() <= COMPLETE_M) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
     }
 }
