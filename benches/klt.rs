@@ -1,5 +1,7 @@
-//! KLT on rendered 640 x 480 observation frames: one `Tracker::process`
-//! step (pyramid, 150 features tracked forward and backward, replenishing).
+//! KLT on rendered 640 x 480 observation frames (the default 134-frame
+//! observation of the box): one `Tracker::process` step in mid-sequence
+//! (pyramid, 150 features tracked forward and backward from their motion
+//! predictions, replenishing inside the pipeline's object window).
 //! Target (issue 4): at most 1.5 ms per frame.
 
 use std::path::Path;
@@ -7,6 +9,7 @@ use std::path::Path;
 use criterion::{criterion_group, criterion_main, Criterion};
 use graspbed::perception::klt::{KltConfig, Tracker};
 use graspbed::perception::observe::observe;
+use graspbed::perception::reconstruct::{object_window, own_camera_pose};
 use graspbed::planning::motion::NoObserver;
 use graspbed::planning::observe::ObservationConfig;
 use graspbed::render::Renderer;
@@ -20,24 +23,35 @@ fn bench(c: &mut Criterion) {
     graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut NoObserver).unwrap();
     let mut r = Renderer::shared().unwrap();
     let world = r.load_scene(&sc).unwrap();
-    let cfg = ObservationConfig {
-        frames: 20,
-        ..Default::default()
+    let o = observe(
+        &sc,
+        &mut sim,
+        &mut r,
+        &world,
+        &ObservationConfig::default(),
+        &mut NoObserver,
+    )
+    .unwrap();
+    // The window around the object, as the pipeline places it.
+    let opts = graspbed::reconstruction::ReconOptions::default();
+    let roi = |i: usize| {
+        let c = &o.captures[i];
+        own_camera_pose(&sc.robot.model, c)
+            .map(|w| object_window(&c.image.intrinsics, &w, &o.plan.target, opts.window_half()))
     };
-    let o = observe(&sc, &mut sim, &mut r, &world, &cfg, &mut NoObserver).unwrap();
-    let frames: Vec<_> = o.captures.iter().map(|c| c.image.gray.clone()).collect();
-    // The window around the object, as the pipeline uses it (280 x 280).
-    let roi = [180.0f32, 100.0, 460.0, 380.0];
+    // The tracker as it stands at frame 60 of 134.
+    let at = 60;
+    let mut warm = Tracker::new(KltConfig::default());
+    for i in 0..at {
+        warm.process(i, &o.captures[i].image.gray, roi(i));
+    }
+    let (next, next_roi) = (&o.captures[at].image.gray, roi(at));
     let mut g = c.benchmark_group("klt");
     g.sample_size(30);
     g.bench_function("process_640x480_150_features", |b| {
         b.iter_batched(
-            || {
-                let mut t = Tracker::new(KltConfig::default());
-                t.process(0, &frames[8], Some(roi));
-                t
-            },
-            |mut t| t.process(1, &frames[9], Some(roi)),
+            || warm.clone(),
+            |mut t| t.process(at, next, next_roi),
             criterion::BatchSize::LargeInput,
         )
     });

@@ -120,7 +120,8 @@ fn tracks_follow_the_true_projections_of_surface_points() {
     // Frame-to-frame tracking drifts along a track (tracks here live about
     // a hundred frames); bundle adjustment absorbs that later.
     assert!(med < 1.5, "median track error {med} px");
-    // Measured 1.44-1.54 px (it moves with the observation path's IK).
+    // Measured 1.44-1.65 px (it moves with the observation path's IK and
+    // with where features are replenished).
     assert!(step_p95 < 1.75, "p95 one-frame track error {step_p95} px");
     assert!(p95 < 10.0, "p95 track error {p95} px");
     assert!(mean_alive > 100.0, "{mean_alive} features per frame");

@@ -245,6 +245,24 @@ pub struct KltConfig {
     /// (intensity levels squared per pixel squared) for LK to trust it.
     /// Default 1.0: below it the window is an edge or flat (aperture problem).
     pub min_eigen: f32,
+    /// Pyramid levels searched for a track that has a motion prediction
+    /// (its last frame-to-frame motion; the backward check starts from the
+    /// reversed prediction): the search starts at level `predicted_levels -
+    /// 1` from the prediction, and falls back to the whole pyramid if that
+    /// fails or ends farther than [`KltConfig::prediction_tolerance_px`]
+    /// from the prediction. 0 searches every level. Default 2: along the observation path
+    /// a track's motion changes by well under a pixel between frames, so
+    /// the coarsest level (which only finds motions of up to ~4 window
+    /// radii) costs time and changes nothing.
+    pub predicted_levels: usize,
+    /// A search from a prediction that moves farther than this from it,
+    /// px, is redone over the whole pyramid (the prediction was poor: the
+    /// arm accelerating, a track at an occlusion edge). Default 0.5: at
+    /// 1.0 one wrong track on the box (consistent both ways from its
+    /// prediction) survived the forward-backward check and tripled the
+    /// factorisation's shape error; at 0.5 the search is redone for about
+    /// one track in ten.
+    pub prediction_tolerance_px: f32,
 }
 
 impl Default for KltConfig {
@@ -259,6 +277,8 @@ impl Default for KltConfig {
             epsilon_px: 0.01,
             fb_threshold: 0.5,
             min_eigen: 1.0,
+            predicted_levels: 2,
+            prediction_tolerance_px: 0.5,
         }
     }
 }
@@ -402,101 +422,120 @@ pub fn track_from(
     let mut cur = Vec::new();
     let (mut tpl, mut gx, mut gy) = (Vec::new(), Vec::new(), Vec::new());
     let mut lanes = Vec::new();
-    pts.iter()
-        .enumerate()
-        .map(move |(i, p)| {
-            // Array coordinates (pixel centre at integers).
-            let (px, py) = (p[0] - 0.5, p[1] - 0.5);
-            // The guess at the coarsest level.
-            let top = (1u32 << nl.saturating_sub(1)) as f32;
-            let mut g = guess
-                .and_then(|g| g.get(i))
-                .filter(|g| g[0].is_finite() && g[1].is_finite())
-                .map(|g| [g[0] / top, g[1] / top])
-                .unwrap_or([0.0, 0.0]);
-            for lvl in (0..nl).rev() {
-                let s = (1u32 << lvl) as f32;
-                let (ux, uy) = (px / s, py / s);
-                let a = &prev.levels[lvl];
-                let b = &next.levels[lvl];
-                // Template with a one-pixel border, gradients by central
-                // differences on it.
-                let side = (2 * r + 1) as usize;
-                let big = side + 2;
-                a.patch(ux, uy, r + 1, big, &mut ext);
-                let n = side * side;
-                tpl.clear();
-                gx.clear();
-                gy.clear();
-                for j in 1..=side {
-                    let (up, mid, down) = (
-                        &ext[(j - 1) * big..j * big],
-                        &ext[j * big..(j + 1) * big],
-                        &ext[(j + 1) * big..(j + 2) * big],
-                    );
-                    tpl.extend_from_slice(&mid[1..=side]);
-                    gx.extend(
-                        mid[2..side + 2]
-                            .iter()
-                            .zip(&mid[..side])
-                            .map(|(r, l)| (r - l) * 0.5),
-                    );
-                    gy.extend(
-                        down[1..=side]
-                            .iter()
-                            .zip(&up[1..=side])
-                            .map(|(d, u)| (d - u) * 0.5),
-                    );
-                }
-                let (sxx, sxy, syy) = structure(&gx, &gy);
-                let det = sxx * syy - sxy * sxy;
-                let min_eig = ((sxx + syy) - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt()) * 0.5;
-                // The aperture test at full resolution; coarse levels only
-                // need a solvable system.
-                if det.abs() < 1e-6 || (lvl == 0 && min_eig / (n as f32) < cfg.min_eigen) {
-                    return None;
-                }
-                let mut v = [0f32, 0f32];
-                // Coarse levels only seed the finer ones: they stop at a
-                // four times larger step (0.04 px at the default).
-                let eps = if lvl > 0 {
-                    cfg.epsilon_px * 4.0
-                } else {
-                    cfg.epsilon_px
-                };
-                let eps2 = eps * eps;
-                for _ in 0..cfg.iterations {
-                    let (qx, qy) = (ux + g[0] + v[0], uy + g[1] + v[1]);
-                    let (bx, by) = match b.mismatch_inside(qx, qy, r, &tpl, &gx, &gy, &mut lanes) {
-                        Some(m) => m,
-                        None => {
-                            b.patch(qx, qy, r, side, &mut cur);
-                            mismatch(&tpl, &cur, &gx, &gy)
-                        }
-                    };
-                    let dvx = (syy * bx - sxy * by) / det;
-                    let dvy = (sxx * by - sxy * bx) / det;
-                    v[0] += dvx;
-                    v[1] += dvy;
-                    if dvx * dvx + dvy * dvy < eps2 {
-                        break;
+    let mut one = |p: &[f32; 2], g0: [f32; 2], start: usize| -> Option<[f32; 2]> {
+        // Array coordinates (pixel centre at integers).
+        let (px, py) = (p[0] - 0.5, p[1] - 0.5);
+        // The guess at the starting level.
+        let top = (1u32 << start) as f32;
+        let mut g = [g0[0] / top, g0[1] / top];
+        for lvl in (0..=start).rev() {
+            let s = (1u32 << lvl) as f32;
+            let (ux, uy) = (px / s, py / s);
+            let a = &prev.levels[lvl];
+            let b = &next.levels[lvl];
+            // Template with a one-pixel border, gradients by central
+            // differences on it.
+            let side = (2 * r + 1) as usize;
+            let big = side + 2;
+            a.patch(ux, uy, r + 1, big, &mut ext);
+            let n = side * side;
+            tpl.clear();
+            gx.clear();
+            gy.clear();
+            for j in 1..=side {
+                let (up, mid, down) = (
+                    &ext[(j - 1) * big..j * big],
+                    &ext[j * big..(j + 1) * big],
+                    &ext[(j + 1) * big..(j + 2) * big],
+                );
+                tpl.extend_from_slice(&mid[1..=side]);
+                gx.extend(
+                    mid[2..side + 2]
+                        .iter()
+                        .zip(&mid[..side])
+                        .map(|(r, l)| (r - l) * 0.5),
+                );
+                gy.extend(
+                    down[1..=side]
+                        .iter()
+                        .zip(&up[1..=side])
+                        .map(|(d, u)| (d - u) * 0.5),
+                );
+            }
+            let (sxx, sxy, syy) = structure(&gx, &gy);
+            let det = sxx * syy - sxy * sxy;
+            let min_eig = ((sxx + syy) - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt()) * 0.5;
+            // The aperture test at full resolution; coarse levels only
+            // need a solvable system.
+            if det.abs() < 1e-6 || (lvl == 0 && min_eig / (n as f32) < cfg.min_eigen) {
+                return None;
+            }
+            let mut v = [0f32, 0f32];
+            // Coarse levels only seed the finer ones: they stop at a
+            // four times larger step (0.04 px at the default).
+            let eps = if lvl > 0 {
+                cfg.epsilon_px * 4.0
+            } else {
+                cfg.epsilon_px
+            };
+            let eps2 = eps * eps;
+            for _ in 0..cfg.iterations {
+                let (qx, qy) = (ux + g[0] + v[0], uy + g[1] + v[1]);
+                let (bx, by) = match b.mismatch_inside(qx, qy, r, &tpl, &gx, &gy, &mut lanes) {
+                    Some(m) => m,
+                    None => {
+                        b.patch(qx, qy, r, side, &mut cur);
+                        mismatch(&tpl, &cur, &gx, &gy)
                     }
-                }
-                if lvl > 0 {
-                    g = [2.0 * (g[0] + v[0]), 2.0 * (g[1] + v[1])];
-                } else {
-                    g = [g[0] + v[0], g[1] + v[1]];
+                };
+                let dvx = (syy * bx - sxy * by) / det;
+                let dvy = (sxx * by - sxy * bx) / det;
+                v[0] += dvx;
+                v[1] += dvy;
+                if dvx * dvx + dvy * dvy < eps2 {
+                    break;
                 }
             }
-            let q = [px + g[0] + 0.5, py + g[1] + 0.5];
-            let (w, h) = (next.levels[0].width as f32, next.levels[0].height as f32);
-            (q[0].is_finite()
-                && q[1].is_finite()
-                && q[0] >= r as f32
-                && q[1] >= r as f32
-                && q[0] <= w - r as f32
-                && q[1] <= h - r as f32)
-                .then_some(q)
+            if lvl > 0 {
+                g = [2.0 * (g[0] + v[0]), 2.0 * (g[1] + v[1])];
+            } else {
+                g = [g[0] + v[0], g[1] + v[1]];
+            }
+        }
+        let q = [px + g[0] + 0.5, py + g[1] + 0.5];
+        let (w, h) = (next.levels[0].width as f32, next.levels[0].height as f32);
+        (q[0].is_finite()
+            && q[1].is_finite()
+            && q[0] >= r as f32
+            && q[1] >= r as f32
+            && q[0] <= w - r as f32
+            && q[1] <= h - r as f32)
+            .then_some(q)
+    };
+    let all = nl.saturating_sub(1);
+    let short = match cfg.predicted_levels {
+        0 => all,
+        k => (k - 1).min(all),
+    };
+    let tol2 = cfg.prediction_tolerance_px * cfg.prediction_tolerance_px;
+    pts.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            match guess
+                .and_then(|g| g.get(i))
+                .filter(|g| g[0].is_finite() && g[1].is_finite())
+            {
+                // From the prediction over the finer levels; the whole
+                // pyramid if that fails.
+                Some(&g) if short < all => one(p, g, short)
+                    .filter(|q| {
+                        let (dx, dy) = (q[0] - p[0] - g[0], q[1] - p[1] - g[1]);
+                        dx * dx + dy * dy <= tol2
+                    })
+                    .or_else(|| one(p, g, all)),
+                Some(&g) => one(p, g, all),
+                None => one(p, [0.0, 0.0], all),
+            }
         })
         .collect()
 }
@@ -617,7 +656,7 @@ impl Tracker {
                 })
                 .collect();
             // Each track's last motion predicts this frame's (the camera
-            // moves smoothly).
+            // moves smoothly); a track born in the last frame has none.
             let guess: Vec<[f32; 2]> = alive
                 .iter()
                 .map(|&i| {
@@ -626,14 +665,21 @@ impl Tracker {
                         n if n >= 2 && p[n - 2].0 + 1 == p[n - 1].0 => {
                             [p[n - 1].1[0] - p[n - 2].1[0], p[n - 1].1[1] - p[n - 2].1[1]]
                         }
-                        _ => [0.0, 0.0],
+                        // No prediction: the whole pyramid from zero motion.
+                        _ => [f32::NAN, f32::NAN],
                     }
                 })
                 .collect();
             let fwd = track_from(prev, &pyr, &pts, Some(&guess), &self.cfg);
             // Back only what went forward.
             let ok: Vec<[f32; 2]> = fwd.iter().flatten().copied().collect();
-            let mut back = track(&pyr, prev, &ok, &self.cfg).into_iter();
+            let back_guess: Vec<[f32; 2]> = fwd
+                .iter()
+                .zip(&guess)
+                .filter(|(f, _)| f.is_some())
+                .map(|(_, g)| [-g[0], -g[1]])
+                .collect();
+            let mut back = track_from(&pyr, prev, &ok, Some(&back_guess), &self.cfg).into_iter();
             for (k, &i) in alive.iter().enumerate() {
                 let b = fwd[k].and_then(|_| back.next().flatten());
                 let good = match (fwd[k], b) {
@@ -736,6 +782,101 @@ mod tests {
             errs[errs.len() / 2] < 0.15,
             "median error {} px",
             errs[errs.len() / 2]
+        );
+    }
+
+    fn within(pts: &[[f32; 2]], out: &[Option<[f32; 2]>], shift: [f32; 2], tol: f32) -> usize {
+        pts.iter()
+            .zip(out)
+            .filter(|(p, q)| {
+                q.is_some_and(|q| {
+                    ((q[0] - p[0] - shift[0]).powi(2) + (q[1] - p[1] - shift[1]).powi(2)).sqrt()
+                        < tol
+                })
+            })
+            .count()
+    }
+
+    #[test]
+    fn a_predicted_track_searches_the_finer_levels_from_its_prediction() {
+        let cfg = KltConfig::default();
+        assert_eq!(cfg.predicted_levels, 2);
+        let a = blobs(0.0, 0.0);
+        let pa = Pyramid::new(&a, 3);
+        let pts = good_features(
+            &pa.levels[0],
+            [40.0, 20.0, 120.0, 100.0],
+            30,
+            0.01,
+            8.0,
+            &[],
+        );
+        assert!(pts.len() >= 15, "{} corners", pts.len());
+        // A 9.4 px shift, which the whole pyramid finds from zero: from a
+        // prediction 0.7 px off, the finer two levels find the same motion.
+        let b = blobs(9.4, 3.1);
+        let pb = Pyramid::new(&b, 3);
+        let full = track(&pa, &pb, &pts, &cfg);
+        let guess = vec![[8.8f32, 3.4f32]; pts.len()];
+        let predicted = track_from(&pa, &pb, &pts, Some(&guess), &cfg);
+        assert!(within(&pts, &full, [9.4, 3.1], 0.2) * 10 >= pts.len() * 9);
+        assert!(within(&pts, &predicted, [9.4, 3.1], 0.2) * 10 >= pts.len() * 9);
+        for (f, q) in full.iter().zip(&predicted) {
+            if let (Some(f), Some(q)) = (f, q) {
+                assert!((f[0] - q[0]).abs() < 0.05 && (f[1] - q[1]).abs() < 0.05);
+            }
+        }
+        // A 22.4 px shift is beyond the whole pyramid's reach from zero; a
+        // prediction finds it.
+        let c = blobs(22.4, 6.1);
+        let pc = Pyramid::new(&c, 3);
+        let far = track(&pa, &pc, &pts, &cfg);
+        assert!(within(&pts, &far, [22.4, 6.1], 0.2) * 2 < pts.len());
+        let guess = vec![[21.8f32, 6.4f32]; pts.len()];
+        let predicted = track_from(&pa, &pc, &pts, Some(&guess), &cfg);
+        assert!(within(&pts, &predicted, [22.4, 6.1], 0.2) * 10 >= pts.len() * 9);
+        // No prediction (NaN) is the whole pyramid from zero.
+        let none = vec![[f32::NAN, f32::NAN]; pts.len()];
+        assert_eq!(track_from(&pa, &pb, &pts, Some(&none), &cfg), full);
+        // With `predicted_levels` 0 every level is searched from the
+        // prediction.
+        let all = KltConfig {
+            predicted_levels: 0,
+            ..cfg
+        };
+        let predicted_all = track_from(&pa, &pc, &pts, Some(&guess), &all);
+        assert!(within(&pts, &predicted_all, [22.4, 6.1], 0.2) * 10 >= pts.len() * 9);
+    }
+
+    #[test]
+    fn the_tracker_follows_a_steady_motion_and_keeps_its_features() {
+        // Eight frames moving 1.7 px right and 0.9 px down each: every
+        // track after the first step has a prediction.
+        let cfg = KltConfig {
+            max_features: 40,
+            ..KltConfig::default()
+        };
+        let mut t = Tracker::new(cfg);
+        for k in 0..8 {
+            let img = blobs(1.7 * k as f32, 0.9 * k as f32);
+            let s = t.process(k, &img, Some([30.0, 25.0, 120.0, 90.0]));
+            if k > 0 {
+                assert!(s.lost * 10 <= s.tracked, "frame {k}: {s:?}");
+            }
+        }
+        let mut errs = Vec::new();
+        for tr in &t.tracks {
+            for w in tr.points.windows(2) {
+                let (d0, d1) = (w[1].1[0] - w[0].1[0], w[1].1[1] - w[0].1[1]);
+                errs.push(((d0 - 1.7).powi(2) + (d1 - 0.9).powi(2)).sqrt());
+            }
+        }
+        assert!(errs.len() > 100, "{} steps", errs.len());
+        errs.sort_by(f32::total_cmp);
+        assert!(
+            errs[errs.len() * 9 / 10] < 0.15,
+            "p90 {} px",
+            errs[errs.len() * 9 / 10]
         );
     }
 }
