@@ -269,6 +269,7 @@ impl ReconRun {
             "completeness_pct": e.and_then(|e| nan_null(e.completeness_pct)),
             "completeness_oriented_pct": e.and_then(|e| nan_null(e.completeness_oriented_pct)),
             "completeness_voted_pct": e.and_then(|e| nan_null(e.completeness_voted_pct)),
+            "completeness_well_seen_pct": e.and_then(|e| nan_null(e.completeness_well_seen_pct)),
             "normal_error_deg": e.and_then(|e| nan_null(e.normal_error_deg)),
             "oriented_median_mm": e.and_then(|e| nan_null(e.oriented_median_mm)),
             "phantom_oriented_pct": e.and_then(|e| nan_null(e.phantom_oriented_pct)),

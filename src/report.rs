@@ -149,6 +149,8 @@ pub struct ReconRow {
     pub accuracy_mm: f64,
     /// Mean completeness, %.
     pub completeness_pct: f64,
+    /// Mean completeness over the well-seen surface, %.
+    pub completeness_well_seen_pct: f64,
     /// Mean normal error, deg.
     pub normal_error_deg: f64,
     /// Mean reconstructed surface voxels.
@@ -372,6 +374,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
                 scale_error_pct: mean(&|r| r["scale_error_pct"].as_f64().map(f64::abs)),
                 accuracy_mm: mean(&|r| r["accuracy_mm"].as_f64()),
                 completeness_pct: mean(&|r| r["completeness_pct"].as_f64()),
+                completeness_well_seen_pct: mean(&|r| r["completeness_well_seen_pct"].as_f64()),
                 normal_error_deg: mean(&|r| r["normal_error_deg"].as_f64()),
                 surface_voxels: mean(&|r| r["surface_voxels"].as_f64()),
             },
@@ -727,16 +730,17 @@ pub fn html_with(
     }
     h += "</table>";
     h += &timing_svg(s)?;
-    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>normal error deg</th><th>surface voxels</th></tr>";
+    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>well-seen completeness %</th><th>normal error deg</th><th>surface voxels</th></tr>";
     for (o, r) in &s.reconstruction {
         h += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             esc(o),
             r.n,
             f1(r.ate_mm),
             f1(r.scale_error_pct),
             f1(r.accuracy_mm),
             f1(r.completeness_pct),
+            f1(r.completeness_well_seen_pct),
             f1(r.normal_error_deg),
             f1(r.surface_voxels)
         );

@@ -129,6 +129,27 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     if name == "ornament" {
         assert!(e.completeness_pct > 60.0, "{name}: {s}");
     }
+    // Over the surface some camera saw within 60 deg of its normal:
+    // measured 73 % (bottle) .. 94 % (ornament); 38 % on the cup, whose
+    // inside the dense stage barely reaches. The stages lose coverage in
+    // order: oriented points >= voted shell >= thinned surface.
+    if name == "cup" {
+        assert!(e.completeness_well_seen_pct > 30.0, "{name}: {s}");
+    } else {
+        assert!(e.completeness_well_seen_pct > 70.0, "{name}: {s}");
+    }
+    assert!(
+        e.completeness_well_seen_pct >= e.completeness_pct,
+        "{name}: {s}"
+    );
+    assert!(
+        e.completeness_oriented_pct >= e.completeness_voted_pct,
+        "{name}: {s}"
+    );
+    assert!(
+        e.completeness_voted_pct + 1.0 >= e.completeness_pct,
+        "{name}: {s}"
+    );
     // Phantoms (surface voxels more than 5 mm off the true surface):
     // measured 0.2 % (toy) .. 4.6 % (box) .. 19 % (cup, its inside).
     if name != "cup" {

@@ -14,6 +14,9 @@ use crate::perception::observe::Capture;
 
 /// Points farther than this from the true surface count as phantoms, m.
 pub const PHANTOM_M: f64 = 0.005;
+/// A sample counts as well seen when some camera's ray to it is within
+/// 60 deg of its normal (cosine at least this).
+pub const WELL_SEEN_COS: f64 = 0.5;
 /// A seen surface sample within this of a model point counts as
 /// reconstructed (the completeness radius), m.
 pub const COMPLETE_M: f64 = 0.005;
@@ -47,6 +50,13 @@ pub struct DenseEval {
     pub completeness_voted_pct: f64,
     /// Surface samples the cameras saw (of those drawn).
     pub seen_samples: usize,
+    /// Completeness over the samples some camera saw within 60 deg of
+    /// their normal ([`WELL_SEEN_COS`]), %: the part of the surface the
+    /// path showed well enough to reconstruct, which separates what the
+    /// observation path missed from what the dense stage missed.
+    pub completeness_well_seen_pct: f64,
+    /// Samples seen that well.
+    pub well_seen_samples: usize,
     /// Median angle between the surface voxels' normals and the normal of
     /// the closest true triangle, degrees.
     pub normal_error_deg: f64,
@@ -137,27 +147,39 @@ pub fn evaluate_dense(
             .collect::<Vec<_>>(),
     );
     let (mut covered_oriented, mut covered_voted) = (0, 0);
+    let (mut well_seen, mut covered_well_seen) = (0, 0);
     let (mut seen, mut covered) = (0, 0);
     for (p, n) in &samples {
-        let visible = captures.iter().step_by(3).any(|c| {
-            let k = c.image.intrinsics;
-            let cam = c.truth.world_from_cam;
-            if n.dot(&(cam.translation.vector - p.coords)) <= 0.0 {
-                return false;
-            }
-            let pc = cam.inverse() * p;
-            let Some(uv) = k.project(&pc) else {
-                return false;
-            };
-            if !k.contains(uv) {
-                return false;
-            }
-            let (x, y) = (uv[0].floor() as u32, uv[1].floor() as u32);
-            if x >= k.width || y >= k.height {
-                return false;
-            }
-            (c.truth.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003
-        });
+        // The most head-on view that sees the sample: the cosine between
+        // its normal and the ray to the camera (0: not seen).
+        let best_cos = captures
+            .iter()
+            .step_by(3)
+            .filter_map(|c| {
+                let k = c.image.intrinsics;
+                let cam = c.truth.world_from_cam;
+                let ray = cam.translation.vector - p.coords;
+                let cos = n.dot(&ray) / ray.norm();
+                if cos <= 0.0 {
+                    return None;
+                }
+                let pc = cam.inverse() * p;
+                let uv = k.project(&pc)?;
+                if !k.contains(uv) {
+                    return None;
+                }
+                let (x, y) = (uv[0].floor() as u32, uv[1].floor() as u32);
+                if x >= k.width || y >= k.height {
+                    return None;
+                }
+                ((c.truth.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003).then_some(cos)
+            })
+            .fold(0.0f64, f64::max);
+        let visible = best_cos > 0.0;
+        if best_cos >= WELL_SEEN_COS {
+            well_seen += 1;
+            covered_well_seen += near_surface.near(p) as usize;
+        }
         if visible {
             seen += 1;
             covered += near_surface.near(p) as usize;
@@ -176,6 +198,8 @@ pub fn evaluate_dense(
         completeness_pct: pct(covered, seen),
         completeness_oriented_pct: pct(covered_oriented, seen),
         completeness_voted_pct: pct(covered_voted, seen),
+        completeness_well_seen_pct: pct(covered_well_seen, well_seen),
+        well_seen_samples: well_seen,
         seen_samples: seen,
         normal_error_deg: quantile(&mut ang, 0.5),
         normal_error_p90_deg: quantile(&mut ang, 0.9),
