@@ -135,6 +135,13 @@ pub struct DenseConfig {
     /// The solid model is carved with every this-many-th posed camera.
     /// Default 4.
     pub carve_every: usize,
+    /// Keep solid cells only inside the smallest rectangle (any yaw, in
+    /// the support plane) around the reconstructed surface's footprint,
+    /// one voxel wider on each side: the silhouettes of a one-sided view
+    /// cannot carve the unseen corners of the axis-aligned box, and a box
+    /// standing at 20 deg to the grid came out 27 % too large, its unseen
+    /// faces axis-aligned. Default true.
+    pub footprint_bounds: bool,
     /// Levels B and C.
     pub hierarchy: HierarchyConfig,
 }
@@ -168,6 +175,7 @@ impl Default for DenseConfig {
             island_fraction: 0.1,
             silhouette_fraction: 0.5,
             carve_every: 4,
+            footprint_bounds: true,
             hierarchy: HierarchyConfig::default(),
         }
     }
@@ -1024,6 +1032,89 @@ pub fn thin(voted: &[VotedVoxel], origin: &Point3, cfg: &DenseConfig) -> Vec<Sur
         .collect()
 }
 
+/// A rectangle in the x-y plane, world frame, m: the footprint bound of
+/// the solid model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FootprintRect {
+    /// Rectangle centre, world x, y, m.
+    pub centre: [f64; 2],
+    /// Yaw of its first axis from world x, rad.
+    pub yaw: f64,
+    /// Half extents along its two axes, m.
+    pub half: [f64; 2],
+}
+
+impl FootprintRect {
+    /// The rectangle aligned with the surface's dominant side faces, around
+    /// the voxels' representative points and grown by `margin_m` on every
+    /// side; None when the side normals have no dominant direction (a
+    /// round object, whose seen part says nothing about the extent of the
+    /// unseen one). Dominant: at least `min_share` of the side voxels
+    /// (normal within 60 deg of horizontal) have an azimuth, modulo a
+    /// quarter turn, within 5 deg of the most common one.
+    pub fn aligned(surface: &[SurfaceVoxel], margin_m: f64, min_share: f64) -> Option<Self> {
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let az: Vec<f64> = surface
+            .iter()
+            .filter(|s| s.normal.z.abs() < 0.5)
+            .map(|s| s.normal.y.atan2(s.normal.x).rem_euclid(quarter))
+            .collect();
+        if az.len() < 10 {
+            return None;
+        }
+        // Circular distance modulo a quarter turn.
+        let dist = |a: f64, b: f64| {
+            let d = (a - b).rem_euclid(quarter);
+            d.min(quarter - d)
+        };
+        let tol = 5f64.to_radians();
+        let (mut best_n, mut best_yaw) = (0usize, 0.0);
+        for k in 0..180 {
+            let yaw = k as f64 * quarter / 180.0;
+            let n = az.iter().filter(|a| dist(**a, yaw) <= tol).count();
+            if n > best_n {
+                (best_n, best_yaw) = (n, yaw);
+            }
+        }
+        if (best_n as f64) < min_share * az.len() as f64 {
+            return None;
+        }
+        // The circular mean of the azimuths near the peak.
+        let (mut sc, mut ss) = (0.0, 0.0);
+        for a in az.iter().filter(|a| dist(**a, best_yaw) <= tol) {
+            let d = (a - best_yaw + quarter / 2.0).rem_euclid(quarter) - quarter / 2.0;
+            sc += (4.0 * d).cos();
+            ss += (4.0 * d).sin();
+        }
+        let yaw = best_yaw + ss.atan2(sc) / 4.0;
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        for v in surface {
+            let (x, y) = (v.position.x, v.position.y);
+            let (u, w) = (c * x + s * y, -s * x + c * y);
+            lo = [lo[0].min(u), lo[1].min(w)];
+            hi = [hi[0].max(u), hi[1].max(w)];
+        }
+        let (u, w) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
+        Some(FootprintRect {
+            centre: [c * u - s * w, s * u + c * w],
+            yaw,
+            half: [
+                (hi[0] - lo[0]) / 2.0 + margin_m,
+                (hi[1] - lo[1]) / 2.0 + margin_m,
+            ],
+        })
+    }
+
+    /// Whether world (x, y) lies inside.
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        let (dx, dy) = (x - self.centre[0], y - self.centre[1]);
+        let (c, s) = (self.yaw.cos(), self.yaw.sin());
+        (c * dx + s * dy).abs() <= self.half[0] && (-s * dx + c * dy).abs() <= self.half[1]
+    }
+}
+
 /// The volumetric model (paper 4.2): the voxels of the grid at `origin`
 /// inside the box around `surface` (one voxel of margin, nothing whose
 /// centre is below `support_z`) that no camera carves: a cell is carved
@@ -1270,22 +1361,40 @@ pub fn closure_voxels(
         if near_seen(i) {
             continue;
         }
+        // Exposed: a face neighbour is empty (below the support, the
+        // support holds the object: not a face).
+        let below_support = |j: [i32; 3]| {
+            support_z
+                .is_some_and(|z| origin.z + j[2] as f64 * voxel_m + 0.5 * voxel_m < z + voxel_m)
+        };
+        let exposed = [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)]
+            .into_iter()
+            .any(|(a, d)| {
+                let mut j = i;
+                j[a] += d;
+                !(solid_set.contains(&j) || a == 2 && d < 0 && below_support(j))
+            });
+        if !exposed {
+            continue;
+        }
+        // The normal: towards the empty cells within two cells (a
+        // staircase of a slanted face gets the face's normal, not the
+        // axis of its steps).
         let mut n = Vec3::zeros();
-        for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
-            let mut j = i;
-            j[a] += d;
-            if solid_set.contains(&j) {
-                continue;
-            }
-            // Below: the support holds the object there, not a face.
-            if a == 2 && d < 0 {
-                if let Some(z) = support_z {
-                    if origin.z + j[2] as f64 * voxel_m + 0.5 * voxel_m < z + voxel_m {
+        for dz in -2i32..=2 {
+            for dy in -2i32..=2 {
+                for dx in -2i32..=2 {
+                    let r2 = dx * dx + dy * dy + dz * dz;
+                    if r2 == 0 || r2 > 6 {
                         continue;
                     }
+                    let j = [i[0] + dx, i[1] + dy, i[2] + dz];
+                    if solid_set.contains(&j) || (dz < 0 && below_support(j)) {
+                        continue;
+                    }
+                    n += Vec3::new(dx as f64, dy as f64, dz as f64) / (r2 as f64).sqrt();
                 }
             }
-            n[a] += d as f64;
         }
         if let Some(normal) = n.try_normalize(1e-9) {
             let c = Point3::new(
@@ -1391,6 +1500,26 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         &cams,
         cfg.silhouette_fraction,
     );
+    let rect = cfg
+        .footprint_bounds
+        .then(|| FootprintRect::aligned(&surface, cfg.voxel_m, 0.4))
+        .flatten();
+    let solid = if let Some(rect) = rect {
+        let on_surface: std::collections::HashSet<[i32; 3]> =
+            surface.iter().map(|s| s.index).collect();
+        solid
+            .into_iter()
+            .filter(|i| {
+                on_surface.contains(i)
+                    || rect.contains(
+                        origin.x + (i[0] as f64 + 0.5) * cfg.voxel_m,
+                        origin.y + (i[1] as f64 + 0.5) * cfg.voxel_m,
+                    )
+            })
+            .collect()
+    } else {
+        solid
+    };
     report.solid_voxels = solid.len();
     report.fill_ms = t3.elapsed().as_secs_f64() * 1e3;
     let observed = surface.len();
@@ -1849,5 +1978,119 @@ mod tests {
         assert_eq!(drop_islands(s.clone(), 0.0).len(), 93);
         // An island of a fraction's size survives.
         assert_eq!(drop_islands(s, 0.03).len(), 93);
+    }
+
+    #[test]
+    fn a_box_seen_from_one_side_is_bounded_by_its_faces_and_closed_along_them() {
+        // A box turned 20 deg about z, seen only from a 30 deg arc on its
+        // -x side (as the arm sees it): its seen surface voxels (from the
+        // mesh), carved by those cameras.
+        let size = [0.09, 0.06, 0.05];
+        let mesh = crate::scene::shapes::box_mesh(size);
+        let yaw = 20f64.to_radians();
+        let pose = Iso3::new(Vec3::new(0.4, 0.1, 0.025 + 0.3), Vec3::z() * yaw);
+        let oracle = crate::eval::oracle_model::oracle_model(
+            &mesh,
+            &pose,
+            0.003,
+            Some(0.3),
+            HierarchyConfig::default(),
+        );
+        let target = Point3::new(0.4, 0.1, 0.33);
+        let cams: Vec<Iso3> = (0..12)
+            .map(|i| {
+                let az = (165.0 + 30.0 * i as f64 / 11.0f64).to_radians();
+                let el = (25.0 + 55.0 * i as f64 / 11.0f64).to_radians();
+                let eye =
+                    target + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * 0.22;
+                crate::render::look_at(eye, target, Vec3::z())
+            })
+            .collect();
+        let seen: Vec<SurfaceVoxel> = oracle
+            .surface
+            .iter()
+            .filter(|v| {
+                cams.iter().any(|c| {
+                    let ray = c.translation.vector - v.position.coords;
+                    v.normal.dot(&ray) / ray.norm() > 0.2
+                })
+            })
+            .cloned()
+            .collect();
+        assert!(
+            seen.len() * 3 < oracle.surface.len() * 2,
+            "{} seen",
+            seen.len()
+        );
+        let rect = FootprintRect::aligned(&seen, 0.003, 0.4).expect("a box has dominant faces");
+        let d = (rect.yaw - yaw).rem_euclid(std::f64::consts::FRAC_PI_2);
+        let d = d.min(std::f64::consts::FRAC_PI_2 - d);
+        assert!(d.to_degrees() < 1.0, "yaw {} deg", rect.yaw.to_degrees());
+        let k = Intrinsics::default();
+        let solid = fill_solid(&seen, &oracle.origin, 0.003, Some(0.3), &k, &cams, 0.5);
+        let seen_set: std::collections::HashSet<[i32; 3]> = seen.iter().map(|s| s.index).collect();
+        let bounded: Vec<[i32; 3]> = solid
+            .iter()
+            .copied()
+            .filter(|i| {
+                let c = oracle.centre(*i);
+                seen_set.contains(i) || rect.contains(c.x, c.y)
+            })
+            .collect();
+        let truth = size[0] * size[1] * size[2];
+        let vol = |n: usize| n as f64 * 0.003f64.powi(3) / truth - 1.0;
+        eprintln!(
+            "solid {:+.1} % of the true volume, bounded by the faces {:+.1} %",
+            vol(solid.len()) * 100.0,
+            vol(bounded.len()) * 100.0
+        );
+        assert!(vol(bounded.len()).abs() < 0.12);
+        assert!(vol(bounded.len()).abs() + 0.1 < vol(solid.len()).abs());
+        // The closure of the unseen faces: normals along the true faces'.
+        let closure = closure_voxels(&seen, &bounded, &oracle.origin, 0.003, Some(0.3));
+        let inv = pose.inverse();
+        let mut ang: Vec<f64> = closure
+            .iter()
+            .filter_map(|c| {
+                let q = inv * c.position;
+                // On a vertical face, away from its edges.
+                let (ex, ey) = (size[0] / 2.0 - q.x.abs(), size[1] / 2.0 - q.y.abs());
+                if q.z.abs() > 0.015 || ex.min(ey) > 0.004 || ex.max(ey) < 0.01 {
+                    return None;
+                }
+                let n = if ex < ey {
+                    Vec3::x() * q.x.signum()
+                } else {
+                    Vec3::y() * q.y.signum()
+                };
+                Some((pose.rotation * n).angle(&c.normal).to_degrees())
+            })
+            .collect();
+        assert!(
+            ang.len() > 20,
+            "{} closure voxels on the unseen faces",
+            ang.len()
+        );
+        ang.sort_by(f64::total_cmp);
+        let med = ang[ang.len() / 2];
+        eprintln!(
+            "closure normals on the unseen faces: median {med:.1} deg over {}",
+            ang.len()
+        );
+        assert!(med < 12.0, "median {med} deg");
+        // A round object has no dominant side faces: no bound.
+        let cyl = crate::scene::shapes::lathe(
+            &[(0.0, 0.0), (0.03, 0.0), (0.03, 0.1), (0.0, 0.1)],
+            48,
+            [0.0, 0.0, 1.0, 1.0],
+        );
+        let round = crate::eval::oracle_model::oracle_model(
+            &cyl,
+            &Iso3::translation(0.4, 0.0, 0.3),
+            0.003,
+            Some(0.3),
+            HierarchyConfig::default(),
+        );
+        assert_eq!(FootprintRect::aligned(&round.surface, 0.003, 0.4), None);
     }
 }
