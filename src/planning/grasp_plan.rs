@@ -954,6 +954,8 @@ struct Reach<'a> {
     ctx: &'a RobotContext<'a>,
     cfg: &'a PlannerConfig,
     ik: IkOptions,
+    /// [`RobotModel::planar_arm`] of the robot.
+    planar: Option<(Vec3, Vec3)>,
 }
 
 impl<'a> Reach<'a> {
@@ -967,7 +969,29 @@ impl<'a> Reach<'a> {
                 stall_iterations: 10,
                 ..IkOptions::default()
             },
+            planar: ctx.model.planar_arm(),
         }
+    }
+
+    /// Whether a planar arm ([`RobotModel::planar_arm`]) certainly cannot
+    /// take `base_from_tcp`: its approach leaves the arm's plane through
+    /// the target by more than the IK's orientation tolerance (plus the
+    /// plane's turn within the position tolerance). No IK is needed then.
+    fn out_of_plane(&self, base_from_tcp: &Iso3) -> bool {
+        let Some((o, u)) = self.planar else {
+            return false;
+        };
+        let n = u.cross(&(base_from_tcp.translation.vector - o));
+        let r = n.norm();
+        if r < 0.05 {
+            return false;
+        }
+        let dev = (base_from_tcp.rotation * Vec3::z())
+            .dot(&(n / r))
+            .abs()
+            .min(1.0)
+            .asin();
+        dev > self.ik.rot_tol_rad + (self.ik.pos_tol_m / r).min(1.0).asin() + 1e-3
     }
 
     /// Whether the arm reaches grasp and pre-grasp from `world_from_base`;
@@ -980,6 +1004,7 @@ impl<'a> Reach<'a> {
             let target = base_from_world * gr.world_from_tcp;
             if (Vec3::from(target.translation.vector) - shoulder.coords).norm()
                 > model.max_reach_m() + 0.01
+                || self.out_of_plane(&target)
             {
                 return None;
             }

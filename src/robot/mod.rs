@@ -501,6 +501,57 @@ impl RobotModel {
                 .is_some_and(|p| p.iter().any(|j| j.child == ancestor))
     }
 
+    /// For an arm whose tool approach axis (tcp z) always lies in the plane
+    /// through its first joint's axis and the tcp (a yaw joint followed by
+    /// joints that only move in that plane, and a roll about the
+    /// approach: the bundled Katana-like arm): a point on that axis and
+    /// its unit direction, base frame. None for any other arm. Checked on
+    /// the home pose and 32 deterministic poses within the limits (1e-6).
+    /// Such an arm cannot reach a hand orientation whose approach leaves
+    /// that plane, whatever the IK does.
+    pub fn planar_arm(&self) -> Option<(Vec3, Vec3)> {
+        use rand::{Rng, SeedableRng};
+        let first = self.tcp_path.iter().position(|j| j.arm_index == Some(0))?;
+        if self.tcp_path[first].prismatic || self.dof() < 2 {
+            return None;
+        }
+        let mut t = Iso3::identity();
+        for j in &self.tcp_path[..=first] {
+            t *= j.origin;
+        }
+        let origin = t.translation.vector;
+        let axis = (t.rotation * self.tcp_path[first].axis).try_normalize(1e-9)?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x9a1a_7a11);
+        let mut checked = 0;
+        for k in 0..33 {
+            let q: Vec<f64> = if k == 0 {
+                self.home()
+            } else {
+                self.limits
+                    .iter()
+                    .map(|l| {
+                        let (lo, hi) = (l.lower.max(-3.0), l.upper.min(3.0));
+                        if hi > lo {
+                            rng.random_range(lo..hi)
+                        } else {
+                            lo
+                        }
+                    })
+                    .collect()
+            };
+            let tcp = self.fk(&q);
+            let n = axis.cross(&(tcp.translation.vector - origin));
+            if n.norm() < 0.05 {
+                continue;
+            }
+            if (tcp.rotation * Vec3::z()).dot(&n.normalize()).abs() > 1e-6 {
+                return None;
+            }
+            checked += 1;
+        }
+        (checked >= 8).then_some((origin, axis))
+    }
+
     /// Position of the shoulder (second arm joint) in the base frame at q = 0.
     pub fn shoulder_in_base(&self) -> Vec3 {
         let mut t = Iso3::identity();
@@ -549,6 +600,53 @@ mod tests {
                 .norm()
                 < 1e-9
         );
+    }
+
+    #[test]
+    fn the_bundled_arm_is_planar_and_an_arm_with_a_sideways_wrist_is_not() {
+        use rand::{Rng, SeedableRng};
+        let m = model();
+        let (o, u) = m.planar_arm().expect("yaw, three pitches and a roll");
+        assert!(u.cross(&Vec3::z()).norm() < 1e-9, "axis {u:?}");
+        assert!((o - Vec3::new(0.08, 0.0, 0.30)).norm() < 1e-9, "{o:?}");
+        // The premise, checked against the IK: a reachable hand pose turned
+        // 3 deg about the vertical through its tcp (its approach leaves the
+        // arm's plane) is never reached in orientation.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let opts = crate::robot::ik::IkOptions::default();
+        let mut tried = 0;
+        while tried < 12 {
+            let q: Vec<f64> = m
+                .limits
+                .iter()
+                .map(|l| rng.random_range(l.lower.max(-1.5)..l.upper.min(1.5)))
+                .collect();
+            let t = m.fk(&q);
+            let a = t.rotation * Vec3::z();
+            if a.z.abs() > 0.9 {
+                continue;
+            }
+            tried += 1;
+            let turn =
+                nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), 3f64.to_radians());
+            let target = Iso3::from_parts(t.translation, turn * t.rotation);
+            let r = crate::robot::ik::solve(&m, &target, &q, &opts);
+            assert_ne!(r.status, crate::robot::ik::IkStatus::Reached, "{q:?}");
+        }
+        // A wrist that turns about x instead of y takes the approach out of
+        // the plane.
+        let text = std::fs::read_to_string(default_urdf_path()).unwrap();
+        let pitch = r#"<origin xyz="0 0 0.22"/><axis xyz="0 1 0"/>"#;
+        assert!(text.contains(pitch));
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("sideways_wrist.urdf");
+        std::fs::write(
+            &p,
+            text.replace(pitch, r#"<origin xyz="0 0 0.22"/><axis xyz="1 0 0"/>"#),
+        )
+        .unwrap();
+        let s = RobotModel::load(&p, &RobotNames::default()).unwrap();
+        assert_eq!(s.planar_arm(), None);
     }
 
     #[test]
