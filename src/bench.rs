@@ -65,7 +65,7 @@ fn row(
 /// Runs the benchmarks on the paper scenes named (catalogue objects under
 /// `scenes/paper/`, found from `scenes_dir`); `progress` gets a line per
 /// step. One reconstruction per object (tracking and the sparse stage timed
-/// as the fastest of three runs on the same frames), planning on the
+/// as the fastest of five runs on the same frames), planning on the
 /// oracle model with both searches, one full episode on the first object.
 pub fn run_bench(
     scenes_dir: &std::path::Path,
@@ -106,12 +106,12 @@ pub fn run_bench(
         let run = run_reconstruction(&sc, &mut renderer, &opts)?;
         let frames = run.observation.captures.len().max(1) as f64;
         // Tracking and the sparse reconstruction again on the same frames:
-        // each figure is the fastest of three identical runs (the results
+        // each figure is the fastest of five identical runs (the results
         // are deterministic; these machines are noisy).
         let robot = &sc.robot.model;
         let mut klt_ms = run.tracked.klt_ms;
         let mut rep = run.model.report.clone();
-        for _ in 0..2 {
+        for _ in 0..4 {
             let t = track_observation(&run.observation, robot, &opts.klt, opts.window_half());
             klt_ms = klt_ms.min(t.klt_ms);
             if let Some(input) = input_from_observation(&run.observation, robot, &t.tracker.tracks)
