@@ -135,12 +135,14 @@ pub struct DenseConfig {
     /// The solid model is carved with every this-many-th posed camera.
     /// Default 4.
     pub carve_every: usize,
-    /// Keep solid cells only inside the smallest rectangle (any yaw, in
-    /// the support plane) around the reconstructed surface's footprint,
-    /// one voxel wider on each side: the silhouettes of a one-sided view
-    /// cannot carve the unseen corners of the axis-aligned box, and a box
-    /// standing at 20 deg to the grid came out 27 % too large, its unseen
-    /// faces axis-aligned. Default true.
+    /// When the reconstructed surface has dominant side faces (see
+    /// [`FootprintRect::aligned`], at least 40 % of its side voxels), keep
+    /// solid cells only inside the rectangle aligned with those faces
+    /// around the surface, one voxel wider on each side: the silhouettes of
+    /// a one-sided view cannot carve the unseen corners of the axis-aligned
+    /// box (the box at 20 deg to the grid: solid 342 cm3 without the bound,
+    /// 299 with it, true 270). Round objects are left as they are.
+    /// Default true.
     pub footprint_bounds: bool,
     /// Levels B and C.
     pub hierarchy: HierarchyConfig,
@@ -1356,6 +1358,9 @@ pub fn closure_voxels(
         }
         false
     };
+    let below_support = |j: [i32; 3]| {
+        support_z.is_some_and(|z| origin.z + j[2] as f64 * voxel_m + 0.5 * voxel_m < z + voxel_m)
+    };
     let mut out = Vec::new();
     for &i in solid {
         if near_seen(i) {
@@ -1363,10 +1368,6 @@ pub fn closure_voxels(
         }
         // Exposed: a face neighbour is empty (below the support, the
         // support holds the object: not a face).
-        let below_support = |j: [i32; 3]| {
-            support_z
-                .is_some_and(|z| origin.z + j[2] as f64 * voxel_m + 0.5 * voxel_m < z + voxel_m)
-        };
         let exposed = [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)]
             .into_iter()
             .any(|(a, d)| {

@@ -250,10 +250,10 @@ pub struct KltConfig {
     /// reversed prediction): the search starts at level `predicted_levels -
     /// 1` from the prediction, and falls back to the whole pyramid if that
     /// fails or ends farther than [`KltConfig::prediction_tolerance_px`]
-    /// from the prediction. 0 searches every level. Default 2: along the observation path
-    /// a track's motion changes by well under a pixel between frames, so
-    /// the coarsest level (which only finds motions of up to ~4 window
-    /// radii) costs time and changes nothing.
+    /// from the prediction. 0 searches every level. Default 2: along the
+    /// observation path a track's motion changes by well under a pixel
+    /// between frames, so the coarsest level (which only finds motions of
+    /// up to ~4 window radii) costs time and changes nothing.
     pub predicted_levels: usize,
     /// A search from a prediction that moves farther than this from it,
     /// px, is redone over the whole pyramid (the prediction was poor: the
@@ -405,10 +405,13 @@ pub fn track(
     track_from(prev, next, pts, None, cfg)
 }
 
-/// [`track`] from initial displacements (pixels, one per point; zero where
-/// `guess` is None): the pyramid search starts at the guess scaled to its
-/// coarsest level, so that a good prediction (a track's last motion) needs
-/// fewer iterations. The answer is still the local optimum found by LK.
+/// [`track`] from predicted displacements (pixels, one per point; a
+/// non-finite one, or `guess` None, is no prediction: the whole pyramid
+/// from zero). A predicted point is searched from its prediction over the
+/// finer [`KltConfig::predicted_levels`] levels, and over the whole
+/// pyramid (from the prediction) if that fails or ends more than
+/// [`KltConfig::prediction_tolerance_px`] from it. The answer is still the
+/// local optimum found by LK.
 pub fn track_from(
     prev: &Pyramid,
     next: &Pyramid,
