@@ -1410,6 +1410,43 @@ pub fn closure_voxels(
             });
         }
     }
+    // Each closure point onto the plane, with its normal, through the mean
+    // of the closure cells within two cells (moved along its normal, at
+    // most half a cell): a slanted face's staircase of cell centres
+    // becomes one plane (a finger touches it flat).
+    let at: std::collections::HashMap<[i32; 3], usize> =
+        out.iter().enumerate().map(|(k, v)| (v.index, k)).collect();
+    let flat: Vec<Point3> = out
+        .iter()
+        .map(|v| {
+            let mut sum = Vec3::zeros();
+            let mut n = 0.0;
+            for dz in -2i32..=2 {
+                for dy in -2i32..=2 {
+                    for dx in -2i32..=2 {
+                        if dx * dx + dy * dy + dz * dz > 6 {
+                            continue;
+                        }
+                        let j = [v.index[0] + dx, v.index[1] + dy, v.index[2] + dz];
+                        if let Some(&k) = at.get(&j) {
+                            sum += out[k].position.coords;
+                            n += 1.0;
+                        }
+                    }
+                }
+            }
+            let mean = sum / n;
+            // At most half a cell along the normal (an edge's neighbours
+            // pull its mean inwards).
+            let shift = (v.position.coords - mean)
+                .dot(&v.normal)
+                .clamp(-0.5 * voxel_m, 0.5 * voxel_m);
+            v.position - v.normal * shift
+        })
+        .collect();
+    for (v, p) in out.iter_mut().zip(flat) {
+        v.position = p;
+    }
     out
 }
 
@@ -2079,6 +2116,37 @@ mod tests {
             ang.len()
         );
         assert!(med < 12.0, "median {med} deg");
+        // Their points lie on a plane: the spread of their offsets from the
+        // true +x face (the back), against that of the cell centres'
+        // staircase.
+        let spread = |pts: &[f64]| {
+            let m = pts.iter().sum::<f64>() / pts.len() as f64;
+            (pts.iter().map(|p| (p - m).powi(2)).sum::<f64>() / pts.len() as f64).sqrt()
+        };
+        let on_face: Vec<&SurfaceVoxel> = closure
+            .iter()
+            .filter(|c| {
+                let q = inv * c.position;
+                q.x > size[0] / 2.0 - 0.004 && q.y.abs() < size[1] / 2.0 - 0.01 && q.z.abs() < 0.015
+            })
+            .collect();
+        assert!(
+            on_face.len() > 10,
+            "{} closure voxels on the +x face",
+            on_face.len()
+        );
+        let offsets: Vec<f64> = on_face.iter().map(|c| (inv * c.position).x).collect();
+        let centres: Vec<f64> = on_face
+            .iter()
+            .map(|c| (inv * oracle.centre(c.index)).x)
+            .collect();
+        let (sp, sc) = (spread(&offsets), spread(&centres));
+        eprintln!(
+            "+x face: closure points spread {:.2} mm, cell centres {:.2} mm",
+            sp * 1e3,
+            sc * 1e3
+        );
+        assert!(sp < 0.6 * sc, "{sp} vs {sc}");
         // A round object has no dominant side faces: no bound.
         let cyl = crate::scene::shapes::lathe(
             &[(0.0, 0.0), (0.03, 0.0), (0.03, 0.1), (0.0, 0.1)],
