@@ -1609,6 +1609,24 @@ pub fn write_oriented_ply(points: &[OrientedPoint], path: &std::path::Path) -> s
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A box of `size` (m) standing on a support at z = 0.3 at (0.4, 0.1),
+    /// turned `yaw_deg` about z: its pose and its oracle voxel model (3 mm).
+    fn box_on_support(size: [f64; 3], yaw_deg: f64) -> (Iso3, VoxelModel) {
+        let mesh = crate::scene::shapes::box_mesh(size);
+        let pose = Iso3::new(
+            Vec3::new(0.4, 0.1, size[2] / 2.0 + 0.3),
+            Vec3::z() * yaw_deg.to_radians(),
+        );
+        let oracle = crate::eval::oracle_model::oracle_model(
+            &mesh,
+            &pose,
+            0.003,
+            Some(0.3),
+            HierarchyConfig::default(),
+        );
+        (pose, oracle)
+    }
     use rand::{Rng, SeedableRng};
 
     /// A smooth, feature-rich texture on surface coordinates (s, t) in m.
@@ -1942,18 +1960,7 @@ mod tests {
         // A box turned 30 deg about z, its surface voxels from the mesh,
         // carved by cameras all round at two heights.
         let size = [0.09, 0.06, 0.05];
-        let mesh = crate::scene::shapes::box_mesh(size);
-        let pose = Iso3::new(
-            Vec3::new(0.4, 0.1, 0.025 + 0.3),
-            Vec3::z() * 30f64.to_radians(),
-        );
-        let oracle = crate::eval::oracle_model::oracle_model(
-            &mesh,
-            &pose,
-            0.003,
-            Some(0.3),
-            HierarchyConfig::default(),
-        );
+        let (pose, oracle) = box_on_support(size, 30.0);
         let target = Point3::new(0.4, 0.1, 0.325);
         let cams: Vec<Iso3> = (0..24)
             .flat_map(|i| {
@@ -2024,16 +2031,8 @@ mod tests {
         // -x side (as the arm sees it): its seen surface voxels (from the
         // mesh), carved by those cameras.
         let size = [0.09, 0.06, 0.05];
-        let mesh = crate::scene::shapes::box_mesh(size);
         let yaw = 20f64.to_radians();
-        let pose = Iso3::new(Vec3::new(0.4, 0.1, 0.025 + 0.3), Vec3::z() * yaw);
-        let oracle = crate::eval::oracle_model::oracle_model(
-            &mesh,
-            &pose,
-            0.003,
-            Some(0.3),
-            HierarchyConfig::default(),
-        );
+        let (pose, oracle) = box_on_support(size, 20.0);
         let target = Point3::new(0.4, 0.1, 0.33);
         let cams: Vec<Iso3> = (0..12)
             .map(|i| {
