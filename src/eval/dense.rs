@@ -106,19 +106,13 @@ pub fn evaluate_dense(
     let accuracy_mm = d.iter().sum::<f64>() / d.len().max(1) as f64 * 1e3;
     let phantom_surface = d.iter().filter(|x| **x > PHANTOM_M).count();
     // Oriented points: a deterministic subsample of about 8 000.
-    let step = (dm.oriented.len() / 8_000).max(1);
-    let op: Vec<Point3> = dm
+    let oriented: Vec<Point3> = dm
         .oriented
         .iter()
-        .step_by(step)
-        .map(|p| {
-            Point3::new(
-                p.position[0] as f64,
-                p.position[1] as f64,
-                p.position[2] as f64,
-            )
-        })
+        .map(|p| Point3::from(p.position.map(f64::from)))
         .collect();
+    let step = (oriented.len() / 8_000).max(1);
+    let op: Vec<Point3> = oriented.iter().step_by(step).copied().collect();
     let mut od = crate::eval::recon::surface_distances(&op, mesh, world_from_object);
     let phantom_oriented = od.iter().filter(|x| **x > PHANTOM_M).count();
     let vstep = (dm.voted.len() / 5_000).max(1);
@@ -134,18 +128,7 @@ pub fn evaluate_dense(
         .collect();
     let near_surface = NearIndex::new(&surf);
     let near_voted = NearIndex::new(&dm.voted.iter().map(|v| v.position).collect::<Vec<_>>());
-    let near_oriented = NearIndex::new(
-        &dm.oriented
-            .iter()
-            .map(|p| {
-                Point3::new(
-                    p.position[0] as f64,
-                    p.position[1] as f64,
-                    p.position[2] as f64,
-                )
-            })
-            .collect::<Vec<_>>(),
-    );
+    let near_oriented = NearIndex::new(&oriented);
     let (mut covered_oriented, mut covered_voted) = (0, 0);
     let (mut well_seen, mut covered_well_seen) = (0, 0);
     let (mut seen, mut covered) = (0, 0);
@@ -175,16 +158,16 @@ pub fn evaluate_dense(
                 ((c.truth.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003).then_some(cos)
             })
             .fold(0.0f64, f64::max);
-        let visible = best_cos > 0.0;
-        if best_cos >= WELL_SEEN_COS {
-            well_seen += 1;
-            covered_well_seen += near_surface.near(p) as usize;
-        }
-        if visible {
+        if best_cos > 0.0 {
+            let on_surface = near_surface.near(p) as usize;
             seen += 1;
-            covered += near_surface.near(p) as usize;
+            covered += on_surface;
             covered_voted += near_voted.near(p) as usize;
             covered_oriented += near_oriented.near(p) as usize;
+            if best_cos >= WELL_SEEN_COS {
+                well_seen += 1;
+                covered_well_seen += on_surface;
+            }
         }
     }
     DenseEval {
