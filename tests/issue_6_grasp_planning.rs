@@ -17,11 +17,15 @@ use graspbed::{run_trial, TrialOptions};
 /// pose (the planner sees only the voxel model, the robot model, the base
 /// pose and the map).
 fn plan_scene(sc: &Scene, search: Search) -> (graspbed::model::VoxelModel, Plan) {
+    plan_scene_at(sc, search, 0.003)
+}
+
+fn plan_scene_at(sc: &Scene, search: Search, voxel_m: f64) -> (graspbed::model::VoxelModel, Plan) {
     let o = &sc.objects[0];
     let model = graspbed::eval::oracle_model::oracle_model(
         &o.mesh,
         &o.world_from_object,
-        0.003,
+        voxel_m,
         graspbed::trial::support_height(sc),
         HierarchyConfig::default(),
     );
@@ -251,15 +255,44 @@ fn the_cup_is_grasped_on_the_side_without_the_handle() {
 
 #[test]
 fn flat_and_hierarchical_search_agree_on_the_best_score() {
-    // Tolerance: the hierarchical best F within 10 % of the flat best F.
-    for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
+    // Tolerance: the hierarchical best F within 10 % of the flat best F, at
+    // 3 mm and at 5 mm (the benchmark's 800-1500 surface voxels). One
+    // exception, checked rather than assumed: at 5 mm the stapler's best
+    // flat grasp lies on an A voxel that no C voxel holds (its walls are
+    // six A voxels high, and the C cells across their top edge are mixed
+    // orientations), which the hierarchical search cannot visit by
+    // design (paper 5.2); there it must be within 30 %. (The 5 mm models
+    // are of the settled objects, as `graspbed plan` builds them.)
+    for (voxel_m, name) in ["box", "cup", "toy", "stapler", "ornament", "bottle"]
+        .iter()
+        .flat_map(|n| [(0.003, *n), (0.005, *n)])
+    {
         let sc = scene::load(&common::paper_scene(name)).unwrap();
-        let (_, h) = plan_scene(&sc, Search::Hierarchical);
-        let (_, f) = plan_scene(&sc, Search::Flat);
+        // At 5 mm, what `graspbed plan --voxel-mm 5` and the bench plan:
+        // the oracle model of the settled object, from where the robot
+        // stands after settling.
+        let (model, h, f) = if voxel_m == 0.005 {
+            let c =
+                graspbed::trial::compare_planners(&sc, voxel_m, &PlannerConfig::default()).unwrap();
+            (c.model, c.hierarchical, c.flat)
+        } else {
+            let (model, h) = plan_scene_at(&sc, Search::Hierarchical, voxel_m);
+            (model, h, plan_scene_at(&sc, Search::Flat, voxel_m).1)
+        };
         let (fh, ff) = (h.best().unwrap().f.unwrap(), f.best().unwrap().f.unwrap());
+        let in_c = model
+            .level_c
+            .iter()
+            .any(|c| c.members.contains(&(f.best().unwrap().p1 as u32)));
+        let tolerance = if name == "stapler" && voxel_m == 0.005 {
+            assert!(!in_c, "stapler at 5 mm: the flat best is inside a C voxel");
+            1.30
+        } else {
+            1.10
+        };
         assert!(
-            fh <= ff * 1.10 + 1e-9,
-            "{name}: hierarchical F {fh} vs flat {ff}"
+            fh <= ff * tolerance + 1e-9,
+            "{name} at {voxel_m} m: hierarchical F {fh} vs flat {ff} (flat best in C: {in_c})"
         );
         assert!(
             ff <= fh + 1e-9,
@@ -271,11 +304,74 @@ fn flat_and_hierarchical_search_agree_on_the_best_score() {
             h.p1_visited,
             f.p1_visited
         );
+        // Work: candidates evaluated, at least 5x fewer (the benchmark's
+        // time ratio is measured by `graspbed bench` and `graspbed plan`).
+        assert!(
+            h.candidates * 5 < f.candidates,
+            "{name} at {voxel_m} m: hierarchical {} candidates of the flat search's {}",
+            h.candidates,
+            f.candidates
+        );
         eprintln!(
-            "{name}: F hierarchical {fh:.3} flat {ff:.3}; P1 visited {} vs {}",
-            h.p1_visited, f.p1_visited
+            "{name} at {voxel_m} m: F hierarchical {fh:.3} flat {ff:.3}; P1 visited {} vs {}; candidates {} vs {}",
+            h.p1_visited, f.p1_visited, h.candidates, f.candidates
         );
     }
+}
+
+#[test]
+fn the_hierarchical_search_evaluates_each_rotation_once_and_refined_p1_fully() {
+    // Stage 1 evaluates representatives at the coarse rotations only; a
+    // refined group's members, representatives included, get the rest.
+    // No (P1, rotation) may be evaluated twice, and every P1 that the
+    // hierarchical search took further than stage 1 has exactly the flat
+    // search's candidates.
+    let sc = scene::load(&common::paper_scene("toy")).unwrap();
+    let (_, h) = plan_scene_at(&sc, Search::Hierarchical, 0.005);
+    let (_, f) = plan_scene_at(&sc, Search::Flat, 0.005);
+    let key = |c: &graspbed::planning::grasp_plan::Candidate| (c.p1, (c.rotation_deg * 1e6) as i64);
+    let all = |p: &Plan| -> Vec<_> {
+        p.ranked
+            .iter()
+            .chain(p.rejected_candidates.iter())
+            .map(key)
+            .collect()
+    };
+    let hk = all(&h);
+    let unique: std::collections::BTreeSet<_> = hk.iter().copied().collect();
+    assert_eq!(unique.len(), hk.len(), "a (P1, rotation) evaluated twice");
+    let per_p1 = |keys: &[(usize, i64)]| {
+        let mut m: std::collections::BTreeMap<usize, Vec<i64>> = Default::default();
+        for &(p, r) in keys {
+            m.entry(p).or_default().push(r);
+        }
+        for v in m.values_mut() {
+            v.sort_unstable();
+        }
+        m
+    };
+    let (hp, fp) = (per_p1(&hk), per_p1(&all(&f)));
+    let full = fp.values().map(Vec::len).max().unwrap();
+    let (mut coarse, mut refined) = (0, 0);
+    for (p1, rots) in &hp {
+        let flat = &fp[p1];
+        if rots.len() == flat.len() {
+            assert_eq!(rots, flat, "P1 {p1}");
+            refined += 1;
+        } else {
+            assert!(rots.iter().all(|r| flat.contains(r)), "P1 {p1}");
+            assert!(
+                rots.len() * 2 < full,
+                "P1 {p1}: {} of {full} rotations",
+                rots.len()
+            );
+            coarse += 1;
+        }
+    }
+    assert!(
+        coarse > 20 && refined > 20,
+        "coarse {coarse}, refined {refined}"
+    );
 }
 
 #[test]

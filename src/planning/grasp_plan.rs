@@ -134,6 +134,13 @@ pub struct PlannerConfig {
     /// candidate has F1 = F2 = c). Default 4 (about the paper's 7-10x fewer evaluations
     /// than the flat search with the best grasp kept; `graspbed plan`).
     pub refine_c: usize,
+    /// Rotation step of the hierarchical search's stage 1, degrees: each
+    /// group's representative is evaluated at the multiples of this step
+    /// (of `step_deg`'s rotations) and at the arm-aligned rotations only,
+    /// which is enough to rank the groups; a refined group's members,
+    /// the representative included, get every rotation. Default 45
+    /// (8 + 2 of 26 rotations). `step_deg` or less: every rotation.
+    pub rep_step_deg: f64,
     /// Most base placements (phase two of F3, each several IK solves) per
     /// plan; candidates left over stay unevaluated (`f3` null). Default 40.
     pub max_base_placements: usize,
@@ -171,6 +178,7 @@ impl Default for PlannerConfig {
             c3: 1.0,
             base_move_scale_m: 0.5,
             refine_c: 4,
+            rep_step_deg: 45.0,
             max_base_placements: 40,
             ik_random_seeds: 0,
             ik_max_seeds: 12,
@@ -374,10 +382,22 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         },
         out: Vec::new(),
         p1_visited: 0,
-        seen: vec![false; model.surface.len()],
+        seen: vec![Visit::None; model.surface.len()],
     };
     let max_el = cfg.max_normal_elevation_deg.to_radians().sin();
     let mut fallback_flat = false;
+    let reach = Reach::new(ctx, cfg);
+    let world_from_base = ctx.base.to_iso3();
+    // A lower bound on a feasible candidate's F, known without IK: F1 + F2,
+    // plus the least base-move cost c3 where the arm certainly cannot take
+    // it from where the base stands.
+    let bound = |c: &Candidate| {
+        if reach.certainly_unreachable(&world_from_base, &c.grasp) {
+            c.f_lower + cfg.w3 * cfg.c3
+        } else {
+            c.f_lower
+        }
+    };
     let usable = |k: usize| model.surface[k].normal.z.abs() <= max_el;
     match search {
         Search::Flat => {
@@ -392,7 +412,9 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
             // model with little flat area), the same on level B.
             for level in [&model.level_c, &model.level_b] {
                 // Stage 1: one representative per group voxel (the member
-                // nearest the group's mean position).
+                // nearest the group's mean position), evaluated at the
+                // coarse rotations (`rep_step_deg`) and scored by
+                // `group_score`.
                 let mut scored: Vec<(f64, usize)> = Vec::new();
                 for (ci, c) in level.iter().enumerate() {
                     let rep = c
@@ -406,17 +428,12 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
                             da.total_cmp(&db).then(a.cmp(&b))
                         });
                     let Some(rep) = rep else { continue };
-                    if state.visited(rep) {
+                    if state.seen[rep] != Visit::None {
                         continue;
                     }
                     let before = state.out.len();
-                    state.p1(rep);
-                    let best = state.out[before..]
-                        .iter()
-                        .filter(|c| c.rejected.is_none())
-                        .map(|c| c.f_lower)
-                        .fold(f64::INFINITY, f64::min);
-                    scored.push((best, ci));
+                    state.p1_rotations(rep, Visit::Coarse);
+                    scored.push((group_score(&state.out[before..], &bound), ci));
                 }
                 // Stage 2: all members of the most promising group voxels;
                 // past `refine_c` (up to twice as many), go on down the list
@@ -432,7 +449,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
                             .out
                             .iter()
                             .filter(|c| c.rejected.is_none())
-                            .map(|c| c.f_lower)
+                            .map(&bound)
                             .fold(f64::INFINITY, f64::min);
                         if best <= ideal {
                             break;
@@ -478,7 +495,6 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
     let mut best_f = f64::INFINITY;
     let mut ik_checks = 0;
     let mut placements = 0;
-    let reach = Reach::new(ctx, cfg);
     // The base must come at least this close: travel >= distance beyond reach.
     let shoulder_w = ctx.base.to_iso3() * crate::math::Point3::from(ctx.model.shoulder_in_base());
     let min_travel = |g: &Grasp| {
@@ -552,6 +568,29 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         surface_voxels: model.surface.len(),
         fallback_flat,
     }
+}
+
+/// How promising a group voxel is, from its representative's candidates:
+/// the least lower bound on F (`bound`) among those that are feasible or
+/// were rejected only for a collision (with the support or the model),
+/// lowest first. Collisions depend on where the representative sits and
+/// how its own normal tilts, so other members of the group may well be
+/// free: on a rounded object a representative low on a side, its normal
+/// tilted down, swings the far finger into the support while members
+/// higher up are clear. The other rejections (too wide, too little
+/// contact, normals not perpendicular) are properties the group shares;
+/// a group with only those scores infinity.
+fn group_score(cands: &[Candidate], bound: &dyn Fn(&Candidate) -> f64) -> f64 {
+    cands
+        .iter()
+        .filter(|c| {
+            matches!(
+                c.rejected,
+                None | Some(Rejection::CollisionSupport | Rejection::CollisionModel)
+            )
+        })
+        .map(bound)
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Points as separate coordinate arrays (t, u, w), m.
@@ -633,12 +672,24 @@ struct Eval<'a> {
     height: f64,
     out: Vec<Candidate>,
     p1_visited: usize,
-    seen: Vec<bool>,
+    seen: Vec<Visit>,
+}
+
+/// How far a P1 has been evaluated.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Visit {
+    /// Not yet.
+    None,
+    /// At the representatives' rotations only (hierarchical stage 1).
+    Coarse,
+    /// At every rotation.
+    Full,
 }
 
 impl Eval<'_> {
+    /// Whether `k` has been evaluated at every rotation.
     fn visited(&self, k: usize) -> bool {
-        self.seen[k]
+        self.seen[k] == Visit::Full
     }
 
     fn p1_data(&self, k: usize) -> P1Data {
@@ -750,13 +801,39 @@ impl Eval<'_> {
         out
     }
 
+    /// Evaluates P1 = `k` at every rotation not evaluated yet.
     fn p1(&mut self, k: usize) {
-        self.p1_visited += 1;
-        self.seen[k] = true;
+        self.p1_rotations(k, Visit::Full);
+    }
+
+    /// Whether a rotation belongs to the representatives' coarse set: the
+    /// arm-aligned ones and the regular steps at multiples of
+    /// `rep_step_deg`.
+    fn coarse(&self, phi_deg: f64, aligned: bool) -> bool {
+        let r = self.cfg.rep_step_deg.max(self.cfg.step_deg);
+        let q = phi_deg / r;
+        aligned || (q - q.round()).abs() * r < 1e-6
+    }
+
+    /// Evaluates P1 = `k` up to `to` (coarse: the representatives'
+    /// rotations; full: the rest too), skipping rotations done before.
+    fn p1_rotations(&mut self, k: usize, to: Visit) {
+        let from = self.seen[k];
+        if from == Visit::None {
+            self.p1_visited += 1;
+        }
+        if from == Visit::Full || from == to || to == Visit::None {
+            return;
+        }
+        self.seen[k] = to;
         let d = self.p1_data(k);
         let rots = self.rotations(k, &d);
         let mut inside = Vec::with_capacity(d.near.t.len());
         for (phi, aligned) in rots {
+            let coarse = self.coarse(phi, aligned);
+            if (to == Visit::Coarse && !coarse) || (from == Visit::Coarse && coarse) {
+                continue;
+            }
             let mut c = self.candidate(k, &d, phi, &mut inside);
             c.arm_aligned = aligned;
             self.out.push(c);
@@ -994,20 +1071,28 @@ impl<'a> Reach<'a> {
         dev > self.ik.rot_tol_rad + (self.ik.pos_tol_m / r).min(1.0).asin() + 1e-3
     }
 
+    /// Whether the arm certainly cannot take `g` (either finger assignment:
+    /// they share position and approach) from `world_from_base`, known
+    /// without IK: the tcp lies beyond the arm's reach, or a planar arm's
+    /// plane does not hold the approach ([`Reach::out_of_plane`]).
+    fn certainly_unreachable(&self, world_from_base: &Iso3, g: &Grasp) -> bool {
+        let target = world_from_base.inverse() * g.world_from_tcp;
+        let shoulder = Vec3::from(self.ctx.model.shoulder_in_base());
+        (Vec3::from(target.translation.vector) - shoulder).norm()
+            > self.ctx.model.max_reach_m() + 0.01
+            || self.out_of_plane(&target)
+    }
+
     /// Whether the arm reaches grasp and pre-grasp from `world_from_base`;
     /// returns whether the flipped finger assignment was needed.
     fn reaches(&self, world_from_base: &Iso3, g: &Grasp) -> Option<bool> {
         let base_from_world = world_from_base.inverse();
         let model = self.ctx.model;
-        let shoulder = crate::math::Point3::from(model.shoulder_in_base());
+        if self.certainly_unreachable(world_from_base, g) {
+            return None;
+        }
         for (gr, flipped) in [(*g, false), (g.flipped(), true)] {
             let target = base_from_world * gr.world_from_tcp;
-            if (Vec3::from(target.translation.vector) - shoulder.coords).norm()
-                > model.max_reach_m() + 0.01
-                || self.out_of_plane(&target)
-            {
-                return None;
-            }
             let r = solve(model, &target, &self.ctx.q_now, &self.ik);
             if r.status != IkStatus::Reached {
                 continue;
