@@ -9,7 +9,9 @@
 use std::path::{Path, PathBuf};
 
 use crate::mesh::{write_mtl, MeshError, TriMesh};
-use crate::scene::shapes::{arc_tube, box_mesh, ellipsoid, lathe, remap_uv, translate};
+use crate::scene::shapes::{
+    arc_tube, box_mesh, ellipsoid, lathe, lathe_capped, remap_uv, translate,
+};
 use crate::scene::texture::{mean_colour, procedural_texture};
 
 /// One catalogue entry: a name, physical defaults and a mesh generator.
@@ -94,7 +96,7 @@ pub fn build_mesh(name: &str) -> Option<TriMesh> {
         }
         "cup" => {
             let (r, t, h, tb) = (0.04, 0.005, 0.09, 0.006);
-            let mut m = lathe(
+            let mut m = lathe_capped(
                 &[
                     (0.0, 0.0),
                     (r - 0.004, 0.0),
@@ -172,6 +174,7 @@ pub fn build_mesh(name: &str) -> Option<TriMesh> {
                 (0.007, 0.108),
                 (0.0, 0.110),
             ];
+            // Its one flat cap, the bottom, stands on the support (unseen).
             lathe(&prof, 64, full)
         }
         "bottle" => {
@@ -188,7 +191,7 @@ pub fn build_mesh(name: &str) -> Option<TriMesh> {
                 (0.0148, 0.120),
                 (0.0, 0.120),
             ];
-            lathe(&prof, 64, full)
+            lathe_capped(&prof, 64, full)
         }
         _ => return None,
     };

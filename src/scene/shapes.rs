@@ -79,6 +79,59 @@ pub fn lathe(profile: &[(f64, f64)], segments: usize, uv_rect: [f32; 4]) -> TriM
     m
 }
 
+/// [`lathe`] with flat-mapped caps: a first or last profile segment that
+/// is flat (constant z) and ends on the axis (r = 0: a bottom, a top or a
+/// cup's inside floor) is
+/// made a separate piece whose texture coordinates are a planar projection
+/// along z ([`planar_uv`]) onto a square of `uv_rect` at the walls' texel
+/// density (its diameter takes the fraction of the texture's width that
+/// it is of the widest ring's circumference). The plain lathe mapping
+/// (angle, profile length) squeezes the texture's whole width into the
+/// cap's centre: a fan of ever finer wedges, minified by the renderer, whose
+/// corners move with the view and bias tracking (the cup's inside floor
+/// came out 3-12 mm high with it).
+pub fn lathe_capped(profile: &[(f64, f64)], segments: usize, uv_rect: [f32; 4]) -> TriMesh {
+    let n = profile.len();
+    let first_cap = n >= 3 && profile[0].0 == 0.0 && profile[0].1 == profile[1].1;
+    let last_cap = n >= 3 && profile[n - 1].0 == 0.0 && profile[n - 1].1 == profile[n - 2].1;
+    let lo = usize::from(first_cap);
+    let hi = n - usize::from(last_cap);
+    let r_max = profile.iter().map(|p| p.0).fold(0.0, f64::max).max(1e-9);
+    let w = uv_rect[2] - uv_rect[0];
+    let h = uv_rect[3] - uv_rect[1];
+    let cap = |seg: &[(f64, f64)]| {
+        let mut m = lathe(seg, segments, uv_rect);
+        let r = seg[0].0.max(seg[1].0).max(1e-9);
+        let side = w * (r / (std::f64::consts::PI * r_max)) as f32;
+        let (u0, v0) = (uv_rect[0] + 0.1 * w, uv_rect[1] + 0.1 * h);
+        planar_uv(&mut m, r, [u0, v0, u0 + side, v0 + side]);
+        m
+    };
+    // The walls keep the arc-length mapping over the whole profile, so
+    // that their texture is what it was.
+    let mut m = lathe(profile, segments, uv_rect);
+    if first_cap || last_cap {
+        let ring = segments + 1;
+        let keep: Vec<[u32; 3]> = m
+            .indices
+            .iter()
+            .copied()
+            .filter(|t| {
+                let row = t.iter().map(|&v| v as usize / ring).min().unwrap_or(0);
+                row >= lo && row + 1 < hi
+            })
+            .collect();
+        m.indices = keep;
+        if first_cap {
+            m.append(&cap(&profile[0..2]));
+        }
+        if last_cap {
+            m.append(&cap(&profile[n - 2..n]));
+        }
+    }
+    m
+}
+
 /// A closed ellipsoid with semi-axes `r` (metres) centred at `c`.
 pub fn ellipsoid(c: [f64; 3], r: [f64; 3], segments: usize, uv_rect: [f32; 4]) -> TriMesh {
     let n = segments / 2;
@@ -194,9 +247,118 @@ pub fn remap_uv(m: &mut TriMesh, uv_rect: [f32; 4]) {
     }
 }
 
+/// Sets every vertex's texture coordinates by planar projection along z:
+/// the square of half-side `half_m` (metres) around the z axis maps onto
+/// `uv_rect` (u0, v0, u1, v1).
+pub fn planar_uv(m: &mut TriMesh, half_m: f64, uv_rect: [f32; 4]) {
+    for (uv, p) in m.uvs.iter_mut().zip(&m.positions) {
+        let u = ((p.x / half_m + 1.0) / 2.0) as f32;
+        let v = ((p.y / half_m + 1.0) / 2.0) as f32;
+        uv[0] = uv_rect[0] + (uv_rect[2] - uv_rect[0]) * u;
+        uv[1] = uv_rect[1] + (uv_rect[3] - uv_rect[1]) * v;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lathe_capped_maps_flat_caps_at_one_texel_density_and_keeps_the_walls() {
+        // A cup-like profile: outer bottom, wall, rim, inner wall, floor.
+        let prof = [
+            (0.0, 0.0),
+            (0.04, 0.0),
+            (0.04, 0.09),
+            (0.035, 0.09),
+            (0.035, 0.006),
+            (0.0, 0.006),
+        ];
+        let rect = [0.0, 0.0, 1.0, 0.8];
+        let plain = lathe(&prof, 64, rect);
+        let capped = lathe_capped(&prof, 64, rect);
+        // Same surface: same volume and triangle count.
+        assert_eq!(plain.indices.len(), capped.indices.len());
+        assert!((plain.signed_volume() - capped.signed_volume()).abs() < 1e-9);
+        // Texture area per surface area of each triangle on the caps (z
+        // of all three corners equal and one corner on the axis).
+        let is_cap = |p: &[Point3; 3]| {
+            (p[0].z - p[1].z).abs() < 1e-12
+                && (p[0].z - p[2].z).abs() < 1e-12
+                && p.iter().any(|q| q.x.hypot(q.y) < 1e-9)
+        };
+        let ratios = |m: &TriMesh| -> Vec<f64> {
+            m.indices
+                .iter()
+                .filter_map(|t| {
+                    let p = t.map(|i| m.positions[i as usize]);
+                    let uv = t.map(|i| m.uvs[i as usize]);
+                    let flat = is_cap(&p);
+                    let area = (p[1] - p[0]).cross(&(p[2] - p[0])).norm() / 2.0;
+                    if !flat || area < 1e-12 {
+                        return None;
+                    }
+                    let (a, b) = (
+                        [uv[1][0] - uv[0][0], uv[1][1] - uv[0][1]],
+                        [uv[2][0] - uv[0][0], uv[2][1] - uv[0][1]],
+                    );
+                    Some(((a[0] * b[1] - a[1] * b[0]).abs() as f64 / 2.0) / area)
+                })
+                .collect()
+        };
+        let rc = ratios(&capped);
+        assert_eq!(rc.len(), 2 * 64, "caps' triangles");
+        let (lo, hi) = rc
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), &r| (l.min(r), h.max(r)));
+        assert!(hi / lo < 1.01, "capped density {lo}..{hi}");
+        // Continuity: on the caps, corners at one point carry one uv. The
+        // plain mapping gives the axis point a different u in every wedge,
+        // a seam along every radius (the fan).
+        let spread_at_axis = |m: &TriMesh| -> f32 {
+            let uvs: Vec<[f32; 2]> = m
+                .indices
+                .iter()
+                .filter(|t| is_cap(&t.map(|i| m.positions[i as usize])))
+                .flat_map(|t| t.to_vec())
+                .filter(|&i| {
+                    let p = m.positions[i as usize];
+                    p.x.hypot(p.y) < 1e-9 && p.z > 0.001
+                })
+                .map(|i| m.uvs[i as usize])
+                .collect();
+            let lo = uvs.iter().map(|u| u[0]).fold(f32::INFINITY, f32::min);
+            let hi = uvs.iter().map(|u| u[0]).fold(f32::NEG_INFINITY, f32::max);
+            hi - lo
+        };
+        assert!(
+            spread_at_axis(&capped) < 1e-6,
+            "{}",
+            spread_at_axis(&capped)
+        );
+        assert!(spread_at_axis(&plain) > 0.9, "{}", spread_at_axis(&plain));
+        // Walls: the capped mesh's wall triangles keep the plain uvs.
+        let walls = |m: &TriMesh| -> Vec<[f32; 2]> {
+            m.indices
+                .iter()
+                .filter(|t| {
+                    let p = t.map(|i| m.positions[i as usize]);
+                    !is_cap(&p)
+                })
+                .flat_map(|t| t.map(|i| m.uvs[i as usize]))
+                .collect()
+        };
+        assert_eq!(walls(&plain), walls(&capped));
+        // Cap density = wall density around the widest ring (u spans the
+        // circumference over the rect's width).
+        let wall = (rect[2] - rect[0]) as f64 / (std::f64::consts::TAU * 0.04);
+        assert!(
+            (rc[0] - wall * wall).abs() / (wall * wall) < 0.02,
+            "{} vs {}",
+            rc[0],
+            wall * wall
+        );
+    }
 
     #[test]
     fn lathe_cylinder_volume() {
