@@ -255,14 +255,11 @@ fn the_cup_is_grasped_on_the_side_without_the_handle() {
 
 #[test]
 fn flat_and_hierarchical_search_agree_on_the_best_score() {
-    // Tolerance: the hierarchical best F within 10 % of the flat best F, at
-    // 3 mm and at 5 mm (the benchmark's 800-1500 surface voxels). One
-    // exception, checked rather than assumed: at 5 mm the stapler's best
-    // flat grasp lies on an A voxel that no C voxel holds (its walls are
-    // six A voxels high, and the C cells across their top edge are mixed
-    // orientations), which the hierarchical search cannot visit by
-    // design (paper 5.2); there it must be within 30 %. (The 5 mm models
-    // are of the settled objects, as `graspbed plan` builds them.)
+    // Tolerance: the hierarchical best F within 5 % of the flat best F, at
+    // 3 mm and at 5 mm (the benchmark's 800-1500 surface voxels). Measured:
+    // equal on all six (the toy's 5 mm best, 3.36, sits in a group whose
+    // representative is blocked by the support; the stapler's, in a wall
+    // top that only a shifted C grid holds in a group).
     for (voxel_m, name) in ["box", "cup", "toy", "stapler", "ornament", "bottle"]
         .iter()
         .flat_map(|n| [(0.003, *n), (0.005, *n)])
@@ -284,12 +281,7 @@ fn flat_and_hierarchical_search_agree_on_the_best_score() {
             .level_c
             .iter()
             .any(|c| c.members.contains(&(f.best().unwrap().p1 as u32)));
-        let tolerance = if name == "stapler" && voxel_m == 0.005 {
-            assert!(!in_c, "stapler at 5 mm: the flat best is inside a C voxel");
-            1.30
-        } else {
-            1.10
-        };
+        let tolerance = 1.05;
         assert!(
             fh <= ff * tolerance + 1e-9,
             "{name} at {voxel_m} m: hierarchical F {fh} vs flat {ff} (flat best in C: {in_c})"
@@ -449,10 +441,23 @@ fn the_voxel_model_of_a_mesh_has_a_hierarchy_whose_c_voxels_know_their_a_voxels(
     assert!(!m.level_b.is_empty() && !m.level_c.is_empty());
     assert!(m.level_c.len() < m.level_b.len() && m.level_b.len() < m.surface.len());
     let w = m.hierarchy.w as i32;
+    let [ob, oc] = m.hierarchy_offsets;
+    assert!(
+        ob.iter().chain(&oc).all(|o| (0..w).contains(o)),
+        "{ob:?} {oc:?}"
+    );
     for c in &m.level_c {
         for &a in &c.members {
             let idx = m.surface[a as usize].index;
-            assert_eq!(idx.map(|i| i.div_euclid(w * w)), c.index);
+            let b = [0, 1, 2].map(|k| (idx[k] + ob[k]).div_euclid(w));
+            let cc = [0, 1, 2].map(|k| (b[k] + oc[k]).div_euclid(w));
+            assert_eq!(cc, c.index);
+            assert_eq!(m.level_c_cell(idx), c.index);
+        }
+    }
+    for b in &m.level_b {
+        for &a in &b.members {
+            assert_eq!(m.level_b_cell(m.surface[a as usize].index), b.index);
         }
     }
 }

@@ -133,6 +133,7 @@ pub fn oracle_model(
         solid,
         level_b: Vec::new(),
         level_c: Vec::new(),
+        hierarchy_offsets: [[0; 3]; 2],
         hierarchy,
         support_z,
     };

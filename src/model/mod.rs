@@ -79,6 +79,10 @@ pub struct VoxelModel {
     pub level_c: Vec<GroupVoxel>,
     /// The hierarchy settings used.
     pub hierarchy: HierarchyConfig,
+    /// Grid offsets of levels B and C ([`VoxelModel::build_hierarchy`]):
+    /// the B cell of level-A voxel `i` is `floor((i + offsets[0]) / w)`,
+    /// the C cell of B cell `j` is `floor((j + offsets[1]) / w)`.
+    pub hierarchy_offsets: [[i32; 3]; 2],
     /// Height of the plane the object stands on (world z, m), if known.
     pub support_z: Option<f64>,
 }
@@ -97,42 +101,75 @@ impl VoxelModel {
         )
     }
 
+    /// The level-B cell holding level-A voxel index `a`.
+    pub fn level_b_cell(&self, a: [i32; 3]) -> [i32; 3] {
+        let w = self.hierarchy.w.max(2) as i32;
+        [0, 1, 2].map(|k| floor_div(a[k] + self.hierarchy_offsets[0][k], w))
+    }
+
+    /// The level-C cell holding level-A voxel index `a`.
+    pub fn level_c_cell(&self, a: [i32; 3]) -> [i32; 3] {
+        let w = self.hierarchy.w.max(2) as i32;
+        let b = self.level_b_cell(a);
+        [0, 1, 2].map(|k| floor_div(b[k] + self.hierarchy_offsets[1][k], w))
+    }
+
     /// Centres of the solid voxels, world frame.
     pub fn solid_centres(&self) -> Vec<Point3> {
         self.solid.iter().map(|i| self.centre(*i)).collect()
     }
 
-    /// Builds levels B and C from level A.
+    /// Builds levels B and C from level A. Each level's grid may start at
+    /// any of the w^3 offsets from the level below (an octree's cells fall
+    /// where its origin puts them; a face whose edge runs along a cell
+    /// boundary is cut into cells of mixed orientation); the offset that
+    /// leaves the most level-A voxels inside kept groups is used, first
+    /// for B, then for C (ties: the smallest offset, in order).
     pub fn build_hierarchy(&mut self, cfg: HierarchyConfig) {
         let w = cfg.w.max(2) as i32;
         let cos_sim = cfg.similar_deg.to_radians().cos();
         let need = ((cfg.min_fraction * (w * w) as f64).ceil() as usize).max(1);
+        let offsets: Vec<[i32; 3]> = (0..w)
+            .flat_map(|x| (0..w).flat_map(move |y| (0..w).map(move |z| [x, y, z])))
+            .collect();
+        let covered = |groups: &[([i32; 3], Vec3, Vec<u32>)]| -> usize {
+            groups.iter().map(|g| g.2.len()).sum()
+        };
         // Level B from A.
-        let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
-        for (k, v) in self.surface.iter().enumerate() {
-            let c = v.index.map(|i| floor_div(i, w));
-            cells.entry(c).or_default().push((k as u32, v.normal, 1.0));
+        let mut best_b: Option<(usize, [i32; 3], Vec<([i32; 3], Vec3, Vec<u32>)>)> = None;
+        for off in &offsets {
+            let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
+            for (k, v) in self.surface.iter().enumerate() {
+                let c = [0, 1, 2].map(|a| floor_div(v.index[a] + off[a], w));
+                cells.entry(c).or_default().push((k as u32, v.normal, 1.0));
+            }
+            let b = group(&cells, cos_sim, need, |k| vec![k]);
+            let n = covered(&b);
+            if best_b.as_ref().is_none_or(|(m, _, _)| n > *m) {
+                best_b = Some((n, *off, b));
+            }
         }
-        let b = group(&cells, cos_sim, need, |k| vec![k]);
+        let (_, off_b, b) = best_b.unwrap_or_default();
         let b_voxels: Vec<GroupVoxel> = b
             .into_iter()
             .map(|(index, normal, members)| self.group_voxel(index, normal, members))
             .collect();
-        // Level C from B (weights = member counts).
-        let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
-        for (k, g) in b_voxels.iter().enumerate() {
-            let c = g.index.map(|i| floor_div(i, w));
-            cells
-                .entry(c)
-                .or_default()
-                .push((k as u32, g.normal, g.members.len() as f64));
-        }
-        let c = group(&cells, cos_sim, need, |k| {
-            b_voxels[k as usize].members.clone()
-        });
-        // A C voxel holds only the level-A voxels of its orientation (its B
-        // members' own members may lean up to twice the cone away).
-        self.level_c = c
+        // Level C from B (weights = member counts). A C voxel holds only
+        // the level-A voxels of its orientation (its B members' own members
+        // may lean up to twice the cone away).
+        let mut best_c: Option<(usize, [i32; 3], Vec<([i32; 3], Vec3, Vec<u32>)>)> = None;
+        for off in &offsets {
+            let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
+            for (k, g) in b_voxels.iter().enumerate() {
+                let c = [0, 1, 2].map(|a| floor_div(g.index[a] + off[a], w));
+                cells
+                    .entry(c)
+                    .or_default()
+                    .push((k as u32, g.normal, g.members.len() as f64));
+            }
+            let c: Vec<([i32; 3], Vec3, Vec<u32>)> = group(&cells, cos_sim, need, |k| {
+                b_voxels[k as usize].members.clone()
+            })
             .into_iter()
             .map(|(index, normal, members)| {
                 let members: Vec<u32> = members
@@ -142,6 +179,16 @@ impl VoxelModel {
                 (index, normal, members)
             })
             .filter(|(_, _, members)| !members.is_empty())
+            .collect();
+            let n = covered(&c);
+            if best_c.as_ref().is_none_or(|(m, _, _)| n > *m) {
+                best_c = Some((n, *off, c));
+            }
+        }
+        let (_, off_c, c) = best_c.unwrap_or_default();
+        self.hierarchy_offsets = [off_b, off_c];
+        self.level_c = c
+            .into_iter()
             .map(|(index, normal, members)| self.group_voxel(index, normal, members))
             .collect();
         self.level_b = b_voxels;
@@ -267,6 +314,7 @@ mod tests {
             solid: Vec::new(),
             level_b: Vec::new(),
             level_c: Vec::new(),
+            hierarchy_offsets: [[0; 3]; 2],
             hierarchy: HierarchyConfig::default(),
             support_z: None,
         }

@@ -1461,6 +1461,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         solid: Vec::new(),
         level_b: Vec::new(),
         level_c: Vec::new(),
+        hierarchy_offsets: [[0; 3]; 2],
         hierarchy: cfg.hierarchy,
         support_z: input.support_z,
     };

@@ -129,17 +129,25 @@ pub struct PlannerConfig {
     pub c3: f64,
     /// Default 0.5 m: half a metre of travel costs as much as c3.
     pub base_move_scale_m: f64,
-    /// Level-C voxels whose members are evaluated in the hierarchical
-    /// search (up to twice as many are refined, in order, while no
-    /// candidate has F1 = F2 = c). Default 4 (about the paper's 7-10x fewer evaluations
-    /// than the flat search with the best grasp kept; `graspbed plan`).
+    /// Level-C voxels whose members are always evaluated in the
+    /// hierarchical search, best-scored first. Past them, down to
+    /// `max_refine_c`, a group is refined only while its score (its
+    /// representative's best bound) is below the best F reached from where
+    /// the base stands so far: a group that cannot beat the grasp in hand
+    /// is skipped, one that might is not. Default 3: with the rule, the
+    /// best F of the flat search on all six catalogue objects at 3 and 5
+    /// mm (`tests/issue_6_grasp_planning.rs`, `graspbed plan`).
     pub refine_c: usize,
+    /// Most level-C voxels refined (see `refine_c`). Default 12.
+    pub max_refine_c: usize,
     /// Rotation step of the hierarchical search's stage 1, degrees: each
     /// group's representative is evaluated at the multiples of this step
     /// (of `step_deg`'s rotations) and at the arm-aligned rotations only,
     /// which is enough to rank the groups; a refined group's members,
-    /// the representative included, get every rotation. Default 45
-    /// (8 + 2 of 26 rotations). `step_deg` or less: every rotation.
+    /// the representative included, get every rotation. Default 90 (the
+    /// approach from above, below and either side, plus the two
+    /// arm-aligned: 6 of 26 rotations; at 45 the same plans, 10-30 % more
+    /// candidates). `step_deg` or less: every rotation.
     pub rep_step_deg: f64,
     /// Most base placements (phase two of F3, each several IK solves) per
     /// plan; candidates left over stay unevaluated (`f3` null). Default 40.
@@ -177,8 +185,9 @@ impl Default for PlannerConfig {
             lift_m: 0.10,
             c3: 1.0,
             base_move_scale_m: 0.5,
-            refine_c: 4,
-            rep_step_deg: 45.0,
+            refine_c: 3,
+            max_refine_c: 12,
+            rep_step_deg: 90.0,
             max_base_placements: 40,
             ik_random_seeds: 0,
             ik_max_seeds: 12,
@@ -388,6 +397,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
     let mut fallback_flat = false;
     let reach = Reach::new(ctx, cfg);
     let world_from_base = ctx.base.to_iso3();
+    let mut here = HereReach::default();
     // A lower bound on a feasible candidate's F, known without IK: F1 + F2,
     // plus the least base-move cost c3 where the arm certainly cannot take
     // it from where the base stands.
@@ -436,24 +446,19 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
                     scored.push((group_score(&state.out[before..], &bound), ci));
                 }
                 // Stage 2: all members of the most promising group voxels;
-                // past `refine_c` (up to twice as many), go on down the list
-                // only while no candidate satisfies both F1 and F2.
+                // past `refine_c` (up to `max_refine_c`), go on down the
+                // list only while the next group's score is below the best
+                // F reached from where the base stands so far (IK run
+                // lazily, in order of the bound, and kept for the
+                // reachability phase).
                 scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                let ideal = cfg.w1 * cfg.c + cfg.w2 * cfg.c + 1e-9;
-                for (n, &(_, ci)) in scored.iter().enumerate() {
-                    if n >= 2 * cfg.refine_c {
+                for (n, &(score, ci)) in scored.iter().enumerate() {
+                    if n >= cfg.max_refine_c.max(cfg.refine_c) {
                         break;
                     }
-                    if n >= cfg.refine_c {
-                        let best = state
-                            .out
-                            .iter()
-                            .filter(|c| c.rejected.is_none())
-                            .map(&bound)
-                            .fold(f64::INFINITY, f64::min);
-                        if best <= ideal {
-                            break;
-                        }
+                    if n >= cfg.refine_c && score >= here.best(&state.out, &reach, &world_from_base)
+                    {
+                        break;
                     }
                     for &m in &level[ci].members {
                         let m = m as usize;
@@ -493,7 +498,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         }
     }
     let mut best_f = f64::INFINITY;
-    let mut ik_checks = 0;
+    let mut ik_checks = here.checks;
     let mut placements = 0;
     // The base must come at least this close: travel >= distance beyond reach.
     let shoulder_w = ctx.base.to_iso3() * crate::math::Point3::from(ctx.model.shoulder_in_base());
@@ -505,10 +510,14 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         if bound >= best_f {
             break;
         }
-        ik_checks += 1;
         let c = &mut all[i];
         if stage == 0 {
-            if let Some(fl) = reach.reaches(&ctx.base.to_iso3(), &c.grasp) {
+            let known = here.known.get(i).copied().flatten();
+            if known.is_none() {
+                ik_checks += 1;
+            }
+            let r = known.unwrap_or_else(|| reach.reaches(&world_from_base, &c.grasp));
+            if let Some(fl) = r {
                 c.f3 = Some(0.0);
                 c.f = Some(c.f_lower);
                 c.flipped = fl;
@@ -524,6 +533,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
             if placements >= cfg.max_base_placements {
                 continue;
             }
+            ik_checks += 1;
             placements += 1;
             match reach.placed(&c.grasp) {
                 Some((f3, base, fl)) => {
@@ -613,6 +623,53 @@ impl Soa {
         self.t.push(t);
         self.u.push(u);
         self.w.push(w);
+    }
+}
+
+/// Reachability from where the base stands, checked lazily during the
+/// hierarchical search: the feasible candidates in order of their F1 + F2
+/// bound, until the bound cannot beat the best one reached.
+#[derive(Default)]
+struct HereReach {
+    heap: BinaryHeap<Reverse<Key>>,
+    /// Candidates (indices into the search's output) seen so far.
+    pushed: usize,
+    /// Per candidate: `Some(result of Reach::reaches)` once checked.
+    known: Vec<Option<Option<bool>>>,
+    /// Best F (= F1 + F2, F3 = 0) reached so far.
+    best: Option<f64>,
+    /// IK checks run.
+    checks: usize,
+}
+
+impl HereReach {
+    /// The best F reachable from where the base stands among `out` (the
+    /// search's candidates so far; infinity if none).
+    fn best(&mut self, out: &[Candidate], reach: &Reach, world_from_base: &Iso3) -> f64 {
+        while self.pushed < out.len() {
+            let c = &out[self.pushed];
+            if c.rejected.is_none() {
+                self.heap
+                    .push(Reverse(Key(c.f_lower, !c.arm_aligned, self.pushed)));
+            }
+            self.known.push(None);
+            self.pushed += 1;
+        }
+        let mut best = self.best.unwrap_or(f64::INFINITY);
+        while let Some(&Reverse(Key(b, _, i))) = self.heap.peek() {
+            if b >= best {
+                break;
+            }
+            self.heap.pop();
+            self.checks += 1;
+            let r = reach.reaches(world_from_base, &out[i].grasp);
+            self.known[i] = Some(r);
+            if r.is_some() {
+                best = best.min(out[i].f_lower);
+            }
+        }
+        self.best = Some(best);
+        best
     }
 }
 
