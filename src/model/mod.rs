@@ -47,8 +47,9 @@ pub struct HierarchyConfig {
     /// count as "similar orientation", degrees. Default 30.
     pub similar_deg: f64,
     /// A group is kept when its similar members number at least this
-    /// fraction of `w^2` (what a flat surface crossing the cell fills).
-    /// Default 0.5.
+    /// fraction of `w^2` (what a flat surface crossing the cell fills); a
+    /// level-C group must also hold that fraction of `w^4` level-A voxels
+    /// of its orientation. Default 0.5.
     pub min_fraction: f64,
 }
 
@@ -87,6 +88,9 @@ pub struct VoxelModel {
     pub support_z: Option<f64>,
 }
 
+/// Kept groups of one level: (cell, mean normal, level-A members).
+type Groups = Vec<([i32; 3], Vec3, Vec<u32>)>;
+
 fn floor_div(a: i32, b: i32) -> i32 {
     a.div_euclid(b)
 }
@@ -122,28 +126,37 @@ impl VoxelModel {
     /// Builds levels B and C from level A. Each level's grid may start at
     /// any of the w^3 offsets from the level below (an octree's cells fall
     /// where its origin puts them; a face whose edge runs along a cell
-    /// boundary is cut into cells of mixed orientation); the offset that
-    /// leaves the most level-A voxels inside kept groups is used, first
-    /// for B, then for C (ties: the smallest offset, in order).
+    /// boundary is cut into cells of mixed orientation); the offset whose
+    /// kept groups hold the most level-A voxels in big groups (the sum of
+    /// the squared member counts: rich contact areas, not slivers) is
+    /// used, first for B, then for C (ties: the first offset in x, y, z
+    /// order). Measured on the catalogue's 5 mm oracle models: the
+    /// stapler's wall tops, where its best grasp lies, are in no C voxel at
+    /// offset 0.
     pub fn build_hierarchy(&mut self, cfg: HierarchyConfig) {
         let w = cfg.w.max(2) as i32;
         let cos_sim = cfg.similar_deg.to_radians().cos();
         let need = ((cfg.min_fraction * (w * w) as f64).ceil() as usize).max(1);
+        // A C voxel must hold that fraction of the level-A voxels that a
+        // flat surface crossing it fills (w^4), not only of its B cells: a
+        // line of edge voxels with blended normals fills two B cells of a C
+        // cell but a quarter of its A voxels.
+        let need_c = cfg.min_fraction * (w * w * w * w) as f64;
         let offsets: Vec<[i32; 3]> = (0..w)
             .flat_map(|x| (0..w).flat_map(move |y| (0..w).map(move |z| [x, y, z])))
             .collect();
         let covered = |groups: &[([i32; 3], Vec3, Vec<u32>)]| -> usize {
-            groups.iter().map(|g| g.2.len()).sum()
+            groups.iter().map(|g| g.2.len() * g.2.len()).sum()
         };
         // Level B from A.
-        let mut best_b: Option<(usize, [i32; 3], Vec<([i32; 3], Vec3, Vec<u32>)>)> = None;
+        let mut best_b: Option<(usize, [i32; 3], Groups)> = None;
         for off in &offsets {
             let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
             for (k, v) in self.surface.iter().enumerate() {
                 let c = [0, 1, 2].map(|a| floor_div(v.index[a] + off[a], w));
                 cells.entry(c).or_default().push((k as u32, v.normal, 1.0));
             }
-            let b = group(&cells, cos_sim, need, |k| vec![k]);
+            let b = group(&cells, cos_sim, need, need as f64, |k| vec![k]);
             let n = covered(&b);
             if best_b.as_ref().is_none_or(|(m, _, _)| n > *m) {
                 best_b = Some((n, *off, b));
@@ -157,7 +170,7 @@ impl VoxelModel {
         // Level C from B (weights = member counts). A C voxel holds only
         // the level-A voxels of its orientation (its B members' own members
         // may lean up to twice the cone away).
-        let mut best_c: Option<(usize, [i32; 3], Vec<([i32; 3], Vec3, Vec<u32>)>)> = None;
+        let mut best_c: Option<(usize, [i32; 3], Groups)> = None;
         for off in &offsets {
             let mut cells: BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>> = BTreeMap::new();
             for (k, g) in b_voxels.iter().enumerate() {
@@ -167,7 +180,7 @@ impl VoxelModel {
                     .or_default()
                     .push((k as u32, g.normal, g.members.len() as f64));
             }
-            let c: Vec<([i32; 3], Vec3, Vec<u32>)> = group(&cells, cos_sim, need, |k| {
+            let c: Groups = group(&cells, cos_sim, need, need_c, |k| {
                 b_voxels[k as usize].members.clone()
             })
             .into_iter()
@@ -178,7 +191,7 @@ impl VoxelModel {
                     .collect();
                 (index, normal, members)
             })
-            .filter(|(_, _, members)| !members.is_empty())
+            .filter(|(_, _, members)| members.len() as f64 >= need_c - 1e-9)
             .collect();
             let n = covered(&c);
             if best_c.as_ref().is_none_or(|(m, _, _)| n > *m) {
@@ -238,11 +251,12 @@ impl VoxelModel {
 
 /// Groups weighted unit vectors per cell: returns (cell, mean normal of the
 /// similar members, expanded members) for cells with at least `need`
-/// similar members.
+/// similar members whose weights sum to at least `need_weight`.
 fn group(
     cells: &BTreeMap<[i32; 3], Vec<(u32, Vec3, f64)>>,
     cos_sim: f64,
     need: usize,
+    need_weight: f64,
     expand: impl Fn(u32) -> Vec<u32>,
 ) -> Vec<([i32; 3], Vec3, Vec<u32>)> {
     let mut out = Vec::new();
@@ -279,7 +293,8 @@ fn group(
             .iter()
             .filter(|(_, n, _)| n.dot(&mean) >= cos_sim)
             .collect();
-        if similar.len() >= need {
+        let weight: f64 = similar.iter().map(|(_, _, w)| *w).sum();
+        if similar.len() >= need && weight >= need_weight - 1e-9 {
             let members = similar.iter().flat_map(|(k, _, _)| expand(*k)).collect();
             out.push((*cell, mean, members));
         }
