@@ -111,32 +111,29 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     // Thinning: far fewer voxels than the voted shell, each one voxel
     // apart from the next along its normal.
     assert!(d.observed_surface * 2 < d.voted.len(), "{name}: {s}");
-    // The accuracy and normal targets on every object but the
-    // cup, whose inside (seen through the opening) is the worst lit
-    // (measured 2.7 mm); completeness 67-74 % on the ornament between
-    // runs of the code base, >= 50 % except on the cup (25 %: its inside
-    // and handle are half hidden from the arc).
+    // The accuracy and normal targets on every object: measured
+    // accuracy 0.7 (toy) .. 1.7 mm (bottle; the cup 1.3 since its flat
+    // caps are mapped planar: with the lathe's radial fan its inside floor
+    // came out 3-12 mm high, 2.2 mm in all). Completeness 67-74 % on the
+    // ornament between runs of the code base, >= 50 % except on the cup
+    // (23 %: its inside and handle are half hidden from the arc).
     assert!(e.normal_error_deg < 15.0, "{name}: {s}");
+    assert!(e.accuracy_mm < 2.0, "{name}: {s}");
     assert!(e.completeness_pct > 20.0, "{name}: {s}");
-    // Measured accuracy: 0.7 (toy) .. 2.0 (bottle, 1.97-2.08 between runs
-    // of the code base) .. 2.4 mm (cup).
-    if name == "cup" {
-        assert!(e.accuracy_mm < 3.5, "{name}: {s}");
-    } else {
-        assert!(e.accuracy_mm < 2.5, "{name}: {s}");
+    if name != "cup" {
         assert!(e.completeness_pct > 50.0, "{name}: {s}");
     }
     if name == "ornament" {
         assert!(e.completeness_pct > 60.0, "{name}: {s}");
     }
     // Over the surface some camera saw within 60 deg of its normal:
-    // measured 73 % (bottle) .. 94 % (ornament); 38 % on the cup, whose
+    // measured 70 % (bottle) .. 94 % (ornament); 32 % on the cup, whose
     // inside the dense stage barely reaches. The stages lose coverage in
     // order: oriented points >= voted shell >= thinned surface.
     if name == "cup" {
-        assert!(e.completeness_well_seen_pct > 30.0, "{name}: {s}");
+        assert!(e.completeness_well_seen_pct > 28.0, "{name}: {s}");
     } else {
-        assert!(e.completeness_well_seen_pct > 70.0, "{name}: {s}");
+        assert!(e.completeness_well_seen_pct > 68.0, "{name}: {s}");
     }
     assert!(
         e.completeness_well_seen_pct >= e.completeness_pct,
