@@ -130,9 +130,10 @@ enum Cmd {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
-        /// Frames to capture.
-        #[arg(long, default_value_t = 134)]
-        frames: usize,
+        /// Frames to capture (default: the scene's `observation.frames`,
+        /// 134).
+        #[arg(long)]
+        frames: Option<usize>,
     },
     /// Reconstruction (paper 3.3, 4.2, 5): localise with the laser, observe
     /// with the wrist camera, track (KLT), reconstruct (factorisation,
@@ -149,9 +150,10 @@ enum Cmd {
         /// Output folder (one sub-folder per scene when several are given).
         #[arg(long)]
         out: PathBuf,
-        /// Frames to capture.
-        #[arg(long, default_value_t = 134)]
-        frames: usize,
+        /// Frames to capture (default: the scene's `observation.frames`,
+        /// 134).
+        #[arg(long)]
+        frames: Option<usize>,
         /// Skip the final global bundle adjustment.
         #[arg(long)]
         no_global_ba: bool,
@@ -419,9 +421,13 @@ fn real_main() -> anyhow::Result<ExitCode> {
             let opts = graspbed::render::sweep::SweepOptions {
                 observation: graspbed::planning::observe::ObservationConfig {
                     frames,
-                    // The whole path takes as long as a full observation.
-                    frame_interval_s: (13.4 / frames.max(1) as f64).max(0.1),
-                    ..Default::default()
+                    // The whole path takes as long as the scene's full
+                    // observation.
+                    frame_interval_s: (sc.observation.frames as f64
+                        * sc.observation.frame_interval_s
+                        / frames.max(1) as f64)
+                        .max(0.1),
+                    ..sc.observation
                 },
                 depth: !no_depth,
                 ..Default::default()
@@ -456,8 +462,8 @@ fn real_main() -> anyhow::Result<ExitCode> {
             let mut r = graspbed::render::Renderer::shared()?;
             let world = r.load_scene(&sc)?;
             let cfg = graspbed::planning::observe::ObservationConfig {
-                frames,
-                ..Default::default()
+                frames: frames.unwrap_or(sc.observation.frames),
+                ..sc.observation
             };
             let o = graspbed::perception::observe::observe(
                 &sc,
@@ -547,8 +553,13 @@ fn real_main() -> anyhow::Result<ExitCode> {
                         continue;
                     }
                 };
-                let mut opts = graspbed::reconstruction::ReconOptions::default();
-                opts.observation.frames = frames;
+                let mut opts = graspbed::reconstruction::ReconOptions {
+                    observation: sc.observation,
+                    ..Default::default()
+                };
+                if let Some(f) = frames {
+                    opts.observation.frames = f;
+                }
                 opts.reconstruct.global_ba = !no_global_ba;
                 if let Some(s) = scale {
                     opts.reconstruct.scale.source = s;

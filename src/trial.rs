@@ -521,7 +521,10 @@ fn reconstructed_model(
     use crate::perception::dense::DenseStatus;
     use crate::perception::reconstruct::ReconStatus;
     let renderer = renderer_in(renderer)?;
-    let mut ropts = crate::reconstruction::ReconOptions::default();
+    let mut ropts = crate::reconstruction::ReconOptions {
+        observation: scene.observation,
+        ..Default::default()
+    };
     ropts.dense.voxel_m = opts.voxel_m;
     ropts.dense.validate()?;
     let t0 = Instant::now();

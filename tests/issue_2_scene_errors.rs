@@ -226,3 +226,38 @@ fn every_bundled_scene_validates() {
         scene::load(&p).unwrap_or_else(|e| panic!("{e}"));
     }
 }
+
+#[test]
+fn a_bad_observation_path_names_its_field() {
+    let obj = with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]");
+    for (field, line, why) in [
+        ("observation.frames", "frames = 1", "between 2 and 5000"),
+        ("observation.standoff_m", "standoff_m = -0.2", "positive"),
+        ("observation.standoff_m", "standoff_m = nan", "finite"),
+        ("observation.arc_deg", "arc_deg = 400.0", "at most 360"),
+        (
+            "observation.elevation_high_deg",
+            "elevation_high_deg = 90.0",
+            "between -85 and 89",
+        ),
+        ("observation.plan_stride", "plan_stride = 0", "at least 1"),
+    ] {
+        let e = err_of(&format!("{obj}\n[observation]\n{line}\n"));
+        assert!(e.contains(field) && e.contains(why), "{line}: {e}");
+    }
+    let e = err_of(&format!("{obj}\n[observation]\nframe = 40\n"));
+    assert!(e.contains("unknown field") && e.contains("frame"), "{e}");
+    // A valid one is what the scene holds.
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::write_scene(
+        dir.path(),
+        &format!("{obj}\n[observation]\nframes = 40\narc_deg = 20.0\n"),
+    );
+    let sc = scene::load(&p).unwrap();
+    assert_eq!(sc.observation.frames, 40);
+    assert_eq!(sc.observation.arc_deg, 20.0);
+    assert_eq!(
+        sc.observation.standoff_m,
+        graspbed::planning::observe::ObservationConfig::default().standoff_m
+    );
+}

@@ -144,3 +144,30 @@ fn the_hierarchy_of_a_box_has_big_voxels_on_its_faces_and_none_on_its_edges() {
         }
     }
 }
+
+#[test]
+fn the_reconstruct_command_follows_the_scenes_observation_path() {
+    // `[observation]` in the scene sets the path; `--frames` overrides it.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::paper_scene("box")).unwrap()
+        + "\n[observation]\nframes = 60\nframe_interval_s = 0.2\n";
+    let scene = common::write_scene(dir.path(), &text);
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = graspbed()
+            .arg("reconstruct")
+            .arg(&scene)
+            .arg("--out")
+            .arg(dir.path().join("out"))
+            .args(["--sparse-only", "--no-images"])
+            .args(extra)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{stdout}");
+        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+    };
+    let line = run(&[]);
+    assert_eq!(line["frames"], 60, "{line}");
+    assert_eq!(line["status"], "ok", "{line}");
+    assert_eq!(run(&["--frames", "40"])["frames"], 40);
+}

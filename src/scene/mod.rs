@@ -171,6 +171,8 @@ pub struct Scene {
     pub render: RenderSettings,
     /// The delivery task after the lift, if any (paper 6.4).
     pub delivery: Option<DeliverySpec>,
+    /// The observation path (`[observation]`, validated).
+    pub observation: crate::planning::observe::ObservationConfig,
 }
 
 /// Validated rendering settings of a scene.
@@ -311,6 +313,44 @@ fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, Sce
         noise_std: c.noise_std,
         exposure_gain: c.exposure_gain,
     })
+}
+
+/// Checks `[observation]`: every field names itself in the error.
+fn observation(
+    cx: &Ctx,
+    o: &crate::planning::observe::ObservationConfig,
+) -> Result<crate::planning::observe::ObservationConfig, SceneError> {
+    if !(2..=5000).contains(&o.frames) {
+        return Err(cx.invalid(
+            "observation.frames",
+            format!("must be between 2 and 5000, got {}", o.frames),
+        ));
+    }
+    cx.positive("observation.standoff_m", o.standoff_m)?;
+    cx.positive("observation.frame_interval_s", o.frame_interval_s)?;
+    cx.finite("observation.aim_height_m", &[o.aim_height_m])?;
+    cx.non_negative("observation.arc_deg", o.arc_deg)?;
+    if o.arc_deg > 360.0 {
+        return Err(cx.invalid(
+            "observation.arc_deg",
+            format!("must be at most 360, got {}", o.arc_deg),
+        ));
+    }
+    for (name, v) in [
+        ("observation.elevation_low_deg", o.elevation_low_deg),
+        ("observation.elevation_high_deg", o.elevation_high_deg),
+    ] {
+        cx.finite(name, &[v])?;
+        // At +-90 deg the camera looks along world up, which is the top of
+        // its image: the view has no defined roll.
+        if !(-85.0..=89.0).contains(&v) {
+            return Err(cx.invalid(name, format!("must be between -85 and 89 deg, got {v}")));
+        }
+    }
+    if o.plan_stride == 0 {
+        return Err(cx.invalid("observation.plan_stride", "must be at least 1"));
+    }
+    Ok(*o)
 }
 
 struct Ctx<'a> {
@@ -733,6 +773,7 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     }
     delivery(&cx, &spec.delivery, &env.map)?;
     let delivery = spec.delivery.clone();
+    let observation = observation(&cx, &spec.observation)?;
     Ok(Scene {
         path: path.to_path_buf(),
         name: path
@@ -757,6 +798,7 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         trial: spec.trial.clone(),
         render,
         delivery,
+        observation,
     })
 }
 

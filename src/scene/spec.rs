@@ -42,6 +42,11 @@ pub struct SceneSpec {
     /// A delivery task after the lift (paper 6.4); none by default.
     #[serde(default)]
     pub delivery: Option<DeliverySpec>,
+    /// The wrist camera's observation path (frames, standoff, arc,
+    /// elevations) for the reconstructed model; the defaults suit the
+    /// bundled arm.
+    #[serde(default)]
+    pub observation: crate::planning::observe::ObservationConfig,
 }
 
 /// The delivery task (paper 6.4): after the lift, the robot drives to the
