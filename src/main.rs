@@ -166,6 +166,11 @@ enum Cmd {
         /// Voxel size of the dense model, mm.
         #[arg(long, default_value_t = 3.0)]
         voxel_mm: f64,
+        /// Scale the vote threshold per voxel by how well the pairs saw it,
+        /// never below this fraction (0-1]; 1 is one threshold for all.
+        /// 0.25 trades accuracy for completeness (see DenseConfig).
+        #[arg(long, default_value_t = 1.0)]
+        vote_visibility_floor: f32,
         /// Where the metric scale comes from: `kinematic` (camera centres
         /// fitted to the arm's own FK path) or `laser` (the paper's LRF
         /// outline fit).
@@ -529,6 +534,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
             no_images,
             sparse_only,
             voxel_mm,
+            vote_visibility_floor,
             scale,
             kinematic_prior_mm,
             kinematic_prior_deg,
@@ -588,6 +594,10 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 opts.dense
                     .validate()
                     .map_err(|e| anyhow::anyhow!("--voxel-mm: {e}"))?;
+                opts.dense.vote_visibility_floor = vote_visibility_floor;
+                opts.dense
+                    .validate()
+                    .map_err(|e| anyhow::anyhow!("--vote-visibility-floor: {e}"))?;
                 match graspbed::reconstruction::run_reconstruction(&sc, &mut r, &opts) {
                     Ok(run) => {
                         let summary = run.summary(&sc.name, t0.elapsed().as_secs_f64());

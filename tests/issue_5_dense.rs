@@ -88,6 +88,18 @@ fn a_bad_voxel_size_names_the_option() {
 }
 
 #[test]
+fn a_bad_vote_visibility_floor_names_the_option() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = reconstruct_box(dir.path(), &["--vote-visibility-floor", "0"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--vote-visibility-floor") && err.contains("(0, 1]"),
+        "{err}"
+    );
+}
+
+#[test]
 fn the_hierarchy_of_a_box_has_big_voxels_on_its_faces_and_none_on_its_edges() {
     let size = [0.09, 0.06, 0.05];
     let mesh = graspbed::scene::shapes::box_mesh(size);

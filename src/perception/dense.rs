@@ -104,6 +104,17 @@ pub struct DenseConfig {
     /// ... and its votes reach this fraction of the 90th percentile of all
     /// voxels' votes. Default 0.05.
     pub vote_fraction: f32,
+    /// Scale that threshold per voxel by how well the pairs' cameras saw
+    /// it (the vote weight a surface there would collect: projected voxel
+    /// area over every pair's first view that has it in frame, times the
+    /// cosine of its view angle), relative to the well-seen voxels (90th
+    /// percentile), but never below this fraction of it. 1: one threshold
+    /// for all (the paper's). Default 1. Measured at 0.25 (`graspbed
+    /// reconstruct --vote-visibility-floor 0.25`): completeness +1 to +7
+    /// points (the toy 66 -> 72 %, the ornament 74 -> 80 %), the box's
+    /// accuracy 0.74 -> 1.21 mm with 6.4 % phantom surface voxels (2.0),
+    /// and the suite's reconstructed grasps 8/12 against 9/12.
+    pub vote_visibility_floor: f32,
     /// Thinning cylinder radius, voxels. Default 0.75.
     pub thin_radius_vox: f64,
     /// Thinning cylinder half-length along the normal, voxels. Default 3.
@@ -170,6 +181,7 @@ impl Default for DenseConfig {
             neighbour_vote: 0.5,
             min_pairs: 3,
             vote_fraction: 0.05,
+            vote_visibility_floor: 1.0,
             thin_radius_vox: 0.55,
             thin_half_length_vox: 3.0,
             thin_max_angle_deg: 60.0,
@@ -207,6 +219,12 @@ impl DenseConfig {
         }
         if self.sample_step_px == 0 {
             return Err("dense.sample_step_px must be at least 1".into());
+        }
+        if !(self.vote_visibility_floor > 0.0 && self.vote_visibility_floor <= 1.0) {
+            return Err(format!(
+                "dense.vote_visibility_floor must be in (0, 1], got {}",
+                self.vote_visibility_floor
+            ));
         }
         if !(0.001..=0.02).contains(&self.voxel_m) {
             return Err(format!(
@@ -775,6 +793,24 @@ pub fn vote(
     origin: &Point3,
     cfg: &DenseConfig,
 ) -> (Vec<VotedVoxel>, usize, f32) {
+    vote_seen(points, origin, cfg, None)
+}
+
+/// How much vote weight a surface at (position, normal) would collect from
+/// the pairs' cameras (see [`vote_seen`]).
+pub type SeenFn<'a> = &'a dyn Fn(&Point3, &Vec3) -> f64;
+
+/// [`vote`] with the threshold scaled per voxel by how well the pairs saw
+/// it: `seen(position, normal)` is the vote weight a surface there would
+/// collect from all the pairs; a voxel seen
+/// `r` times less than the well-seen ones (the 90th percentile) needs
+/// `r` times fewer votes, down to `cfg.vote_visibility_floor`.
+pub fn vote_seen(
+    points: &[OrientedPoint],
+    origin: &Point3,
+    cfg: &DenseConfig,
+    seen: Option<SeenFn>,
+) -> (Vec<VotedVoxel>, usize, f32) {
     if points.is_empty() {
         return (Vec::new(), 0, 0.0);
     }
@@ -793,7 +829,7 @@ pub fn vote(
     if ncell > 50_000_000 {
         // A degenerate spread (a wild point); keep it bounded by voting
         // sparsely instead.
-        return vote_sparse(points, origin, cfg);
+        return vote_sparse(points, origin, cfg, seen);
     }
     let mut grid = vec![Cell::default(); ncell];
     let lin = |i: [i32; 3]| {
@@ -816,13 +852,14 @@ pub fn vote(
             }
         }
     }
-    keep_cells(cells, cfg)
+    keep_cells(cells, cfg, seen)
 }
 
 fn vote_sparse(
     points: &[OrientedPoint],
     origin: &Point3,
     cfg: &DenseConfig,
+    seen: Option<SeenFn>,
 ) -> (Vec<VotedVoxel>, usize, f32) {
     let mut map: BTreeMap<[i32; 3], Cell> = BTreeMap::new();
     for p in points {
@@ -831,21 +868,55 @@ fn vote_sparse(
             map.entry(j).or_default().add(w, p);
         }
     }
-    keep_cells(map.into_iter().collect(), cfg)
+    keep_cells(map.into_iter().collect(), cfg, seen)
 }
 
-fn keep_cells(cells: Vec<([i32; 3], Cell)>, cfg: &DenseConfig) -> (Vec<VotedVoxel>, usize, f32) {
-    let mut votes: Vec<f32> = cells.iter().map(|c| c.1.votes).collect();
-    votes.sort_by(f32::total_cmp);
-    let p90 = votes
-        .get(((votes.len().saturating_sub(1)) as f64 * 0.9) as usize)
-        .copied()
-        .unwrap_or(0.0);
+fn keep_cells(
+    cells: Vec<([i32; 3], Cell)>,
+    cfg: &DenseConfig,
+    seen: Option<SeenFn>,
+) -> (Vec<VotedVoxel>, usize, f32) {
+    let p90_of = |mut v: Vec<f64>| -> f64 {
+        v.sort_by(f64::total_cmp);
+        v.get(((v.len().saturating_sub(1)) as f64 * 0.9) as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let p90 = p90_of(cells.iter().map(|c| c.1.votes as f64).collect()) as f32;
     let threshold = cfg.vote_fraction * p90;
+    // Per cell: the share of the well-seen cells' view it had (1 without
+    // `seen`).
+    let rel: Vec<f32> = match seen {
+        Some(f) => {
+            let e: Vec<f64> = cells
+                .iter()
+                .map(|(_, c)| {
+                    let s = 1.0 / c.votes.max(1e-9) as f64;
+                    let p = Point3::new(
+                        c.pos[0] as f64 * s,
+                        c.pos[1] as f64 * s,
+                        c.pos[2] as f64 * s,
+                    );
+                    let n = Vec3::new(c.nrm[0] as f64, c.nrm[1] as f64, c.nrm[2] as f64)
+                        .try_normalize(1e-9)
+                        .unwrap_or_else(Vec3::z);
+                    f(&p, &n)
+                })
+                .collect();
+            let eref = p90_of(e.clone()).max(1e-12);
+            let floor = cfg.vote_visibility_floor as f64;
+            e.iter()
+                .map(|x| (x / eref).clamp(floor, 1.0) as f32)
+                .collect()
+        }
+        None => vec![1.0; cells.len()],
+    };
     let n = cells.len();
     let kept = cells
         .into_iter()
-        .filter(|(_, c)| c.votes >= threshold && c.pairs >= cfg.min_pairs)
+        .zip(rel)
+        .filter(|((_, c), r)| c.votes >= threshold * r && c.pairs >= cfg.min_pairs)
+        .map(|(c, _)| c)
         .filter_map(|(index, c)| {
             let nrm = Vec3::new(c.nrm[0] as f64, c.nrm[1] as f64, c.nrm[2] as f64);
             let normal = nrm.try_normalize(1e-9)?;
@@ -1503,7 +1574,38 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     });
     let origin = aligned_origin(&Point3::new(lo[0], lo[1], lo[2]), cfg.voxel_m);
     let t1 = Instant::now();
-    let (voted, n_voted, threshold) = vote(&oriented, &origin, cfg);
+    let views: Vec<(Iso3, Point3)> = report
+        .pairs
+        .iter()
+        .filter_map(|&(a, _)| input.world_from_cam.get(a).copied().flatten())
+        .map(|w| (w.inverse(), Point3::from(w.translation.vector)))
+        .collect();
+    let k = input.intrinsics;
+    let vox_area = cfg.voxel_m * cfg.voxel_m * k.fx * k.fy;
+    let seen = |p: &Point3, n: &Vec3| -> f64 {
+        views
+            .iter()
+            .map(|(cam_from_world, c)| {
+                let q = cam_from_world * p;
+                if q.z <= 1e-3 {
+                    return 0.0;
+                }
+                let (u, v) = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
+                if u < 0.0 || v < 0.0 || u >= k.width as f64 || v >= k.height as f64 {
+                    return 0.0;
+                }
+                let to_cam = c - p;
+                let d = to_cam.norm();
+                let cos = (n.dot(&to_cam) / d).max(0.0);
+                vox_area * cos / (q.z * q.z)
+            })
+            .sum()
+    };
+    let (voted, n_voted, threshold) = if cfg.vote_visibility_floor < 1.0 {
+        vote_seen(&oriented, &origin, cfg, Some(&seen))
+    } else {
+        vote(&oriented, &origin, cfg)
+    };
     report.voted_voxels = n_voted;
     report.kept_voxels = voted.len();
     report.vote_threshold = threshold;
@@ -1610,6 +1712,68 @@ pub fn write_oriented_ply(points: &[OrientedPoint], path: &std::path::Path) -> s
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_visibility_scaled_vote_keeps_a_sparsely_seen_patch_that_the_flat_threshold_drops() {
+        // Two patches of a plane z = 0: x < 0 densely voted (20 pairs x 12
+        // points per voxel), x > 0 by 4 pairs x 1 point (a face seen at a
+        // grazing angle). `seen` says the second was seen 30x less.
+        let mut pts = Vec::new();
+        for ix in -6..6i32 {
+            for iy in 0..6i32 {
+                let (pairs, per) = if ix < 0 { (20u16, 12) } else { (4u16, 1) };
+                for p in 0..pairs {
+                    for k in 0..per {
+                        let f = k as f32 / per as f32;
+                        pts.push(OrientedPoint {
+                            position: [
+                                (ix as f32 + 0.5) * 0.003,
+                                (iy as f32 + 0.2 + 0.6 * f) * 0.003,
+                                0.0015,
+                            ],
+                            normal: [0.0, 0.0, 1.0],
+                            pair: p,
+                        });
+                    }
+                }
+            }
+        }
+        let cfg = DenseConfig {
+            neighbour_vote: 0.0,
+            ..DenseConfig::default()
+        };
+        let origin = Point3::new(-0.03, -0.03, 0.0);
+        let seen = |p: &Point3, _n: &Vec3| if p.x < 0.0 { 30.0 } else { 1.0 };
+        let count = |v: &[VotedVoxel], right: bool| {
+            v.iter().filter(|c| (c.position.x > 0.0) == right).count()
+        };
+        let (flat, _, _) = vote(&pts, &origin, &cfg);
+        assert_eq!(count(&flat, false), 36);
+        assert_eq!(
+            count(&flat, true),
+            0,
+            "the flat threshold keeps the sparse patch"
+        );
+        let cfg_vis = DenseConfig {
+            vote_visibility_floor: 0.01,
+            ..cfg.clone()
+        };
+        let (vis, _, _) = vote_seen(&pts, &origin, &cfg_vis, Some(&seen));
+        assert_eq!(count(&vis, false), 36);
+        assert_eq!(count(&vis, true), 36);
+        // The floor bounds how far the threshold drops: at 0.5 it stays
+        // above the sparse patch's 4 votes (0.05 x 240 x 0.5 = 6).
+        let cfg_floor = DenseConfig {
+            vote_visibility_floor: 0.5,
+            ..cfg
+        };
+        let (fl, _, _) = vote_seen(&pts, &origin, &cfg_floor, Some(&seen));
+        assert_eq!(count(&fl, true), 0);
+        // Fewer pairs than `min_pairs` are dropped however well seen.
+        let few: Vec<OrientedPoint> = pts.iter().copied().filter(|p| p.pair < 2).collect();
+        let (none, _, _) = vote_seen(&few, &origin, &cfg_vis, Some(&seen));
+        assert!(none.is_empty());
+    }
 
     /// A box of `size` (m) standing on a support at z = 0.3 at (0.4, 0.1),
     /// turned `yaw_deg` about z: its pose and its oracle voxel model (3 mm).
