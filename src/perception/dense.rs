@@ -1756,7 +1756,7 @@ mod tests {
         );
         let cfg_vis = DenseConfig {
             vote_visibility_floor: 0.01,
-            ..cfg.clone()
+            ..cfg
         };
         let (vis, _, _) = vote_seen(&pts, &origin, &cfg_vis, Some(&seen));
         assert_eq!(count(&vis, false), 36);
