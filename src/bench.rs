@@ -23,13 +23,16 @@ pub struct BenchRow {
     pub n: usize,
     /// Median over the samples.
     pub median: f64,
+    /// Smallest sample.
+    pub min: f64,
     /// Largest sample.
     pub max: f64,
     /// The target (upper bound), same unit.
     pub target: Option<f64>,
     /// The paper's figure, same unit.
     pub paper: Option<f64>,
-    /// median / target (<= 1: met).
+    /// median / target (<= 1: met); for the speed-up, a lower bound per
+    /// object, target / min.
     pub ratio_target: Option<f64>,
     /// paper / median (the speed-up over the paper).
     pub speedup_vs_paper: Option<f64>,
@@ -53,6 +56,7 @@ fn row(
         unit,
         n: v.len(),
         median,
+        min: v.first().copied().unwrap_or(f64::NAN),
         max: v.last().copied().unwrap_or(f64::NAN),
         target,
         paper,
@@ -324,10 +328,11 @@ pub fn run_bench(
             "localise to judged lift, reconstructed model",
         ),
     ];
-    // The speed-up is a lower bound target (at least 7x).
+    // The speed-up is a lower bound target on every object (at least 7x):
+    // its worst object, the minimum, is what meets it or not.
     if let Some(r) = rows.iter_mut().find(|r| r.stage == "hierarchy speed-up") {
         r.target = Some(7.0);
-        r.ratio_target = Some(7.0 / r.median);
+        r.ratio_target = Some(7.0 / r.min);
         r.speedup_vs_paper = None;
     }
     Ok(rows)
@@ -337,16 +342,17 @@ pub fn run_bench(
 pub fn table(rows: &[BenchRow]) -> String {
     let f = |x: Option<f64>| x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
     let mut s = format!(
-        "{:<30} {:>5} {:>3} {:>10} {:>10} {:>8} {:>9} {:>8} {:>9}\n",
-        "stage", "unit", "n", "median", "max", "target", "med/tgt", "paper", "paper/med"
+        "{:<30} {:>5} {:>3} {:>10} {:>10} {:>10} {:>8} {:>9} {:>8} {:>9}\n",
+        "stage", "unit", "n", "median", "min", "max", "target", "med/tgt", "paper", "paper/med"
     );
     for r in rows {
         s += &format!(
-            "{:<30} {:>5} {:>3} {:>10.2} {:>10.2} {:>8} {:>9} {:>8} {:>9}\n",
+            "{:<30} {:>5} {:>3} {:>10.2} {:>10.2} {:>10.2} {:>8} {:>9} {:>8} {:>9}\n",
             r.stage,
             r.unit,
             r.n,
             r.median,
+            r.min,
             r.max,
             f(r.target),
             f(r.ratio_target),
@@ -371,7 +377,7 @@ mod tests {
             Some(20.0),
             "",
         );
-        assert_eq!((r.n, r.median, r.max), (3, 2.0, 3.0));
+        assert_eq!((r.n, r.median, r.min, r.max), (3, 2.0, 1.0, 3.0));
         assert_eq!(r.ratio_target, Some(0.5));
         assert_eq!(r.speedup_vs_paper, Some(10.0));
         let t = table(&[r]);
