@@ -270,6 +270,8 @@ impl ReconRun {
             "completeness_oriented_pct": e.and_then(|e| nan_null(e.completeness_oriented_pct)),
             "completeness_voted_pct": e.and_then(|e| nan_null(e.completeness_voted_pct)),
             "completeness_well_seen_pct": e.and_then(|e| nan_null(e.completeness_well_seen_pct)),
+            "completeness_by_view_angle_pct": e.map(|e| e.completeness_by_view_angle_pct.map(nan_null)),
+            "seen_by_view_angle": e.map(|e| e.seen_by_view_angle),
             "normal_error_deg": e.and_then(|e| nan_null(e.normal_error_deg)),
             "oriented_median_mm": e.and_then(|e| nan_null(e.oriented_median_mm)),
             "phantom_oriented_pct": e.and_then(|e| nan_null(e.phantom_oriented_pct)),

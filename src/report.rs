@@ -151,6 +151,9 @@ pub struct ReconRow {
     pub completeness_pct: f64,
     /// Mean completeness over the well-seen surface, %.
     pub completeness_well_seen_pct: f64,
+    /// Mean completeness by the best view's angle (0-45, 45-60, 60-75,
+    /// 75-90 deg), %.
+    pub completeness_by_view_angle_pct: [f64; 4],
     /// Mean normal error, deg.
     pub normal_error_deg: f64,
     /// Mean reconstructed surface voxels.
@@ -375,6 +378,8 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
                 accuracy_mm: mean(&|r| r["accuracy_mm"].as_f64()),
                 completeness_pct: mean(&|r| r["completeness_pct"].as_f64()),
                 completeness_well_seen_pct: mean(&|r| r["completeness_well_seen_pct"].as_f64()),
+                completeness_by_view_angle_pct: [0, 1, 2, 3]
+                    .map(|b| mean(&|r| r["completeness_by_view_angle_pct"][b].as_f64())),
                 normal_error_deg: mean(&|r| r["normal_error_deg"].as_f64()),
                 surface_voxels: mean(&|r| r["surface_voxels"].as_f64()),
             },
@@ -730,10 +735,10 @@ pub fn html_with(
     }
     h += "</table>";
     h += &timing_svg(s)?;
-    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>well-seen completeness %</th><th>normal error deg</th><th>surface voxels</th></tr>";
+    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>well-seen completeness %</th><th>completeness % by best view angle 0-45 / 45-60 / 60-75 / 75-90 deg</th><th>normal error deg</th><th>surface voxels</th></tr>";
     for (o, r) in &s.reconstruction {
         h += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             esc(o),
             r.n,
             f1(r.ate_mm),
@@ -741,6 +746,9 @@ pub fn html_with(
             f1(r.accuracy_mm),
             f1(r.completeness_pct),
             f1(r.completeness_well_seen_pct),
+            r.completeness_by_view_angle_pct
+                .map(f1)
+                .join(" / "),
             f1(r.normal_error_deg),
             f1(r.surface_voxels)
         );

@@ -139,6 +139,18 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         e.completeness_well_seen_pct >= e.completeness_pct,
         "{name}: {s}"
     );
+    // By the best view's angle: every seen sample in one bin; what was
+    // seen head-on (under 45 deg) is reconstructed far better than what
+    // was only grazed (75-90 deg). Measured 78-98 % against 4-36 % (the
+    // cup 33 against 5).
+    let bins = e.seen_by_view_angle;
+    assert_eq!(bins.iter().sum::<usize>(), e.seen_samples, "{name}: {s}");
+    let by = e.completeness_by_view_angle_pct;
+    assert!(bins[0] > 100 && bins[3] > 100, "{name}: {s}");
+    assert!(by[0] > by[3] + 10.0, "{name}: {s}");
+    if name != "cup" {
+        assert!(by[0] > 75.0, "{name}: {s}");
+    }
     assert!(
         e.completeness_oriented_pct >= e.completeness_voted_pct,
         "{name}: {s}"

@@ -27,6 +27,10 @@ fn the_bottle_is_lifted_on_its_reconstructed_model() {
     assert_eq!(r["status"], "ok", "{o}");
     assert_eq!(r["dense_status"], "ok", "{o}");
     assert!(r["surface_voxels"].as_u64().unwrap() > 300, "{o}");
+    // Completeness by the best view's angle, four bins, head-on best.
+    let by = r["completeness_by_view_angle_pct"].as_array().unwrap();
+    assert_eq!(by.len(), 4, "{o}");
+    assert!(by[0].as_f64().unwrap() > by[3].as_f64().unwrap(), "{o}");
     assert!(o["plan"]["feasible"].as_u64().unwrap() > 0, "{o}");
     assert!(o["lift"]["lifted_m"].as_f64().unwrap() > 0.08, "{o}");
     // Every stage's wall time, in order, adding up to the trial's.

@@ -17,6 +17,10 @@ pub const PHANTOM_M: f64 = 0.005;
 /// A sample counts as well seen when some camera's ray to it is within
 /// 60 deg of its normal (cosine at least this).
 pub const WELL_SEEN_COS: f64 = 0.5;
+/// Upper edges of the view-angle bins of
+/// [`DenseEval::completeness_by_view_angle_pct`], degrees.
+pub const VIEW_ANGLE_BINS_DEG: [f64; 4] = [45.0, 60.0, 75.0, 90.0];
+
 /// A seen surface sample within this of a model point counts as
 /// reconstructed (the completeness radius), m.
 pub const COMPLETE_M: f64 = 0.005;
@@ -57,6 +61,13 @@ pub struct DenseEval {
     pub completeness_well_seen_pct: f64,
     /// Samples seen that well.
     pub well_seen_samples: usize,
+    /// Completeness by the best view's angle from the sample's normal, in
+    /// the bins of [`VIEW_ANGLE_BINS_DEG`] (0-45, 45-60, 60-75, 75-90
+    /// deg), %: where the model is missing, by how the path showed it
+    /// (null where a bin has no sample).
+    pub completeness_by_view_angle_pct: [f64; 4],
+    /// Seen samples in each of those bins.
+    pub seen_by_view_angle: [usize; 4],
     /// Median angle between the surface voxels' normals and the normal of
     /// the closest true triangle, degrees.
     pub normal_error_deg: f64,
@@ -132,6 +143,7 @@ pub fn evaluate_dense(
     let (mut covered_oriented, mut covered_voted) = (0, 0);
     let (mut well_seen, mut covered_well_seen) = (0, 0);
     let (mut seen, mut covered) = (0, 0);
+    let (mut bin_seen, mut bin_covered) = ([0usize; 4], [0usize; 4]);
     for (p, n) in &samples {
         // The most head-on view that sees the sample: the cosine between
         // its normal and the ray to the camera (0: not seen).
@@ -168,6 +180,13 @@ pub fn evaluate_dense(
                 well_seen += 1;
                 covered_well_seen += on_surface;
             }
+            let angle = best_cos.min(1.0).acos().to_degrees();
+            let b = VIEW_ANGLE_BINS_DEG
+                .iter()
+                .position(|&hi| angle < hi)
+                .unwrap_or(VIEW_ANGLE_BINS_DEG.len() - 1);
+            bin_seen[b] += 1;
+            bin_covered[b] += on_surface;
         }
     }
     DenseEval {
@@ -183,6 +202,8 @@ pub fn evaluate_dense(
         completeness_voted_pct: pct(covered_voted, seen),
         completeness_well_seen_pct: pct(covered_well_seen, well_seen),
         well_seen_samples: well_seen,
+        completeness_by_view_angle_pct: [0, 1, 2, 3].map(|b| pct(bin_covered[b], bin_seen[b])),
+        seen_by_view_angle: bin_seen,
         seen_samples: seen,
         normal_error_deg: quantile(&mut ang, 0.5),
         normal_error_p90_deg: quantile(&mut ang, 0.9),
