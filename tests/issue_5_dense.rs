@@ -76,27 +76,17 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
 }
 
 #[test]
-fn a_bad_voxel_size_names_the_option() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = reconstruct_box(dir.path(), &["--voxel-mm", "50"]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("--voxel-mm") && err.contains("voxel_m"),
-        "{err}"
-    );
-}
-
-#[test]
-fn a_bad_vote_visibility_floor_names_the_option() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = reconstruct_box(dir.path(), &["--vote-visibility-floor", "0"]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("--vote-visibility-floor") && err.contains("(0, 1]"),
-        "{err}"
-    );
+fn a_bad_dense_option_names_the_option() {
+    for (args, want) in [
+        (["--voxel-mm", "50"], "voxel_m"),
+        (["--vote-visibility-floor", "0"], "(0, 1]"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = reconstruct_box(dir.path(), &args);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(args[0]) && err.contains(want), "{err}");
+    }
 }
 
 #[test]
