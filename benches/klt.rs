@@ -8,30 +8,15 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use graspbed::perception::klt::{KltConfig, Tracker};
-use graspbed::perception::observe::observe;
+use graspbed::perception::observe::observe_scene;
 use graspbed::perception::reconstruct::{object_window, own_camera_pose};
-use graspbed::planning::motion::NoObserver;
 use graspbed::planning::observe::ObservationConfig;
-use graspbed::render::Renderer;
 use graspbed::scene;
-use graspbed::sim::SimWorld;
 
 fn bench(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let sc = scene::load(&root.join("scenes/paper/box.toml")).unwrap();
-    let mut sim = SimWorld::new(&sc).unwrap();
-    graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut NoObserver).unwrap();
-    let mut r = Renderer::shared().unwrap();
-    let world = r.load_scene(&sc).unwrap();
-    let o = observe(
-        &sc,
-        &mut sim,
-        &mut r,
-        &world,
-        &ObservationConfig::default(),
-        &mut NoObserver,
-    )
-    .unwrap();
+    let (_, o) = observe_scene(&sc, &ObservationConfig::default()).unwrap();
     // The window around the object, as the pipeline places it.
     let opts = graspbed::reconstruction::ReconOptions::default();
     let roi = |i: usize| {

@@ -458,27 +458,12 @@ fn real_main() -> anyhow::Result<ExitCode> {
             let t0 = std::time::Instant::now();
             let sc = scene::load(&path)?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let mut sim = graspbed::sim::SimWorld::new(&sc)?;
-            graspbed::trial::settle(
-                &mut sim,
-                sc.physics.settle_s,
-                &mut graspbed::planning::motion::NoObserver,
-            )?;
-            let mut r = graspbed::render::Renderer::shared()?;
-            let world = r.load_scene(&sc)?;
             let cfg = graspbed::planning::observe::ObservationConfig {
                 frames: frames.unwrap_or(sc.observation.frames),
                 ..sc.observation
             };
-            let o = graspbed::perception::observe::observe(
-                &sc,
-                &mut sim,
-                &mut r,
-                &world,
-                &cfg,
-                &mut graspbed::planning::motion::NoObserver,
-            )
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let (_, o) = graspbed::perception::observe::observe_scene(&sc, &cfg)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             let mut records = Vec::new();
             for c in &o.captures {
                 let name = format!("frame_{:03}.png", c.index);
@@ -512,7 +497,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 "frames": o.captures.len(),
                 "localised": o.localised,
                 "target": [o.plan.target.x, o.plan.target.y, o.plan.target.z],
-                "adapter": r.gpu().summary.name,
+                "adapter": graspbed::render::Gpu::shared()?.summary.name.clone(),
                 "wall_s": t0.elapsed().as_secs_f64(),
             });
             let jp = out.join("observation.json");

@@ -5,29 +5,14 @@ mod common;
 
 use graspbed::math::Point3;
 use graspbed::perception::klt::{KltConfig, Tracker};
-use graspbed::perception::observe::observe;
-use graspbed::planning::motion::NoObserver;
+use graspbed::perception::observe::observe_scene;
 use graspbed::planning::observe::ObservationConfig;
-use graspbed::render::Renderer;
 use graspbed::scene;
-use graspbed::sim::SimWorld;
 
 #[test]
 fn tracks_follow_the_true_projections_of_surface_points() {
     let sc = scene::load(&common::paper_scene("box")).unwrap();
-    let mut sim = SimWorld::new(&sc).unwrap();
-    graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut NoObserver).unwrap();
-    let mut r = Renderer::shared().unwrap();
-    let world = r.load_scene(&sc).unwrap();
-    let o = observe(
-        &sc,
-        &mut sim,
-        &mut r,
-        &world,
-        &ObservationConfig::default(),
-        &mut NoObserver,
-    )
-    .unwrap();
+    let (sim, o) = observe_scene(&sc, &ObservationConfig::default()).unwrap();
     let model = &sc.robot.model;
     let mut tracker = Tracker::new(KltConfig::default());
     let mut alive = Vec::new();

@@ -4,22 +4,15 @@
 mod common;
 
 use graspbed::math::Vec3;
-use graspbed::perception::observe::observe;
-use graspbed::planning::motion::NoObserver;
+use graspbed::perception::observe::observe_scene;
 use graspbed::planning::observe::ObservationConfig;
-use graspbed::render::Renderer;
 use graspbed::scene;
-use graspbed::sim::SimWorld;
 
 #[test]
 fn the_arm_carries_the_camera_round_the_object_and_every_frame_sees_it() {
     let sc = scene::load(&common::paper_scene("bottle")).unwrap();
-    let mut sim = SimWorld::new(&sc).unwrap();
-    graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut NoObserver).unwrap();
-    let mut r = Renderer::shared().unwrap();
-    let world = r.load_scene(&sc).unwrap();
     let cfg = ObservationConfig::default();
-    let o = observe(&sc, &mut sim, &mut r, &world, &cfg, &mut NoObserver).unwrap();
+    let (sim, o) = observe_scene(&sc, &cfg).unwrap();
     let n = o.captures.len();
     assert!(n >= 120, "only {n} of {} frames captured", cfg.frames);
     let pose = sim.truth_object_pose(0);

@@ -52,6 +52,33 @@ pub struct Observation {
     pub capture_s: f64,
 }
 
+/// The whole job on a fresh world: builds `scene`'s simulation, lets it
+/// settle, loads it into the shared renderer and runs [`observe`]. Returns
+/// the world as the observation left it (the arm at the path's end).
+pub fn observe_scene(
+    scene: &Scene,
+    cfg: &ObservationConfig,
+) -> Result<(SimWorld, Observation), String> {
+    let mut sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
+    crate::trial::settle(
+        &mut sim,
+        scene.physics.settle_s,
+        &mut crate::planning::motion::NoObserver,
+    )
+    .map_err(|e| e.to_string())?;
+    let mut r = Renderer::shared().map_err(|e| e.to_string())?;
+    let world = r.load_scene(scene).map_err(|e| e.to_string())?;
+    let o = observe(
+        scene,
+        &mut sim,
+        &mut r,
+        &world,
+        cfg,
+        &mut crate::planning::motion::NoObserver,
+    )?;
+    Ok((sim, o))
+}
+
 /// Localises the scene's target near its given position, plans the
 /// observation and captures the frames. Errors name the stage.
 pub fn observe(
