@@ -131,7 +131,7 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// Frames to capture (default: the scene's `observation.frames`,
-        /// 134).
+        /// 67 per station).
         #[arg(long)]
         frames: Option<usize>,
     },
@@ -151,9 +151,18 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// Frames to capture (default: the scene's `observation.frames`,
-        /// 134).
+        /// 67 per station).
         #[arg(long)]
         frames: Option<usize>,
+        /// Observation stations (default: the scene's
+        /// `observation.stations`): the base drives around the object and
+        /// observes again from each.
+        #[arg(long)]
+        stations: Option<usize>,
+        /// Azimuth between stations, degrees (default: the scene's
+        /// `observation.station_step_deg`, 30).
+        #[arg(long)]
+        station_step_deg: Option<f64>,
         /// Skip the final global bundle adjustment.
         #[arg(long)]
         no_global_ba: bool,
@@ -167,10 +176,14 @@ enum Cmd {
         #[arg(long, default_value_t = 3.0)]
         voxel_mm: f64,
         /// Scale the vote threshold per voxel by how well the pairs saw it,
-        /// never below this fraction (0-1]; 1 is one threshold for all.
-        /// 0.25 trades accuracy for completeness (see DenseConfig).
-        #[arg(long, default_value_t = 1.0)]
-        vote_visibility_floor: f32,
+        /// never below this fraction (0-1]; 1 is one threshold for all (the
+        /// paper's). Default 0.25 (see DenseConfig).
+        #[arg(long)]
+        vote_visibility_floor: Option<f32>,
+        /// Frame pairs of the dense stage, over all stations (default 55,
+        /// the paper's).
+        #[arg(long)]
+        pairs: Option<usize>,
         /// Where the metric scale comes from: `kinematic` (camera centres
         /// fitted to the arm's own FK path) or `laser` (the paper's LRF
         /// outline fit).
@@ -515,11 +528,14 @@ fn real_main() -> anyhow::Result<ExitCode> {
             scenes,
             out,
             frames,
+            stations,
+            station_step_deg,
             no_global_ba,
             no_images,
             sparse_only,
             voxel_mm,
             vote_visibility_floor,
+            pairs,
             scale,
             kinematic_prior_mm,
             kinematic_prior_deg,
@@ -551,6 +567,18 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 if let Some(f) = frames {
                     opts.observation.frames = f;
                 }
+                if let Some(n) = stations {
+                    if !(1..=8).contains(&n) {
+                        anyhow::bail!("--stations: must be between 1 and 8, got {n}");
+                    }
+                    opts.observation.stations = n;
+                }
+                if let Some(d) = station_step_deg {
+                    if !(d.is_finite() && d > 0.0 && d <= 90.0) {
+                        anyhow::bail!("--station-step-deg: must be in (0, 90] deg, got {d}");
+                    }
+                    opts.observation.station_step_deg = d;
+                }
                 opts.reconstruct.global_ba = !no_global_ba;
                 if let Some(s) = scale {
                     opts.reconstruct.scale.source = s;
@@ -579,7 +607,15 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 opts.dense
                     .validate()
                     .map_err(|e| anyhow::anyhow!("--voxel-mm: {e}"))?;
-                opts.dense.vote_visibility_floor = vote_visibility_floor;
+                if let Some(v) = vote_visibility_floor {
+                    opts.dense.vote_visibility_floor = v;
+                }
+                if let Some(p) = pairs {
+                    opts.dense.pairs = p;
+                    opts.dense
+                        .validate()
+                        .map_err(|e| anyhow::anyhow!("--pairs: {e}"))?;
+                }
                 opts.dense
                     .validate()
                     .map_err(|e| anyhow::anyhow!("--vote-visibility-floor: {e}"))?;

@@ -52,6 +52,53 @@ impl ReconOptions {
     }
 }
 
+/// One further observation station (see
+/// [`ObservationConfig::stations`]): where the base went and what it
+/// saw there, reconstructed on its own.
+pub struct StationRun {
+    /// The pose the base drove to (odometry frame = world frame).
+    pub goal: crate::math::Pose2,
+    /// Its frames and the laser's answer there.
+    pub observation: Observation,
+    /// Its tracks.
+    pub tracked: Tracked,
+    /// Its sparse model (world frame, from the robot's own camera poses).
+    pub model: SparseModel,
+    /// That model against the truth.
+    pub eval: ReconEval,
+    /// First frame of its sequence in the dense stage's merged frames
+    /// (None: not merged, its sparse reconstruction failed).
+    pub merged_from: Option<usize>,
+    /// Simulated time driving there (arm stowed, drive), s.
+    pub drive_sim_s: f64,
+    /// RMS distance of its reconstructed camera centres from the arm's own
+    /// FK camera centres, mm (robot-side: no truth), see
+    /// [`fk_consistency_mm`].
+    pub fk_rms_mm: Option<f64>,
+}
+
+/// A further station whose cameras lie farther than this (RMS) from the
+/// arm's own FK camera path is not merged, mm: its reconstruction diverged
+/// (with the default 2 mm kinematic prior, good sequences stay within a few
+/// mm).
+pub const STATION_FK_RMS_MAX_MM: f64 = 10.0;
+
+/// RMS distance of a sparse model's camera centres from the robot's own
+/// FK camera centres over the frames that have both, mm (None: fewer than
+/// three). Robot-side: both come from the robot's sensors, so a station
+/// can be checked without the truth.
+pub fn fk_consistency_mm(model: &SparseModel, own: &[Option<crate::math::Iso3>]) -> Option<f64> {
+    let d: Vec<f64> = model
+        .world_from_cam
+        .iter()
+        .zip(own)
+        .filter_map(|(m, o)| {
+            Some((m.as_ref()?.translation.vector - o.as_ref()?.translation.vector).norm_squared())
+        })
+        .collect();
+    (d.len() >= 3).then(|| (d.iter().sum::<f64>() / d.len() as f64).sqrt() * 1e3)
+}
+
 /// Everything the job produced.
 pub struct ReconRun {
     /// Frames and the laser's answer.
@@ -66,7 +113,14 @@ pub struct ReconRun {
     pub dense: Option<DenseModel>,
     /// The dense model against the truth.
     pub dense_eval: Option<DenseEval>,
-    /// Observation (simulation + rendering), s.
+    /// The first station's camera centres against the arm's own FK path,
+    /// RMS mm ([`fk_consistency_mm`]).
+    pub fk_rms_mm: Option<f64>,
+    /// The further stations observed (empty with one station).
+    pub stations: Vec<StationRun>,
+    /// Stations that could not be observed: which, and why.
+    pub station_failures: Vec<String>,
+    /// Observation (simulation + rendering, all stations), s.
     pub observe_s: f64,
     /// Tracking + reconstruction, s.
     pub perception_s: f64,
@@ -105,13 +159,136 @@ pub fn reconstruct_in(
     let model_r = sim.model().clone();
     let half = opts.window_half();
     let tracked = track_observation(&observation, &model_r, &opts.klt, half);
-    let model = match input_from_observation(&observation, &model_r, &tracked.tracker.tracks) {
-        Some(input) => reconstruct(&input, &opts.reconstruct),
-        None => return Err("observe: no frames captured".into()),
-    };
+    let (model, fk_rms_mm) =
+        match input_from_observation(&observation, &model_r, &tracked.tracker.tracks) {
+            Some(input) => {
+                let m = reconstruct(&input, &opts.reconstruct);
+                let r = fk_consistency_mm(&m, &input.own_cams);
+                (m, r)
+            }
+            None => return Err("observe: no frames captured".into()),
+        };
+    let mut perception_s = t1.elapsed().as_secs_f64();
+    let obj = scene
+        .objects
+        .first()
+        .ok_or("the scene has no target object")?;
+    // Further stations: stow the arm, drive, observe and reconstruct again.
+    let mut stations = Vec::new();
+    let mut station_failures = Vec::new();
+    let mut observe_s = observe_s;
+    if opts.observation.stations > 1 && model.status == ReconStatus::Ok {
+        let centre = match &observation.localised {
+            crate::perception::localise::Localised::Found { centre_xy, .. } => *centre_xy,
+            _ => unreachable!("observe fails without a localised target"),
+        };
+        let start = observation
+            .captures
+            .first()
+            .map_or_else(|| sim.odometry(), |c| c.odometry);
+        let map = crate::trial::base_map(scene);
+        let free = |x: f64, y: f64| {
+            map.cell_of(x, y)
+                .is_some_and(|(i, j)| !map.is_occupied(i, j))
+        };
+        for (k, goal) in opts
+            .observation
+            .station_poses(start, centre, &free)
+            .into_iter()
+            .enumerate()
+            .skip(1)
+        {
+            let Some(goal) = goal else {
+                station_failures.push(format!(
+                    "station {k}: no free place for the base within {:.0} mm behind its pose {:+.0} deg about the object",
+                    crate::planning::observe::STATION_BACKOFF_M * 1e3,
+                    k.div_ceil(2) as f64 * if k % 2 == 1 { 1.0 } else { -1.0 } * opts.observation.station_step_deg
+                ));
+                continue;
+            };
+            let t = Instant::now();
+            let sim_t0 = sim.time_s();
+            let q = sim.encoders();
+            let home = sim.model().home();
+            let drove = crate::planning::motion::stow(sim, &q, &home, observer).and_then(|_| {
+                crate::planning::drive::drive_to(sim, &map, goal, &Default::default(), observer)
+                    .map(|_| ())
+            });
+            if let Err(e) = drove {
+                station_failures.push(format!("station {k}: drive: {e}"));
+                observe_s += t.elapsed().as_secs_f64();
+                continue;
+            }
+            let drive_sim_s = sim.time_s() - sim_t0;
+            let obs = observe(scene, sim, renderer, &world, &opts.observation, observer);
+            observe_s += t.elapsed().as_secs_f64();
+            let obs = match obs {
+                Ok(o) => o,
+                Err(e) => {
+                    station_failures.push(format!("station {k}: {e}"));
+                    continue;
+                }
+            };
+            let t = Instant::now();
+            let tracked = track_observation(&obs, &model_r, &opts.klt, half);
+            let Some(input) = input_from_observation(&obs, &model_r, &tracked.tracker.tracks)
+            else {
+                station_failures.push(format!("station {k}: observe: no frames captured"));
+                continue;
+            };
+            let m = reconstruct(&input, &opts.reconstruct);
+            let fk_rms_mm = fk_consistency_mm(&m, &input.own_cams);
+            perception_s += t.elapsed().as_secs_f64();
+            let eval = evaluate(
+                &m,
+                &obs.captures,
+                &tracked.tracker.tracks,
+                &tracked.stats,
+                &obj.mesh,
+                &sim.truth_object_pose(0),
+            );
+            stations.push(StationRun {
+                goal,
+                observation: obs,
+                tracked,
+                model: m,
+                eval,
+                merged_from: None,
+                drive_sim_s,
+                fk_rms_mm,
+            });
+        }
+    }
+    let t1 = Instant::now();
     let dense_model = if model.status == ReconStatus::Ok && !opts.sparse_only {
-        let grey: Vec<&image::GrayImage> =
+        // The stations' sequences one after another: frames, cameras and
+        // points (their measurements' frame indices shifted).
+        let mut grey: Vec<&image::GrayImage> =
             observation.captures.iter().map(|c| &c.image.gray).collect();
+        let mut cams = model.world_from_cam.clone();
+        cams.resize(grey.len(), None);
+        let mut points = model.points.clone();
+        let mut starts = Vec::new();
+        for st in stations.iter_mut() {
+            if st.model.status != ReconStatus::Ok
+                || st.fk_rms_mm.is_none_or(|r| r > STATION_FK_RMS_MAX_MM)
+            {
+                continue;
+            }
+            let off = grey.len();
+            starts.push(off);
+            st.merged_from = Some(off);
+            grey.extend(st.observation.captures.iter().map(|c| &c.image.gray));
+            cams.extend(st.model.world_from_cam.iter().copied());
+            cams.resize(grey.len(), None);
+            points.extend(st.model.points.iter().map(|p| {
+                let mut p = p.clone();
+                for o in &mut p.observations {
+                    o.0 += off;
+                }
+                p
+            }));
+        }
         let centre_xy = match &observation.localised {
             crate::perception::localise::Localised::Found { centre_xy, .. } => Some(*centre_xy),
             _ => None,
@@ -119,31 +296,31 @@ pub fn reconstruct_in(
         let input = DenseInput {
             intrinsics: observation.captures[0].image.intrinsics,
             images: &grey,
-            world_from_cam: &model.world_from_cam,
-            points: &model.points,
+            world_from_cam: &cams,
+            points: &points,
             // The known map's table under the object's given position.
             support_z: crate::trial::support_height(scene),
             centre_xy,
+            sequence_starts: &starts,
         };
         Some(dense(&input, &opts.dense))
     } else {
         None
     };
-    let perception_s = t1.elapsed().as_secs_f64();
-    let obj = scene
-        .objects
-        .first()
-        .ok_or("the scene has no target object")?;
+    perception_s += t1.elapsed().as_secs_f64();
+
     let dense_eval = dense_model
         .as_ref()
         .filter(|d| d.status == DenseStatus::Ok)
         .map(|d| {
-            evaluate_dense(
-                d,
-                &observation.captures,
-                &obj.mesh,
-                &sim.truth_object_pose(0),
-            )
+            // Every frame the robot took (a station that failed saw the
+            // surface too).
+            let all: Vec<&crate::perception::observe::Capture> = observation
+                .captures
+                .iter()
+                .chain(stations.iter().flat_map(|s| &s.observation.captures))
+                .collect();
+            evaluate_dense(d, &all, &obj.mesh, &sim.truth_object_pose(0))
         });
     let eval = evaluate(
         &model,
@@ -160,20 +337,24 @@ pub fn reconstruct_in(
         eval,
         dense: dense_model,
         dense_eval,
+        fk_rms_mm,
+        stations,
+        station_failures,
         observe_s,
         perception_s,
     })
 }
 
 impl ReconRun {
-    /// How far the target moved while it was observed (truth, evaluation
-    /// only): the largest displacement of any point of its bounding sphere
+    /// How far the target moved while it was observed, from every station
+    /// (truth, evaluation only): the largest displacement of any point of its bounding sphere
     /// of 0.1 m radius from its pose at the first capture, mm.
     pub fn object_moved_mm(&self) -> Option<f64> {
         let poses: Vec<crate::math::Iso3> = self
             .observation
             .captures
             .iter()
+            .chain(self.stations.iter().flat_map(|s| &s.observation.captures))
             .filter_map(|c| c.truth_world_from_object)
             .collect();
         let first = poses.first()?;
@@ -286,6 +467,32 @@ impl ReconRun {
             "thin_fill_hierarchy_ms": d.map(|d| d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms),
         });
         if let (Some(a), serde_json::Value::Object(b)) = (base.as_object_mut(), obj) {
+            a.extend(b);
+        }
+        let stations = serde_json::json!({
+            "fk_rms_mm": self.fk_rms_mm,
+            "stations": 1 + self.stations.len(),
+            "stations_merged": 1 + self.stations.iter().filter(|s| s.merged_from.is_some()).count(),
+            "station_failures": self.station_failures,
+            "station_details": self.stations.iter().map(|s| serde_json::json!({
+                "goal": [s.goal.x, s.goal.y, s.goal.yaw],
+                "status": s.model.status.name(),
+                "frames": s.observation.captures.len(),
+                "posed_frames": s.model.world_from_cam.iter().filter(|c| c.is_some()).count(),
+                "points": s.model.points.len(),
+                "ate_mm": s.eval.trajectory.map(|t| t.ate_mm),
+                "scale_error_pct": s.eval.trajectory.map(|t| t.scale_error_pct),
+                "merged_from": s.merged_from,
+                "fk_rms_mm": s.fk_rms_mm,
+                "kinematic_prior": s.model.report.kinematic_prior,
+                "scale_source": s.model.scale.map(|x| x.source),
+                "init_method": s.model.report.init_method,
+                "reprojection_rms_px": s.model.reprojection_rms_px,
+                "end": s.observation.captures.first().map(|c| [c.odometry.x, c.odometry.y, c.odometry.yaw]),
+                "drive_sim_s": s.drive_sim_s,
+            })).collect::<Vec<_>>(),
+        });
+        if let (Some(a), serde_json::Value::Object(b)) = (base.as_object_mut(), stations) {
             a.extend(b);
         }
         base

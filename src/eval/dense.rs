@@ -99,7 +99,7 @@ fn pct(n: usize, of: usize) -> f64 {
 /// `world_from_object`.
 pub fn evaluate_dense(
     dm: &DenseModel,
-    captures: &[Capture],
+    captures: &[&Capture],
     mesh: &TriMesh,
     world_from_object: &Iso3,
 ) -> DenseEval {

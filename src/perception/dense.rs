@@ -109,11 +109,13 @@ pub struct DenseConfig {
     /// area over every pair's first view that has it in frame, times the
     /// cosine of its view angle), relative to the well-seen voxels (90th
     /// percentile), but never below this fraction of it. 1: one threshold
-    /// for all (the paper's). Default 1. Measured at 0.25 (`graspbed
-    /// reconstruct --vote-visibility-floor 0.25`): completeness +1 to +7
-    /// points (the toy 66 -> 72 %, the ornament 74 -> 80 %), the box's
-    /// accuracy 0.74 -> 1.21 mm with 6.4 % phantom surface voxels (2.0),
-    /// and the suite's reconstructed grasps 8/12 against 9/12.
+    /// for all (the paper's). Default 0.25: with several observation
+    /// stations, the surface that all of them see collects several times
+    /// the votes of what one sees, and a single threshold drops the
+    /// latter. Measured on the six paper objects, three stations of 67
+    /// frames: completeness +2 to +9 points over 1 (the toy 75 -> 84 %),
+    /// phantom surface voxels 0.1-1.9 %. From one station it costs the
+    /// box's accuracy (0.74 -> 1.21 mm, 6.4 % phantoms).
     pub vote_visibility_floor: f32,
     /// Thinning cylinder radius, voxels. Default 0.75.
     pub thin_radius_vox: f64,
@@ -181,7 +183,7 @@ impl Default for DenseConfig {
             neighbour_vote: 0.5,
             min_pairs: 3,
             vote_fraction: 0.05,
-            vote_visibility_floor: 1.0,
+            vote_visibility_floor: 0.25,
             thin_radius_vox: 0.55,
             thin_half_length_vox: 3.0,
             thin_max_angle_deg: 60.0,
@@ -370,6 +372,10 @@ pub struct DenseInput<'a> {
     pub support_z: Option<f64>,
     /// The object's centre from the laser (world x, y, m).
     pub centre_xy: Option<[f64; 2]>,
+    /// First frame of each observation sequence after the first, in
+    /// increasing order (empty: one sequence). A pair never spans two
+    /// sequences: their frames were taken from different stations.
+    pub sequence_starts: &'a [usize],
 }
 
 /// The sparse points taken as the object's: above the support, near the
@@ -399,14 +405,17 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Chooses up to `cfg.pairs` frame pairs (a, b), a < b: for each posed
-/// frame a, b is the first later posed frame within `max_gap` whose centre
-/// is `min_parallax_deg` round `centre` from a's; the pairs are spread
-/// evenly over the frames that have such a partner.
+/// frame a, b is the first later posed frame of the same sequence (frames
+/// from one element of `sequence_starts` to the next) within `max_gap`
+/// whose centre is `min_parallax_deg` round `centre` from a's; the pairs
+/// are spread evenly over the frames that have such a partner.
 pub fn select_pairs(
     world_from_cam: &[Option<Iso3>],
     centre: &Point3,
+    sequence_starts: &[usize],
     cfg: &DenseConfig,
 ) -> Vec<(usize, usize)> {
+    let sequence = |f: usize| sequence_starts.partition_point(|&s| s <= f);
     let posed: Vec<(usize, Vec3)> = world_from_cam
         .iter()
         .enumerate()
@@ -416,7 +425,7 @@ pub fn select_pairs(
     let mut candidates = Vec::new();
     for (k, (a, da)) in posed.iter().enumerate() {
         for (b, db) in &posed[k + 1..] {
-            if b - a > cfg.max_gap {
+            if b - a > cfg.max_gap || sequence(*a) != sequence(*b) {
                 break;
             }
             let c = da.dot(db) / (da.norm() * db.norm()).max(1e-12);
@@ -659,7 +668,7 @@ pub fn oriented_points(
         median(objs.iter().map(|p| p.position.y).collect()),
         median(objs.iter().map(|p| p.position.z).collect()),
     );
-    let pairs = select_pairs(input.world_from_cam, &centre, cfg);
+    let pairs = select_pairs(input.world_from_cam, &centre, input.sequence_starts, cfg);
     let mut grey: BTreeMap<usize, FloatImage> = BTreeMap::new();
     let mut out = Vec::new();
     for (pi, &(a, b)) in pairs.iter().enumerate() {
@@ -1962,6 +1971,7 @@ mod tests {
             points: &s.points,
             support_z: None,
             centre_xy: None,
+            sequence_starts: &[],
         }
     }
 

@@ -954,7 +954,7 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     // camera path (scaled to it: the depth-reversed solution runs
     // backwards, negative scale), its centre misfit counting like
     // reprojection error (kinematic_prior_mm = 1 px).
-    let score = |method: InitMethod, cams_ref: &[Iso3], r: &BaReport| {
+    let score = |_method: InitMethod, cams_ref: &[Iso3], r: &BaReport| {
         let mut score = r.final_rms_px;
         if let Some(fk) = &fk_centres {
             let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = cams_ref
@@ -964,8 +964,10 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
                 .collect();
             if let Some((_, rms)) = centre_scale_fit(&pairs) {
                 score += rms / (cfg.kinematic_prior_mm * 1e-3);
-            } else if method != InitMethod::SmallMotion {
+            } else {
                 // Moving the wrong way (or not at all) against the arm.
+                // (The small-motion start is still the fallback when no
+                // start fits the arm's path: see below.)
                 score = f64::INFINITY;
             }
         }
@@ -978,12 +980,23 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
         full_iterations
     };
     let mut best: Option<(f64, Candidate, BaReport)> = None;
+    // The small-motion start scored by its reprojection error alone, for
+    // when no start agrees with the arm's path.
+    let mut fallback: Option<(f64, Candidate, BaReport)> = None;
     for (method, mut cams_ref, mut pts_ref) in candidates {
         let r = adjust(&mut cams_ref, &mut pts_ref, screen);
         let sc = score(method, &cams_ref, &r);
+        if !sc.is_finite() && method == InitMethod::SmallMotion {
+            fallback = Some((r.final_rms_px, (method, cams_ref, pts_ref), r));
+            continue;
+        }
         if best.as_ref().is_none_or(|b| sc < b.0) {
             best = Some((sc, (method, cams_ref, pts_ref), r));
         }
+    }
+    let fell_back = best.as_ref().is_none_or(|b| !b.0.is_finite()) && fallback.is_some();
+    if fell_back {
+        best = fallback;
     }
     // The chosen start goes on to convergence.
     if let Some((sc, (method, cams_ref, pts_ref), r)) = &mut best {
@@ -991,7 +1004,11 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
             let more = adjust(cams_ref, pts_ref, full_iterations - screen);
             r.iterations += more.iterations;
             r.final_rms_px = more.final_rms_px;
-            *sc = score(*method, cams_ref, r);
+            *sc = if fell_back {
+                r.final_rms_px
+            } else {
+                score(*method, cams_ref, r)
+            };
         }
     }
     let Some((_, (method, cams_ref, pts_ref), init_ba)) = best.filter(|b| b.0.is_finite()) else {

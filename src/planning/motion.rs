@@ -132,6 +132,18 @@ pub(crate) fn max_joint_change(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Stows the arm before the base drives: a paced joint move from `from` to
+/// `home` and a short hold. Errors are the simulation's.
+pub fn stow(
+    sim: &mut SimWorld,
+    from: &[f64],
+    home: &[f64],
+    obs: &mut dyn ExecObserver,
+) -> Result<(), String> {
+    paced_joint_move(sim, from, home, 0.8, 0.8, Phase::Drive, obs).map_err(|e| e.to_string())?;
+    hold(sim, 0.2, Phase::Drive, obs).map_err(|e| e.to_string())
+}
+
 /// A minimum-jerk joint-space move paced so that the joint moving most
 /// turns at `rad_s` on average, taking at least `min_s` seconds.
 pub(crate) fn paced_joint_move(

@@ -1,8 +1,9 @@
 //! The observation trajectory (paper 6.2, step iii): via points for the
 //! wrist camera around the localised object at a standoff distance, looking
 //! at it, over the sides the arm can reach from where the base stands;
-//! interpolated smoothly into one camera pose per frame (default 134, as
-//! in the paper) and turned into a joint trajectory by IK with continuity.
+//! interpolated smoothly into one camera pose per frame (default 67 per
+//! station, from three stations; the paper takes 134 frames from one) and
+//! turned into a joint trajectory by IK with continuity.
 //! Planned from the robot's own model, odometry and the LRF estimate; never
 //! from simulator truth.
 
@@ -14,7 +15,11 @@ use crate::robot::RobotModel;
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObservationConfig {
-    /// Frames captured along the path. Default 134 (the paper's count).
+    /// Frames captured along the path, per station. Default 67: three
+    /// stations of 67 frames. The paper's single sweep of 134 frames is
+    /// `frames = 134, stations = 1`; from one station, 67 frames
+    /// reconstruct more of the surface than 134 do (measured: +2 to +10
+    /// points of completeness on five of the six objects).
     pub frames: usize,
     /// Camera distance from the object centre, m. Default 0.22.
     pub standoff_m: f64,
@@ -42,12 +47,29 @@ pub struct ObservationConfig {
     /// 67 deg off (median) and the stapler's points 5.3 mm from the
     /// surface (2.8 with 1), so it is not the default yet.
     pub plan_stride: usize,
+    /// Stations the base observes from: the first is where it stands; the
+    /// others are that pose turned about the localised object centre by
+    /// +1, -1, +2, -2, ... times `station_step_deg` (the base drives there
+    /// on the known map, arm stowed, and runs the same path again). Each
+    /// station's sequence is reconstructed on its own, in the world frame
+    /// its odometry gives, and the dense stage votes them together.
+    /// Default 3. Measured on the six paper objects (67 frames per
+    /// station, 24 deg apart): completeness of the seen surface 40-89 %
+    /// against 23-74 % from the first station alone, for about three times
+    /// the observation time. A station whose reconstruction disagrees with
+    /// the arm's own camera path is left out of the merge.
+    pub stations: usize,
+    /// Azimuth between neighbouring stations about the object, degrees.
+    /// Default 24: beyond that, a turned station of the bundled robot
+    /// (a 0.4 m square base, 0.45 m from the object) stands in the table,
+    /// backs off and sees the far faces only at grazing angles.
+    pub station_step_deg: f64,
 }
 
 impl Default for ObservationConfig {
     fn default() -> Self {
         Self {
-            frames: 134,
+            frames: 67,
             standoff_m: 0.22,
             arc_deg: 30.0,
             elevation_low_deg: 25.0,
@@ -55,7 +77,51 @@ impl Default for ObservationConfig {
             aim_height_m: 0.03,
             frame_interval_s: 0.1,
             plan_stride: 1,
+            stations: 3,
+            station_step_deg: 24.0,
         }
+    }
+}
+
+/// How much farther from the object than the first station a station may
+/// stand when its turned pose is blocked by furniture, m.
+pub const STATION_BACKOFF_M: f64 = 0.12;
+
+impl ObservationConfig {
+    /// The base poses of the stations (see [`ObservationConfig::stations`]):
+    /// `base` turned about `centre_xy` (world x, y, m) by 0, +1, -1, +2, ...
+    /// times `station_step_deg`, so that each sees the object as the first
+    /// does, from another side. A turned pose where `free(x, y)` is false
+    /// (the base would stand in furniture) backs away from the centre along
+    /// its bearing, 5 mm at a time, up to [`STATION_BACKOFF_M`]; None where
+    /// that finds no free place. The first station is `base` itself.
+    pub fn station_poses(
+        &self,
+        base: Pose2,
+        centre_xy: [f64; 2],
+        free: &dyn Fn(f64, f64) -> bool,
+    ) -> Vec<Option<Pose2>> {
+        let (dx, dy) = (base.x - centre_xy[0], base.y - centre_xy[1]);
+        let d0 = dx.hypot(dy).max(1e-9);
+        (0..self.stations.max(1))
+            .map(|k| {
+                if k == 0 {
+                    return Some(base);
+                }
+                let m = k.div_ceil(2) as f64 * if k % 2 == 1 { 1.0 } else { -1.0 };
+                let a = m * self.station_step_deg.to_radians();
+                let (s, c) = a.sin_cos();
+                let (ux, uy) = ((c * dx - s * dy) / d0, (s * dx + c * dy) / d0);
+                (0..=(STATION_BACKOFF_M / 0.005).round() as usize)
+                    .map(|i| d0 + 0.005 * i as f64)
+                    .map(|d| Pose2 {
+                        x: centre_xy[0] + ux * d,
+                        y: centre_xy[1] + uy * d,
+                        yaw: crate::math::wrap_angle(base.yaw + a),
+                    })
+                    .find(|p| free(p.x, p.y))
+            })
+            .collect()
     }
 }
 
@@ -258,7 +324,10 @@ mod tests {
     #[test]
     fn the_path_circles_the_target_at_the_standoff_looking_at_it() {
         let t = Point3::new(0.45, 0.0, 0.33);
-        let cfg = ObservationConfig::default();
+        let cfg = ObservationConfig {
+            frames: 134,
+            ..Default::default()
+        };
         let path = camera_path(
             t,
             Pose2 {
@@ -282,6 +351,44 @@ mod tests {
         // The path starts low on the robot's side of the object and rises.
         let (a, b) = (path[0].translation.vector, path[133].translation.vector);
         assert!(a.x < t.x && b.z > a.z + 0.1);
+    }
+
+    #[test]
+    fn stations_turn_the_base_pose_about_the_object_centre() {
+        let cfg = ObservationConfig {
+            stations: 3,
+            station_step_deg: 30.0,
+            ..Default::default()
+        };
+        let base = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        let c = [0.45, 0.0];
+        let s: Vec<Pose2> = cfg
+            .station_poses(base, c, &|_, _| true)
+            .into_iter()
+            .map(Option::unwrap)
+            .collect();
+        assert_eq!(s.len(), 3);
+        assert_eq!(s[0], base);
+        for (p, deg) in s.iter().zip([0.0f64, 30.0, -30.0]) {
+            // Same distance, facing the centre as the first does, turned.
+            assert!(((p.x - c[0]).hypot(p.y - c[1]) - 0.45).abs() < 1e-12);
+            assert!((p.yaw - deg.to_radians()).abs() < 1e-12);
+            let bearing = (c[1] - p.y).atan2(c[0] - p.x);
+            assert!(crate::math::wrap_angle(bearing - p.yaw).abs() < 1e-12);
+        }
+        assert!(s[1].y < 0.0 && s[2].y > 0.0);
+        // Furniture in front (x > 0 blocked): the turned stations back off
+        // along their bearing to the first free place, or give up.
+        let b = cfg.station_poses(base, c, &|x, _| x <= 0.0);
+        let p = b[1].unwrap();
+        assert!(p.x <= 0.0 && p.x > -0.006, "{p:?}");
+        let bearing = (c[1] - p.y).atan2(c[0] - p.x);
+        assert!(crate::math::wrap_angle(bearing - p.yaw).abs() < 1e-12);
+        assert!(cfg.station_poses(base, c, &|x, _| x <= -0.2)[1].is_none());
     }
 
     #[test]

@@ -350,6 +350,19 @@ fn observation(
     if o.plan_stride == 0 {
         return Err(cx.invalid("observation.plan_stride", "must be at least 1"));
     }
+    if !(1..=8).contains(&o.stations) {
+        return Err(cx.invalid(
+            "observation.stations",
+            format!("must be between 1 and 8, got {}", o.stations),
+        ));
+    }
+    cx.finite("observation.station_step_deg", &[o.station_step_deg])?;
+    if !(o.station_step_deg > 0.0 && o.station_step_deg <= 90.0) {
+        return Err(cx.invalid(
+            "observation.station_step_deg",
+            format!("must be in (0, 90] deg, got {}", o.station_step_deg),
+        ));
+    }
     Ok(*o)
 }
 
