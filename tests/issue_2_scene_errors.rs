@@ -241,6 +241,17 @@ fn a_bad_observation_path_names_its_field() {
             "between -85 and 89",
         ),
         ("observation.plan_stride", "plan_stride = 0", "at least 1"),
+        ("observation.stations", "stations = 0", "between 1 and 8"),
+        (
+            "observation.station_step_deg",
+            "station_step_deg = 120.0",
+            "(0, 90]",
+        ),
+        (
+            "observation.station_step_deg",
+            "station_step_deg = nan",
+            "finite",
+        ),
     ] {
         let e = err_of(&format!("{obj}\n[observation]\n{line}\n"));
         assert!(e.contains(field) && e.contains(why), "{line}: {e}");
@@ -251,11 +262,12 @@ fn a_bad_observation_path_names_its_field() {
     let dir = tempfile::tempdir().unwrap();
     let p = common::write_scene(
         dir.path(),
-        &format!("{obj}\n[observation]\nframes = 40\narc_deg = 20.0\n"),
+        &format!("{obj}\n[observation]\nframes = 40\narc_deg = 20.0\nstations = 1\n"),
     );
     let sc = scene::load(&p).unwrap();
     assert_eq!(sc.observation.frames, 40);
     assert_eq!(sc.observation.arc_deg, 20.0);
+    assert_eq!(sc.observation.stations, 1);
     assert_eq!(
         sc.observation.standoff_m,
         graspbed::planning::observe::ObservationConfig::default().standoff_m

@@ -62,12 +62,45 @@ fn every_catalogue_object_is_reconstructed_and_measured() {
         if matches!(name, "box" | "cup" | "toy") {
             assert!(run.eval.tracks.median_px < 2.0, "{name}: {s}");
         }
-        // Issue 5: the dense stage on the same run (measured, lavapipe:
-        // accuracy 0.8 mm toy .. 2.7 mm cup, completeness 25 % cup .. 74 %
-        // ornament, normal error 7.9 deg toy .. 12.3 deg ornament).
+        check_stations(name, &run, &s);
+        // Issue 5: the dense stage on the same run.
         check_dense(name, &run, &s);
     }
     eprintln!("worst ATE {worst_ate:.1} mm");
+}
+
+#[test]
+fn three_stations_reconstruct_more_of_the_surface_than_one() {
+    // The same box from the first station alone and from three: the
+    // merged model covers more of what the cameras saw, and of the
+    // surface seen within 45 deg, within the same accuracy target. Measured 61 %
+    // against 79 % (accuracy 0.8 and 0.5 mm).
+    let sc = scene::load(&common::paper_scene("box")).unwrap();
+    let mut r = Renderer::shared().unwrap();
+    let mut one = ReconOptions::default();
+    one.observation.stations = 1;
+    let a = run_reconstruction(&sc, &mut r, &one).unwrap();
+    let b = run_reconstruction(&sc, &mut r, &ReconOptions::default()).unwrap();
+    let (ea, eb) = (a.dense_eval.unwrap(), b.dense_eval.unwrap());
+    eprintln!("one: {ea:?}\nthree: {eb:?}");
+    assert!(a.stations.is_empty() && b.stations.len() == 2);
+    // The first station is the same run in both.
+    assert_eq!(a.model.world_from_cam, b.model.world_from_cam);
+    // (The box shows the same faces from all three: the side stations see
+    // them at better angles.)
+    assert!(eb.seen_samples >= ea.seen_samples);
+    assert!(eb.seen_by_view_angle[0] > ea.seen_by_view_angle[0]);
+    assert!(
+        eb.completeness_pct > ea.completeness_pct + 10.0,
+        "{} -> {}",
+        ea.completeness_pct,
+        eb.completeness_pct
+    );
+    let head_on = |e: &graspbed::eval::dense::DenseEval| {
+        e.completeness_by_view_angle_pct[0] * e.seen_by_view_angle[0] as f64
+    };
+    assert!(head_on(&eb) > head_on(&ea) * 1.2);
+    assert!(eb.accuracy_mm < 2.0 && ea.accuracy_mm < 2.0);
 }
 
 #[test]
@@ -85,6 +118,43 @@ fn the_texture_less_object_fails_with_too_few_features() {
         other => panic!("texture-less box: {other:?}"),
     }
     assert!(run.model.points.is_empty());
+}
+
+/// The further stations: each reconstructed alone within the issue's
+/// trajectory targets, consistent with the arm's own camera path, merged;
+/// no dense pair spans two stations.
+fn check_stations(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_json::Value) {
+    use graspbed::reconstruction::STATION_FK_RMS_MAX_MM;
+    assert_eq!(run.stations.len(), 2, "{name}: {s}");
+    assert!(run.station_failures.is_empty(), "{name}: {s}");
+    let mut starts = vec![0];
+    let mut next = run.observation.captures.len();
+    for st in &run.stations {
+        assert_eq!(st.model.status, ReconStatus::Ok, "{name}: {s}");
+        let t = st.eval.trajectory.expect("posed frames");
+        // Measured: ATE 0.4-1.2 mm, scale error -0.1 .. +1.2 %.
+        assert!(t.ate_mm < 5.0, "{name}: station ATE {} mm: {s}", t.ate_mm);
+        assert!(t.scale_error_pct.abs() < 3.0, "{name}: {s}");
+        // Measured 0.5-1.7 mm RMS from the arm's FK path.
+        let fk = st.fk_rms_mm.expect("FK consistency");
+        assert!(fk < STATION_FK_RMS_MAX_MM / 2.0, "{name}: {s}");
+        let from = st.merged_from.expect("merged");
+        assert_eq!(from, next, "{name}: {s}");
+        starts.push(from);
+        next = from + st.observation.captures.len();
+    }
+    let d = run.dense.as_ref().expect("the dense stage ran");
+    let seq = |f: usize| starts.partition_point(|&b| b <= f);
+    for &(a, b) in &d.report.pairs {
+        assert_eq!(seq(a), seq(b), "{name}: pair ({a}, {b}) spans stations");
+    }
+    // Every station contributes pairs.
+    for k in 1..=starts.len() {
+        assert!(
+            d.report.pairs.iter().any(|p| seq(p.0) == k),
+            "{name}: no pair from station {k}"
+        );
+    }
 }
 
 fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_json::Value) {
@@ -111,29 +181,27 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     // Thinning: far fewer voxels than the voted shell, each one voxel
     // apart from the next along its normal.
     assert!(d.observed_surface * 2 < d.voted.len(), "{name}: {s}");
-    // The issue's accuracy and normal targets on every object: measured
-    // accuracy 0.7 (toy) .. 1.7 mm (bottle; the cup 1.3 since its flat
-    // caps are mapped planar: with the lathe's radial fan its inside floor
-    // came out 3-12 mm high, 2.2 mm in all). Completeness 67-74 % on the
-    // ornament between runs of the code base, >= 50 % except on the cup
-    // (23 %: its inside and handle are half hidden from the arc).
+    // The issue's targets on every object: accuracy <= 2 mm (measured,
+    // three stations of 67 frames: 0.5 box .. 1.6 mm bottle), normal error
+    // <= 15 deg (4.5-10.4), completeness >= 70 % (bottle 78, box 79,
+    // ornament 89, toy 84). Not yet on the stapler (60 %: its far long
+    // side is seen only at grazing angles) and the cup (40 %: its inside
+    // and its handle are half hidden from every station).
     assert!(e.normal_error_deg < 15.0, "{name}: {s}");
     assert!(e.accuracy_mm < 2.0, "{name}: {s}");
-    assert!(e.completeness_pct > 20.0, "{name}: {s}");
-    if name != "cup" {
-        assert!(e.completeness_pct > 50.0, "{name}: {s}");
-    }
-    if name == "ornament" {
-        assert!(e.completeness_pct > 60.0, "{name}: {s}");
+    match name {
+        "cup" => assert!(e.completeness_pct > 30.0, "{name}: {s}"),
+        "stapler" => assert!(e.completeness_pct > 55.0, "{name}: {s}"),
+        _ => assert!(e.completeness_pct >= 70.0, "{name}: {s}"),
     }
     // Over the surface some camera saw within 60 deg of its normal:
-    // measured 70 % (bottle) .. 94 % (ornament); 32 % on the cup, whose
-    // inside the dense stage barely reaches. The stages lose coverage in
-    // order: oriented points >= voted shell >= thinned surface.
+    // measured 73 % (stapler) .. 99 % (toy); 51 % on the cup, whose inside
+    // the dense stage barely reaches. The stages lose coverage in order:
+    // oriented points >= voted shell >= thinned surface.
     if name == "cup" {
-        assert!(e.completeness_well_seen_pct > 28.0, "{name}: {s}");
+        assert!(e.completeness_well_seen_pct > 40.0, "{name}: {s}");
     } else {
-        assert!(e.completeness_well_seen_pct > 68.0, "{name}: {s}");
+        assert!(e.completeness_well_seen_pct > 70.0, "{name}: {s}");
     }
     assert!(
         e.completeness_well_seen_pct >= e.completeness_pct,
@@ -141,13 +209,20 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     );
     // By the best view's angle: every seen sample in one bin; what was
     // seen head-on (under 45 deg) is reconstructed far better than what
-    // was only grazed (75-90 deg). Measured 78-98 % against 4-36 % (the
-    // cup 33 against 5).
+    // was only grazed (60-90 deg). Measured 88-100 % against 12-59 %
+    // (the cup 50 against 12-27). (The box has no sample in the 75-90
+    // bin: every face it shows, one of the stations sees within 75 deg.)
     let bins = e.seen_by_view_angle;
     assert_eq!(bins.iter().sum::<usize>(), e.seen_samples, "{name}: {s}");
     let by = e.completeness_by_view_angle_pct;
-    assert!(bins[0] > 100 && bins[3] > 100, "{name}: {s}");
-    assert!(by[0] > by[3] + 10.0, "{name}: {s}");
+    assert!(bins[0] > 100 && bins[2] + bins[3] > 100, "{name}: {s}");
+    let grazed = [2, 3]
+        .iter()
+        .filter(|&&b| bins[b] > 0)
+        .map(|&b| by[b] * bins[b] as f64)
+        .sum::<f64>()
+        / (bins[2] + bins[3]) as f64;
+    assert!(by[0] > grazed + 10.0, "{name}: {s}");
     if name != "cup" {
         assert!(by[0] > 75.0, "{name}: {s}");
     }
@@ -160,10 +235,8 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         "{name}: {s}"
     );
     // Phantoms (surface voxels more than 5 mm off the true surface):
-    // measured 0.2 % (toy) .. 4.6 % (box) .. 19 % (cup, its inside).
-    if name != "cup" {
-        assert!(e.phantom_surface_pct < 6.0, "{name}: {s}");
-    }
+    // measured 0.1 % (toy) .. 1.9 % (cup).
+    assert!(e.phantom_surface_pct < 5.0, "{name}: {s}");
     for key in [
         "oriented_points",
         "surface_voxels",

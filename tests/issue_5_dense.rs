@@ -31,7 +31,7 @@ fn reconstruct_box(out: &std::path::Path, extra: &[&str]) -> std::process::Outpu
 #[test]
 fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     let dir = tempfile::tempdir().unwrap();
-    let out = reconstruct_box(dir.path(), &["--frames", "134"]);
+    let out = reconstruct_box(dir.path(), &[]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -45,6 +45,10 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     assert!(line["surface_voxels"].as_u64().unwrap() > 300, "{line}");
     assert!(line["accuracy_mm"].as_f64().unwrap() < 2.0, "{line}");
     assert_eq!(line["paper_points"], 807);
+    // Three stations by default, each reconstructed and merged.
+    assert_eq!(line["stations"], 3, "{line}");
+    assert_eq!(line["stations_merged"], 3, "{line}");
+    assert_eq!(line["station_details"].as_array().unwrap().len(), 2);
     // The oriented points' PLY says how many points it holds and holds them.
     let ply = std::fs::read(dir.path().join("oriented_points.ply")).unwrap();
     let text = String::from_utf8_lossy(&ply[..400.min(ply.len())]).to_string();
@@ -80,6 +84,9 @@ fn a_bad_dense_option_names_the_option() {
     for (args, want) in [
         (["--voxel-mm", "50"], "voxel_m"),
         (["--vote-visibility-floor", "0"], "(0, 1]"),
+        (["--pairs", "0"], "at least 1"),
+        (["--stations", "0"], "between 1 and 8"),
+        (["--station-step-deg", "95"], "(0, 90]"),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let out = reconstruct_box(dir.path(), &args);
@@ -149,10 +156,11 @@ fn the_hierarchy_of_a_box_has_big_voxels_on_its_faces_and_none_on_its_edges() {
 
 #[test]
 fn the_reconstruct_command_follows_the_scenes_observation_path() {
-    // `[observation]` in the scene sets the path; `--frames` overrides it.
+    // `[observation]` in the scene sets the path; `--frames` and
+    // `--stations` override it.
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(common::paper_scene("box")).unwrap()
-        + "\n[observation]\nframes = 60\nframe_interval_s = 0.2\n";
+        + "\n[observation]\nframes = 60\nframe_interval_s = 0.2\nstations = 1\n";
     let scene = common::write_scene(dir.path(), &text);
     let run = |extra: &[&str]| -> serde_json::Value {
         let out = graspbed()
@@ -171,5 +179,17 @@ fn the_reconstruct_command_follows_the_scenes_observation_path() {
     let line = run(&[]);
     assert_eq!(line["frames"], 60, "{line}");
     assert_eq!(line["status"], "ok", "{line}");
-    assert_eq!(run(&["--frames", "40"])["frames"], 40);
+    assert_eq!(line["stations"], 1, "{line}");
+    let two = run(&["--frames", "40", "--stations", "2"]);
+    assert_eq!(two["frames"], 40);
+    assert_eq!(two["stations"], 2, "{two}");
+    let st = &two["station_details"][0];
+    assert_eq!(st["frames"], 40, "{two}");
+    assert_eq!(st["status"], "ok", "{two}");
+    // The second station stands 24 deg round the object, on the -y side
+    // (the base starts at the origin facing +x, the box at x 0.45), no
+    // nearer the table than the first.
+    let goal = st["goal"].as_array().unwrap();
+    let (x, y) = (goal[0].as_f64().unwrap(), goal[1].as_f64().unwrap());
+    assert!(y < -0.1 && x <= 0.001, "{two}");
 }

@@ -1723,6 +1723,33 @@ mod tests {
     use super::*;
 
     #[test]
+    fn pairs_never_span_two_observation_sequences() {
+        // Two sequences of 20 cameras 1 deg apart round the centre, the
+        // second starting 40 deg on: frames 19 and 20 are 40 deg apart,
+        // a pair by parallax alone.
+        let centre = Point3::new(0.45, 0.0, 0.33);
+        let cams: Vec<Option<Iso3>> = (0..40)
+            .map(|i| {
+                let deg = if i < 20 { i as f64 } else { 40.0 + i as f64 };
+                let a = deg.to_radians();
+                let eye = centre + Vec3::new(-a.cos(), a.sin(), 0.5) * 0.22;
+                Some(crate::render::look_at(eye, centre, Vec3::z()))
+            })
+            .collect();
+        let cfg = DenseConfig {
+            pairs: 100,
+            ..Default::default()
+        };
+        let spans = |p: &[(usize, usize)]| p.iter().any(|&(a, b)| a < 20 && b >= 20);
+        let one = select_pairs(&cams, &centre, &[], &cfg);
+        assert!(spans(&one), "{one:?}");
+        let two = select_pairs(&cams, &centre, &[20], &cfg);
+        assert!(!spans(&two), "{two:?}");
+        // Both sequences still have their pairs.
+        assert!(two.iter().any(|p| p.1 < 20) && two.iter().any(|p| p.0 >= 20));
+    }
+
+    #[test]
     fn the_visibility_scaled_vote_keeps_a_sparsely_seen_patch_that_the_flat_threshold_drops() {
         // Two patches of a plane z = 0: x < 0 densely voted (20 pairs x 12
         // points per voxel), x > 0 by 4 pairs x 1 point (a face seen at a
