@@ -301,7 +301,7 @@ pub fn run_bench(
             observe,
             None,
             None,
-            "settle + localise + plan + capture",
+            "every station: localise + plan + capture, stow + drive between",
         ),
         row(
             "observation, path planning",
@@ -309,7 +309,7 @@ pub fn run_bench(
             obs_plan,
             None,
             None,
-            "IK for 134 views, up to 24 rolls each",
+            "first station: IK per view, up to 24 rolls each",
         ),
         row(
             "observation, capture",
@@ -317,7 +317,7 @@ pub fn run_bench(
             obs_capture,
             None,
             None,
-            "arm motion + 134 rendered frames",
+            "first station: arm motion + rendered frames",
         ),
         row(
             "full episode",

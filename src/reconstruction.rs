@@ -8,7 +8,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use crate::eval::dense::{evaluate_dense, DenseEval};
+use crate::eval::dense::{evaluate_dense_samples, DenseEval, SurfaceSample};
 use crate::eval::recon::{evaluate, ReconEval};
 use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel, DenseStatus};
 use crate::perception::klt::KltConfig;
@@ -113,6 +113,9 @@ pub struct ReconRun {
     pub dense: Option<DenseModel>,
     /// The dense model against the truth.
     pub dense_eval: Option<DenseEval>,
+    /// The true-surface samples that evaluation counted (empty without a
+    /// dense model).
+    pub dense_samples: Vec<SurfaceSample>,
     /// The first station's camera centres against the arm's own FK path,
     /// RMS mm ([`fk_consistency_mm`]).
     pub fk_rms_mm: Option<f64>,
@@ -309,7 +312,7 @@ pub fn reconstruct_in(
     };
     perception_s += t1.elapsed().as_secs_f64();
 
-    let dense_eval = dense_model
+    let dense_eval_samples = dense_model
         .as_ref()
         .filter(|d| d.status == DenseStatus::Ok)
         .map(|d| {
@@ -320,8 +323,12 @@ pub fn reconstruct_in(
                 .iter()
                 .chain(stations.iter().flat_map(|s| &s.observation.captures))
                 .collect();
-            evaluate_dense(d, &all, &obj.mesh, &sim.truth_object_pose(0))
+            evaluate_dense_samples(d, &all, &obj.mesh, &sim.truth_object_pose(0))
         });
+    let (dense_eval, dense_samples) = match dense_eval_samples {
+        Some((e, s)) => (Some(e), s),
+        None => (None, Vec::new()),
+    };
     let eval = evaluate(
         &model,
         &observation.captures,
@@ -337,6 +344,7 @@ pub fn reconstruct_in(
         eval,
         dense: dense_model,
         dense_eval,
+        dense_samples,
         fk_rms_mm,
         stations,
         station_failures,
@@ -590,6 +598,9 @@ impl ReconRun {
             if d.status == DenseStatus::Ok {
                 let p = dir.join("voxels.ply");
                 d.model.write_surface_ply(&p).map_err(|e| io(&p, &e))?;
+                let p = dir.join("completeness.ply");
+                crate::eval::dense::write_completeness_ply(&self.dense_samples, &p)
+                    .map_err(|e| io(&p, &e))?;
             }
         }
         if !images {

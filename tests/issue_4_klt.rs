@@ -12,7 +12,13 @@ use graspbed::scene;
 #[test]
 fn tracks_follow_the_true_projections_of_surface_points() {
     let sc = scene::load(&common::paper_scene("box")).unwrap();
-    let (sim, o) = observe_scene(&sc, &ObservationConfig::default()).unwrap();
+    // The paper's single sweep of 134 frames.
+    let cfg = ObservationConfig {
+        frames: 134,
+        stations: 1,
+        ..Default::default()
+    };
+    let (sim, o) = observe_scene(&sc, &cfg).unwrap();
     let model = &sc.robot.model;
     let mut tracker = Tracker::new(KltConfig::default());
     let mut alive = Vec::new();

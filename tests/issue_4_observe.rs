@@ -11,7 +11,13 @@ use graspbed::scene;
 #[test]
 fn the_arm_carries_the_camera_round_the_object_and_every_frame_sees_it() {
     let sc = scene::load(&common::paper_scene("bottle")).unwrap();
-    let cfg = ObservationConfig::default();
+    // The paper's single sweep of 134 frames (one station: `observe`
+    // covers one; the stations are tested in issue_4_reconstruct.rs).
+    let cfg = ObservationConfig {
+        frames: 134,
+        stations: 1,
+        ..Default::default()
+    };
     let (sim, o) = observe_scene(&sc, &cfg).unwrap();
     let n = o.captures.len();
     assert!(n >= 120, "only {n} of {} frames captured", cfg.frames);

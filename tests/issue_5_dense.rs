@@ -76,6 +76,19 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap())
             .unwrap();
     assert!(ev["dense"]["completeness_pct"].is_number(), "{ev}");
+    // completeness.ply holds the seen samples the figure counted: green
+    // the covered ones, red the missed.
+    let cp = std::fs::read_to_string(dir.path().join("completeness.ply")).unwrap();
+    let (head, body) = cp.split_once("end_header\n").unwrap();
+    let seen = ev["dense"]["seen_samples"].as_u64().unwrap() as usize;
+    assert!(head.contains(&format!("element vertex {seen}\n")), "{head}");
+    let rows: Vec<Vec<&str>> = body.lines().map(|l| l.split(' ').collect()).collect();
+    assert_eq!(rows.len(), seen);
+    let green = rows.iter().filter(|r| r[7] == "200").count();
+    let pct = 100.0 * green as f64 / seen as f64;
+    let want = ev["dense"]["completeness_pct"].as_f64().unwrap();
+    assert!((pct - want).abs() < 1e-6, "{pct} against {want}");
+    assert!(rows.iter().all(|r| r[9].parse::<f64>().unwrap() <= 90.0));
     assert!(ev["dense_report"]["pairs"].as_array().unwrap().len() >= 40);
 }
 

@@ -95,6 +95,20 @@ fn pct(n: usize, of: usize) -> f64 {
     }
 }
 
+/// One sample of the true surface, as the completeness figure saw it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfaceSample {
+    /// World frame, m.
+    pub position: Point3,
+    /// Outward unit normal, world frame.
+    pub normal: Vec3,
+    /// Angle between the normal and the ray to the most head-on camera
+    /// that saw the sample, degrees (None: no camera saw it).
+    pub view_angle_deg: Option<f64>,
+    /// Whether a surface voxel lies within [`COMPLETE_M`].
+    pub covered: bool,
+}
+
 /// Evaluates `dm` (built from `captures`) against `mesh` truly at
 /// `world_from_object`.
 pub fn evaluate_dense(
@@ -103,6 +117,17 @@ pub fn evaluate_dense(
     mesh: &TriMesh,
     world_from_object: &Iso3,
 ) -> DenseEval {
+    evaluate_dense_samples(dm, captures, mesh, world_from_object).0
+}
+
+/// [`evaluate_dense`], and the surface samples its completeness figures
+/// were counted on.
+pub fn evaluate_dense_samples(
+    dm: &DenseModel,
+    captures: &[&Capture],
+    mesh: &TriMesh,
+    world_from_object: &Iso3,
+) -> (DenseEval, Vec<SurfaceSample>) {
     let m = &dm.model;
     // The reconstructed voxels only (not the closure of the unseen side).
     let seen_surface = &m.surface[..dm.observed_surface.min(m.surface.len())];
@@ -144,6 +169,7 @@ pub fn evaluate_dense(
     let (mut well_seen, mut covered_well_seen) = (0, 0);
     let (mut seen, mut covered) = (0, 0);
     let (mut bin_seen, mut bin_covered) = ([0usize; 4], [0usize; 4]);
+    let mut records = Vec::with_capacity(samples.len());
     for (p, n) in &samples {
         // The most head-on view that sees the sample: the cosine between
         // its normal and the ray to the camera (0: not seen).
@@ -170,6 +196,12 @@ pub fn evaluate_dense(
                 ((c.truth.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003).then_some(cos)
             })
             .fold(0.0f64, f64::max);
+        records.push(SurfaceSample {
+            position: *p,
+            normal: *n,
+            view_angle_deg: (best_cos > 0.0).then(|| best_cos.min(1.0).acos().to_degrees()),
+            covered: best_cos > 0.0 && near_surface.near(p),
+        });
         if best_cos > 0.0 {
             let on_surface = near_surface.near(p) as usize;
             seen += 1;
@@ -189,7 +221,7 @@ pub fn evaluate_dense(
             bin_covered[b] += on_surface;
         }
     }
-    DenseEval {
+    let eval = DenseEval {
         accuracy_mm,
         accuracy_p90_mm: quantile(&mut d, 0.9) * 1e3,
         oriented_median_mm: quantile(&mut od, 0.5) * 1e3,
@@ -209,7 +241,42 @@ pub fn evaluate_dense(
         normal_error_p90_deg: quantile(&mut ang, 0.9),
         solid_cm3: m.solid.len() as f64 * m.voxel_m.powi(3) * 1e6,
         true_cm3: mesh.signed_volume().abs() * 1e6,
+    };
+    (eval, records)
+}
+
+/// Writes the seen surface samples as an ASCII PLY (world frame, metres):
+/// green where the model covers them, red where it misses them, with each
+/// sample's normal and best view angle (degrees) — what the completeness
+/// figure counted, for MeshLab / CloudCompare.
+pub fn write_completeness_ply(
+    samples: &[SurfaceSample],
+    path: &std::path::Path,
+) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let seen: Vec<&SurfaceSample> = samples
+        .iter()
+        .filter(|s| s.view_angle_deg.is_some())
+        .collect();
+    let mut s = format!(
+        "ply\nformat ascii 1.0\ncomment graspbed completeness: seen true-surface samples, green covered, red missed; world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty float view_angle_deg\nend_header\n",
+        seen.len()
+    );
+    for p in seen {
+        let (r, g) = if p.covered { (40, 200) } else { (220, 40) };
+        let _ = writeln!(
+            s,
+            "{:.6} {:.6} {:.6} {:.4} {:.4} {:.4} {r} {g} 40 {:.1}",
+            p.position.x,
+            p.position.y,
+            p.position.z,
+            p.normal.x,
+            p.normal.y,
+            p.normal.z,
+            p.view_angle_deg.unwrap_or(f64::NAN)
+        );
     }
+    std::fs::write(path, s)
 }
 
 /// Points hashed into cells of [`COMPLETE_M`] for "is any within
