@@ -146,7 +146,9 @@ pub struct DenseConfig {
     /// object.
     pub silhouette_fraction: f64,
     /// The solid model is carved with every this-many-th posed camera.
-    /// Default 4.
+    /// Default 6: 34 of the three stations' 201 frames (the carving's cost
+    /// grows with the cameras; with every 4th, 50 cameras, thinning +
+    /// solid + hierarchy took 29-86 ms against the 50 ms target).
     pub carve_every: usize,
     /// When the reconstructed surface has dominant side faces (see
     /// [`FootprintRect::aligned`], at least 40 % of its side voxels), keep
@@ -190,7 +192,7 @@ impl Default for DenseConfig {
             close_unseen: true,
             island_fraction: 0.1,
             silhouette_fraction: 0.5,
-            carve_every: 4,
+            carve_every: 6,
             footprint_bounds: true,
             hierarchy: HierarchyConfig::default(),
         }
