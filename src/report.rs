@@ -158,6 +158,11 @@ pub struct ReconRow {
     pub normal_error_deg: f64,
     /// Mean reconstructed surface voxels.
     pub surface_voxels: f64,
+    /// Mean observation stations merged into the model (of those
+    /// observed).
+    pub stations_merged: f64,
+    /// Mean observation stations observed.
+    pub stations: f64,
 }
 
 /// The paper's Fig. 9 row for one object, ours next to theirs.
@@ -382,6 +387,8 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
                     .map(|b| mean(&|r| r["completeness_by_view_angle_pct"][b].as_f64())),
                 normal_error_deg: mean(&|r| r["normal_error_deg"].as_f64()),
                 surface_voxels: mean(&|r| r["surface_voxels"].as_f64()),
+                stations_merged: mean(&|r| r["stations_merged"].as_f64()),
+                stations: mean(&|r| r["stations"].as_f64()),
             },
         );
     }
@@ -735,10 +742,10 @@ pub fn html_with(
     }
     h += "</table>";
     h += &timing_svg(s)?;
-    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>well-seen completeness %</th><th>completeness % by best view angle 0-45 / 45-60 / 60-75 / 75-90 deg</th><th>normal error deg</th><th>surface voxels</th></tr>";
+    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>well-seen completeness %</th><th>completeness % by best view angle 0-45 / 45-60 / 60-75 / 75-90 deg</th><th>normal error deg</th><th>surface voxels</th><th>stations merged / observed</th></tr>";
     for (o, r) in &s.reconstruction {
         h += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td></tr>",
             esc(o),
             r.n,
             f1(r.ate_mm),
@@ -750,7 +757,9 @@ pub fn html_with(
                 .map(f1)
                 .join(" / "),
             f1(r.normal_error_deg),
-            f1(r.surface_voxels)
+            f1(r.surface_voxels),
+            f1(r.stations_merged),
+            f1(r.stations)
         );
     }
     h += "</table><h2>Paper Fig. 9, ours next to theirs</h2><p>Points: surface voxels planned on; candidates: hierarchical search; time A: with the hierarchy, B: without (flat). Paper: Pentium M 2.0 GHz, seconds.</p><table><tr><th>object</th><th>model</th><th>points</th><th>candidates</th><th>A ms</th><th>B ms</th><th>paper points</th><th>paper candidates</th><th>paper A s</th><th>paper B s</th></tr>";

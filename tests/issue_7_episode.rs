@@ -27,6 +27,9 @@ fn the_bottle_is_lifted_on_its_reconstructed_model() {
     assert_eq!(r["status"], "ok", "{o}");
     assert_eq!(r["dense_status"], "ok", "{o}");
     assert!(r["surface_voxels"].as_u64().unwrap() > 300, "{o}");
+    // Observed from three stations round the bottle, all merged.
+    assert_eq!(r["stations"], 3, "{o}");
+    assert_eq!(r["stations_merged"], 3, "{o}");
     // Completeness by the best view's angle, four bins, head-on best.
     let by = r["completeness_by_view_angle_pct"].as_array().unwrap();
     assert_eq!(by.len(), 4, "{o}");
