@@ -184,6 +184,11 @@ enum Cmd {
         /// the paper's).
         #[arg(long)]
         pairs: Option<usize>,
+        /// Register each further station's oriented points onto the
+        /// first's (planar ICP) before the vote: for odometry that slips
+        /// between stations (see DenseConfig::register_sequences).
+        #[arg(long)]
+        register_stations: bool,
         /// Where the metric scale comes from: `kinematic` (camera centres
         /// fitted to the arm's own FK path) or `laser` (the paper's LRF
         /// outline fit).
@@ -536,6 +541,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
             voxel_mm,
             vote_visibility_floor,
             pairs,
+            register_stations,
             scale,
             kinematic_prior_mm,
             kinematic_prior_deg,
@@ -610,6 +616,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 if let Some(v) = vote_visibility_floor {
                     opts.dense.vote_visibility_floor = v;
                 }
+                opts.dense.register_sequences = register_stations;
                 if let Some(p) = pairs {
                     opts.dense.pairs = p;
                     opts.dense

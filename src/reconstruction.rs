@@ -479,6 +479,7 @@ impl ReconRun {
         }
         let stations = serde_json::json!({
             "fk_rms_mm": self.fk_rms_mm,
+            "station_registrations": self.dense.as_ref().map(|d| &d.report.sequence_registrations),
             "stations": 1 + self.stations.len(),
             "stations_merged": 1 + self.stations.iter().filter(|s| s.merged_from.is_some()).count(),
             "station_failures": self.station_failures,

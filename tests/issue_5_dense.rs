@@ -206,3 +206,55 @@ fn the_reconstruct_command_follows_the_scenes_observation_path() {
     let (x, y) = (goal[0].as_f64().unwrap(), goal[1].as_f64().unwrap());
     assert!(y < -0.1 && x <= 0.001, "{two}");
 }
+
+#[test]
+fn registering_the_stations_takes_back_odometry_slip() {
+    // 3 % wheel slip: the further stations' models land millimetres off
+    // the first's; the planar ICP moves them back (measured: accuracy 1.26
+    // -> 0.77 mm, completeness 71.7 -> 77.5 %, corrections 4.8 and 6.3 mm).
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::paper_scene("box"))
+        .unwrap()
+        .replace(
+            "grip_force_n = 15.0",
+            "grip_force_n = 15.0\nodometry_slip_frac = 0.03",
+        );
+    let scene = common::write_scene(dir.path(), &text);
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = graspbed()
+            .arg("reconstruct")
+            .arg(&scene)
+            .arg("--out")
+            .arg(dir.path().join("out"))
+            .arg("--no-images")
+            .args(extra)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{stdout}");
+        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+    };
+    let plain = run(&[]);
+    let reg = run(&["--register-stations"]);
+    let acc = |l: &serde_json::Value| l["accuracy_mm"].as_f64().unwrap();
+    assert!(
+        acc(&reg) < acc(&plain) - 0.2,
+        "{} -> {}",
+        acc(&plain),
+        acc(&reg)
+    );
+    assert!(
+        reg["completeness_pct"].as_f64().unwrap() > plain["completeness_pct"].as_f64().unwrap(),
+        "{reg}"
+    );
+    let regs = reg["station_registrations"].as_array().unwrap();
+    assert_eq!(regs.len(), 2, "{reg}");
+    for r in regs {
+        let t = r["translation_mm"].as_f64().expect("registered");
+        assert!(t > 2.0 && t < 20.0, "{r}");
+    }
+    assert!(plain["station_registrations"]
+        .as_array()
+        .unwrap()
+        .is_empty());
+}

@@ -145,6 +145,17 @@ pub struct DenseConfig {
     /// the sides it did not see, and carving on any one view cuts into the
     /// object.
     pub silhouette_fraction: f64,
+    /// Register each further observation sequence's oriented points onto
+    /// the first's before the vote (planar point-to-plane ICP,
+    /// [`crate::perception::register`]), moving its cameras with them:
+    /// odometry slip while driving between stations shifts and turns a
+    /// whole station. Default false. Measured on the box with 3 % wheel
+    /// slip: accuracy 0.77 mm registered against 1.26 unregistered
+    /// (completeness 77.5 against 71.7 %; the stations moved back by 4.8
+    /// and 6.3 mm); without slip it turns the stations by 0.7-1.0 deg that
+    /// were not there (accuracy 0.68 against 0.54 mm) and costs about
+    /// 250 ms.
+    pub register_sequences: bool,
     /// The solid model is carved with every this-many-th posed camera.
     /// Default 6: 34 of the three stations' 201 frames (the carving's cost
     /// grows with the cameras; with every 4th, 50 cameras, thinning +
@@ -192,6 +203,7 @@ impl Default for DenseConfig {
             close_unseen: true,
             island_fraction: 0.1,
             silhouette_fraction: 0.5,
+            register_sequences: false,
             carve_every: 6,
             footprint_bounds: true,
             hierarchy: HierarchyConfig::default(),
@@ -289,6 +301,10 @@ pub struct DenseReport {
     pub rejected_geometry: usize,
     /// Oriented points made.
     pub oriented_points: usize,
+    /// Per further sequence (station), the ICP correction applied to it
+    /// (None: not registered: too little overlap, or a correction larger
+    /// than the limits).
+    pub sequence_registrations: Vec<Option<crate::perception::register::Registration>>,
     /// Voxels that received any vote.
     pub voted_voxels: usize,
     /// Voxels that passed the vote threshold.
@@ -1557,7 +1573,18 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
             report,
         };
     }
-    let oriented = oriented_points(input, cfg, &mut report);
+    let mut oriented = oriented_points(input, cfg, &mut report);
+    // The cameras as the vote, visibility and carving see them: each
+    // further sequence moved with its registration.
+    let mut world_from_cam: Vec<Option<Iso3>> = input.world_from_cam.to_vec();
+    if cfg.register_sequences && !input.sequence_starts.is_empty() {
+        report.sequence_registrations = register_sequences(
+            &mut oriented,
+            &mut world_from_cam,
+            input.sequence_starts,
+            &report.pairs,
+        );
+    }
     report.patch_ms = t0.elapsed().as_secs_f64() * 1e3;
     let fail = |why: String, oriented: Vec<OrientedPoint>, mut report: DenseReport| {
         report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -1588,7 +1615,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     let views: Vec<(Iso3, Point3)> = report
         .pairs
         .iter()
-        .filter_map(|&(a, _)| input.world_from_cam.get(a).copied().flatten())
+        .filter_map(|&(a, _)| world_from_cam.get(a).copied().flatten())
         .map(|w| (w.inverse(), Point3::from(w.translation.vector)))
         .collect();
     let k = input.intrinsics;
@@ -1636,8 +1663,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         return fail(why, oriented, report);
     }
     let t3 = Instant::now();
-    let cams: Vec<Iso3> = input
-        .world_from_cam
+    let cams: Vec<Iso3> = world_from_cam
         .iter()
         .flatten()
         .step_by(cfg.carve_every.max(1))
@@ -1700,6 +1726,41 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         model,
         report,
     }
+}
+
+/// Registers each further sequence's oriented points (those made by its
+/// pairs: a pair never spans sequences) onto the first sequence's, and
+/// moves that sequence's cameras with them. Returns each further
+/// sequence's registration (None: left where odometry put it).
+fn register_sequences(
+    oriented: &mut [OrientedPoint],
+    world_from_cam: &mut [Option<Iso3>],
+    sequence_starts: &[usize],
+    pairs: &[(usize, usize)],
+) -> Vec<Option<crate::perception::register::Registration>> {
+    use crate::perception::register::{apply, register, IcpConfig};
+    let sequence = |f: usize| sequence_starts.partition_point(|&s| s <= f);
+    let seq_of: Vec<usize> = pairs.iter().map(|&(a, _)| sequence(a)).collect();
+    let of = |p: &OrientedPoint| seq_of.get(p.pair as usize).copied().unwrap_or(0);
+    let target: Vec<OrientedPoint> = oriented.iter().filter(|p| of(p) == 0).copied().collect();
+    let mut out = Vec::new();
+    for s in 1..=sequence_starts.len() {
+        let source: Vec<OrientedPoint> = oriented.iter().filter(|p| of(p) == s).copied().collect();
+        let r = register(&source, &target, &IcpConfig::default());
+        if let Some(r) = &r {
+            for p in oriented.iter_mut().filter(|p| of(p) == s) {
+                apply(std::slice::from_mut(p), &r.correction);
+            }
+            let n = world_from_cam.len();
+            let from = sequence_starts[s - 1].min(n);
+            let to = sequence_starts.get(s).copied().unwrap_or(n).min(n);
+            for c in world_from_cam[from..to].iter_mut().flatten() {
+                *c = r.correction * *c;
+            }
+        }
+        out.push(r);
+    }
+    out
 }
 
 /// Writes oriented points as a binary little-endian PLY with normals

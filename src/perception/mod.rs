@@ -13,6 +13,8 @@
 //! * [`dense`]: affine triangle patches, oriented points, voxel voting,
 //!   thinning, the solid model and the hierarchy: the planner's
 //!   [`crate::model::VoxelModel`] from images.
+//! * [`register`]: point-to-plane ICP of one observation station's
+//!   oriented points onto another's (odometry slip between stations).
 //! * [`synthetic`]: a rendered-free synthetic sequence for tests and benches.
 
 pub mod ba;
@@ -22,4 +24,5 @@ pub mod klt;
 pub mod localise;
 pub mod observe;
 pub mod reconstruct;
+pub mod register;
 pub mod synthetic;
