@@ -1,5 +1,5 @@
-//! KLT on rendered 640 x 480 observation frames (the default 134-frame
-//! observation of the box): one `Tracker::process` step in mid-sequence
+//! KLT on rendered 640 x 480 observation frames (the default first
+//! station's 67-frame observation of the box): one `Tracker::process` step in mid-sequence
 //! (pyramid, 150 features tracked forward and backward from their motion
 //! predictions, replenishing inside the pipeline's object window).
 //! Target (issue 4): at most 1.5 ms per frame.
@@ -24,8 +24,8 @@ fn bench(c: &mut Criterion) {
         own_camera_pose(&sc.robot.model, c)
             .map(|w| object_window(&c.image.intrinsics, &w, &o.plan.target, opts.window_half()))
     };
-    // The tracker as it stands at frame 60 of 134.
-    let at = 60;
+    // The tracker as it stands at frame 40 of 67 (two thirds along).
+    let at = 40;
     let mut warm = Tracker::new(KltConfig::default());
     for i in 0..at {
         warm.process(i, &o.captures[i].image.gray, roi(i));
