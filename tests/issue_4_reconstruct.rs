@@ -73,8 +73,8 @@ fn every_catalogue_object_is_reconstructed_and_measured() {
 fn three_stations_reconstruct_more_of_the_surface_than_one() {
     // The same box from the first station alone and from three: the
     // merged model covers more of what the cameras saw, and of the
-    // surface seen within 45 deg, within the same accuracy target. Measured 61 %
-    // against 79 % (accuracy 0.8 and 0.5 mm).
+    // surface seen within 45 deg, within the same accuracy target.
+    // Measured 61 % against 83 % (accuracy 1.0 and 0.7 mm).
     let sc = scene::load(&common::paper_scene("box")).unwrap();
     let mut r = Renderer::shared().unwrap();
     let mut one = ReconOptions::default();
@@ -182,21 +182,21 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     // apart from the next along its normal.
     assert!(d.observed_surface * 2 < d.voted.len(), "{name}: {s}");
     // The targets on every object: accuracy <= 2 mm (measured,
-    // three stations of 67 frames: 0.5 box .. 1.6 mm bottle), normal error
-    // <= 15 deg (4.5-10.4), completeness >= 70 % (bottle 78, box 79,
-    // ornament 89, toy 84). Not yet on the stapler (60 %: its far long
-    // side is seen only at grazing angles) and the cup (40 %: its inside
-    // and its handle are half hidden from every station).
+    // three stations of 67 frames: 0.66 box .. 1.63 mm cup), normal error
+    // <= 15 deg, completeness >= 70 % (bottle 77, box 83, ornament 89,
+    // stapler 72, toy 81). Not on the cup (37 %: its inside, plainly
+    // textured, gets few tracked features, and its handle is half hidden
+    // from every station).
     assert!(e.normal_error_deg < 15.0, "{name}: {s}");
     assert!(e.accuracy_mm < 2.0, "{name}: {s}");
-    match name {
-        "cup" => assert!(e.completeness_pct > 30.0, "{name}: {s}"),
-        "stapler" => assert!(e.completeness_pct > 55.0, "{name}: {s}"),
-        _ => assert!(e.completeness_pct >= 70.0, "{name}: {s}"),
+    if name == "cup" {
+        assert!(e.completeness_pct > 30.0, "{name}: {s}");
+    } else {
+        assert!(e.completeness_pct >= 70.0, "{name}: {s}");
     }
     // Over the surface some camera saw within 60 deg of its normal:
-    // measured 73 % (stapler) .. 99 % (toy); 51 % on the cup, whose inside
-    // the dense stage barely reaches. The stages lose coverage in order:
+    // measured 86 % (stapler) .. 99 % (ornament, toy); 51 % on the cup,
+    // whose inside the dense stage barely reaches. The stages lose coverage in order:
     // oriented points >= voted shell >= thinned surface.
     if name == "cup" {
         assert!(e.completeness_well_seen_pct > 40.0, "{name}: {s}");
@@ -209,8 +209,8 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     );
     // By the best view's angle: every seen sample in one bin; what was
     // seen head-on (under 45 deg) is reconstructed far better than what
-    // was only grazed (60-90 deg). Measured 88-100 % against 12-59 %
-    // (the cup 50 against 12-27). (The box has no sample in the 75-90
+    // was only grazed (60-90 deg). Measured 90-100 % against 19-89 %
+    // per bin (the cup 52 against 4-19). (The box has no sample in the 75-90
     // bin: every face it shows, one of the stations sees within 75 deg.)
     let bins = e.seen_by_view_angle;
     assert_eq!(bins.iter().sum::<usize>(), e.seen_samples, "{name}: {s}");
@@ -235,7 +235,7 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         "{name}: {s}"
     );
     // Phantoms (surface voxels more than 5 mm off the true surface):
-    // measured 0.1 % (toy) .. 1.9 % (cup).
+    // measured 0.1 % (toy) .. 2.6 % (cup).
     assert!(e.phantom_surface_pct < 5.0, "{name}: {s}");
     for key in [
         "oriented_points",

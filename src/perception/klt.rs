@@ -223,7 +223,14 @@ pub struct KltConfig {
     /// Features kept per image. Default 150 (the paper).
     pub max_features: usize,
     /// New corners need at least this score relative to the best corner.
-    /// Default 0.05.
+    /// Default 0.01: the object window's best corners are on the bright,
+    /// busy parts of the texture, and at 0.05 the darker or plainer faces
+    /// (the stapler's sides, the box's shaded faces) got none, so the
+    /// dense patches, which are triangles of tracked features, did not
+    /// reach them. Measured, three stations, seeds 1 and 2: completeness
+    /// of the stapler 60.4 -> 71.5 and 56.4 -> 68.0 %, of the box 78.8 ->
+    /// 83.3 and 77.1 -> 81.2 %, the toy -2.4 and -1.5 points, the others
+    /// within 1-3 points.
     pub quality: f32,
     /// Least distance between features, pixels. Default 8.
     pub min_distance: f32,
@@ -269,7 +276,7 @@ impl Default for KltConfig {
     fn default() -> Self {
         Self {
             max_features: 150,
-            quality: 0.05,
+            quality: 0.01,
             min_distance: 8.0,
             half_window: 7,
             levels: 3,
