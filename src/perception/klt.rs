@@ -387,12 +387,46 @@ pub fn good_features(
     }
     cand.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
     let d2 = min_distance * min_distance;
+    // The points to keep away from (the alive tracks, then the corners
+    // taken), bucketed in cells of `min_distance` over the window and a
+    // cell around it: a point nearer than `min_distance` lies in one of
+    // the 3 x 3 cells round a candidate's. (A low `quality` gives
+    // thousands of candidates; checking each against every track cost
+    // more than the rest of the detection.)
+    let cell = min_distance.max(1.0);
+    let (gx0, gy0) = (x0 as f32 - cell, y0 as f32 - cell);
+    let gw = ((x1 as f32 + cell - gx0) / cell).ceil() as usize + 1;
+    let gh = ((y1 as f32 + cell - gy0) / cell).ceil() as usize + 1;
+    let mut taken: Vec<Vec<[f32; 2]>> = vec![Vec::new(); gw * gh];
+    let cell_of = |p: &[f32; 2]| -> Option<(usize, usize)> {
+        let (fx, fy) = ((p[0] - gx0) / cell, (p[1] - gy0) / cell);
+        (fx >= 0.0 && fy >= 0.0 && (fx as usize) < gw && (fy as usize) < gh)
+            .then_some((fx as usize, fy as usize))
+    };
+    for q in avoid {
+        if let Some((cx, cy)) = cell_of(q) {
+            taken[cy * gw + cx].push(*q);
+        }
+    }
     let mut out: Vec<[f32; 2]> = Vec::new();
     for (_, x, y) in cand {
         let p = [x as f32 + 0.5, y as f32 + 0.5];
+        let Some((cx, cy)) = cell_of(&p) else {
+            continue;
+        };
         let far = |q: &[f32; 2]| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) >= d2;
-        if out.iter().all(far) && avoid.iter().all(far) {
+        let mut clear = true;
+        'cells: for ny in cy.saturating_sub(1)..=(cy + 1).min(gh - 1) {
+            for nx in cx.saturating_sub(1)..=(cx + 1).min(gw - 1) {
+                if !taken[ny * gw + nx].iter().all(far) {
+                    clear = false;
+                    break 'cells;
+                }
+            }
+        }
+        if clear {
             out.push(p);
+            taken[cy * gw + cx].push(p);
             if out.len() >= max {
                 break;
             }
