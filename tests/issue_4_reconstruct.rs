@@ -101,6 +101,27 @@ fn three_stations_reconstruct_more_of_the_surface_than_one() {
     };
     assert!(head_on(&eb) > head_on(&ea) * 1.2);
     assert!(eb.accuracy_mm < 2.0 && ea.accuracy_mm < 2.0);
+    // Deterministic: the same scene (same seed) observed again from its
+    // three stations gives the same model, voxel for voxel.
+    let c = run_reconstruction(&sc, &mut r, &ReconOptions::default()).unwrap();
+    let (db, dc) = (b.dense.as_ref().unwrap(), c.dense.as_ref().unwrap());
+    assert_eq!(db.oriented.len(), dc.oriented.len());
+    assert_eq!(db.model.surface.len(), dc.model.surface.len());
+    for (u, v) in db.model.surface.iter().zip(&dc.model.surface) {
+        assert_eq!(
+            (u.index, u.position, u.normal),
+            (v.index, v.position, v.normal)
+        );
+    }
+    // (Through JSON: an empty view-angle bin is NaN, which is not equal
+    // to itself.)
+    assert_eq!(
+        serde_json::to_string(&c.dense_eval.unwrap()).unwrap(),
+        serde_json::to_string(&eb).unwrap()
+    );
+    for (sb, sc) in b.stations.iter().zip(&c.stations) {
+        assert_eq!(sb.model.world_from_cam, sc.model.world_from_cam);
+    }
 }
 
 #[test]
