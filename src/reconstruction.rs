@@ -180,11 +180,13 @@ pub fn reconstruct_in(
     let mut stations = Vec::new();
     let mut station_failures = Vec::new();
     let mut observe_s = observe_s;
-    if opts.observation.stations > 1 && model.status == ReconStatus::Ok {
-        let centre = match &observation.localised {
-            crate::perception::localise::Localised::Found { centre_xy, .. } => *centre_xy,
-            _ => unreachable!("observe fails without a localised target"),
-        };
+    let found = match &observation.localised {
+        crate::perception::localise::Localised::Found { centre_xy, .. } => Some(*centre_xy),
+        crate::perception::localise::Localised::NotFound { .. } => None,
+    };
+    if let (true, ReconStatus::Ok, Some(centre)) =
+        (opts.observation.stations > 1, &model.status, found)
+    {
         let start = observation
             .captures
             .first()
@@ -292,10 +294,7 @@ pub fn reconstruct_in(
                 p
             }));
         }
-        let centre_xy = match &observation.localised {
-            crate::perception::localise::Localised::Found { centre_xy, .. } => Some(*centre_xy),
-            _ => None,
-        };
+        let centre_xy = found;
         let input = DenseInput {
             intrinsics: observation.captures[0].image.intrinsics,
             images: &grey,

@@ -28,6 +28,27 @@ fn reconstruct_box(out: &std::path::Path, extra: &[&str]) -> std::process::Outpu
         .unwrap()
 }
 
+/// `graspbed reconstruct SCENE --out DIR/out --no-images EXTRA...`: its
+/// last JSON line (the command must succeed).
+fn reconstruct_line(
+    scene: &std::path::Path,
+    dir: &std::path::Path,
+    extra: &[&str],
+) -> serde_json::Value {
+    let out = graspbed()
+        .arg("reconstruct")
+        .arg(scene)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .arg("--no-images")
+        .args(extra)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+}
+
 #[test]
 fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     let dir = tempfile::tempdir().unwrap();
@@ -175,19 +196,9 @@ fn the_reconstruct_command_follows_the_scenes_observation_path() {
     let text = std::fs::read_to_string(common::paper_scene("box")).unwrap()
         + "\n[observation]\nframes = 60\nframe_interval_s = 0.2\nstations = 1\n";
     let scene = common::write_scene(dir.path(), &text);
-    let run = |extra: &[&str]| -> serde_json::Value {
-        let out = graspbed()
-            .arg("reconstruct")
-            .arg(&scene)
-            .arg("--out")
-            .arg(dir.path().join("out"))
-            .args(["--sparse-only", "--no-images"])
-            .args(extra)
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{stdout}");
-        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+    let run = |extra: &[&str]| {
+        let args: Vec<&str> = ["--sparse-only"].iter().chain(extra).copied().collect();
+        reconstruct_line(&scene, dir.path(), &args)
     };
     let line = run(&[]);
     assert_eq!(line["frames"], 60, "{line}");
@@ -220,22 +231,8 @@ fn registering_the_stations_takes_back_odometry_slip() {
             "grip_force_n = 15.0\nodometry_slip_frac = 0.03",
         );
     let scene = common::write_scene(dir.path(), &text);
-    let run = |extra: &[&str]| -> serde_json::Value {
-        let out = graspbed()
-            .arg("reconstruct")
-            .arg(&scene)
-            .arg("--out")
-            .arg(dir.path().join("out"))
-            .arg("--no-images")
-            .args(extra)
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{stdout}");
-        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
-    };
-    let plain = run(&[]);
-    let reg = run(&["--register-stations"]);
+    let plain = reconstruct_line(&scene, dir.path(), &[]);
+    let reg = reconstruct_line(&scene, dir.path(), &["--register-stations"]);
     let acc = |l: &serde_json::Value| l["accuracy_mm"].as_f64().unwrap();
     assert!(
         acc(&reg) < acc(&plain) - 0.2,
