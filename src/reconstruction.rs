@@ -67,7 +67,8 @@ pub struct StationRun {
     /// That model against the truth.
     pub eval: ReconEval,
     /// First frame of its sequence in the dense stage's merged frames
-    /// (None: not merged, its sparse reconstruction failed).
+    /// (None: not merged: its sparse reconstruction failed, or its cameras
+    /// left the arm's FK path by more than [`STATION_FK_RMS_MAX_MM`]).
     pub merged_from: Option<usize>,
     /// Simulated time driving there (arm stowed, drive), s.
     pub drive_sim_s: f64,
@@ -207,7 +208,7 @@ pub fn reconstruct_in(
                 station_failures.push(format!(
                     "station {k}: no free place for the base within {:.0} mm behind its pose {:+.0} deg about the object",
                     crate::planning::observe::STATION_BACKOFF_M * 1e3,
-                    k.div_ceil(2) as f64 * if k % 2 == 1 { 1.0 } else { -1.0 } * opts.observation.station_step_deg
+                    opts.observation.station_azimuth_deg(k)
                 ));
                 continue;
             };

@@ -88,6 +88,13 @@ impl Default for ObservationConfig {
 pub const STATION_BACKOFF_M: f64 = 0.12;
 
 impl ObservationConfig {
+    /// How far station `k` (0 = the first) stands round the object from
+    /// the first, degrees: 0, +1, -1, +2, -2, ... times `station_step_deg`.
+    pub fn station_azimuth_deg(&self, k: usize) -> f64 {
+        let m = k.div_ceil(2) as f64 * if k % 2 == 1 { 1.0 } else { -1.0 };
+        m * self.station_step_deg
+    }
+
     /// The base poses of the stations (see [`ObservationConfig::stations`]):
     /// `base` turned about `centre_xy` (world x, y, m) by 0, +1, -1, +2, ...
     /// times `station_step_deg`, so that each sees the object as the first
@@ -108,8 +115,7 @@ impl ObservationConfig {
                 if k == 0 {
                     return Some(base);
                 }
-                let m = k.div_ceil(2) as f64 * if k % 2 == 1 { 1.0 } else { -1.0 };
-                let a = m * self.station_step_deg.to_radians();
+                let a = self.station_azimuth_deg(k).to_radians();
                 let (s, c) = a.sin_cos();
                 let (ux, uy) = ((c * dx - s * dy) / d0, (s * dx + c * dy) / d0);
                 (0..=(STATION_BACKOFF_M / 0.005).round() as usize)
