@@ -422,6 +422,12 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// The sequence frame `f` belongs to: 0 before the first of
+/// `sequence_starts`, k from its k-th element on.
+fn sequence_of(sequence_starts: &[usize], f: usize) -> usize {
+    sequence_starts.partition_point(|&s| s <= f)
+}
+
 /// Chooses up to `cfg.pairs` frame pairs (a, b), a < b: for each posed
 /// frame a, b is the first later posed frame of the same sequence (frames
 /// from one element of `sequence_starts` to the next) within `max_gap`
@@ -433,7 +439,7 @@ pub fn select_pairs(
     sequence_starts: &[usize],
     cfg: &DenseConfig,
 ) -> Vec<(usize, usize)> {
-    let sequence = |f: usize| sequence_starts.partition_point(|&s| s <= f);
+    let sequence = |f: usize| sequence_of(sequence_starts, f);
     let posed: Vec<(usize, Vec3)> = world_from_cam
         .iter()
         .enumerate()
@@ -1739,8 +1745,10 @@ fn register_sequences(
     pairs: &[(usize, usize)],
 ) -> Vec<Option<crate::perception::register::Registration>> {
     use crate::perception::register::{apply, register, IcpConfig};
-    let sequence = |f: usize| sequence_starts.partition_point(|&s| s <= f);
-    let seq_of: Vec<usize> = pairs.iter().map(|&(a, _)| sequence(a)).collect();
+    let seq_of: Vec<usize> = pairs
+        .iter()
+        .map(|&(a, _)| sequence_of(sequence_starts, a))
+        .collect();
     let of = |p: &OrientedPoint| seq_of.get(p.pair as usize).copied().unwrap_or(0);
     let target: Vec<OrientedPoint> = oriented.iter().filter(|p| of(p) == 0).copied().collect();
     let mut out = Vec::new();
