@@ -184,6 +184,12 @@ enum Cmd {
         /// the paper's).
         #[arg(long)]
         pairs: Option<usize>,
+        /// Extra patch vertices per pair: corners of the pair's first frame
+        /// tracked into its second (default 250, see
+        /// DenseConfig::pair_corners); 0 uses the sparse features only, as
+        /// the paper does.
+        #[arg(long)]
+        pair_corners: Option<usize>,
         /// Register each further station's oriented points onto the
         /// first's (planar ICP) before the vote: for odometry that slips
         /// between stations (see DenseConfig::register_sequences).
@@ -541,6 +547,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
             voxel_mm,
             vote_visibility_floor,
             pairs,
+            pair_corners,
             register_stations,
             scale,
             kinematic_prior_mm,
@@ -617,6 +624,9 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     opts.dense.vote_visibility_floor = v;
                 }
                 opts.dense.register_sequences = register_stations;
+                if let Some(n) = pair_corners {
+                    opts.dense.pair_corners = n;
+                }
                 if let Some(p) = pairs {
                     opts.dense.pairs = p;
                     opts.dense

@@ -444,6 +444,8 @@ impl ReconRun {
                 DenseStatus::Ok => None,
             }),
             "pairs": d.map(|d| d.report.pairs.len()),
+            "pair_corners": d.map(|d| d.report.pair_corners),
+            "pair_vertices": d.map(|d| d.report.pair_vertices),
             "oriented_points": d.map(|d| d.oriented.len()),
             "voted_voxels": d.map(|d| d.report.voted_voxels),
             "kept_voxels": d.map(|d| d.report.kept_voxels),
@@ -472,6 +474,7 @@ impl ReconRun {
             "dense_ms": d.map(|d| d.report.total_ms),
             "dense_patch_ms": d.map(|d| d.report.patch_ms),
             "dense_vote_ms": d.map(|d| d.report.vote_ms),
+            "pair_vertices_ms": d.map(|d| d.report.pair_vertices_ms),
             "thin_fill_hierarchy_ms": d.map(|d| d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms),
         });
         if let (Some(a), serde_json::Value::Object(b)) = (base.as_object_mut(), obj) {

@@ -184,8 +184,10 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     assert_eq!(d.status, DenseStatus::Ok, "{name}: {s}");
     let e = run.dense_eval.expect("dense evaluation");
     let m = &d.model;
+    // Hundreds of thousands, as in the paper (measured 186,000 stapler ..
+    // 393,000 box, every second pixel of the patches sampled).
     assert!(
-        d.oriented.len() > 200_000,
+        d.oriented.len() > 150_000,
         "{name}: {} oriented points",
         d.oriented.len()
     );
@@ -203,35 +205,26 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     // apart from the next along its normal.
     assert!(d.observed_surface * 2 < d.voted.len(), "{name}: {s}");
     // The targets on every object: accuracy <= 2 mm (measured,
-    // three stations of 67 frames: 0.66 box .. 1.63 mm cup), normal error
-    // <= 15 deg, completeness >= 70 % (bottle 77, box 83, ornament 89,
-    // stapler 72, toy 81). Not on the cup (37 %: its inside, plainly
-    // textured, gets few tracked features, and its handle is half hidden
-    // from every station).
+    // three stations of 67 frames: 0.61 box .. 1.69 mm cup), normal error
+    // <= 15 deg (6.3 .. 10.8), completeness >= 70 % (bottle 79, box 87,
+    // cup 72, ornament 91, stapler 74, toy 82; the cup was 37 % before
+    // the extra pair vertices reached its shaded inner wall).
     assert!(e.normal_error_deg < 15.0, "{name}: {s}");
     assert!(e.accuracy_mm < 2.0, "{name}: {s}");
-    if name == "cup" {
-        assert!(e.completeness_pct > 30.0, "{name}: {s}");
-    } else {
-        assert!(e.completeness_pct >= 70.0, "{name}: {s}");
-    }
+    assert!(e.completeness_pct >= 70.0, "{name}: {s}");
     // Over the surface some camera saw within 60 deg of its normal:
-    // measured 86 % (stapler) .. 99 % (ornament, toy); 51 % on the cup,
-    // whose inside the dense stage barely reaches. The stages lose coverage in order:
-    // oriented points >= voted shell >= thinned surface.
-    if name == "cup" {
-        assert!(e.completeness_well_seen_pct > 40.0, "{name}: {s}");
-    } else {
-        assert!(e.completeness_well_seen_pct > 70.0, "{name}: {s}");
-    }
+    // measured 90 % (stapler, cup) .. 100 % (ornament). The stages lose
+    // coverage in order: oriented points >= voted shell >= thinned
+    // surface.
+    assert!(e.completeness_well_seen_pct > 80.0, "{name}: {s}");
     assert!(
         e.completeness_well_seen_pct >= e.completeness_pct,
         "{name}: {s}"
     );
     // By the best view's angle: every seen sample in one bin; what was
     // seen head-on (under 45 deg) is reconstructed far better than what
-    // was only grazed (60-90 deg). Measured 90-100 % against 19-89 %
-    // per bin (the cup 52 against 4-19). (The box has no sample in the 75-90
+    // was only grazed (60-90 deg). Measured 89-100 % against 17-88 %
+    // per bin. (The box has no sample in the 75-90
     // bin: every face it shows, one of the stations sees within 75 deg.)
     let bins = e.seen_by_view_angle;
     assert_eq!(bins.iter().sum::<usize>(), e.seen_samples, "{name}: {s}");
@@ -244,9 +237,7 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         .sum::<f64>()
         / (bins[2] + bins[3]) as f64;
     assert!(by[0] > grazed + 10.0, "{name}: {s}");
-    if name != "cup" {
-        assert!(by[0] > 75.0, "{name}: {s}");
-    }
+    assert!(by[0] > 80.0, "{name}: {s}");
     assert!(
         e.completeness_oriented_pct >= e.completeness_voted_pct,
         "{name}: {s}"
@@ -256,7 +247,7 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         "{name}: {s}"
     );
     // Phantoms (surface voxels more than 5 mm off the true surface):
-    // measured 0.1 % (toy) .. 2.6 % (cup).
+    // measured 0.1 % (bottle) .. 2.0 % (cup).
     assert!(e.phantom_surface_pct < 5.0, "{name}: {s}");
     for key in [
         "oriented_points",

@@ -66,6 +66,18 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     assert!(line["surface_voxels"].as_u64().unwrap() > 300, "{line}");
     assert!(line["accuracy_mm"].as_f64().unwrap() < 2.0, "{line}");
     assert_eq!(line["paper_points"], 807);
+    // The extra pair vertices: corners tracked between the pairs' frames,
+    // most of them kept, and timed within the patch stage.
+    let (tried, made) = (
+        line["pair_corners"].as_u64().unwrap(),
+        line["pair_vertices"].as_u64().unwrap(),
+    );
+    assert!(made > 2000 && made <= tried, "{line}");
+    let pv_ms = line["pair_vertices_ms"].as_f64().unwrap();
+    assert!(
+        pv_ms > 0.0 && pv_ms < line["dense_patch_ms"].as_f64().unwrap(),
+        "{line}"
+    );
     // Three stations by default, each reconstructed and merged.
     assert_eq!(line["stations"], 3, "{line}");
     assert_eq!(line["stations_merged"], 3, "{line}");

@@ -38,7 +38,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::math::{Intrinsics, Iso3, Point3, Vec3};
 use crate::model::{HierarchyConfig, SurfaceVoxel, VoxelModel};
-use crate::perception::klt::FloatImage;
+use crate::perception::klt::{good_features, track_from, FloatImage, KltConfig, Pyramid};
 use crate::perception::reconstruct::SparsePoint;
 
 /// Settings of the dense stage. Defaults are for the 640 x 480 wrist camera
@@ -77,8 +77,41 @@ pub struct DenseConfig {
     /// and the sensor noise is ~2 levels, while a Q landing on different
     /// texture differs by tens of levels.
     pub intensity_tol: f32,
-    /// Pixels sampled inside triangles every this many pixels. Default 1.
+    /// Pixels sampled inside triangles every this many pixels, in x and in
+    /// y. Default 2: with the denser vertices of
+    /// [`DenseConfig::pair_corners`] the patches cover about twice the
+    /// pixels; every second pixel in each direction still gives each 3 mm
+    /// voxel face about a dozen points per pair, and measured on the six
+    /// paper objects completeness and accuracy move by under 1 point and
+    /// 0.01 mm against 1, at half the patch and voting time.
     pub sample_step_px: usize,
+    /// Extra patch vertices per pair: Shi-Tomasi corners of frame A inside
+    /// the sparse features' triangles, at least
+    /// [`DenseConfig::pair_corner_spacing_px`] from the features and from
+    /// each other, strongest first. Each is predicted in frame B by the
+    /// affine transfer of the sparse triangle holding it (the patches' own
+    /// alpha, beta), refined there by Lucas-Kanade, kept when it passes
+    /// the forward-backward check, lies within
+    /// [`DenseConfig::epipolar_px`] of its epipolar line and triangulates
+    /// on the object, and then triangulated into a vertex with the pair's
+    /// cameras. 0: the sparse features only (the paper's). Default 250:
+    /// the tracker keeps the paper's 150 features per image, and on faces
+    /// where they are sparse (the cup's inner wall, which is shaded and
+    /// less busy than the outside) no patch reached the surface; with them
+    /// the cup went from 37 to 70 % complete.
+    pub pair_corners: usize,
+    /// Least distance of an extra vertex from the sparse features and the
+    /// other extra vertices, frame-A pixels. Default 6.
+    pub pair_corner_spacing_px: f32,
+    /// Least corner score of an extra vertex, as a fraction of the best
+    /// corner in the sparse triangles' bounding box. Default 0.003: the
+    /// best corners there are the object's outline against the table,
+    /// and the shaded inner wall of the cup scores two orders of magnitude
+    /// lower (at 0.01 it got half the vertices and the cup was 66 %
+    /// complete, at 0.003 70 %). Lucas-Kanade's own test of the window
+    /// ([`KltConfig::min_eigen`]) still rejects flat and edge-only
+    /// windows.
+    pub pair_corner_quality: f32,
     /// A triangulated point farther than this from its patch's plane is
     /// dropped, m. Default 0.008.
     pub max_plane_offset_m: f64,
@@ -186,7 +219,10 @@ impl Default for DenseConfig {
             min_angle_deg: 15.0,
             epipolar_px: 1.0,
             intensity_tol: 12.0,
-            sample_step_px: 1,
+            sample_step_px: 2,
+            pair_corners: 400,
+            pair_corner_spacing_px: 6.0,
+            pair_corner_quality: 0.003,
             max_plane_offset_m: 0.008,
             min_view_cos: 0.2,
             object_radius_m: 0.15,
@@ -232,6 +268,13 @@ impl DenseConfig {
         pos("min_parallax_deg", self.min_parallax_deg)?;
         if self.pairs == 0 {
             return Err("dense.pairs must be at least 1".into());
+        }
+        pos("pair_corner_spacing_px", self.pair_corner_spacing_px as f64)?;
+        if !(self.pair_corner_quality >= 0.0 && self.pair_corner_quality < 1.0) {
+            return Err(format!(
+                "dense.pair_corner_quality must be in [0, 1), got {}",
+                self.pair_corner_quality
+            ));
         }
         if self.sample_step_px == 0 {
             return Err("dense.sample_step_px must be at least 1".into());
@@ -287,6 +330,12 @@ pub struct DenseReport {
     /// Sparse points taken as the object's (after the support and radius
     /// filters).
     pub object_features: usize,
+    /// Extra corners detected in the pairs' first frames
+    /// ([`DenseConfig::pair_corners`]).
+    pub pair_corners: usize,
+    /// ... of them made vertices (tracked, on the epipolar line, on the
+    /// object).
+    pub pair_vertices: usize,
     /// Delaunay triangles over all pairs.
     pub triangles: usize,
     /// Triangles used as patches.
@@ -323,8 +372,11 @@ pub struct DenseReport {
     pub level_b: usize,
     /// Level-C voxels.
     pub level_c: usize,
-    /// Patches + affine transfer + triangulation, ms.
+    /// Patches + affine transfer + triangulation, ms (the extra vertices
+    /// included).
     pub patch_ms: f64,
+    /// Of that, the extra pair vertices (pyramids, corners, tracking), ms.
+    pub pair_vertices_ms: f64,
     /// Voting, ms.
     pub vote_ms: f64,
     /// Thinning, ms.
@@ -403,15 +455,21 @@ pub fn object_points<'a>(input: &DenseInput<'a>, cfg: &DenseConfig) -> Vec<&'a S
         .points
         .iter()
         .filter(|p| {
-            p.reprojection_rms_px <= cfg.max_point_rms_px
-                && input
-                    .support_z
-                    .is_none_or(|z| p.position.z > z + cfg.support_margin_m)
-                && input.centre_xy.is_none_or(|c| {
-                    (p.position.x - c[0]).hypot(p.position.y - c[1]) < cfg.object_radius_m
-                })
+            p.reprojection_rms_px <= cfg.max_point_rms_px && on_object(input, cfg, &p.position)
         })
         .collect()
+}
+
+/// Whether a world point (m) may be the object's: above the support plane
+/// by [`DenseConfig::support_margin_m`] and within
+/// [`DenseConfig::object_radius_m`] of the laser's centre.
+fn on_object(input: &DenseInput, cfg: &DenseConfig, x: &Point3) -> bool {
+    input
+        .support_z
+        .is_none_or(|z| x.z > z + cfg.support_margin_m)
+        && input
+            .centre_xy
+            .is_none_or(|c| (x.x - c[0]).hypot(x.y - c[1]) < cfg.object_radius_m)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -490,6 +548,25 @@ impl Cam {
     }
 }
 
+/// Motion stereo: the midpoint of the closest approach of the rays
+/// through pixel `pa` of camera `a` and pixel `pb` of camera `b` (world,
+/// m); None when the rays are parallel or it lies behind either camera.
+#[inline]
+fn midpoint(a: &Cam, b: &Cam, pa: [f64; 2], pb: [f64; 2]) -> Option<Vector3<f64>> {
+    let da = (a.ray * Vector3::new(pa[0], pa[1], 1.0)).normalize();
+    let db = (b.ray * Vector3::new(pb[0], pb[1], 1.0)).normalize();
+    let c = da.dot(&db);
+    let den = 1.0 - c * c;
+    let w0 = a.centre - b.centre;
+    let (pp, qq) = (da.dot(&w0), db.dot(&w0));
+    let sa = (c * qq - pp) / den;
+    let sb = (qq - c * pp) / den;
+    if den < 1e-10 || sa <= 0.0 || sb <= 0.0 {
+        return None;
+    }
+    Some(0.5 * ((a.centre + sa * da) + (b.centre + sb * db)))
+}
+
 /// Fundamental matrix taking pixels of A to epipolar lines in B
 /// (`l_b = F [u_a, v_a, 1]`).
 fn fundamental(k: &Intrinsics, a: &Iso3, b: &Iso3) -> Matrix3<f64> {
@@ -521,7 +598,7 @@ fn patch_pair(
     img_b: &FloatImage,
     cam_a: &Iso3,
     cam_b: &Iso3,
-    feats: &[([f64; 2], [f64; 2], Point3)],
+    feats: &[Vertex],
     pair: u16,
     cfg: &DenseConfig,
     out: &mut Vec<OrientedPoint>,
@@ -643,20 +720,11 @@ fn patch_pair(
                     continue;
                 }
                 // Motion stereo: midpoint of the two rays.
-                let da = (ca.ray * Vector3::new(x, y, 1.0)).normalize();
-                let db = (cb.ray * Vector3::new(qx, qy, 1.0)).normalize();
-                let c = da.dot(&db);
-                let den = 1.0 - c * c;
-                let w0 = ca.centre - cb.centre;
-                let (pp, qq) = (da.dot(&w0), db.dot(&w0));
-                let sa = (c * qq - pp) / den;
-                let sb = (qq - c * pp) / den;
-                if den < 1e-10 || sa <= 0.0 || sb <= 0.0 {
+                let Some(xw) = midpoint(&ca, &cb, [x, y], [qx, qy]) else {
                     n.geometry += 1;
                     x += step;
                     continue;
-                }
-                let xw = 0.5 * ((ca.centre + sa * da) + (cb.centre + sb * db));
+                };
                 if (normal.dot(&xw) - plane_d).abs() > cfg.max_plane_offset_m {
                     n.geometry += 1;
                     x += step;
@@ -674,6 +742,200 @@ fn patch_pair(
     }
     n
 }
+
+/// A patch vertex: its pixel in frame A, its pixel in frame B and its
+/// world point (m).
+type Vertex = ([f64; 2], [f64; 2], Point3);
+
+/// Extra vertices for one pair ([`DenseConfig::pair_corners`]): corners of
+/// frame A inside the triangles of `feats` (the sparse vertices), each
+/// predicted in frame B by the affine transfer of its triangle, refined by
+/// Lucas-Kanade from that prediction, checked forward-backward and against
+/// its epipolar line, and triangulated with the pair's cameras; `on_object`
+/// says whether a world point may be the object's. Returns the new
+/// vertices (placed at their world point's projections, like the sparse
+/// ones) and the corners tried.
+#[allow(clippy::too_many_arguments)]
+fn pair_vertices(
+    k: &Intrinsics,
+    pyr_a: &Pyramid,
+    pyr_b: &Pyramid,
+    cam_a: &Iso3,
+    cam_b: &Iso3,
+    feats: &[Vertex],
+    on_object: &dyn Fn(&Point3) -> bool,
+    cfg: &DenseConfig,
+) -> (Vec<Vertex>, usize) {
+    if feats.len() < 3 || cfg.pair_corners == 0 {
+        return (Vec::new(), 0);
+    }
+    let pts: Vec<delaunator::Point> = feats
+        .iter()
+        .map(|f| delaunator::Point {
+            x: f.0[0],
+            y: f.0[1],
+        })
+        .collect();
+    let tri = delaunator::triangulate(&pts);
+    // Triangles a patch could use (short edges, not folded in B),
+    // bucketed by their bounding boxes in cells of CELL px.
+    const CELL: f64 = 32.0;
+    let (w, h) = (k.width as f64, k.height as f64);
+    let (gw, gh) = ((w / CELL).ceil() as usize, (h / CELL).ceil() as usize);
+    let mut cells: Vec<Vec<u32>> = vec![Vec::new(); gw * gh];
+    let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut roi = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for (ti, t) in tri.triangles.chunks_exact(3).enumerate() {
+        let (p1, p2, p3) = (feats[t[0]].0, feats[t[1]].0, feats[t[2]].0);
+        let (q1, q2, q3) = (feats[t[0]].1, feats[t[1]].1, feats[t[2]].1);
+        if cross(p1, p2, p3) * cross(q1, q2, q3) <= 0.0 {
+            continue;
+        }
+        let lo = [p1[0].min(p2[0]).min(p3[0]), p1[1].min(p2[1]).min(p3[1])];
+        let hi = [p1[0].max(p2[0]).max(p3[0]), p1[1].max(p2[1]).max(p3[1])];
+        roi = [
+            roi[0].min(lo[0]),
+            roi[1].min(lo[1]),
+            roi[2].max(hi[0]),
+            roi[3].max(hi[1]),
+        ];
+        let cx = |x: f64| ((x / CELL).floor().max(0.0) as usize).min(gw - 1);
+        let cy = |y: f64| ((y / CELL).floor().max(0.0) as usize).min(gh - 1);
+        for yy in cy(lo[1])..=cy(hi[1]) {
+            for xx in cx(lo[0])..=cx(hi[0]) {
+                cells[yy * gw + xx].push(ti as u32);
+            }
+        }
+    }
+    if !roi[0].is_finite() {
+        return (Vec::new(), 0);
+    }
+    let avoid: Vec<[f32; 2]> = feats
+        .iter()
+        .map(|f| [f.0[0] as f32, f.0[1] as f32])
+        .collect();
+    let corners = good_features(
+        &pyr_a.levels[0],
+        [roi[0] as f32, roi[1] as f32, roi[2] as f32, roi[3] as f32],
+        cfg.pair_corners,
+        cfg.pair_corner_quality,
+        cfg.pair_corner_spacing_px,
+        &avoid,
+    );
+    let tried = corners.len();
+    // The affine transfer of the triangle holding each corner.
+    let mut from = Vec::new();
+    let mut guess = Vec::new();
+    let mut span = Vec::new();
+    for c in &corners {
+        let p = [c[0] as f64, c[1] as f64];
+        let cell = ((p[1] / CELL) as usize).min(gh - 1) * gw + ((p[0] / CELL) as usize).min(gw - 1);
+        let predicted = cells[cell].iter().find_map(|&ti| {
+            let t = &tri.triangles[3 * ti as usize..3 * ti as usize + 3];
+            let (p1, p2, p3) = (feats[t[0]].0, feats[t[1]].0, feats[t[2]].0);
+            let det = cross(p1, p2, p3);
+            let alpha = cross(p1, p, p3) / det;
+            let beta = cross(p1, p2, p) / det;
+            if alpha < 0.0 || beta < 0.0 || alpha + beta > 1.0 {
+                return None;
+            }
+            let (q1, q2, q3) = (feats[t[0]].1, feats[t[1]].1, feats[t[2]].1);
+            Some((
+                [
+                    q1[0] + alpha * (q2[0] - q1[0]) + beta * (q3[0] - q1[0]),
+                    q1[1] + alpha * (q2[1] - q1[1]) + beta * (q3[1] - q1[1]),
+                ],
+                d(p1, p2).max(d(p2, p3)).max(d(p3, p1)),
+            ))
+        });
+        if let Some((q, e)) = predicted {
+            from.push(*c);
+            span.push(e as f32);
+            guess.push([(q[0] - p[0]) as f32, (q[1] - p[1]) as f32]);
+        }
+    }
+    let klt = pair_klt();
+    let fwd = track_from(pyr_a, pyr_b, &from, Some(&guess), &klt);
+    let (mut back_from, mut back_guess, mut idx) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, q) in fwd.iter().enumerate() {
+        if let Some(q) = q {
+            back_from.push(*q);
+            back_guess.push([from[i][0] - q[0], from[i][1] - q[1]]);
+            idx.push(i);
+        }
+    }
+    let back = track_from(pyr_b, pyr_a, &back_from, Some(&back_guess), &klt);
+    let (ca, cb) = (Cam::new(k, cam_a), Cam::new(k, cam_b));
+    let f = fundamental(k, cam_a, cam_b);
+    let (cfw_a, cfw_b) = (cam_a.inverse(), cam_b.inverse());
+    let mut out = Vec::new();
+    for (j, &i) in idx.iter().enumerate() {
+        let Some(r) = back[j] else { continue };
+        let (p, q) = (from[i], back_from[j]);
+        if (r[0] - p[0]).hypot(r[1] - p[1]) > klt.fb_threshold {
+            continue;
+        }
+        // The refined match must stay near the affine prediction: farther
+        // off, LK found other texture (or the corner is not on the
+        // triangle's surface at all).
+        let (gx, gy) = (p[0] + guess[i][0], p[1] + guess[i][1]);
+        if (q[0] - gx).hypot(q[1] - gy) > PAIR_MAX_SHIFT_PX.max(0.1 * span[i]) {
+            continue;
+        }
+        let (p, q) = ([p[0] as f64, p[1] as f64], [q[0] as f64, q[1] as f64]);
+        let l = f * Vector3::new(p[0], p[1], 1.0);
+        if (l.x * q[0] + l.y * q[1] + l.z).abs() / l.x.hypot(l.y).max(1e-12) > cfg.epipolar_px {
+            continue;
+        }
+        let Some(x) = midpoint(&ca, &cb, p, q) else {
+            continue;
+        };
+        let x = Point3::from(x);
+        if !on_object(&x) {
+            continue;
+        }
+        let (Some(ua), Some(ub)) = (k.project(&(cfw_a * x)), k.project(&(cfw_b * x))) else {
+            continue;
+        };
+        out.push((ua, ub, x));
+    }
+    (out, tried)
+}
+
+/// Farthest an extra vertex's LK match may end from the affine
+/// prediction, px. The affine transfer of a curved or tilted patch is off
+/// by a pixel or two; a match much farther away is other texture.
+const PAIR_MAX_SHIFT_PX: f32 = 4.0;
+
+/// The Lucas-Kanade settings of the extra pair vertices: the tracker's,
+/// at full resolution from the affine prediction, and over both levels of
+/// a two-level pyramid when that fails or ends more than
+/// [`PAIR_MAX_SHIFT_PX`] from it.
+fn pair_klt() -> KltConfig {
+    KltConfig {
+        levels: PAIR_LEVELS,
+        predicted_levels: 1,
+        prediction_tolerance_px: PAIR_MAX_SHIFT_PX,
+        ..KltConfig::default()
+    }
+}
+
+/// Pyramid levels of the pair frames when extra vertices are made.
+const PAIR_LEVELS: usize = 2;
+
+/// The pair frames' pyramids are built over the rows of the object's
+/// features and this many pixels above and below (a patch vertex lies
+/// within a few pixels of its feature, and LK's window at the coarse
+/// level reaches 16 px from it).
+const BAND_MARGIN_PX: f64 = 48.0;
 
 /// The oriented points of all pairs. Returns the points, the pairs used
 /// and the counts (filled into `report`).
@@ -693,7 +955,17 @@ pub fn oriented_points(
         median(objs.iter().map(|p| p.position.z).collect()),
     );
     let pairs = select_pairs(input.world_from_cam, &centre, input.sequence_starts, cfg);
-    let mut grey: BTreeMap<usize, FloatImage> = BTreeMap::new();
+    // Per frame, the rows (px) where the object's features were measured:
+    // the patches, the extra vertices and their tracking stay near them.
+    let mut rows: BTreeMap<usize, (f64, f64)> = BTreeMap::new();
+    for p in &objs {
+        for (f, m) in &p.observations {
+            let e = rows.entry(*f).or_insert((m[1], m[1]));
+            *e = (e.0.min(m[1]), e.1.max(m[1]));
+        }
+    }
+    let mut grey: BTreeMap<usize, Pyramid> = BTreeMap::new();
+    let on_object = |x: &Point3| on_object(input, cfg, x);
     let mut out = Vec::new();
     for (pi, &(a, b)) in pairs.iter().enumerate() {
         let (Some(Some(cam_a)), Some(Some(cam_b))) =
@@ -710,7 +982,7 @@ pub fn oriented_points(
         // of parallax 1 px is ~8 mm of depth).
         let (cfw_a, cfw_b) = (cam_a.inverse(), cam_b.inverse());
         let k = &input.intrinsics;
-        let feats: Vec<([f64; 2], [f64; 2], Point3)> = objs
+        let mut feats: Vec<Vertex> = objs
             .iter()
             .filter_map(|p| {
                 let ma = p.observations.iter().find(|o| o.0 == a)?.1;
@@ -723,14 +995,29 @@ pub fn oriented_points(
                 (near(ua, ma) && near(ub, mb)).then_some((ua, ub, p.position))
             })
             .collect();
+        let tv = Instant::now();
+        let levels = if cfg.pair_corners > 0 { PAIR_LEVELS } else { 1 };
         for f in [a, b] {
-            grey.entry(f)
-                .or_insert_with(|| FloatImage::from_gray(input.images[f]));
+            grey.entry(f).or_insert_with(|| {
+                let (lo, hi) = rows.get(&f).copied().unwrap_or((0.0, f64::INFINITY));
+                let band = [
+                    (lo - BAND_MARGIN_PX).max(0.0) as usize,
+                    (hi + BAND_MARGIN_PX).min(1e6) as usize + 1,
+                ];
+                Pyramid::new_rows(input.images[f], levels, band)
+            });
         }
+        let (extra, tried) = pair_vertices(
+            k, &grey[&a], &grey[&b], cam_a, cam_b, &feats, &on_object, cfg,
+        );
+        report.pair_corners += tried;
+        report.pair_vertices += extra.len();
+        feats.extend(extra);
+        report.pair_vertices_ms += tv.elapsed().as_secs_f64() * 1e3;
         let c = patch_pair(
             &input.intrinsics,
-            &grey[&a],
-            &grey[&b],
+            &grey[&a].levels[0],
+            &grey[&b].levels[0],
             cam_a,
             cam_b,
             &feats,
@@ -1996,6 +2283,18 @@ mod tests {
     /// surface ray-cast with its texture, and sparse points: exact
     /// projections of random surface points plus 0.2 px noise.
     fn scene(surf: &impl Surface, target: Point3, seed: u64) -> Scene {
+        scene_with(surf, target, seed, 400, texture)
+    }
+
+    /// [`scene`] with `tracks` sparse points drawn and the surface painted
+    /// with `paint` (grey level of surface coordinates, m).
+    fn scene_with(
+        surf: &impl Surface,
+        target: Point3,
+        seed: u64,
+        tracks: usize,
+        paint: fn(f64, f64) -> f64,
+    ) -> Scene {
         let k = Intrinsics::from_hfov(320, 240, 60f64.to_radians());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let n = 40;
@@ -2018,13 +2317,13 @@ mod tests {
                         (cam.ray * Vector3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0)).normalize();
                     let v = surf
                         .hit(&cam.centre, &d)
-                        .map_or(20.0, |(_, st)| texture(st[0], st[1]));
+                        .map_or(20.0, |(_, st)| paint(st[0], st[1]));
                     image::Luma([v.round() as u8])
                 })
             })
             .collect();
         let mut points = Vec::new();
-        for track in 0..400 {
+        for track in 0..tracks {
             let p = surf.sample(&mut rng);
             let nrm = surf.normal(&p);
             let mut obs = Vec::new();
@@ -2153,6 +2452,99 @@ mod tests {
         };
         let s = scene(&surf, Point3::new(0.0, 0.0, 0.05), 2);
         check_oriented(&surf, &s, "cylinder");
+    }
+
+    #[test]
+    fn pair_vertices_lie_on_the_surface_and_fill_in_where_features_are_sparse() {
+        // 60 sparse points on a cylinder: their triangles are mostly too
+        // long for patches, and the extra vertices tracked in each pair
+        // fill them in.
+        let surf = Cylinder {
+            r: 0.035,
+            height: 0.1,
+        };
+        // A finer texture than the other tests' (wavelengths of 5-10 mm,
+        // 5-10 px): corners to find between the features.
+        let fine = |s: f64, t: f64| {
+            (texture(s, t) + 40.0 * (900.0 * s).sin() * (700.0 * t + 0.4).cos()
+                - 30.0 * (650.0 * s + 1100.0 * t).sin())
+            .clamp(0.0, 255.0)
+        };
+        let s = scene_with(&surf, Point3::new(0.0, 0.0, 0.05), 5, 60, fine);
+        let imgs: Vec<&GrayImage> = s.images.iter().collect();
+        let inp = input(&s, &imgs);
+        let cfg = DenseConfig::default();
+        // One pair directly: every extra vertex is on the surface, and
+        // lies at its point's projection in both frames.
+        let objs = object_points(&inp, &cfg);
+        let (a, b) = (10, 16);
+        let (ca, cb) = (s.cams[a].unwrap(), s.cams[b].unwrap());
+        let feats: Vec<Vertex> = objs
+            .iter()
+            .filter_map(|p| {
+                p.observations.iter().find(|o| o.0 == a)?;
+                p.observations.iter().find(|o| o.0 == b)?;
+                Some((
+                    s.k.project(&(ca.inverse() * p.position))?,
+                    s.k.project(&(cb.inverse() * p.position))?,
+                    p.position,
+                ))
+            })
+            .collect();
+        let (pa, pb) = (Pyramid::new(&s.images[a], 2), Pyramid::new(&s.images[b], 2));
+        let (extra, tried) = pair_vertices(&s.k, &pa, &pb, &ca, &cb, &feats, &|_| true, &cfg);
+        assert!(
+            extra.len() > feats.len(),
+            "{} extra from {tried} corners, {} features",
+            extra.len(),
+            feats.len()
+        );
+        // Two views at 9 deg of parallax, 1 mm per pixel: 0.1 px of LK
+        // error is about 0.6 mm of depth; an odd one at the silhouette is
+        // left to the vote.
+        let mut d: Vec<f64> = extra.iter().map(|v| surf.distance(&v.2)).collect();
+        d.sort_by(f64::total_cmp);
+        let (md, p90) = (d[d.len() / 2], d[d.len() * 9 / 10]);
+        assert!(md < 1e-3 && p90 < 3e-3, "median {md} m, p90 {p90} m");
+        for (ua, ub, x) in &extra {
+            let back = s.k.project(&(ca.inverse() * x)).unwrap();
+            assert!((back[0] - ua[0]).hypot(back[1] - ua[1]) < 1e-9);
+            assert!(s.k.contains(*ub));
+        }
+        // The whole stage: off (the paper's sparse vertices only) against
+        // on.
+        let off = dense(
+            &inp,
+            &DenseConfig {
+                pair_corners: 0,
+                ..cfg
+            },
+        );
+        let on = dense(&inp, &cfg);
+        assert_eq!((off.report.pair_corners, off.report.pair_vertices), (0, 0));
+        assert!(on.report.pair_vertices > 0);
+        assert!(
+            on.oriented.len() * 2 > off.oriented.len() * 3,
+            "{} oriented points with, {} without",
+            on.oriented.len(),
+            off.oriented.len()
+        );
+        assert!(
+            on.observed_surface > off.observed_surface * 3 / 2,
+            "{} surface voxels with, {} without",
+            on.observed_surface,
+            off.observed_surface
+        );
+        let md = median(
+            on.oriented
+                .iter()
+                .map(|p| surf.distance(&Point3::from(p.position.map(f64::from))))
+                .collect(),
+        );
+        assert!(md < 1e-3, "oriented median {md} m");
+        let seen = &on.model.surface[..on.observed_surface];
+        let vd = median(seen.iter().map(|v| surf.distance(&v.position)).collect());
+        assert!(vd < 1e-3, "surface voxels median {vd} m");
     }
 
     #[test]

@@ -152,12 +152,19 @@ impl FloatImage {
     /// Half-size image, smoothed with a [1 2 1] / 4 kernel in each direction
     /// (separable; borders repeat the edge pixels).
     fn half(&self) -> FloatImage {
+        self.half_rows(0, (self.height / 2).max(1))
+    }
+
+    /// [`FloatImage::half`] computed only for the output rows `y0..y1`
+    /// (the others are zero).
+    fn half_rows(&self, y0: usize, y1: usize) -> FloatImage {
         let (w, h) = ((self.width / 2).max(1), (self.height / 2).max(1));
         let (sw, sh) = (self.width, self.height);
+        let (y0, y1) = (y0.min(h), y1.clamp(y0.min(h), h));
         // Vertical pass at the even rows (whole rows: vectorisable), then
         // the horizontal pass at the even columns of those rows only.
         let mut tmp = vec![0f32; sw * h];
-        for (y, out) in tmp.chunks_exact_mut(sw).enumerate() {
+        for (y, out) in tmp.chunks_exact_mut(sw).enumerate().take(y1).skip(y0) {
             let c = 2 * y;
             let (u, m, d) = (c.saturating_sub(1), c.min(sh - 1), (c + 1).min(sh - 1));
             let (ru, rm, rd) = (
@@ -174,7 +181,12 @@ impl FloatImage {
             let c = 2 * x;
             0.25 * r[c.saturating_sub(1)] + 0.5 * r[c.min(sw - 1)] + 0.25 * r[(c + 1).min(sw - 1)]
         };
-        for (r, t) in tmp.chunks_exact(sw).zip(data.chunks_exact_mut(w)) {
+        for (r, t) in tmp
+            .chunks_exact(sw)
+            .zip(data.chunks_exact_mut(w))
+            .take(y1)
+            .skip(y0)
+        {
             // Interior columns need no clamping.
             let inner = ((sw - 1) / 2).min(w);
             for x in 1..inner {
@@ -207,6 +219,40 @@ impl Pyramid {
         let mut levels = vec![FloatImage::from_gray(g)];
         while levels.len() < n.max(1) {
             let next = levels[levels.len() - 1].half();
+            if next.width < 16 || next.height < 16 {
+                break;
+            }
+            levels.push(next);
+        }
+        Pyramid { levels }
+    }
+
+    /// [`Pyramid::new`] computed only in the rows `rows` = [y0, y1) of the
+    /// full image (pixels) and as much of the coarser levels as they
+    /// support: within those rows, shrunk by one row per level, the levels
+    /// equal [`Pyramid::new`]'s; the other rows are zero. For work that
+    /// stays inside a band of the image (the dense stage's object), at a
+    /// fraction of the cost.
+    pub fn new_rows(g: &GrayImage, n: usize, rows: [usize; 2]) -> Pyramid {
+        let (w, h) = (g.width() as usize, g.height() as usize);
+        let (y0, y1) = (rows[0].min(h), rows[1].clamp(rows[0].min(h), h));
+        let mut data = vec![0f32; w * h];
+        for (o, &v) in data[y0 * w..y1 * w]
+            .iter_mut()
+            .zip(&g.as_raw()[y0 * w..y1 * w])
+        {
+            *o = v as f32;
+        }
+        let mut levels = vec![FloatImage {
+            width: w,
+            height: h,
+            data,
+        }];
+        let (mut lo, mut hi) = (y0, y1);
+        while levels.len() < n.max(1) {
+            // Output row y reads input rows 2y - 1 ..= 2y + 1.
+            (lo, hi) = (lo.div_ceil(2) + 1, hi.saturating_sub(1) / 2);
+            let next = levels[levels.len() - 1].half_rows(lo, hi.max(lo));
             if next.width < 16 || next.height < 16 {
                 break;
             }
@@ -795,6 +841,40 @@ mod tests {
                 + 40.0 * ((x * 0.05 + y * 0.08).sin());
             image::Luma([v.clamp(0.0, 255.0) as u8])
         })
+    }
+
+    #[test]
+    fn a_pyramid_of_a_band_of_rows_equals_the_whole_one_inside_the_band() {
+        let g = blobs(0.3, 0.7);
+        let full = Pyramid::new(&g, 3);
+        for rows in [[0, 120], [17, 83], [40, 41], [90, 200]] {
+            let band = Pyramid::new_rows(&g, 3, rows);
+            assert_eq!(band.levels.len(), full.levels.len());
+            let (mut lo, mut hi) = (rows[0].min(120), rows[1].min(120));
+            for (l, (b, f)) in band.levels.iter().zip(&full.levels).enumerate() {
+                assert_eq!((b.width, b.height), (f.width, f.height));
+                for y in 0..f.height {
+                    let (rb, rf) = (
+                        &b.data[y * b.width..(y + 1) * b.width],
+                        &f.data[y * f.width..(y + 1) * f.width],
+                    );
+                    if (lo..hi).contains(&y) {
+                        assert_eq!(rb, rf, "level {l} row {y} of band {rows:?}");
+                    } else {
+                        assert!(
+                            rb.iter().all(|v| *v == 0.0),
+                            "level {l} row {y} outside {rows:?}"
+                        );
+                    }
+                }
+                (lo, hi) = (lo.div_ceil(2) + 1, hi.saturating_sub(1) / 2);
+            }
+        }
+        // The whole image as the band is the whole pyramid.
+        assert_eq!(
+            Pyramid::new_rows(&g, 3, [0, 120]).levels[0].data,
+            full.levels[0].data
+        );
     }
 
     #[test]
