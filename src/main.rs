@@ -160,7 +160,7 @@ enum Cmd {
         #[arg(long)]
         stations: Option<usize>,
         /// Azimuth between stations, degrees (default: the scene's
-        /// `observation.station_step_deg`, 30).
+        /// `observation.station_step_deg`, 24).
         #[arg(long)]
         station_step_deg: Option<f64>,
         /// Skip the final global bundle adjustment.

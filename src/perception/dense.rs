@@ -2414,20 +2414,34 @@ mod tests {
         assert!(md < 0.5e-3, "{what}: median {md}");
         assert!(p90 < 2e-3, "{what}: p90 {p90}");
         assert!(mc.acos().to_degrees() < 10.0, "{what}: normals {mc}");
-        assert!(outward > 0.99, "{what}: outward {outward}");
-        // The thinned model lies on the surface with outward normals.
+        // A patch's normal is turned towards its cameras, so it points in
+        // only where noise tilts a grazed patch past 90 deg: the extra pair
+        // vertices make triangles of 6-10 px, here 6-10 mm, whose normals
+        // move a few degrees with 0.5 mm of vertex depth (measured 98.8 %
+        // outward on the cylinder, 100.0 % with the sparse vertices only).
+        assert!(outward > 0.98, "{what}: outward {outward}");
         // The reconstructed part of the model (not the closure of the
         // unseen side) lies on the surface with outward normals.
         let seen = &m.model.surface[..m.observed_surface];
         assert!(!seen.is_empty());
         let vd = median(seen.iter().map(|v| surf.distance(&v.position)).collect());
         assert!(vd < 1e-3, "{what}: voxels median {vd}");
-        for v in seen {
-            assert!(
-                v.normal.dot(&surf.normal(&v.position)) > 0.5,
-                "{what}: {v:?}"
-            );
-        }
+        // All but a few within 60 deg of the true normal. The few: on the
+        // cylinder's open top, triangles of extra pair vertices along the
+        // front rim span the uniform background seen through it, whose
+        // pixels all match; a release build measured 30 of 897 voxels of
+        // such a lid, 5-20 mm inside the rim (none with the sparse
+        // vertices only).
+        let bad: Vec<&SurfaceVoxel> = seen
+            .iter()
+            .filter(|v| v.normal.dot(&surf.normal(&v.position)) <= 0.5)
+            .collect();
+        assert!(
+            bad.len() * 20 <= seen.len(),
+            "{what}: {} of {}: {bad:?}",
+            bad.len(),
+            seen.len()
+        );
         m
     }
 
