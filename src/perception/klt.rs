@@ -206,6 +206,20 @@ impl FloatImage {
     }
 }
 
+/// The rows [lo, hi) of the next coarser level that the rows [lo, hi) of
+/// a level `height` rows high determine: output row y reads input rows
+/// 2y - 1 ..= 2y + 1, the edge rows repeated at the image's borders.
+fn coarser_band(lo: usize, hi: usize, height: usize) -> (usize, usize) {
+    let next = (height / 2).max(1);
+    let lo = if lo == 0 { 0 } else { lo.div_ceil(2) + 1 };
+    let hi = if hi >= height {
+        next
+    } else {
+        hi.saturating_sub(1) / 2
+    };
+    (lo, hi)
+}
+
 /// An image pyramid: level 0 is the full image.
 #[derive(Clone, Debug)]
 pub struct Pyramid {
@@ -229,7 +243,8 @@ impl Pyramid {
 
     /// [`Pyramid::new`] computed only in the rows `rows` = [y0, y1) of the
     /// full image (pixels) and as much of the coarser levels as they
-    /// support: within those rows, shrunk by one row per level, the levels
+    /// support: within those rows (at each coarser level, half of them and
+    /// a row less at an edge of the band inside the image) the levels
     /// equal [`Pyramid::new`]'s; the other rows are zero. For work that
     /// stays inside a band of the image (the dense stage's object), at a
     /// fraction of the cost.
@@ -250,8 +265,7 @@ impl Pyramid {
         }];
         let (mut lo, mut hi) = (y0, y1);
         while levels.len() < n.max(1) {
-            // Output row y reads input rows 2y - 1 ..= 2y + 1.
-            (lo, hi) = (lo.div_ceil(2) + 1, hi.saturating_sub(1) / 2);
+            (lo, hi) = coarser_band(lo, hi, levels[levels.len() - 1].height);
             let next = levels[levels.len() - 1].half_rows(lo, hi.max(lo));
             if next.width < 16 || next.height < 16 {
                 break;
@@ -261,6 +275,12 @@ impl Pyramid {
         Pyramid { levels }
     }
 }
+
+/// The tracker's pyramids cover the object window's and the tracks' rows
+/// and this many pixels above and below, px: a track moves a few pixels
+/// per frame, and LK's window at the coarsest of three levels reaches
+/// 4 x 8 px round it.
+const TRACK_BAND_MARGIN_PX: f32 = 64.0;
 
 /// Settings of the tracker.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -729,7 +749,25 @@ impl Tracker {
     /// Tracks alive features into frame `index` and replenishes them inside
     /// `roi` ([x0, y0, x1, y1] pixels; the whole image if None).
     pub fn process(&mut self, index: usize, gray: &GrayImage, roi: Option<[f32; 4]>) -> FrameStats {
-        let pyr = Pyramid::new(gray, self.cfg.levels);
+        // With a window, the pyramid is built over the rows that the
+        // window and the alive tracks span, and a margin: all that the
+        // tracking and the detection read.
+        let pyr = match roi {
+            Some(r) => {
+                let (lo, hi) = self
+                    .tracks
+                    .iter()
+                    .filter(|t| t.alive)
+                    .filter_map(|t| t.points.last())
+                    .fold((r[1], r[3]), |(lo, hi), p| (lo.min(p.1[1]), hi.max(p.1[1])));
+                let band = [
+                    (lo - TRACK_BAND_MARGIN_PX).max(0.0) as usize,
+                    (hi + TRACK_BAND_MARGIN_PX).max(0.0) as usize + 1,
+                ];
+                Pyramid::new_rows(gray, self.cfg.levels, band)
+            }
+            None => Pyramid::new(gray, self.cfg.levels),
+        };
         let mut stats = FrameStats::default();
         if let Some((_, prev)) = &self.prev {
             let alive: Vec<usize> = (0..self.tracks.len())
@@ -867,14 +905,14 @@ mod tests {
                         );
                     }
                 }
-                (lo, hi) = (lo.div_ceil(2) + 1, hi.saturating_sub(1) / 2);
+                (lo, hi) = coarser_band(lo, hi, f.height);
             }
         }
         // The whole image as the band is the whole pyramid.
-        assert_eq!(
-            Pyramid::new_rows(&g, 3, [0, 120]).levels[0].data,
-            full.levels[0].data
-        );
+        let whole = Pyramid::new_rows(&g, 3, [0, 120]);
+        for (b, f) in whole.levels.iter().zip(&full.levels) {
+            assert_eq!(b.data, f.data);
+        }
     }
 
     #[test]
