@@ -548,6 +548,14 @@ impl Cam {
     }
 }
 
+/// Distance of pixel `q` of frame B from the epipolar line of pixel `p`
+/// of frame A (`f` from [`fundamental`]), px.
+#[inline]
+fn epipolar_distance(f: &Matrix3<f64>, p: [f64; 2], q: [f64; 2]) -> f64 {
+    let l = f * Vector3::new(p[0], p[1], 1.0);
+    (l.x * q[0] + l.y * q[1] + l.z).abs() / l.x.hypot(l.y).max(1e-12)
+}
+
 /// Motion stereo: the midpoint of the closest approach of the rays
 /// through pixel `pa` of camera `a` and pixel `pb` of camera `b` (world,
 /// m); None when the rays are parallel or it lies behind either camera.
@@ -704,9 +712,7 @@ fn patch_pair(
                     continue;
                 }
                 // (a) Q near P's epipolar line.
-                let l = f * Vector3::new(x, y, 1.0);
-                let dist = (l.x * qx + l.y * qy + l.z).abs() / l.x.hypot(l.y).max(1e-12);
-                if dist > cfg.epipolar_px {
+                if epipolar_distance(&f, [x, y], [qx, qy]) > cfg.epipolar_px {
                     n.epipolar += 1;
                     x += step;
                     continue;
@@ -891,8 +897,7 @@ fn pair_vertices(
             continue;
         }
         let (p, q) = ([p[0] as f64, p[1] as f64], [q[0] as f64, q[1] as f64]);
-        let l = f * Vector3::new(p[0], p[1], 1.0);
-        if (l.x * q[0] + l.y * q[1] + l.z).abs() / l.x.hypot(l.y).max(1e-12) > cfg.epipolar_px {
+        if epipolar_distance(&f, p, q) > cfg.epipolar_px {
             continue;
         }
         let Some(x) = midpoint(&ca, &cb, p, q) else {
