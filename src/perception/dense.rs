@@ -615,14 +615,7 @@ fn patch_pair(
     if feats.len() < 3 {
         return n;
     }
-    let pts: Vec<delaunator::Point> = feats
-        .iter()
-        .map(|f| delaunator::Point {
-            x: f.0[0],
-            y: f.0[1],
-        })
-        .collect();
-    let tri = delaunator::triangulate(&pts);
+    let tri = delaunay_in_a(feats);
     let (ca, cb) = (Cam::new(k, cam_a), Cam::new(k, cam_b));
     let f = fundamental(k, cam_a, cam_b);
     let step = cfg.sample_step_px as f64;
@@ -753,6 +746,18 @@ fn patch_pair(
 /// world point (m).
 type Vertex = ([f64; 2], [f64; 2], Point3);
 
+/// The Delaunay triangulation of the vertices' frame-A pixels.
+fn delaunay_in_a(feats: &[Vertex]) -> delaunator::Triangulation {
+    let pts: Vec<delaunator::Point> = feats
+        .iter()
+        .map(|f| delaunator::Point {
+            x: f.0[0],
+            y: f.0[1],
+        })
+        .collect();
+    delaunator::triangulate(&pts)
+}
+
 /// Extra vertices for one pair ([`DenseConfig::pair_corners`]): corners of
 /// frame A inside the triangles of `feats` (the sparse vertices), each
 /// predicted in frame B by the affine transfer of its triangle, refined by
@@ -775,16 +780,9 @@ fn pair_vertices(
     if feats.len() < 3 || cfg.pair_corners == 0 {
         return (Vec::new(), 0);
     }
-    let pts: Vec<delaunator::Point> = feats
-        .iter()
-        .map(|f| delaunator::Point {
-            x: f.0[0],
-            y: f.0[1],
-        })
-        .collect();
-    let tri = delaunator::triangulate(&pts);
-    // Triangles a patch could use (short edges, not folded in B),
-    // bucketed by their bounding boxes in cells of CELL px.
+    let tri = delaunay_in_a(feats);
+    // The triangles not folded in B (any size: a prediction needs no
+    // patch), bucketed by their bounding boxes in cells of CELL px.
     const CELL: f64 = 32.0;
     let (w, h) = (k.width as f64, k.height as f64);
     let (gw, gh) = ((w / CELL).ceil() as usize, (h / CELL).ceil() as usize);
