@@ -10,12 +10,7 @@ use graspbed::{run_trial, scene, sim::SimWorld, TrialOptions};
 #[test]
 fn base_drives_with_the_arm_on_it_and_odometry_tracks_it() {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(common::paper_scene("box"))
-        .unwrap()
-        .replace(
-            "grip_force_n = 15.0",
-            "grip_force_n = 15.0\nodometry_slip_frac = 0.05",
-        );
+    let text = common::slipping_box_text(0.05);
     let p = common::write_scene(
         dir.path(),
         &text.replace(
@@ -54,12 +49,7 @@ fn base_drives_with_the_arm_on_it_and_odometry_tracks_it() {
 #[test]
 fn same_seed_same_drift_other_seed_other_drift() {
     let drive = |seed: u64| {
-        let text = std::fs::read_to_string(common::paper_scene("box"))
-            .unwrap()
-            .replace(
-                "grip_force_n = 15.0",
-                "grip_force_n = 15.0\nodometry_slip_frac = 0.05",
-            )
+        let text = common::slipping_box_text(0.05)
             .replace(
                 "base_pose = [0.0, 0.0, 0.0]",
                 "base_pose = [-0.5, 0.0, 0.0]",

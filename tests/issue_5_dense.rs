@@ -236,12 +236,7 @@ fn registering_the_stations_takes_back_odometry_slip() {
     // the first's; the planar ICP moves them back (measured: accuracy 1.26
     // -> 0.77 mm, completeness 71.7 -> 77.5 %, corrections 4.8 and 6.3 mm).
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(common::paper_scene("box"))
-        .unwrap()
-        .replace(
-            "grip_force_n = 15.0",
-            "grip_force_n = 15.0\nodometry_slip_frac = 0.03",
-        );
+    let text = common::slipping_box_text(0.03);
     let scene = common::write_scene(dir.path(), &text);
     let plain = reconstruct_line(&scene, dir.path(), &[]);
     let reg = reconstruct_line(&scene, dir.path(), &["--register-stations"]);

@@ -41,6 +41,17 @@ pub fn textureless_box_scene(dir: &Path) -> PathBuf {
     write_scene(dir, &text)
 }
 
+/// The text of the paper's box scene with the base's wheels slipping by
+/// `frac` (`odometry_slip_frac`).
+pub fn slipping_box_text(frac: f64) -> String {
+    std::fs::read_to_string(paper_scene("box"))
+        .unwrap()
+        .replace(
+            "grip_force_n = 15.0",
+            &format!("grip_force_n = 15.0\nodometry_slip_frac = {frac}"),
+        )
+}
+
 /// Copies the bar test mesh into `dir`.
 pub fn copy_bar(dir: &Path) {
     std::fs::copy(root().join("tests/data/bar.obj"), dir.join("bar.obj")).unwrap();
