@@ -7,8 +7,8 @@
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use graspbed::body::observe_scene;
 use graspbed::perception::klt::{KltConfig, Tracker};
-use graspbed::perception::observe::observe_scene;
 use graspbed::perception::reconstruct::{object_window, own_camera_pose};
 use graspbed::planning::observe::ObservationConfig;
 use graspbed::scene;

@@ -55,7 +55,7 @@ fn bench(c: &mut Criterion) {
             r.wrist_frame(&world, &poses, i).unwrap()
         })
     });
-    let ov = graspbed::render::sweep::overview_camera(&sc, 1280, 960);
+    let ov = graspbed::sweep::overview_camera(&sc, 1280, 960);
     g.bench_function("overview_1280x960", |b| {
         b.iter(|| r.render(&world, &poses, &ov, None).unwrap())
     });

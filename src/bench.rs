@@ -107,7 +107,7 @@ pub fn run_bench(
     for o in objects {
         let sc = load(o)?;
         let opts = ReconOptions::default();
-        let run = run_reconstruction(&sc, &mut renderer, &opts)?;
+        let run = run_reconstruction(&sc, &opts)?;
         let frames = run.observation.captures.len().max(1) as f64;
         // Tracking and the sparse reconstruction again on the same frames:
         // each figure is the fastest of five identical runs (the results

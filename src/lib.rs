@@ -8,7 +8,10 @@
 //! [`eval`] reads simulator ground truth.
 
 pub mod bench;
+pub mod body;
+pub mod episode;
 pub mod eval;
+pub mod map;
 pub mod math;
 pub mod mesh;
 pub mod model;
@@ -21,7 +24,10 @@ pub mod robot;
 pub mod scene;
 pub mod sim;
 pub mod suite;
+pub mod sweep;
+pub mod task;
 pub mod trial;
+pub mod truth;
 
 pub use eval::Outcome;
 pub use scene::Scene;

@@ -447,7 +447,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
         } => {
             let sc = scene::load(&path)?;
             let t0 = std::time::Instant::now();
-            let opts = graspbed::render::sweep::SweepOptions {
+            let opts = graspbed::sweep::SweepOptions {
                 observation: graspbed::planning::observe::ObservationConfig {
                     frames,
                     // The whole path takes as long as the scene's full
@@ -461,7 +461,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 depth: !no_depth,
                 ..Default::default()
             };
-            let rep = graspbed::render::sweep::render_sweep(&sc, &out, &opts)
+            let rep = graspbed::sweep::render_sweep(&sc, &out, &opts)
                 .with_context(|| format!("rendering {}", path.display()))?;
             eprintln!(
                 "{}: overview + {} wrist frames in {} ({:.1} s) on {} ({})",
@@ -486,10 +486,13 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 frames: frames.unwrap_or(sc.observation.frames),
                 ..sc.observation
             };
-            let (_, o) = graspbed::perception::observe::observe_scene(&sc, &cfg)
+            let (robot, o) = graspbed::body::observe_scene(&sc, &cfg)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let truths = robot
+                .frame_truths(o.captures.iter().map(|c| c.seq))
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             let mut records = Vec::new();
-            for c in &o.captures {
+            for (c, t) in o.captures.iter().zip(&truths) {
                 let name = format!("frame_{:03}.png", c.index);
                 let p = out.join(&name);
                 c.image
@@ -498,10 +501,10 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     .with_context(|| format!("writing {}", p.display()))?;
                 let cam = graspbed::render::ViewCamera {
                     intrinsics: c.image.intrinsics,
-                    world_from_cam: c.truth.world_from_cam,
+                    world_from_cam: t.frame.world_from_cam,
                     near_m: sc.render.near_m,
                 };
-                let rec = graspbed::render::sweep::pose_record(
+                let rec = graspbed::sweep::pose_record(
                     c.index,
                     name,
                     None,
@@ -553,7 +556,6 @@ fn real_main() -> anyhow::Result<ExitCode> {
             kinematic_prior_mm,
             kinematic_prior_deg,
         } => {
-            let mut r = graspbed::render::Renderer::shared()?;
             let mut failed = false;
             for path in &scenes {
                 let t0 = std::time::Instant::now();
@@ -636,7 +638,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 opts.dense
                     .validate()
                     .map_err(|e| anyhow::anyhow!("--vote-visibility-floor: {e}"))?;
-                match graspbed::reconstruction::run_reconstruction(&sc, &mut r, &opts) {
+                match graspbed::reconstruction::run_reconstruction(&sc, &opts) {
                     Ok(run) => {
                         let summary = run.summary(&sc.name, t0.elapsed().as_secs_f64());
                         if no_images {
@@ -646,6 +648,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                         }
                         .map_err(|e| anyhow::anyhow!(e))?;
                         if !no_images {
+                            let mut r = graspbed::render::Renderer::shared()?;
                             if let Some(img) =
                                 graspbed::reconstruction::render_model_image(&sc, &mut r, &run)
                                     .map_err(|e| anyhow::anyhow!("rendering the model: {e}"))?

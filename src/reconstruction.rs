@@ -5,61 +5,36 @@
 //! perception side ([`crate::perception`]) sees only the sensors; the
 //! truth enters in [`crate::eval::recon`] alone.
 
-use std::path::Path;
-use std::time::Instant;
+//! The reconstruction job on one scene (paper 3.3, end to end): settle,
+//! then the brain's [`crate::episode::perceive`] through the simulated
+//! robot (localise with the laser, observe with the wrist camera, track,
+//! reconstruct sparse, then dense), then the evaluation of what it made
+//! against the simulator's truth (world side: [`crate::eval::recon`],
+//! [`crate::eval::dense`]).
 
+use std::path::Path;
+
+use crate::body::{CaptureTruth, SimCamera, SimRobot};
 use crate::eval::dense::{evaluate_dense_samples, DenseEval, SurfaceSample};
 use crate::eval::recon::{evaluate, ReconEval};
-use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel, DenseStatus};
-use crate::perception::klt::KltConfig;
-use crate::perception::observe::{observe, Observation};
-use crate::perception::reconstruct::{
-    input_from_observation, reconstruct, track_observation, ReconStatus, ReconstructConfig,
-    SparseModel, Tracked,
-};
-use crate::planning::motion::NoObserver;
-use crate::planning::observe::ObservationConfig;
+use crate::perception::dense::{DenseModel, DenseStatus};
+use crate::perception::observe::Observation;
+use crate::perception::reconstruct::{ReconStatus, SparseModel, Tracked};
 use crate::render::Renderer;
 use crate::scene::Scene;
 use crate::sim::SimWorld;
+use crate::truth::StepMonitor;
 
-/// Settings of the job.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct ReconOptions {
-    /// The observation path.
-    pub observation: ObservationConfig,
-    /// The tracker.
-    pub klt: KltConfig,
-    /// Half the side of the feature window around the target, px.
-    /// 0 means the default 140.
-    pub window_half_px: f64,
-    /// The reconstruction.
-    pub reconstruct: ReconstructConfig,
-    /// The dense stage.
-    pub dense: DenseConfig,
-    /// Skip the dense stage (sparse only).
-    pub sparse_only: bool,
-}
+pub use crate::episode::{fk_consistency_mm, ReconOptions, STATION_FK_RMS_MAX_MM};
 
-impl ReconOptions {
-    /// Half the side of the feature window, px (`window_half_px`, or 140).
-    pub fn window_half(&self) -> f64 {
-        if self.window_half_px > 0.0 {
-            self.window_half_px
-        } else {
-            140.0
-        }
-    }
-}
-
-/// One further observation station (see
-/// [`ObservationConfig::stations`]): where the base went and what it
-/// saw there, reconstructed on its own.
+/// One further observation station with its evaluation.
 pub struct StationRun {
     /// The pose the base drove to (odometry frame = world frame).
     pub goal: crate::math::Pose2,
     /// Its frames and the laser's answer there.
     pub observation: Observation,
+    /// What the renderer knew of each of its frames (evaluation only).
+    pub truths: Vec<CaptureTruth>,
     /// Its tracks.
     pub tracked: Tracked,
     /// Its sparse model (world frame, from the robot's own camera poses).
@@ -67,8 +42,7 @@ pub struct StationRun {
     /// That model against the truth.
     pub eval: ReconEval,
     /// First frame of its sequence in the dense stage's merged frames
-    /// (None: not merged: its sparse reconstruction failed, or its cameras
-    /// left the arm's FK path by more than [`STATION_FK_RMS_MAX_MM`]).
+    /// (None: not merged, see [`crate::episode::Station::merged_from`]).
     pub merged_from: Option<usize>,
     /// Simulated time driving there (arm stowed, drive), s.
     pub drive_sim_s: f64,
@@ -78,32 +52,13 @@ pub struct StationRun {
     pub fk_rms_mm: Option<f64>,
 }
 
-/// A further station whose cameras lie farther than this (RMS) from the
-/// arm's own FK camera path is not merged, mm: its reconstruction diverged
-/// (with the default 2 mm kinematic prior, good sequences stay within a few
-/// mm).
-pub const STATION_FK_RMS_MAX_MM: f64 = 10.0;
-
-/// RMS distance of a sparse model's camera centres from the robot's own
-/// FK camera centres over the frames that have both, mm (None: fewer than
-/// three). Robot-side: both come from the robot's sensors, so a station
-/// can be checked without the truth.
-pub fn fk_consistency_mm(model: &SparseModel, own: &[Option<crate::math::Iso3>]) -> Option<f64> {
-    let d: Vec<f64> = model
-        .world_from_cam
-        .iter()
-        .zip(own)
-        .filter_map(|(m, o)| {
-            Some((m.as_ref()?.translation.vector - o.as_ref()?.translation.vector).norm_squared())
-        })
-        .collect();
-    (d.len() >= 3).then(|| (d.iter().sum::<f64>() / d.len() as f64).sqrt() * 1e3)
-}
-
 /// Everything the job produced.
 pub struct ReconRun {
     /// Frames and the laser's answer.
     pub observation: Observation,
+    /// What the renderer knew of each first-station frame (evaluation
+    /// only), in capture order.
+    pub truths: Vec<CaptureTruth>,
     /// The tracks.
     pub tracked: Tracked,
     /// The model.
@@ -130,226 +85,98 @@ pub struct ReconRun {
     pub perception_s: f64,
 }
 
-/// Runs the job on a loaded scene with the given renderer. Errors name the
-/// stage (localisation, observation); a reconstruction that fails returns
-/// its status in the model instead.
-pub fn run_reconstruction(
-    scene: &Scene,
-    renderer: &mut Renderer,
-    opts: &ReconOptions,
-) -> Result<ReconRun, String> {
-    let mut sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
-    crate::trial::settle(&mut sim, scene.physics.settle_s, &mut NoObserver)
-        .map_err(|e| e.to_string())?;
-    reconstruct_in(scene, &mut sim, renderer, opts, &mut NoObserver)
+/// Runs the job on a fresh world of `scene`: builds and settles it, with
+/// the shared renderer as the wrist camera. Errors name the stage
+/// (localisation, observation); a reconstruction that fails returns its
+/// status in the model instead.
+pub fn run_reconstruction(scene: &Scene, opts: &ReconOptions) -> Result<ReconRun, String> {
+    let mut robot = SimRobot::settled(scene)?;
+    reconstruct_in(scene, &mut robot, opts)
 }
 
-/// The job on a world that has already settled (an episode's): observes
-/// with `sim`'s robot (the arm ends where the observation path ends),
-/// reconstructs, evaluates. Errors start with the stage (`localise:`,
-/// `observe:`).
-pub fn reconstruct_in(
+/// The job on a robot whose world has already settled (an episode's): the
+/// brain perceives through `robot` (the arm ends where the observation
+/// path ends), then what it made is evaluated against the truth. Errors
+/// start with the stage (`localise:`, `observe:`).
+pub fn reconstruct_in<M: StepMonitor>(
     scene: &Scene,
-    sim: &mut SimWorld,
-    renderer: &mut Renderer,
+    robot: &mut SimRobot<M>,
     opts: &ReconOptions,
-    observer: &mut dyn crate::planning::motion::ExecObserver,
 ) -> Result<ReconRun, String> {
-    let t0 = Instant::now();
-    let world = renderer.load_scene(scene).map_err(|e| e.to_string())?;
-    let observation = observe(scene, sim, renderer, &world, &opts.observation, observer)?;
-    let observe_s = t0.elapsed().as_secs_f64();
-    let t1 = Instant::now();
-    let model_r = sim.model().clone();
-    let half = opts.window_half();
-    let tracked = track_observation(&observation, &model_r, &opts.klt, half);
-    let (model, fk_rms_mm) =
-        match input_from_observation(&observation, &model_r, &tracked.tracker.tracks) {
-            Some(input) => {
-                let m = reconstruct(&input, &opts.reconstruct);
-                let r = fk_consistency_mm(&m, &input.own_cams);
-                (m, r)
-            }
-            None => return Err("observe: no frames captured".into()),
-        };
-    let mut perception_s = t1.elapsed().as_secs_f64();
+    if robot.camera_mut().is_none() {
+        robot.set_camera(SimCamera::new(scene)?);
+    }
+    let task = scene.task();
+    let p = crate::episode::perceive(robot, &task, opts)?;
     let obj = scene
         .objects
         .first()
         .ok_or("the scene has no target object")?;
-    // Further stations: stow the arm, drive, observe and reconstruct again.
-    let mut stations = Vec::new();
-    let mut station_failures = Vec::new();
-    let mut observe_s = observe_s;
-    let found = match &observation.localised {
-        crate::perception::localise::Localised::Found { centre_xy, .. } => Some(*centre_xy),
-        crate::perception::localise::Localised::NotFound { .. } => None,
-    };
-    if let (true, ReconStatus::Ok, Some(centre)) =
-        (opts.observation.stations > 1, &model.status, found)
-    {
-        let start = observation
-            .captures
-            .first()
-            .map_or_else(|| sim.odometry(), |c| c.odometry);
-        let map = crate::trial::base_map(scene);
-        let free = |x: f64, y: f64| {
-            map.cell_of(x, y)
-                .is_some_and(|(i, j)| !map.is_occupied(i, j))
-        };
-        for (k, goal) in opts
-            .observation
-            .station_poses(start, centre, &free)
-            .into_iter()
-            .enumerate()
-            .skip(1)
-        {
-            let Some(goal) = goal else {
-                station_failures.push(format!(
-                    "station {k}: no free place for the base within {:.0} mm behind its pose {:+.0} deg about the object",
-                    crate::planning::observe::STATION_BACKOFF_M * 1e3,
-                    opts.observation.station_azimuth_deg(k)
-                ));
-                continue;
-            };
-            let t = Instant::now();
-            let sim_t0 = sim.time_s();
-            let q = sim.encoders();
-            let home = sim.model().home();
-            let drove = crate::planning::motion::stow(sim, &q, &home, observer).and_then(|_| {
-                crate::planning::drive::drive_to(sim, &map, goal, &Default::default(), observer)
-                    .map(|_| ())
-            });
-            if let Err(e) = drove {
-                station_failures.push(format!("station {k}: drive: {e}"));
-                observe_s += t.elapsed().as_secs_f64();
-                continue;
-            }
-            let drive_sim_s = sim.time_s() - sim_t0;
-            let obs = observe(scene, sim, renderer, &world, &opts.observation, observer);
-            observe_s += t.elapsed().as_secs_f64();
-            let obs = match obs {
-                Ok(o) => o,
-                Err(e) => {
-                    station_failures.push(format!("station {k}: {e}"));
-                    continue;
-                }
-            };
-            let t = Instant::now();
-            let tracked = track_observation(&obs, &model_r, &opts.klt, half);
-            let Some(input) = input_from_observation(&obs, &model_r, &tracked.tracker.tracks)
-            else {
-                station_failures.push(format!("station {k}: observe: no frames captured"));
-                continue;
-            };
-            let m = reconstruct(&input, &opts.reconstruct);
-            let fk_rms_mm = fk_consistency_mm(&m, &input.own_cams);
-            perception_s += t.elapsed().as_secs_f64();
-            let eval = evaluate(
-                &m,
-                &obs.captures,
-                &tracked.tracker.tracks,
-                &tracked.stats,
-                &obj.mesh,
-                &sim.truth_object_pose(0),
-            );
-            stations.push(StationRun {
-                goal,
-                observation: obs,
-                tracked,
-                model: m,
-                eval,
-                merged_from: None,
-                drive_sim_s,
-                fk_rms_mm,
-            });
-        }
+    let sim: &SimWorld = robot.sim();
+    let world_from_object = sim.truth_object_pose(0);
+    let truths = robot.frame_truths(p.observation.captures.iter().map(|c| c.seq))?;
+    let mut stations = Vec::with_capacity(p.stations.len());
+    for st in p.stations {
+        let st_truths = robot.frame_truths(st.observation.captures.iter().map(|c| c.seq))?;
+        let eval = evaluate(
+            &st.model,
+            &st_truths,
+            &st.tracked.tracker.tracks,
+            &st.tracked.stats,
+            &obj.mesh,
+            &world_from_object,
+        );
+        stations.push(StationRun {
+            goal: st.goal,
+            observation: st.observation,
+            truths: st_truths,
+            tracked: st.tracked,
+            model: st.model,
+            eval,
+            merged_from: st.merged_from,
+            drive_sim_s: st.drive_sim_s,
+            fk_rms_mm: st.fk_rms_mm,
+        });
     }
-    let t1 = Instant::now();
-    let dense_model = if model.status == ReconStatus::Ok && !opts.sparse_only {
-        // The stations' sequences one after another: frames, cameras and
-        // points (their measurements' frame indices shifted).
-        let mut grey: Vec<&image::GrayImage> =
-            observation.captures.iter().map(|c| &c.image.gray).collect();
-        let mut cams = model.world_from_cam.clone();
-        cams.resize(grey.len(), None);
-        let mut points = model.points.clone();
-        let mut starts = Vec::new();
-        for st in stations.iter_mut() {
-            if st.model.status != ReconStatus::Ok
-                || st.fk_rms_mm.is_none_or(|r| r > STATION_FK_RMS_MAX_MM)
-            {
-                continue;
-            }
-            let off = grey.len();
-            starts.push(off);
-            st.merged_from = Some(off);
-            grey.extend(st.observation.captures.iter().map(|c| &c.image.gray));
-            cams.extend(st.model.world_from_cam.iter().copied());
-            cams.resize(grey.len(), None);
-            points.extend(st.model.points.iter().map(|p| {
-                let mut p = p.clone();
-                for o in &mut p.observations {
-                    o.0 += off;
-                }
-                p
-            }));
-        }
-        let centre_xy = found;
-        let input = DenseInput {
-            intrinsics: observation.captures[0].image.intrinsics,
-            images: &grey,
-            world_from_cam: &cams,
-            points: &points,
-            // The known map's table under the object's given position.
-            support_z: crate::trial::support_height(scene),
-            centre_xy,
-            sequence_starts: &starts,
-        };
-        Some(dense(&input, &opts.dense))
-    } else {
-        None
-    };
-    perception_s += t1.elapsed().as_secs_f64();
-
-    let dense_eval_samples = dense_model
+    let dense_eval_samples = p
+        .dense
         .as_ref()
         .filter(|d| d.status == DenseStatus::Ok)
         .map(|d| {
             // Every frame the robot took (a station that failed saw the
             // surface too).
-            let all: Vec<&crate::perception::observe::Capture> = observation
-                .captures
+            let all: Vec<&CaptureTruth> = truths
                 .iter()
-                .chain(stations.iter().flat_map(|s| &s.observation.captures))
+                .chain(stations.iter().flat_map(|s| &s.truths))
                 .collect();
-            evaluate_dense_samples(d, &all, &obj.mesh, &sim.truth_object_pose(0))
+            evaluate_dense_samples(d, &all, &obj.mesh, &world_from_object)
         });
     let (dense_eval, dense_samples) = match dense_eval_samples {
         Some((e, s)) => (Some(e), s),
         None => (None, Vec::new()),
     };
     let eval = evaluate(
-        &model,
-        &observation.captures,
-        &tracked.tracker.tracks,
-        &tracked.stats,
+        &p.model,
+        &truths,
+        &p.tracked.tracker.tracks,
+        &p.tracked.stats,
         &obj.mesh,
-        &sim.truth_object_pose(0),
+        &world_from_object,
     );
     Ok(ReconRun {
-        observation,
-        tracked,
-        model,
+        observation: p.observation,
+        truths,
+        tracked: p.tracked,
+        model: p.model,
         eval,
-        dense: dense_model,
+        dense: p.dense,
         dense_eval,
         dense_samples,
-        fk_rms_mm,
+        fk_rms_mm: p.fk_rms_mm,
         stations,
-        station_failures,
-        observe_s,
-        perception_s,
+        station_failures: p.station_failures,
+        observe_s: p.observe_s,
+        perception_s: p.perception_s,
     })
 }
 
@@ -359,11 +186,10 @@ impl ReconRun {
     /// of 0.1 m radius from its pose at the first capture, mm.
     pub fn object_moved_mm(&self) -> Option<f64> {
         let poses: Vec<crate::math::Iso3> = self
-            .observation
-            .captures
+            .truths
             .iter()
-            .chain(self.stations.iter().flat_map(|s| &s.observation.captures))
-            .filter_map(|c| c.truth_world_from_object)
+            .chain(self.stations.iter().flat_map(|s| &s.truths))
+            .filter_map(|c| c.world_from_object)
             .collect();
         let first = poses.first()?;
         Some(

@@ -6,14 +6,16 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::time::Instant;
 
+use crate::body::{SimCamera, SimRobot};
 use crate::eval::judge::{Judge, JudgeCriteria};
 use crate::eval::oracle::oracle_grasp;
 use crate::eval::outcome::{GraspSummary, Outcome};
-use crate::planning::grasp_plan::{plan, PlannerConfig, RobotContext, Search};
-use crate::planning::motion::{execute_grasp, ExecObserver, Phase};
+use crate::planning::grasp_plan::{PlannerConfig, Search};
 use crate::planning::Grasp;
 use crate::scene::Scene;
-use crate::sim::{SimError, SimWorld};
+use crate::sim::SimWorld;
+
+pub use crate::episode::GraspEdit;
 
 /// Where the grasp comes from.
 #[derive(
@@ -43,10 +45,6 @@ impl ModelSource {
         }
     }
 }
-
-/// A hook that changes the planned grasp before execution (tests use it
-/// to make deliberately bad grasps).
-pub type GraspEdit = dyn Fn(&Grasp) -> Grasp + Sync;
 
 /// Options of one trial.
 pub struct TrialOptions<'a> {
@@ -107,37 +105,21 @@ fn summary(g: &Grasp, r: &crate::planning::motion::ExecReport) -> GraspSummary {
 }
 
 /// Height of the surface the target object stands on, from the scene's
-/// KNOWN map (the table whose footprint holds the object's given position,
-/// else the floor). Map knowledge, not simulator truth.
+/// KNOWN map under the task's target hint (the table whose footprint
+/// holds it, else the floor). Map knowledge, not simulator truth.
 pub fn support_height(scene: &Scene) -> Option<f64> {
-    let o = scene.objects.first()?;
-    let p = o.world_from_object.translation.vector;
-    let mut best: Option<f64> = None;
-    for t in &scene.tables {
-        let top = t.top_z();
-        let probe = crate::math::Point3::new(p.x, p.y, top - 1e-3);
-        if t.contains(&probe, 0.0) && top <= p.z + 0.05 {
-            best = Some(best.map_or(top, |b: f64| b.max(top)));
-        }
-    }
-    best.or(scene.floor_friction.map(|_| 0.0))
+    scene.task().support_height()
 }
 
 /// The known map as the base planner sees it: furniture inflated by the
 /// base's circumscribed radius.
 pub fn base_map(scene: &Scene) -> crate::planning::base_path::OccupancyGrid {
-    let robot = &scene.robot.model;
-    let radius = robot.base_half_extents[0].hypot(robot.base_half_extents[1]);
-    crate::planning::base_path::OccupancyGrid::from_scene(scene, radius)
+    scene.task().base_map()
 }
 
 /// The planner settings with the scene's approach and lift distances.
 pub fn planner_config(cfg: &PlannerConfig, scene: &Scene) -> PlannerConfig {
-    PlannerConfig {
-        approach_m: scene.trial.approach_m,
-        lift_m: scene.trial.lift_m,
-        ..cfg.clone()
-    }
+    crate::episode::planner_config(cfg, &scene.task())
 }
 
 /// The oracle model source: the target's TRUE mesh at its TRUE pose now
@@ -157,26 +139,23 @@ pub fn oracle_voxel_model(
     )
 }
 
-/// Scenario set-up, not a robot decision: lets the world settle with the
-/// arm holding its pose until the objects are still (0.25 s below 5 mm/s,
-/// read from simulator truth) or `max_s` passes.
-pub fn settle(sim: &mut SimWorld, max_s: f64, obs: &mut dyn ExecObserver) -> Result<(), SimError> {
-    let need = (0.25 / sim.dt()).ceil() as usize;
-    let max_steps = (max_s / sim.dt()).ceil() as usize;
-    let min_steps = (0.3 / sim.dt()).ceil() as usize;
-    let mut still = 0;
-    for k in 0..max_steps {
-        sim.step()?;
-        obs.on_step(sim, Phase::Settle);
-        let moving = (0..sim.objects.len()).any(|i| sim.truth_object_speed(i) > 0.005);
-        still = if moving { 0 } else { still + 1 };
-        if still >= need && k >= min_steps {
-            break;
+/// Wall time per stage, added up under each name.
+struct StageClock(Instant);
+
+impl StageClock {
+    /// Adds the time since the last lap to `name` in `out.stage_s`.
+    fn lap(&mut self, out: &mut Outcome, name: &str) {
+        let dt = self.0.elapsed().as_secs_f64();
+        match out.stage_s.iter_mut().find(|(n, _)| n == name) {
+            Some(e) => e.1 += dt,
+            None => out.stage_s.push((name.to_string(), dt)),
         }
+        self.0 = Instant::now();
     }
-    obs.on_phase_end(sim, Phase::Settle);
-    Ok(())
 }
+
+/// The simulated robot of a trial: the judge watches every step.
+type TrialRobot = SimRobot<Judge>;
 
 fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<(), String> {
     let mut scene = scene.clone();
@@ -186,298 +165,210 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     if let Some(f) = opts.grip_force_n {
         scene.robot.grip_force_n = f;
     }
-    let mut sim = SimWorld::new(&scene).map_err(|e| e.to_string())?;
-    let mut judge = Judge::new(0, JudgeCriteria::default());
-    // One renderer per trial, made when first needed (observation, report
-    // images).
-    let mut renderer: Option<crate::render::Renderer> = None;
-    let mut mark = Instant::now();
-    // Wall time per stage, added up under each name.
-    let mut stage = |out: &mut Outcome, name: &str| {
-        let dt = mark.elapsed().as_secs_f64();
-        match out.stage_s.iter_mut().find(|(n, _)| n == name) {
-            Some(e) => e.1 += dt,
-            None => out.stage_s.push((name.to_string(), dt)),
-        }
-        mark = Instant::now();
-    };
-    let res = (|| -> Result<(), String> {
-        settle(&mut sim, scene.physics.settle_s, &mut judge).map_err(|e| e.to_string())?;
-        stage(out, "settle");
-        let target = &scene.objects[0];
-        // Candidate grasps (with the base pose each needs), best first.
-        let mut queue: Vec<(Grasp, Option<[f64; 3]>)> = Vec::new();
-        let mut summary_plan: Option<crate::eval::outcome::PlanSummary> = None;
-        // The voxel model (world frame) is built once; a re-plan after a
-        // base move reuses it.
-        let mut voxel_model: Option<crate::model::VoxelModel> = None;
-        match opts.model {
-            ModelSource::OracleDirect => {
-                out.planner = "none".into();
-                match oracle_grasp(
-                    &target.mesh,
-                    &sim.truth_object_pose(0),
-                    &scene.robot.model.gripper,
-                ) {
-                    Ok(g) => queue.push((g, None)),
-                    Err(reason) => {
-                        out.failure = Some(format!("plan: {reason}"));
-                        return Ok(());
-                    }
-                }
-            }
-            ModelSource::Oracle | ModelSource::Reconstructed => {
-                out.planner = opts.planner.name().into();
-                let (built, observed, eye) = if opts.model == ModelSource::Reconstructed {
-                    match reconstructed_model(
-                        &scene,
-                        &mut sim,
-                        opts,
-                        &mut judge,
-                        out,
-                        &mut renderer,
-                    )? {
-                        Some(m) => m,
-                        None => return Ok(()),
-                    }
-                } else {
-                    let m = oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default());
-                    let n = m.surface.len();
-                    (m, n, None)
-                };
-                stage(out, "model");
-                let model = voxel_model.insert(built);
-                let robot = &scene.robot.model;
-                let map = base_map(&scene);
-                let ctx = RobotContext {
-                    model: robot,
-                    base: sim.odometry(),
-                    q_now: sim.encoders(),
-                    map: Some(&map),
-                };
-                let cfg = planner_config(&opts.planner_config, &scene);
-                let p = plan(model, &ctx, &cfg, opts.planner);
-                stage(out, "plan");
-                summary_plan = Some(crate::eval::outcome::PlanSummary {
-                    search: p.search.name().into(),
-                    candidates: p.candidates,
-                    feasible: p.feasible(),
-                    rejected: p.rejected.clone(),
-                    best: p.best().map(|b| crate::eval::outcome::PlanBest {
-                        f1: b.f1,
-                        f2: b.f2,
-                        f3: b.f3.unwrap_or(f64::NAN),
-                        f: b.f.unwrap_or(f64::NAN),
-                        width_m: b.width_m,
-                        s: b.s,
-                        m: b.m,
-                        base: b.base,
-                    }),
-                    planning_ms: p.planning_ms,
-                    surface_voxels: model.surface.len(),
-                    solid_voxels: model.solid.len(),
-                    p1_visited: p.p1_visited,
-                    ik_checks: p.ik_checks,
-                    fallbacks: 0,
-                    base_moved_m: 0.0,
-                    f_values: p.ranked.iter().filter_map(|c| c.f).take(500).collect(),
-                });
-                // Evaluated candidates first, then the ones the bound pruned
-                // (fallbacks when execution finds the best unreachable).
-                for c in &p.ranked {
-                    let g = if c.flipped {
-                        c.grasp.flipped()
-                    } else {
-                        c.grasp
-                    };
-                    queue.push((g, c.base));
-                }
-                if let Some(dir) = &opts.artifacts {
-                    let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.0).collect();
-                    let r = renderer_in(&mut renderer).and_then(|r| {
-                        crate::reconstruction::model_image(&scene, r, model, observed, &top, eye)
-                    });
-                    save_artifact(out, dir, "model.png", r);
-                    stage(out, "images");
-                }
-                if queue.is_empty() {
-                    out.plan = summary_plan;
-                    out.failure = Some(format!(
-                        "plan: no feasible grasp among {} candidates (rejected: {})",
-                        p.candidates,
-                        p.rejected
-                            .iter()
-                            .map(|(k, v)| format!("{k} {v}"))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ));
-                    return Ok(());
-                }
-            }
-        }
-        let mut fallbacks = 0;
-        let mut base_moved = 0.0;
-        let mut last_failure = None;
-        let mut executed = false;
-        let mut executed_grasp: Option<Grasp> = None;
-        // The best plan needs the base elsewhere: drive there on the known
-        // map, then plan again from where the base really stopped (its
-        // odometry), without moving again.
-        if let Some(Some(b)) = queue.first().map(|q| q.1) {
-            let robot = &scene.robot.model;
-            let map = base_map(&scene);
-            let start = sim.odometry();
-            let goal = crate::math::Pose2 {
-                x: b[0],
-                y: b[1],
-                yaw: b[2],
-            };
-            match crate::planning::drive::drive_to(
-                &mut sim,
-                &map,
-                goal,
-                &Default::default(),
-                &mut judge,
-            ) {
-                Ok(_) => {
-                    let end = sim.odometry();
-                    base_moved += (end.x - start.x).hypot(end.y - start.y);
-                    let model = match voxel_model.take() {
-                        Some(m) => m,
-                        None => oracle_voxel_model(&scene, &sim, opts.voxel_m, Default::default()),
-                    };
-                    let ctx = RobotContext {
-                        model: robot,
-                        base: end,
-                        q_now: sim.encoders(),
-                        map: None,
-                    };
-                    let cfg = planner_config(&opts.planner_config, &scene);
-                    let p = plan(&model, &ctx, &cfg, opts.planner);
-                    if let Some(s) = summary_plan.as_mut() {
-                        s.planning_ms += p.planning_ms;
-                        s.ik_checks += p.ik_checks;
-                    }
-                    queue = p
-                        .ranked
-                        .iter()
-                        .map(|c| {
-                            (
-                                if c.flipped {
-                                    c.grasp.flipped()
-                                } else {
-                                    c.grasp
-                                },
-                                None,
-                            )
-                        })
-                        .collect();
-                    if queue.is_empty() {
-                        last_failure = Some(
-                            "reach: no reachable grasp from where the base stopped".to_string(),
-                        );
-                    }
-                }
-                Err(reason) => {
-                    // The base cannot get there: fall back on the grasps
-                    // reachable from where it stands.
-                    last_failure = Some(format!("reach: drive: {reason}"));
-                    queue.retain(|q| q.1.is_none());
-                    fallbacks += 1;
-                }
-            }
-        }
-        for (grasp, _) in queue.into_iter().take(opts.max_attempts.max(1)) {
-            let grasp = match opts.grasp_edit {
-                Some(f) => f(&grasp),
-                None => grasp,
-            };
-            let report = execute_grasp(&mut sim, &grasp, &scene.trial, &mut judge)
-                .map_err(|e| e.to_string())?;
-            out.grasp = Some(summary(&grasp, &report));
-            if let Some(r) = &report.reach_failure {
-                fallbacks += 1;
-                last_failure = Some(format!("reach: {}: {}", r.stage, r.reason));
-                continue;
-            }
-            executed = true;
-            executed_grasp = Some(grasp);
-            break;
-        }
-        if let Some(p) = summary_plan.as_mut() {
-            p.fallbacks = fallbacks;
-            p.base_moved_m = base_moved;
-        }
-        out.plan = summary_plan;
-        if !executed {
-            out.failure = last_failure;
-            return Ok(());
-        }
-        stage(out, "execute");
-        let (lift, shake, failure) = judge.verdict();
-        out.lift = lift;
-        out.shake = shake;
-        out.success = failure.is_none();
-        out.failure = failure;
-        if let (true, Some(d), Some(g)) = (out.success, &scene.delivery, executed_grasp) {
-            let map = base_map(&scene);
-            let support = support_height(&scene).unwrap_or(0.0);
-            let rep = crate::planning::deliver::deliver(
-                &mut sim,
-                d,
-                &map,
-                &g,
-                support,
-                &mut crate::planning::motion::NoObserver,
-            )
-            .map_err(|e| e.to_string())?;
-            let j = crate::eval::judge::judge_delivery(&sim, &scene.objects[0].mesh, d, rep);
-            if !j.delivered {
-                out.success = false;
-                out.failure = Some(match &j.report.failure {
-                    Some(f) => f.clone(),
-                    None => format!(
-                        "deliver: the object ended {:.0} mm from the zone centre (radius {:.0} mm), {:.0} mm above its floor",
-                        j.distance_m * 1e3,
-                        d.zone_radius_m * 1e3,
-                        j.height_m * 1e3
-                    ),
-                });
-            }
-            out.delivery = Some(j);
-            stage(out, "deliver");
-        }
-        Ok(())
-    })();
-    out.sim_steps = sim.steps();
-    out.sim_time_s = sim.time_s();
+    let sim = SimWorld::new(&scene).map_err(|e| e.to_string())?;
+    let judge = Judge::new(0, JudgeCriteria::default());
+    // The wrist camera (renderer) is made when first needed (observation,
+    // report images).
+    let mut robot = SimRobot::new(sim, None, scene.seed, judge);
+    let mut clock = StageClock(Instant::now());
+    let res = episode_in(&scene, opts, &mut robot, out, &mut clock);
+    out.sim_steps = robot.sim().steps();
+    out.sim_time_s = robot.sim().time_s();
     if let Some(dir) = &opts.artifacts {
-        let r = renderer_in(&mut renderer).and_then(|r| {
-            let world = r.load_scene(&scene).map_err(|e| e.to_string())?;
-            let cam = crate::render::sweep::overview_camera(&scene, 640, 480);
-            r.render(
-                &world,
-                &crate::render::BodyPoses::from_sim(&sim),
-                &cam,
-                None,
-            )
-            .map(|f| f.image.rgb)
-            .map_err(|e| e.to_string())
+        let poses = crate::render::BodyPoses::from_sim(robot.sim());
+        let r = camera_in(&scene, &mut robot).and_then(|c| {
+            let cam = crate::sweep::overview_camera(&scene, 640, 480);
+            c.renderer
+                .render(&c.world, &poses, &cam, None)
+                .map(|f| f.image.rgb)
+                .map_err(|e| e.to_string())
         });
         save_artifact(out, dir, "lift.png", r);
-        stage(out, "images");
+        clock.lap(out, "images");
     }
     res
 }
 
-/// The trial's renderer, made on first use (on the shared GPU).
-fn renderer_in(
-    slot: &mut Option<crate::render::Renderer>,
-) -> Result<&mut crate::render::Renderer, String> {
-    if slot.is_none() {
-        *slot = Some(crate::render::Renderer::shared().map_err(|e| e.to_string())?);
+/// The plan's record in the outcome.
+fn plan_summary(
+    p: &crate::planning::grasp_plan::Plan,
+    model: &crate::model::VoxelModel,
+) -> crate::eval::outcome::PlanSummary {
+    crate::eval::outcome::PlanSummary {
+        search: p.search.name().into(),
+        candidates: p.candidates,
+        feasible: p.feasible(),
+        rejected: p.rejected.clone(),
+        best: p.best().map(|b| crate::eval::outcome::PlanBest {
+            f1: b.f1,
+            f2: b.f2,
+            f3: b.f3.unwrap_or(f64::NAN),
+            f: b.f.unwrap_or(f64::NAN),
+            width_m: b.width_m,
+            s: b.s,
+            m: b.m,
+            base: b.base,
+        }),
+        planning_ms: p.planning_ms,
+        surface_voxels: model.surface.len(),
+        solid_voxels: model.solid.len(),
+        p1_visited: p.p1_visited,
+        ik_checks: p.ik_checks,
+        fallbacks: 0,
+        base_moved_m: 0.0,
+        f_values: p.ranked.iter().filter_map(|c| c.f).take(500).collect(),
     }
-    slot.as_mut().ok_or_else(|| "no renderer".to_string())
+}
+
+/// The episode on a built world: settle, get the model (truth or the
+/// robot's own), plan, execute with fallbacks, judge, deliver. Ok with
+/// `out.failure` set when a stage fails; Err when the world broke.
+fn episode_in(
+    scene: &Scene,
+    opts: &TrialOptions,
+    robot: &mut TrialRobot,
+    out: &mut Outcome,
+    clock: &mut StageClock,
+) -> Result<(), String> {
+    robot
+        .settle(scene.physics.settle_s)
+        .map_err(|e| e.to_string())?;
+    clock.lap(out, "settle");
+    let task = scene.task();
+    let target = &scene.objects[0];
+    // Candidate grasps (with the base pose each needs), best first.
+    let mut queue: Vec<(Grasp, Option<[f64; 3]>)> = Vec::new();
+    let mut summary_plan: Option<crate::eval::outcome::PlanSummary> = None;
+    // The voxel model (world frame) is built once; a re-plan after a base
+    // move reuses it.
+    let mut voxel_model: Option<crate::model::VoxelModel> = None;
+    match opts.model {
+        ModelSource::OracleDirect => {
+            out.planner = "none".into();
+            match oracle_grasp(
+                &target.mesh,
+                &robot.sim().truth_object_pose(0),
+                &scene.robot.model.gripper,
+            ) {
+                Ok(g) => queue.push((g, None)),
+                Err(reason) => {
+                    out.failure = Some(format!("plan: {reason}"));
+                    return Ok(());
+                }
+            }
+        }
+        ModelSource::Oracle | ModelSource::Reconstructed => {
+            out.planner = opts.planner.name().into();
+            let (built, observed, eye) = if opts.model == ModelSource::Reconstructed {
+                match reconstructed_model(scene, robot, opts, out)? {
+                    Some(m) => m,
+                    None => return Ok(()),
+                }
+            } else {
+                let m = oracle_voxel_model(scene, robot.sim(), opts.voxel_m, Default::default());
+                let n = m.surface.len();
+                (m, n, None)
+            };
+            clock.lap(out, "model");
+            let model = voxel_model.insert(built);
+            let p =
+                crate::episode::plan_grasp(robot, &task, model, &opts.planner_config, opts.planner);
+            clock.lap(out, "plan");
+            summary_plan = Some(plan_summary(&p, model));
+            // Evaluated candidates first, then the ones the bound pruned
+            // (fallbacks when execution finds the best unreachable).
+            queue = crate::episode::grasp_queue(&p);
+            if let Some(dir) = &opts.artifacts {
+                let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.0).collect();
+                let r = camera_in(scene, robot).and_then(|c| {
+                    crate::reconstruction::model_image(
+                        scene,
+                        &mut c.renderer,
+                        model,
+                        observed,
+                        &top,
+                        eye,
+                    )
+                });
+                save_artifact(out, dir, "model.png", r);
+                clock.lap(out, "images");
+            }
+            if queue.is_empty() {
+                out.plan = summary_plan;
+                out.failure = Some(format!(
+                    "plan: no feasible grasp among {} candidates (rejected: {})",
+                    p.candidates,
+                    p.rejected
+                        .iter()
+                        .map(|(k, v)| format!("{k} {v}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+                return Ok(());
+            }
+        }
+    }
+    let ex = crate::episode::execute_queue(
+        robot,
+        &task,
+        voxel_model.as_ref(),
+        queue,
+        &opts.planner_config,
+        opts.planner,
+        opts.max_attempts,
+        opts.grasp_edit,
+    )
+    .map_err(|e| e.to_string())?;
+    if let Some((g, r)) = &ex.last {
+        out.grasp = Some(summary(g, r));
+    }
+    if let Some(p) = summary_plan.as_mut() {
+        p.fallbacks = ex.fallbacks;
+        p.base_moved_m = ex.base_moved_m;
+        p.planning_ms += ex.replan_ms;
+        p.ik_checks += ex.replan_ik_checks;
+    }
+    out.plan = summary_plan;
+    let Some(executed) = ex.executed else {
+        out.failure = ex.failure;
+        return Ok(());
+    };
+    clock.lap(out, "execute");
+    let (lift, shake, failure) = robot.monitor.verdict();
+    out.lift = lift;
+    out.shake = shake;
+    out.success = failure.is_none();
+    out.failure = failure;
+    if let (true, Some(d)) = (out.success, &task.delivery) {
+        let support = task.support_height().unwrap_or(0.0);
+        let rep = crate::planning::deliver::deliver(robot, d, &task.base_map(), &executed, support)
+            .map_err(|e| e.to_string())?;
+        let j = crate::eval::judge::judge_delivery(robot.sim(), &target.mesh, d, rep);
+        if !j.delivered {
+            out.success = false;
+            out.failure = Some(match &j.report.failure {
+                Some(f) => f.clone(),
+                None => format!(
+                    "deliver: the object ended {:.0} mm from the zone centre (radius {:.0} mm), {:.0} mm above its floor",
+                    j.distance_m * 1e3,
+                    d.zone_radius_m * 1e3,
+                    j.height_m * 1e3
+                ),
+            });
+        }
+        out.delivery = Some(j);
+        clock.lap(out, "deliver");
+    }
+    Ok(())
+}
+
+/// The trial robot's wrist camera, made on first use (the shared GPU,
+/// the scene loaded).
+fn camera_in<'a>(scene: &Scene, robot: &'a mut TrialRobot) -> Result<&'a mut SimCamera, String> {
+    if robot.camera_mut().is_none() {
+        robot.set_camera(SimCamera::new(scene)?);
+    }
+    robot.camera_mut().ok_or_else(|| "no camera".to_string())
 }
 
 /// Saves one report image of a trial; the file (or why not) goes into
@@ -512,15 +403,13 @@ type ReconstructedModel = Option<(crate::model::VoxelModel, usize, Option<crate:
 /// estimate of its first camera centre (for the model image).
 fn reconstructed_model(
     scene: &Scene,
-    sim: &mut SimWorld,
+    robot: &mut TrialRobot,
     opts: &TrialOptions,
-    judge: &mut Judge,
     out: &mut Outcome,
-    renderer: &mut Option<crate::render::Renderer>,
 ) -> Result<ReconstructedModel, String> {
     use crate::perception::dense::DenseStatus;
     use crate::perception::reconstruct::ReconStatus;
-    let renderer = renderer_in(renderer)?;
+    camera_in(scene, robot)?;
     let mut ropts = crate::reconstruction::ReconOptions {
         observation: scene.observation,
         ..Default::default()
@@ -528,7 +417,7 @@ fn reconstructed_model(
     ropts.dense.voxel_m = opts.voxel_m;
     ropts.dense.validate()?;
     let t0 = Instant::now();
-    let run = match crate::reconstruction::reconstruct_in(scene, sim, renderer, &ropts, judge) {
+    let run = match crate::reconstruction::reconstruct_in(scene, robot, &ropts) {
         Ok(r) => r,
         Err(e) => {
             out.failure = Some(if e.starts_with("localise:") || e.starts_with("observe:") {
@@ -656,24 +545,17 @@ pub fn compare_planners(
     voxel_m: f64,
     cfg: &crate::planning::grasp_plan::PlannerConfig,
 ) -> Result<PlanComparison, String> {
-    use crate::planning::grasp_plan::{plan, RobotContext, Search};
-    let mut sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
-    settle(
-        &mut sim,
-        scene.physics.settle_s,
-        &mut crate::planning::motion::NoObserver,
-    )
-    .map_err(|e| e.to_string())?;
-    let model = oracle_voxel_model(scene, &sim, voxel_m, Default::default());
-    let robot = &scene.robot.model;
-    let map = base_map(scene);
-    let ctx = RobotContext {
-        model: robot,
-        base: sim.odometry(),
-        q_now: sim.encoders(),
-        map: Some(&map),
-    };
-    let cfg = planner_config(cfg, scene);
+    use crate::planning::grasp_plan::{plan, Search};
+    let sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
+    let mut robot = SimRobot::new(sim, None, scene.seed, crate::truth::NoMonitor);
+    robot
+        .settle(scene.physics.settle_s)
+        .map_err(|e| e.to_string())?;
+    let model = oracle_voxel_model(scene, robot.sim(), voxel_m, Default::default());
+    let task = scene.task();
+    let map = task.base_map();
+    let ctx = crate::episode::robot_context(&mut robot, &task, Some(&map));
+    let cfg = crate::episode::planner_config(cfg, &task);
     // Timings are the fastest of a few identical runs (the plans are
     // deterministic; the machines these run on are noisy).
     let fastest = |search: Search, runs: usize| {

@@ -335,7 +335,7 @@ fn golden_images_of_the_box_scene() {
     let poses = BodyPoses::from_sim(&sim);
     let mut r = Renderer::shared().unwrap();
     let world = r.load_scene(&sc).unwrap();
-    let ov = graspbed::render::sweep::overview_camera(&sc, 400, 300);
+    let ov = graspbed::sweep::overview_camera(&sc, 400, 300);
     let f = r.render(&world, &poses, &ov, None).unwrap();
     check_golden("box_overview", &f.image.rgb);
     let near = ViewCamera::look_at(

@@ -3,9 +3,9 @@
 
 mod common;
 
+use graspbed::body::observe_scene;
 use graspbed::math::Point3;
 use graspbed::perception::klt::{KltConfig, Tracker};
-use graspbed::perception::observe::observe_scene;
 use graspbed::planning::observe::ObservationConfig;
 use graspbed::scene;
 
@@ -18,7 +18,11 @@ fn tracks_follow_the_true_projections_of_surface_points() {
         stations: 1,
         ..Default::default()
     };
-    let (sim, o) = observe_scene(&sc, &cfg).unwrap();
+    let (robot, o) = observe_scene(&sc, &cfg).unwrap();
+    let sim = robot.sim();
+    let truths = robot
+        .frame_truths(o.captures.iter().map(|c| c.seq))
+        .unwrap();
     let model = &sc.robot.model;
     let mut tracker = Tracker::new(KltConfig::default());
     let mut alive = Vec::new();
@@ -53,6 +57,7 @@ fn tracks_follow_the_true_projections_of_surface_points() {
     for t in &tracker.tracks {
         let (f0, p0) = t.points[0];
         let c0 = &o.captures[f0];
+        let t0 = &truths[f0];
         let k = c0.image.intrinsics;
         let (x, y) = (p0[0] as u32, p0[1] as u32);
         if x < 2 || y < 2 || x + 2 >= k.width || y + 2 >= k.height {
@@ -69,23 +74,22 @@ fn tracks_follow_the_true_projections_of_surface_points() {
             if xx >= k.width || yy >= k.height {
                 return false;
             }
-            let d = c0.truth.depth_at(k.width, xx, yy) as f64;
+            let d = t0.frame.depth_at(k.width, xx, yy) as f64;
             if !d.is_finite() {
                 return false;
             }
             let q = obj_from_world
-                * (c0.truth.world_from_cam * k.unproject([xx as f64 + 0.5, yy as f64 + 0.5], d));
+                * (t0.frame.world_from_cam * k.unproject([xx as f64 + 0.5, yy as f64 + 0.5], d));
             (0..3).all(|a| q[a] >= lo[a] - 1e-3 && q[a] <= hi[a] + 1e-3)
         });
         if !on_object {
             continue;
         }
-        let z = c0.truth.depth_at(k.width, x, y) as f64;
-        let xw: Point3 = c0.truth.world_from_cam * k.unproject([p0[0] as f64, p0[1] as f64], z);
+        let z = t0.frame.depth_at(k.width, x, y) as f64;
+        let xw: Point3 = t0.frame.world_from_cam * k.unproject([p0[0] as f64, p0[1] as f64], z);
         lengths.push(t.points.len());
         for &(f, p) in &t.points[1..] {
-            let c = &o.captures[f];
-            let pc = c.truth.world_from_cam.inverse() * xw;
+            let pc = truths[f].frame.world_from_cam.inverse() * xw;
             let Some(e) = k.project(&pc) else { continue };
             let err = ((e[0] - p[0] as f64).powi(2) + (e[1] - p[1] as f64).powi(2)).sqrt();
             errs.push(err);
@@ -153,13 +157,13 @@ fn tracks_follow_the_true_projections_of_surface_points() {
         })
         .collect();
     let fac = graspbed::perception::factorize::factorize(&obs).unwrap();
-    let c0 = &o.captures[0];
+    let t0 = &truths[0];
     let truth: Vec<nalgebra::Vector3<f64>> = full
         .iter()
         .map(|t| {
             let p = t.points[0].1;
-            let z = c0.truth.depth_at(k.width, p[0] as u32, p[1] as u32) as f64;
-            (c0.truth.world_from_cam * k.unproject([p[0] as f64, p[1] as f64], z)).coords
+            let z = t0.frame.depth_at(k.width, p[0] as u32, p[1] as u32) as f64;
+            (t0.frame.world_from_cam * k.unproject([p[0] as f64, p[1] as f64], z)).coords
         })
         .collect();
     let n = truth.len() as f64;

@@ -5,16 +5,16 @@
 mod common;
 
 use graspbed::perception::localise::{localise, LocaliseConfig, Localised};
-use graspbed::planning::motion::NoObserver;
 use graspbed::scene;
 use graspbed::sim::lrf::LaserSpec;
 use graspbed::sim::SimWorld;
 
 fn settled(path: &std::path::Path) -> (scene::Scene, SimWorld) {
     let sc = scene::load(path).unwrap_or_else(|e| panic!("{e}"));
-    let mut sim = SimWorld::new(&sc).unwrap();
-    graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut NoObserver).unwrap();
-    (sc, sim)
+    let sim = SimWorld::new(&sc).unwrap();
+    let mut robot = graspbed::body::SimRobot::new(sim, None, sc.seed, graspbed::truth::NoMonitor);
+    robot.settle(sc.physics.settle_s).unwrap();
+    (sc, robot.into_parts().0)
 }
 
 fn robot_laser_pose(

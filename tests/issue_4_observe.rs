@@ -3,8 +3,8 @@
 
 mod common;
 
+use graspbed::body::observe_scene;
 use graspbed::math::Vec3;
-use graspbed::perception::observe::observe_scene;
 use graspbed::planning::observe::ObservationConfig;
 use graspbed::scene;
 
@@ -18,7 +18,11 @@ fn the_arm_carries_the_camera_round_the_object_and_every_frame_sees_it() {
         stations: 1,
         ..Default::default()
     };
-    let (sim, o) = observe_scene(&sc, &cfg).unwrap();
+    let (robot, o) = observe_scene(&sc, &cfg).unwrap();
+    let sim = robot.sim();
+    let truths = robot
+        .frame_truths(o.captures.iter().map(|c| c.seq))
+        .unwrap();
     let n = o.captures.len();
     assert!(n >= 120, "only {n} of {} frames captured", cfg.frames);
     let pose = sim.truth_object_pose(0);
@@ -35,9 +39,9 @@ fn the_arm_carries_the_camera_round_the_object_and_every_frame_sees_it() {
     let mut worst_fk = 0.0f64;
     let mut prev: Option<graspbed::math::Iso3> = None;
     let mut arc = 0.0;
-    for c in &o.captures {
+    for (c, t) in o.captures.iter().zip(&truths) {
         let k = c.image.intrinsics;
-        let w = c.truth.world_from_cam;
+        let w = t.frame.world_from_cam;
         let p = w.inverse() * centre;
         let uv = k.project(&p).expect("object in front of the camera");
         assert!(
@@ -48,7 +52,7 @@ fn the_arm_carries_the_camera_round_the_object_and_every_frame_sees_it() {
             "frame {}: object centre at {uv:?}",
             c.index
         );
-        let z = c.truth.depth_at(k.width, uv[0] as u32, uv[1] as u32) as f64;
+        let z = t.frame.depth_at(k.width, uv[0] as u32, uv[1] as u32) as f64;
         assert!(
             (z - p.z).abs() < radius,
             "frame {}: depth {z} vs centre at {} m",
@@ -86,8 +90,8 @@ fn the_arm_carries_the_camera_round_the_object_and_every_frame_sees_it() {
     );
     assert!(arc > 0.15, "the camera travelled only {arc} m");
     let (a, b) = (
-        o.captures[0].truth.world_from_cam,
-        o.captures[n - 1].truth.world_from_cam,
+        truths[0].frame.world_from_cam,
+        truths[n - 1].frame.world_from_cam,
     );
     let swing = (a.rotation * Vec3::z())
         .angle(&(b.rotation * Vec3::z()))

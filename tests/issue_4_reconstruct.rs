@@ -7,16 +7,14 @@ mod common;
 
 use graspbed::perception::reconstruct::ReconStatus;
 use graspbed::reconstruction::{run_reconstruction, ReconOptions};
-use graspbed::render::Renderer;
 use graspbed::scene;
 
 #[test]
 fn every_catalogue_object_is_reconstructed_and_measured() {
-    let mut r = Renderer::shared().unwrap();
     let mut worst_ate: f64 = 0.0;
     for name in ["bottle", "box", "cup", "ornament", "stapler", "toy"] {
         let sc = scene::load(&common::paper_scene(name)).unwrap();
-        let run = run_reconstruction(&sc, &mut r, &ReconOptions::default()).unwrap();
+        let run = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
         let s = run.summary(name, 0.0);
         eprintln!("{s}");
         assert_eq!(run.model.status, ReconStatus::Ok, "{name}: {s}");
@@ -76,11 +74,10 @@ fn three_stations_reconstruct_more_of_the_surface_than_one() {
     // surface seen within 45 deg, within the same accuracy target.
     // Measured 61 % against 83 % (accuracy 1.0 and 0.7 mm).
     let sc = scene::load(&common::paper_scene("box")).unwrap();
-    let mut r = Renderer::shared().unwrap();
     let mut one = ReconOptions::default();
     one.observation.stations = 1;
-    let a = run_reconstruction(&sc, &mut r, &one).unwrap();
-    let b = run_reconstruction(&sc, &mut r, &ReconOptions::default()).unwrap();
+    let a = run_reconstruction(&sc, &one).unwrap();
+    let b = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
     let (ea, eb) = (a.dense_eval.unwrap(), b.dense_eval.unwrap());
     eprintln!("one: {ea:?}\nthree: {eb:?}");
     assert!(a.stations.is_empty() && b.stations.len() == 2);
@@ -103,7 +100,7 @@ fn three_stations_reconstruct_more_of_the_surface_than_one() {
     assert!(eb.accuracy_mm < 2.0 && ea.accuracy_mm < 2.0);
     // Deterministic: the same scene (same seed) observed again from its
     // three stations gives the same model, voxel for voxel.
-    let c = run_reconstruction(&sc, &mut r, &ReconOptions::default()).unwrap();
+    let c = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
     let (db, dc) = (b.dense.as_ref().unwrap(), c.dense.as_ref().unwrap());
     assert_eq!(db.oriented.len(), dc.oriented.len());
     assert_eq!(db.model.surface.len(), dc.model.surface.len());
@@ -129,8 +126,7 @@ fn the_texture_less_object_fails_with_too_few_features() {
     let dir = tempfile::tempdir().unwrap();
     let p = common::textureless_box_scene(dir.path());
     let sc = scene::load(&p).unwrap();
-    let mut r = Renderer::shared().unwrap();
-    let run = run_reconstruction(&sc, &mut r, &ReconOptions::default()).unwrap();
+    let run = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
     eprintln!("{}", run.summary("box_plain", 0.0));
     match &run.model.status {
         ReconStatus::TooFewFeatures(reason) => {

@@ -10,7 +10,7 @@ use graspbed::scene;
 fn base_goes_round_the_table_on_the_scene_map() {
     let sc = scene::load(&common::paper_scene("box")).unwrap();
     let radius = sc.robot.model.base_half_extents[0].hypot(sc.robot.model.base_half_extents[1]);
-    let grid = OccupancyGrid::from_scene(&sc, radius);
+    let grid = OccupancyGrid::from_map(&sc.known_map(), radius);
     let goal = [1.2, 0.0]; // behind the table (it spans x 0.28..0.78)
     let path = plan_path(&grid, [-0.1, 0.0], goal).unwrap();
     assert_eq!(*path.last().unwrap(), goal);

@@ -112,12 +112,13 @@ fn a_cylinder_is_grasped_across_its_diameter_away_from_its_ends() {
 
 /// Executes one grasp in a freshly settled world and judges it.
 fn execute(sc: &Scene, g: &graspbed::planning::Grasp) -> graspbed::Outcome {
-    let mut sim = SimWorld::new(sc).unwrap();
-    let mut judge = Judge::new(0, JudgeCriteria::default());
-    graspbed::trial::settle(&mut sim, sc.physics.settle_s, &mut judge).unwrap();
-    let rep = execute_grasp(&mut sim, g, &sc.trial, &mut judge).unwrap();
+    let sim = SimWorld::new(sc).unwrap();
+    let judge = Judge::new(0, JudgeCriteria::default());
+    let mut robot = graspbed::body::SimRobot::new(sim, None, sc.seed, judge);
+    robot.settle(sc.physics.settle_s).unwrap();
+    let rep = execute_grasp(&mut robot, g, &sc.trial).unwrap();
     assert!(rep.reach_failure.is_none(), "{:?}", rep.reach_failure);
-    let (lift, shake, failure) = judge.verdict();
+    let (lift, shake, failure) = robot.monitor.verdict();
     graspbed::Outcome {
         success: failure.is_none(),
         failure,

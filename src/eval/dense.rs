@@ -6,11 +6,11 @@ use std::collections::HashMap;
 
 use rand::SeedableRng;
 
+use crate::body::CaptureTruth;
 use crate::eval::recon::closest_surface;
 use crate::math::{Iso3, Point3, Vec3};
 use crate::mesh::TriMesh;
 use crate::perception::dense::DenseModel;
-use crate::perception::observe::Capture;
 
 /// Points farther than this from the true surface count as phantoms, m.
 pub const PHANTOM_M: f64 = 0.005;
@@ -113,7 +113,7 @@ pub struct SurfaceSample {
 /// `world_from_object`.
 pub fn evaluate_dense(
     dm: &DenseModel,
-    captures: &[&Capture],
+    captures: &[&CaptureTruth],
     mesh: &TriMesh,
     world_from_object: &Iso3,
 ) -> DenseEval {
@@ -124,7 +124,7 @@ pub fn evaluate_dense(
 /// were counted on.
 pub fn evaluate_dense_samples(
     dm: &DenseModel,
-    captures: &[&Capture],
+    captures: &[&CaptureTruth],
     mesh: &TriMesh,
     world_from_object: &Iso3,
 ) -> (DenseEval, Vec<SurfaceSample>) {
@@ -177,8 +177,8 @@ pub fn evaluate_dense_samples(
             .iter()
             .step_by(3)
             .filter_map(|c| {
-                let k = c.image.intrinsics;
-                let cam = c.truth.world_from_cam;
+                let k = c.intrinsics;
+                let cam = c.frame.world_from_cam;
                 let ray = cam.translation.vector - p.coords;
                 let cos = n.dot(&ray) / ray.norm();
                 if cos <= 0.0 {
@@ -193,7 +193,7 @@ pub fn evaluate_dense_samples(
                 if x >= k.width || y >= k.height {
                     return None;
                 }
-                ((c.truth.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003).then_some(cos)
+                ((c.frame.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003).then_some(cos)
             })
             .fold(0.0f64, f64::max);
         records.push(SurfaceSample {

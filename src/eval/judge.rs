@@ -4,8 +4,8 @@
 
 use crate::eval::outcome::{LiftOutcome, ShakeOutcome};
 use crate::math::{swing_angle, Iso3, Vec3};
-use crate::planning::motion::{ExecObserver, Phase};
-use crate::sim::SimWorld;
+use crate::robot::interface::Phase;
+use crate::truth::{StepMonitor, Truth};
 
 /// Success thresholds.
 #[derive(Clone, Copy, Debug)]
@@ -45,8 +45,8 @@ pub struct Judge {
     max_lift_m: f64,
 }
 
-fn rel(sim: &SimWorld, i: usize) -> Iso3 {
-    sim.truth_tcp_pose().inverse() * sim.truth_object_pose(i)
+fn rel(sim: &dyn Truth, i: usize) -> Iso3 {
+    sim.tcp_pose().inverse() * sim.object_pose(i)
 }
 
 fn slip_tilt(a: &Iso3, b: &Iso3) -> (f64, f64) {
@@ -117,14 +117,12 @@ impl Judge {
     }
 }
 
-impl ExecObserver for Judge {
-    fn on_step(&mut self, sim: &SimWorld, phase: Phase) {
+impl StepMonitor for Judge {
+    fn on_step(&mut self, sim: &dyn Truth, phase: Phase) {
         let i = self.target;
         if phase >= Phase::Approach {
-            self.lift.peak_penetration_m = self
-                .lift
-                .peak_penetration_m
-                .max(sim.truth_hand_penetration(i));
+            self.lift.peak_penetration_m =
+                self.lift.peak_penetration_m.max(sim.hand_penetration(i));
         }
         if matches!(phase, Phase::Lift | Phase::Hold | Phase::Shake) {
             let (Some(c), Some(z0)) = (self.closed_rel, self.rest_z) else {
@@ -132,7 +130,7 @@ impl ExecObserver for Judge {
             };
             let r = rel(sim, i);
             let (slip, _) = slip_tilt(&c, &r);
-            let z = sim.truth_object_pose(i).translation.z - z0;
+            let z = sim.object_pose(i).translation.z - z0;
             self.max_lift_m = self.max_lift_m.max(z);
             let fell = self.max_lift_m > 0.02 && z < 0.5 * self.max_lift_m;
             if slip > self.criteria.drop_slip_m || fell {
@@ -150,15 +148,15 @@ impl ExecObserver for Judge {
         }
     }
 
-    fn on_phase_end(&mut self, sim: &SimWorld, phase: Phase) {
+    fn on_phase_end(&mut self, sim: &dyn Truth, phase: Phase) {
         let i = self.target;
         match phase {
-            Phase::Settle => self.rest_z = Some(sim.truth_object_pose(i).translation.z),
+            Phase::Settle => self.rest_z = Some(sim.object_pose(i).translation.z),
             Phase::Close => {
-                let pads = sim.truth_pad_contacts(i);
+                let pads = sim.pad_contacts(i);
                 self.lift.pad_contacts = pads;
                 self.lift.both_pads_contact = pads[0] && pads[1];
-                self.lift.non_pad_contact = sim.truth_non_pad_contact(i);
+                self.lift.non_pad_contact = sim.non_pad_contact(i);
                 self.lift.closed_width_m = sim.finger_opening();
                 self.lift.pad_compression_m = sim.pad_compression();
                 self.closed_rel = Some(rel(sim, i));
@@ -171,7 +169,7 @@ impl ExecObserver for Judge {
                     let (slip, tilt) = slip_tilt(&c, &r);
                     self.lift.slip_m = slip;
                     self.lift.tilt_deg = tilt;
-                    self.lift.lifted_m = sim.truth_object_pose(i).translation.z - z0;
+                    self.lift.lifted_m = sim.object_pose(i).translation.z - z0;
                 }
             }
             Phase::Shake => {
@@ -210,12 +208,12 @@ pub struct DeliveryOutcome {
 /// Judges a delivery into `d`'s zone of object 0 (whose mesh is `mesh`)
 /// after `report`.
 pub fn judge_delivery(
-    sim: &crate::sim::SimWorld,
+    sim: &dyn Truth,
     mesh: &crate::mesh::TriMesh,
     d: &crate::scene::DeliverySpec,
     report: crate::planning::deliver::DeliveryReport,
 ) -> DeliveryOutcome {
-    let pose = sim.truth_object_pose(0);
+    let pose = sim.object_pose(0);
     let p = pose.translation.vector;
     let lowest = mesh
         .positions
@@ -223,7 +221,7 @@ pub fn judge_delivery(
         .map(|v| (pose * v).z)
         .fold(f64::INFINITY, f64::min);
     let distance_m = (p.x - d.zone_centre[0]).hypot(p.y - d.zone_centre[1]);
-    let speed_m_s = sim.truth_object_speed(0);
+    let speed_m_s = sim.object_speed(0);
     DeliveryOutcome {
         delivered: report.failure.is_none()
             && distance_m <= d.zone_radius_m

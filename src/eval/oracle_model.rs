@@ -147,7 +147,7 @@ mod tests {
 
     #[test]
     fn a_box_voxelises_to_its_volume_with_outward_normals() {
-        let mesh = crate::scene::shapes::box_mesh([0.09, 0.06, 0.05]);
+        let mesh = crate::mesh::shapes::box_mesh([0.09, 0.06, 0.05]);
         let pose = Iso3::translation(0.4, 0.0, 0.33);
         let m = oracle_model(&mesh, &pose, 0.003, Some(0.305), HierarchyConfig::default());
         let vol = m.solid.len() as f64 * 0.003f64.powi(3);

@@ -5,10 +5,10 @@
 //! feature tracks against the true projections of the surface points they
 //! started on.
 
+use crate::body::CaptureTruth;
 use crate::math::{Iso3, Point3, Vec3};
 use crate::mesh::TriMesh;
 use crate::perception::klt::{FrameStats, Track};
-use crate::perception::observe::Capture;
 use crate::perception::reconstruct::SparseModel;
 use nalgebra::Matrix3;
 
@@ -214,7 +214,11 @@ pub struct TrackErrors {
 /// Each track's first pixel is lifted onto the true surface (the frame's
 /// true depth and pose) and projected into the track's later frames; the
 /// distances are the tracking errors.
-pub fn track_errors(tracks: &[Track], captures: &[Capture], stats: &[FrameStats]) -> TrackErrors {
+pub fn track_errors(
+    tracks: &[Track],
+    captures: &[CaptureTruth],
+    stats: &[FrameStats],
+) -> TrackErrors {
     let mut errs = Vec::new();
     let mut n_tracks = 0;
     for t in tracks {
@@ -222,7 +226,7 @@ pub fn track_errors(tracks: &[Track], captures: &[Capture], stats: &[FrameStats]
             continue;
         };
         let Some(c0) = captures.get(f0) else { continue };
-        let k = c0.image.intrinsics;
+        let k = c0.intrinsics;
         let (x, y) = (p0[0].floor() as i64, p0[1].floor() as i64);
         if x < 2 || y < 2 || x + 2 >= k.width as i64 || y + 2 >= k.height as i64 {
             continue;
@@ -231,7 +235,7 @@ pub fn track_errors(tracks: &[Track], captures: &[Capture], stats: &[FrameStats]
         let mut hi = f32::NEG_INFINITY;
         for dy in -2..=2 {
             for dx in -2..=2 {
-                let d = c0.truth.depth_at(k.width, (x + dx) as u32, (y + dy) as u32);
+                let d = c0.frame.depth_at(k.width, (x + dx) as u32, (y + dy) as u32);
                 lo = lo.min(d);
                 hi = hi.max(d);
             }
@@ -239,12 +243,12 @@ pub fn track_errors(tracks: &[Track], captures: &[Capture], stats: &[FrameStats]
         if !hi.is_finite() || hi - lo > 0.005 {
             continue;
         }
-        let z = c0.truth.depth_at(k.width, x as u32, y as u32) as f64;
-        let xw = c0.truth.world_from_cam * k.unproject([p0[0] as f64, p0[1] as f64], z);
+        let z = c0.frame.depth_at(k.width, x as u32, y as u32) as f64;
+        let xw = c0.frame.world_from_cam * k.unproject([p0[0] as f64, p0[1] as f64], z);
         n_tracks += 1;
         for &(f, p) in &t.points[1..] {
             let Some(c) = captures.get(f) else { continue };
-            let Some(e) = k.project(&(c.truth.world_from_cam.inverse() * xw)) else {
+            let Some(e) = k.project(&(c.frame.world_from_cam.inverse() * xw)) else {
                 continue;
             };
             errs.push(((e[0] - p[0] as f64).powi(2) + (e[1] - p[1] as f64).powi(2)).sqrt());
@@ -294,13 +298,13 @@ pub struct ReconEval {
 /// `world_from_object`) built from `captures`.
 pub fn evaluate(
     model: &SparseModel,
-    captures: &[Capture],
+    captures: &[CaptureTruth],
     tracks: &[Track],
     stats: &[FrameStats],
     mesh: &TriMesh,
     world_from_object: &Iso3,
 ) -> ReconEval {
-    let truth: Vec<Iso3> = captures.iter().map(|c| c.truth.world_from_cam).collect();
+    let truth: Vec<Iso3> = captures.iter().map(|c| c.frame.world_from_cam).collect();
     let pts: Vec<Point3> = model.points.iter().map(|p| p.position).collect();
     let mut d = surface_distances(&pts, mesh, world_from_object);
     d.sort_by(f64::total_cmp);

@@ -121,6 +121,26 @@ pub fn wrap_angle(a: f64) -> f64 {
     a
 }
 
+/// `world_from_cam` of an optical-frame camera at `eye` looking at
+/// `target`; `up` (world) maps to image up (−y) as far as possible.
+pub fn look_at(eye: Point3, target: Point3, up: Vec3) -> Iso3 {
+    let z = (target - eye).normalize();
+    let mut x = z.cross(&up);
+    if x.norm() < 1e-9 {
+        x = z.cross(&Vec3::x());
+        if x.norm() < 1e-9 {
+            x = z.cross(&Vec3::y());
+        }
+    }
+    let x = x.normalize();
+    let y = z.cross(&x);
+    let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+    Iso3::from_parts(
+        nalgebra::Translation3::from(eye.coords),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2175,7 +2175,7 @@ mod tests {
     /// A box of `size` (m) standing on a support at z = 0.3 at (0.4, 0.1),
     /// turned `yaw_deg` about z: its pose and its oracle voxel model (3 mm).
     fn box_on_support(size: [f64; 3], yaw_deg: f64) -> (Iso3, VoxelModel) {
-        let mesh = crate::scene::shapes::box_mesh(size);
+        let mesh = crate::mesh::shapes::box_mesh(size);
         let pose = Iso3::new(
             Vec3::new(0.4, 0.1, size[2] / 2.0 + 0.3),
             Vec3::z() * yaw_deg.to_radians(),
@@ -2829,7 +2829,7 @@ mod tests {
         );
         assert!(sp < 0.6 * sc, "{sp} vs {sc}");
         // A round object has no dominant side faces: no bound.
-        let cyl = crate::scene::shapes::lathe(
+        let cyl = crate::mesh::shapes::lathe(
             &[(0.0, 0.0), (0.03, 0.0), (0.03, 0.1), (0.0, 0.1)],
             48,
             [0.0, 0.0, 1.0, 1.0],

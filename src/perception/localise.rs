@@ -9,9 +9,9 @@
 //! from the laser is what later fixes the reconstruction's scale (paper
 //! 3.3, item 2). Reads only the scan, odometry, the robot model and the map.
 
+use crate::map::Furniture;
 use crate::math::{Iso3, Point3, Vec3};
-use crate::scene::Furniture;
-use crate::sim::lrf::LaserScan;
+use crate::robot::interface::LaserScan;
 
 /// Settings of the localiser.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

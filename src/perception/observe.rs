@@ -1,24 +1,24 @@
-//! Observing the object: localise it with the laser, plan the observation
-//! trajectory, drive the arm along it with the joint motors and capture a
-//! wrist-camera frame at each capture time (rendered from the simulated
-//! camera's pose at that instant). What perception keeps per frame is the
-//! image, the encoder readings and the odometry; the frame's truth travels
-//! alongside for evaluation only.
+//! Observing the object: localise it with the laser near the task's
+//! rough hint, plan the observation trajectory, drive the arm along it
+//! through the [`Robot`] interface and capture a wrist-camera frame at each
+//! view. What perception keeps per frame is the image, the encoder
+//! readings and the odometry; the frame's truth (if the body has any)
+//! stays with the body, keyed by the frame's sequence number.
 
 use super::localise::{localise, LocaliseConfig, Localised};
+use crate::map::Furniture;
 use crate::math::{Iso3, Pose2};
-use crate::planning::motion::{hold, lerp, paced_joint_move, ExecObserver, Phase};
+use crate::planning::motion::{hold, lerp, paced_joint_move, Phase};
 use crate::planning::observe::{plan_observation, ObservationConfig, ObservationPlan};
-use crate::render::{BodyPoses, CameraImage, FrameTruth, Renderer, WorldAssets};
-use crate::scene::Scene;
-use crate::sim::lrf::LaserSpec;
-use crate::sim::SimWorld;
+use crate::robot::interface::{CameraImage, Robot};
 
 /// One captured frame.
 #[derive(Clone, Debug)]
 pub struct Capture {
-    /// Frame index.
+    /// Frame index within its observation.
     pub index: usize,
+    /// The frame's sequence number on the robot ([`crate::robot::interface::CameraFrame::seq`]).
+    pub seq: u64,
     /// Simulated time of capture, s.
     pub time_s: f64,
     /// What the camera saw (perception's input).
@@ -27,12 +27,6 @@ pub struct Capture {
     pub encoders: Vec<f64>,
     /// Base odometry at capture (perception's input).
     pub odometry: Pose2,
-    /// Depth and true pose (evaluation only).
-    pub truth: FrameTruth,
-    /// True `world_from_object` of the target (scene object 0) at capture
-    /// (evaluation only: a target that moves while it is observed spoils
-    /// the reconstruction).
-    pub truth_world_from_object: Option<Iso3>,
 }
 
 /// Everything observation produced.
@@ -52,59 +46,26 @@ pub struct Observation {
     pub capture_s: f64,
 }
 
-/// The whole job on a fresh world: builds `scene`'s simulation, lets it
-/// settle, loads it into the shared renderer and runs [`observe`]. Returns
-/// the world as the observation left it (the arm at the path's end).
-pub fn observe_scene(
-    scene: &Scene,
-    cfg: &ObservationConfig,
-) -> Result<(SimWorld, Observation), String> {
-    let mut sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
-    crate::trial::settle(
-        &mut sim,
-        scene.physics.settle_s,
-        &mut crate::planning::motion::NoObserver,
-    )
-    .map_err(|e| e.to_string())?;
-    let mut r = Renderer::shared().map_err(|e| e.to_string())?;
-    let world = r.load_scene(scene).map_err(|e| e.to_string())?;
-    let o = observe(
-        scene,
-        &mut sim,
-        &mut r,
-        &world,
-        cfg,
-        &mut crate::planning::motion::NoObserver,
-    )?;
-    Ok((sim, o))
-}
-
-/// Localises the scene's target near its given position, plans the
-/// observation and captures the frames. Errors name the stage.
+/// Localises the target near `target_hint` (world x, y, m: the task's
+/// rough position) with one laser scan, against the known `furniture`,
+/// plans the observation and captures the frames. Errors name the stage.
 pub fn observe(
-    scene: &Scene,
-    sim: &mut SimWorld,
-    renderer: &mut Renderer,
-    world: &WorldAssets,
+    robot: &mut dyn Robot,
+    target_hint: [f64; 2],
+    furniture: &[Furniture],
     cfg: &ObservationConfig,
-    obs: &mut dyn ExecObserver,
 ) -> Result<Observation, String> {
-    let model = sim.model().clone();
-    let odo = sim.odometry();
+    let model = robot.model().clone();
+    let odo = robot.current_pose();
     let world_from_base = odo.to_iso3();
     let world_from_laser = world_from_base * model.base_from_laser;
-    let scan = sim.laser_scan(&LaserSpec::default(), scene.seed, 0);
-    let rough = scene
-        .objects
-        .first()
-        .map(|o| o.world_from_object.translation.vector)
-        .ok_or("localise: the scene has no target")?;
+    let scan = robot.scan().map_err(|e| format!("localise: {e}"))?;
     let localised = localise(
         &scan,
         &world_from_laser,
         &world_from_base,
-        &scene.tables,
-        [rough.x, rough.y],
+        furniture,
+        target_hint,
         &LocaliseConfig::default(),
     );
     let centre = match &localised {
@@ -112,13 +73,13 @@ pub fn observe(
         Localised::NotFound { reason } => return Err(format!("localise: {reason}")),
     };
     let scan_z = world_from_laser.translation.z;
-    let q_now = sim.encoders();
+    let q_now = robot.current_joint_positions();
     let t = std::time::Instant::now();
     let plan = plan_observation(&model, odo, &q_now, centre, scan_z, cfg)
         .map_err(|e| format!("observe: {e}"))?;
     let plan_s = t.elapsed().as_secs_f64();
     let t = std::time::Instant::now();
-    let captures = capture(sim, renderer, world, &plan, cfg, obs)?;
+    let captures = capture(robot, &plan, cfg)?;
     Ok(Observation {
         localised,
         world_from_laser,
@@ -133,45 +94,39 @@ pub fn observe(
 /// settle) and along the planned joint trajectory, one view per
 /// `frame_interval_s`, capturing a wrist frame at each view.
 pub fn capture(
-    sim: &mut SimWorld,
-    renderer: &mut Renderer,
-    world: &WorldAssets,
+    robot: &mut dyn Robot,
     plan: &ObservationPlan,
     cfg: &ObservationConfig,
-    obs: &mut dyn ExecObserver,
 ) -> Result<Vec<Capture>, String> {
-    let err = |e: crate::sim::SimError| format!("observe: {e}");
-    let q_now = sim.encoders();
+    let err = |e: crate::robot::interface::BodyError| format!("observe: {e}");
+    let q_now = robot.current_joint_positions();
     let Some(first) = plan.views.first().map(|v| v.q.clone()) else {
         return Ok(Vec::new());
     };
-    paced_joint_move(sim, &q_now, &first, 0.6, 1.0, Phase::PreGrasp, obs).map_err(err)?;
-    hold(sim, 0.4, Phase::PreGrasp, obs).map_err(err)?;
-    let per = ((cfg.frame_interval_s / sim.dt()).round() as usize).max(1);
+    paced_joint_move(robot, &q_now, &first, 0.6, 1.0, Phase::PreGrasp).map_err(err)?;
+    hold(robot, 0.4, Phase::PreGrasp).map_err(err)?;
+    let per = ((cfg.frame_interval_s / robot.dt_s()).round() as usize).max(1);
     let mut captures = Vec::with_capacity(plan.views.len());
     for (i, v) in plan.views.iter().enumerate() {
         if i > 0 {
             let prev = &plan.views[i - 1].q;
             for k in 1..=per {
-                sim.set_arm_targets(&lerp(prev, &v.q, k as f64 / per as f64));
-                sim.step().map_err(err)?;
-                obs.on_step(sim, Phase::PreGrasp);
+                robot.send_joint_positions(&lerp(prev, &v.q, k as f64 / per as f64));
+                robot.step().map_err(err)?;
             }
         }
-        let poses = BodyPoses::from_sim(sim);
-        let f = renderer
-            .wrist_frame(world, &poses, i as u64)
+        let f = robot
+            .capture()
             .map_err(|e| format!("observe: frame {i}: {e}"))?;
         captures.push(Capture {
             index: i,
-            time_s: sim.time_s(),
+            seq: f.seq,
+            time_s: f.stamp_s,
             image: f.image,
-            encoders: sim.encoders(),
-            odometry: sim.odometry(),
-            truth: f.truth,
-            truth_world_from_object: (!sim.objects.is_empty()).then(|| sim.truth_object_pose(0)),
+            encoders: robot.current_joint_positions(),
+            odometry: robot.current_pose(),
         });
     }
-    obs.on_phase_end(sim, Phase::PreGrasp);
+    robot.phase_done(Phase::PreGrasp);
     Ok(captures)
 }

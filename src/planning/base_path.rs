@@ -6,7 +6,7 @@
 //! attractive/repulsive field can be, e.g. inside a U-shaped obstacle).
 //! Works on the scene's map, never on simulator truth. Metres, world frame.
 
-use crate::scene::Scene;
+use crate::map::KnownMap;
 
 /// Why no path was found.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -65,11 +65,11 @@ impl OccupancyGrid {
         }
     }
 
-    /// The scene's known map: every furniture box's footprint, inflated by
+    /// The known map: every furniture box's footprint, inflated by
     /// `inflate_m` (the base's radius), marks cells occupied.
-    pub fn from_scene(scene: &Scene, inflate_m: f64) -> Self {
-        let mut g = Self::empty(scene.map.bounds_m, scene.map.cell_m);
-        for t in &scene.tables {
+    pub fn from_map(map: &KnownMap, inflate_m: f64) -> Self {
+        let mut g = Self::empty(map.bounds_m, map.cell_m);
+        for t in &map.furniture {
             let inv = t.world_from_box.inverse();
             for j in 0..g.ny {
                 for i in 0..g.nx {

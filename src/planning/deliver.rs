@@ -6,11 +6,36 @@
 use crate::math::{Iso3, Pose2, Vec3};
 use crate::planning::base_path::OccupancyGrid;
 use crate::planning::drive::drive_to;
-use crate::planning::motion::{hold, paced_joint_move, run_joint_move, ExecObserver, Phase};
+use crate::planning::motion::{hold, paced_joint_move, run_joint_move, Phase};
 use crate::planning::Grasp;
 use crate::robot::ik::{solve, IkOptions, IkStatus};
-use crate::scene::DeliverySpec;
-use crate::sim::{GripperCommand, SimWorld};
+use crate::robot::interface::{BodyError, GripperCommand, Robot};
+use serde::{Deserialize, Serialize};
+
+/// The delivery task (paper 6.4): after the lift, the robot drives to the
+/// person and puts the object down in the hand-over zone.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeliverySpec {
+    /// Where the person stands, world x, y, m.
+    pub person: [f64; 2],
+    /// Centre of the hand-over zone's floor, world frame, m (on a table
+    /// top: the object is put down there).
+    pub zone_centre: [f64; 3],
+    /// Zone radius, m. Default 0.08.
+    #[serde(default = "default_zone_radius")]
+    pub zone_radius_m: f64,
+    /// The base stops this far from the zone centre, m. Default 0.45.
+    #[serde(default = "default_standoff")]
+    pub standoff_m: f64,
+}
+
+fn default_zone_radius() -> f64 {
+    0.08
+}
+fn default_standoff() -> f64 {
+    0.45
+}
 
 /// What the delivery did (the robot's side; the judgement is in
 /// [`crate::eval::judge::judge_delivery`]).
@@ -29,15 +54,14 @@ pub struct DeliveryReport {
 /// the tcp over the zone centre at the height it had above the support when
 /// it grasped (+ 1 cm), opens, waits, and lifts away.
 pub fn deliver(
-    sim: &mut SimWorld,
+    robot: &mut dyn Robot,
     d: &DeliverySpec,
     map: &OccupancyGrid,
     grasp: &Grasp,
     support_z: f64,
-    obs: &mut dyn ExecObserver,
-) -> Result<DeliveryReport, crate::sim::SimError> {
+) -> Result<DeliveryReport, BodyError> {
     let mut rep = DeliveryReport::default();
-    let start = sim.odometry();
+    let start = robot.current_pose();
     let (zx, zy) = (d.zone_centre[0], d.zone_centre[1]);
     let away = Vec3::new(start.x - zx, start.y - zy, 0.0)
         .try_normalize(1e-9)
@@ -60,7 +84,7 @@ pub fn deliver(
         max_turn_accel_rad_s2: 0.5,
         ..Default::default()
     };
-    match drive_to(sim, map, goal, &carry, obs) {
+    match drive_to(robot, map, goal, &carry) {
         Ok(r) => rep.drive_m = r.path_m,
         Err(e) => {
             rep.failure = Some(format!("deliver: drive: {e}"));
@@ -69,9 +93,9 @@ pub fn deliver(
     }
     // The tcp over the zone, the grasp's height above the support kept,
     // its orientation turned with the base.
-    let world_from_base = sim.odometry().to_iso3();
-    let q_now = sim.encoders();
-    let model = sim.model().clone();
+    let world_from_base = robot.current_pose().to_iso3();
+    let q_now = robot.current_joint_positions();
+    let model = robot.model().clone();
     let tcp_now = world_from_base * model.fk(&q_now);
     let height = grasp.world_from_tcp.translation.z - support_z;
     let place = Iso3::from_parts(
@@ -88,11 +112,11 @@ pub fn deliver(
         ));
         return Ok(rep);
     }
-    paced_joint_move(sim, &q_now, &r.q, 0.4, 1.5, Phase::Lift, obs)?;
-    hold(sim, 0.5, Phase::Hold, obs)?;
+    paced_joint_move(robot, &q_now, &r.q, 0.4, 1.5, Phase::Lift)?;
+    hold(robot, 0.5, Phase::Hold)?;
     let open = model.gripper.max_opening_m;
-    sim.set_gripper(GripperCommand::Open(open));
-    hold(sim, 1.0, Phase::Hold, obs)?;
+    robot.send_gripper(GripperCommand::Open(open));
+    hold(robot, 1.0, Phase::Hold)?;
     // Lift the hand away.
     let up = Iso3::from_parts(
         (place.translation.vector + Vec3::new(0.0, 0.0, 0.06)).into(),
@@ -100,8 +124,8 @@ pub fn deliver(
     );
     let r2 = solve(&model, &(world_from_base.inverse() * up), &r.q, &ik);
     if r2.status == IkStatus::Reached {
-        run_joint_move(sim, &r.q, &r2.q, 1.0, Phase::Hold, obs)?;
+        run_joint_move(robot, &r.q, &r2.q, 1.0, Phase::Hold)?;
     }
-    hold(sim, 1.0, Phase::Hold, obs)?;
+    hold(robot, 1.0, Phase::Hold)?;
     Ok(rep)
 }

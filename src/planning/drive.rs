@@ -3,9 +3,9 @@
 //! turn on the spot to the goal heading.
 
 use super::base_path::{plan_path, OccupancyGrid};
-use super::motion::{ExecObserver, Phase};
+use super::motion::Phase;
 use crate::math::{wrap_angle, Pose2};
-use crate::sim::SimWorld;
+use crate::robot::interface::Robot;
 
 /// Speeds and tolerances of the follower.
 #[derive(Clone, Copy, Debug)]
@@ -57,26 +57,26 @@ pub struct DriveReport {
 /// Plans a path on `grid` from the odometry pose to `goal` and drives it,
 /// stepping the simulation. Errors: no path, or the timeout.
 pub fn drive_to(
-    sim: &mut SimWorld,
+    robot: &mut dyn Robot,
     grid: &OccupancyGrid,
     goal: Pose2,
     cfg: &DriveConfig,
-    obs: &mut dyn ExecObserver,
 ) -> Result<DriveReport, String> {
-    let start = sim.odometry();
+    let start = robot.current_pose();
     let path = plan_path(grid, [start.x, start.y], [goal.x, goal.y]).map_err(|e| e.to_string())?;
     let path_m: f64 = path
         .windows(2)
         .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
         .sum();
-    let t0 = sim.time_s();
+    let t0 = robot.time_s();
     let mut k = 0usize;
-    let err = |e: crate::sim::SimError| e.to_string();
+    let err = |e: crate::robot::interface::BodyError| e.to_string();
+    robot.set_phase(Phase::Drive);
     // Commands change no faster than the acceleration limits (a carried
     // object or a swinging arm would not survive a step change).
     let (dv, dw) = (
-        cfg.max_accel_m_s2 * sim.dt(),
-        cfg.max_turn_accel_rad_s2 * sim.dt(),
+        cfg.max_accel_m_s2 * robot.dt_s(),
+        cfg.max_turn_accel_rad_s2 * robot.dt_s(),
     );
     let mut cmd = (0.0f64, 0.0f64);
     let mut limited = |v: f64, w: f64| {
@@ -85,9 +85,9 @@ pub fn drive_to(
         cmd
     };
     loop {
-        let p = sim.odometry();
-        if sim.time_s() - t0 > cfg.timeout_s {
-            sim.set_base_velocity(0.0, 0.0);
+        let p = robot.current_pose();
+        if robot.time_s() - t0 > cfg.timeout_s {
+            robot.send_velocity(0.0, 0.0);
             return Err(format!(
                 "drive timed out after {:.0} s at ({:.2}, {:.2})",
                 cfg.timeout_s, p.x, p.y
@@ -107,33 +107,30 @@ pub fn drive_to(
         let slow = (to_goal / 0.15).clamp(0.25, 1.0);
         let v = cfg.speed_m_s * e.cos().max(0.0).powi(3) * slow;
         let (v, w) = limited(v, w);
-        sim.set_base_velocity(v, w);
-        sim.step().map_err(err)?;
-        obs.on_step(sim, Phase::Drive);
+        robot.send_velocity(v, w);
+        robot.step().map_err(err)?;
     }
     loop {
-        let p = sim.odometry();
+        let p = robot.current_pose();
         let e = wrap_angle(goal.yaw - p.yaw);
-        if e.abs() < cfg.yaw_tol_rad || sim.time_s() - t0 > cfg.timeout_s {
+        if e.abs() < cfg.yaw_tol_rad || robot.time_s() - t0 > cfg.timeout_s {
             break;
         }
         let w = (2.0 * e).clamp(-cfg.max_turn_rad_s, cfg.max_turn_rad_s);
         let w = if w.abs() < 0.05 { 0.05 * w.signum() } else { w };
         let (v, w) = limited(0.0, w);
-        sim.set_base_velocity(v, w);
-        sim.step().map_err(err)?;
-        obs.on_step(sim, Phase::Drive);
+        robot.send_velocity(v, w);
+        robot.step().map_err(err)?;
     }
-    sim.set_base_velocity(0.0, 0.0);
+    robot.send_velocity(0.0, 0.0);
     for _ in 0..10 {
-        sim.step().map_err(err)?;
-        obs.on_step(sim, Phase::Drive);
+        robot.step().map_err(err)?;
     }
-    obs.on_phase_end(sim, Phase::Drive);
-    let p = sim.odometry();
+    robot.phase_done(Phase::Drive);
+    let p = robot.current_pose();
     Ok(DriveReport {
         path_m,
         end: [p.x, p.y, p.yaw],
-        time_s: sim.time_s() - t0,
+        time_s: robot.time_s() - t0,
     })
 }

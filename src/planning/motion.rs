@@ -8,45 +8,92 @@
 use crate::math::{Iso3, Vec3};
 use crate::planning::Grasp;
 use crate::robot::ik::{solve, IkOptions, IkStatus};
-use crate::scene::TrialSpec;
-use crate::sim::{GripperCommand, SimError, SimWorld};
+pub use crate::robot::interface::Phase;
+use crate::robot::interface::{BodyError, GripperCommand, Robot};
+use serde::{Deserialize, Serialize};
 
-/// Phases of a grasp trial.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// Objects settle before anything moves.
-    Settle,
-    /// The base drives to a standing position.
-    Drive,
-    /// Joint-space move to the pre-grasp pose, jaws opening.
-    PreGrasp,
-    /// Straight-line approach along the approach axis.
-    Approach,
-    /// Jaws close with the grip force.
-    Close,
-    /// Straight lift.
-    Lift,
-    /// Hold still.
-    Hold,
-    /// Linear then rotary shakes.
-    Shake,
+/// Timing of the grasp trial (the scene's `[trial]` table): how the
+/// robot approaches, closes, lifts, holds and shakes.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialSpec {
+    /// Pre-grasp standoff along the approach axis, m. Default 0.08.
+    #[serde(default = "default_approach")]
+    pub approach_m: f64,
+    /// Approach speed, m/s. Default 0.05.
+    #[serde(default = "default_speed")]
+    pub approach_speed_m_s: f64,
+    /// Time given to the jaws to close, s. Default 1.0.
+    #[serde(default = "one")]
+    pub close_s: f64,
+    /// Lift height, m. Default 0.10.
+    #[serde(default = "default_lift")]
+    pub lift_m: f64,
+    /// Lift speed, m/s. Default 0.05.
+    #[serde(default = "default_speed")]
+    pub lift_speed_m_s: f64,
+    /// Hold time after the lift, s. Default 2.
+    #[serde(default = "default_hold")]
+    pub hold_s: f64,
+    /// Run the shake phase after the hold. Default true.
+    #[serde(default = "yes")]
+    pub shake: bool,
+    /// Shake amplitude along world x and y, m. Default 0.015.
+    #[serde(default = "default_shake_lin")]
+    pub shake_linear_m: f64,
+    /// Shake amplitude of the wrist pitch and roll, deg. Default 10.
+    #[serde(default = "default_shake_ang")]
+    pub shake_angle_deg: f64,
+    /// Shake frequency, Hz. Default 1.
+    #[serde(default = "one")]
+    pub shake_hz: f64,
+    /// Shake duration, s (half linear, half rotary). Default 2.
+    #[serde(default = "default_hold")]
+    pub shake_s: f64,
 }
 
-/// Watches a trial as it runs (e.g. the judge, a frame recorder).
-pub trait ExecObserver {
-    /// Called after every simulation step.
-    fn on_step(&mut self, sim: &SimWorld, phase: Phase);
-    /// Called once when a phase has finished.
-    fn on_phase_end(&mut self, sim: &SimWorld, phase: Phase);
+fn default_approach() -> f64 {
+    0.08
+}
+fn default_speed() -> f64 {
+    0.05
+}
+fn default_lift() -> f64 {
+    0.10
+}
+fn default_hold() -> f64 {
+    2.0
+}
+fn default_shake_lin() -> f64 {
+    0.015
+}
+fn default_shake_ang() -> f64 {
+    10.0
 }
 
-/// An observer that watches nothing.
-pub struct NoObserver;
+impl Default for TrialSpec {
+    fn default() -> Self {
+        Self {
+            approach_m: default_approach(),
+            approach_speed_m_s: default_speed(),
+            close_s: one(),
+            lift_m: default_lift(),
+            lift_speed_m_s: default_speed(),
+            hold_s: default_hold(),
+            shake: true,
+            shake_linear_m: default_shake_lin(),
+            shake_angle_deg: default_shake_ang(),
+            shake_hz: one(),
+            shake_s: default_hold(),
+        }
+    }
+}
 
-impl ExecObserver for NoObserver {
-    fn on_step(&mut self, _: &SimWorld, _: Phase) {}
-    fn on_phase_end(&mut self, _: &SimWorld, _: Phase) {}
+fn one() -> f64 {
+    1.0
+}
+fn yes() -> bool {
+    true
 }
 
 /// Why an execution stopped before the lift.
@@ -86,14 +133,14 @@ pub(crate) fn lerp(a: &[f64], b: &[f64], t: f64) -> Vec<f64> {
 /// Plans joint waypoints along a straight line of tcp poses (base frame),
 /// at most `step_m` apart. Fails if any waypoint cannot be reached.
 fn cartesian_path(
-    sim: &SimWorld,
+    robot: &dyn Robot,
     from: &Iso3,
     to: &Iso3,
     seed: &[f64],
     step_m: f64,
     ik: &IkOptions,
 ) -> Result<Vec<Vec<f64>>, String> {
-    let model = sim.model();
+    let model = robot.model();
     let d = (to.translation.vector - from.translation.vector).norm();
     let n = ((d / step_m).ceil() as usize).max(1);
     let mut out = Vec::with_capacity(n + 1);
@@ -134,58 +181,51 @@ pub(crate) fn max_joint_change(a: &[f64], b: &[f64]) -> f64 {
 
 /// Stows the arm before the base drives: a paced joint move from `from` to
 /// `home` and a short hold. Errors are the simulation's.
-pub fn stow(
-    sim: &mut SimWorld,
-    from: &[f64],
-    home: &[f64],
-    obs: &mut dyn ExecObserver,
-) -> Result<(), String> {
-    paced_joint_move(sim, from, home, 0.8, 0.8, Phase::Drive, obs).map_err(|e| e.to_string())?;
-    hold(sim, 0.2, Phase::Drive, obs).map_err(|e| e.to_string())
+pub fn stow(robot: &mut dyn Robot, from: &[f64], home: &[f64]) -> Result<(), String> {
+    paced_joint_move(robot, from, home, 0.8, 0.8, Phase::Drive).map_err(|e| e.to_string())?;
+    hold(robot, 0.2, Phase::Drive).map_err(|e| e.to_string())
 }
 
 /// A minimum-jerk joint-space move paced so that the joint moving most
 /// turns at `rad_s` on average, taking at least `min_s` seconds.
 pub(crate) fn paced_joint_move(
-    sim: &mut SimWorld,
+    robot: &mut dyn Robot,
     from: &[f64],
     to: &[f64],
     rad_s: f64,
     min_s: f64,
     phase: Phase,
-    obs: &mut dyn ExecObserver,
-) -> Result<(), SimError> {
+) -> Result<(), BodyError> {
     let duration = (max_joint_change(from, to) / rad_s).max(min_s);
-    run_joint_move(sim, from, to, duration, phase, obs)
+    run_joint_move(robot, from, to, duration, phase)
 }
 
 /// A minimum-jerk joint-space move over `duration` seconds.
 pub(crate) fn run_joint_move(
-    sim: &mut SimWorld,
+    robot: &mut dyn Robot,
     from: &[f64],
     to: &[f64],
     duration: f64,
     phase: Phase,
-    obs: &mut dyn ExecObserver,
-) -> Result<(), SimError> {
-    let n = (duration / sim.dt()).ceil() as usize;
+) -> Result<(), BodyError> {
+    robot.set_phase(phase);
+    let n = (duration / robot.dt_s()).ceil() as usize;
     for k in 1..=n.max(1) {
         let q = lerp(from, to, min_jerk(k as f64 / n.max(1) as f64));
-        sim.set_arm_targets(&q);
-        sim.step()?;
-        obs.on_step(sim, phase);
+        robot.send_joint_positions(&q);
+        robot.step()?;
     }
     Ok(())
 }
 
 fn run_waypoints(
-    sim: &mut SimWorld,
+    robot: &mut dyn Robot,
     path: &[Vec<f64>],
     duration: f64,
     phase: Phase,
-    obs: &mut dyn ExecObserver,
-) -> Result<(), SimError> {
-    let n = ((duration / sim.dt()).ceil() as usize).max(1);
+) -> Result<(), BodyError> {
+    robot.set_phase(phase);
+    let n = ((duration / robot.dt_s()).ceil() as usize).max(1);
     let segs = (path.len() - 1).max(1) as f64;
     for k in 1..=n {
         let s = min_jerk(k as f64 / n as f64) * segs;
@@ -195,24 +235,18 @@ fn run_waypoints(
         } else {
             lerp(&path[i], &path[i + 1], s - i as f64)
         };
-        sim.set_arm_targets(&q);
-        sim.step()?;
-        obs.on_step(sim, phase);
+        robot.send_joint_positions(&q);
+        robot.step()?;
     }
     Ok(())
 }
 
 /// Steps the simulation for `duration` seconds with the targets unchanged.
-pub(crate) fn hold(
-    sim: &mut SimWorld,
-    duration: f64,
-    phase: Phase,
-    obs: &mut dyn ExecObserver,
-) -> Result<(), SimError> {
-    let n = (duration / sim.dt()).round() as usize;
+pub(crate) fn hold(robot: &mut dyn Robot, duration: f64, phase: Phase) -> Result<(), BodyError> {
+    robot.set_phase(phase);
+    let n = (duration / robot.dt_s()).round() as usize;
     for _ in 0..n {
-        sim.step()?;
-        obs.on_step(sim, phase);
+        robot.step()?;
     }
     Ok(())
 }
@@ -221,21 +255,20 @@ pub(crate) fn hold(
 /// close, lift, hold, shake. Returns what was planned; physics failures
 /// are errors.
 pub fn execute_grasp(
-    sim: &mut SimWorld,
+    robot: &mut dyn Robot,
     grasp: &Grasp,
     trial: &TrialSpec,
-    obs: &mut dyn ExecObserver,
-) -> Result<ExecReport, SimError> {
+) -> Result<ExecReport, BodyError> {
     let ik = IkOptions::default();
-    let world_from_base = sim.odometry().to_iso3();
+    let world_from_base = robot.current_pose().to_iso3();
     let base_from_world = world_from_base.inverse();
-    let q_now = sim.encoders();
-    let max_open = sim.model().gripper.max_opening_m;
+    let q_now = robot.current_joint_positions();
+    let max_open = robot.model().gripper.max_opening_m;
     // Pick the finger assignment the arm reaches best.
     let mut best: Option<(Grasp, crate::robot::IkResult, bool)> = None;
     for (g, flipped) in [(*grasp, false), (grasp.flipped(), true)] {
         let r = solve(
-            sim.model(),
+            robot.model(),
             &(base_from_world * g.world_from_tcp),
             &q_now,
             &ik,
@@ -292,16 +325,17 @@ pub fn execute_grasp(
         (base_grasp.translation.vector - approach_base * trial.approach_m).into(),
         base_grasp.rotation,
     );
-    let approach_path = match cartesian_path(sim, &base_pre, &base_grasp, &r_grasp.q, 0.005, &ik) {
-        Ok(p) => p,
-        Err(reason) => {
-            report.reach_failure = Some(ReachFailure {
-                stage: "approach".into(),
-                reason,
-            });
-            return Ok(report);
-        }
-    };
+    let approach_path =
+        match cartesian_path(&*robot, &base_pre, &base_grasp, &r_grasp.q, 0.005, &ik) {
+            Ok(p) => p,
+            Err(reason) => {
+                report.reach_failure = Some(ReachFailure {
+                    stage: "approach".into(),
+                    reason,
+                });
+                return Ok(report);
+            }
+        };
     let q_pre = approach_path[0].clone();
     let up = base_from_world.rotation * Vec3::z();
     let base_lift = Iso3::from_parts(
@@ -312,7 +346,7 @@ pub fn execute_grasp(
         .last()
         .cloned()
         .unwrap_or_else(|| r_grasp.q.clone());
-    let lift_path = match cartesian_path(sim, &base_grasp, &base_lift, &q_grasp, 0.005, &ik) {
+    let lift_path = match cartesian_path(&*robot, &base_grasp, &base_lift, &q_grasp, 0.005, &ik) {
         Ok(p) => p,
         Err(reason) => {
             report.reach_failure = Some(ReachFailure {
@@ -324,46 +358,45 @@ pub fn execute_grasp(
     };
     let open = (g.width_m + 0.02).min(max_open);
     // Pre-grasp: joint-space move, jaws opening.
-    sim.set_gripper(GripperCommand::Open(open));
-    paced_joint_move(sim, &q_now, &q_pre, 0.6, 1.0, Phase::PreGrasp, obs)?;
-    hold(sim, 0.25, Phase::PreGrasp, obs)?;
-    obs.on_phase_end(sim, Phase::PreGrasp);
+    robot.send_gripper(GripperCommand::Open(open));
+    paced_joint_move(robot, &q_now, &q_pre, 0.6, 1.0, Phase::PreGrasp)?;
+    hold(robot, 0.25, Phase::PreGrasp)?;
+    robot.phase_done(Phase::PreGrasp);
     // Approach.
     run_waypoints(
-        sim,
+        robot,
         &approach_path,
         trial.approach_m / trial.approach_speed_m_s,
         Phase::Approach,
-        obs,
     )?;
-    hold(sim, 0.2, Phase::Approach, obs)?;
-    obs.on_phase_end(sim, Phase::Approach);
+    hold(robot, 0.2, Phase::Approach)?;
+    robot.phase_done(Phase::Approach);
     // Close.
-    sim.set_gripper(GripperCommand::Close);
-    hold(sim, trial.close_s, Phase::Close, obs)?;
-    obs.on_phase_end(sim, Phase::Close);
+    robot.send_gripper(GripperCommand::Close);
+    hold(robot, trial.close_s, Phase::Close)?;
+    robot.phase_done(Phase::Close);
     // Lift.
     run_waypoints(
-        sim,
+        robot,
         &lift_path,
         trial.lift_m / trial.lift_speed_m_s,
         Phase::Lift,
-        obs,
     )?;
-    obs.on_phase_end(sim, Phase::Lift);
+    robot.phase_done(Phase::Lift);
     // Hold.
-    hold(sim, trial.hold_s, Phase::Hold, obs)?;
-    obs.on_phase_end(sim, Phase::Hold);
+    hold(robot, trial.hold_s, Phase::Hold)?;
+    robot.phase_done(Phase::Hold);
     // Shake: linear along base x then y, then wrist pitch then roll.
     if trial.shake && trial.shake_s > 0.0 {
         let q_top = lift_path.last().cloned().unwrap_or(q_grasp);
-        let n = (trial.shake_s / sim.dt()).round() as usize;
+        let n = (trial.shake_s / robot.dt_s()).round() as usize;
         let half = n / 2;
         let mut q = q_top.clone();
-        let model = sim.model().clone();
+        let model = robot.model().clone();
         let w = std::f64::consts::TAU * trial.shake_hz;
+        robot.set_phase(Phase::Shake);
         for k in 0..n {
-            let t = k as f64 * sim.dt();
+            let t = k as f64 * robot.dt_s();
             let target = if k < half {
                 let s = trial.shake_linear_m * (w * t).sin();
                 let d = if k < half / 2 {
@@ -391,13 +424,12 @@ pub fn execute_grasp(
                 qq[j] += a;
                 qq
             };
-            sim.set_arm_targets(&target);
-            sim.step()?;
-            obs.on_step(sim, Phase::Shake);
+            robot.send_joint_positions(&target);
+            robot.step()?;
         }
-        sim.set_arm_targets(&q_top);
-        hold(sim, 0.5, Phase::Shake, obs)?;
-        obs.on_phase_end(sim, Phase::Shake);
+        robot.send_joint_positions(&q_top);
+        hold(robot, 0.5, Phase::Shake)?;
+        robot.phase_done(Phase::Shake);
     }
     Ok(report)
 }

@@ -8,21 +8,8 @@ use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
-use crate::math::camera::Intrinsics;
 use crate::math::Iso3;
-
-/// What a camera delivers: the image and its intrinsics. This is all
-/// perception may read.
-#[derive(Clone, Debug)]
-pub struct CameraImage {
-    /// 8-bit sRGB colour, row-major, top row first.
-    pub rgb: RgbImage,
-    /// 8-bit luma of `rgb` (Rec. 601 weights on the sRGB values, as OpenCV's
-    /// `cvtColor(RGB2GRAY)` does), for tracking.
-    pub gray: GrayImage,
-    /// The camera model the image was made with.
-    pub intrinsics: Intrinsics,
-}
+pub use crate::robot::interface::CameraImage;
 
 /// What only the renderer knows about a frame. Evaluation and reports
 /// only: never an input to perception or planning.

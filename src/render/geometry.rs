@@ -118,14 +118,14 @@ impl RenderMesh {
 
 /// A box centred on the origin with the given full extents, m.
 pub fn cuboid(size: [f64; 3]) -> RenderMesh {
-    RenderMesh::from_trimesh(&crate::scene::shapes::box_mesh(size))
+    RenderMesh::from_trimesh(&crate::mesh::shapes::box_mesh(size))
 }
 
 /// A cylinder along z centred on the origin (URDF convention).
 pub fn cylinder(radius: f64, length: f64, segments: usize) -> RenderMesh {
     let h = length / 2.0;
     let profile = [(0.0, -h), (radius, -h), (radius, h), (0.0, h)];
-    RenderMesh::from_trimesh(&crate::scene::shapes::lathe(
+    RenderMesh::from_trimesh(&crate::mesh::shapes::lathe(
         &profile,
         segments,
         [0.0, 0.0, 1.0, 1.0],
@@ -134,7 +134,7 @@ pub fn cylinder(radius: f64, length: f64, segments: usize) -> RenderMesh {
 
 /// A sphere centred on the origin.
 pub fn sphere(radius: f64, segments: usize) -> RenderMesh {
-    RenderMesh::from_trimesh(&crate::scene::shapes::ellipsoid(
+    RenderMesh::from_trimesh(&crate::mesh::shapes::ellipsoid(
         [0.0; 3],
         [radius; 3],
         segments,
@@ -155,7 +155,7 @@ pub fn capsule(radius: f64, length: f64, segments: usize) -> RenderMesh {
         let a = std::f64::consts::FRAC_PI_2 * i as f64 / k as f64;
         profile.push((radius * a.cos(), h + radius * a.sin()));
     }
-    RenderMesh::from_trimesh(&crate::scene::shapes::lathe(
+    RenderMesh::from_trimesh(&crate::mesh::shapes::lathe(
         &profile,
         segments,
         [0.0, 0.0, 1.0, 1.0],

@@ -8,6 +8,7 @@
 //! the root link's frame: on the floor, x forward, z up), metres, radians.
 
 pub mod ik;
+pub mod interface;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -8,10 +8,10 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::mesh::{write_mtl, MeshError, TriMesh};
-use crate::scene::shapes::{
+use crate::mesh::shapes::{
     arc_tube, box_mesh, ellipsoid, lathe, lathe_capped, remap_uv, translate,
 };
+use crate::mesh::{write_mtl, MeshError, TriMesh};
 use crate::scene::texture::{mean_colour, procedural_texture};
 
 /// One catalogue entry: a name, physical defaults and a mesh generator.

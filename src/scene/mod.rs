@@ -6,13 +6,14 @@
 //! naming the file, the field (a path such as `objects[1].mass_kg`) and why.
 
 pub mod catalogue;
-pub mod shapes;
+pub use crate::mesh::shapes;
 pub mod spec;
 pub mod texture;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+pub use crate::map::{Furniture, KnownMap};
 pub use spec::{CollisionSpec, DeliverySpec, PhysicsSpec, SceneSpec, TrialSpec};
 
 use crate::math::{iso_from_xyz_rpy, Iso3, Point3, Pose2, Vec3};
@@ -86,45 +87,6 @@ pub struct ObjectDesc {
     pub collision: CollisionSpec,
 }
 
-/// A validated piece of furniture (a box).
-#[derive(Clone, Debug)]
-pub struct Furniture {
-    /// Name from the scene.
-    pub name: String,
-    /// Half extents, m.
-    pub half_extents: Vec3,
-    /// `world_from_box` (box centre).
-    pub world_from_box: Iso3,
-    /// Friction coefficient.
-    pub friction: f64,
-    /// Render colour, linear RGB.
-    pub colour: [f32; 3],
-}
-
-impl Furniture {
-    /// Height of the highest point of the box, m.
-    pub fn top_z(&self) -> f64 {
-        let mut top = f64::MIN;
-        for c in 0..8 {
-            let s = |k: usize| if c & (1 << k) != 0 { 1.0 } else { -1.0 };
-            let p = self.world_from_box
-                * Point3::new(
-                    s(0) * self.half_extents.x,
-                    s(1) * self.half_extents.y,
-                    s(2) * self.half_extents.z,
-                );
-            top = top.max(p.z);
-        }
-        top
-    }
-
-    /// True if the world point lies inside the box, shrunk by `margin` m.
-    pub fn contains(&self, p: &Point3, margin: f64) -> bool {
-        let l = self.world_from_box.inverse_transform_point(p);
-        (0..3).all(|k| l[k].abs() < self.half_extents[k] - margin)
-    }
-}
-
 /// The robot as a scene places it.
 #[derive(Clone, Debug)]
 pub struct RobotDesc {
@@ -173,7 +135,78 @@ pub struct Scene {
     pub delivery: Option<DeliverySpec>,
     /// The observation path (`[observation]`, validated).
     pub observation: crate::planning::observe::ObservationConfig,
+    /// An explicit rough target position for the robot, world x, y, m.
+    pub target_hint: Option<[f64; 2]>,
+    /// Noise of the default hint (1 sigma per axis, clipped at 3 sigma), m.
+    pub target_hint_noise_m: f64,
 }
+
+impl Scene {
+    /// The brain's brief: the known map, the robot model, the configs and
+    /// the rough target hint (the scene's `target_hint`, or the placed
+    /// target's bounding-box centre with seeded noise of
+    /// `target_hint_noise_m`, from the scene's seed). Never the exact
+    /// spawn pose.
+    pub fn task(&self) -> crate::task::Task {
+        crate::task::Task {
+            name: self.name.clone(),
+            map: self.known_map(),
+            target_hint_xy: self.target_hint_xy(),
+            robot: self.robot.model.clone(),
+            observation: self.observation,
+            trial: self.trial.clone(),
+            delivery: self.delivery.clone(),
+        }
+    }
+
+    /// The known map: the furniture boxes, the mapped area, the floor.
+    pub fn known_map(&self) -> KnownMap {
+        KnownMap {
+            furniture: self.tables.clone(),
+            bounds_m: self.map.bounds_m,
+            cell_m: self.map.cell_m,
+            floor: self.floor_friction.is_some(),
+        }
+    }
+
+    /// The rough target position handed to the robot, world x, y, m (see
+    /// [`Scene::task`]); the origin when there is no object.
+    pub fn target_hint_xy(&self) -> [f64; 2] {
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        if let Some(h) = self.target_hint {
+            return h;
+        }
+        let Some(o) = self.objects.first() else {
+            return [0.0, 0.0];
+        };
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for v in &o.mesh.positions {
+            let w = o.world_from_object * v;
+            for k in 0..2 {
+                lo[k] = lo[k].min(w[k]);
+                hi[k] = hi[k].max(w[k]);
+            }
+        }
+        let centre = if lo[0].is_finite() {
+            [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0]
+        } else {
+            let t = o.world_from_object.translation.vector;
+            [t.x, t.y]
+        };
+        let sigma = self.target_hint_noise_m;
+        let Ok(n) = rand_distr::Normal::new(0.0, sigma) else {
+            return centre;
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed ^ TARGET_HINT_SEED_SALT);
+        let mut d = || n.sample(&mut rng).clamp(-3.0 * sigma, 3.0 * sigma);
+        [centre[0] + d(), centre[1] + d()]
+    }
+}
+
+/// Mixed into the scene's seed for the target hint's noise (so that the
+/// hint's draw is independent of the other seeded noise).
+const TARGET_HINT_SEED_SALT: u64 = 0x7A26_E7F1_17C3_5D09;
 
 /// Validated rendering settings of a scene.
 #[derive(Clone, Debug, PartialEq)]
@@ -496,6 +529,22 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         y: r.base_pose[1],
         yaw: r.base_pose[2].to_radians(),
     };
+    // The target hint.
+    if let Some(h) = &spec.target_hint {
+        cx.finite("target_hint", h)?;
+    }
+    let target_hint = spec.target_hint;
+    cx.non_negative("target_hint_noise_m", spec.target_hint_noise_m)?;
+    if spec.target_hint_noise_m > spec::MAX_TARGET_HINT_NOISE_M {
+        return Err(cx.invalid(
+            "target_hint_noise_m",
+            format!(
+                "{} m is beyond {} m (a third of the localiser's search radius)",
+                spec.target_hint_noise_m,
+                spec::MAX_TARGET_HINT_NOISE_M
+            ),
+        ));
+    }
     // Environment.
     let env = &spec.environment;
     cx.non_negative("environment.floor_friction", env.floor_friction)?;
@@ -812,6 +861,8 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         render,
         delivery,
         observation,
+        target_hint,
+        target_hint_noise_m: spec.target_hint_noise_m,
     })
 }
 

@@ -11,8 +11,11 @@ fn yes() -> bool {
     true
 }
 
+pub use crate::planning::deliver::DeliverySpec;
+pub use crate::planning::motion::TrialSpec;
+
 /// A whole scene file.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneSpec {
     /// Free text shown in reports.
@@ -21,6 +24,16 @@ pub struct SceneSpec {
     /// Seed for every random choice of a trial (noise, sampling). Default 0.
     #[serde(default)]
     pub seed: u64,
+    /// The rough target position the robot is given, world `[x, y]`, m.
+    /// Default: the placed target's bounding-box centre plus seeded noise
+    /// of `target_hint_noise_m`.
+    #[serde(default)]
+    pub target_hint: Option<[f64; 2]>,
+    /// Noise of the default target hint, m: each of x and y gets a seeded
+    /// Gaussian offset with this standard deviation, clipped at 3 sigma.
+    /// Default 0.03. Ignored when `target_hint` is given.
+    #[serde(default = "default_hint_noise")]
+    pub target_hint_noise_m: f64,
     /// The robot.
     #[serde(default)]
     pub robot: RobotSpec,
@@ -49,30 +62,15 @@ pub struct SceneSpec {
     pub observation: crate::planning::observe::ObservationConfig,
 }
 
-/// The delivery task (paper 6.4): after the lift, the robot drives to the
-/// person and puts the object down in the hand-over zone.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DeliverySpec {
-    /// Where the person stands, world x, y, m.
-    pub person: [f64; 2],
-    /// Centre of the hand-over zone's floor, world frame, m (on a table
-    /// top: the object is put down there).
-    pub zone_centre: [f64; 3],
-    /// Zone radius, m. Default 0.08.
-    #[serde(default = "default_zone_radius")]
-    pub zone_radius_m: f64,
-    /// The base stops this far from the zone centre, m. Default 0.45.
-    #[serde(default = "default_standoff")]
-    pub standoff_m: f64,
+fn default_hint_noise() -> f64 {
+    DEFAULT_TARGET_HINT_NOISE_M
 }
 
-fn default_zone_radius() -> f64 {
-    0.08
-}
-fn default_standoff() -> f64 {
-    0.45
-}
+/// Default `target_hint_noise_m`, m.
+pub const DEFAULT_TARGET_HINT_NOISE_M: f64 = 0.03;
+/// Largest `target_hint_noise_m`, m: a third of the localiser's default
+/// search radius (0.15 m), so that the 3-sigma hint still finds the object.
+pub const MAX_TARGET_HINT_NOISE_M: f64 = 0.05;
 
 /// The robot: which URDF, where it starts, how hard it grips.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -367,82 +365,6 @@ impl Default for PhysicsSpec {
             pad_stiffness_n_m: default_pad_k(),
             pad_damping_n_s_m: default_pad_d(),
             base_joints: BaseJoints::Auto,
-        }
-    }
-}
-
-/// Timing of the grasp trial.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrialSpec {
-    /// Pre-grasp standoff along the approach axis, m. Default 0.08.
-    #[serde(default = "default_approach")]
-    pub approach_m: f64,
-    /// Approach speed, m/s. Default 0.05.
-    #[serde(default = "default_speed")]
-    pub approach_speed_m_s: f64,
-    /// Time given to the jaws to close, s. Default 1.0.
-    #[serde(default = "one")]
-    pub close_s: f64,
-    /// Lift height, m. Default 0.10.
-    #[serde(default = "default_lift")]
-    pub lift_m: f64,
-    /// Lift speed, m/s. Default 0.05.
-    #[serde(default = "default_speed")]
-    pub lift_speed_m_s: f64,
-    /// Hold time after the lift, s. Default 2.
-    #[serde(default = "default_hold")]
-    pub hold_s: f64,
-    /// Run the shake phase after the hold. Default true.
-    #[serde(default = "yes")]
-    pub shake: bool,
-    /// Shake amplitude along world x and y, m. Default 0.015.
-    #[serde(default = "default_shake_lin")]
-    pub shake_linear_m: f64,
-    /// Shake amplitude of the wrist pitch and roll, deg. Default 10.
-    #[serde(default = "default_shake_ang")]
-    pub shake_angle_deg: f64,
-    /// Shake frequency, Hz. Default 1.
-    #[serde(default = "one")]
-    pub shake_hz: f64,
-    /// Shake duration, s (half linear, half rotary). Default 2.
-    #[serde(default = "default_hold")]
-    pub shake_s: f64,
-}
-
-fn default_approach() -> f64 {
-    0.08
-}
-fn default_speed() -> f64 {
-    0.05
-}
-fn default_lift() -> f64 {
-    0.10
-}
-fn default_hold() -> f64 {
-    2.0
-}
-fn default_shake_lin() -> f64 {
-    0.015
-}
-fn default_shake_ang() -> f64 {
-    10.0
-}
-
-impl Default for TrialSpec {
-    fn default() -> Self {
-        Self {
-            approach_m: default_approach(),
-            approach_speed_m_s: default_speed(),
-            close_s: one(),
-            lift_m: default_lift(),
-            lift_speed_m_s: default_speed(),
-            hold_s: default_hold(),
-            shake: true,
-            shake_linear_m: default_shake_lin(),
-            shake_angle_deg: default_shake_ang(),
-            shake_hz: one(),
-            shake_s: default_hold(),
         }
     }
 }

@@ -16,6 +16,7 @@ use rapier3d::pipeline::QueryFilter;
 
 use super::{SimWorld, GROUP_ENV, GROUP_OBJECT};
 use crate::math::{Iso3, Point3, Vec3};
+pub use crate::robot::interface::LaserScan;
 
 /// Scanner parameters (defaults: Hokuyo URG-04LX).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -42,34 +43,6 @@ impl Default for LaserSpec {
             max_range_m: 4.0,
             noise_m: 0.01,
         }
-    }
-}
-
-/// One scan: ranges per beam in the laser frame's x-y plane.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct LaserScan {
-    /// Angle of beam 0 about the laser's +z, rad (negative: to the right).
-    pub angle_min_rad: f64,
-    /// Angle between beams, rad.
-    pub angle_step_rad: f64,
-    /// Measured range per beam, m; `f32::INFINITY` for no return within
-    /// the valid range (as the sensor reports errors).
-    pub ranges_m: Vec<f32>,
-}
-
-impl LaserScan {
-    /// Beam `i`'s angle, rad.
-    pub fn angle(&self, i: usize) -> f64 {
-        self.angle_min_rad + i as f64 * self.angle_step_rad
-    }
-
-    /// Beam `i`'s point in the laser frame, if it returned.
-    pub fn point(&self, i: usize) -> Option<Point3> {
-        let r = self.ranges_m[i];
-        r.is_finite().then(|| {
-            let a = self.angle(i);
-            Point3::new(r as f64 * a.cos(), r as f64 * a.sin(), 0.0)
-        })
     }
 }
 

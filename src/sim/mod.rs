@@ -18,6 +18,7 @@ use rand_distr::{Distribution, Normal};
 use rapier3d::prelude::*;
 use rapier3d_urdf::{urdf_rs, UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 
+pub use crate::robot::interface::GripperCommand;
 pub use base::{BaseDrive, DriveState};
 
 use crate::math::{from_rapier, to_rapier, Iso3, Pose2};
@@ -62,15 +63,6 @@ fn groups(member: Group) -> InteractionGroups {
         _ => GROUP_ENV | GROUP_OBJECT,
     };
     InteractionGroups::new(member, filter, InteractionTestMode::And)
-}
-
-/// What the jaws are told to do.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum GripperCommand {
-    /// Move to this face-to-face opening, m.
-    Open(f64),
-    /// Close with the configured grip force until stopped by an object.
-    Close,
 }
 
 /// Handles of one object's body and colliders.
@@ -1092,6 +1084,42 @@ impl SimWorld {
             .filter(|c| !pads.contains(c))
             .filter_map(|c| self.world.narrow_phase.contact_pair(*c, oc))
             .any(|p| p.has_any_active_contact())
+    }
+}
+
+impl crate::truth::Truth for SimWorld {
+    fn time_s(&self) -> f64 {
+        SimWorld::time_s(self)
+    }
+    fn object_count(&self) -> usize {
+        self.objects.len()
+    }
+    fn object_pose(&self, i: usize) -> Iso3 {
+        self.truth_object_pose(i)
+    }
+    fn object_speed(&self, i: usize) -> f64 {
+        self.truth_object_speed(i)
+    }
+    fn tcp_pose(&self) -> Iso3 {
+        self.truth_tcp_pose()
+    }
+    fn base_pose(&self) -> Pose2 {
+        self.truth_base()
+    }
+    fn pad_contacts(&self, i: usize) -> [bool; 2] {
+        self.truth_pad_contacts(i)
+    }
+    fn hand_penetration(&self, i: usize) -> f64 {
+        self.truth_hand_penetration(i)
+    }
+    fn non_pad_contact(&self, i: usize) -> bool {
+        self.truth_non_pad_contact(i)
+    }
+    fn finger_opening(&self) -> f64 {
+        SimWorld::finger_opening(self)
+    }
+    fn pad_compression(&self) -> [f64; 2] {
+        SimWorld::pad_compression(self)
     }
 }
 

@@ -3,6 +3,8 @@
 //! sampling) that simulation and evaluation share. Units are whatever the
 //! file holds until [`TriMesh::scaled`] is applied; after that, metres.
 
+pub mod shapes;
+
 use std::path::{Path, PathBuf};
 
 use rand::Rng;
@@ -279,7 +281,7 @@ mod tests {
     use super::*;
 
     fn cube() -> TriMesh {
-        crate::scene::shapes::box_mesh([1.0, 2.0, 3.0])
+        crate::mesh::shapes::box_mesh([1.0, 2.0, 3.0])
     }
 
     #[test]

@@ -11,12 +11,13 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::{BodyPoses, RenderError, Renderer, ViewCamera};
+use crate::body::SimRobot;
 use crate::math::camera::Intrinsics;
 use crate::math::{Point3, Vec3};
+use crate::render::{BodyPoses, RenderError, ViewCamera};
 use crate::robot::ik::IkStatus;
+use crate::robot::interface::{JointTrajectoryClient, Localization, Robot};
 use crate::scene::Scene;
-use crate::sim::SimWorld;
 
 /// Options of a render sweep.
 #[derive(Clone, Debug)]
@@ -70,7 +71,7 @@ pub struct FrameRecord {
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepReport {
     /// The adapter used.
-    pub adapter: super::AdapterSummary,
+    pub adapter: crate::render::AdapterSummary,
     /// Overview image file.
     pub overview: String,
     /// Wrist frames.
@@ -150,17 +151,14 @@ pub fn render_sweep(
     o: &SweepOptions,
 ) -> Result<SweepReport, RenderError> {
     std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
-    let mut sim = SimWorld::new(scene).map_err(|e| RenderError::Config(e.to_string()))?;
-    crate::trial::settle(
-        &mut sim,
-        scene.physics.settle_s,
-        &mut crate::planning::motion::NoObserver,
-    )
-    .map_err(|e| RenderError::Config(format!("settling the scene: {e}")))?;
-    let mut r = Renderer::shared()?;
-    let world = r.load_scene(scene)?;
+    let mut robot = SimRobot::settled(scene).map_err(RenderError::Config)?;
     let ov = overview_camera(scene, o.overview_size.0, o.overview_size.1);
-    let frame = r.render(&world, &BodyPoses::from_sim(&sim), &ov, None)?;
+    let poses = BodyPoses::from_sim(robot.sim());
+    let cam = robot
+        .camera_mut()
+        .ok_or_else(|| RenderError::Config("no camera".into()))?;
+    let frame = cam.renderer.render(&cam.world, &poses, &ov, None)?;
+    let adapter = cam.renderer.gpu().summary.clone();
     let ov_path = out.join("overview.png");
     frame
         .image
@@ -168,7 +166,7 @@ pub fn render_sweep(
         .save(&ov_path)
         .map_err(|e| io_err(&ov_path, e))?;
 
-    let model = sim.model().clone();
+    let model = robot.model().clone();
     let target = scene
         .objects
         .first()
@@ -176,24 +174,20 @@ pub fn render_sweep(
         .unwrap_or(Vec3::new(0.5, 0.0, 0.32));
     let plan = crate::planning::observe::plan_observation(
         &model,
-        sim.odometry(),
-        &sim.encoders(),
+        robot.current_pose(),
+        &robot.current_joint_positions(),
         [target.x, target.y],
         target.z,
         &o.observation,
     )
     .map_err(|e| RenderError::Config(format!("camera sweep: {e}")))?;
-    let captures = crate::perception::observe::capture(
-        &mut sim,
-        &mut r,
-        &world,
-        &plan,
-        &o.observation,
-        &mut crate::planning::motion::NoObserver,
-    )
-    .map_err(RenderError::Config)?;
+    let captures = crate::perception::observe::capture(&mut robot, &plan, &o.observation)
+        .map_err(RenderError::Config)?;
+    let truths = robot
+        .frame_truths(captures.iter().map(|c| c.seq))
+        .map_err(RenderError::Config)?;
     let mut frames = Vec::new();
-    for (c, v) in captures.iter().zip(&plan.views) {
+    for ((c, v), t) in captures.iter().zip(&plan.views).zip(&truths) {
         let k = c.index;
         let name = format!("frame_{k:03}.png");
         let p = out.join(&name);
@@ -201,7 +195,7 @@ pub fn render_sweep(
         let depth = if o.depth {
             let dn = format!("depth_{k:03}.png");
             let dp = out.join(&dn);
-            c.truth
+            t.frame
                 .write_depth_png(c.image.intrinsics.width, c.image.intrinsics.height, &dp)
                 .map_err(|e| io_err(&dp, e))?;
             Some(dn)
@@ -210,13 +204,13 @@ pub fn render_sweep(
         };
         let cam = ViewCamera {
             intrinsics: c.image.intrinsics,
-            world_from_cam: c.truth.world_from_cam,
+            world_from_cam: t.frame.world_from_cam,
             near_m: scene.render.near_m,
         };
         frames.push(pose_record(k, name, depth, c.time_s, &cam, v.status));
     }
     let report = SweepReport {
-        adapter: r.gpu().summary.clone(),
+        adapter,
         overview: "overview.png".into(),
         frames,
     };

@@ -1,0 +1,494 @@
+//! The brain's episode: what the robot does on its own, given a
+//! [`Task`] and a [`Robot`]. Localise the target near the hint, observe
+//! it from one or more stations, reconstruct it (sparse, then dense), plan
+//! a grasp on a voxel model, drive the base if the plan needs it, and
+//! execute the grasp with fallbacks. Nothing here reads ground truth: the
+//! world side ([`crate::trial`], [`crate::reconstruction`]) evaluates and
+//! judges what comes out.
+//!
+//! Layer: episode (imports the brain's layers: math, map, mesh, model,
+//! robot, perception, planning, task).
+
+use std::time::Instant;
+
+use crate::math::{Iso3, Pose2};
+use crate::model::VoxelModel;
+use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel};
+use crate::perception::klt::KltConfig;
+use crate::perception::observe::{observe, Observation};
+use crate::perception::reconstruct::{
+    input_from_observation, reconstruct, track_observation, ReconStatus, ReconstructConfig,
+    SparseModel, Tracked,
+};
+use crate::planning::grasp_plan::{plan, Plan, PlannerConfig, RobotContext, Search};
+use crate::planning::motion::{execute_grasp, ExecReport};
+use crate::planning::observe::ObservationConfig;
+use crate::planning::Grasp;
+use crate::robot::interface::{BodyError, Robot};
+use crate::task::Task;
+
+/// Settings of the perception job.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ReconOptions {
+    /// The observation path.
+    pub observation: ObservationConfig,
+    /// The tracker.
+    pub klt: KltConfig,
+    /// Half the side of the feature window around the target, px.
+    /// 0 means the default 140.
+    pub window_half_px: f64,
+    /// The reconstruction.
+    pub reconstruct: ReconstructConfig,
+    /// The dense stage.
+    pub dense: DenseConfig,
+    /// Skip the dense stage (sparse only).
+    pub sparse_only: bool,
+}
+
+impl ReconOptions {
+    /// Half the side of the feature window, px (`window_half_px`, or 140).
+    pub fn window_half(&self) -> f64 {
+        if self.window_half_px > 0.0 {
+            self.window_half_px
+        } else {
+            140.0
+        }
+    }
+}
+
+/// A further station whose cameras lie farther than this (RMS) from the
+/// arm's own FK camera path is not merged, mm: its reconstruction diverged
+/// (with the default 2 mm kinematic prior, good sequences stay within a few
+/// mm).
+pub const STATION_FK_RMS_MAX_MM: f64 = 10.0;
+
+/// RMS distance of a sparse model's camera centres from the robot's own
+/// FK camera centres over the frames that have both, mm (None: fewer than
+/// three). Robot-side: both come from the robot's sensors, so a station
+/// can be checked without the truth.
+pub fn fk_consistency_mm(model: &SparseModel, own: &[Option<Iso3>]) -> Option<f64> {
+    let d: Vec<f64> = model
+        .world_from_cam
+        .iter()
+        .zip(own)
+        .filter_map(|(m, o)| {
+            Some((m.as_ref()?.translation.vector - o.as_ref()?.translation.vector).norm_squared())
+        })
+        .collect();
+    (d.len() >= 3).then(|| (d.iter().sum::<f64>() / d.len() as f64).sqrt() * 1e3)
+}
+
+/// One further observation station (see [`ObservationConfig::stations`]):
+/// where the base went and what it saw there, reconstructed on its own.
+pub struct Station {
+    /// The pose the base drove to (odometry frame = world frame).
+    pub goal: Pose2,
+    /// Its frames and the laser's answer there.
+    pub observation: Observation,
+    /// Its tracks.
+    pub tracked: Tracked,
+    /// Its sparse model (world frame, from the robot's own camera poses).
+    pub model: SparseModel,
+    /// First frame of its sequence in the dense stage's merged frames
+    /// (None: not merged: its sparse reconstruction failed, or its cameras
+    /// left the arm's FK path by more than [`STATION_FK_RMS_MAX_MM`]).
+    pub merged_from: Option<usize>,
+    /// Simulated time driving there (arm stowed, drive), s.
+    pub drive_sim_s: f64,
+    /// RMS distance of its reconstructed camera centres from the arm's own
+    /// FK camera centres, mm, see [`fk_consistency_mm`].
+    pub fk_rms_mm: Option<f64>,
+}
+
+/// What perception made of the object (no truth in it).
+pub struct Perceived {
+    /// The first station's frames and the laser's answer.
+    pub observation: Observation,
+    /// Its tracks.
+    pub tracked: Tracked,
+    /// Its sparse model.
+    pub model: SparseModel,
+    /// The dense model (None: sparse only, or the sparse stage failed).
+    pub dense: Option<DenseModel>,
+    /// The first station's camera centres against the arm's own FK path,
+    /// RMS mm ([`fk_consistency_mm`]).
+    pub fk_rms_mm: Option<f64>,
+    /// The further stations observed (empty with one station).
+    pub stations: Vec<Station>,
+    /// Stations that could not be observed: which, and why.
+    pub station_failures: Vec<String>,
+    /// Observation (moving the arm and base, capturing; all stations), s.
+    pub observe_s: f64,
+    /// Tracking + reconstruction, s.
+    pub perception_s: f64,
+}
+
+/// Observes the task's target from where the robot stands (and from the
+/// further stations of `opts.observation`), tracks and reconstructs it.
+/// Errors name the stage (`localise:`, `observe:`); a reconstruction that
+/// fails returns its status in the model instead.
+pub fn perceive(
+    robot: &mut dyn Robot,
+    task: &Task,
+    opts: &ReconOptions,
+) -> Result<Perceived, String> {
+    let t0 = Instant::now();
+    let furniture = &task.map.furniture;
+    let observation = observe(robot, task.target_hint_xy, furniture, &opts.observation)?;
+    let mut observe_s = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let model_r = robot.model().clone();
+    let half = opts.window_half();
+    let tracked = track_observation(&observation, &model_r, &opts.klt, half);
+    let Some(input) = input_from_observation(&observation, &model_r, &tracked.tracker.tracks)
+    else {
+        return Err("observe: no frames captured".into());
+    };
+    let model = reconstruct(&input, &opts.reconstruct);
+    let fk_rms_mm = fk_consistency_mm(&model, &input.own_cams);
+    let mut perception_s = t1.elapsed().as_secs_f64();
+    let found = observation.localised.centre_xy();
+    let mut stations = Vec::new();
+    let mut station_failures = Vec::new();
+    if let (true, ReconStatus::Ok, Some(centre)) =
+        (opts.observation.stations > 1, &model.status, found)
+    {
+        let start = observation
+            .captures
+            .first()
+            .map_or_else(|| robot.current_pose(), |c| c.odometry);
+        let times = further_stations(
+            robot,
+            task,
+            opts,
+            start,
+            centre,
+            &mut stations,
+            &mut station_failures,
+        );
+        observe_s += times.0;
+        perception_s += times.1;
+    }
+    let t1 = Instant::now();
+    let dense_model = (model.status == ReconStatus::Ok && !opts.sparse_only).then(|| {
+        merged_dense(
+            &observation,
+            &model,
+            &mut stations,
+            task.support_height(),
+            found,
+            &opts.dense,
+        )
+    });
+    perception_s += t1.elapsed().as_secs_f64();
+    Ok(Perceived {
+        observation,
+        tracked,
+        model,
+        dense: dense_model,
+        fk_rms_mm,
+        stations,
+        station_failures,
+        observe_s,
+        perception_s,
+    })
+}
+
+/// The further stations: stow the arm, drive, observe and reconstruct
+/// again at each. Returns (observation s, perception s).
+fn further_stations(
+    robot: &mut dyn Robot,
+    task: &Task,
+    opts: &ReconOptions,
+    start: Pose2,
+    centre: [f64; 2],
+    stations: &mut Vec<Station>,
+    failures: &mut Vec<String>,
+) -> (f64, f64) {
+    let (mut observe_s, mut perception_s) = (0.0, 0.0);
+    let map = task.base_map();
+    let free = |x: f64, y: f64| {
+        map.cell_of(x, y)
+            .is_some_and(|(i, j)| !map.is_occupied(i, j))
+    };
+    let model_r = robot.model().clone();
+    let half = opts.window_half();
+    for (k, goal) in opts
+        .observation
+        .station_poses(start, centre, &free)
+        .into_iter()
+        .enumerate()
+        .skip(1)
+    {
+        let Some(goal) = goal else {
+            failures.push(format!(
+                "station {k}: no free place for the base within {:.0} mm behind its pose {:+.0} deg about the object",
+                crate::planning::observe::STATION_BACKOFF_M * 1e3,
+                opts.observation.station_azimuth_deg(k)
+            ));
+            continue;
+        };
+        let t = Instant::now();
+        let sim_t0 = robot.time_s();
+        let q = robot.current_joint_positions();
+        let home = model_r.home();
+        let drove = crate::planning::motion::stow(robot, &q, &home).and_then(|_| {
+            crate::planning::drive::drive_to(robot, &map, goal, &Default::default()).map(|_| ())
+        });
+        if let Err(e) = drove {
+            failures.push(format!("station {k}: drive: {e}"));
+            observe_s += t.elapsed().as_secs_f64();
+            continue;
+        }
+        let drive_sim_s = robot.time_s() - sim_t0;
+        let obs = observe(
+            robot,
+            task.target_hint_xy,
+            &task.map.furniture,
+            &opts.observation,
+        );
+        observe_s += t.elapsed().as_secs_f64();
+        let obs = match obs {
+            Ok(o) => o,
+            Err(e) => {
+                failures.push(format!("station {k}: {e}"));
+                continue;
+            }
+        };
+        let t = Instant::now();
+        let tracked = track_observation(&obs, &model_r, &opts.klt, half);
+        let Some(input) = input_from_observation(&obs, &model_r, &tracked.tracker.tracks) else {
+            failures.push(format!("station {k}: observe: no frames captured"));
+            continue;
+        };
+        let m = reconstruct(&input, &opts.reconstruct);
+        let fk_rms_mm = fk_consistency_mm(&m, &input.own_cams);
+        perception_s += t.elapsed().as_secs_f64();
+        stations.push(Station {
+            goal,
+            observation: obs,
+            tracked,
+            model: m,
+            merged_from: None,
+            drive_sim_s,
+            fk_rms_mm,
+        });
+    }
+    (observe_s, perception_s)
+}
+
+/// The dense stage over the first station's sequence and every further
+/// station that reconstructed and kept to the arm's FK path (their frames,
+/// cameras and points one after another, measurements' frame indices
+/// shifted); marks the merged stations' `merged_from`.
+fn merged_dense(
+    observation: &Observation,
+    model: &SparseModel,
+    stations: &mut [Station],
+    support_z: Option<f64>,
+    centre_xy: Option<[f64; 2]>,
+    cfg: &DenseConfig,
+) -> DenseModel {
+    let mut grey: Vec<&image::GrayImage> =
+        observation.captures.iter().map(|c| &c.image.gray).collect();
+    let mut cams = model.world_from_cam.clone();
+    cams.resize(grey.len(), None);
+    let mut points = model.points.clone();
+    let mut starts = Vec::new();
+    for st in stations.iter_mut() {
+        if st.model.status != ReconStatus::Ok
+            || st.fk_rms_mm.is_none_or(|r| r > STATION_FK_RMS_MAX_MM)
+        {
+            continue;
+        }
+        let off = grey.len();
+        starts.push(off);
+        st.merged_from = Some(off);
+        grey.extend(st.observation.captures.iter().map(|c| &c.image.gray));
+        cams.extend(st.model.world_from_cam.iter().copied());
+        cams.resize(grey.len(), None);
+        points.extend(st.model.points.iter().map(|p| {
+            let mut p = p.clone();
+            for o in &mut p.observations {
+                o.0 += off;
+            }
+            p
+        }));
+    }
+    let input = DenseInput {
+        intrinsics: observation.captures[0].image.intrinsics,
+        images: &grey,
+        world_from_cam: &cams,
+        points: &points,
+        // The known map's table under the target hint.
+        support_z,
+        centre_xy,
+        sequence_starts: &starts,
+    };
+    dense(&input, cfg)
+}
+
+/// The robot's state a plan starts from.
+pub fn robot_context<'a>(
+    robot: &mut dyn Robot,
+    task: &'a Task,
+    map: Option<&'a crate::planning::base_path::OccupancyGrid>,
+) -> RobotContext<'a> {
+    RobotContext {
+        model: &task.robot,
+        base: robot.current_pose(),
+        q_now: robot.current_joint_positions(),
+        map,
+    }
+}
+
+/// The planner settings with the task's approach and lift distances.
+pub fn planner_config(cfg: &PlannerConfig, task: &Task) -> PlannerConfig {
+    PlannerConfig {
+        approach_m: task.trial.approach_m,
+        lift_m: task.trial.lift_m,
+        ..cfg.clone()
+    }
+}
+
+/// The planned candidates in rank order (fingers swapped where the plan
+/// says so), with the base pose each needs (None: from where it stands).
+pub fn grasp_queue(p: &Plan) -> Vec<(Grasp, Option<[f64; 3]>)> {
+    p.ranked
+        .iter()
+        .map(|c| {
+            let g = if c.flipped {
+                c.grasp.flipped()
+            } else {
+                c.grasp
+            };
+            (g, c.base)
+        })
+        .collect()
+}
+
+/// A hook that changes a planned grasp before execution (tests use it to
+/// make deliberately bad grasps).
+pub type GraspEdit = dyn Fn(&Grasp) -> Grasp + Sync;
+
+/// What the execution of a queue of grasps did.
+#[derive(Debug, Default)]
+pub struct Execution {
+    /// The grasp executed (reached the lift), if any.
+    pub executed: Option<Grasp>,
+    /// The last grasp tried, with the executor's report.
+    pub last: Option<(Grasp, ExecReport)>,
+    /// Candidates given up (unreachable, or the base could not drive).
+    pub fallbacks: usize,
+    /// How far the base drove, m.
+    pub base_moved_m: f64,
+    /// Why nothing was executed (`reach: ...`), if so.
+    pub failure: Option<String>,
+    /// Planning time of a re-plan after a base move, ms.
+    pub replan_ms: f64,
+    /// IK checks of a re-plan after a base move.
+    pub replan_ik_checks: usize,
+}
+
+/// Executes the best of `queue` the robot can reach: if the best needs
+/// the base elsewhere, drives there on the known map and plans again on
+/// `model` from where the base stopped (its odometry); then tries the
+/// candidates in order (at most `max_attempts`) until one reaches the lift.
+/// Errors are the body's (a physics blow-up).
+#[allow(clippy::too_many_arguments)]
+pub fn execute_queue(
+    robot: &mut dyn Robot,
+    task: &Task,
+    model: Option<&VoxelModel>,
+    mut queue: Vec<(Grasp, Option<[f64; 3]>)>,
+    planner: &PlannerConfig,
+    search: Search,
+    max_attempts: usize,
+    edit: Option<&GraspEdit>,
+) -> Result<Execution, BodyError> {
+    let mut ex = Execution::default();
+    if let Some(Some(b)) = queue.first().map(|q| q.1) {
+        let map = task.base_map();
+        let start = robot.current_pose();
+        let goal = Pose2 {
+            x: b[0],
+            y: b[1],
+            yaw: b[2],
+        };
+        match crate::planning::drive::drive_to(robot, &map, goal, &Default::default()) {
+            Ok(_) if model.is_none() => {
+                ex.failure = Some("reach: no model to plan on after the base moved".to_string());
+                queue.clear();
+            }
+            Ok(_) => {
+                let end = robot.current_pose();
+                ex.base_moved_m += (end.x - start.x).hypot(end.y - start.y);
+                let ctx = robot_context(robot, task, None);
+                let Some(model) = model else {
+                    unreachable!("checked above")
+                };
+                let p = plan(model, &ctx, &planner_config(planner, task), search);
+                ex.replan_ms = p.planning_ms;
+                ex.replan_ik_checks = p.ik_checks;
+                queue = grasp_queue(&p)
+                    .into_iter()
+                    .map(|(g, _)| (g, None))
+                    .collect();
+                if queue.is_empty() {
+                    ex.failure =
+                        Some("reach: no reachable grasp from where the base stopped".to_string());
+                }
+            }
+            Err(reason) => {
+                // The base cannot get there: fall back on the grasps
+                // reachable from where it stands.
+                ex.failure = Some(format!("reach: drive: {reason}"));
+                queue.retain(|q| q.1.is_none());
+                ex.fallbacks += 1;
+            }
+        }
+    }
+    for (grasp, _) in queue.into_iter().take(max_attempts.max(1)) {
+        let grasp = match edit {
+            Some(f) => f(&grasp),
+            None => grasp,
+        };
+        let report = execute_grasp(robot, &grasp, &task.trial)?;
+        let reach = report.reach_failure.clone();
+        ex.last = Some((grasp, report));
+        if let Some(r) = reach {
+            ex.fallbacks += 1;
+            ex.failure = Some(format!("reach: {}: {}", r.stage, r.reason));
+            continue;
+        }
+        ex.executed = Some(grasp);
+        ex.failure = None;
+        break;
+    }
+    Ok(ex)
+}
+
+/// Plans on `model` from where the robot stands, with the task's known
+/// map for base placement.
+pub fn plan_grasp(
+    robot: &mut dyn Robot,
+    task: &Task,
+    model: &VoxelModel,
+    planner: &PlannerConfig,
+    search: Search,
+) -> Plan {
+    let map = task.base_map();
+    let ctx = robot_context(robot, task, Some(&map));
+    plan(model, &ctx, &planner_config(planner, task), search)
+}
+
+/// The robot's estimate of its first camera's centre (for the model
+/// image), world frame.
+pub fn first_camera_centre(p: &Perceived) -> Option<crate::math::Point3> {
+    p.model
+        .world_from_cam
+        .first()
+        .copied()
+        .flatten()
+        .map(|c| crate::math::Point3::from(c.translation.vector))
+}
