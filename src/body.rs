@@ -18,6 +18,7 @@ use crate::robot::interface::{
     BodyError, CameraFrame, Clock, Gripper, GripperCommand, JointTrajectoryClient, LaserScan,
     LaserScanner, Localization, MoveBase, Phase, Robot, WristCamera,
 };
+use crate::robot::log::{EventKind, LogError, LogWriter};
 use crate::robot::RobotModel;
 use crate::scene::Scene;
 use crate::sim::lrf::LaserSpec;
@@ -77,6 +78,8 @@ pub struct SimRobot<M: StepMonitor = NoMonitor> {
     scans: u64,
     frames: u64,
     frame_truth: Vec<CaptureTruth>,
+    log: Option<LogWriter>,
+    logged_phase: Option<Phase>,
 }
 
 impl<M: StepMonitor> SimRobot<M> {
@@ -93,6 +96,8 @@ impl<M: StepMonitor> SimRobot<M> {
             scans: 0,
             frames: 0,
             frame_truth: Vec::new(),
+            log: None,
+            logged_phase: None,
         }
     }
 
@@ -163,6 +168,26 @@ impl<M: StepMonitor> SimRobot<M> {
         Ok(())
     }
 
+    /// Records from now on what the robot senses and is commanded into
+    /// `log` (see [`crate::robot::log`]).
+    pub fn start_log(&mut self, log: LogWriter) {
+        self.log = Some(log);
+        self.logged_phase = None;
+    }
+
+    /// Stops recording; the log's first write error, if any (None: no
+    /// log was being written).
+    pub fn finish_log(&mut self) -> Option<Result<(), LogError>> {
+        self.log.take().map(LogWriter::finish)
+    }
+
+    fn log_event(&mut self, kind: EventKind) {
+        let t = self.sim.time_s();
+        if let Some(l) = self.log.as_mut() {
+            l.push(t, kind);
+        }
+    }
+
     /// Gives back the world.
     pub fn into_parts(self) -> (SimWorld, Option<SimCamera>, M) {
         (self.sim, self.camera, self.monitor)
@@ -203,28 +228,39 @@ impl<M: StepMonitor> JointTrajectoryClient for SimRobot<M> {
         self.sim.model().arm_joints.clone()
     }
     fn current_joint_positions(&mut self) -> Vec<f64> {
-        self.sim.encoders()
+        let q = self.sim.encoders();
+        self.log_event(EventKind::JointPositions { q_rad: q.clone() });
+        q
     }
     fn send_joint_positions(&mut self, q: &[f64]) {
+        self.log_event(EventKind::JointTargets { q_rad: q.to_vec() });
         self.sim.set_arm_targets(q);
     }
 }
 
 impl<M: StepMonitor> Gripper for SimRobot<M> {
     fn send_gripper(&mut self, cmd: GripperCommand) {
+        self.log_event(EventKind::Gripper { command: cmd });
         self.sim.set_gripper(cmd);
     }
 }
 
 impl<M: StepMonitor> MoveBase for SimRobot<M> {
     fn send_velocity(&mut self, v_m_s: f64, w_rad_s: f64) {
+        self.log_event(EventKind::BaseVelocity { v_m_s, w_rad_s });
         self.sim.set_base_velocity(v_m_s, w_rad_s);
     }
 }
 
 impl<M: StepMonitor> Localization for SimRobot<M> {
     fn current_pose(&mut self) -> Pose2 {
-        self.sim.odometry()
+        let p = self.sim.odometry();
+        self.log_event(EventKind::Odometry {
+            x_m: p.x,
+            y_m: p.y,
+            yaw_rad: p.yaw,
+        });
+        p
     }
 }
 
@@ -234,6 +270,7 @@ impl<M: StepMonitor> LaserScanner for SimRobot<M> {
             .sim
             .laser_scan(&self.laser, self.noise_seed, self.scans);
         self.scans += 1;
+        self.log_event(EventKind::Scan(s.clone()));
         Ok(s)
     }
 }
@@ -259,9 +296,13 @@ impl<M: StepMonitor> WristCamera for SimRobot<M> {
             world_from_object: (!self.sim.objects.is_empty())
                 .then(|| self.sim.truth_object_pose(0)),
         });
+        let stamp_s = self.sim.time_s();
+        if let Some(l) = self.log.as_mut() {
+            l.frame(stamp_s, seq, &f.image.rgb, f.image.intrinsics);
+        }
         Ok(CameraFrame {
             seq,
-            stamp_s: self.sim.time_s(),
+            stamp_s,
             image: f.image,
         })
     }
@@ -273,8 +314,14 @@ impl<M: StepMonitor> Robot for SimRobot<M> {
     }
     fn set_phase(&mut self, phase: Phase) {
         self.phase = phase;
+        if self.log.is_some() && self.logged_phase != Some(phase) {
+            self.logged_phase = Some(phase);
+            self.log_event(EventKind::Phase { phase, done: false });
+        }
     }
     fn phase_done(&mut self, phase: Phase) {
+        self.log_event(EventKind::Phase { phase, done: true });
+        self.logged_phase = None;
         self.monitor.on_phase_end(&self.sim as &dyn Truth, phase);
     }
 }

@@ -39,6 +39,20 @@ enum Cmd {
         /// `lift.png`; one sub-folder per scene when several are given).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record what the robot sensed and was commanded from the end of
+        /// settling on (frames, encoders, odometry, scans, commands; the
+        /// layout is `graspbed-robot-log` version 1, see the README) into
+        /// DIR (one sub-folder per scene when several are given). Needs
+        /// `--model reconstructed`.
+        #[arg(long, value_name = "DIR")]
+        record: Option<PathBuf>,
+    },
+    /// Run the brain (localise, observe, reconstruct, plan) on a recorded
+    /// robot log (`graspbed run --record DIR`, or a real robot's log in the
+    /// same layout) and print its model and plan as one JSON line.
+    Replay {
+        /// The log's folder.
+        dir: PathBuf,
     },
     /// Run a scenario suite (scenes x seeds x variants) in parallel,
     /// appending each trial's result to DIR/results.jsonl as it finishes,
@@ -257,7 +271,13 @@ fn real_main() -> anyhow::Result<ExitCode> {
             seed,
             planner,
             out,
+            record,
         } => {
+            if record.is_some() && model != ModelSource::Reconstructed {
+                anyhow::bail!(
+                    "--record needs --model reconstructed (a replay runs the robot's own perception)"
+                );
+            }
             let mut failed = false;
             let several = scenes.len() > 1;
             if let Some(dir) = &out {
@@ -266,6 +286,13 @@ fn real_main() -> anyhow::Result<ExitCode> {
             }
             for path in scenes {
                 let artifacts = out.as_ref().map(|d| {
+                    if several {
+                        d.join(path.file_stem().unwrap_or_default())
+                    } else {
+                        d.clone()
+                    }
+                });
+                let record = record.as_ref().map(|d| {
                     if several {
                         d.join(path.file_stem().unwrap_or_default())
                     } else {
@@ -287,6 +314,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                         seed,
                         planner,
                         artifacts,
+                        record,
                         ..Default::default()
                     },
                 );
@@ -416,6 +444,37 @@ fn real_main() -> anyhow::Result<ExitCode> {
             println!("{}", serde_json::to_string(&s).unwrap_or_default());
             eprintln!("report: {}", out.join("index.html").display());
             Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Replay { dir } => {
+            let t0 = std::time::Instant::now();
+            let r = graspbed::replay::replay(&dir).map_err(|e| anyhow::anyhow!(e))?;
+            let p = &r.perceived;
+            let dense = p.dense.as_ref();
+            let plan = match (&r.plan, dense) {
+                (Some(plan), Some(d)) => Some(graspbed::trial::plan_summary(plan, &d.model)),
+                _ => None,
+            };
+            let line = serde_json::json!({
+                "log": dir.display().to_string(),
+                "task": r.task.name,
+                "status": p.model.status.name(),
+                "frames": p.observation.captures.len()
+                    + p.stations.iter().map(|s| s.observation.captures.len()).sum::<usize>(),
+                "stations_merged": 1 + p.stations.iter().filter(|s| s.merged_from.is_some()).count(),
+                "dense_status": dense.map(|d| match &d.status {
+                    graspbed::perception::dense::DenseStatus::Ok => "ok".to_string(),
+                    graspbed::perception::dense::DenseStatus::Failed(r) => format!("failed: {r}"),
+                }),
+                "plan": plan,
+                "held_reads": r.held_reads,
+                "wall_s": t0.elapsed().as_secs_f64(),
+            });
+            println!("{line}");
+            Ok(if plan.is_some() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
         }
         Cmd::Check { files } => {
             let mut bad = 0;

@@ -67,6 +67,9 @@ pub struct TrialOptions<'a> {
     /// `model.png` (the model planned on with the best grasps' finger
     /// planes, object hidden) and `lift.png` (an overview at the end).
     pub artifacts: Option<std::path::PathBuf>,
+    /// Record the robot's sensors and commands from the end of settling on
+    /// into this folder ([`crate::robot::log`]).
+    pub record: Option<std::path::PathBuf>,
     /// Most planned candidates tried when IK or the approach fails.
     /// Default 20 (a one-sided reconstructed model often ranks grasps the
     /// arm cannot take first).
@@ -84,6 +87,7 @@ impl Default for TrialOptions<'_> {
             planner_config: PlannerConfig::default(),
             voxel_m: 0.003,
             artifacts: None,
+            record: None,
             max_attempts: 20,
         }
     }
@@ -171,7 +175,10 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     // report images).
     let mut robot = SimRobot::new(sim, None, scene.seed, judge);
     let mut clock = StageClock(Instant::now());
-    let res = episode_in(&scene, opts, &mut robot, out, &mut clock);
+    let mut res = episode_in(&scene, opts, &mut robot, out, &mut clock);
+    if let Some(Err(e)) = robot.finish_log() {
+        res = res.and(Err(format!("record: {e}")));
+    }
     out.sim_steps = robot.sim().steps();
     out.sim_time_s = robot.sim().time_s();
     if let Some(dir) = &opts.artifacts {
@@ -189,14 +196,22 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     res
 }
 
+/// A pose as translation (m) then unit quaternion `[x, y, z, w]`.
+pub fn pose7(p: &crate::math::Iso3) -> [f64; 7] {
+    let t = p.translation.vector;
+    let q = p.rotation.into_inner();
+    [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
+}
+
 /// The plan's record in the outcome.
-fn plan_summary(
+pub fn plan_summary(
     p: &crate::planning::grasp_plan::Plan,
     model: &crate::model::VoxelModel,
 ) -> crate::eval::outcome::PlanSummary {
     crate::eval::outcome::PlanSummary {
         search: p.search.name().into(),
         candidates: p.candidates,
+        model_digest: model.digest(),
         feasible: p.feasible(),
         rejected: p.rejected.clone(),
         best: p.best().map(|b| crate::eval::outcome::PlanBest {
@@ -208,6 +223,7 @@ fn plan_summary(
             s: b.s,
             m: b.m,
             base: b.base,
+            world_from_tcp: pose7(&b.grasp.world_from_tcp),
         }),
         planning_ms: p.planning_ms,
         surface_voxels: model.surface.len(),
@@ -235,6 +251,9 @@ fn episode_in(
         .map_err(|e| e.to_string())?;
     clock.lap(out, "settle");
     let task = scene.task();
+    if let Some(dir) = &opts.record {
+        robot.start_log(start_record(dir, scene, &task, opts, robot)?);
+    }
     let target = &scene.objects[0];
     // Candidate grasps (with the base pose each needs), best first.
     let mut queue: Vec<(Grasp, Option<[f64; 3]>)> = Vec::new();
@@ -360,6 +379,39 @@ fn episode_in(
         clock.lap(out, "deliver");
     }
     Ok(())
+}
+
+/// Opens the robot log of a trial in `dir`: the robot's URDF copied in as
+/// `robot.urdf`, the task and the brain's settings in the header.
+fn start_record(
+    dir: &std::path::Path,
+    scene: &Scene,
+    task: &crate::task::Task,
+    opts: &TrialOptions,
+    robot: &TrialRobot,
+) -> Result<crate::robot::log::LogWriter, String> {
+    use crate::robot::interface::{Clock, JointTrajectoryClient};
+    use crate::robot::log::{LogHeader, LogWriter, FORMAT, VERSION};
+    std::fs::create_dir_all(dir).map_err(|e| format!("record: {}: {e}", dir.display()))?;
+    let urdf = dir.join("robot.urdf");
+    std::fs::copy(&scene.robot.model.path, &urdf)
+        .map_err(|e| format!("record: copying the URDF to {}: {e}", urdf.display()))?;
+    let brain = crate::replay::BrainRecord {
+        voxel_m: opts.voxel_m,
+        planner: opts.planner,
+        planner_config: opts.planner_config.clone(),
+    };
+    let header = LogHeader {
+        format: FORMAT.into(),
+        version: VERSION,
+        dt_s: robot.dt_s(),
+        start_s: robot.time_s(),
+        joint_names: robot.joint_names(),
+        task: serde_json::to_value(task.record(std::path::Path::new("robot.urdf")))
+            .map_err(|e| format!("record: {e}"))?,
+        brain: serde_json::to_value(brain).map_err(|e| format!("record: {e}"))?,
+    };
+    LogWriter::create(dir, &header).map_err(|e| format!("record: {e}"))
 }
 
 /// The trial robot's wrist camera, made on first use (the shared GPU,

@@ -2,7 +2,7 @@
 //! and decides whether the object was lifted and held. Success = lifted
 //! >= 0.08 m with slip < 10 mm and tilt < 15 deg at the end of the hold.
 
-use crate::eval::outcome::{LiftOutcome, ShakeOutcome};
+use crate::eval::outcome::{DeliveryOutcome, LiftOutcome, ShakeOutcome};
 use crate::math::{swing_angle, Iso3, Vec3};
 use crate::robot::interface::Phase;
 use crate::truth::{StepMonitor, Truth};
@@ -186,23 +186,6 @@ impl StepMonitor for Judge {
             _ => {}
         }
     }
-}
-
-/// The delivery judged from simulator truth.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
-pub struct DeliveryOutcome {
-    /// The object rests in the zone: within its radius of the centre
-    /// (horizontally), its lowest point within 2 cm of the zone floor,
-    /// slower than 5 mm/s.
-    pub delivered: bool,
-    /// Horizontal distance of the object's centre from the zone centre, m.
-    pub distance_m: f64,
-    /// Height of the object's centre above the zone floor, m.
-    pub height_m: f64,
-    /// The object's speed at the end, m/s.
-    pub speed_m_s: f64,
-    /// What the robot did (goal, drive length, its own failure).
-    pub report: crate::planning::deliver::DeliveryReport,
 }
 
 /// Judges a delivery into `d`'s zone of object 0 (whose mesh is `mesh`)

@@ -80,6 +80,9 @@ pub struct PlanBest {
     pub m: f64,
     /// Base standing pose [x m, y m, yaw rad] if the base had to move.
     pub base: Option<[f64; 3]>,
+    /// The grasp's `world_from_tcp`: translation (m) then rotation as a
+    /// unit quaternion `[x, y, z, w]`.
+    pub world_from_tcp: [f64; 7],
 }
 
 /// What grasp planning did in a trial.
@@ -89,6 +92,8 @@ pub struct PlanSummary {
     pub search: String,
     /// Candidates evaluated.
     pub candidates: usize,
+    /// [`crate::model::VoxelModel::digest`] of the model planned on.
+    pub model_digest: String,
     /// Feasible candidates.
     pub feasible: usize,
     /// Rejected candidates per reason.
@@ -150,7 +155,7 @@ pub struct Outcome {
     pub reconstruction: Option<serde_json::Value>,
     /// The delivery (paper 6.4), when the scene has one and the lift
     /// succeeded.
-    pub delivery: Option<crate::eval::judge::DeliveryOutcome>,
+    pub delivery: Option<DeliveryOutcome>,
     /// Report images written (file names in the trial's artifacts folder;
     /// "error: ..." for one that could not be written).
     pub artifacts: Vec<String>,
@@ -174,4 +179,21 @@ impl Outcome {
         serde_json::to_string(self)
             .unwrap_or_else(|e| format!("{{\"error\":\"cannot serialise outcome: {e}\"}}"))
     }
+}
+
+/// The delivery judged from simulator truth.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DeliveryOutcome {
+    /// The object rests in the zone: within its radius of the centre
+    /// (horizontally), its lowest point within 2 cm of the zone floor,
+    /// slower than 5 mm/s.
+    pub delivered: bool,
+    /// Horizontal distance of the object's centre from the zone centre, m.
+    pub distance_m: f64,
+    /// Height of the object's centre above the zone floor, m.
+    pub height_m: f64,
+    /// The object's speed at the end, m/s.
+    pub speed_m_s: f64,
+    /// What the robot did (goal, drive length, its own failure).
+    pub report: crate::planning::deliver::DeliveryReport,
 }

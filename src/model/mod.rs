@@ -96,6 +96,38 @@ fn floor_div(a: i32, b: i32) -> i32 {
 }
 
 impl VoxelModel {
+    /// A fingerprint of the model (64-bit FNV-1a over the voxel size, the
+    /// origin, every surface voxel's index, position and normal and every
+    /// solid voxel's index, bit for bit), as 16 hex digits: two models
+    /// with the same digest are the same model.
+    pub fn digest(&self) -> String {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |bytes: &[u8]| {
+            for b in bytes {
+                h ^= *b as u64;
+                h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        eat(&self.voxel_m.to_bits().to_le_bytes());
+        for c in self.origin.coords.iter() {
+            eat(&c.to_bits().to_le_bytes());
+        }
+        for v in &self.surface {
+            for i in v.index {
+                eat(&i.to_le_bytes());
+            }
+            for c in v.position.coords.iter().chain(v.normal.iter()) {
+                eat(&c.to_bits().to_le_bytes());
+            }
+        }
+        for s in &self.solid {
+            for i in s {
+                eat(&i.to_le_bytes());
+            }
+        }
+        format!("{h:016x}")
+    }
+
     /// Centre of voxel `idx`, world frame.
     pub fn centre(&self, idx: [i32; 3]) -> Point3 {
         Point3::new(

@@ -4,12 +4,12 @@
 
 use std::path::Path;
 
-use image::{GrayImage, ImageBuffer, Luma, RgbImage};
+use image::{ImageBuffer, Luma, RgbImage};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
 use crate::math::Iso3;
-pub use crate::robot::interface::CameraImage;
+pub use crate::robot::interface::{to_gray, CameraImage};
 
 /// What only the renderer knows about a frame. Evaluation and reports
 /// only: never an input to perception or planning.
@@ -131,20 +131,6 @@ pub fn linear_to_srgb8(l: f32) -> u8 {
         1.055 * l.powf(1.0 / 2.4) - 0.055
     };
     (c * 255.0).round().clamp(0.0, 255.0) as u8
-}
-
-/// Rec. 601 luma of an sRGB image, as used for tracking.
-pub fn to_gray(rgb: &RgbImage) -> GrayImage {
-    // Fixed-point Rec. 601 (weights sum to 2^16), rounded.
-    let raw: Vec<u8> = rgb
-        .as_raw()
-        .chunks_exact(3)
-        .map(|p| {
-            ((19595 * p[0] as u32 + 38470 * p[1] as u32 + 7471 * p[2] as u32 + 32768) >> 16) as u8
-        })
-        .collect();
-    GrayImage::from_raw(rgb.width(), rgb.height(), raw)
-        .unwrap_or_else(|| unreachable!("one byte per pixel"))
 }
 
 #[cfg(test)]

@@ -48,6 +48,33 @@ pub struct CameraImage {
     pub intrinsics: Intrinsics,
 }
 
+/// Rec. 601 luma of an sRGB image, as used for tracking.
+pub fn to_gray(rgb: &RgbImage) -> GrayImage {
+    // Fixed-point Rec. 601 (weights sum to 2^16), rounded.
+    let raw: Vec<u8> = rgb
+        .as_raw()
+        .chunks_exact(3)
+        .map(|p| {
+            ((19595 * p[0] as u32 + 38470 * p[1] as u32 + 7471 * p[2] as u32 + 32768) >> 16) as u8
+        })
+        .collect();
+    GrayImage::from_raw(rgb.width(), rgb.height(), raw)
+        .unwrap_or_else(|| unreachable!("one byte per pixel"))
+}
+
+impl CameraImage {
+    /// An image from its colour pixels (the luma is computed with
+    /// [`to_gray`]).
+    pub fn from_rgb(rgb: RgbImage, intrinsics: Intrinsics) -> CameraImage {
+        let gray = to_gray(&rgb);
+        CameraImage {
+            rgb,
+            gray,
+            intrinsics,
+        }
+    }
+}
+
 /// One wrist-camera frame as the robot's driver hands it over.
 #[derive(Clone, Debug)]
 pub struct CameraFrame {

@@ -9,6 +9,7 @@
 
 pub mod ik;
 pub mod interface;
+pub mod log;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
