@@ -1,6 +1,6 @@
 //! Grasp planning on the oracle voxel model of each catalogue object, with
 //! the hierarchical and the flat search in the same run (paper Fig. 9).
-//! Target (issue 6): hierarchical at most 10 ms per object on a model of
+//! Target: hierarchical at most 10 ms per object on a model of
 //! 800-1500 surface voxels on one core, at least 7x faster than flat.
 //! Prints points, feasible candidates, candidates evaluated per second and
 //! the speed-up next to criterion's timings.

@@ -1,7 +1,7 @@
 //! One full grasp trial (settle, pre-grasp, approach, close, lift, hold,
 //! shake) in the simulator, per catalogue object. Prints simulated steps
 //! per second and the real-time factor next to criterion's timings.
-//! Target (issue 2): at least 50x faster than real time on one core.
+//! Target: at least 50x faster than real time on one core.
 
 use std::path::Path;
 use std::time::Instant;

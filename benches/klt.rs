@@ -2,7 +2,7 @@
 //! station's 67-frame observation of the box): one `Tracker::process` step in mid-sequence
 //! (pyramid, 150 features tracked forward and backward from their motion
 //! predictions, replenishing inside the pipeline's object window).
-//! Target (issue 4): at most 1.5 ms per frame.
+//! Target: at most 1.5 ms per frame.
 
 use std::path::Path;
 

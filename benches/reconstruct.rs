@@ -1,6 +1,6 @@
 //! Sparse reconstruction on the synthetic 134-frame sequence (600 surface
 //! points on a box, 0.3 px track noise; no rendering), side by side with
-//! the paper's figures (Pentium M 2 GHz). Targets (issue 4):
+//! the paper's figures (Pentium M 2 GHz). Targets:
 //! factorisation + BA on the first 10 frames <= 10 ms (paper 300 ms);
 //! sequential step <= 2 ms per frame (paper 30 ms); whole sparse
 //! reconstruction of 134 frames <= 0.5 s.

@@ -2,7 +2,7 @@
 //! linearise depth, read both back), on whatever adapter the environment
 //! picks (GRASPBED_BACKEND), plus the time from a cold start (new device,
 //! pipelines, scene upload) to the first frame.
-//! Target (issue 3): at most 15 ms per frame on lavapipe.
+//! Target: at most 15 ms per frame on lavapipe.
 
 use std::path::Path;
 use std::sync::Arc;

@@ -1,5 +1,5 @@
 //! `graspbed bench`: every stage's speed on the bundled objects, in one
-//! table next to the target its issue names and the paper's figure
+//! table next to its target and the paper's figure
 //! (Pentium M 2.0 GHz) where the paper gives one. This is what a user runs
 //! to see where the time goes on their machine; the criterion benches
 //! (`benches/`) stay for development.
@@ -27,7 +27,7 @@ pub struct BenchRow {
     pub min: f64,
     /// Largest sample.
     pub max: f64,
-    /// The issue's target (upper bound), same unit.
+    /// The target (upper bound), same unit.
     pub target: Option<f64>,
     /// The paper's figure, same unit.
     pub paper: Option<f64>,
@@ -140,7 +140,7 @@ pub fn run_bench(
             patch_vote.push(d.report.patch_ms + d.report.vote_ms);
             thin_fill.push(d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms);
         }
-        // The issue's target is for models of 800-1500 surface voxels: the
+        // The target is for models of 800-1500 surface voxels: the
         // 5 mm oracle models (949-2271 voxels); the 3 mm ones (2663-6893)
         // are reported beside them.
         let cmp = crate::trial::compare_planners(&sc, 0.005, &Default::default())?;

@@ -195,6 +195,15 @@ impl<M: StepMonitor> SimRobot<M> {
 }
 
 impl SimRobot<NoMonitor> {
+    /// A settled robot of `scene` with no camera and no monitor.
+    pub fn settled_without_camera(scene: &Scene) -> Result<Self, String> {
+        let sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
+        let mut r = SimRobot::new(sim, None, scene.seed, NoMonitor);
+        r.settle(scene.physics.settle_s)
+            .map_err(|e| format!("settling the scene: {e}"))?;
+        Ok(r)
+    }
+
     /// A settled robot of `scene` with the shared renderer as its wrist
     /// camera and no monitor.
     pub fn settled(scene: &Scene) -> Result<Self, String> {

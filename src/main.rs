@@ -102,7 +102,7 @@ enum Cmd {
         out: PathBuf,
     },
     /// Time every stage on the bundled objects and print one table: stage,
-    /// median, target from its issue, the paper's figure, ratios.
+    /// median, target, the paper's figure, ratios.
     Bench {
         /// Print the rows as JSON lines instead of the table.
         #[arg(long)]

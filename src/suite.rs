@@ -142,19 +142,6 @@ fn fnv1a(text: &str) -> String {
     format!("{h:016x}")
 }
 
-/// `*` and `?` matching of a file name.
-fn wildcard(pattern: &[u8], name: &[u8]) -> bool {
-    match (pattern.first(), name.first()) {
-        (None, None) => true,
-        (Some(b'*'), _) => {
-            wildcard(&pattern[1..], name) || (!name.is_empty() && wildcard(pattern, &name[1..]))
-        }
-        (Some(b'?'), Some(_)) => wildcard(&pattern[1..], &name[1..]),
-        (Some(a), Some(b)) if a == b => wildcard(&pattern[1..], &name[1..]),
-        _ => false,
-    }
-}
-
 /// `a/b/../c` -> `a/c` (lexically; ids and reports read better).
 fn normalise(p: &Path) -> PathBuf {
     let mut out = PathBuf::new();
@@ -175,32 +162,24 @@ fn normalise(p: &Path) -> PathBuf {
     out
 }
 
-/// The files a scene entry names (a glob in its file name), sorted.
+/// The files a scene entry names, sorted: a path, or a glob pattern
+/// (`*`, `?`, `[...]`, `**` for any depth of folders; the `glob` crate's
+/// rules) relative to the suite file.
 fn expand(base: &Path, entry: &str) -> Result<Vec<PathBuf>, String> {
     let p = normalise(&base.join(entry));
-    let name = p
-        .file_name()
-        .and_then(|n| n.to_str())
-        .ok_or_else(|| format!("'{entry}' has no file name"))?
-        .to_string();
-    if !name.contains(['*', '?']) {
+    let pattern = p
+        .to_str()
+        .ok_or_else(|| format!("'{entry}' is not valid UTF-8"))?;
+    if !pattern.contains(['*', '?', '[']) {
         if !p.is_file() {
             return Err(format!("'{entry}': no such file ({})", p.display()));
         }
         return Ok(vec![p]);
     }
-    let dir = p.parent().unwrap_or(Path::new("."));
-    let rd = std::fs::read_dir(dir)
-        .map_err(|e| format!("'{entry}' matches no file ({}: {e})", dir.display()))?;
-    let mut out: Vec<PathBuf> = rd
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|q| {
-            q.is_file()
-                && q.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| wildcard(name.as_bytes(), n.as_bytes()))
-        })
+    let paths = glob::glob(pattern).map_err(|e| format!("'{entry}': not a valid pattern: {e}"))?;
+    let mut out: Vec<PathBuf> = paths
+        .filter_map(Result::ok)
+        .filter(|q| q.is_file())
         .collect();
     out.sort();
     if out.is_empty() {
@@ -657,11 +636,37 @@ mod tests {
     use super::*;
 
     #[test]
-    fn wildcards_match_file_names() {
-        assert!(wildcard(b"*.toml", b"box.toml"));
-        assert!(wildcard(b"b?x.toml", b"box.toml"));
-        assert!(!wildcard(b"*.toml", b"box.json"));
-        assert!(wildcard(b"*", b""));
-        assert!(!wildcard(b"a*b", b"acd"));
+    fn scene_patterns_match_files_at_any_depth() {
+        let dir = std::env::temp_dir().join(format!("graspbed-glob-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        for f in ["a/box.toml", "a/bix.toml", "a/box.json", "b/c/cup.toml"] {
+            let p = dir.join(f);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(&p, "").unwrap();
+        }
+        let names = |entry: &str| -> Vec<String> {
+            expand(&dir, entry)
+                .unwrap()
+                .iter()
+                .map(|p| p.strip_prefix(&dir).unwrap().display().to_string())
+                .collect()
+        };
+        assert_eq!(names("a/*.toml"), ["a/bix.toml", "a/box.toml"]);
+        assert_eq!(names("a/b?x.toml"), ["a/bix.toml", "a/box.toml"]);
+        assert_eq!(
+            names("**/*.toml"),
+            ["a/bix.toml", "a/box.toml", "b/c/cup.toml"]
+        );
+        assert_eq!(names("a/box.json"), ["a/box.json"]);
+        assert!(expand(&dir, "a/*.obj")
+            .unwrap_err()
+            .contains("matches no file"));
+        assert!(expand(&dir, "a/[.toml")
+            .unwrap_err()
+            .contains("not a valid pattern"));
+        assert!(expand(&dir, "nope.toml")
+            .unwrap_err()
+            .contains("no such file"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -26,7 +26,7 @@ pub enum ModelSource {
     /// The grasp planner (F1 + F2 + F3) on the true mesh voxelised into the
     /// planner's model type (baseline for the reconstructed model).
     Oracle,
-    /// The simulated-world issue's direct top-down grasp from the true mesh
+    /// A direct top-down grasp from the true mesh
     /// (no planner; a check of the simulator).
     OracleDirect,
     /// The robot's own model: laser localisation, wrist-camera observation,

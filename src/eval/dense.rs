@@ -22,7 +22,7 @@ pub const WELL_SEEN_COS: f64 = 0.5;
 pub const VIEW_ANGLE_BINS_DEG: [f64; 4] = [45.0, 60.0, 75.0, 90.0];
 
 /// A seen surface sample within this of a model point counts as
-/// reconstructed (the completeness radius), m.
+/// reconstructed (the completeness radius), m.
 pub const COMPLETE_M: f64 = 0.005;
 
 /// The dense model against the truth.

@@ -50,16 +50,6 @@ pub fn from_rapier(pose: &rapier3d::math::Pose) -> Iso3 {
     )
 }
 
-/// Converts a project vector into a rapier vector (f32).
-pub fn vec_to_rapier(v: &Vec3) -> rapier3d::math::Vector {
-    rapier3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32)
-}
-
-/// Converts a rapier vector (f32) into a project vector.
-pub fn vec_from_rapier(v: rapier3d::math::Vector) -> Vec3 {
-    Vec3::new(v.x as f64, v.y as f64, v.z as f64)
-}
-
 /// Rotation from roll, pitch, yaw in radians (extrinsic x, then y, then z:
 /// `R = Rz(yaw) * Ry(pitch) * Rx(roll)`), the URDF `rpy` convention.
 pub fn rot_from_rpy(roll: f64, pitch: f64, yaw: f64) -> UnitQuat {

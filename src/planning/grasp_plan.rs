@@ -136,7 +136,7 @@ pub struct PlannerConfig {
     /// the base stands so far: a group that cannot beat the grasp in hand
     /// is skipped, one that might is not. Default 3: with the rule, the
     /// best F of the flat search on all six catalogue objects at 3 and 5
-    /// mm (`tests/issue_6_grasp_planning.rs`, `graspbed plan`).
+    /// mm (`tests/grasp_planning.rs`, `graspbed plan`).
     pub refine_c: usize,
     /// Most level-C voxels refined (see `refine_c`). Default 12.
     pub max_refine_c: usize,

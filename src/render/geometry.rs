@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::math::{Iso3, Point3, Vec3};
+use crate::math::{Point3, Vec3};
 use crate::mesh::TriMesh;
 
 /// One vertex as the mesh shader reads it: position and normal in the
@@ -89,25 +89,6 @@ impl RenderMesh {
             }
         }
         RenderMesh { vertices }
-    }
-
-    /// Appends another mesh placed by `this_from_other`.
-    pub fn append_transformed(&mut self, other: &RenderMesh, this_from_other: &Iso3) {
-        for v in &other.vertices {
-            let p = this_from_other
-                * Point3::new(
-                    v.position[0] as f64,
-                    v.position[1] as f64,
-                    v.position[2] as f64,
-                );
-            let n = this_from_other
-                * Vec3::new(v.normal[0] as f64, v.normal[1] as f64, v.normal[2] as f64);
-            self.vertices.push(Vertex {
-                position: [p.x as f32, p.y as f32, p.z as f32],
-                normal: [n.x as f32, n.y as f32, n.z as f32],
-                uv: v.uv,
-            });
-        }
     }
 
     /// Number of triangles.

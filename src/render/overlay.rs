@@ -163,21 +163,6 @@ impl Overlay {
         self
     }
 
-    /// One oriented box with the given half extents, shaded by face normal.
-    pub fn oriented_box(
-        &mut self,
-        world_from_box: &Iso3,
-        half_extents: Vec3,
-        colour: [f32; 4],
-    ) -> &mut Self {
-        self.items.push(Item::Boxes {
-            world_from_box: vec![*world_from_box],
-            half: half_extents,
-            colour,
-        });
-        self
-    }
-
     /// Expands the primitives into triangles for the given view (points
     /// and segments get their pixel sizes from the view's depth).
     pub fn triangles(&self, view: &ViewCamera) -> Vec<OverlayVertex> {

@@ -792,11 +792,6 @@ impl SimWorld {
         self.gripper = cmd;
     }
 
-    /// Changes the grip force, N.
-    pub fn set_grip_force(&mut self, f: f64) {
-        self.grip_force_n = f;
-    }
-
     /// Commands the base's linear (m/s) and angular (rad/s) velocity.
     pub fn set_base_velocity(&mut self, v: f64, w: f64) {
         self.drive.command(v, w);

@@ -1,4 +1,4 @@
-//! Issue 4, stage 1: the simulated URG-04LX and localising the target with
+//! The simulated URG-04LX and localising the target with
 //! it. The localiser reads the scan, the robot's odometry, its own model
 //! and the known map; the checks compare with simulator truth.
 

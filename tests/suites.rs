@@ -1,4 +1,4 @@
-//! Issue 7, suites: parallel runs independent of --jobs, kill + resume
+//! Suites: parallel runs independent of --jobs, kill + resume
 //! loses and duplicates nothing, shards merge back, a blown-up trial is
 //! an error and the suite goes on, bad suite files and unwritable output
 //! get clear errors, the report is self-contained.

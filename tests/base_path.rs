@@ -1,5 +1,5 @@
-//! Harmonic-potential base paths on a scene's known map (groundwork for
-//! the grasp-planning issue): the base goes round the table, never through it.
+//! Harmonic-potential base paths on a scene's known map: the base goes
+//! round the table, never through it.
 
 mod common;
 

@@ -1,4 +1,4 @@
-//! Issue 7, the episode on the camera path: `graspbed run --model
+//! The episode on the camera path: `graspbed run --model
 //! reconstructed` localises, observes, reconstructs (sparse + dense),
 //! plans on the robot's own model and lifts the object; a stage that fails
 //! is named in `failure_stage`.

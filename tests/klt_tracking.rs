@@ -1,4 +1,4 @@
-//! Issue 4, stage 3: KLT tracking on rendered observation frames, measured
+//! KLT tracking on rendered observation frames, measured
 //! against the true projections of the tracked surface points.
 
 mod common;

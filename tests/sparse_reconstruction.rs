@@ -1,4 +1,4 @@
-//! Issue 4, stages 4-6 on rendered frames: the sparse reconstruction of
+//! On rendered frames: the sparse reconstruction of
 //! each catalogue object (localise, observe, track, factorise, bundle
 //! adjust, sequential reconstruction, scale, registration), measured
 //! against the simulator's truth; the texture-less variant fails cleanly.
@@ -34,7 +34,7 @@ fn every_catalogue_object_is_reconstructed_and_measured() {
         // on its many-vertex collision hull: 3 mm of creep).
         let moved = run.object_moved_mm().expect("object truth per frame");
         assert!(moved < 0.5, "{name}: the object moved {moved} mm: {s}");
-        // The issue's targets on every object: ATE below 5 mm, scale error
+        // The targets on every object: ATE below 5 mm, scale error
         // below 3 %. Measured (lavapipe, default kinematic pose prior):
         // ATE 0.7 (bottle) .. 3.6 mm (stapler), scale error -0.1 .. +1.0 %,
         // points' median distance to the surface 1.0 .. 2.6 mm.
@@ -61,7 +61,7 @@ fn every_catalogue_object_is_reconstructed_and_measured() {
             assert!(run.eval.tracks.median_px < 2.0, "{name}: {s}");
         }
         check_stations(name, &run, &s);
-        // Issue 5: the dense stage on the same run.
+        // The dense stage on the same run.
         check_dense(name, &run, &s);
     }
     eprintln!("worst ATE {worst_ate:.1} mm");
@@ -137,7 +137,7 @@ fn the_texture_less_object_fails_with_too_few_features() {
     assert!(run.model.points.is_empty());
 }
 
-/// The further stations: each reconstructed alone within the issue's
+/// The further stations: each reconstructed alone within the
 /// trajectory targets, consistent with the arm's own camera path, merged;
 /// no dense pair spans two stations.
 fn check_stations(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_json::Value) {
@@ -200,7 +200,7 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     // Thinning: far fewer voxels than the voted shell, each one voxel
     // apart from the next along its normal.
     assert!(d.observed_surface * 2 < d.voted.len(), "{name}: {s}");
-    // The issue's targets on every object: accuracy <= 2 mm (measured,
+    // The targets on every object: accuracy <= 2 mm (measured,
     // three stations of 67 frames: 0.61 box .. 1.69 mm cup), normal error
     // <= 15 deg (6.3 .. 10.8), completeness >= 70 % (bottle 79, box 87,
     // cup 72, ornament 91, stapler 74, toy 82; the cup was 37 % before

@@ -159,7 +159,7 @@ fn a_user_mesh_with_texture_override_and_all_fields_loads_and_lifts() {
     common::copy_bar(dir.path());
     let tex = graspbed::scene::texture::procedural_texture(9, 64);
     tex.save(dir.path().join("tex.png")).unwrap();
-    // Exactly the form documented for user meshes (issue 2), scaled to a 12 cm bar.
+    // Exactly the form documented for user meshes, scaled to a 12 cm bar.
     let p = common::write_scene(
         dir.path(),
         &format!(

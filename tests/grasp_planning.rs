@@ -1,4 +1,4 @@
-//! Issue 6: grasp planning (F1 + F2 + F3, flat and hierarchical search,
+//! Grasp planning (F1 + F2 + F3, flat and hierarchical search,
 //! base placement) on the oracle voxel model, and what the scores mean when
 //! the grasps are executed in the simulator.
 

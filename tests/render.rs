@@ -1,4 +1,4 @@
-//! Issue 3: the headless renderer. Projection agreement with the project's
+//! The headless renderer. Projection agreement with the project's
 //! camera model, depth, golden images, textures, determinism, odd sizes,
 //! sensor effects and the `graspbed render` command.
 

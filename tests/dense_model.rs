@@ -1,8 +1,8 @@
-//! Issue 5 on the command line and on the hierarchy: `graspbed reconstruct`
+//! The dense stage on the command line and on the hierarchy: `graspbed reconstruct`
 //! writes the dense model's exports and reports its metrics; the hierarchy
 //! of a box keeps big voxels on the faces and none across the edges; bad
 //! settings name the option. (The dense metrics of all six rendered
-//! objects are checked in `issue_4_reconstruct.rs`, on the same runs.)
+//! objects are checked in `sparse_reconstruction.rs`, on the same runs.)
 
 mod common;
 

@@ -1,4 +1,4 @@
-//! Issue 4, stage 2: the observation trajectory, executed by the simulated
+//! The observation trajectory, executed by the simulated
 //! arm, with frames rendered at capture times from the simulated camera.
 
 mod common;
@@ -12,7 +12,7 @@ use graspbed::scene;
 fn the_arm_carries_the_camera_round_the_object_and_every_frame_sees_it() {
     let sc = scene::load(&common::paper_scene("bottle")).unwrap();
     // The paper's single sweep of 134 frames (one station: `observe`
-    // covers one; the stations are tested in issue_4_reconstruct.rs).
+    // covers one; the stations are tested in sparse_reconstruction.rs).
     let cfg = ObservationConfig {
         frames: 134,
         stations: 1,
