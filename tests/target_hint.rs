@@ -87,26 +87,35 @@ fn an_explicit_hint_is_used_as_given_and_bad_hints_are_refused_by_name() {
 #[test]
 fn a_mesh_whose_origin_is_far_from_its_geometry_is_still_found_by_the_laser() {
     let dir = tempfile::tempdir().unwrap();
-    // The bar, its vertices 25 cm off its origin along the mesh's x.
-    let bar = std::fs::read_to_string(common::root().join("tests/data/bar.obj")).unwrap();
-    let moved: String = bar
-        .lines()
-        .map(|l| match l.strip_prefix("v ") {
-            Some(rest) => {
-                let v: Vec<f64> = rest
-                    .split_whitespace()
-                    .map(|x| x.parse().unwrap())
-                    .collect();
-                format!("v {:.4} {:.4} {:.4}\n", v[0] + 0.25, v[1], v[2])
-            }
-            None => format!("{l}\n"),
-        })
-        .collect();
+    // A 60 x 60 x 80 mm box whose vertices lie 25 cm off its origin along
+    // +x.
+    let (h, off) = (0.03, 0.25);
+    let mut moved = String::from("# 60 x 60 x 80 mm box, origin 0.25 m off its geometry\n");
+    for k in 0..8 {
+        let sx = if k & 1 == 0 { -h } else { h };
+        let sy = if k & 2 == 0 { -h } else { h };
+        let z = if k & 4 == 0 { 0.0 } else { 0.08 };
+        moved += &format!("v {:.4} {sy:.4} {z:.4}\n", off + sx);
+    }
+    // Outward-wound faces (1-based vertex indices).
+    for f in [
+        [1, 3, 4, 2],
+        [5, 6, 8, 7],
+        [1, 2, 6, 5],
+        [3, 7, 8, 4],
+        [1, 5, 7, 3],
+        [2, 4, 8, 6],
+    ] {
+        moved += &format!(
+            "f {} {} {}\nf {} {} {}\n",
+            f[0], f[1], f[2], f[0], f[2], f[3]
+        );
+    }
     std::fs::write(dir.path().join("offset.obj"), moved).unwrap();
     // The origin at x = 0.20 m (off the table), the geometry at x = 0.45 m
     // on the table in front of the robot.
     let text = format!(
-        "seed = 3\n{}\n[[objects]]\nname = \"bar\"\nmesh = \"offset.obj\"\nmass_kg = 0.4\nposition = [0.20, 0.0, 0.305]\nrpy_deg = [0.0, 0.0, 0.0]\n",
+        "seed = 3\n{}\n[[objects]]\nname = \"box\"\nmesh = \"offset.obj\"\nmass_kg = 0.2\nposition = [0.20, 0.0, 0.305]\n",
         common::TABLE
     );
     let sc = scene::load(&common::write_scene(dir.path(), &text)).unwrap();
