@@ -49,8 +49,7 @@ fn row(
     note: &'static str,
 ) -> BenchRow {
     v.retain(|x| x.is_finite());
-    v.sort_by(f64::total_cmp);
-    let median = v.get(v.len() / 2).copied().unwrap_or(f64::NAN);
+    let median = crate::math::median(&mut v);
     BenchRow {
         stage: stage.into(),
         unit,

@@ -98,12 +98,10 @@ fn spread(mut v: Vec<f64>) -> Spread {
             p90: f64::NAN,
         };
     }
-    v.sort_by(f64::total_cmp);
-    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
     Spread {
         n: v.len(),
-        median: q(0.5),
-        p90: q(0.9),
+        median: crate::math::quantile(&mut v, 0.5),
+        p90: crate::math::quantile(&mut v, 0.9),
     }
 }
 

@@ -129,9 +129,9 @@ fn a_replay_whose_log_lacks_a_frame_names_the_missing_file() {
     let f = r.capture().unwrap();
     assert_eq!((f.seq, f.image.rgb.width()), (0, 4));
     // The second frame is due one step later, not now.
-    let e = r.capture().err().expect("no frame now").to_string();
+    let e = r.capture().expect_err("no frame now").to_string();
     assert!(e.contains("no frame at t = 0.000"), "{e}");
     graspbed::robot::interface::Clock::step(&mut r).unwrap();
-    let e = r.capture().err().expect("missing file").to_string();
+    let e = r.capture().expect_err("missing file").to_string();
     assert!(e.contains("frame_000001.png"), "{e}");
 }

@@ -8,6 +8,7 @@ use rand::SeedableRng;
 
 use crate::body::CaptureTruth;
 use crate::eval::recon::closest_surface;
+use crate::math::quantile;
 use crate::math::{Iso3, Point3, Vec3};
 use crate::mesh::TriMesh;
 use crate::perception::dense::DenseModel;
@@ -77,14 +78,6 @@ pub struct DenseEval {
     pub solid_cm3: f64,
     /// Volume of the true mesh, cm^3.
     pub true_cm3: f64,
-}
-
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 fn pct(n: usize, of: usize) -> f64 {

@@ -254,14 +254,11 @@ pub fn track_errors(
             errs.push(((e[0] - p[0] as f64).powi(2) + (e[1] - p[1] as f64).powi(2)).sqrt());
         }
     }
-    errs.sort_by(f64::total_cmp);
-    let q = |f: f64| {
-        if errs.is_empty() {
-            f64::NAN
-        } else {
-            errs[((errs.len() - 1) as f64 * f).round() as usize]
-        }
-    };
+    let measurements = errs.len();
+    let (median_px, p95_px) = (
+        crate::math::quantile(&mut errs, 0.5),
+        crate::math::quantile(&mut errs, 0.95),
+    );
     let lost: Vec<f64> = stats
         .iter()
         .filter(|s| s.tracked + s.lost > 0)
@@ -269,9 +266,9 @@ pub fn track_errors(
         .collect();
     TrackErrors {
         tracks: n_tracks,
-        measurements: errs.len(),
-        median_px: q(0.5),
-        p95_px: q(0.95),
+        measurements,
+        median_px,
+        p95_px,
         lost_per_frame: lost.iter().sum::<f64>() / lost.len().max(1) as f64,
         features_per_frame: stats
             .iter()
@@ -307,11 +304,11 @@ pub fn evaluate(
     let truth: Vec<Iso3> = captures.iter().map(|c| c.frame.world_from_cam).collect();
     let pts: Vec<Point3> = model.points.iter().map(|p| p.position).collect();
     let mut d = surface_distances(&pts, mesh, world_from_object);
-    d.sort_by(f64::total_cmp);
+    let median_m = crate::math::median(&mut d);
     ReconEval {
         trajectory: trajectory_error(&model.world_from_cam, &truth),
         points_rms_mm: (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt() * 1e3,
-        points_median_mm: d.get(d.len() / 2).copied().unwrap_or(f64::NAN) * 1e3,
+        points_median_mm: median_m * 1e3,
         tracks: track_errors(tracks, captures, stats),
     }
 }

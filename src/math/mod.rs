@@ -111,6 +111,26 @@ pub fn wrap_angle(a: f64) -> f64 {
     a
 }
 
+/// The `q`-quantile (`q` in [0, 1]) of `v` by nearest rank: the element
+/// at index `round((n - 1) q)` of the sorted values (NaN values sort
+/// last); NaN when `v` is empty. Sorts `v` in place. The project's one
+/// quantile rule: its own code rather than a statistics crate's, whose
+/// interpolating quantiles would move every reported median and p90 (and
+/// the dense stage's vote threshold) off the figures measured so far.
+pub fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize]
+}
+
+/// The median of `v` by [`quantile`]'s rule (the upper median for an
+/// even count); NaN when empty. Sorts `v` in place.
+pub fn median(v: &mut [f64]) -> f64 {
+    quantile(v, 0.5)
+}
+
 /// `world_from_cam` of an optical-frame camera at `eye` looking at
 /// `target`; `up` (world) maps to image up (−y) as far as possible.
 pub fn look_at(eye: Point3, target: Point3, up: Vec3) -> Iso3 {

@@ -30,8 +30,10 @@
 //!   above the support plane; what is left is solid.
 //! * **Hierarchy** (paper 5.2): [`VoxelModel::build_hierarchy`].
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
+
+use rayon::prelude::*;
 
 use image::GrayImage;
 use nalgebra::{Matrix3, Vector3};
@@ -473,11 +475,7 @@ fn on_object(input: &DenseInput, cfg: &DenseConfig, x: &Point3) -> bool {
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    crate::math::median(&mut v)
 }
 
 /// The sequence frame `f` belongs to: 0 before the first of
@@ -940,6 +938,76 @@ const PAIR_LEVELS: usize = 2;
 /// level reaches 16 px from it).
 const BAND_MARGIN_PX: f64 = 48.0;
 
+/// What one pair made: its oriented points and its counts.
+struct PairPoints {
+    points: Vec<OrientedPoint>,
+    corners: usize,
+    vertices: usize,
+    vertices_ms: f64,
+    counts: PatchCounts,
+}
+
+/// The patch stage on pair `pi` (frames `a`, `b`, their cameras and
+/// pyramids): the vertices (features measured in both frames, placed where
+/// their bundle-adjusted points project, plus the extra pair vertices),
+/// then the patches.
+#[allow(clippy::too_many_arguments)]
+fn pair_points(
+    input: &DenseInput,
+    cfg: &DenseConfig,
+    objs: &[&SparsePoint],
+    pi: usize,
+    cam_a: &Iso3,
+    cam_b: &Iso3,
+    a: usize,
+    b: usize,
+    ga: &Pyramid,
+    gb: &Pyramid,
+    on_object: &(dyn Fn(&Point3) -> bool + Sync),
+) -> PairPoints {
+    // The tracker's pixel noise would otherwise become depth noise of the
+    // whole patch; at 4 deg of parallax 1 px is ~8 mm of depth.
+    let (cfw_a, cfw_b) = (cam_a.inverse(), cam_b.inverse());
+    let k = &input.intrinsics;
+    let mut feats: Vec<Vertex> = objs
+        .iter()
+        .filter_map(|p| {
+            let ma = p.observations.iter().find(|o| o.0 == a)?.1;
+            let mb = p.observations.iter().find(|o| o.0 == b)?.1;
+            let ua = k.project(&(cfw_a * p.position))?;
+            let ub = k.project(&(cfw_b * p.position))?;
+            let near = |u: [f64; 2], m: [f64; 2]| {
+                (u[0] - m[0]).hypot(u[1] - m[1]) <= 2.0 * cfg.max_point_rms_px
+            };
+            (near(ua, ma) && near(ub, mb)).then_some((ua, ub, p.position))
+        })
+        .collect();
+    let tv = Instant::now();
+    let (extra, tried) = pair_vertices(k, ga, gb, cam_a, cam_b, &feats, on_object, cfg);
+    let vertices = extra.len();
+    feats.extend(extra);
+    let vertices_ms = tv.elapsed().as_secs_f64() * 1e3;
+    let mut points = Vec::new();
+    let counts = patch_pair(
+        k,
+        &ga.levels[0],
+        &gb.levels[0],
+        cam_a,
+        cam_b,
+        &feats,
+        pi as u16,
+        cfg,
+        &mut points,
+    );
+    PairPoints {
+        points,
+        corners: tried,
+        vertices,
+        vertices_ms,
+        counts,
+    }
+}
+
 /// The oriented points of all pairs. Returns the points, the pairs used
 /// and the counts (filled into `report`).
 pub fn oriented_points(
@@ -967,76 +1035,55 @@ pub fn oriented_points(
             *e = (e.0.min(m[1]), e.1.max(m[1]));
         }
     }
-    let mut grey: BTreeMap<usize, Pyramid> = BTreeMap::new();
     let on_object = |x: &Point3| on_object(input, cfg, x);
-    let mut out = Vec::new();
-    for (pi, &(a, b)) in pairs.iter().enumerate() {
-        let (Some(Some(cam_a)), Some(Some(cam_b))) =
-            (input.world_from_cam.get(a), input.world_from_cam.get(b))
-        else {
-            continue;
-        };
-        if a >= input.images.len() || b >= input.images.len() {
-            continue;
-        }
-        // The vertices: features measured in both frames, placed where
-        // their bundle-adjusted points project (the tracker's pixel noise
-        // would otherwise become depth noise of the whole patch; at 4 deg
-        // of parallax 1 px is ~8 mm of depth).
-        let (cfw_a, cfw_b) = (cam_a.inverse(), cam_b.inverse());
-        let k = &input.intrinsics;
-        let mut feats: Vec<Vertex> = objs
-            .iter()
-            .filter_map(|p| {
-                let ma = p.observations.iter().find(|o| o.0 == a)?.1;
-                let mb = p.observations.iter().find(|o| o.0 == b)?.1;
-                let ua = k.project(&(cfw_a * p.position))?;
-                let ub = k.project(&(cfw_b * p.position))?;
-                let near = |u: [f64; 2], m: [f64; 2]| {
-                    (u[0] - m[0]).hypot(u[1] - m[1]) <= 2.0 * cfg.max_point_rms_px
-                };
-                (near(ua, ma) && near(ub, mb)).then_some((ua, ub, p.position))
-            })
-            .collect();
-        let tv = Instant::now();
-        let levels = if cfg.pair_corners > 0 { PAIR_LEVELS } else { 1 };
-        for f in [a, b] {
-            grey.entry(f).or_insert_with(|| {
-                let (lo, hi) = rows.get(&f).copied().unwrap_or((0.0, f64::INFINITY));
-                let band = [
-                    (lo - BAND_MARGIN_PX).max(0.0) as usize,
-                    (hi + BAND_MARGIN_PX).min(1e6) as usize + 1,
-                ];
-                Pyramid::new_rows(input.images[f], levels, band)
-            });
-        }
-        let (extra, tried) = pair_vertices(
-            k, &grey[&a], &grey[&b], cam_a, cam_b, &feats, &on_object, cfg,
-        );
-        report.pair_corners += tried;
-        report.pair_vertices += extra.len();
-        feats.extend(extra);
-        report.pair_vertices_ms += tv.elapsed().as_secs_f64() * 1e3;
-        let c = patch_pair(
-            &input.intrinsics,
-            &grey[&a].levels[0],
-            &grey[&b].levels[0],
-            cam_a,
-            cam_b,
-            &feats,
-            pi as u16,
-            cfg,
-            &mut out,
-        );
-        report.triangles += c.triangles;
-        report.patches += c.patches;
-        report.pixels += c.pixels;
-        report.rejected_epipolar += c.epipolar;
-        report.rejected_intensity += c.intensity;
-        report.rejected_geometry += c.geometry;
-        // Free frames no later pair needs (pairs are in frame order).
-        let next_a = pairs.get(pi + 1).map_or(usize::MAX, |p| p.0);
-        grey.retain(|&f, _| f >= next_a);
+    let levels = if cfg.pair_corners > 0 { PAIR_LEVELS } else { 1 };
+    // Every frame a pair uses, its pyramid built once (in parallel), over
+    // the rows of its object features.
+    let frames: BTreeSet<usize> = pairs
+        .iter()
+        .flat_map(|&(a, b)| [a, b])
+        .filter(|&f| f < input.images.len())
+        .collect();
+    let grey: BTreeMap<usize, Pyramid> = frames
+        .into_par_iter()
+        .map(|f| {
+            let (lo, hi) = rows.get(&f).copied().unwrap_or((0.0, f64::INFINITY));
+            let band = [
+                (lo - BAND_MARGIN_PX).max(0.0) as usize,
+                (hi + BAND_MARGIN_PX).min(1e6) as usize + 1,
+            ];
+            (f, Pyramid::new_rows(input.images[f], levels, band))
+        })
+        .collect();
+    // The pairs are independent: each runs on its own thread, and their
+    // points are joined in pair order (the same points as one thread).
+    let per_pair: Vec<PairPoints> = pairs
+        .par_iter()
+        .enumerate()
+        .filter_map(|(pi, &(a, b))| {
+            let (Some(Some(cam_a)), Some(Some(cam_b))) =
+                (input.world_from_cam.get(a), input.world_from_cam.get(b))
+            else {
+                return None;
+            };
+            let (ga, gb) = (grey.get(&a)?, grey.get(&b)?);
+            Some(pair_points(
+                input, cfg, &objs, pi, cam_a, cam_b, a, b, ga, gb, &on_object,
+            ))
+        })
+        .collect();
+    let mut out = Vec::with_capacity(per_pair.iter().map(|p| p.points.len()).sum());
+    for p in per_pair {
+        report.pair_corners += p.corners;
+        report.pair_vertices += p.vertices;
+        report.pair_vertices_ms += p.vertices_ms;
+        report.triangles += p.counts.triangles;
+        report.patches += p.counts.patches;
+        report.pixels += p.counts.pixels;
+        report.rejected_epipolar += p.counts.epipolar;
+        report.rejected_intensity += p.counts.intensity;
+        report.rejected_geometry += p.counts.geometry;
+        out.extend(p.points);
     }
     report.pairs = pairs;
     report.oriented_points = out.len();
@@ -1200,10 +1247,12 @@ fn keep_cells(
     seen: Option<SeenFn>,
 ) -> (Vec<VotedVoxel>, usize, f32) {
     let p90_of = |mut v: Vec<f64>| -> f64 {
-        v.sort_by(f64::total_cmp);
-        v.get(((v.len().saturating_sub(1)) as f64 * 0.9) as usize)
-            .copied()
-            .unwrap_or(0.0)
+        let q = crate::math::quantile(&mut v, 0.9);
+        if q.is_nan() {
+            0.0
+        } else {
+            q
+        }
     };
     let p90 = p90_of(cells.iter().map(|c| c.1.votes as f64).collect()) as f32;
     let threshold = cfg.vote_fraction * p90;

@@ -155,8 +155,7 @@ pub fn localise(
     let lo = mid.saturating_sub(2);
     let hi = (mid + 3).min(n);
     let mut central: Vec<f64> = c[lo..hi].iter().map(|(_, _, r)| *r).collect();
-    central.sort_by(f64::total_cmp);
-    let surface_range_m = central[central.len() / 2];
+    let surface_range_m = crate::math::median(&mut central);
     let first = Vec3::new(xy[0][0], xy[0][1], 0.0);
     let last = Vec3::new(xy[n - 1][0], xy[n - 1][1], 0.0);
     let visible_width_m = (last - first).norm();
