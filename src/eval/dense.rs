@@ -34,7 +34,7 @@ pub struct DenseEval {
     pub accuracy_mm: f64,
     /// 90th percentile of that distance, mm.
     pub accuracy_p90_mm: f64,
-    /// Median distance of the raw oriented points (a subsample), mm.
+    /// Median distance of the raw oriented points, mm.
     pub oriented_median_mm: f64,
     /// 90th percentile of the oriented points' distance, mm.
     pub oriented_p90_mm: f64,
@@ -134,18 +134,15 @@ pub fn evaluate_dense_samples(
         .collect();
     let accuracy_mm = d.iter().sum::<f64>() / d.len().max(1) as f64 * 1e3;
     let phantom_surface = d.iter().filter(|x| **x > PHANTOM_M).count();
-    // Oriented points: a deterministic subsample of about 8 000.
+    // Every oriented and every voted point.
     let oriented: Vec<Point3> = dm
         .oriented
         .iter()
         .map(|p| Point3::from(p.position.map(f64::from)))
         .collect();
-    let step = (oriented.len() / 8_000).max(1);
-    let op: Vec<Point3> = oriented.iter().step_by(step).copied().collect();
-    let mut od = crate::eval::recon::surface_distances(&op, mesh, world_from_object);
+    let mut od = crate::eval::recon::surface_distances(&oriented, mesh, world_from_object);
     let phantom_oriented = od.iter().filter(|x| **x > PHANTOM_M).count();
-    let vstep = (dm.voted.len() / 5_000).max(1);
-    let vp: Vec<Point3> = dm.voted.iter().step_by(vstep).map(|v| v.position).collect();
+    let vp: Vec<Point3> = dm.voted.iter().map(|v| v.position).collect();
     let vd = crate::eval::recon::surface_distances(&vp, mesh, world_from_object);
     let phantom_voted = vd.iter().filter(|x| **x > PHANTOM_M).count();
     // Completeness over the surface the cameras saw.
@@ -246,30 +243,40 @@ pub fn write_completeness_ply(
     samples: &[SurfaceSample],
     path: &std::path::Path,
 ) -> std::io::Result<()> {
-    use std::fmt::Write as _;
+    use crate::mesh::ply::{write_vertices, Property, ScalarType};
     let seen: Vec<&SurfaceSample> = samples
         .iter()
         .filter(|s| s.view_angle_deg.is_some())
         .collect();
-    let mut s = format!(
-        "ply\nformat ascii 1.0\ncomment graspbed completeness: seen true-surface samples, green covered, red missed; world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty float view_angle_deg\nend_header\n",
-        seen.len()
-    );
-    for p in seen {
-        let (r, g) = if p.covered { (40, 200) } else { (220, 40) };
-        let _ = writeln!(
-            s,
-            "{:.6} {:.6} {:.6} {:.4} {:.4} {:.4} {r} {g} 40 {:.1}",
-            p.position.x,
-            p.position.y,
-            p.position.z,
-            p.normal.x,
-            p.normal.y,
-            p.normal.z,
-            p.view_angle_deg.unwrap_or(f64::NAN)
-        );
-    }
-    std::fs::write(path, s)
+    let mut cols: Vec<(&str, ScalarType)> = ["x", "y", "z", "nx", "ny", "nz"]
+        .map(|c| (c, ScalarType::Float))
+        .to_vec();
+    cols.extend(["red", "green", "blue"].map(|c| (c, ScalarType::UChar)));
+    cols.push(("view_angle_deg", ScalarType::Float));
+    let f = |x: f64| Property::Float(x as f32);
+    write_vertices(
+        path,
+        "graspbed completeness: seen true-surface samples, green covered, red missed; world frame, metres",
+        false,
+        &cols,
+        seen.len(),
+        seen.iter().map(|p| {
+            let (r, g) = if p.covered { (40, 200) } else { (220, 40) };
+            let (q, n) = (p.position, p.normal);
+            vec![
+                f(q.x),
+                f(q.y),
+                f(q.z),
+                f(n.x),
+                f(n.y),
+                f(n.z),
+                Property::UChar(r),
+                Property::UChar(g),
+                Property::UChar(40),
+                f(p.view_angle_deg.unwrap_or(f64::NAN)),
+            ]
+        }),
+    )
 }
 
 /// Points hashed into cells of [`COMPLETE_M`] for "is any within

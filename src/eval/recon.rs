@@ -162,33 +162,34 @@ pub fn surface_distances(points: &[Point3], mesh: &TriMesh, world_from_object: &
 /// For each world point: its distance to the surface of `mesh` posed at
 /// `world_from_object` (m) and the world unit normal of the closest
 /// triangle (outward for a mesh wound counter-clockwise seen from outside).
+/// parry3d's triangle mesh answers (its BVH: every point against every
+/// triangle took seconds on the larger models); single precision in the
+/// object frame, about 1e-8 m at hand size. A mesh parry refuses (no
+/// triangles) gives infinite distances.
 pub fn closest_surface(
     points: &[Point3],
     mesh: &TriMesh,
     world_from_object: &Iso3,
 ) -> Vec<(f64, Vec3)> {
-    let v: Vec<Point3> = mesh
+    use parry3d::query::PointQueryWithLocation;
+    let vertices: Vec<parry3d::math::Vector> = mesh
         .positions
         .iter()
-        .map(|p| world_from_object * p)
+        .map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32))
         .collect();
-    let normals: Vec<Vec3> = (0..mesh.indices.len())
-        .map(|i| world_from_object * mesh.tri_normal(i))
-        .collect();
+    let Ok(tm) = parry3d::shape::TriMesh::new(vertices, mesh.indices.clone()) else {
+        return vec![(f64::INFINITY, Vec3::zeros()); points.len()];
+    };
+    let object_from_world = world_from_object.inverse();
     points
         .iter()
         .map(|p| {
-            let (mut best, mut at) = (f64::INFINITY, 0);
-            for (i, t) in mesh.indices.iter().enumerate() {
-                let q =
-                    closest_on_triangle(p, &v[t[0] as usize], &v[t[1] as usize], &v[t[2] as usize]);
-                let d = (q - p).norm_squared();
-                if d < best {
-                    best = d;
-                    at = i;
-                }
-            }
-            (best.sqrt(), normals.get(at).copied().unwrap_or_default())
+            let l = object_from_world * p;
+            let q = parry3d::math::Vector::new(l.x as f32, l.y as f32, l.z as f32);
+            let (proj, (tri, _)) = tm.project_local_point_and_get_location(q, false);
+            let d = (proj.point - q).length() as f64;
+            let n = world_from_object * mesh.tri_normal(tri as usize);
+            (d, n)
         })
         .collect()
 }

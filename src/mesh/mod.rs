@@ -3,6 +3,7 @@
 //! sampling) that simulation and evaluation share. Units are whatever the
 //! file holds until [`TriMesh::scaled`] is applied; after that, metres.
 
+pub mod ply;
 pub mod shapes;
 
 use std::path::{Path, PathBuf};

@@ -262,22 +262,23 @@ impl VoxelModel {
     /// Writes the surface voxels as an ASCII PLY point cloud with normals
     /// (opens in MeshLab, CloudCompare, Open3D).
     pub fn write_surface_ply(&self, path: &std::path::Path) -> std::io::Result<()> {
-        use std::fmt::Write as _;
-        let mut s = String::new();
-        let _ = write!(
-            s,
-            "ply\nformat ascii 1.0\ncomment graspbed surface voxels, world frame, metres, voxel {} m\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nend_header\n",
-            self.voxel_m,
-            self.surface.len()
-        );
-        for v in &self.surface {
-            let _ = writeln!(
-                s,
-                "{:.6} {:.6} {:.6} {:.5} {:.5} {:.5}",
-                v.position.x, v.position.y, v.position.z, v.normal.x, v.normal.y, v.normal.z
-            );
-        }
-        std::fs::write(path, s)
+        use crate::mesh::ply::{write_vertices, Property, ScalarType};
+        let f = |x: f64| Property::Float(x as f32);
+        let cols = ["x", "y", "z", "nx", "ny", "nz"].map(|c| (c, ScalarType::Float));
+        write_vertices(
+            path,
+            &format!(
+                "graspbed surface voxels, world frame, metres, voxel {} m",
+                self.voxel_m
+            ),
+            false,
+            &cols,
+            self.surface.len(),
+            self.surface.iter().map(|v| {
+                let (p, n) = (v.position, v.normal);
+                vec![f(p.x), f(p.y), f(p.z), f(n.x), f(n.y), f(n.z)]
+            }),
+        )
     }
 }
 

@@ -2113,19 +2113,28 @@ fn register_sequences(
 /// Writes oriented points as a binary little-endian PLY with normals
 /// (MeshLab, CloudCompare, Open3D), world frame, metres.
 pub fn write_oriented_ply(points: &[OrientedPoint], path: &std::path::Path) -> std::io::Result<()> {
-    let header = format!(
-        "ply\nformat binary_little_endian 1.0\ncomment graspbed oriented points, world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty ushort pair\nend_header\n",
-        points.len()
-    );
-    let mut buf = Vec::with_capacity(header.len() + points.len() * 26);
-    buf.extend_from_slice(header.as_bytes());
-    for p in points {
-        for x in p.position.iter().chain(&p.normal) {
-            buf.extend_from_slice(&x.to_le_bytes());
-        }
-        buf.extend_from_slice(&p.pair.to_le_bytes());
-    }
-    std::fs::write(path, buf)
+    use crate::mesh::ply::{write_vertices, Property, ScalarType};
+    let mut cols: Vec<(&str, ScalarType)> = ["x", "y", "z", "nx", "ny", "nz"]
+        .map(|c| (c, ScalarType::Float))
+        .to_vec();
+    cols.push(("pair", ScalarType::UShort));
+    write_vertices(
+        path,
+        "graspbed oriented points, world frame, metres",
+        true,
+        &cols,
+        points.len(),
+        points.iter().map(|p| {
+            let mut row: Vec<Property> = p
+                .position
+                .iter()
+                .chain(&p.normal)
+                .map(|x| Property::Float(*x))
+                .collect();
+            row.push(Property::UShort(p.pair));
+            row
+        }),
+    )
 }
 
 #[cfg(test)]

@@ -398,21 +398,31 @@ impl SparseModel {
     /// Writes the points as an ASCII PLY (x y z in metres, world frame,
     /// plus the track id and RMS reprojection error).
     pub fn write_ply(&self, path: &std::path::Path) -> std::io::Result<()> {
-        use std::io::Write;
-        let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-        writeln!(
-            f,
-            "ply\nformat ascii 1.0\ncomment graspbed sparse model, world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty int track\nproperty float reprojection_rms_px\nend_header",
-            self.points.len()
-        )?;
-        for p in &self.points {
-            writeln!(
-                f,
-                "{} {} {} {} {}",
-                p.position.x, p.position.y, p.position.z, p.track, p.reprojection_rms_px
-            )?;
-        }
-        f.flush()
+        use crate::mesh::ply::{write_vertices, Property, ScalarType};
+        let f = |x: f64| Property::Float(x as f32);
+        let cols = [
+            ("x", ScalarType::Float),
+            ("y", ScalarType::Float),
+            ("z", ScalarType::Float),
+            ("track", ScalarType::Int),
+            ("reprojection_rms_px", ScalarType::Float),
+        ];
+        write_vertices(
+            path,
+            "graspbed sparse model, world frame, metres",
+            false,
+            &cols,
+            self.points.len(),
+            self.points.iter().map(|p| {
+                vec![
+                    f(p.position.x),
+                    f(p.position.y),
+                    f(p.position.z),
+                    Property::Int(p.track as i32),
+                    f(p.reprojection_rms_px),
+                ]
+            }),
+        )
     }
 
     /// The cameras and summary as JSON: per frame the world_from_cam
