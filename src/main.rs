@@ -433,9 +433,21 @@ fn suite_cmd(a: SuiteArgs) -> anyhow::Result<ExitCode> {
             .map(|(i, n)| format!(", shard {i}/{n}"))
             .unwrap_or_default()
     );
-    let mut progress = |line: &str| {
+    // A bar on a terminal (indicatif), one log line per trial otherwise.
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} trials, {elapsed} (eta {eta}) {wide_msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut progress = |done: usize, total: usize, line: &str| {
         if tty {
-            eprint!("\r\x1b[2K{}", line.chars().take(160).collect::<String>());
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            // The bar shows the count; the message the trial.
+            let trial = line.split_once("] ").map_or(line, |(_, t)| t);
+            bar.set_message(trial.to_string());
         } else {
             eprintln!("{line}");
         }
@@ -454,7 +466,7 @@ fn suite_cmd(a: SuiteArgs) -> anyhow::Result<ExitCode> {
     )
     .map_err(|e| anyhow::anyhow!(e))?;
     if tty {
-        eprintln!();
+        bar.finish_and_clear();
     }
     eprintln!(
         "ran {} trials ({} skipped as done): {} successes, {} errors, {:.1} s",

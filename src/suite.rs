@@ -450,12 +450,14 @@ pub struct SuiteSummary {
 }
 
 /// Runs `suite` into `out` (see the module doc). Checks that `out` is
-/// writable before any work. `progress` gets one line per finished trial.
+/// writable before any work. `progress` gets, per finished trial, how
+/// many have finished, how many this run has in all, and one line about
+/// the trial.
 pub fn run_suite(
     suite: &Suite,
     out: &Path,
     opts: RunOptions,
-    progress: &mut dyn FnMut(&str),
+    progress: &mut dyn FnMut(usize, usize, &str),
 ) -> Result<SuiteSummary, String> {
     let t0 = Instant::now();
     std::fs::create_dir_all(out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
@@ -563,19 +565,23 @@ pub fn run_suite(
             summary.errors += o.error.is_some() as usize;
             let el = t0.elapsed().as_secs_f64();
             let eta = el / (k + 1) as f64 * (n - k - 1) as f64;
-            progress(&format!(
-                "[{}/{}] {} {} ({:.1} s; eta {:.0} s)",
+            progress(
                 k + 1,
                 n,
-                p.id(),
-                if o.success {
-                    "success".to_string()
-                } else {
-                    format!("failed: {}", o.failure.as_deref().unwrap_or("?"))
-                },
-                o.wall_s,
-                eta
-            ));
+                &format!(
+                    "[{}/{}] {} {} ({:.1} s; eta {:.0} s)",
+                    k + 1,
+                    n,
+                    p.id(),
+                    if o.success {
+                        "success".to_string()
+                    } else {
+                        format!("failed: {}", o.failure.as_deref().unwrap_or("?"))
+                    },
+                    o.wall_s,
+                    eta
+                ),
+            );
         }
     });
     if let Some(e) = write_err {
