@@ -822,7 +822,7 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
                         .dense
                         .as_ref()
                         .is_some_and(|d| d.status != graspbed::perception::dense::DenseStatus::Ok);
-                println!("{summary}");
+                println!("{}", serde_json::to_string(&summary)?);
             }
             Err(e) => {
                 failed = true;

@@ -26,6 +26,10 @@ use crate::sim::SimWorld;
 use crate::truth::StepMonitor;
 
 pub use crate::episode::{fk_consistency_mm, ReconOptions, STATION_FK_RMS_MAX_MM};
+use crate::eval::summary::finite;
+pub use crate::eval::summary::{
+    DenseSummary, ReconSummary, SparseSummary, StationSummary, StationsSummary,
+};
 
 /// One further observation station with its evaluation.
 pub struct StationRun {
@@ -216,128 +220,162 @@ impl ReconRun {
         size.is_finite().then_some((size - 1.0) * 100.0)
     }
 
-    /// The one-line JSON summary printed by `graspbed reconstruct`.
-    pub fn summary(&self, scene: &str, wall_s: f64) -> serde_json::Value {
+    /// The one-line summary printed by `graspbed reconstruct` (and the
+    /// outcome line's `reconstruction`).
+    pub fn summary(&self, scene: &str, wall_s: f64) -> ReconSummary {
+        ReconSummary {
+            sparse: self.sparse_summary(scene, wall_s),
+            dense: self.dense_summary(scene),
+            stations: self.stations_summary(),
+        }
+    }
+
+    fn sparse_summary(&self, scene: &str, wall_s: f64) -> SparseSummary {
         let t = self.eval.trajectory;
         let reason = match &self.model.status {
             ReconStatus::Ok => None,
             ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r) => Some(r.clone()),
         };
-        let nan_null = |x: f64| if x.is_finite() { Some(x) } else { None };
-        let mut base = serde_json::json!({
-            "scene": scene,
-            "status": self.model.status.name(),
-            "reason": reason,
-            "frames": self.observation.captures.len(),
-            "posed_frames": self.model.world_from_cam.iter().filter(|c| c.is_some()).count(),
-            "points": self.model.points.len(),
-            "ate_mm": t.map(|t| t.ate_mm),
-            "ate_max_mm": t.map(|t| t.ate_max_mm),
-            "registered_mm": t.map(|t| t.registered_mm),
-            "scale_error_pct": t.map(|t| t.scale_error_pct),
-            "rpe_trans_mm": t.map(|t| t.rpe_trans_mm),
-            "rpe_rot_deg": t.map(|t| t.rpe_rot_deg),
-            "points_rms_mm": nan_null(self.eval.points_rms_mm),
-            "points_median_mm": nan_null(self.eval.points_median_mm),
-            "reprojection_rms_px": nan_null(self.model.reprojection_rms_px),
-            "track_error_median_px": nan_null(self.eval.tracks.median_px),
-            "track_error_p95_px": nan_null(self.eval.tracks.p95_px),
-            "tracks_lost_per_frame": self.eval.tracks.lost_per_frame,
-            "features_per_frame": self.eval.tracks.features_per_frame,
-            "scale": self.model.scale,
-            "scale_source": self.model.scale.map(|s| s.source),
-            "kinematic_prior": self.model.report.kinematic_prior,
-            "object_moved_mm": self.object_moved_mm(),
-            "laser_scale_error_pct": self.alt_scale_error_pct(|s| Some(s.laser_correction)),
-            "kinematic_scale_error_pct": self.alt_scale_error_pct(|s| s.kinematic_correction),
-            "klt_ms_per_frame": self.tracked.klt_ms / self.observation.captures.len().max(1) as f64,
-            "reconstruct_ms": self.model.report.total_ms,
-            "init_ms": self.model.report.init_ms,
-            "sequential_ms_per_frame": self.model.report.sequential_ms
-                / self.model.report.sequential_frames.max(1) as f64,
-            "global_ba_ms": self.model.report.global_ms,
-            "observe_s": self.observe_s,
-            "observe_plan_s": self.observation.plan_s,
-            "observe_capture_s": self.observation.capture_s,
-            "wall_s": wall_s,
-        });
+        let rep = &self.model.report;
+        SparseSummary {
+            scene: scene.to_string(),
+            status: self.model.status.name().to_string(),
+            reason,
+            frames: self.observation.captures.len(),
+            posed_frames: self
+                .model
+                .world_from_cam
+                .iter()
+                .filter(|c| c.is_some())
+                .count(),
+            points: self.model.points.len(),
+            ate_mm: t.map(|t| t.ate_mm),
+            ate_max_mm: t.map(|t| t.ate_max_mm),
+            registered_mm: t.map(|t| t.registered_mm),
+            scale_error_pct: t.map(|t| t.scale_error_pct),
+            rpe_trans_mm: t.map(|t| t.rpe_trans_mm),
+            rpe_rot_deg: t.map(|t| t.rpe_rot_deg),
+            points_rms_mm: finite(self.eval.points_rms_mm),
+            points_median_mm: finite(self.eval.points_median_mm),
+            reprojection_rms_px: finite(self.model.reprojection_rms_px),
+            track_error_median_px: finite(self.eval.tracks.median_px),
+            track_error_p95_px: finite(self.eval.tracks.p95_px),
+            tracks_lost_per_frame: self.eval.tracks.lost_per_frame,
+            features_per_frame: self.eval.tracks.features_per_frame,
+            scale: self.model.scale,
+            scale_source: self.model.scale.map(|s| s.source),
+            kinematic_prior: rep.kinematic_prior,
+            object_moved_mm: self.object_moved_mm(),
+            laser_scale_error_pct: self.alt_scale_error_pct(|s| Some(s.laser_correction)),
+            kinematic_scale_error_pct: self.alt_scale_error_pct(|s| s.kinematic_correction),
+            klt_ms_per_frame: self.tracked.klt_ms / self.observation.captures.len().max(1) as f64,
+            reconstruct_ms: rep.total_ms,
+            init_ms: rep.init_ms,
+            sequential_ms_per_frame: rep.sequential_ms / rep.sequential_frames.max(1) as f64,
+            global_ba_ms: rep.global_ms,
+            observe_s: self.observe_s,
+            observe_plan_s: self.observation.plan_s,
+            observe_capture_s: self.observation.capture_s,
+            wall_s,
+        }
+    }
+
+    fn dense_summary(&self, scene: &str) -> DenseSummary {
         let d = self.dense.as_ref();
         let e = self.dense_eval.as_ref();
-        let obj = serde_json::json!({
-            "dense_status": d.map(|d| d.status.name()),
-            "dense_reason": d.and_then(|d| match &d.status {
+        let ef = |f: &dyn Fn(&DenseEval) -> f64| e.and_then(|e| finite(f(e)));
+        DenseSummary {
+            dense_status: d.map(|d| d.status.name().to_string()),
+            dense_reason: d.and_then(|d| match &d.status {
                 DenseStatus::Failed(r) => Some(r.clone()),
                 DenseStatus::Ok => None,
             }),
-            "pairs": d.map(|d| d.report.pairs.len()),
-            "pair_corners": d.map(|d| d.report.pair_corners),
-            "pair_vertices": d.map(|d| d.report.pair_vertices),
-            "oriented_points": d.map(|d| d.oriented.len()),
-            "voted_voxels": d.map(|d| d.report.voted_voxels),
-            "kept_voxels": d.map(|d| d.report.kept_voxels),
-            "surface_voxels": d.map(|d| d.observed_surface),
-            "closure_voxels": d.map(|d| d.report.closure_voxels),
-            "model_surface_voxels": d.map(|d| d.model.surface.len()),
-            "solid_voxels": d.map(|d| d.model.solid.len()),
-            "level_b": d.map(|d| d.model.level_b.len()),
-            "level_c": d.map(|d| d.model.level_c.len()),
-            "accuracy_mm": e.and_then(|e| nan_null(e.accuracy_mm)),
-            "accuracy_p90_mm": e.and_then(|e| nan_null(e.accuracy_p90_mm)),
-            "completeness_pct": e.and_then(|e| nan_null(e.completeness_pct)),
-            "completeness_oriented_pct": e.and_then(|e| nan_null(e.completeness_oriented_pct)),
-            "completeness_voted_pct": e.and_then(|e| nan_null(e.completeness_voted_pct)),
-            "completeness_well_seen_pct": e.and_then(|e| nan_null(e.completeness_well_seen_pct)),
-            "completeness_by_view_angle_pct": e.map(|e| e.completeness_by_view_angle_pct.map(nan_null)),
-            "seen_by_view_angle": e.map(|e| e.seen_by_view_angle),
-            "normal_error_deg": e.and_then(|e| nan_null(e.normal_error_deg)),
-            "oriented_median_mm": e.and_then(|e| nan_null(e.oriented_median_mm)),
-            "phantom_oriented_pct": e.and_then(|e| nan_null(e.phantom_oriented_pct)),
-            "phantom_voted_pct": e.and_then(|e| nan_null(e.phantom_voted_pct)),
-            "phantom_surface_pct": e.and_then(|e| nan_null(e.phantom_surface_pct)),
-            "solid_cm3": e.map(|e| e.solid_cm3),
-            "true_cm3": e.map(|e| e.true_cm3),
-            "paper_points": paper_points(scene),
-            "dense_ms": d.map(|d| d.report.total_ms),
-            "dense_patch_ms": d.map(|d| d.report.patch_ms),
-            "dense_vote_ms": d.map(|d| d.report.vote_ms),
-            "pair_vertices_ms": d.map(|d| d.report.pair_vertices_ms),
-            "thin_fill_hierarchy_ms": d.map(|d| d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms),
-        });
-        if let (Some(a), serde_json::Value::Object(b)) = (base.as_object_mut(), obj) {
-            a.extend(b);
+            pairs: d.map(|d| d.report.pairs.len()),
+            pair_corners: d.map(|d| d.report.pair_corners),
+            pair_vertices: d.map(|d| d.report.pair_vertices),
+            oriented_points: d.map(|d| d.oriented.len()),
+            voted_voxels: d.map(|d| d.report.voted_voxels),
+            kept_voxels: d.map(|d| d.report.kept_voxels),
+            surface_voxels: d.map(|d| d.observed_surface),
+            closure_voxels: d.map(|d| d.report.closure_voxels),
+            model_surface_voxels: d.map(|d| d.model.surface.len()),
+            solid_voxels: d.map(|d| d.model.solid.len()),
+            level_b: d.map(|d| d.model.level_b.len()),
+            level_c: d.map(|d| d.model.level_c.len()),
+            accuracy_mm: ef(&|e| e.accuracy_mm),
+            accuracy_p90_mm: ef(&|e| e.accuracy_p90_mm),
+            completeness_pct: ef(&|e| e.completeness_pct),
+            completeness_oriented_pct: ef(&|e| e.completeness_oriented_pct),
+            completeness_voted_pct: ef(&|e| e.completeness_voted_pct),
+            completeness_well_seen_pct: ef(&|e| e.completeness_well_seen_pct),
+            completeness_by_view_angle_pct: e.map(|e| e.completeness_by_view_angle_pct.map(finite)),
+            seen_by_view_angle: e.map(|e| e.seen_by_view_angle),
+            normal_error_deg: ef(&|e| e.normal_error_deg),
+            oriented_median_mm: ef(&|e| e.oriented_median_mm),
+            phantom_oriented_pct: ef(&|e| e.phantom_oriented_pct),
+            phantom_voted_pct: ef(&|e| e.phantom_voted_pct),
+            phantom_surface_pct: ef(&|e| e.phantom_surface_pct),
+            solid_cm3: e.map(|e| e.solid_cm3),
+            true_cm3: e.map(|e| e.true_cm3),
+            paper_points: paper_points(scene),
+            dense_ms: d.map(|d| d.report.total_ms),
+            dense_patch_ms: d.map(|d| d.report.patch_ms),
+            dense_vote_ms: d.map(|d| d.report.vote_ms),
+            pair_vertices_ms: d.map(|d| d.report.pair_vertices_ms),
+            thin_fill_hierarchy_ms: d
+                .map(|d| d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms),
         }
-        let stations = serde_json::json!({
-            "fk_rms_mm": self.fk_rms_mm,
-            "station_registrations": self.dense.as_ref().map(|d| &d.report.sequence_registrations),
-            "stations": 1 + self.stations.len(),
-            "stations_merged": 1 + self.stations.iter().filter(|s| s.merged_from.is_some()).count(),
-            "station_failures": self.station_failures,
-            "station_details": self.stations.iter().map(|s| serde_json::json!({
-                "goal": [s.goal.x, s.goal.y, s.goal.yaw],
-                "status": s.model.status.name(),
-                "frames": s.observation.captures.len(),
-                "posed_frames": s.model.world_from_cam.iter().filter(|c| c.is_some()).count(),
-                "points": s.model.points.len(),
-                "ate_mm": s.eval.trajectory.map(|t| t.ate_mm),
-                "scale_error_pct": s.eval.trajectory.map(|t| t.scale_error_pct),
-                "merged_from": s.merged_from,
-                "fk_rms_mm": s.fk_rms_mm,
-                "kinematic_prior": s.model.report.kinematic_prior,
-                "scale_source": s.model.scale.map(|x| x.source),
-                "init_method": s.model.report.init_method,
-                "reprojection_rms_px": s.model.reprojection_rms_px,
-                "end": s.observation.captures.first().map(|c| [c.odometry.x, c.odometry.y, c.odometry.yaw]),
-                "drive_sim_s": s.drive_sim_s,
-            })).collect::<Vec<_>>(),
-        });
-        if let (Some(a), serde_json::Value::Object(b)) = (base.as_object_mut(), stations) {
-            a.extend(b);
+    }
+
+    fn stations_summary(&self) -> StationsSummary {
+        StationsSummary {
+            fk_rms_mm: self.fk_rms_mm,
+            station_registrations: self
+                .dense
+                .as_ref()
+                .map(|d| d.report.sequence_registrations.clone()),
+            stations: 1 + self.stations.len(),
+            stations_merged: 1 + self
+                .stations
+                .iter()
+                .filter(|s| s.merged_from.is_some())
+                .count(),
+            station_failures: self.station_failures.clone(),
+            station_details: self
+                .stations
+                .iter()
+                .map(|s| StationSummary {
+                    goal: [s.goal.x, s.goal.y, s.goal.yaw],
+                    status: s.model.status.name().to_string(),
+                    frames: s.observation.captures.len(),
+                    posed_frames: s
+                        .model
+                        .world_from_cam
+                        .iter()
+                        .filter(|c| c.is_some())
+                        .count(),
+                    points: s.model.points.len(),
+                    ate_mm: s.eval.trajectory.map(|t| t.ate_mm),
+                    scale_error_pct: s.eval.trajectory.map(|t| t.scale_error_pct),
+                    merged_from: s.merged_from,
+                    fk_rms_mm: s.fk_rms_mm,
+                    kinematic_prior: s.model.report.kinematic_prior,
+                    scale_source: s.model.scale.map(|x| x.source),
+                    init_method: s.model.report.init_method,
+                    reprojection_rms_px: finite(s.model.reprojection_rms_px),
+                    end: s
+                        .observation
+                        .captures
+                        .first()
+                        .map(|c| [c.odometry.x, c.odometry.y, c.odometry.yaw]),
+                    drive_sim_s: s.drive_sim_s,
+                })
+                .collect(),
         }
-        base
     }
 
     /// Writes points.ply, cameras.json and evaluation.json only.
-    pub fn write_data(&self, dir: &Path, summary: &serde_json::Value) -> Result<(), String> {
+    pub fn write_data(&self, dir: &Path, summary: &ReconSummary) -> Result<(), String> {
         self.write_files(dir, summary, false)
     }
 
@@ -345,7 +383,7 @@ impl ReconRun {
     /// tracks_NNN.png (each frame with its tracks: green trails, red
     /// circles for points with a 3-D position, yellow for the rest, blue
     /// crosses where the model reprojects).
-    pub fn write(&self, dir: &Path, summary: &serde_json::Value) -> Result<(), String> {
+    pub fn write(&self, dir: &Path, summary: &ReconSummary) -> Result<(), String> {
         self.write_files(dir, summary, true)
     }
 
@@ -392,12 +430,7 @@ impl ReconRun {
         Some(img)
     }
 
-    fn write_files(
-        &self,
-        dir: &Path,
-        summary: &serde_json::Value,
-        images: bool,
-    ) -> Result<(), String> {
+    fn write_files(&self, dir: &Path, summary: &ReconSummary, images: bool) -> Result<(), String> {
         let io = |p: &Path, e: &dyn std::fmt::Display| format!("writing {}: {e}", p.display());
         std::fs::create_dir_all(dir).map_err(|e| io(dir, &e))?;
         let ply = dir.join("points.ply");

@@ -13,6 +13,7 @@ use plotters::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::eval::summary::ReconSummary;
 use crate::suite::TrialRecord;
 
 /// A success rate with its Wilson score interval (95 %).
@@ -257,7 +258,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut per_model: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let mut scores: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
     let mut times: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
-    let mut recon: BTreeMap<String, Vec<&Value>> = BTreeMap::new();
+    let mut recon: BTreeMap<String, Vec<ReconSummary>> = BTreeMap::new();
     let mut fig9: BTreeMap<(String, String), Fig9Samples> = BTreeMap::new();
     for r in records {
         let (o, m, success) = (obj(r), model(r), ok(r));
@@ -309,15 +310,18 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
                 }
             }
         }
-        let rc = &r.outcome["reconstruction"];
-        if rc.is_object() {
-            for (key, field) in [
-                ("observe_s", "observe_s"),
-                ("sparse_ms", "reconstruct_ms"),
-                ("klt_ms_per_frame", "klt_ms_per_frame"),
-                ("dense_ms", "dense_ms"),
+        // The typed reconstruction record (None: not reconstructed, or a
+        // record this build cannot read).
+        let rc: Option<ReconSummary> =
+            serde_json::from_value(r.outcome["reconstruction"].clone()).unwrap_or(None);
+        if let Some(rc) = rc {
+            for (key, v) in [
+                ("observe_s", Some(rc.sparse.observe_s)),
+                ("sparse_ms", Some(rc.sparse.reconstruct_ms)),
+                ("klt_ms_per_frame", Some(rc.sparse.klt_ms_per_frame)),
+                ("dense_ms", rc.dense.dense_ms),
             ] {
-                if let Some(v) = rc[field].as_f64() {
+                if let Some(v) = v {
                     times.entry(key).or_default().push(v);
                 }
             }
@@ -360,7 +364,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         s.timings.insert(k.to_string(), spread(v));
     }
     for (o, rows) in recon {
-        let mean = |f: &dyn Fn(&Value) -> Option<f64>| {
+        let mean = |f: &dyn Fn(&ReconSummary) -> Option<f64>| {
             let v: Vec<f64> = rows
                 .iter()
                 .filter_map(|r| f(r))
@@ -376,17 +380,17 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
             o,
             ReconRow {
                 n: rows.len(),
-                ate_mm: mean(&|r| r["ate_mm"].as_f64()),
-                scale_error_pct: mean(&|r| r["scale_error_pct"].as_f64().map(f64::abs)),
-                accuracy_mm: mean(&|r| r["accuracy_mm"].as_f64()),
-                completeness_pct: mean(&|r| r["completeness_pct"].as_f64()),
-                completeness_well_seen_pct: mean(&|r| r["completeness_well_seen_pct"].as_f64()),
+                ate_mm: mean(&|r| r.sparse.ate_mm),
+                scale_error_pct: mean(&|r| r.sparse.scale_error_pct.map(f64::abs)),
+                accuracy_mm: mean(&|r| r.dense.accuracy_mm),
+                completeness_pct: mean(&|r| r.dense.completeness_pct),
+                completeness_well_seen_pct: mean(&|r| r.dense.completeness_well_seen_pct),
                 completeness_by_view_angle_pct: [0, 1, 2, 3]
-                    .map(|b| mean(&|r| r["completeness_by_view_angle_pct"][b].as_f64())),
-                normal_error_deg: mean(&|r| r["normal_error_deg"].as_f64()),
-                surface_voxels: mean(&|r| r["surface_voxels"].as_f64()),
-                stations_merged: mean(&|r| r["stations_merged"].as_f64()),
-                stations: mean(&|r| r["stations"].as_f64()),
+                    .map(|b| mean(&|r| r.dense.completeness_by_view_angle_pct.and_then(|a| a[b]))),
+                normal_error_deg: mean(&|r| r.dense.normal_error_deg),
+                surface_voxels: mean(&|r| r.dense.surface_voxels.map(|n| n as f64)),
+                stations_merged: mean(&|r| Some(r.stations.stations_merged as f64)),
+                stations: mean(&|r| Some(r.stations.stations as f64)),
             },
         );
     }

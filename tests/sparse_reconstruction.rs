@@ -15,7 +15,7 @@ fn every_catalogue_object_is_reconstructed_and_measured() {
     for name in ["bottle", "box", "cup", "ornament", "stapler", "toy"] {
         let sc = scene::load(&common::paper_scene(name)).unwrap();
         let run = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
-        let s = run.summary(name, 0.0);
+        let s = serde_json::to_value(run.summary(name, 0.0)).unwrap();
         eprintln!("{s}");
         assert_eq!(run.model.status, ReconStatus::Ok, "{name}: {s}");
         let t = run.eval.trajectory.expect("posed frames");

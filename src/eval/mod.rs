@@ -10,6 +10,7 @@ pub mod oracle;
 pub mod oracle_model;
 pub mod outcome;
 pub mod recon;
+pub mod summary;
 
 pub use judge::Judge;
 pub use outcome::{LiftOutcome, Outcome, ShakeOutcome};

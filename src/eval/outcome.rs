@@ -152,7 +152,7 @@ pub struct Outcome {
     /// The reconstruction's summary (the `graspbed reconstruct` line:
     /// status, sparse and dense metrics against the truth, stage times)
     /// when the model was reconstructed.
-    pub reconstruction: Option<serde_json::Value>,
+    pub reconstruction: Option<crate::eval::summary::ReconSummary>,
     /// The delivery (paper 6.4), when the scene has one and the lift
     /// succeeded.
     pub delivery: Option<DeliveryOutcome>,

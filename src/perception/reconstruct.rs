@@ -249,7 +249,7 @@ impl ReconStatus {
 }
 
 /// Where the metric scale came from.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ScaleSource {
     /// Camera centres fitted to the robot's own FK camera path.
@@ -264,7 +264,7 @@ pub enum ScaleSource {
 }
 
 /// The scale estimate.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScaleEstimate {
     /// Where it came from.
     pub source: ScaleSource,
@@ -308,7 +308,7 @@ pub struct SparsePoint {
 type Candidate = (InitMethod, Vec<Iso3>, Vec<Vector3<f64>>);
 
 /// Where the initial reconstruction started from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitMethod {
     /// The factorisation (paper 3.3).

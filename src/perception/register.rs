@@ -59,7 +59,7 @@ impl Default for IcpConfig {
 }
 
 /// A registration's result.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Registration {
     /// The correction: `target_from_source`, applied to the source's world
     /// frame.
