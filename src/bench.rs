@@ -362,6 +362,32 @@ pub fn table(rows: &[BenchRow]) -> String {
     s
 }
 
+/// The table as Markdown (for `docs/RESULTS.md`): the same columns and
+/// each row's note.
+pub fn markdown(rows: &[BenchRow]) -> String {
+    let f = |x: Option<f64>| x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+    let mut s = String::from(
+        "| stage | unit | n | median | min | max | target | median/target | paper | paper/median | what |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {} |\n",
+            r.stage,
+            r.unit,
+            r.n,
+            r.median,
+            r.min,
+            r.max,
+            f(r.target),
+            f(r.ratio_target),
+            f(r.paper),
+            f(r.speedup_vs_paper),
+            r.note.replace('|', "/")
+        );
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -379,10 +405,19 @@ mod tests {
         assert_eq!((r.n, r.median, r.min, r.max), (3, 2.0, 1.0, 3.0));
         assert_eq!(r.ratio_target, Some(0.5));
         assert_eq!(r.speedup_vs_paper, Some(10.0));
-        let t = table(&[r]);
+        let t = table(&[r.clone()]);
         assert!(
             t.lines().count() == 2 && t.contains("20.00") && t.contains("0.50"),
             "{t}"
+        );
+        let m = markdown(&[r]);
+        let lines: Vec<&str> = m.lines().collect();
+        assert_eq!(lines.len(), 3, "{m}");
+        assert!(lines[1].starts_with("|---|"), "{m}");
+        assert!(
+            lines[2]
+                .starts_with("| x | ms | 3 | 2.00 | 1.00 | 3.00 | 4.00 | 0.50 | 20.00 | 10.00 |"),
+            "{m}"
         );
     }
 }

@@ -155,8 +155,11 @@ struct ReportArgs {
 #[derive(clap::Args)]
 struct BenchArgs {
     /// Print the rows as JSON lines instead of the table.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "markdown")]
     json: bool,
+    /// Print the table as Markdown (as in docs/RESULTS.md).
+    #[arg(long)]
+    markdown: bool,
     /// Objects (paper scenes) to run, comma-separated; the full episode
     /// runs on the first.
     #[arg(long, default_value = "bottle,box,cup,ornament,stapler,toy")]
@@ -493,7 +496,11 @@ fn suite_cmd(a: SuiteArgs) -> anyhow::Result<ExitCode> {
 
 /// `graspbed bench`.
 fn bench_cmd(a: BenchArgs) -> anyhow::Result<ExitCode> {
-    let BenchArgs { json, objects } = a;
+    let BenchArgs {
+        json,
+        markdown,
+        objects,
+    } = a;
     let objs: Vec<&str> = objects
         .split(',')
         .map(str::trim)
@@ -511,6 +518,8 @@ fn bench_cmd(a: BenchArgs) -> anyhow::Result<ExitCode> {
         for r in &rows {
             println!("{}", serde_json::to_string(r).unwrap_or_default());
         }
+    } else if markdown {
+        print!("{}", graspbed::bench::markdown(&rows));
     } else {
         print!("{}", graspbed::bench::table(&rows));
     }

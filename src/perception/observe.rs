@@ -8,9 +8,15 @@
 use super::localise::{localise, LocaliseConfig, Localised};
 use crate::map::Furniture;
 use crate::math::{Iso3, Pose2};
-use crate::planning::motion::{hold, lerp, paced_joint_move, Phase};
+use crate::planning::motion::{
+    hold, lerp, paced_joint_move, Phase, PREGRASP_MIN_S, PREGRASP_SPEED_RAD_S,
+};
 use crate::planning::observe::{plan_observation, ObservationConfig, ObservationPlan};
 use crate::robot::interface::{CameraImage, Robot};
+
+/// Still time at the observation path's first view before the first
+/// frame (the arm's oscillation dies down), s.
+pub const FIRST_VIEW_HOLD_S: f64 = 0.4;
 
 /// One captured frame.
 #[derive(Clone, Debug)]
@@ -103,8 +109,16 @@ pub fn capture(
     let Some(first) = plan.views.first().map(|v| v.q.clone()) else {
         return Ok(Vec::new());
     };
-    paced_joint_move(robot, &q_now, &first, 0.6, 1.0, Phase::PreGrasp).map_err(err)?;
-    hold(robot, 0.4, Phase::PreGrasp).map_err(err)?;
+    paced_joint_move(
+        robot,
+        &q_now,
+        &first,
+        PREGRASP_SPEED_RAD_S,
+        PREGRASP_MIN_S,
+        Phase::PreGrasp,
+    )
+    .map_err(err)?;
+    hold(robot, FIRST_VIEW_HOLD_S, Phase::PreGrasp).map_err(err)?;
     let per = ((cfg.frame_interval_s / robot.dt_s()).round() as usize).max(1);
     let mut captures = Vec::with_capacity(plan.views.len());
     for (i, v) in plan.views.iter().enumerate() {

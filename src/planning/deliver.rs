@@ -5,7 +5,7 @@
 
 use crate::math::{Iso3, Pose2, Vec3};
 use crate::planning::base_path::OccupancyGrid;
-use crate::planning::drive::drive_to;
+use crate::planning::drive::{drive_to, DriveConfig};
 use crate::planning::motion::{hold, paced_joint_move, run_joint_move, Phase};
 use crate::planning::Grasp;
 use crate::robot::ik::{solve, IkOptions, IkStatus};
@@ -36,6 +36,38 @@ fn default_zone_radius() -> f64 {
 fn default_standoff() -> f64 {
     0.45
 }
+
+/// The base's follower settings while it carries the object: gently (the
+/// object is in the hand at the end of the arm), 0.15 m/s, 0.4 rad/s,
+/// 0.2 m/s^2, 0.5 rad/s^2; the rest as [`DriveConfig::default`].
+pub fn carry_drive() -> DriveConfig {
+    DriveConfig {
+        speed_m_s: 0.15,
+        max_turn_rad_s: 0.4,
+        max_accel_m_s2: 0.2,
+        max_turn_accel_rad_s2: 0.5,
+        ..Default::default()
+    }
+}
+/// The object is put down this far above the height it was grasped at
+/// over its support, m.
+pub const PLACE_CLEARANCE_M: f64 = 0.01;
+/// Moving the object over the zone: joint speed (rad/s) and shortest
+/// duration (s).
+pub const PLACE_SPEED_RAD_S: f64 = 0.4;
+/// See [`PLACE_SPEED_RAD_S`].
+pub const PLACE_MIN_S: f64 = 1.5;
+/// Still time over the zone before the jaws open, s.
+pub const PLACE_HOLD_S: f64 = 0.5;
+/// Still time with the jaws open, s.
+pub const RELEASE_HOLD_S: f64 = 1.0;
+/// The hand lifts this far away after the release, m, over this long, s,
+/// and then holds still this long, s.
+pub const RETREAT_M: f64 = 0.06;
+/// See [`RETREAT_M`].
+pub const RETREAT_S: f64 = 1.0;
+/// See [`RETREAT_M`].
+pub const RETREAT_HOLD_S: f64 = 1.0;
 
 /// What the delivery did (the robot's side; the judgement is in
 /// [`crate::eval::judge::judge_delivery`]).
@@ -76,15 +108,7 @@ pub fn deliver(
         yaw: (-away.y).atan2(-away.x),
     };
     rep.goal = [goal.x, goal.y, goal.yaw];
-    // Gently: the object is in the hand at the end of the arm.
-    let carry = crate::planning::drive::DriveConfig {
-        speed_m_s: 0.15,
-        max_turn_rad_s: 0.4,
-        max_accel_m_s2: 0.2,
-        max_turn_accel_rad_s2: 0.5,
-        ..Default::default()
-    };
-    match drive_to(robot, map, goal, &carry) {
+    match drive_to(robot, map, goal, &carry_drive()) {
         Ok(r) => rep.drive_m = r.path_m,
         Err(e) => {
             rep.failure = Some(format!("deliver: drive: {e}"));
@@ -99,7 +123,7 @@ pub fn deliver(
     let tcp_now = world_from_base * model.fk(&q_now);
     let height = grasp.world_from_tcp.translation.z - support_z;
     let place = Iso3::from_parts(
-        Vec3::new(zx, zy, d.zone_centre[2] + height + 0.01).into(),
+        Vec3::new(zx, zy, d.zone_centre[2] + height + PLACE_CLEARANCE_M).into(),
         tcp_now.rotation,
     );
     let ik = IkOptions::default();
@@ -112,20 +136,27 @@ pub fn deliver(
         ));
         return Ok(rep);
     }
-    paced_joint_move(robot, &q_now, &r.q, 0.4, 1.5, Phase::Lift)?;
-    hold(robot, 0.5, Phase::Hold)?;
+    paced_joint_move(
+        robot,
+        &q_now,
+        &r.q,
+        PLACE_SPEED_RAD_S,
+        PLACE_MIN_S,
+        Phase::Lift,
+    )?;
+    hold(robot, PLACE_HOLD_S, Phase::Hold)?;
     let open = model.gripper.max_opening_m;
     robot.send_gripper(GripperCommand::Open(open));
-    hold(robot, 1.0, Phase::Hold)?;
+    hold(robot, RELEASE_HOLD_S, Phase::Hold)?;
     // Lift the hand away.
     let up = Iso3::from_parts(
-        (place.translation.vector + Vec3::new(0.0, 0.0, 0.06)).into(),
+        (place.translation.vector + Vec3::new(0.0, 0.0, RETREAT_M)).into(),
         place.rotation,
     );
     let r2 = solve(&model, &(world_from_base.inverse() * up), &r.q, &ik);
     if r2.status == IkStatus::Reached {
-        run_joint_move(robot, &r.q, &r2.q, 1.0, Phase::Hold)?;
+        run_joint_move(robot, &r.q, &r2.q, RETREAT_S, Phase::Hold)?;
     }
-    hold(robot, 1.0, Phase::Hold)?;
+    hold(robot, RETREAT_HOLD_S, Phase::Hold)?;
     Ok(rep)
 }

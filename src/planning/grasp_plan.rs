@@ -157,6 +157,23 @@ pub struct PlannerConfig {
     /// IK seeds in all per reachability check (current joints, home, then
     /// structured seeds towards the target). Default 12.
     pub ik_max_seeds: usize,
+    /// The collision slab of each finger is this much wider on each side
+    /// than the pad, m. Default 0.001.
+    pub finger_side_margin_m: f64,
+    /// The palm's collision box is this much wider on each side than the
+    /// pad, m. Default 0.01.
+    pub palm_side_margin_m: f64,
+    /// The palm's face must stay this clear of the model at the grasp, m.
+    /// Default 0.002.
+    pub palm_face_clearance_m: f64,
+    /// Depth of the palm's collision box behind its face, m (the palm and
+    /// wrist's bulk the support and the model must keep clear of).
+    /// Default 0.03.
+    pub palm_depth_m: f64,
+    /// Candidate contacts are looked for this far behind the grasp point's
+    /// own surface along the closing axis, m (beyond the contact
+    /// tolerance). Default 0.05.
+    pub behind_contact_m: f64,
 }
 
 impl Default for PlannerConfig {
@@ -191,6 +208,11 @@ impl Default for PlannerConfig {
             max_base_placements: 40,
             ik_random_seeds: 0,
             ik_max_seeds: 12,
+            finger_side_margin_m: 0.001,
+            palm_side_margin_m: 0.01,
+            palm_face_clearance_m: 0.002,
+            palm_depth_m: 0.03,
+            behind_contact_m: 0.05,
         }
     }
 }
@@ -773,7 +795,10 @@ impl Eval<'_> {
         let mut near_index = Vec::with_capacity(nsurf / 4);
         for j in 0..nsurf {
             let (t, u, w) = (rel.t[j], rel.u[j], rel.w[j]);
-            if t >= -(tol + 0.05) && t <= g.max_opening_m + tol && u * u + w * w <= r2 {
+            if t >= -(tol + self.cfg.behind_contact_m)
+                && t <= g.max_opening_m + tol
+                && u * u + w * w <= r2
+            {
                 near.push(t, u, w);
                 near_index.push(j);
             }
@@ -1020,8 +1045,8 @@ impl Eval<'_> {
         let g = self.ctx.model.gripper;
         let cfg = self.cfg;
         let tol = cfg.contact_tolerance_m;
-        let hw = g.pad_width_m / 2.0 + 0.001;
-        let palm_hw = g.pad_width_m / 2.0 + 0.01;
+        let hw = g.pad_width_m / 2.0 + cfg.finger_side_margin_m;
+        let palm_hw = g.pad_width_m / 2.0 + cfg.palm_side_margin_m;
         let half = width / 2.0;
         let margin = cfg.open_margin_m.min(g.max_opening_m - width).max(0.0);
         let outer = half + margin / 2.0 + cfg.finger_thickness_m;
@@ -1035,7 +1060,7 @@ impl Eval<'_> {
         // at the grasp.
         const L: usize = 8;
         let n = d.rel.t.len();
-        let palm_z = -g.palm_clearance_m + 0.002;
+        let palm_z = -g.palm_clearance_m + cfg.palm_face_clearance_m;
         for c0 in (0..n).step_by(L) {
             let c1 = (c0 + L).min(n);
             let (ts, us, ws) = (&d.rel.t[c0..c1], &d.rel.u[c0..c1], &d.rel.w[c0..c1]);
@@ -1044,7 +1069,7 @@ impl Eval<'_> {
                 let y = (ts[k] - half).abs();
                 let z = cphi * us[k] + sphi * ws[k];
                 let x = (cphi * ws[k] - sphi * us[k]).abs();
-                let near = (y <= outer) & (z <= z_hi) & (z >= z_lo - 0.03);
+                let near = (y <= outer) & (z <= z_hi) & (z >= z_lo - cfg.palm_depth_m);
                 let finger = (x <= hw) & (z >= z_lo) & (y > half + tol);
                 let palm = (x <= palm_hw) & (z < palm_z);
                 hit |= near & (finger | palm);
@@ -1066,11 +1091,11 @@ impl Eval<'_> {
         let cfg = self.cfg;
         let margin = cfg.open_margin_m.min(g.max_opening_m - gr.width_m).max(0.0);
         let outer = gr.width_m / 2.0 + margin / 2.0 + cfg.finger_thickness_m;
-        let hw = g.pad_width_m / 2.0 + 0.01;
+        let hw = g.pad_width_m / 2.0 + cfg.palm_side_margin_m;
         for back in [0.0, cfg.approach_m] {
             for sx in [-hw, hw] {
                 for sy in [-outer, outer] {
-                    for sz in [-g.palm_clearance_m - 0.03, g.finger_tip_m] {
+                    for sz in [-g.palm_clearance_m - cfg.palm_depth_m, g.finger_tip_m] {
                         let p = gr.world_from_tcp * crate::math::Point3::new(sx, sy, sz - back);
                         if p.z < zs + cfg.support_clearance_m {
                             return true;

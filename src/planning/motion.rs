@@ -96,6 +96,32 @@ fn yes() -> bool {
     true
 }
 
+/// Waypoints of a straight tcp line lie at most this far apart, m.
+pub const CARTESIAN_STEP_M: f64 = 0.005;
+/// A joint may turn at most this much between two waypoints of a
+/// straight line (more is an IK branch flip), rad.
+pub const MAX_WAYPOINT_JUMP_RAD: f64 = 0.5;
+/// Joint-space moves to the pre-grasp pose or an observation path's first
+/// view: average speed of the joint that moves most, rad/s ...
+pub const PREGRASP_SPEED_RAD_S: f64 = 0.6;
+/// ... and their shortest duration, s.
+pub const PREGRASP_MIN_S: f64 = 1.0;
+/// Still time after reaching the pre-grasp pose, s.
+pub const PREGRASP_HOLD_S: f64 = 0.25;
+/// Still time after the approach, before the jaws close, s.
+pub const APPROACH_HOLD_S: f64 = 0.2;
+/// The jaws open this much wider than the grasp's width, m.
+pub const OPEN_MARGIN_M: f64 = 0.02;
+/// Stowing the arm before the base drives: joint speed (rad/s), shortest
+/// duration (s) and still time after it (s).
+pub const STOW_SPEED_RAD_S: f64 = 0.8;
+/// See [`STOW_SPEED_RAD_S`].
+pub const STOW_MIN_S: f64 = 0.8;
+/// See [`STOW_SPEED_RAD_S`].
+pub const STOW_HOLD_S: f64 = 0.2;
+/// Still time after the shake, s.
+pub const SHAKE_SETTLE_S: f64 = 0.5;
+
 /// Why an execution stopped before the lift.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ReachFailure {
@@ -159,7 +185,7 @@ fn cartesian_path(
         // Keep joint continuity: reject big jumps between waypoints.
         if i > 0 {
             let jump = max_joint_change(&r.q, &q);
-            if jump > 0.5 {
+            if jump > MAX_WAYPOINT_JUMP_RAD {
                 return Err(format!(
                     "waypoint {i}/{n} needs a joint jump of {jump:.2} rad"
                 ));
@@ -182,8 +208,16 @@ pub(crate) fn max_joint_change(a: &[f64], b: &[f64]) -> f64 {
 /// Stows the arm before the base drives: a paced joint move from `from` to
 /// `home` and a short hold. Errors are the simulation's.
 pub fn stow(robot: &mut dyn Robot, from: &[f64], home: &[f64]) -> Result<(), String> {
-    paced_joint_move(robot, from, home, 0.8, 0.8, Phase::Drive).map_err(|e| e.to_string())?;
-    hold(robot, 0.2, Phase::Drive).map_err(|e| e.to_string())
+    paced_joint_move(
+        robot,
+        from,
+        home,
+        STOW_SPEED_RAD_S,
+        STOW_MIN_S,
+        Phase::Drive,
+    )
+    .map_err(|e| e.to_string())?;
+    hold(robot, STOW_HOLD_S, Phase::Drive).map_err(|e| e.to_string())
 }
 
 /// A minimum-jerk joint-space move paced so that the joint moving most
@@ -325,17 +359,23 @@ pub fn execute_grasp(
         (base_grasp.translation.vector - approach_base * trial.approach_m).into(),
         base_grasp.rotation,
     );
-    let approach_path =
-        match cartesian_path(&*robot, &base_pre, &base_grasp, &r_grasp.q, 0.005, &ik) {
-            Ok(p) => p,
-            Err(reason) => {
-                report.reach_failure = Some(ReachFailure {
-                    stage: "approach".into(),
-                    reason,
-                });
-                return Ok(report);
-            }
-        };
+    let approach_path = match cartesian_path(
+        &*robot,
+        &base_pre,
+        &base_grasp,
+        &r_grasp.q,
+        CARTESIAN_STEP_M,
+        &ik,
+    ) {
+        Ok(p) => p,
+        Err(reason) => {
+            report.reach_failure = Some(ReachFailure {
+                stage: "approach".into(),
+                reason,
+            });
+            return Ok(report);
+        }
+    };
     let q_pre = approach_path[0].clone();
     let up = base_from_world.rotation * Vec3::z();
     let base_lift = Iso3::from_parts(
@@ -346,7 +386,14 @@ pub fn execute_grasp(
         .last()
         .cloned()
         .unwrap_or_else(|| r_grasp.q.clone());
-    let lift_path = match cartesian_path(&*robot, &base_grasp, &base_lift, &q_grasp, 0.005, &ik) {
+    let lift_path = match cartesian_path(
+        &*robot,
+        &base_grasp,
+        &base_lift,
+        &q_grasp,
+        CARTESIAN_STEP_M,
+        &ik,
+    ) {
         Ok(p) => p,
         Err(reason) => {
             report.reach_failure = Some(ReachFailure {
@@ -356,11 +403,18 @@ pub fn execute_grasp(
             return Ok(report);
         }
     };
-    let open = (g.width_m + 0.02).min(max_open);
+    let open = (g.width_m + OPEN_MARGIN_M).min(max_open);
     // Pre-grasp: joint-space move, jaws opening.
     robot.send_gripper(GripperCommand::Open(open));
-    paced_joint_move(robot, &q_now, &q_pre, 0.6, 1.0, Phase::PreGrasp)?;
-    hold(robot, 0.25, Phase::PreGrasp)?;
+    paced_joint_move(
+        robot,
+        &q_now,
+        &q_pre,
+        PREGRASP_SPEED_RAD_S,
+        PREGRASP_MIN_S,
+        Phase::PreGrasp,
+    )?;
+    hold(robot, PREGRASP_HOLD_S, Phase::PreGrasp)?;
     robot.phase_done(Phase::PreGrasp);
     // Approach.
     run_waypoints(
@@ -369,7 +423,7 @@ pub fn execute_grasp(
         trial.approach_m / trial.approach_speed_m_s,
         Phase::Approach,
     )?;
-    hold(robot, 0.2, Phase::Approach)?;
+    hold(robot, APPROACH_HOLD_S, Phase::Approach)?;
     robot.phase_done(Phase::Approach);
     // Close.
     robot.send_gripper(GripperCommand::Close);
@@ -428,7 +482,7 @@ pub fn execute_grasp(
             robot.step()?;
         }
         robot.send_joint_positions(&q_top);
-        hold(robot, 0.5, Phase::Shake)?;
+        hold(robot, SHAKE_SETTLE_S, Phase::Shake)?;
         robot.phase_done(Phase::Shake);
     }
     Ok(report)
