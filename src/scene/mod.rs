@@ -482,8 +482,56 @@ pub fn from_str(path: &Path, text: &str) -> Result<Scene, SceneError> {
 /// Validates a parsed scene.
 pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     let cx = Ctx { path };
-    // Robot.
-    let r = &spec.robot;
+    let robot = robot_desc(&cx, &spec.robot)?;
+    let target_hint = target_hint(&cx, &spec)?;
+    // Environment.
+    let env = &spec.environment;
+    cx.non_negative("environment.floor_friction", env.floor_friction)?;
+    let tables = tables(&cx, env, &robot.model, robot.base_start)?;
+    map(&cx, &env.map)?;
+    // Objects.
+    if spec.objects.is_empty() {
+        return Err(cx.invalid(
+            "objects",
+            "the scene has no object; add an [[objects]] table",
+        ));
+    }
+    let mut objects: Vec<ObjectDesc> = Vec::new();
+    for (i, o) in spec.objects.iter().enumerate() {
+        let d = object(&cx, i, o, &objects, env.floor, &tables, &robot.model)?;
+        objects.push(d);
+    }
+    physics_and_trial(&cx, &spec.physics, &spec.trial)?;
+    let render = render_settings(&cx, &spec.render)?;
+    delivery(&cx, &spec.delivery, &env.map)?;
+    let delivery = spec.delivery.clone();
+    let observation = observation(&cx, &spec.observation)?;
+    Ok(Scene {
+        path: path.to_path_buf(),
+        name: path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scene".into()),
+        description: spec.description.clone(),
+        seed: spec.seed,
+        robot,
+        floor_friction: env.floor.then_some(env.floor_friction),
+        tables,
+        map: env.map.clone(),
+        objects,
+        physics: spec.physics.clone(),
+        trial: spec.trial.clone(),
+        render,
+        delivery,
+        observation,
+        target_hint,
+        target_hint_noise_m: spec.target_hint_noise_m,
+    })
+}
+
+/// Checks `[robot]`: the URDF loads, the base pose, grip force, noise and
+/// initial joints are valid.
+fn robot_desc(cx: &Ctx, r: &spec::RobotSpec) -> Result<RobotDesc, SceneError> {
     let urdf = match &r.urdf {
         Some(u) => cx.file("robot.urdf", u)?,
         None => crate::robot::default_urdf_path(),
@@ -529,11 +577,21 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         y: r.base_pose[1],
         yaw: r.base_pose[2].to_radians(),
     };
-    // The target hint.
+    Ok(RobotDesc {
+        model: Arc::new(model),
+        base_start,
+        grip_force_n: r.grip_force_n,
+        odometry_slip_frac: r.odometry_slip_frac,
+        encoder_noise_rad: r.encoder_noise_rad,
+        initial_joints,
+    })
+}
+
+/// Checks the target hint and its noise.
+fn target_hint(cx: &Ctx, spec: &SceneSpec) -> Result<Option<[f64; 2]>, SceneError> {
     if let Some(h) = &spec.target_hint {
         cx.finite("target_hint", h)?;
     }
-    let target_hint = spec.target_hint;
     cx.non_negative("target_hint_noise_m", spec.target_hint_noise_m)?;
     if spec.target_hint_noise_m > spec::MAX_TARGET_HINT_NOISE_M {
         return Err(cx.invalid(
@@ -545,9 +603,17 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
             ),
         ));
     }
-    // Environment.
-    let env = &spec.environment;
-    cx.non_negative("environment.floor_friction", env.floor_friction)?;
+    Ok(spec.target_hint)
+}
+
+/// Checks `[[environment.tables]]`: sizes, poses, friction, colours, a
+/// top the arm can reach, the base not starting inside one.
+fn tables(
+    cx: &Ctx,
+    env: &spec::EnvironmentSpec,
+    model: &RobotModel,
+    base_start: Pose2,
+) -> Result<Vec<Furniture>, SceneError> {
     let reach = model.max_reach_m();
     let shoulder = model.shoulder_in_base();
     let mut tables = Vec::new();
@@ -607,7 +673,11 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         }
         tables.push(fur);
     }
-    let m = &env.map;
+    Ok(tables)
+}
+
+/// Checks `[environment.map]`.
+fn map(cx: &Ctx, m: &spec::MapSpec) -> Result<(), SceneError> {
     cx.positive("environment.map.cell_m", m.cell_m)?;
     cx.finite("environment.map.bounds_m", &m.bounds_m)?;
     if m.bounds_m[2] <= m.bounds_m[0] || m.bounds_m[3] <= m.bounds_m[1] {
@@ -616,182 +686,220 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
             "must be [x_min, y_min, x_max, y_max] with min < max",
         ));
     }
-    // Objects.
-    if spec.objects.is_empty() {
-        return Err(cx.invalid(
-            "objects",
-            "the scene has no object; add an [[objects]] table",
-        ));
+    Ok(())
+}
+
+/// Checks `[[objects]]` entry `i` (`earlier`: the entries before it):
+/// its source (catalogue or mesh), scale, texture, mass, friction and a
+/// release pose above the floor, outside every table and reachable.
+fn object(
+    cx: &Ctx,
+    i: usize,
+    o: &spec::ObjectSpec,
+    earlier: &[ObjectDesc],
+    floor: bool,
+    tables: &[Furniture],
+    model: &RobotModel,
+) -> Result<ObjectDesc, SceneError> {
+    let f = |name: &str| format!("objects[{i}].{name}");
+    if earlier.iter().any(|p| p.name == o.name) {
+        return Err(cx.invalid(f("name"), format!("'{}' is used by two objects", o.name)));
     }
-    let mut objects: Vec<ObjectDesc> = Vec::new();
-    for (i, o) in spec.objects.iter().enumerate() {
-        let f = |name: &str| format!("objects[{i}].{name}");
-        if objects.iter().any(|p| p.name == o.name) {
-            return Err(cx.invalid(f("name"), format!("'{}' is used by two objects", o.name)));
+    let (source, mesh_path, entry) = match (&o.catalogue, &o.mesh) {
+        (Some(_), Some(_)) => {
+            return Err(cx.invalid(f("mesh"), "give either `catalogue` or `mesh`, not both"))
         }
-        let (source, mesh_path, entry) = match (&o.catalogue, &o.mesh) {
-            (Some(_), Some(_)) => {
-                return Err(cx.invalid(f("mesh"), "give either `catalogue` or `mesh`, not both"))
-            }
-            (None, None) => {
-                return Err(cx.invalid(f("mesh"), "needs a `catalogue` name or a `mesh` file"))
-            }
-            (Some(c), None) => {
-                let e = catalogue::entry(c).ok_or_else(|| {
-                    cx.invalid(
-                        f("catalogue"),
-                        format!(
-                            "unknown catalogue object '{c}'; known: {}",
-                            catalogue::names().join(", ")
-                        ),
-                    )
-                })?;
-                let p = catalogue::obj_path(c, o.textured);
-                if !p.is_file() {
-                    return Err(cx.invalid(
-                        f("catalogue"),
-                        format!("asset {} is missing; run `graspbed assets` to regenerate the catalogue", p.display()),
-                    ));
-                }
-                (ObjectSource::Catalogue(c.clone()), p, Some(e))
-            }
-            (None, Some(mp)) => {
-                let p = cx.file(&f("mesh"), mp)?;
-                (ObjectSource::Mesh(p.clone()), p, None)
-            }
-        };
-        cx.finite(&f("scale"), &o.scale)?;
-        if o.scale.iter().any(|s| *s <= 0.0) {
-            return Err(cx.invalid(f("scale"), format!("must be positive, got {:?}", o.scale)));
+        (None, None) => {
+            return Err(cx.invalid(f("mesh"), "needs a `catalogue` name or a `mesh` file"))
         }
-        let raw =
-            TriMesh::load_obj(&mesh_path).map_err(|e| cx.invalid(f("mesh"), e.to_string()))?;
-        let mesh = raw.scaled(o.scale);
-        let texture = match (&o.texture, o.textured) {
-            (Some(t), _) => {
-                let p = cx.file(&f("texture"), t)?;
-                let ext = p
-                    .extension()
-                    .and_then(|e| e.to_str())
-                    .unwrap_or("")
-                    .to_ascii_lowercase();
-                if !matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
-                    return Err(cx.invalid(
-                        f("texture"),
-                        format!("must be PNG or JPEG, got '{}'", p.display()),
-                    ));
-                }
-                Some(p)
-            }
-            (None, true) => mesh.texture.clone().filter(|t| t.is_file()),
-            (None, false) => None,
-        };
-        if let Some(t) = &mesh.texture {
-            if o.textured && o.texture.is_none() && !t.is_file() {
-                return Err(cx.invalid(
-                    f("mesh"),
+        (Some(c), None) => {
+            let e = catalogue::entry(c).ok_or_else(|| {
+                cx.invalid(
+                    f("catalogue"),
                     format!(
-                        "its material names texture {} which does not exist",
-                        t.display()
+                        "unknown catalogue object '{c}'; known: {}",
+                        catalogue::names().join(", ")
+                    ),
+                )
+            })?;
+            let p = catalogue::obj_path(c, o.textured);
+            if !p.is_file() {
+                return Err(cx.invalid(
+                    f("catalogue"),
+                    format!(
+                        "asset {} is missing; run `graspbed assets` to regenerate the catalogue",
+                        p.display()
                     ),
                 ));
             }
+            (ObjectSource::Catalogue(c.clone()), p, Some(e))
         }
-        let volume = mesh.signed_volume().abs();
-        let mass_kg = match (o.mass_kg, o.density_kg_m3) {
-            (Some(_), Some(_)) => {
+        (None, Some(mp)) => {
+            let p = cx.file(&f("mesh"), mp)?;
+            (ObjectSource::Mesh(p.clone()), p, None)
+        }
+    };
+    cx.finite(&f("scale"), &o.scale)?;
+    if o.scale.iter().any(|s| *s <= 0.0) {
+        return Err(cx.invalid(f("scale"), format!("must be positive, got {:?}", o.scale)));
+    }
+    let raw = TriMesh::load_obj(&mesh_path).map_err(|e| cx.invalid(f("mesh"), e.to_string()))?;
+    let mesh = raw.scaled(o.scale);
+    let texture = match (&o.texture, o.textured) {
+        (Some(t), _) => {
+            let p = cx.file(&f("texture"), t)?;
+            let ext = p
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("")
+                .to_ascii_lowercase();
+            if !matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
                 return Err(cx.invalid(
-                    f("mass_kg"),
-                    "give either `mass_kg` or `density_kg_m3`, not both",
-                ))
+                    f("texture"),
+                    format!("must be PNG or JPEG, got '{}'", p.display()),
+                ));
             }
-            (Some(m), None) => {
-                cx.positive(&f("mass_kg"), m)?;
-                m
-            }
-            (None, Some(d)) => {
-                cx.positive(&f("density_kg_m3"), d)?;
-                d * volume
-            }
-            (None, None) => match entry {
-                Some(e) => e.mass_kg,
-                None => {
-                    return Err(cx.invalid(
-                        f("mass_kg"),
-                        "a mesh object needs `mass_kg` or `density_kg_m3`",
-                    ))
-                }
-            },
-        };
-        if !(mass_kg > 0.0 && mass_kg.is_finite()) {
-            return Err(cx.invalid(f("mass_kg"), format!("gives a mass of {mass_kg} kg")));
+            Some(p)
         }
-        let friction = o.friction.or(entry.map(|e| e.friction)).unwrap_or(0.8);
-        cx.non_negative(&f("friction"), friction)?;
-        cx.finite(&f("position"), &o.position)?;
-        cx.finite(&f("rpy_deg"), &o.rpy_deg)?;
-        let world_from_object = iso_from_xyz_rpy(o.position, deg(o.rpy_deg));
-        // Placement checks.
-        let world_pts: Vec<Point3> = mesh
-            .positions
-            .iter()
-            .map(|p| world_from_object * p)
-            .collect();
-        let min_z = world_pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
-        if env.floor && min_z < -1e-3 {
+        (None, true) => mesh.texture.clone().filter(|t| t.is_file()),
+        (None, false) => None,
+    };
+    if let Some(t) = &mesh.texture {
+        if o.textured && o.texture.is_none() && !t.is_file() {
             return Err(cx.invalid(
-                f("position"),
-                format!("object '{}' starts {:.3} m below the floor", o.name, -min_z),
+                f("mesh"),
+                format!(
+                    "its material names texture {} which does not exist",
+                    t.display()
+                ),
             ));
         }
-        for t in &tables {
-            let inside = world_pts.iter().filter(|p| t.contains(p, 1e-3)).count();
-            if inside > 0 {
+    }
+    let volume = mesh.signed_volume().abs();
+    let mass_kg = match (o.mass_kg, o.density_kg_m3) {
+        (Some(_), Some(_)) => {
+            return Err(cx.invalid(
+                f("mass_kg"),
+                "give either `mass_kg` or `density_kg_m3`, not both",
+            ))
+        }
+        (Some(m), None) => {
+            cx.positive(&f("mass_kg"), m)?;
+            m
+        }
+        (None, Some(d)) => {
+            cx.positive(&f("density_kg_m3"), d)?;
+            d * volume
+        }
+        (None, None) => match entry {
+            Some(e) => e.mass_kg,
+            None => {
+                return Err(cx.invalid(
+                    f("mass_kg"),
+                    "a mesh object needs `mass_kg` or `density_kg_m3`",
+                ))
+            }
+        },
+    };
+    if !(mass_kg > 0.0 && mass_kg.is_finite()) {
+        return Err(cx.invalid(f("mass_kg"), format!("gives a mass of {mass_kg} kg")));
+    }
+    let friction = o.friction.or(entry.map(|e| e.friction)).unwrap_or(0.8);
+    cx.non_negative(&f("friction"), friction)?;
+    cx.finite(&f("position"), &o.position)?;
+    cx.finite(&f("rpy_deg"), &o.rpy_deg)?;
+    let world_from_object = iso_from_xyz_rpy(o.position, deg(o.rpy_deg));
+    placement(
+        cx,
+        i,
+        &o.name,
+        &mesh,
+        &world_from_object,
+        floor,
+        tables,
+        model,
+    )?;
+    Ok(ObjectDesc {
+        name: o.name.clone(),
+        source,
+        mesh: Arc::new(mesh),
+        mesh_path,
+        texture,
+        procedural_texture_seed: o.procedural_texture_seed,
+        mass_kg,
+        friction,
+        world_from_object,
+        collision: o.collision,
+    })
+}
+
+/// Checks that object `i` (named `name`, `mesh` released at
+/// `world_from_object`) starts above the floor, outside every table, and
+/// where the arm can reach it from some side of its table.
+#[allow(clippy::too_many_arguments)]
+fn placement(
+    cx: &Ctx,
+    i: usize,
+    name: &str,
+    mesh: &TriMesh,
+    world_from_object: &Iso3,
+    floor: bool,
+    tables: &[Furniture],
+    model: &RobotModel,
+) -> Result<(), SceneError> {
+    let f = |field: &str| format!("objects[{i}].{field}");
+    let reach = model.max_reach_m();
+    let shoulder = model.shoulder_in_base();
+    let world_pts: Vec<Point3> = mesh
+        .positions
+        .iter()
+        .map(|p| world_from_object * p)
+        .collect();
+    let min_z = world_pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
+    if floor && min_z < -1e-3 {
+        return Err(cx.invalid(
+            f("position"),
+            format!("object '{}' starts {:.3} m below the floor", name, -min_z),
+        ));
+    }
+    for t in tables {
+        let inside = world_pts.iter().filter(|p| t.contains(p, 1e-3)).count();
+        if inside > 0 {
+            return Err(cx.invalid(
+                f("position"),
+                format!(
+                    "object '{}' starts inside table '{}' ({inside} of its {} vertices are inside the box); raise it above the top at z = {:.3} m",
+                    name,
+                    t.name,
+                    world_pts.len(),
+                    t.top_z()
+                ),
+            ));
+        }
+        // Reachability: an object deep inside a big table cannot be reached from any side.
+        let c = t
+            .world_from_box
+            .inverse_transform_point(&Point3::from(world_from_object.translation.vector));
+        let (hx, hy) = (t.half_extents.x, t.half_extents.y);
+        if c.x.abs() < hx && c.y.abs() < hy {
+            let to_edge = (hx - c.x.abs()).min(hy - c.y.abs());
+            let standoff = model.base_half_extents[0] - shoulder.x;
+            if to_edge + standoff > reach {
                 return Err(cx.invalid(
                     f("position"),
                     format!(
-                        "object '{}' starts inside table '{}' ({inside} of its {} vertices are inside the box); raise it above the top at z = {:.3} m",
-                        o.name,
-                        t.name,
-                        world_pts.len(),
-                        t.top_z()
+                        "object '{}' is {:.2} m from the nearest edge of table '{}'; the arm reaches {:.2} m from the base: unreachable from any base position",
+                        name, to_edge, t.name, reach - standoff
                     ),
                 ));
             }
-            // Reachability: an object deep inside a big table cannot be reached from any side.
-            let c = t
-                .world_from_box
-                .inverse_transform_point(&Point3::from(world_from_object.translation.vector));
-            let (hx, hy) = (t.half_extents.x, t.half_extents.y);
-            if c.x.abs() < hx && c.y.abs() < hy {
-                let to_edge = (hx - c.x.abs()).min(hy - c.y.abs());
-                let standoff = model.base_half_extents[0] - shoulder.x;
-                if to_edge + standoff > reach {
-                    return Err(cx.invalid(
-                        f("position"),
-                        format!(
-                            "object '{}' is {:.2} m from the nearest edge of table '{}'; the arm reaches {:.2} m from the base: unreachable from any base position",
-                            o.name, to_edge, t.name, reach - standoff
-                        ),
-                    ));
-                }
-            }
         }
-        objects.push(ObjectDesc {
-            name: o.name.clone(),
-            source,
-            mesh: Arc::new(mesh),
-            mesh_path,
-            texture,
-            procedural_texture_seed: o.procedural_texture_seed,
-            mass_kg,
-            friction,
-            world_from_object,
-            collision: o.collision,
-        });
     }
-    // Physics and trial.
-    let ph = &spec.physics;
+    Ok(())
+}
+
+/// Checks `[physics]` and `[trial]`.
+fn physics_and_trial(cx: &Ctx, ph: &PhysicsSpec, tr: &TrialSpec) -> Result<(), SceneError> {
     cx.positive("physics.dt_s", ph.dt_s)?;
     if ph.dt_s > 0.05 {
         return Err(cx.invalid(
@@ -813,8 +921,6 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     ] {
         cx.positive(name, v)?;
     }
-    let render = render_settings(&cx, &spec.render)?;
-    let tr = &spec.trial;
     for (name, v) in [
         ("trial.approach_m", tr.approach_m),
         ("trial.approach_speed_m_s", tr.approach_speed_m_s),
@@ -833,37 +939,7 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     ] {
         cx.non_negative(name, v)?;
     }
-    delivery(&cx, &spec.delivery, &env.map)?;
-    let delivery = spec.delivery.clone();
-    let observation = observation(&cx, &spec.observation)?;
-    Ok(Scene {
-        path: path.to_path_buf(),
-        name: path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "scene".into()),
-        description: spec.description.clone(),
-        seed: spec.seed,
-        robot: RobotDesc {
-            model: Arc::new(model),
-            base_start,
-            grip_force_n: r.grip_force_n,
-            odometry_slip_frac: r.odometry_slip_frac,
-            encoder_noise_rad: r.encoder_noise_rad,
-            initial_joints,
-        },
-        floor_friction: env.floor.then_some(env.floor_friction),
-        tables,
-        map: env.map.clone(),
-        objects,
-        physics: spec.physics.clone(),
-        trial: spec.trial.clone(),
-        render,
-        delivery,
-        observation,
-        target_hint,
-        target_hint_noise_m: spec.target_hint_noise_m,
-    })
+    Ok(())
 }
 
 fn delivery(cx: &Ctx, d: &Option<DeliverySpec>, map: &spec::MapSpec) -> Result<(), SceneError> {
