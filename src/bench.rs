@@ -65,6 +65,34 @@ fn row(
     }
 }
 
+/// The samples of every stage, one per object (or frame).
+#[derive(Default)]
+struct Samples {
+    render_ms: Vec<f64>,
+    klt: Vec<f64>,
+    init: Vec<f64>,
+    seq: Vec<f64>,
+    global: Vec<f64>,
+    sparse: Vec<f64>,
+    patch_vote: Vec<f64>,
+    thin_fill: Vec<f64>,
+    observe: Vec<f64>,
+    obs_plan: Vec<f64>,
+    obs_capture: Vec<f64>,
+    hier: Vec<f64>,
+    flat: Vec<f64>,
+    speedup: Vec<f64>,
+    cand_per_s: Vec<f64>,
+    hier3: Vec<f64>,
+    flat3: Vec<f64>,
+    surface5: Vec<f64>,
+    /// Dense patches + voting of the first object on one thread, ms.
+    patch_vote_1: Vec<f64>,
+    /// The same on the default pool (all cores), ms.
+    patch_vote_all: Vec<f64>,
+    episode_s: f64,
+}
+
 /// Runs the benchmarks on the paper scenes named (catalogue objects under
 /// `scenes/paper/`, found from `scenes_dir`); `progress` gets a line per
 /// step. One reconstruction per object (tracking and the sparse stage timed
@@ -75,17 +103,56 @@ pub fn run_bench(
     objects: &[&str],
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<BenchRow>, String> {
-    let mut renderer = Renderer::shared().map_err(|e| e.to_string())?;
     let load = |o: &str| {
         let p = scenes_dir.join(format!("{o}.toml"));
         crate::scene::load(&p).map_err(|e| e.to_string())
     };
-    // Rendering: 20 wrist frames of the first scene.
     let first = objects.first().ok_or("no objects to benchmark")?;
     let sc = load(first)?;
-    let sim = crate::sim::SimWorld::new(&sc).map_err(|e| e.to_string())?;
+    let mut s = Samples {
+        render_ms: render_frames(&sc)?,
+        ..Default::default()
+    };
+    progress(&format!("render: {} frames", s.render_ms.len()));
+    for o in objects {
+        object_samples(&load(o)?, &mut s)?;
+        progress(&format!("{o}: reconstructed and planned"));
+    }
+    dense_threads(&sc, &mut s)?;
+    progress(&format!(
+        "{first}: dense stage on 1 thread and on {} threads",
+        rayon::current_num_threads()
+    ));
+    // One full episode on the robot's own model.
+    let t = Instant::now();
+    let out = crate::trial::run_trial(
+        &sc,
+        &crate::trial::TrialOptions {
+            model: crate::trial::ModelSource::Reconstructed,
+            ..Default::default()
+        },
+    );
+    s.episode_s = t.elapsed().as_secs_f64();
+    let stages: Vec<String> = out
+        .stage_s
+        .iter()
+        .map(|(n, t)| format!("{n} {t:.2} s"))
+        .collect();
+    progress(&format!(
+        "{first}: episode {} in {:.1} s ({})",
+        if out.success { "succeeded" } else { "failed" },
+        s.episode_s,
+        stages.join(", ")
+    ));
+    Ok(rows(s))
+}
+
+/// 20 wrist frames of `sc` (after one to warm up), ms each.
+fn render_frames(sc: &crate::scene::Scene) -> Result<Vec<f64>, String> {
+    let mut renderer = Renderer::shared().map_err(|e| e.to_string())?;
+    let sim = crate::sim::SimWorld::new(sc).map_err(|e| e.to_string())?;
     let poses = crate::render::BodyPoses::from_sim(&sim);
-    let world = renderer.load_scene(&sc).map_err(|e| e.to_string())?;
+    let world = renderer.load_scene(sc).map_err(|e| e.to_string())?;
     let mut render_ms = Vec::new();
     for i in 0..21 {
         let t = Instant::now();
@@ -96,88 +163,102 @@ pub fn run_bench(
             render_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
     }
-    progress(&format!("render: {} frames", render_ms.len()));
-    let (mut klt, mut init, mut seq, mut global, mut sparse) =
-        (vec![], vec![], vec![], vec![], vec![]);
-    let (mut patch_vote, mut thin_fill, mut observe) = (vec![], vec![], vec![]);
-    let (mut obs_plan, mut obs_capture) = (vec![], vec![]);
-    let (mut hier, mut flat, mut speedup, mut cand_per_s) = (vec![], vec![], vec![], vec![]);
-    let (mut hier3, mut flat3, mut surface5) = (vec![], vec![], vec![]);
-    for o in objects {
-        let sc = load(o)?;
-        let opts = ReconOptions::default();
-        let run = run_reconstruction(&sc, &opts)?;
-        let frames = run.observation.captures.len().max(1) as f64;
-        // Tracking and the sparse reconstruction again on the same frames:
-        // each figure is the fastest of five identical runs (the results
-        // are deterministic; these machines are noisy).
-        let robot = &sc.robot.model;
-        let mut klt_ms = run.tracked.klt_ms;
-        let mut rep = run.model.report.clone();
-        for _ in 0..4 {
-            let t = track_observation(&run.observation, robot, &opts.klt, opts.window_half());
-            klt_ms = klt_ms.min(t.klt_ms);
-            if let Some(input) = input_from_observation(&run.observation, robot, &t.tracker.tracks)
-            {
-                let r = reconstruct(&input, &opts.reconstruct).report;
-                rep.init_ms = rep.init_ms.min(r.init_ms);
-                rep.sequential_ms = rep.sequential_ms.min(r.sequential_ms);
-                rep.global_ms = rep.global_ms.min(r.global_ms);
-                rep.total_ms = rep.total_ms.min(r.total_ms);
-            }
+    Ok(render_ms)
+}
+
+/// One object's reconstruction and planner comparison into `s`.
+fn object_samples(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), String> {
+    let opts = ReconOptions::default();
+    let run = run_reconstruction(sc, &opts)?;
+    let frames = run.observation.captures.len().max(1) as f64;
+    // Tracking and the sparse reconstruction again on the same frames:
+    // each figure is the fastest of five identical runs (the results are
+    // deterministic; these machines are noisy).
+    let robot = &sc.robot.model;
+    let mut klt_ms = run.tracked.klt_ms;
+    let mut rep = run.model.report.clone();
+    for _ in 0..4 {
+        let t = track_observation(&run.observation, robot, &opts.klt, opts.window_half());
+        klt_ms = klt_ms.min(t.klt_ms);
+        if let Some(input) = input_from_observation(&run.observation, robot, &t.tracker.tracks) {
+            let r = reconstruct(&input, &opts.reconstruct).report;
+            rep.init_ms = rep.init_ms.min(r.init_ms);
+            rep.sequential_ms = rep.sequential_ms.min(r.sequential_ms);
+            rep.global_ms = rep.global_ms.min(r.global_ms);
+            rep.total_ms = rep.total_ms.min(r.total_ms);
         }
-        let r = &rep;
-        klt.push(klt_ms / frames);
-        init.push(r.init_ms);
-        seq.push(r.sequential_ms / r.sequential_frames.max(1) as f64);
-        global.push(r.global_ms);
-        sparse.push(r.total_ms);
-        observe.push(run.observe_s);
-        obs_plan.push(run.observation.plan_s);
-        obs_capture.push(run.observation.capture_s);
-        if let Some(d) = &run.dense {
-            patch_vote.push(d.report.patch_ms + d.report.vote_ms);
-            thin_fill.push(d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms);
-        }
-        // The target is for models of 800-1500 surface voxels: the
-        // 5 mm oracle models (949-2271 voxels); the 3 mm ones (2663-6893)
-        // are reported beside them.
-        let cmp = crate::trial::compare_planners(&sc, 0.005, &Default::default())?;
-        hier.push(cmp.hierarchical.planning_ms);
-        flat.push(cmp.flat.planning_ms);
-        speedup.push(cmp.flat.planning_ms / cmp.hierarchical.planning_ms.max(1e-9));
-        cand_per_s.push(cmp.flat.candidates as f64 / (cmp.flat.planning_ms * 1e-3).max(1e-9));
-        surface5.push(cmp.model.surface.len() as f64);
-        let cmp3 = crate::trial::compare_planners(&sc, 0.003, &Default::default())?;
-        hier3.push(cmp3.hierarchical.planning_ms);
-        flat3.push(cmp3.flat.planning_ms);
-        progress(&format!("{o}: reconstructed and planned"));
     }
-    // One full episode on the robot's own model.
-    let t = Instant::now();
-    let out = crate::trial::run_trial(
-        &sc,
-        &crate::trial::TrialOptions {
-            model: crate::trial::ModelSource::Reconstructed,
-            ..Default::default()
-        },
-    );
-    let episode_s = t.elapsed().as_secs_f64();
-    let stages: Vec<String> = out
-        .stage_s
+    let r = &rep;
+    s.klt.push(klt_ms / frames);
+    s.init.push(r.init_ms);
+    s.seq
+        .push(r.sequential_ms / r.sequential_frames.max(1) as f64);
+    s.global.push(r.global_ms);
+    s.sparse.push(r.total_ms);
+    s.observe.push(run.observe_s);
+    s.obs_plan.push(run.observation.plan_s);
+    s.obs_capture.push(run.observation.capture_s);
+    if let Some(d) = &run.dense {
+        s.patch_vote.push(d.report.patch_ms + d.report.vote_ms);
+        s.thin_fill
+            .push(d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms);
+    }
+    // The target is for models of 800-1500 surface voxels: the 5 mm oracle
+    // models (949-2271 voxels); the 3 mm ones (2663-6893) are reported
+    // beside them.
+    let cmp = crate::trial::compare_planners(sc, 0.005, &Default::default())?;
+    s.hier.push(cmp.hierarchical.planning_ms);
+    s.flat.push(cmp.flat.planning_ms);
+    s.speedup
+        .push(cmp.flat.planning_ms / cmp.hierarchical.planning_ms.max(1e-9));
+    s.cand_per_s
+        .push(cmp.flat.candidates as f64 / (cmp.flat.planning_ms * 1e-3).max(1e-9));
+    s.surface5.push(cmp.model.surface.len() as f64);
+    let cmp3 = crate::trial::compare_planners(sc, 0.003, &Default::default())?;
+    s.hier3.push(cmp3.hierarchical.planning_ms);
+    s.flat3.push(cmp3.flat.planning_ms);
+    Ok(())
+}
+
+/// The first object's dense stage (patches + voting) on a one-thread pool
+/// and on the default pool, three times each, alternating.
+fn dense_threads(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), String> {
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let opts = ReconOptions::default();
+    let dense_ms = |run: &crate::reconstruction::ReconRun| {
+        run.dense
+            .as_ref()
+            .map(|d| d.report.patch_ms + d.report.vote_ms)
+    };
+    for _ in 0..3 {
+        let a = one.install(|| run_reconstruction(sc, &opts))?;
+        let b = run_reconstruction(sc, &opts)?;
+        if let (Some(x), Some(y)) = (dense_ms(&a), dense_ms(&b)) {
+            s.patch_vote_1.push(x);
+            s.patch_vote_all.push(y);
+        }
+    }
+    Ok(())
+}
+
+/// The table's rows from the samples (long by its 21 rows of data, not by
+/// its logic).
+fn rows(s: Samples) -> Vec<BenchRow> {
+    let threads = rayon::current_num_threads();
+    let dense_speedup: Vec<f64> = s
+        .patch_vote_1
         .iter()
-        .map(|(n, t)| format!("{n} {t:.2} s"))
+        .zip(&s.patch_vote_all)
+        .map(|(a, b)| a / b.max(1e-9))
         .collect();
-    progress(&format!(
-        "{first}: episode {} in {episode_s:.1} s ({})",
-        if out.success { "succeeded" } else { "failed" },
-        stages.join(", ")
-    ));
     let mut rows = vec![
         row(
             "render wrist frame",
             "ms",
-            render_ms,
+            s.render_ms,
             Some(15.0),
             None,
             "640x480 wrist frame incl. readback",
@@ -185,7 +266,7 @@ pub fn run_bench(
         row(
             "KLT per frame",
             "ms",
-            klt,
+            s.klt,
             Some(1.5),
             None,
             "track + replenish, object window",
@@ -193,7 +274,7 @@ pub fn run_bench(
         row(
             "initial reconstruction",
             "ms",
-            init,
+            s.init,
             Some(10.0),
             Some(300.0),
             "factorisation + BA, 10 frames",
@@ -201,7 +282,7 @@ pub fn run_bench(
         row(
             "sequential per frame",
             "ms",
-            seq,
+            s.seq,
             Some(2.0),
             Some(30.0),
             "pose + motion stereo + windowed BA",
@@ -209,7 +290,7 @@ pub fn run_bench(
         row(
             "global bundle adjustment",
             "ms",
-            global,
+            s.global,
             None,
             None,
             "keyframes + re-solve + retriangulate",
@@ -217,7 +298,7 @@ pub fn run_bench(
         row(
             "sparse reconstruction",
             "ms",
-            sparse,
+            s.sparse,
             Some(500.0),
             None,
             "initial + sequential + global + scale",
@@ -225,15 +306,35 @@ pub fn run_bench(
         row(
             "dense patches + voting",
             "ms",
-            patch_vote,
+            s.patch_vote,
             Some(250.0),
             Some(2400.0),
             "55 pairs, affine transfer, voting",
         ),
         row(
+            "dense patches + voting, 1 thread",
+            "ms",
+            s.patch_vote_1,
+            None,
+            None,
+            "first object, a one-thread pool",
+        ),
+        row(
+            if threads == 2 {
+                "dense speed-up, 2 threads"
+            } else {
+                "dense speed-up, all threads"
+            },
+            "x",
+            dense_speedup,
+            None,
+            None,
+            "first object: 1 thread / the default pool (pairs in parallel)",
+        ),
+        row(
             "thinning + solid + hierarchy",
             "ms",
-            thin_fill,
+            s.thin_fill,
             Some(50.0),
             None,
             "paper 5.1, 4.2, 5.2",
@@ -241,7 +342,7 @@ pub fn run_bench(
         row(
             "model surface voxels, 5 mm",
             "",
-            surface5,
+            s.surface5,
             None,
             None,
             "oracle model planned on below (paper Fig. 9: 807-1531 points)",
@@ -249,7 +350,7 @@ pub fn run_bench(
         row(
             "planning, hierarchical",
             "ms",
-            hier,
+            s.hier,
             Some(10.0),
             Some(960.0),
             "5 mm oracle model, F1+F2+F3 (paper: median of Fig. 9 A)",
@@ -257,7 +358,7 @@ pub fn run_bench(
         row(
             "planning, flat",
             "ms",
-            flat,
+            s.flat,
             None,
             Some(7200.0),
             "5 mm oracle model, every level-A voxel (paper: median of Fig. 9 B)",
@@ -265,7 +366,7 @@ pub fn run_bench(
         row(
             "planning, hierarchical, 3 mm",
             "ms",
-            hier3,
+            s.hier3,
             None,
             None,
             "3 mm oracle model (2663-6893 voxels)",
@@ -273,7 +374,7 @@ pub fn run_bench(
         row(
             "planning, flat, 3 mm",
             "ms",
-            flat3,
+            s.flat3,
             None,
             None,
             "3 mm oracle model",
@@ -281,7 +382,7 @@ pub fn run_bench(
         row(
             "hierarchy speed-up",
             "x",
-            speedup.clone(),
+            s.speedup,
             None,
             Some(8.5),
             "flat / hierarchical time",
@@ -289,7 +390,7 @@ pub fn run_bench(
         row(
             "flat candidates per second",
             "1/s",
-            cand_per_s,
+            s.cand_per_s,
             None,
             None,
             "evaluated candidates",
@@ -297,7 +398,7 @@ pub fn run_bench(
         row(
             "observation, all",
             "s",
-            observe,
+            s.observe,
             None,
             None,
             "every station: localise + plan + capture, stow + drive between",
@@ -305,7 +406,7 @@ pub fn run_bench(
         row(
             "observation, path planning",
             "s",
-            obs_plan,
+            s.obs_plan,
             None,
             None,
             "first station: IK per view, up to 24 rolls each",
@@ -313,7 +414,7 @@ pub fn run_bench(
         row(
             "observation, capture",
             "s",
-            obs_capture,
+            s.obs_capture,
             None,
             None,
             "first station: arm motion + rendered frames",
@@ -321,7 +422,7 @@ pub fn run_bench(
         row(
             "full episode",
             "s",
-            vec![episode_s],
+            vec![s.episode_s],
             Some(10.0),
             None,
             "localise to judged lift, reconstructed model",
@@ -334,7 +435,7 @@ pub fn run_bench(
         r.ratio_target = Some(7.0 / r.min);
         r.speedup_vs_paper = None;
     }
-    Ok(rows)
+    rows
 }
 
 /// The table as text.
