@@ -933,7 +933,54 @@ impl Renderer {
         };
         let queue = &self.gpu.queue;
         let device = &self.gpu.device;
+        let visible = self.write_uniforms(world, poses, view);
+        let overlay_verts = overlay.map(|o| o.triangles(view)).unwrap_or_default();
+        let overlay_buf = (!overlay_verts.is_empty()).then(|| {
+            let bytes: &[u8] = bytemuck::cast_slice(&overlay_verts);
+            let b = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("overlay"),
+                size: bytes.len() as u64,
+                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            queue.write_buffer(&b, 0, bytes);
+            b
+        });
+        queue.write_buffer(
+            &t.params,
+            0,
+            bytemuck::cast_slice(&[width as f32, height as f32, view.near_m as f32, 0.0]),
+        );
+        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("frame"),
+        });
+        self.encode_scene(
+            &mut enc,
+            t,
+            world,
+            &visible,
+            overlay_buf
+                .as_ref()
+                .map(|b| (b, overlay_verts.len() as u32)),
+        );
+        self.encode_readback(&mut enc, t, width, height);
+        queue.submit([enc.finish()]);
+        self.wait_readback(t)?;
+        read_frame(t, width, height, view.near_m)
+    }
+
+    /// Writes the view uniform and every drawable's uniform (pose,
+    /// material); returns the drawables with a pose (the others are not
+    /// drawn).
+    fn write_uniforms(
+        &self,
+        world: &WorldAssets,
+        poses: &BodyPoses,
+        view: &ViewCamera,
+    ) -> Vec<usize> {
+        let queue = &self.gpu.queue;
         let s = &world.settings;
+        let n_draw = world.drawables.len() as u64;
         let eye = view.world_from_cam.translation.vector;
         let v = ViewUniform {
             clip_from_world: mat4(&view.clip_from_world()),
@@ -974,30 +1021,23 @@ impl Renderer {
         if !draws.is_empty() {
             queue.write_buffer(&self.draw_buf, 0, &draws);
         }
-        let overlay_verts = overlay.map(|o| o.triangles(view)).unwrap_or_default();
-        let overlay_buf = (!overlay_verts.is_empty()).then(|| {
-            let bytes: &[u8] = bytemuck::cast_slice(&overlay_verts);
-            let b = device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("overlay"),
-                size: bytes.len() as u64,
-                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            queue.write_buffer(&b, 0, bytes);
-            b
-        });
-        queue.write_buffer(
-            &t.params,
-            0,
-            bytemuck::cast_slice(&[width as f32, height as f32, view.near_m as f32, 0.0]),
-        );
+        visible
+    }
+
+    /// Encodes the scene pass (meshes, then the overlay's triangles).
+    fn encode_scene(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        t: &Targets,
+        world: &WorldAssets,
+        visible: &[usize],
+        overlay: Option<(&wgpu::Buffer, u32)>,
+    ) {
+        let s = &world.settings;
         let colour_view = t
             .colour
             .create_view(&wgpu::TextureViewDescriptor::default());
         let depth_view = t.depth.create_view(&wgpu::TextureViewDescriptor::default());
-        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("frame"),
-        });
         {
             let bg = s.background;
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1030,7 +1070,7 @@ impl Renderer {
             });
             pass.set_pipeline(&self.mesh_pipeline);
             pass.set_bind_group(0, &self.view_bind, &[]);
-            for &i in &visible {
+            for &i in visible {
                 let d = &world.drawables[i];
                 let mesh = &world.meshes[d.mesh];
                 if mesh.vertices == 0 {
@@ -1041,13 +1081,25 @@ impl Renderer {
                 pass.set_vertex_buffer(0, mesh.buffer.slice(..));
                 pass.draw(0..mesh.vertices, 0..1);
             }
-            if let Some(b) = &overlay_buf {
+            if let Some((b, n)) = overlay {
                 pass.set_pipeline(&self.overlay_pipeline);
                 pass.set_bind_group(0, &self.view_bind, &[]);
                 pass.set_vertex_buffer(0, b.slice(..));
-                pass.draw(0..overlay_verts.len() as u32, 0..1);
+                pass.draw(0..n, 0..1);
             }
         }
+    }
+
+    /// Encodes the depth copy (a compute pass where depth cannot be copied
+    /// directly) and the copies of colour and depth into the readback
+    /// buffers.
+    fn encode_readback(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        t: &Targets,
+        width: u32,
+        height: u32,
+    ) {
         if !t.depth_direct {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("depth copy"),
@@ -1103,7 +1155,11 @@ impl Renderer {
         } else {
             enc.copy_buffer_to_buffer(&t.depth_linear, 0, &t.depth_read, 0, None);
         }
-        queue.submit([enc.finish()]);
+    }
+
+    /// Maps both readback buffers and waits until both are mapped.
+    fn wait_readback(&self, t: &Targets) -> Result<(), RenderError> {
+        let device = &self.gpu.device;
         let ok = Arc::new(std::sync::Mutex::new((None, None)));
         {
             let a = ok.clone();
@@ -1143,58 +1199,70 @@ impl Renderer {
                 "readback mapping failed: {status:?}"
             )));
         }
-        let rgb = {
-            let data = t
-                .colour_read
-                .slice(..)
-                .get_mapped_range()
-                .map_err(|e| RenderError::Gpu(format!("colour readback: {e}")))?;
-            let mut rgb = image::RgbImage::new(width, height);
-            let row = t.padded_row as usize;
-            for (y, out) in rgb.chunks_exact_mut(width as usize * 3).enumerate() {
-                let src = &data[y * row..y * row + width as usize * 4];
-                for (o, s) in out.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
-                    o.copy_from_slice(&s[..3]);
-                }
-            }
-            rgb
-        };
-        t.colour_read.unmap();
-        let depth = {
-            let data = t
-                .depth_read
-                .slice(..)
-                .get_mapped_range()
-                .map_err(|e| RenderError::Gpu(format!("depth readback: {e}")))?;
-            let d: &[f32] = bytemuck::cast_slice(&data);
-            if t.depth_direct {
-                // Raw buffer values are near / z (reversed, infinite far).
-                let near = view.near_m;
-                let row = t.padded_row as usize / 4;
-                let mut out = Vec::with_capacity((width * height) as usize);
-                for y in 0..height as usize {
-                    out.extend(d[y * row..y * row + width as usize].iter().map(|&v| {
-                        if v > 0.0 {
-                            (near / v as f64) as f32
-                        } else {
-                            f32::INFINITY
-                        }
-                    }));
-                }
-                out
-            } else {
-                d.iter()
-                    .map(|&z| if z > 0.0 { z } else { f32::INFINITY })
-                    .collect::<Vec<f32>>()
-            }
-        };
-        t.depth_read.unmap();
-        Ok((rgb, depth))
+        Ok(())
     }
 }
 
 fn rgba3(c: &[f64; 4]) -> [f32; 3] {
     [c[0] as f32, c[1] as f32, c[2] as f32]
+}
+
+/// Reads the mapped colour (8-bit sRGB, padding dropped) and depth
+/// (linear camera-frame z, metres; infinite where nothing was drawn) of a
+/// `width` x `height` frame out of `t`'s readback buffers and unmaps them.
+fn read_frame(
+    t: &Targets,
+    width: u32,
+    height: u32,
+    near_m: f64,
+) -> Result<(image::RgbImage, Vec<f32>), RenderError> {
+    let rgb = {
+        let data = t
+            .colour_read
+            .slice(..)
+            .get_mapped_range()
+            .map_err(|e| RenderError::Gpu(format!("colour readback: {e}")))?;
+        let mut rgb = image::RgbImage::new(width, height);
+        let row = t.padded_row as usize;
+        for (y, out) in rgb.chunks_exact_mut(width as usize * 3).enumerate() {
+            let src = &data[y * row..y * row + width as usize * 4];
+            for (o, s) in out.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+                o.copy_from_slice(&s[..3]);
+            }
+        }
+        rgb
+    };
+    t.colour_read.unmap();
+    let depth = {
+        let data = t
+            .depth_read
+            .slice(..)
+            .get_mapped_range()
+            .map_err(|e| RenderError::Gpu(format!("depth readback: {e}")))?;
+        let d: &[f32] = bytemuck::cast_slice(&data);
+        if t.depth_direct {
+            // Raw buffer values are near / z (reversed, infinite far).
+            let near = near_m;
+            let row = t.padded_row as usize / 4;
+            let mut out = Vec::with_capacity((width * height) as usize);
+            for y in 0..height as usize {
+                out.extend(d[y * row..y * row + width as usize].iter().map(|&v| {
+                    if v > 0.0 {
+                        (near / v as f64) as f32
+                    } else {
+                        f32::INFINITY
+                    }
+                }));
+            }
+            out
+        } else {
+            d.iter()
+                .map(|&z| if z > 0.0 { z } else { f32::INFINITY })
+                .collect::<Vec<f32>>()
+        }
+    };
+    t.depth_read.unmap();
+    Ok((rgb, depth))
 }
 
 fn resolve_mesh(dir: &Path, filename: &str) -> PathBuf {
