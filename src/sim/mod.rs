@@ -396,318 +396,14 @@ impl SimWorld {
     /// Builds the world for a validated scene.
     pub fn new(scene: &Scene) -> Result<SimWorld, SimError> {
         let model = scene.robot.model.clone();
-        let rerr = |reason: String| SimError::Robot {
-            path: model.path.display().to_string(),
-            reason,
-        };
         let ph = &scene.physics;
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vector::new(
-            ph.gravity[0] as f32,
-            ph.gravity[1] as f32,
-            ph.gravity[2] as f32,
-        );
-        {
-            let ip = &mut world.integration_parameters;
-            ip.dt = ph.dt_s as f32;
-            ip.num_solver_iterations = ph.solver_iterations;
-            ip.friction_in_bias_pass = true;
-            // Hand-scale world: rapier's tolerances (allowed penetration,
-            // prediction distance, corrective velocity) scale with the
-            // length unit; 1 m lets light objects rock on 5 mm of slack.
-            ip.length_unit = ph.length_unit_m as f32;
-            ip.normalized_contact_recycle_distance = 0.002 / ph.length_unit_m as f32;
-            ip.contact_softness = SpringCoefficients::new(60.0, 10.0);
-        }
-        // Floor and furniture.
-        if let Some(fr) = scene.floor_friction {
-            let floor = world
-                .insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
-            world.insert_collider(
-                ColliderBuilder::cuboid(20.0, 20.0, 0.05)
-                    .friction(fr as f32)
-                    .collision_groups(groups(GROUP_ENV)),
-                Some(floor),
-            );
-        }
-        let mut tables = Vec::new();
-        for t in &scene.tables {
-            let b = world.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(&t.world_from_box)));
-            let h = t.half_extents;
-            let c = world.insert_collider(
-                ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
-                    .friction(t.friction as f32)
-                    .collision_groups(groups(GROUP_ENV)),
-                Some(b),
-            );
-            tables.push(c);
-        }
-        // Robot.
-        let world_from_base = scene.robot.base_start.to_iso3();
-        let opts = UrdfLoaderOptions {
-            shift: to_rapier(&world_from_base),
-            rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
-            collider_blueprint: ColliderBuilder::default().density(0.0).friction(0.5),
-            ..Default::default()
-        };
-        let mesh_dir = model
-            .path
-            .parent()
-            .map(|p| p.to_path_buf())
-            .unwrap_or_default();
-        let planar_base = match ph.base_joints {
-            crate::scene::spec::BaseJoints::Planar => true,
-            crate::scene::spec::BaseJoints::Kinematic => false,
-            crate::scene::spec::BaseJoints::Auto => scene.delivery.is_some(),
-        };
-        let sim_urdf = if planar_base {
-            with_planar_base(&model.urdf, &model.root_link)
-        } else {
-            model.urdf.clone()
-        };
-        let mut urdf = UrdfRobot::from_robot(&sim_urdf, opts, &mesh_dir);
+        let mut world = physics_world(ph);
+        let tables = insert_environment(&mut world, scene);
+        let (robot, q0, open0) = insert_robot(&mut world, scene)?;
+        let objects = insert_objects(&mut world, scene);
         let names = &model.names;
-        let root_index = model
-            .urdf
-            .links
-            .iter()
-            .position(|l| l.name == model.root_link)
-            .ok_or_else(|| rerr("root link vanished".into()))?;
-        let palm_joint_child = names.palm_link.clone();
-        let hand_links: Vec<String> = model
-            .urdf
-            .links
-            .iter()
-            .filter(|l| model.link_descends_from(&l.name, &palm_joint_child))
-            .map(|l| l.name.clone())
-            .collect();
-        for link in &mut urdf.links {
-            let lname = sim_urdf.links[link.urdf_link_index].name.clone();
-            if lname == PLANAR_WORLD_LINK {
-                link.body.set_body_type(RigidBodyType::Fixed, false);
-            }
-            if !planar_base && link.urdf_link_index == root_index {
-                link.body
-                    .set_body_type(RigidBodyType::KinematicPositionBased, false);
-            }
-            let is_hand = hand_links.contains(&lname);
-            let is_pad = names.pad_links.contains(&lname);
-            for c in &mut link.colliders {
-                c.collider.set_collision_groups(groups(if is_hand {
-                    GROUP_HAND
-                } else {
-                    GROUP_ARM
-                }));
-                if planar_base && lname == model.root_link {
-                    // The base stands on the floor by its planar joints:
-                    // contacts with the floor and furniture (which the
-                    // base never meets: its paths keep clear of them)
-                    // would only shake it against its servos.
-                    c.collider.set_collision_groups(InteractionGroups::new(
-                        GROUP_ARM,
-                        GROUP_OBJECT,
-                        InteractionTestMode::And,
-                    ));
-                }
-                if is_pad {
-                    c.collider.set_friction(1.0);
-                    c.collider
-                        .set_friction_combine_rule(CoefficientCombineRule::Multiply);
-                }
-            }
-        }
-        let q0 = scene.robot.initial_joints.clone();
-        let (k_arm, d_arm) = (ph.arm_stiffness, ph.arm_damping);
         let grip = scene.robot.grip_force_n;
-        let open0 = model.gripper.max_opening_m / 2.0;
-        let mut joint_names = Vec::new();
-        for j in &mut urdf.joints {
-            let jname = sim_urdf.joints[j.urdf_joint_index].name.clone();
-            if let Some(axis) = PLANAR_JOINTS
-                .iter()
-                .position(|n| *n == jname)
-                .map(|i| [JointAxis::LinX, JointAxis::LinX, JointAxis::AngX][i])
-            {
-                j.joint.set_motor_model(axis, MotorModel::AccelerationBased);
-                j.joint
-                    .set_motor(axis, 0.0, 0.0, BASE_MOTOR_K as f32, BASE_MOTOR_D as f32);
-            } else if let Some(i) = model.arm_joints.iter().position(|n| *n == jname) {
-                j.joint
-                    .set_motor_model(JointAxis::AngX, MotorModel::AccelerationBased);
-                j.joint.set_motor_position(
-                    JointAxis::AngX,
-                    q0[i] as f32,
-                    k_arm as f32,
-                    d_arm as f32,
-                );
-            } else if names.finger_joints.contains(&jname) {
-                j.joint
-                    .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
-                j.joint
-                    .set_motor_position(JointAxis::LinX, open0 as f32, FINGER_K, FINGER_D);
-                j.joint.set_motor_max_force(JointAxis::LinX, grip as f32);
-            } else if names.pad_joints.contains(&jname) {
-                j.joint
-                    .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
-                j.joint.set_motor_position(
-                    JointAxis::LinX,
-                    0.0,
-                    ph.pad_stiffness_n_m as f32,
-                    ph.pad_damping_n_s_m as f32,
-                );
-            }
-            joint_names.push(jname);
-        }
-        let link_names: Vec<String> = urdf
-            .links
-            .iter()
-            .map(|l| sim_urdf.links[l.urdf_link_index].name.clone())
-            .collect();
-        let handles = urdf.insert_using_multibody_joints(
-            &mut world.bodies,
-            &mut world.colliders,
-            &mut world.multibody_joints,
-            UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
-        );
-        let mut joint_by_name = BTreeMap::new();
-        for (n, jh) in joint_names.iter().zip(&handles.joints) {
-            if let Some(h) = jh.joint {
-                joint_by_name.insert(n.clone(), h);
-            }
-        }
-        let mut link_bodies = BTreeMap::new();
-        let mut link_colliders: BTreeMap<String, Vec<ColliderHandle>> = BTreeMap::new();
-        for (n, lh) in link_names.iter().zip(&handles.links) {
-            link_bodies.insert(n.clone(), lh.body);
-            link_colliders.insert(n.clone(), lh.colliders.iter().map(|c| c.handle).collect());
-        }
-        let jh = |n: &String| {
-            joint_by_name
-                .get(n)
-                .copied()
-                .ok_or_else(|| rerr(format!("joint '{n}' did not become a multibody joint")))
-        };
-        let arm: Vec<MultibodyJointHandle> =
-            model.arm_joints.iter().map(jh).collect::<Result<_, _>>()?;
-        let planar = if planar_base {
-            Some([
-                jh(&PLANAR_JOINTS[0].to_string())?,
-                jh(&PLANAR_JOINTS[1].to_string())?,
-                jh(&PLANAR_JOINTS[2].to_string())?,
-            ])
-        } else {
-            None
-        };
-        let fingers = [jh(&names.finger_joints[0])?, jh(&names.finger_joints[1])?];
-        let pads = [jh(&names.pad_joints[0])?, jh(&names.pad_joints[1])?];
-        let base = *link_bodies
-            .get(&model.root_link)
-            .ok_or_else(|| rerr("the root link has no body".into()))?;
-        let palm = *link_bodies
-            .get(&names.palm_link)
-            .ok_or_else(|| rerr(format!("palm link '{}' has no body", names.palm_link)))?;
-        let pad_colliders = [
-            link_colliders
-                .get(&names.pad_links[0])
-                .cloned()
-                .unwrap_or_default(),
-            link_colliders
-                .get(&names.pad_links[1])
-                .cloned()
-                .unwrap_or_default(),
-        ];
-        if pad_colliders.iter().any(|c| c.is_empty()) {
-            return Err(rerr("pad links need collision shapes".into()));
-        }
-        let hand_colliders = hand_links
-            .iter()
-            .flat_map(|l| link_colliders.get(l).cloned().unwrap_or_default())
-            .collect();
-        // Finger coupling (the URDF mimic), and the initial joint positions.
-        {
-            let l0 = link_id(&world, fingers[0]).ok_or_else(|| rerr("finger joint lost".into()))?;
-            let l1 = link_id(&world, fingers[1]).ok_or_else(|| rerr("finger joint lost".into()))?;
-            let PhysicsWorld {
-                multibody_joints,
-                bodies,
-                ..
-            } = &mut world;
-            let (mb, _) = multibody_joints
-                .get_mut(fingers[0])
-                .ok_or_else(|| rerr("finger joint lost".into()))?;
-            mb.add_dof_coupling(MultibodyDofCoupling {
-                link1: l0,
-                dof1: 0,
-                axis1: 0,
-                link2: l1,
-                dof2: 0,
-                axis2: 0,
-                coeff: 1.0,
-                offset: 0.0,
-            });
-            mb.forward_kinematics(bodies, true);
-        }
-        let mut targets: Vec<(MultibodyJointHandle, f64)> =
-            arm.iter().zip(&q0).map(|(h, q)| (*h, *q)).collect();
-        targets.push((fingers[0], open0));
-        targets.push((fingers[1], open0));
-        {
-            let ndofs = world
-                .multibody_joints
-                .get(arm[0])
-                .map(|(mb, _)| mb.ndofs())
-                .ok_or_else(|| rerr("arm joint lost".into()))?;
-            let mut disp = vec![0.0f32; ndofs];
-            for (h, q) in &targets {
-                let (mb, id) = world
-                    .multibody_joints
-                    .get(*h)
-                    .ok_or_else(|| rerr("joint lost".into()))?;
-                let a = mb.link(id).map(|l| l.assembly_id()).unwrap_or(0);
-                if a < disp.len() {
-                    disp[a] = *q as f32;
-                }
-            }
-            let PhysicsWorld {
-                multibody_joints,
-                bodies,
-                ..
-            } = &mut world;
-            let (mb, _) = multibody_joints
-                .get_mut(arm[0])
-                .ok_or_else(|| rerr("arm joint lost".into()))?;
-            mb.apply_displacements(&disp);
-            mb.forward_kinematics(bodies, true);
-            mb.update_rigid_bodies(bodies, false);
-        }
-        // Objects.
-        let mut objects = Vec::new();
-        for o in &scene.objects {
-            let (shape, _) = object_shape(o);
-            let volume = shape.mass_properties(1.0).mass() as f64;
-            let density = if volume > 0.0 {
-                o.mass_kg / volume
-            } else {
-                1000.0
-            };
-            let body = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(to_rapier(&o.world_from_object))
-                    .can_sleep(false),
-            );
-            let collider = world.insert_collider(
-                ColliderBuilder::new(shape)
-                    .density(density as f32)
-                    .friction(o.friction as f32)
-                    .collision_groups(groups(GROUP_OBJECT)),
-                Some(body),
-            );
-            objects.push(ObjectHandles {
-                name: o.name.clone(),
-                body,
-                collider,
-            });
-        }
+        let (k_arm, d_arm) = (ph.arm_stiffness, ph.arm_damping);
         let palm_from_tcp = {
             let zero = vec![0.0; model.dof()];
             let palm = model.fk_link(&zero, &names.palm_link).unwrap_or_default();
@@ -722,17 +418,7 @@ impl SimWorld {
         );
         Ok(SimWorld {
             world,
-            robot: RobotHandles {
-                base,
-                planar,
-                arm,
-                fingers,
-                pads,
-                palm,
-                pad_colliders,
-                hand_colliders,
-                link_bodies,
-            },
+            robot,
             objects,
             tables,
             drive,
@@ -1080,6 +766,409 @@ impl SimWorld {
             .filter_map(|c| self.world.narrow_phase.contact_pair(*c, oc))
             .any(|p| p.has_any_active_contact())
     }
+}
+
+/// An error of the simulator's robot built from `model`'s URDF.
+fn robot_err(model: &crate::robot::RobotModel, reason: String) -> SimError {
+    SimError::Robot {
+        path: model.path.display().to_string(),
+        reason,
+    }
+}
+
+/// An empty world with the scene's gravity and the integration parameters
+/// that make grasps behave (see `shared/NOTES.md`): friction in the bias
+/// pass, contacts recycled within 2 mm, the hand-scale length unit.
+fn physics_world(ph: &crate::scene::PhysicsSpec) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(
+        ph.gravity[0] as f32,
+        ph.gravity[1] as f32,
+        ph.gravity[2] as f32,
+    );
+    {
+        let ip = &mut world.integration_parameters;
+        ip.dt = ph.dt_s as f32;
+        ip.num_solver_iterations = ph.solver_iterations;
+        ip.friction_in_bias_pass = true;
+        // Hand-scale world: rapier's tolerances (allowed penetration,
+        // prediction distance, corrective velocity) scale with the
+        // length unit; 1 m lets light objects rock on 5 mm of slack.
+        ip.length_unit = ph.length_unit_m as f32;
+        ip.normalized_contact_recycle_distance = 0.002 / ph.length_unit_m as f32;
+        ip.contact_softness = SpringCoefficients::new(60.0, 10.0);
+    }
+    world
+}
+
+/// The floor (if any) and the tables; returns the tables' colliders.
+fn insert_environment(world: &mut PhysicsWorld, scene: &Scene) -> Vec<ColliderHandle> {
+    if let Some(fr) = scene.floor_friction {
+        let floor =
+            world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
+        world.insert_collider(
+            ColliderBuilder::cuboid(20.0, 20.0, 0.05)
+                .friction(fr as f32)
+                .collision_groups(groups(GROUP_ENV)),
+            Some(floor),
+        );
+    }
+    let mut tables = Vec::new();
+    for t in &scene.tables {
+        let b = world.insert_body(RigidBodyBuilder::fixed().pose(to_rapier(&t.world_from_box)));
+        let h = t.half_extents;
+        let c = world.insert_collider(
+            ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
+                .friction(t.friction as f32)
+                .collision_groups(groups(GROUP_ENV)),
+            Some(b),
+        );
+        tables.push(c);
+    }
+    tables
+}
+
+/// The robot from its URDF: links (a kinematic root, or a planar base),
+/// joint motors, finger coupling, the initial pose. Returns its handles,
+/// the initial arm joints (rad) and the initial finger position (m).
+fn insert_robot(
+    world: &mut PhysicsWorld,
+    scene: &Scene,
+) -> Result<(RobotHandles, Vec<f64>, f64), SimError> {
+    let model = scene.robot.model.clone();
+    let rerr = |reason: String| robot_err(&model, reason);
+    let ph = &scene.physics;
+    let world_from_base = scene.robot.base_start.to_iso3();
+    let opts = UrdfLoaderOptions {
+        shift: to_rapier(&world_from_base),
+        rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
+        collider_blueprint: ColliderBuilder::default().density(0.0).friction(0.5),
+        ..Default::default()
+    };
+    let mesh_dir = model
+        .path
+        .parent()
+        .map(|p| p.to_path_buf())
+        .unwrap_or_default();
+    let planar_base = match ph.base_joints {
+        crate::scene::spec::BaseJoints::Planar => true,
+        crate::scene::spec::BaseJoints::Kinematic => false,
+        crate::scene::spec::BaseJoints::Auto => scene.delivery.is_some(),
+    };
+    let sim_urdf = if planar_base {
+        with_planar_base(&model.urdf, &model.root_link)
+    } else {
+        model.urdf.clone()
+    };
+    let mut urdf = UrdfRobot::from_robot(&sim_urdf, opts, &mesh_dir);
+    let names = &model.names;
+    let root_index = model
+        .urdf
+        .links
+        .iter()
+        .position(|l| l.name == model.root_link)
+        .ok_or_else(|| rerr("root link vanished".into()))?;
+    let palm_joint_child = names.palm_link.clone();
+    let hand_links: Vec<String> = model
+        .urdf
+        .links
+        .iter()
+        .filter(|l| model.link_descends_from(&l.name, &palm_joint_child))
+        .map(|l| l.name.clone())
+        .collect();
+    mark_links(
+        &mut urdf,
+        &sim_urdf,
+        &model,
+        planar_base,
+        root_index,
+        &hand_links,
+    );
+    let q0 = scene.robot.initial_joints.clone();
+    let grip = scene.robot.grip_force_n;
+    let open0 = model.gripper.max_opening_m / 2.0;
+    let joint_names = set_joint_motors(&mut urdf, &sim_urdf, &model, ph, &q0, grip, open0);
+    let link_names: Vec<String> = urdf
+        .links
+        .iter()
+        .map(|l| sim_urdf.links[l.urdf_link_index].name.clone())
+        .collect();
+    let handles = urdf.insert_using_multibody_joints(
+        &mut world.bodies,
+        &mut world.colliders,
+        &mut world.multibody_joints,
+        UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
+    );
+    let mut joint_by_name = BTreeMap::new();
+    for (n, jh) in joint_names.iter().zip(&handles.joints) {
+        if let Some(h) = jh.joint {
+            joint_by_name.insert(n.clone(), h);
+        }
+    }
+    let mut link_bodies = BTreeMap::new();
+    let mut link_colliders: BTreeMap<String, Vec<ColliderHandle>> = BTreeMap::new();
+    for (n, lh) in link_names.iter().zip(&handles.links) {
+        link_bodies.insert(n.clone(), lh.body);
+        link_colliders.insert(n.clone(), lh.colliders.iter().map(|c| c.handle).collect());
+    }
+    let jh = |n: &String| {
+        joint_by_name
+            .get(n)
+            .copied()
+            .ok_or_else(|| rerr(format!("joint '{n}' did not become a multibody joint")))
+    };
+    let arm: Vec<MultibodyJointHandle> =
+        model.arm_joints.iter().map(jh).collect::<Result<_, _>>()?;
+    let planar = if planar_base {
+        Some([
+            jh(&PLANAR_JOINTS[0].to_string())?,
+            jh(&PLANAR_JOINTS[1].to_string())?,
+            jh(&PLANAR_JOINTS[2].to_string())?,
+        ])
+    } else {
+        None
+    };
+    let fingers = [jh(&names.finger_joints[0])?, jh(&names.finger_joints[1])?];
+    let pads = [jh(&names.pad_joints[0])?, jh(&names.pad_joints[1])?];
+    let base = *link_bodies
+        .get(&model.root_link)
+        .ok_or_else(|| rerr("the root link has no body".into()))?;
+    let palm = *link_bodies
+        .get(&names.palm_link)
+        .ok_or_else(|| rerr(format!("palm link '{}' has no body", names.palm_link)))?;
+    let pad_colliders = [
+        link_colliders
+            .get(&names.pad_links[0])
+            .cloned()
+            .unwrap_or_default(),
+        link_colliders
+            .get(&names.pad_links[1])
+            .cloned()
+            .unwrap_or_default(),
+    ];
+    if pad_colliders.iter().any(|c| c.is_empty()) {
+        return Err(rerr("pad links need collision shapes".into()));
+    }
+    let hand_colliders = hand_links
+        .iter()
+        .flat_map(|l| link_colliders.get(l).cloned().unwrap_or_default())
+        .collect();
+    couple_and_pose(world, &model, &arm, fingers, &q0, open0)?;
+    Ok((
+        RobotHandles {
+            base,
+            planar,
+            arm,
+            fingers,
+            pads,
+            palm,
+            pad_colliders,
+            hand_colliders,
+            link_bodies,
+        },
+        q0,
+        open0,
+    ))
+}
+
+/// Collision groups of every link (hand or arm; a planar base touches
+/// objects only), the pads' friction rule, the root's body type.
+fn mark_links(
+    urdf: &mut UrdfRobot,
+    sim_urdf: &urdf_rs::Robot,
+    model: &crate::robot::RobotModel,
+    planar_base: bool,
+    root_index: usize,
+    hand_links: &[String],
+) {
+    let names = &model.names;
+    for link in &mut urdf.links {
+        let lname = sim_urdf.links[link.urdf_link_index].name.clone();
+        if lname == PLANAR_WORLD_LINK {
+            link.body.set_body_type(RigidBodyType::Fixed, false);
+        }
+        if !planar_base && link.urdf_link_index == root_index {
+            link.body
+                .set_body_type(RigidBodyType::KinematicPositionBased, false);
+        }
+        let is_hand = hand_links.contains(&lname);
+        let is_pad = names.pad_links.contains(&lname);
+        for c in &mut link.colliders {
+            c.collider
+                .set_collision_groups(groups(if is_hand { GROUP_HAND } else { GROUP_ARM }));
+            if planar_base && lname == model.root_link {
+                // The base stands on the floor by its planar joints:
+                // contacts with the floor and furniture (which the
+                // base never meets: its paths keep clear of them)
+                // would only shake it against its servos.
+                c.collider.set_collision_groups(InteractionGroups::new(
+                    GROUP_ARM,
+                    GROUP_OBJECT,
+                    InteractionTestMode::And,
+                ));
+            }
+            if is_pad {
+                c.collider.set_friction(1.0);
+                c.collider
+                    .set_friction_combine_rule(CoefficientCombineRule::Multiply);
+            }
+        }
+    }
+}
+
+/// Motors of every joint: the planar base's servos, the arm's position
+/// motors at `q0`, the force-limited fingers (`grip` N) at `open0`, the
+/// pads' springs. Returns the joints' names in the URDF robot's order.
+#[allow(clippy::too_many_arguments)]
+fn set_joint_motors(
+    urdf: &mut UrdfRobot,
+    sim_urdf: &urdf_rs::Robot,
+    model: &crate::robot::RobotModel,
+    ph: &crate::scene::PhysicsSpec,
+    q0: &[f64],
+    grip: f64,
+    open0: f64,
+) -> Vec<String> {
+    let names = &model.names;
+    let (k_arm, d_arm) = (ph.arm_stiffness, ph.arm_damping);
+    let mut joint_names = Vec::new();
+    for j in &mut urdf.joints {
+        let jname = sim_urdf.joints[j.urdf_joint_index].name.clone();
+        if let Some(axis) = PLANAR_JOINTS
+            .iter()
+            .position(|n| *n == jname)
+            .map(|i| [JointAxis::LinX, JointAxis::LinX, JointAxis::AngX][i])
+        {
+            j.joint.set_motor_model(axis, MotorModel::AccelerationBased);
+            j.joint
+                .set_motor(axis, 0.0, 0.0, BASE_MOTOR_K as f32, BASE_MOTOR_D as f32);
+        } else if let Some(i) = model.arm_joints.iter().position(|n| *n == jname) {
+            j.joint
+                .set_motor_model(JointAxis::AngX, MotorModel::AccelerationBased);
+            j.joint
+                .set_motor_position(JointAxis::AngX, q0[i] as f32, k_arm as f32, d_arm as f32);
+        } else if names.finger_joints.contains(&jname) {
+            j.joint
+                .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+            j.joint
+                .set_motor_position(JointAxis::LinX, open0 as f32, FINGER_K, FINGER_D);
+            j.joint.set_motor_max_force(JointAxis::LinX, grip as f32);
+        } else if names.pad_joints.contains(&jname) {
+            j.joint
+                .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+            j.joint.set_motor_position(
+                JointAxis::LinX,
+                0.0,
+                ph.pad_stiffness_n_m as f32,
+                ph.pad_damping_n_s_m as f32,
+            );
+        }
+        joint_names.push(jname);
+    }
+    joint_names
+}
+
+/// Couples the fingers (the URDF mimic) and puts the arm at `q0` and the
+/// fingers at `open0`.
+fn couple_and_pose(
+    world: &mut PhysicsWorld,
+    model: &crate::robot::RobotModel,
+    arm: &[MultibodyJointHandle],
+    fingers: [MultibodyJointHandle; 2],
+    q0: &[f64],
+    open0: f64,
+) -> Result<(), SimError> {
+    let rerr = |reason: String| robot_err(model, reason);
+    {
+        let l0 = link_id(world, fingers[0]).ok_or_else(|| rerr("finger joint lost".into()))?;
+        let l1 = link_id(world, fingers[1]).ok_or_else(|| rerr("finger joint lost".into()))?;
+        let PhysicsWorld {
+            multibody_joints,
+            bodies,
+            ..
+        } = world;
+        let (mb, _) = multibody_joints
+            .get_mut(fingers[0])
+            .ok_or_else(|| rerr("finger joint lost".into()))?;
+        mb.add_dof_coupling(MultibodyDofCoupling {
+            link1: l0,
+            dof1: 0,
+            axis1: 0,
+            link2: l1,
+            dof2: 0,
+            axis2: 0,
+            coeff: 1.0,
+            offset: 0.0,
+        });
+        mb.forward_kinematics(bodies, true);
+    }
+    let mut targets: Vec<(MultibodyJointHandle, f64)> =
+        arm.iter().zip(q0).map(|(h, q)| (*h, *q)).collect();
+    targets.push((fingers[0], open0));
+    targets.push((fingers[1], open0));
+    {
+        let ndofs = world
+            .multibody_joints
+            .get(arm[0])
+            .map(|(mb, _)| mb.ndofs())
+            .ok_or_else(|| rerr("arm joint lost".into()))?;
+        let mut disp = vec![0.0f32; ndofs];
+        for (h, q) in &targets {
+            let (mb, id) = world
+                .multibody_joints
+                .get(*h)
+                .ok_or_else(|| rerr("joint lost".into()))?;
+            let a = mb.link(id).map(|l| l.assembly_id()).unwrap_or(0);
+            if a < disp.len() {
+                disp[a] = *q as f32;
+            }
+        }
+        let PhysicsWorld {
+            multibody_joints,
+            bodies,
+            ..
+        } = world;
+        let (mb, _) = multibody_joints
+            .get_mut(arm[0])
+            .ok_or_else(|| rerr("arm joint lost".into()))?;
+        mb.apply_displacements(&disp);
+        mb.forward_kinematics(bodies, true);
+        mb.update_rigid_bodies(bodies, false);
+    }
+    Ok(())
+}
+
+/// The scene's objects as dynamic bodies of their mass; returns their
+/// handles, scene order.
+fn insert_objects(world: &mut PhysicsWorld, scene: &Scene) -> Vec<ObjectHandles> {
+    let mut objects = Vec::new();
+    for o in &scene.objects {
+        let (shape, _) = object_shape(o);
+        let volume = shape.mass_properties(1.0).mass() as f64;
+        let density = if volume > 0.0 {
+            o.mass_kg / volume
+        } else {
+            1000.0
+        };
+        let body = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(to_rapier(&o.world_from_object))
+                .can_sleep(false),
+        );
+        let collider = world.insert_collider(
+            ColliderBuilder::new(shape)
+                .density(density as f32)
+                .friction(o.friction as f32)
+                .collision_groups(groups(GROUP_OBJECT)),
+            Some(body),
+        );
+        objects.push(ObjectHandles {
+            name: o.name.clone(),
+            body,
+            collider,
+        });
+    }
+    objects
 }
 
 impl crate::truth::Truth for SimWorld {
