@@ -307,6 +307,12 @@ pub struct SparsePoint {
 /// A start for the initial bundle adjustment: cameras and points.
 type Candidate = (InitMethod, Vec<Iso3>, Vec<Vector3<f64>>);
 
+/// What the factorisation of the initial frames gave.
+type FactorisationResult = Result<
+    crate::perception::factorize::Factorization,
+    crate::perception::factorize::FactorizeError,
+>;
+
 /// Where the initial reconstruction started from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -740,41 +746,10 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     let k = input.intrinsics;
     let n = input.frames;
     let mut report = ReconReport::default();
-    // The initial frames: every `init_stride`-th; if too few tracks last
-    // that long, a shorter stride (down to consecutive frames).
-    let mut chosen: Option<(Vec<usize>, Vec<usize>)> = None;
-    let mut counts = Vec::new();
-    for stride in (1..=cfg.init_stride.max(1)).rev() {
-        let picks: Vec<usize> = (0..cfg.init_frames.max(3)).map(|i| i * stride).collect();
-        let last = *picks.last().unwrap_or(&0);
-        if n <= last {
-            continue;
-        }
-        let full: Vec<usize> = (0..input.tracks.len())
-            .filter(|&ti| picks.iter().all(|&f| uv_at(&input.tracks[ti], f).is_some()))
-            .collect();
-        counts.push(format!("{} through frames 0..={last}", full.len()));
-        if full.len() >= cfg.min_init_points {
-            chosen = Some((picks, full));
-            break;
-        }
-    }
-    let Some((picks, full)) = chosen else {
-        return SparseModel::failed(
-            ReconStatus::TooFewFeatures(if counts.is_empty() {
-                format!("{n} frames are too few for the initial reconstruction")
-            } else {
-                format!(
-                    "too few features tracked for the initial reconstruction ({}; need {}): the object shows too little texture",
-                    counts.join(", "),
-                    cfg.min_init_points
-                )
-            }),
-            n,
-            report,
-        );
+    let (picks, full) = match initial_frames(input, cfg) {
+        Ok(c) => c,
+        Err(why) => return SparseModel::failed(ReconStatus::TooFewFeatures(why), n, report),
     };
-    let last = *picks.last().unwrap_or(&0);
     report.init_frames = picks.clone();
     report.init_points = full.len();
     let obs: Vec<Vec<[f64; 2]>> = picks
@@ -838,14 +813,134 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
         }
     }
 
-    // Candidates: both depth-reversal solutions of the factorisation and a
-    // small-motion start (every initial camera at the first one, points on
-    // their first rays at the laser's depth), which wins when the metric
-    // upgrade fails on too little rotation or its solutions fit worse
-    // (measured: stapler). Each is bundle-adjusted; the lowest
-    // reprojection error wins.
+    let candidates = initial_candidates(input, cfg, &picks, &full, &fac, &fk_ref, first_depth);
+    let Some((method, cams_ref, pts_ref, init_ba)) =
+        best_initial(input, cfg, &picks, &full, candidates, &fk_ref)
+    else {
+        return SparseModel::failed(
+            ReconStatus::Diverged("initial reconstruction: degenerate motion".into()),
+            n,
+            report,
+        );
+    };
+    report.init_method = Some(method);
+    report.init_ba = init_ba;
+    for (ci, &f) in picks.iter().enumerate() {
+        st.cams[f] = cams_ref[ci];
+        st.posed[f] = true;
+    }
+    for (pi, &ti) in full.iter().enumerate() {
+        st.pts[ti] = pts_ref[pi];
+        st.has_pt[ti] = true;
+    }
+    report.rejected_measurements += st.reject(cfg.max_reprojection_px);
+    // Beyond the paper: the robot's own FK camera path as a soft prior on
+    // the camera centres of every later adjustment. The initial model is
+    // first made metric by the kinematic scale of its frames; the priors
+    // then hold the scale (no drift along the sequence) and the path's
+    // shape, each centre within `kinematic_prior_mm`.
+    if cfg.kinematic_prior_mm > 0.0 {
+        if let Some((s0, _, _)) = kinematic_scale(&st, input) {
+            for c in &mut st.cams {
+                c.translation.vector *= s0;
+            }
+            for p in &mut st.pts {
+                *p *= s0;
+            }
+            st.centre_targets = fk_ref
+                .iter()
+                .map(|p| p.map(|p| (p.translation.vector, p.rotation.inverse())))
+                .collect();
+            st.prior_weight = 1.0 / (cfg.kinematic_prior_mm * 1e-3);
+            if cfg.kinematic_prior_deg > 0.0 {
+                st.rotation_weight = 1.0 / cfg.kinematic_prior_deg.to_radians();
+            }
+            report.kinematic_prior = true;
+        }
+    }
+    report.init_ms = t_all.elapsed().as_secs_f64() * 1e3;
+    if init_ba.final_rms_px > 4.0 * cfg.max_reprojection_px {
+        return SparseModel::failed(
+            ReconStatus::Diverged(format!(
+                "initial bundle adjustment left {:.1} px RMS",
+                init_ba.final_rms_px
+            )),
+            n,
+            report,
+        );
+    }
+
+    if let Err(why) = sequential(&mut st, input, cfg, &mut report) {
+        let mut m = SparseModel::failed(ReconStatus::Diverged(why), n, report);
+        m.report.total_ms = t_all.elapsed().as_secs_f64() * 1e3;
+        return m;
+    }
+    report.before_global_rms_px = st.rms();
+    if cfg.global_ba {
+        global_adjustment(&mut st, input, cfg, &picks, &mut report);
+    }
+    finish(&st, input, cfg, &full, report, t_all)
+}
+
+/// The initial frames (every `init_stride`-th; if too few tracks last
+/// that long, a shorter stride, down to consecutive frames) and the tracks
+/// seen in all of them. Err: why there are too few.
+fn initial_frames(
+    input: &ReconstructInput,
+    cfg: &ReconstructConfig,
+) -> Result<(Vec<usize>, Vec<usize>), String> {
+    let n = input.frames;
+    let mut chosen: Option<(Vec<usize>, Vec<usize>)> = None;
+    let mut counts = Vec::new();
+    for stride in (1..=cfg.init_stride.max(1)).rev() {
+        let picks: Vec<usize> = (0..cfg.init_frames.max(3)).map(|i| i * stride).collect();
+        let last = *picks.last().unwrap_or(&0);
+        if n <= last {
+            continue;
+        }
+        let full: Vec<usize> = (0..input.tracks.len())
+            .filter(|&ti| picks.iter().all(|&f| uv_at(&input.tracks[ti], f).is_some()))
+            .collect();
+        counts.push(format!("{} through frames 0..={last}", full.len()));
+        if full.len() >= cfg.min_init_points {
+            chosen = Some((picks, full));
+            break;
+        }
+    }
+    chosen.ok_or_else(|| {
+        if counts.is_empty() {
+            format!("{n} frames are too few for the initial reconstruction")
+        } else {
+            format!(
+                "too few features tracked for the initial reconstruction ({}; need {}): the object shows too little texture",
+                counts.join(", "),
+                cfg.min_init_points
+            )
+        }
+    })
+}
+
+/// The initial reconstruction's starts: both depth-reversal solutions of
+/// the factorisation and a small-motion start (every initial camera at the
+/// first one, points on their first rays at `first_depth`), which wins
+/// when the metric upgrade fails on too little rotation or its solutions
+/// fit worse (measured: stapler); with the kinematic prior also the arm's
+/// own FK poses (`fk_ref`, metric; it wins where the factorisation and the
+/// small-motion start both fall into a wrong depth, as on the narrow
+/// stapler).
+#[allow(clippy::too_many_arguments)]
+fn initial_candidates(
+    input: &ReconstructInput,
+    cfg: &ReconstructConfig,
+    picks: &[usize],
+    full: &[usize],
+    fac: &FactorisationResult,
+    fk_ref: &[Option<Iso3>],
+    first_depth: f64,
+) -> Vec<Candidate> {
+    let k = input.intrinsics;
     let mut candidates: Vec<Candidate> = Vec::new();
-    if let Ok(fac) = &fac {
+    if let Ok(fac) = fac {
         for reverse in [false, true] {
             let Some((cams, pts)) = perspective_from_factorisation(fac, reverse) else {
                 continue;
@@ -914,6 +1009,22 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
             candidates.push((InitMethod::Kinematic, cams, pts));
         }
     }
+    candidates
+}
+
+/// Each start bundle-adjusted (a few iterations to screen them, the chosen
+/// one to convergence); the lowest reprojection error wins (with the
+/// kinematic prior, plus its misfit to the FK camera path). None: every
+/// start degenerated.
+fn best_initial(
+    input: &ReconstructInput,
+    cfg: &ReconstructConfig,
+    picks: &[usize],
+    full: &[usize],
+    candidates: Vec<Candidate>,
+    fk_ref: &[Option<Iso3>],
+) -> Option<(InitMethod, Vec<Iso3>, Vec<Vector3<f64>>, BaReport)> {
+    let k = input.intrinsics;
     // The FK camera centres of the initial frames in the reference frame
     // (with the kinematic prior on and every initial frame's FK known).
     let fk_centres: Option<Vec<Vector3<f64>>> = (cfg.kinematic_prior_mm > 0.0)
@@ -1021,61 +1132,21 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
             };
         }
     }
-    let Some((_, (method, cams_ref, pts_ref), init_ba)) = best.filter(|b| b.0.is_finite()) else {
-        return SparseModel::failed(
-            ReconStatus::Diverged("initial reconstruction: degenerate motion".into()),
-            n,
-            report,
-        );
-    };
-    report.init_method = Some(method);
-    report.init_ba = init_ba;
-    for (ci, &f) in picks.iter().enumerate() {
-        st.cams[f] = cams_ref[ci];
-        st.posed[f] = true;
-    }
-    for (pi, &ti) in full.iter().enumerate() {
-        st.pts[ti] = pts_ref[pi];
-        st.has_pt[ti] = true;
-    }
-    report.rejected_measurements += st.reject(cfg.max_reprojection_px);
-    // Beyond the paper: the robot's own FK camera path as a soft prior on
-    // the camera centres of every later adjustment. The initial model is
-    // first made metric by the kinematic scale of its frames; the priors
-    // then hold the scale (no drift along the sequence) and the path's
-    // shape, each centre within `kinematic_prior_mm`.
-    if cfg.kinematic_prior_mm > 0.0 {
-        if let Some((s0, _, _)) = kinematic_scale(&st, input) {
-            for c in &mut st.cams {
-                c.translation.vector *= s0;
-            }
-            for p in &mut st.pts {
-                *p *= s0;
-            }
-            st.centre_targets = fk_ref
-                .iter()
-                .map(|p| p.map(|p| (p.translation.vector, p.rotation.inverse())))
-                .collect();
-            st.prior_weight = 1.0 / (cfg.kinematic_prior_mm * 1e-3);
-            if cfg.kinematic_prior_deg > 0.0 {
-                st.rotation_weight = 1.0 / cfg.kinematic_prior_deg.to_radians();
-            }
-            report.kinematic_prior = true;
-        }
-    }
-    report.init_ms = t_all.elapsed().as_secs_f64() * 1e3;
-    if init_ba.final_rms_px > 4.0 * cfg.max_reprojection_px {
-        return SparseModel::failed(
-            ReconStatus::Diverged(format!(
-                "initial bundle adjustment left {:.1} px RMS",
-                init_ba.final_rms_px
-            )),
-            n,
-            report,
-        );
-    }
+    best.filter(|b| b.0.is_finite())
+        .map(|(_, (method, cams_ref, pts_ref), r)| (method, cams_ref, pts_ref, r))
+}
 
-    // Sequential reconstruction.
+/// The sequential reconstruction (paper 4.3): each further frame's pose
+/// from the points it sees (with the FK prior), new points by motion
+/// stereo, a windowed bundle adjustment every `window_every` frames. Err:
+/// why it diverged (too many frames in a row without a pose).
+fn sequential(
+    st: &mut State,
+    input: &ReconstructInput,
+    cfg: &ReconstructConfig,
+    report: &mut ReconReport,
+) -> Result<(), String> {
+    let (k, n) = (input.intrinsics, input.frames);
     let t_seq = Instant::now();
     let mut order: Vec<usize> = Vec::new();
     let mut unposed_run = 0;
@@ -1126,16 +1197,11 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
             report.unposed_frames.push(f);
             unposed_run += 1;
             if unposed_run > cfg.max_unposed_run {
-                let mut m = SparseModel::failed(
-                    ReconStatus::Diverged(format!(
-                        "frames {}..={f}: too few tracked points with known 3-D position to find the camera",
-                        f + 1 - unposed_run
-                    )),
-                    n,
-                    report,
-                );
-                m.report.total_ms = t_all.elapsed().as_secs_f64() * 1e3;
-                return m;
+                report.sequential_ms = t_seq.elapsed().as_secs_f64() * 1e3;
+                return Err(format!(
+                    "frames {}..={f}: too few tracked points with known 3-D position to find the camera",
+                    f + 1 - unposed_run
+                ));
             }
             continue;
         }
@@ -1181,66 +1247,88 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     report.sequential_ms = t_seq.elapsed().as_secs_f64() * 1e3;
     report.before_global_rms_px = st.rms();
 
-    // Global bundle adjustment over keyframes (the initial frames and every
-    // `keyframe_stride`-th), the other frames' poses refined against the
-    // adjusted points; outlier removal; once more.
-    if cfg.global_ba {
-        let t_g = Instant::now();
-        let stride = cfg.keyframe_stride.max(1);
-        let key: Vec<bool> = (0..n)
-            .map(|f| st.posed[f] && (f % stride == 0 || picks.contains(&f) || f + 1 == n))
-            .collect();
-        let free_cams: Vec<bool> = (0..n).map(|f| f != 0 && key[f]).collect();
-        let mut r = BaReport::default();
-        for round in 0..2 {
-            let free_pts = st.has_pt.clone();
-            r = st.adjust(
-                &free_cams,
-                &free_pts,
-                |f| key[f],
-                Some((last, st.cams[last].translation.vector.norm())),
-                &BaConfig {
-                    max_iterations: cfg.global_iterations,
-                    ..cfg.ba
-                },
-            );
-            for (f, &is_key) in key.iter().enumerate() {
-                if st.posed[f] && !is_key {
-                    st.refine_pose(f, cfg);
-                }
+    Ok(())
+}
+
+/// The global bundle adjustment over keyframes (the initial frames
+/// `picks` and every `keyframe_stride`-th), the other frames' poses
+/// refined against the adjusted points; outlier removal and
+/// retriangulation; once more.
+fn global_adjustment(
+    st: &mut State,
+    input: &ReconstructInput,
+    cfg: &ReconstructConfig,
+    picks: &[usize],
+    report: &mut ReconReport,
+) {
+    let n = input.frames;
+    let last = *picks.last().unwrap_or(&0);
+    let t_g = Instant::now();
+    let stride = cfg.keyframe_stride.max(1);
+    let key: Vec<bool> = (0..n)
+        .map(|f| st.posed[f] && (f % stride == 0 || picks.contains(&f) || f + 1 == n))
+        .collect();
+    let free_cams: Vec<bool> = (0..n).map(|f| f != 0 && key[f]).collect();
+    let mut r = BaReport::default();
+    for round in 0..2 {
+        let free_pts = st.has_pt.clone();
+        r = st.adjust(
+            &free_cams,
+            &free_pts,
+            |f| key[f],
+            Some((last, st.cams[last].translation.vector.norm())),
+            &BaConfig {
+                max_iterations: cfg.global_iterations,
+                ..cfg.ba
+            },
+        );
+        for (f, &is_key) in key.iter().enumerate() {
+            if st.posed[f] && !is_key {
+                st.refine_pose(f, cfg);
             }
-            if round == 0 {
-                report.rejected_measurements += st.reject(cfg.max_reprojection_px);
-                // Retriangulation with the adjusted poses: every track
-                // still without a point, from its last posed frame.
-                for ti in 0..input.tracks.len() {
-                    if st.has_pt[ti] {
-                        continue;
-                    }
-                    let last_posed = input.tracks[ti]
-                        .points
-                        .iter()
-                        .rev()
-                        .find(|p| p.0 < n && st.posed[p.0])
-                        .map(|p| (p.0, [p.1[0] as f64, p.1[1] as f64]));
-                    if let Some((f, uv)) = last_posed {
-                        if st.triangulate(ti, f, uv, cfg) {
-                            report.retriangulated += 1;
-                        }
+        }
+        if round == 0 {
+            report.rejected_measurements += st.reject(cfg.max_reprojection_px);
+            // Retriangulation with the adjusted poses: every track
+            // still without a point, from its last posed frame.
+            for ti in 0..input.tracks.len() {
+                if st.has_pt[ti] {
+                    continue;
+                }
+                let last_posed = input.tracks[ti]
+                    .points
+                    .iter()
+                    .rev()
+                    .find(|p| p.0 < n && st.posed[p.0])
+                    .map(|p| (p.0, [p.1[0] as f64, p.1[1] as f64]));
+                if let Some((f, uv)) = last_posed {
+                    if st.triangulate(ti, f, uv, cfg) {
+                        report.retriangulated += 1;
                     }
                 }
             }
         }
-        r.initial_rms_px = report.before_global_rms_px;
-        r.final_rms_px = st.rms();
-        report.global_ba = Some(r);
-        report.global_ms = t_g.elapsed().as_secs_f64() * 1e3;
     }
+    r.initial_rms_px = report.before_global_rms_px;
+    r.final_rms_px = st.rms();
+    report.global_ba = Some(r);
+    report.global_ms = t_g.elapsed().as_secs_f64() * 1e3;
+}
 
-    // Scale (laser outline and kinematic), then registration.
-    let mut scale = fit_scale(&st, input, &full, &cfg.scale);
+/// The metric scale (laser outline and kinematic), the registration into
+/// the world, and the model's points with their observations.
+fn finish(
+    st: &State,
+    input: &ReconstructInput,
+    cfg: &ReconstructConfig,
+    full: &[usize],
+    mut report: ReconReport,
+    t_all: Instant,
+) -> SparseModel {
+    let (k, n) = (input.intrinsics, input.frames);
+    let mut scale = fit_scale(st, input, full, &cfg.scale);
     scale.laser_correction = scale.correction;
-    if let Some((kc, rms, used)) = kinematic_scale(&st, input) {
+    if let Some((kc, rms, used)) = kinematic_scale(st, input) {
         scale.kinematic_correction = Some(kc);
         scale.kinematic_rms_mm = rms * 1e3;
         scale.kinematic_frames = used;
