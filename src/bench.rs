@@ -65,6 +65,32 @@ fn row(
     }
 }
 
+/// Why the benchmark could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// No objects were named.
+    #[error("no objects to benchmark")]
+    NoObjects,
+    /// A bundled scene did not load.
+    #[error("{0}")]
+    Scene(#[from] crate::scene::SceneError),
+    /// The world or renderer could not be set up.
+    #[error("{0}")]
+    Setup(#[from] crate::body::SetupError),
+    /// A reconstruction failed to run.
+    #[error("{0}")]
+    Recon(#[from] crate::reconstruction::ReconError),
+    /// The renderer failed.
+    #[error("{0}")]
+    Render(#[from] crate::render::RenderError),
+    /// The world could not be built.
+    #[error("{0}")]
+    Sim(#[from] crate::sim::SimError),
+    /// The one-thread pool could not be made.
+    #[error("thread pool: {0}")]
+    Pool(#[from] rayon::ThreadPoolBuildError),
+}
+
 /// The samples of every stage, one per object (or frame).
 #[derive(Default)]
 struct Samples {
@@ -102,12 +128,12 @@ pub fn run_bench(
     scenes_dir: &std::path::Path,
     objects: &[&str],
     progress: &mut dyn FnMut(&str),
-) -> Result<Vec<BenchRow>, String> {
+) -> Result<Vec<BenchRow>, BenchError> {
     let load = |o: &str| {
         let p = scenes_dir.join(format!("{o}.toml"));
-        crate::scene::load(&p).map_err(|e| e.to_string())
+        crate::scene::load(&p)
     };
-    let first = objects.first().ok_or("no objects to benchmark")?;
+    let first = objects.first().ok_or(BenchError::NoObjects)?;
     let sc = load(first)?;
     let mut s = Samples {
         render_ms: render_frames(&sc)?,
@@ -148,17 +174,15 @@ pub fn run_bench(
 }
 
 /// 20 wrist frames of `sc` (after one to warm up), ms each.
-fn render_frames(sc: &crate::scene::Scene) -> Result<Vec<f64>, String> {
-    let mut renderer = Renderer::shared().map_err(|e| e.to_string())?;
-    let sim = crate::sim::SimWorld::new(sc).map_err(|e| e.to_string())?;
+fn render_frames(sc: &crate::scene::Scene) -> Result<Vec<f64>, BenchError> {
+    let mut renderer = Renderer::shared()?;
+    let sim = crate::sim::SimWorld::new(sc)?;
     let poses = crate::render::BodyPoses::from_sim(&sim);
-    let world = renderer.load_scene(sc).map_err(|e| e.to_string())?;
+    let world = renderer.load_scene(sc)?;
     let mut render_ms = Vec::new();
     for i in 0..21 {
         let t = Instant::now();
-        renderer
-            .wrist_frame(&world, &poses, i)
-            .map_err(|e| e.to_string())?;
+        renderer.wrist_frame(&world, &poses, i)?;
         if i > 0 {
             render_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
@@ -167,7 +191,7 @@ fn render_frames(sc: &crate::scene::Scene) -> Result<Vec<f64>, String> {
 }
 
 /// One object's reconstruction and planner comparison into `s`.
-fn object_samples(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), String> {
+fn object_samples(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), BenchError> {
     let opts = ReconOptions::default();
     let run = run_reconstruction(sc, &opts)?;
     let frames = run.observation.captures.len().max(1) as f64;
@@ -222,11 +246,8 @@ fn object_samples(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), Strin
 
 /// The first object's dense stage (patches + voting) on a one-thread pool
 /// and on the default pool, three times each, alternating.
-fn dense_threads(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), String> {
-    let one = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .map_err(|e| e.to_string())?;
+fn dense_threads(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), BenchError> {
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let opts = ReconOptions::default();
     let dense_ms = |run: &crate::reconstruction::ReconRun| {
         run.dense
@@ -506,7 +527,7 @@ mod tests {
         assert_eq!((r.n, r.median, r.min, r.max), (3, 2.0, 1.0, 3.0));
         assert_eq!(r.ratio_target, Some(0.5));
         assert_eq!(r.speedup_vs_paper, Some(10.0));
-        let t = table(&[r.clone()]);
+        let t = table(std::slice::from_ref(&r));
         assert!(
             t.lines().count() == 2 && t.contains("20.00") && t.contains("0.50"),
             "{t}"

@@ -32,6 +32,28 @@ pub const SETTLE_STILL_S: f64 = 0.25;
 /// Settling runs at least this long, s.
 pub const SETTLE_MIN_S: f64 = 0.3;
 
+/// Why a simulated robot could not be set up or could not observe.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The world could not be built from the scene.
+    #[error("{0}")]
+    Sim(#[from] crate::sim::SimError),
+    /// The renderer could not start or load the scene.
+    #[error("{0}")]
+    Render(#[from] crate::render::RenderError),
+    /// The world blew up while it settled.
+    #[error("settling the scene: {0}")]
+    Settle(BodyError),
+    /// The observation failed.
+    #[error("{0}")]
+    Observation(#[from] crate::perception::observe::ObservationError),
+}
+
+/// A frame this robot did not take was asked for (evaluation only).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("no truth for frame {0}")]
+pub struct MissingFrameTruth(pub u64);
+
 /// What the renderer knew about one wrist frame (evaluation only).
 #[derive(Clone, Debug)]
 pub struct CaptureTruth {
@@ -58,9 +80,9 @@ pub struct SimCamera {
 
 impl SimCamera {
     /// Starts the shared renderer and loads `scene` into it.
-    pub fn new(scene: &Scene) -> Result<SimCamera, String> {
-        let mut renderer = Renderer::shared().map_err(|e| e.to_string())?;
-        let world = renderer.load_scene(scene).map_err(|e| e.to_string())?;
+    pub fn new(scene: &Scene) -> Result<SimCamera, SetupError> {
+        let mut renderer = Renderer::shared()?;
+        let world = renderer.load_scene(scene)?;
         Ok(SimCamera { renderer, world })
     }
 }
@@ -116,6 +138,17 @@ impl<M: StepMonitor> SimRobot<M> {
         self.camera.as_mut()
     }
 
+    /// The camera, made by `make` if the robot has none yet.
+    pub fn camera_or_try_insert<E>(
+        &mut self,
+        make: impl FnOnce() -> Result<SimCamera, E>,
+    ) -> Result<&mut SimCamera, E> {
+        match &mut self.camera {
+            Some(c) => Ok(c),
+            slot @ None => Ok(slot.insert(make()?)),
+        }
+    }
+
     /// Gives the robot a camera (or replaces it).
     pub fn set_camera(&mut self, camera: SimCamera) {
         self.camera = Some(camera);
@@ -134,13 +167,9 @@ impl<M: StepMonitor> SimRobot<M> {
     pub fn frame_truths(
         &self,
         seqs: impl IntoIterator<Item = u64>,
-    ) -> Result<Vec<CaptureTruth>, String> {
+    ) -> Result<Vec<CaptureTruth>, MissingFrameTruth> {
         seqs.into_iter()
-            .map(|s| {
-                self.frame_truth(s)
-                    .cloned()
-                    .ok_or_else(|| format!("no truth for frame {s}"))
-            })
+            .map(|s| self.frame_truth(s).cloned().ok_or(MissingFrameTruth(s)))
             .collect()
     }
 
@@ -196,22 +225,22 @@ impl<M: StepMonitor> SimRobot<M> {
 
 impl SimRobot<NoMonitor> {
     /// A settled robot of `scene` with no camera and no monitor.
-    pub fn settled_without_camera(scene: &Scene) -> Result<Self, String> {
-        let sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
+    pub fn settled_without_camera(scene: &Scene) -> Result<Self, SetupError> {
+        let sim = SimWorld::new(scene)?;
         let mut r = SimRobot::new(sim, None, scene.seed, NoMonitor);
         r.settle(scene.physics.settle_s)
-            .map_err(|e| format!("settling the scene: {e}"))?;
+            .map_err(SetupError::Settle)?;
         Ok(r)
     }
 
     /// A settled robot of `scene` with the shared renderer as its wrist
     /// camera and no monitor.
-    pub fn settled(scene: &Scene) -> Result<Self, String> {
-        let sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
+    pub fn settled(scene: &Scene) -> Result<Self, SetupError> {
+        let sim = SimWorld::new(scene)?;
         let camera = SimCamera::new(scene)?;
         let mut r = SimRobot::new(sim, Some(camera), scene.seed, NoMonitor);
         r.settle(scene.physics.settle_s)
-            .map_err(|e| format!("settling the scene: {e}"))?;
+            .map_err(SetupError::Settle)?;
         Ok(r)
     }
 }
@@ -343,7 +372,7 @@ impl<M: StepMonitor> Robot for SimRobot<M> {
 pub fn observe_scene(
     scene: &Scene,
     cfg: &crate::planning::observe::ObservationConfig,
-) -> Result<(SimRobot, crate::perception::observe::Observation), String> {
+) -> Result<(SimRobot, crate::perception::observe::Observation), SetupError> {
     let mut robot = SimRobot::settled(scene)?;
     let task = scene.task();
     let o = crate::perception::observe::observe(

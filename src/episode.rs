@@ -15,7 +15,7 @@ use crate::math::{Iso3, Pose2};
 use crate::model::VoxelModel;
 use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel};
 use crate::perception::klt::KltConfig;
-use crate::perception::observe::{observe, Observation};
+use crate::perception::observe::{observe, Observation, ObservationError};
 use crate::perception::reconstruct::{
     input_from_observation, reconstruct, track_observation, ReconStatus, ReconstructConfig,
     SparseModel, Tracked,
@@ -131,7 +131,7 @@ pub fn perceive(
     robot: &mut dyn Robot,
     task: &Task,
     opts: &ReconOptions,
-) -> Result<Perceived, String> {
+) -> Result<Perceived, ObservationError> {
     let t0 = Instant::now();
     let furniture = &task.map.furniture;
     let observation = observe(robot, task.target_hint_xy, furniture, &opts.observation)?;
@@ -142,7 +142,7 @@ pub fn perceive(
     let tracked = track_observation(&observation, &model_r, &opts.klt, half);
     let Some(input) = input_from_observation(&observation, &model_r, &tracked.tracker.tracks)
     else {
-        return Err("observe: no frames captured".into());
+        return Err(ObservationError::NoFrames);
     };
     let model = reconstruct(&input, &opts.reconstruct);
     let fk_rms_mm = fk_consistency_mm(&model, &input.own_cams);
@@ -232,9 +232,11 @@ fn further_stations(
         let sim_t0 = robot.time_s();
         let q = robot.current_joint_positions();
         let home = model_r.home();
-        let drove = crate::planning::motion::stow(robot, &q, &home).and_then(|_| {
-            crate::planning::drive::drive_to(robot, &map, goal, &Default::default()).map(|_| ())
-        });
+        let drove = crate::planning::motion::stow(robot, &q, &home)
+            .map_err(crate::planning::drive::DriveError::from)
+            .and_then(|_| {
+                crate::planning::drive::drive_to(robot, &map, goal, &Default::default()).map(|_| ())
+            });
         if let Err(e) = drove {
             failures.push(format!("station {k}: drive: {e}"));
             observe_s += t.elapsed().as_secs_f64();

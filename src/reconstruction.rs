@@ -31,6 +31,31 @@ pub use crate::eval::summary::{
     DenseSummary, ReconSummary, SparseSummary, StationSummary, StationsSummary,
 };
 
+/// Why the reconstruction job stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ReconError {
+    /// The world or the renderer could not be set up.
+    #[error("{0}")]
+    Setup(#[from] crate::body::SetupError),
+    /// Localisation or observation failed (`localise: ...`, `observe: ...`).
+    #[error("{0}")]
+    Observation(#[from] crate::perception::observe::ObservationError),
+    /// The scene has no object to reconstruct.
+    #[error("the scene has no target object")]
+    NoTarget,
+    /// The evaluation lacks a frame's truth.
+    #[error("{0}")]
+    Truth(#[from] crate::body::MissingFrameTruth),
+    /// An output file could not be written.
+    #[error("writing {path}: {reason}")]
+    Write {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
+}
+
 /// One further observation station with its evaluation.
 pub struct StationRun {
     /// The pose the base drove to (odometry frame = world frame).
@@ -93,7 +118,7 @@ pub struct ReconRun {
 /// the shared renderer as the wrist camera. Errors name the stage
 /// (localisation, observation); a reconstruction that fails returns its
 /// status in the model instead.
-pub fn run_reconstruction(scene: &Scene, opts: &ReconOptions) -> Result<ReconRun, String> {
+pub fn run_reconstruction(scene: &Scene, opts: &ReconOptions) -> Result<ReconRun, ReconError> {
     let mut robot = SimRobot::settled(scene)?;
     reconstruct_in(scene, &mut robot, opts)
 }
@@ -106,16 +131,13 @@ pub fn reconstruct_in<M: StepMonitor>(
     scene: &Scene,
     robot: &mut SimRobot<M>,
     opts: &ReconOptions,
-) -> Result<ReconRun, String> {
+) -> Result<ReconRun, ReconError> {
     if robot.camera_mut().is_none() {
         robot.set_camera(SimCamera::new(scene)?);
     }
     let task = scene.task();
     let p = crate::episode::perceive(robot, &task, opts)?;
-    let obj = scene
-        .objects
-        .first()
-        .ok_or("the scene has no target object")?;
+    let obj = scene.objects.first().ok_or(ReconError::NoTarget)?;
     let sim: &SimWorld = robot.sim();
     let world_from_object = sim.truth_object_pose(0);
     let truths = robot.frame_truths(p.observation.captures.iter().map(|c| c.seq))?;
@@ -375,7 +397,7 @@ impl ReconRun {
     }
 
     /// Writes points.ply, cameras.json and evaluation.json only.
-    pub fn write_data(&self, dir: &Path, summary: &ReconSummary) -> Result<(), String> {
+    pub fn write_data(&self, dir: &Path, summary: &ReconSummary) -> Result<(), ReconError> {
         self.write_files(dir, summary, false)
     }
 
@@ -383,7 +405,7 @@ impl ReconRun {
     /// tracks_NNN.png (each frame with its tracks: green trails, red
     /// circles for points with a 3-D position, yellow for the rest, blue
     /// crosses where the model reprojects).
-    pub fn write(&self, dir: &Path, summary: &ReconSummary) -> Result<(), String> {
+    pub fn write(&self, dir: &Path, summary: &ReconSummary) -> Result<(), ReconError> {
         self.write_files(dir, summary, true)
     }
 
@@ -430,8 +452,16 @@ impl ReconRun {
         Some(img)
     }
 
-    fn write_files(&self, dir: &Path, summary: &ReconSummary, images: bool) -> Result<(), String> {
-        let io = |p: &Path, e: &dyn std::fmt::Display| format!("writing {}: {e}", p.display());
+    fn write_files(
+        &self,
+        dir: &Path,
+        summary: &ReconSummary,
+        images: bool,
+    ) -> Result<(), ReconError> {
+        let io = |p: &Path, e: &dyn std::fmt::Display| ReconError::Write {
+            path: p.to_path_buf(),
+            reason: e.to_string(),
+        };
         std::fs::create_dir_all(dir).map_err(|e| io(dir, &e))?;
         let ply = dir.join("points.ply");
         self.model.write_ply(&ply).map_err(|e| io(&ply, &e))?;

@@ -231,6 +231,27 @@ impl Robot for ReplayRobot {
     }
 }
 
+/// Why a log could not be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The log's files are missing or malformed.
+    #[error("{0}")]
+    Log(#[from] LogError),
+    /// A part of `log.json` is not what this build reads.
+    #[error("{path}: {field}: {reason}")]
+    Header {
+        /// `log.json`.
+        path: std::path::PathBuf,
+        /// `task` or `brain`, or the task's field.
+        field: String,
+        /// Why.
+        reason: String,
+    },
+    /// Localisation or observation failed on the logged data.
+    #[error("{0}")]
+    Observation(#[from] crate::perception::observe::ObservationError),
+}
+
 /// The brain settings a log records (`log.json`'s `brain`).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -257,15 +278,20 @@ pub struct Replayed {
 
 /// Reads the log in `dir` and runs the brain on it: perceive (localise,
 /// observe, reconstruct) and plan. Errors name the file or the stage.
-pub fn replay(dir: &Path) -> Result<Replayed, String> {
-    let log = Log::read(dir).map_err(|e: LogError| e.to_string())?;
+pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
+    let log = Log::read(dir)?;
+    let header = |field: &str, reason: String| ReplayError::Header {
+        path: dir.join("log.json"),
+        field: field.to_string(),
+        reason,
+    };
     let rec: TaskRecord = serde_json::from_value(log.header.task.clone())
-        .map_err(|e| format!("{}: task: {e}", dir.join("log.json").display()))?;
+        .map_err(|e| header("task", e.to_string()))?;
     let brain: BrainRecord = serde_json::from_value(log.header.brain.clone())
-        .map_err(|e| format!("{}: brain: {e}", dir.join("log.json").display()))?;
+        .map_err(|e| header("brain", e.to_string()))?;
     let task = rec
         .to_task(dir)
-        .map_err(|e| format!("{}: {e}", dir.join("log.json").display()))?;
+        .map_err(|e| header(&format!("task.{}", e.field), e.reason))?;
     let mut robot = ReplayRobot::new(&log, (*task.robot).clone());
     let mut opts = crate::episode::ReconOptions {
         observation: task.observation,

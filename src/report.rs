@@ -31,6 +31,99 @@ pub struct Rate {
     pub hi: f64,
 }
 
+/// A rate as "k/n = r % [lo, hi]" (Wilson 95 %).
+pub fn rate_text(r: &Rate) -> String {
+    if r.n == 0 {
+        return "-".into();
+    }
+    format!(
+        "{}/{} = {:.0} % [{:.0}, {:.0}]",
+        r.successes,
+        r.n,
+        100.0 * r.rate,
+        100.0 * r.lo,
+        100.0 * r.hi
+    )
+}
+
+/// The summary as Markdown (`summary.md`, for `docs/RESULTS.md`): success
+/// per model and per object with Wilson 95 % intervals, failures per stage
+/// and reason, ROC-AUC of F, stage timings and reconstruction metrics.
+pub fn markdown(s: &Summary) -> String {
+    use std::fmt::Write as _;
+    let mut m = String::new();
+    let models: Vec<&String> = s.by_model.keys().collect();
+    let _ = writeln!(
+        m,
+        "Suite {}, {} trials.\n\n| model | success |\n|---|---|",
+        s.suites.join(", "),
+        s.trials
+    );
+    for (k, r) in &s.by_model {
+        let _ = writeln!(m, "| {k} | {} |", rate_text(r));
+    }
+    let _ = writeln!(
+        m,
+        "\n| object | {} |\n|---|{}",
+        models
+            .iter()
+            .map(|k| k.as_str())
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(models.len())
+    );
+    for (o, rates) in &s.by_object {
+        let cells: Vec<String> = models
+            .iter()
+            .map(|k| rates.get(*k).map(rate_text).unwrap_or_else(|| "-".into()))
+            .collect();
+        let _ = writeln!(m, "| {o} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(
+        m,
+        "\n| model | failures per stage | ROC-AUC of F |\n|---|---|---|"
+    );
+    for k in &models {
+        let stages = s
+            .failure_stages
+            .get(*k)
+            .map(|st| {
+                st.iter()
+                    .map(|(a, n)| format!("{a} {n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_default();
+        let auc = s
+            .f_auc
+            .get(*k)
+            .copied()
+            .flatten()
+            .map_or("-".to_string(), |a| format!("{a:.2}"));
+        let _ = writeln!(m, "| {k} | {stages} | {auc} |");
+    }
+    let _ = writeln!(m, "\n| failure reason | trials |\n|---|---|");
+    for (r, n) in &s.failure_reasons {
+        let _ = writeln!(m, "| {} | {n} |", r.replace('|', "/"));
+    }
+    let _ = writeln!(m, "\n| timing | n | median | p90 |\n|---|---|---|---|");
+    for (k, t) in &s.timings {
+        let _ = writeln!(m, "| {k} | {} | {:.3} | {:.3} |", t.n, t.median, t.p90);
+    }
+    let _ = writeln!(
+        m,
+        "\n| object | ATE mm | accuracy mm | completeness % | stations merged |\n|---|---|---|---|---|"
+    );
+    for (o, r) in &s.reconstruction {
+        let _ = writeln!(
+            m,
+            "| {o} | {:.2} | {:.2} | {:.1} | {:.1} |",
+            r.ate_mm, r.accuracy_mm, r.completeness_pct, r.stations_merged
+        );
+    }
+    m
+}
+
 /// The Wilson score interval (z = 1.96) of `k` successes in `n` trials.
 pub fn wilson(k: usize, n: usize) -> Rate {
     if n == 0 {
@@ -367,7 +460,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         let mean = |f: &dyn Fn(&ReconSummary) -> Option<f64>| {
             let v: Vec<f64> = rows
                 .iter()
-                .filter_map(|r| f(r))
+                .filter_map(f)
                 .filter(|x| x.is_finite())
                 .collect();
             if v.is_empty() {
@@ -827,6 +920,8 @@ pub fn write_report(results: &Path, out: &Path) -> Result<Summary, String> {
         serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?,
     )
     .map_err(|e| format!("{}: {e}", sj.display()))?;
+    let sm = out.join("summary.md");
+    std::fs::write(&sm, markdown(&s)).map_err(|e| format!("{}: {e}", sm.display()))?;
     // Per (object, model): the first trial (by index) with images.
     let base = results.parent().unwrap_or(Path::new("."));
     let mut show: BTreeMap<(String, String), Showcase> = BTreeMap::new();
@@ -871,6 +966,29 @@ pub fn write_report(results: &Path, out: &Path) -> Result<Summary, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_markdown_summary_gives_each_rate_with_its_interval() {
+        let mut s = Summary {
+            suites: vec!["t".into()],
+            trials: 12,
+            ..Default::default()
+        };
+        s.by_model.insert("oracle".into(), wilson(9, 10));
+        s.by_model.insert("reconstructed".into(), wilson(1, 2));
+        let mut per = BTreeMap::new();
+        per.insert("oracle".into(), wilson(9, 10));
+        s.by_object.insert("cup".into(), per);
+        s.failure_reasons
+            .insert("slipped # mm in the hand".into(), 3);
+        let m = markdown(&s);
+        assert!(m.contains("| oracle | 9/10 = 90 % [60, 98] |"), "{m}");
+        assert!(m.contains("| reconstructed | 1/2 = 50 % [9, 91] |"), "{m}");
+        // The object table has a column per model, "-" where none ran.
+        assert!(m.contains("| object | oracle | reconstructed |"), "{m}");
+        assert!(m.contains("| cup | 9/10 = 90 % [60, 98] | - |"), "{m}");
+        assert!(m.contains("| slipped # mm in the hand | 3 |"), "{m}");
+    }
 
     #[test]
     fn wilson_intervals_match_known_values() {

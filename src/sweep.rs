@@ -151,7 +151,7 @@ pub fn render_sweep(
     o: &SweepOptions,
 ) -> Result<SweepReport, RenderError> {
     std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
-    let mut robot = SimRobot::settled(scene).map_err(RenderError::Config)?;
+    let mut robot = SimRobot::settled(scene).map_err(|e| RenderError::Config(e.to_string()))?;
     let ov = overview_camera(scene, o.overview_size.0, o.overview_size.1);
     let poses = BodyPoses::from_sim(robot.sim());
     let cam = robot
@@ -182,10 +182,10 @@ pub fn render_sweep(
     )
     .map_err(|e| RenderError::Config(format!("camera sweep: {e}")))?;
     let captures = crate::perception::observe::capture(&mut robot, &plan, &o.observation)
-        .map_err(RenderError::Config)?;
+        .map_err(|e| RenderError::Config(e.to_string()))?;
     let truths = robot
         .frame_truths(captures.iter().map(|c| c.seq))
-        .map_err(RenderError::Config)?;
+        .map_err(|e| RenderError::Config(e.to_string()))?;
     let mut frames = Vec::new();
     for ((c, v), t) in captures.iter().zip(&plan.views).zip(&truths) {
         let k = c.index;

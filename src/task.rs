@@ -56,6 +56,16 @@ impl Task {
     }
 }
 
+/// A field of a [`TaskRecord`] that does not make a task.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct TaskRecordError {
+    /// The field (`urdf`, `furniture[2].rotation_xyzw`, ...).
+    pub field: String,
+    /// Why.
+    pub reason: String,
+}
+
 /// A piece of furniture as a log records it.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -142,30 +152,32 @@ impl Task {
 impl TaskRecord {
     /// The task again, its URDF loaded (relative paths from `dir`).
     /// Errors name the field.
-    pub fn to_task(&self, dir: &std::path::Path) -> Result<Task, String> {
+    pub fn to_task(&self, dir: &std::path::Path) -> Result<Task, TaskRecordError> {
+        let err = |field: String, reason: String| TaskRecordError { field, reason };
         use crate::math::{Iso3, UnitQuat, Vec3};
         let urdf = if self.urdf.is_absolute() {
             self.urdf.clone()
         } else {
             dir.join(&self.urdf)
         };
-        let robot =
-            RobotModel::load(&urdf, &self.robot_names).map_err(|e| format!("task.urdf: {e}"))?;
+        let robot = RobotModel::load(&urdf, &self.robot_names)
+            .map_err(|e| err("urdf".into(), e.to_string()))?;
         let mut furniture = Vec::new();
         for (i, f) in self.furniture.iter().enumerate() {
             let [x, y, z, w] = f.rotation_xyzw;
             let q = nalgebra::Quaternion::new(w, x, y, z);
             if !(q.norm() > 0.5 && q.norm() < 1.5) {
-                return Err(format!(
-                    "task.furniture[{i}].rotation_xyzw: not a unit quaternion ({:?})",
-                    f.rotation_xyzw
+                return Err(err(
+                    format!("furniture[{i}].rotation_xyzw"),
+                    format!("not a unit quaternion ({:?})", f.rotation_xyzw),
                 ));
             }
             let t = f.translation_m;
             let h = f.half_extents_m;
             if h.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(format!(
-                    "task.furniture[{i}].half_extents_m: must be positive, got {h:?}"
+                return Err(err(
+                    format!("furniture[{i}].half_extents_m"),
+                    format!("must be positive, got {h:?}"),
                 ));
             }
             furniture.push(crate::map::Furniture {

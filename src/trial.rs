@@ -143,6 +143,27 @@ pub fn oracle_voxel_model(
     )
 }
 
+/// Why a trial broke (its outcome's `error`); a failed grasp is not an
+/// error but a judged outcome.
+#[derive(Debug, thiserror::Error)]
+pub enum TrialError {
+    /// The world, the renderer or the settling failed.
+    #[error("{0}")]
+    Setup(#[from] crate::body::SetupError),
+    /// The world could not be built.
+    #[error("{0}")]
+    Sim(#[from] crate::sim::SimError),
+    /// The physics blew up during the episode.
+    #[error("{0}")]
+    Body(#[from] crate::robot::interface::BodyError),
+    /// A setting of the trial is invalid.
+    #[error("{0}")]
+    Config(String),
+    /// The robot log could not be written.
+    #[error("record: {0}")]
+    Record(String),
+}
+
 /// Wall time per stage, added up under each name.
 struct StageClock(Instant);
 
@@ -161,7 +182,7 @@ impl StageClock {
 /// The simulated robot of a trial: the judge watches every step.
 type TrialRobot = SimRobot<Judge>;
 
-fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<(), String> {
+fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<(), TrialError> {
     let mut scene = scene.clone();
     if let Some(s) = opts.seed {
         scene.seed = s;
@@ -169,7 +190,7 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     if let Some(f) = opts.grip_force_n {
         scene.robot.grip_force_n = f;
     }
-    let sim = SimWorld::new(&scene).map_err(|e| e.to_string())?;
+    let sim = SimWorld::new(&scene)?;
     let judge = Judge::new(0, JudgeCriteria::default());
     // The wrist camera (renderer) is made when first needed (observation,
     // report images).
@@ -177,19 +198,21 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     let mut clock = StageClock(Instant::now());
     let mut res = episode_in(&scene, opts, &mut robot, out, &mut clock);
     if let Some(Err(e)) = robot.finish_log() {
-        res = res.and(Err(format!("record: {e}")));
+        res = res.and(Err(TrialError::Record(e.to_string())));
     }
     out.sim_steps = robot.sim().steps();
     out.sim_time_s = robot.sim().time_s();
     if let Some(dir) = &opts.artifacts {
         let poses = crate::render::BodyPoses::from_sim(robot.sim());
-        let r = camera_in(&scene, &mut robot).and_then(|c| {
-            let cam = crate::sweep::overview_camera(&scene, 640, 480);
-            c.renderer
-                .render(&c.world, &poses, &cam, None)
-                .map(|f| f.image.rgb)
-                .map_err(|e| e.to_string())
-        });
+        let r = camera_in(&scene, &mut robot)
+            .map_err(|e| e.to_string())
+            .and_then(|c| {
+                let cam = crate::sweep::overview_camera(&scene, 640, 480);
+                c.renderer
+                    .render(&c.world, &poses, &cam, None)
+                    .map(|f| f.image.rgb)
+                    .map_err(|e| e.to_string())
+            });
         save_artifact(out, dir, "lift.png", r);
         clock.lap(out, "images");
     }
@@ -245,14 +268,14 @@ fn episode_in(
     robot: &mut TrialRobot,
     out: &mut Outcome,
     clock: &mut StageClock,
-) -> Result<(), String> {
+) -> Result<(), TrialError> {
     robot
         .settle(scene.physics.settle_s)
-        .map_err(|e| e.to_string())?;
+        .map_err(crate::body::SetupError::Settle)?;
     clock.lap(out, "settle");
     let task = scene.task();
     if let Some(dir) = &opts.record {
-        robot.start_log(start_record(dir, scene, &task, opts, robot)?);
+        robot.start_log(start_record(dir, scene, &task, opts, robot).map_err(TrialError::Record)?);
     }
     let target = &scene.objects[0];
     // Candidate grasps (with the base pose each needs), best first.
@@ -299,16 +322,18 @@ fn episode_in(
             queue = crate::episode::grasp_queue(&p);
             if let Some(dir) = &opts.artifacts {
                 let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.0).collect();
-                let r = camera_in(scene, robot).and_then(|c| {
-                    crate::reconstruction::model_image(
-                        scene,
-                        &mut c.renderer,
-                        model,
-                        observed,
-                        &top,
-                        eye,
-                    )
-                });
+                let r = camera_in(scene, robot)
+                    .map_err(|e| e.to_string())
+                    .and_then(|c| {
+                        crate::reconstruction::model_image(
+                            scene,
+                            &mut c.renderer,
+                            model,
+                            observed,
+                            &top,
+                            eye,
+                        )
+                    });
                 save_artifact(out, dir, "model.png", r);
                 clock.lap(out, "images");
             }
@@ -336,8 +361,7 @@ fn episode_in(
         opts.planner,
         opts.max_attempts,
         opts.grasp_edit,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     if let Some((g, r)) = &ex.last {
         out.grasp = Some(summary(g, r));
     }
@@ -360,8 +384,8 @@ fn episode_in(
     out.failure = failure;
     if let (true, Some(d)) = (out.success, &task.delivery) {
         let support = task.support_height().unwrap_or(0.0);
-        let rep = crate::planning::deliver::deliver(robot, d, &task.base_map(), &executed, support)
-            .map_err(|e| e.to_string())?;
+        let rep =
+            crate::planning::deliver::deliver(robot, d, &task.base_map(), &executed, support)?;
         let j = crate::eval::judge::judge_delivery(robot.sim(), &target.mesh, d, rep);
         if !j.delivered {
             out.success = false;
@@ -392,10 +416,10 @@ fn start_record(
 ) -> Result<crate::robot::log::LogWriter, String> {
     use crate::robot::interface::{Clock, JointTrajectoryClient};
     use crate::robot::log::{LogHeader, LogWriter, FORMAT, VERSION};
-    std::fs::create_dir_all(dir).map_err(|e| format!("record: {}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let urdf = dir.join("robot.urdf");
     std::fs::copy(&scene.robot.model.path, &urdf)
-        .map_err(|e| format!("record: copying the URDF to {}: {e}", urdf.display()))?;
+        .map_err(|e| format!("copying the URDF to {}: {e}", urdf.display()))?;
     let brain = crate::replay::BrainRecord {
         voxel_m: opts.voxel_m,
         planner: opts.planner,
@@ -408,19 +432,19 @@ fn start_record(
         start_s: robot.time_s(),
         joint_names: robot.joint_names(),
         task: serde_json::to_value(task.record(std::path::Path::new("robot.urdf")))
-            .map_err(|e| format!("record: {e}"))?,
-        brain: serde_json::to_value(brain).map_err(|e| format!("record: {e}"))?,
+            .map_err(|e| e.to_string())?,
+        brain: serde_json::to_value(brain).map_err(|e| e.to_string())?,
     };
-    LogWriter::create(dir, &header).map_err(|e| format!("record: {e}"))
+    LogWriter::create(dir, &header).map_err(|e| e.to_string())
 }
 
 /// The trial robot's wrist camera, made on first use (the shared GPU,
 /// the scene loaded).
-fn camera_in<'a>(scene: &Scene, robot: &'a mut TrialRobot) -> Result<&'a mut SimCamera, String> {
-    if robot.camera_mut().is_none() {
-        robot.set_camera(SimCamera::new(scene)?);
-    }
-    robot.camera_mut().ok_or_else(|| "no camera".to_string())
+fn camera_in<'a>(
+    scene: &Scene,
+    robot: &'a mut TrialRobot,
+) -> Result<&'a mut SimCamera, crate::body::SetupError> {
+    robot.camera_or_try_insert(|| SimCamera::new(scene))
 }
 
 /// Saves one report image of a trial; the file (or why not) goes into
@@ -458,7 +482,7 @@ fn reconstructed_model(
     robot: &mut TrialRobot,
     opts: &TrialOptions,
     out: &mut Outcome,
-) -> Result<ReconstructedModel, String> {
+) -> Result<ReconstructedModel, TrialError> {
     use crate::perception::dense::DenseStatus;
     use crate::perception::reconstruct::ReconStatus;
     camera_in(scene, robot)?;
@@ -467,16 +491,20 @@ fn reconstructed_model(
         ..Default::default()
     };
     ropts.dense.voxel_m = opts.voxel_m;
-    ropts.dense.validate()?;
+    ropts
+        .dense
+        .validate()
+        .map_err(|e| TrialError::Config(e.to_string()))?;
     let t0 = Instant::now();
     let run = match crate::reconstruction::reconstruct_in(scene, robot, &ropts) {
         Ok(r) => r,
+        Err(crate::reconstruction::ReconError::Observation(e)) => {
+            // Its message names its stage (`localise: ...`, `observe: ...`).
+            out.failure = Some(e.to_string());
+            return Ok(None);
+        }
         Err(e) => {
-            out.failure = Some(if e.starts_with("localise:") || e.starts_with("observe:") {
-                e
-            } else {
-                format!("observe: {e}")
-            });
+            out.failure = Some(format!("observe: {e}"));
             return Ok(None);
         }
     };
@@ -559,7 +587,7 @@ pub fn run_trial(scene: &Scene, opts: &TrialOptions) -> Outcome {
         Ok((o, Err(e))) => {
             out = o;
             out.success = false;
-            out.error = Some(e.clone());
+            out.error = Some(e.to_string());
             out.failure = Some(format!("error: {e}"));
         }
         Err(panic) => {
@@ -596,13 +624,13 @@ pub fn compare_planners(
     scene: &Scene,
     voxel_m: f64,
     cfg: &crate::planning::grasp_plan::PlannerConfig,
-) -> Result<PlanComparison, String> {
+) -> Result<PlanComparison, crate::body::SetupError> {
     use crate::planning::grasp_plan::{plan, Search};
-    let sim = SimWorld::new(scene).map_err(|e| e.to_string())?;
+    let sim = SimWorld::new(scene)?;
     let mut robot = SimRobot::new(sim, None, scene.seed, crate::truth::NoMonitor);
     robot
         .settle(scene.physics.settle_s)
-        .map_err(|e| e.to_string())?;
+        .map_err(crate::body::SetupError::Settle)?;
     let model = oracle_voxel_model(scene, robot.sim(), voxel_m, Default::default());
     let task = scene.task();
     let map = task.base_map();

@@ -15,6 +15,11 @@
 
 use crate::math::{Point3, Vec3};
 
+/// Why intrinsics are unusable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidIntrinsics(pub String);
+
 /// Pinhole intrinsics: focal lengths and principal point in pixels, image size.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -92,27 +97,27 @@ impl Intrinsics {
 
     /// Checks the values: positive finite focal lengths, a principal point
     /// inside the image, a non-empty image. Returns the reason if not.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidIntrinsics> {
         let finite = [self.fx, self.fy, self.cx, self.cy]
             .iter()
             .all(|v| v.is_finite());
         if !finite || self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(format!(
+            return Err(InvalidIntrinsics(format!(
                 "focal lengths must be positive and finite, got fx {} fy {}",
                 self.fx, self.fy
-            ));
+            )));
         }
         if self.width == 0 || self.height == 0 {
-            return Err(format!(
+            return Err(InvalidIntrinsics(format!(
                 "image size {}x{} is empty",
                 self.width, self.height
-            ));
+            )));
         }
         if !self.contains([self.cx, self.cy]) {
-            return Err(format!(
+            return Err(InvalidIntrinsics(format!(
                 "principal point ({}, {}) lies outside the {}x{} image",
                 self.cx, self.cy, self.width, self.height
-            ));
+            )));
         }
         Ok(())
     }
@@ -165,11 +170,11 @@ mod tests {
             fx: -1.0,
             ..Default::default()
         };
-        assert!(k.validate().unwrap_err().contains("focal"));
+        assert!(k.validate().unwrap_err().0.contains("focal"));
         let k = Intrinsics {
             cx: 900.0,
             ..Default::default()
         };
-        assert!(k.validate().unwrap_err().contains("outside"));
+        assert!(k.validate().unwrap_err().0.contains("outside"));
     }
 }

@@ -249,14 +249,22 @@ impl Default for DenseConfig {
     }
 }
 
+/// A dense setting out of its range (the message names the field and
+/// why).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidDenseConfig(pub String);
+
 impl DenseConfig {
     /// Checks the settings; the error names the field and why.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidDenseConfig> {
         let pos = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(format!("dense.{name} must be a positive number, got {v}"))
+                Err(InvalidDenseConfig(format!(
+                    "dense.{name} must be a positive number, got {v}"
+                )))
             }
         };
         pos("voxel_m", self.voxel_m)?;
@@ -269,29 +277,31 @@ impl DenseConfig {
         pos("thin_half_length_vox", self.thin_half_length_vox)?;
         pos("min_parallax_deg", self.min_parallax_deg)?;
         if self.pairs == 0 {
-            return Err("dense.pairs must be at least 1".into());
+            return Err(InvalidDenseConfig("dense.pairs must be at least 1".into()));
         }
         pos("pair_corner_spacing_px", self.pair_corner_spacing_px as f64)?;
         if !(self.pair_corner_quality >= 0.0 && self.pair_corner_quality < 1.0) {
-            return Err(format!(
+            return Err(InvalidDenseConfig(format!(
                 "dense.pair_corner_quality must be in [0, 1), got {}",
                 self.pair_corner_quality
-            ));
+            )));
         }
         if self.sample_step_px == 0 {
-            return Err("dense.sample_step_px must be at least 1".into());
+            return Err(InvalidDenseConfig(
+                "dense.sample_step_px must be at least 1".into(),
+            ));
         }
         if !(self.vote_visibility_floor > 0.0 && self.vote_visibility_floor <= 1.0) {
-            return Err(format!(
+            return Err(InvalidDenseConfig(format!(
                 "dense.vote_visibility_floor must be in (0, 1], got {}",
                 self.vote_visibility_floor
-            ));
+            )));
         }
         if !(0.001..=0.02).contains(&self.voxel_m) {
-            return Err(format!(
+            return Err(InvalidDenseConfig(format!(
                 "dense.voxel_m {} m is outside 0.001-0.02 m (the paper advises 0.002-0.005)",
                 self.voxel_m
-            ));
+            )));
         }
         Ok(())
     }
@@ -1910,7 +1920,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     };
     if let Err(e) = cfg.validate() {
         return DenseModel {
-            status: DenseStatus::Failed(e),
+            status: DenseStatus::Failed(e.0),
             observed_surface: 0,
             oriented: Vec::new(),
             voted: Vec::new(),

@@ -12,7 +12,44 @@ use crate::planning::motion::{
     hold, lerp, paced_joint_move, Phase, PREGRASP_MIN_S, PREGRASP_SPEED_RAD_S,
 };
 use crate::planning::observe::{plan_observation, ObservationConfig, ObservationPlan};
-use crate::robot::interface::{CameraImage, Robot};
+use crate::robot::interface::{BodyError, CameraImage, Robot};
+
+/// Why an observation stopped, by stage: localisation (`localise: ...`)
+/// or the observation itself (`observe: ...`). The messages are those the
+/// outcome line's `failure` carries.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ObservationError {
+    /// The laser found no target near the hint (or gave no scan).
+    #[error("localise: {0}")]
+    Localise(String),
+    /// No observation path could be planned.
+    #[error("observe: {0}")]
+    Plan(#[from] crate::planning::observe::ObserveError),
+    /// The body failed while the arm moved.
+    #[error("observe: {0}")]
+    Body(#[from] BodyError),
+    /// The camera gave no frame.
+    #[error("observe: frame {frame}: {source}")]
+    Frame {
+        /// The frame's index in the path.
+        frame: usize,
+        /// Why.
+        source: BodyError,
+    },
+    /// The path had no views, so no frame was taken.
+    #[error("observe: no frames captured")]
+    NoFrames,
+}
+
+impl ObservationError {
+    /// The stage it belongs to: `localise` or `observe`.
+    pub fn stage(&self) -> &'static str {
+        match self {
+            ObservationError::Localise(_) => "localise",
+            _ => "observe",
+        }
+    }
+}
 
 /// Still time at the observation path's first view before the first
 /// frame (the arm's oscillation dies down), s.
@@ -60,12 +97,14 @@ pub fn observe(
     target_hint: [f64; 2],
     furniture: &[Furniture],
     cfg: &ObservationConfig,
-) -> Result<Observation, String> {
+) -> Result<Observation, ObservationError> {
     let model = robot.model().clone();
     let odo = robot.current_pose();
     let world_from_base = odo.to_iso3();
     let world_from_laser = world_from_base * model.base_from_laser;
-    let scan = robot.scan().map_err(|e| format!("localise: {e}"))?;
+    let scan = robot
+        .scan()
+        .map_err(|e| ObservationError::Localise(e.to_string()))?;
     let localised = localise(
         &scan,
         &world_from_laser,
@@ -76,13 +115,12 @@ pub fn observe(
     );
     let centre = match &localised {
         Localised::Found { centre_xy, .. } => *centre_xy,
-        Localised::NotFound { reason } => return Err(format!("localise: {reason}")),
+        Localised::NotFound { reason } => return Err(ObservationError::Localise(reason.clone())),
     };
     let scan_z = world_from_laser.translation.z;
     let q_now = robot.current_joint_positions();
     let t = std::time::Instant::now();
-    let plan = plan_observation(&model, odo, &q_now, centre, scan_z, cfg)
-        .map_err(|e| format!("observe: {e}"))?;
+    let plan = plan_observation(&model, odo, &q_now, centre, scan_z, cfg)?;
     let plan_s = t.elapsed().as_secs_f64();
     let t = std::time::Instant::now();
     let captures = capture(robot, &plan, cfg)?;
@@ -103,8 +141,7 @@ pub fn capture(
     robot: &mut dyn Robot,
     plan: &ObservationPlan,
     cfg: &ObservationConfig,
-) -> Result<Vec<Capture>, String> {
-    let err = |e: crate::robot::interface::BodyError| format!("observe: {e}");
+) -> Result<Vec<Capture>, ObservationError> {
     let q_now = robot.current_joint_positions();
     let Some(first) = plan.views.first().map(|v| v.q.clone()) else {
         return Ok(Vec::new());
@@ -116,9 +153,8 @@ pub fn capture(
         PREGRASP_SPEED_RAD_S,
         PREGRASP_MIN_S,
         Phase::PreGrasp,
-    )
-    .map_err(err)?;
-    hold(robot, FIRST_VIEW_HOLD_S, Phase::PreGrasp).map_err(err)?;
+    )?;
+    hold(robot, FIRST_VIEW_HOLD_S, Phase::PreGrasp)?;
     let per = ((cfg.frame_interval_s / robot.dt_s()).round() as usize).max(1);
     let mut captures = Vec::with_capacity(plan.views.len());
     for (i, v) in plan.views.iter().enumerate() {
@@ -126,12 +162,12 @@ pub fn capture(
             let prev = &plan.views[i - 1].q;
             for k in 1..=per {
                 robot.send_joint_positions(&lerp(prev, &v.q, k as f64 / per as f64));
-                robot.step().map_err(err)?;
+                robot.step()?;
             }
         }
         let f = robot
             .capture()
-            .map_err(|e| format!("observe: frame {i}: {e}"))?;
+            .map_err(|source| ObservationError::Frame { frame: i, source })?;
         captures.push(Capture {
             index: i,
             seq: f.seq,

@@ -814,7 +814,7 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     }
 
     let candidates = initial_candidates(input, cfg, &picks, &full, &fac, &fk_ref, first_depth);
-    let Some((method, cams_ref, pts_ref, init_ba)) =
+    let Some(((method, cams_ref, pts_ref), init_ba)) =
         best_initial(input, cfg, &picks, &full, candidates, &fk_ref)
     else {
         return SparseModel::failed(
@@ -1023,7 +1023,7 @@ fn best_initial(
     full: &[usize],
     candidates: Vec<Candidate>,
     fk_ref: &[Option<Iso3>],
-) -> Option<(InitMethod, Vec<Iso3>, Vec<Vector3<f64>>, BaReport)> {
+) -> Option<(Candidate, BaReport)> {
     let k = input.intrinsics;
     // The FK camera centres of the initial frames in the reference frame
     // (with the kinematic prior on and every initial frame's FK known).
@@ -1132,8 +1132,7 @@ fn best_initial(
             };
         }
     }
-    best.filter(|b| b.0.is_finite())
-        .map(|(_, (method, cams_ref, pts_ref), r)| (method, cams_ref, pts_ref, r))
+    best.filter(|b| b.0.is_finite()).map(|(_, c, r)| (c, r))
 }
 
 /// The sequential reconstruction (paper 4.3): each further frame's pose
@@ -1220,7 +1219,7 @@ fn sequential(
             }
         }
         // Windowed bundle adjustment.
-        if cfg.window_every > 0 && report.sequential_frames % cfg.window_every == 0 {
+        if cfg.window_every > 0 && report.sequential_frames.is_multiple_of(cfg.window_every) {
             let window: Vec<usize> = order
                 .iter()
                 .rev()

@@ -9,7 +9,7 @@
 use crate::map::KnownMap;
 
 /// Why no path was found.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum PathError {
     /// Start or goal lies outside the map.
     #[error("{what} ({x:.2}, {y:.2}) m lies outside the map")]

@@ -43,6 +43,27 @@ impl Default for DriveConfig {
     }
 }
 
+/// Why a drive stopped short of its goal.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DriveError {
+    /// No path on the known map.
+    #[error("{0}")]
+    NoPath(#[from] super::base_path::PathError),
+    /// The goal was not reached in time.
+    #[error("drive timed out after {timeout_s:.0} s at ({x:.2}, {y:.2})")]
+    TimedOut {
+        /// The limit, s.
+        timeout_s: f64,
+        /// Where the base stood (odometry), m.
+        x: f64,
+        /// See `x`.
+        y: f64,
+    },
+    /// The body failed.
+    #[error("{0}")]
+    Body(#[from] crate::robot::interface::BodyError),
+}
+
 /// What a drive did.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct DriveReport {
@@ -61,16 +82,15 @@ pub fn drive_to(
     grid: &OccupancyGrid,
     goal: Pose2,
     cfg: &DriveConfig,
-) -> Result<DriveReport, String> {
+) -> Result<DriveReport, DriveError> {
     let start = robot.current_pose();
-    let path = plan_path(grid, [start.x, start.y], [goal.x, goal.y]).map_err(|e| e.to_string())?;
+    let path = plan_path(grid, [start.x, start.y], [goal.x, goal.y])?;
     let path_m: f64 = path
         .windows(2)
         .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
         .sum();
     let t0 = robot.time_s();
     let mut k = 0usize;
-    let err = |e: crate::robot::interface::BodyError| e.to_string();
     robot.set_phase(Phase::Drive);
     // Commands change no faster than the acceleration limits (a carried
     // object or a swinging arm would not survive a step change).
@@ -88,10 +108,11 @@ pub fn drive_to(
         let p = robot.current_pose();
         if robot.time_s() - t0 > cfg.timeout_s {
             robot.send_velocity(0.0, 0.0);
-            return Err(format!(
-                "drive timed out after {:.0} s at ({:.2}, {:.2})",
-                cfg.timeout_s, p.x, p.y
-            ));
+            return Err(DriveError::TimedOut {
+                timeout_s: cfg.timeout_s,
+                x: p.x,
+                y: p.y,
+            });
         }
         let to_goal = (goal.x - p.x).hypot(goal.y - p.y);
         if to_goal < cfg.goal_tol_m {
@@ -108,7 +129,7 @@ pub fn drive_to(
         let v = cfg.speed_m_s * e.cos().max(0.0).powi(3) * slow;
         let (v, w) = limited(v, w);
         robot.send_velocity(v, w);
-        robot.step().map_err(err)?;
+        robot.step()?;
     }
     loop {
         let p = robot.current_pose();
@@ -120,11 +141,11 @@ pub fn drive_to(
         let w = if w.abs() < 0.05 { 0.05 * w.signum() } else { w };
         let (v, w) = limited(0.0, w);
         robot.send_velocity(v, w);
-        robot.step().map_err(err)?;
+        robot.step()?;
     }
     robot.send_velocity(0.0, 0.0);
     for _ in 0..10 {
-        robot.step().map_err(err)?;
+        robot.step()?;
     }
     robot.phase_done(Phase::Drive);
     let p = robot.current_pose();

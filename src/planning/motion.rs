@@ -207,7 +207,7 @@ pub(crate) fn max_joint_change(a: &[f64], b: &[f64]) -> f64 {
 
 /// Stows the arm before the base drives: a paced joint move from `from` to
 /// `home` and a short hold. Errors are the simulation's.
-pub fn stow(robot: &mut dyn Robot, from: &[f64], home: &[f64]) -> Result<(), String> {
+pub fn stow(robot: &mut dyn Robot, from: &[f64], home: &[f64]) -> Result<(), BodyError> {
     paced_joint_move(
         robot,
         from,
@@ -215,9 +215,8 @@ pub fn stow(robot: &mut dyn Robot, from: &[f64], home: &[f64]) -> Result<(), Str
         STOW_SPEED_RAD_S,
         STOW_MIN_S,
         Phase::Drive,
-    )
-    .map_err(|e| e.to_string())?;
-    hold(robot, STOW_HOLD_S, Phase::Drive).map_err(|e| e.to_string())
+    )?;
+    hold(robot, STOW_HOLD_S, Phase::Drive)
 }
 
 /// A minimum-jerk joint-space move paced so that the joint moving most

@@ -155,7 +155,7 @@ pub struct ObservationPlan {
 }
 
 /// Why no observation could be planned.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum ObserveError {
     /// Too few frames reachable.
     #[error("only {reachable} of {wanted} camera poses are reachable from where the base stands")]

@@ -330,7 +330,7 @@ fn render_settings(cx: &Ctx, r: &spec::RenderSpec) -> Result<RenderSettings, Sce
     };
     intrinsics
         .validate()
-        .map_err(|e| cx.invalid("render.camera", e))?;
+        .map_err(|e| cx.invalid("render.camera", e.to_string()))?;
     cx.positive("render.camera.near_m", c.near_m)?;
     cx.non_negative("render.camera.noise_std", c.noise_std)?;
     cx.positive("render.camera.exposure_gain", c.exposure_gain)?;
