@@ -56,29 +56,15 @@ pub enum ReconError {
     },
 }
 
-/// One further observation station with its evaluation.
+/// One further observation station (what the robot made of it) with its
+/// evaluation.
 pub struct StationRun {
-    /// The pose the base drove to (odometry frame = world frame).
-    pub goal: crate::math::Pose2,
-    /// Its frames and the laser's answer there.
-    pub observation: Observation,
+    /// The station as the brain observed and reconstructed it.
+    pub station: crate::episode::Station,
     /// What the renderer knew of each of its frames (evaluation only).
     pub truths: Vec<CaptureTruth>,
-    /// Its tracks.
-    pub tracked: Tracked,
-    /// Its sparse model (world frame, from the robot's own camera poses).
-    pub model: SparseModel,
-    /// That model against the truth.
+    /// Its sparse model against the truth.
     pub eval: ReconEval,
-    /// First frame of its sequence in the dense stage's merged frames
-    /// (None: not merged, see [`crate::episode::Station::merged_from`]).
-    pub merged_from: Option<usize>,
-    /// Simulated time driving there (arm stowed, drive), s.
-    pub drive_sim_s: f64,
-    /// RMS distance of its reconstructed camera centres from the arm's own
-    /// FK camera centres, mm (robot-side: no truth), see
-    /// [`fk_consistency_mm`].
-    pub fk_rms_mm: Option<f64>,
 }
 
 /// Everything the job produced.
@@ -141,27 +127,25 @@ pub fn reconstruct_in<M: StepMonitor>(
     let sim: &SimWorld = robot.sim();
     let world_from_object = sim.truth_object_pose(0);
     let truths = robot.frame_truths(p.observation.captures.iter().map(|c| c.seq))?;
-    let mut stations = Vec::with_capacity(p.stations.len());
-    for st in p.stations {
-        let st_truths = robot.frame_truths(st.observation.captures.iter().map(|c| c.seq))?;
-        let eval = evaluate(
-            &st.model,
-            &st_truths,
-            &st.tracked.tracker.tracks,
-            &st.tracked.stats,
+    // A sparse model against the truth of its frames.
+    let eval_sparse = |model: &SparseModel, truths: &[CaptureTruth], tracked: &Tracked| {
+        evaluate(
+            model,
+            truths,
+            &tracked.tracker.tracks,
+            &tracked.stats,
             &obj.mesh,
             &world_from_object,
-        );
+        )
+    };
+    let mut stations = Vec::with_capacity(p.stations.len());
+    for station in p.stations {
+        let truths = robot.frame_truths(station.observation.captures.iter().map(|c| c.seq))?;
+        let eval = eval_sparse(&station.model, &truths, &station.tracked);
         stations.push(StationRun {
-            goal: st.goal,
-            observation: st.observation,
-            truths: st_truths,
-            tracked: st.tracked,
-            model: st.model,
+            station,
+            truths,
             eval,
-            merged_from: st.merged_from,
-            drive_sim_s: st.drive_sim_s,
-            fk_rms_mm: st.fk_rms_mm,
         });
     }
     let dense_eval_samples = p
@@ -181,14 +165,7 @@ pub fn reconstruct_in<M: StepMonitor>(
         Some((e, s)) => (Some(e), s),
         None => (None, Vec::new()),
     };
-    let eval = evaluate(
-        &p.model,
-        &truths,
-        &p.tracked.tracker.tracks,
-        &p.tracked.stats,
-        &obj.mesh,
-        &world_from_object,
-    );
+    let eval = eval_sparse(&p.model, &truths, &p.tracked);
     Ok(ReconRun {
         observation: p.observation,
         truths,
@@ -360,37 +337,40 @@ impl ReconRun {
             stations_merged: 1 + self
                 .stations
                 .iter()
-                .filter(|s| s.merged_from.is_some())
+                .filter(|s| s.station.merged_from.is_some())
                 .count(),
             station_failures: self.station_failures.clone(),
             station_details: self
                 .stations
                 .iter()
-                .map(|s| StationSummary {
-                    goal: [s.goal.x, s.goal.y, s.goal.yaw],
-                    status: s.model.status.name().to_string(),
-                    frames: s.observation.captures.len(),
-                    posed_frames: s
-                        .model
-                        .world_from_cam
-                        .iter()
-                        .filter(|c| c.is_some())
-                        .count(),
-                    points: s.model.points.len(),
-                    ate_mm: s.eval.trajectory.map(|t| t.ate_mm),
-                    scale_error_pct: s.eval.trajectory.map(|t| t.scale_error_pct),
-                    merged_from: s.merged_from,
-                    fk_rms_mm: s.fk_rms_mm,
-                    kinematic_prior: s.model.report.kinematic_prior,
-                    scale_source: s.model.scale.map(|x| x.source),
-                    init_method: s.model.report.init_method,
-                    reprojection_rms_px: finite(s.model.reprojection_rms_px),
-                    end: s
-                        .observation
-                        .captures
-                        .first()
-                        .map(|c| [c.odometry.x, c.odometry.y, c.odometry.yaw]),
-                    drive_sim_s: s.drive_sim_s,
+                .map(|run| {
+                    let s = &run.station;
+                    StationSummary {
+                        goal: [s.goal.x, s.goal.y, s.goal.yaw],
+                        status: s.model.status.name().to_string(),
+                        frames: s.observation.captures.len(),
+                        posed_frames: s
+                            .model
+                            .world_from_cam
+                            .iter()
+                            .filter(|c| c.is_some())
+                            .count(),
+                        points: s.model.points.len(),
+                        ate_mm: run.eval.trajectory.map(|t| t.ate_mm),
+                        scale_error_pct: run.eval.trajectory.map(|t| t.scale_error_pct),
+                        merged_from: s.merged_from,
+                        fk_rms_mm: s.fk_rms_mm,
+                        kinematic_prior: s.model.report.kinematic_prior,
+                        scale_source: s.model.scale.map(|x| x.source),
+                        init_method: s.model.report.init_method,
+                        reprojection_rms_px: finite(s.model.reprojection_rms_px),
+                        end: s
+                            .observation
+                            .captures
+                            .first()
+                            .map(|c| [c.odometry.x, c.odometry.y, c.odometry.yaw]),
+                        drive_sim_s: s.drive_sim_s,
+                    }
                 })
                 .collect(),
         }

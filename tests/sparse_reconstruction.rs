@@ -117,7 +117,10 @@ fn three_stations_reconstruct_more_of_the_surface_than_one() {
         serde_json::to_string(&eb).unwrap()
     );
     for (sb, sc) in b.stations.iter().zip(&c.stations) {
-        assert_eq!(sb.model.world_from_cam, sc.model.world_from_cam);
+        assert_eq!(
+            sb.station.model.world_from_cam,
+            sc.station.model.world_from_cam
+        );
     }
 }
 
@@ -146,9 +149,10 @@ fn check_stations(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serd
     assert!(run.station_failures.is_empty(), "{name}: {s}");
     let mut starts = vec![0];
     let mut next = run.observation.captures.len();
-    for st in &run.stations {
+    for run_st in &run.stations {
+        let st = &run_st.station;
         assert_eq!(st.model.status, ReconStatus::Ok, "{name}: {s}");
-        let t = st.eval.trajectory.expect("posed frames");
+        let t = run_st.eval.trajectory.expect("posed frames");
         // Measured: ATE 0.4-1.2 mm, scale error -0.1 .. +1.2 %.
         assert!(t.ate_mm < 5.0, "{name}: station ATE {} mm: {s}", t.ate_mm);
         assert!(t.scale_error_pct.abs() < 3.0, "{name}: {s}");

@@ -165,7 +165,8 @@ pub fn surface_distances(points: &[Point3], mesh: &TriMesh, world_from_object: &
 /// parry3d's triangle mesh answers (its BVH: every point against every
 /// triangle took seconds on the larger models); single precision in the
 /// object frame, about 1e-8 m at hand size. A mesh parry refuses (no
-/// triangles) gives infinite distances.
+/// triangles) gives infinite distances. The points are queried in
+/// parallel.
 pub fn closest_surface(
     points: &[Point3],
     mesh: &TriMesh,
@@ -181,8 +182,10 @@ pub fn closest_surface(
         return vec![(f64::INFINITY, Vec3::zeros()); points.len()];
     };
     let object_from_world = world_from_object.inverse();
+    // Each point on its own (rayon; the order is kept).
+    use rayon::prelude::*;
     points
-        .iter()
+        .par_iter()
         .map(|p| {
             let l = object_from_world * p;
             let q = parry3d::math::Vector::new(l.x as f32, l.y as f32, l.z as f32);
