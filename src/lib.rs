@@ -37,7 +37,7 @@
 //! | 4 | [`perception`], [`planning`] | brain |
 //! | 5 | [`task`], [`episode`] | brain |
 //! | 6 | [`scene`], [`sim`], [`render`], [`truth`], [`eval`], [`body`] | world |
-//! | 7 | [`trial`], [`reconstruction`], [`sweep`], [`replay`], [`record`] | world |
+//! | 7 | [`trial`], [`reconstruction`], [`sweep`], [`replay`] | world |
 //! | 8 | [`suite`], [`report`], [`bench`], the CLI | front |
 
 pub mod bench;

@@ -15,7 +15,7 @@
 //! | 4 | perception, planning | brain |
 //! | 5 | task, episode | brain |
 //! | 6 | scene, sim, render, truth, eval, body | world |
-//! | 7 | trial, reconstruction, sweep, replay, record | world |
+//! | 7 | trial, reconstruction, sweep, replay | world |
 //! | 8 | suite, report, bench, cli (main) | front |
 //!
 //! So perception, planning and model never import sim, render, eval,
@@ -35,7 +35,7 @@ fn layer(module: &str) -> Option<u8> {
         "perception" | "planning" => 4,
         "task" | "episode" => 5,
         "scene" | "sim" | "render" | "truth" | "eval" | "body" => 6,
-        "trial" | "reconstruction" | "sweep" | "replay" | "record" => 7,
+        "trial" | "reconstruction" | "sweep" | "replay" => 7,
         "suite" | "report" | "bench" | "main" | "lib" => 8,
         _ => return None,
     })
