@@ -515,7 +515,7 @@ pub fn render_model_image(
     scene: &Scene,
     renderer: &mut Renderer,
     run: &ReconRun,
-) -> Result<Option<image::RgbImage>, String> {
+) -> Result<Option<image::RgbImage>, crate::render::RenderError> {
     let Some(d) = run.dense.as_ref().filter(|d| d.status == DenseStatus::Ok) else {
         return Ok(None);
     };
@@ -537,9 +537,9 @@ pub fn model_image(
     observed: usize,
     grasps: &[crate::planning::Grasp],
     eye: Option<crate::math::Point3>,
-) -> Result<image::RgbImage, String> {
+) -> Result<image::RgbImage, crate::render::RenderError> {
     use crate::math::{Iso3, Point3, Vec3};
-    let world = renderer.load_scene(scene).map_err(|e| e.to_string())?;
+    let world = renderer.load_scene(scene)?;
     let m = model;
     let n = m.surface.len().max(1) as f64;
     let centre = Point3::from(m.surface.iter().map(|v| v.position.coords).sum::<Vec3>() / n);
@@ -585,8 +585,6 @@ pub fn model_image(
         links: Default::default(),
         objects: vec![Iso3::translation(0.0, 0.0, -100.0); scene.objects.len()],
     };
-    let f = renderer
-        .render(&world, &poses, &view, Some(&ov))
-        .map_err(|e| e.to_string())?;
+    let f = renderer.render(&world, &poses, &view, Some(&ov))?;
     Ok(f.image.rgb)
 }

@@ -31,6 +31,36 @@ pub struct Rate {
     pub hi: f64,
 }
 
+/// Why the report could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The results could not be read.
+    #[error("{0}")]
+    Results(#[from] crate::suite::SuiteError),
+    /// A report file could not be written, or the results hold nothing.
+    #[error("{path}: {reason}")]
+    File {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// A plot could not be drawn.
+    #[error("plot: {0}")]
+    Plot(String),
+}
+
+fn file_err(path: &Path, reason: impl std::fmt::Display) -> ReportError {
+    ReportError::File {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
+
+fn plot_err(e: impl std::fmt::Display) -> ReportError {
+    ReportError::Plot(e.to_string())
+}
+
 /// A rate as "k/n = r % [lo, hi]" (Wilson 95 %).
 pub fn rate_text(r: &Rate) -> String {
     if r.n == 0 {
@@ -544,13 +574,13 @@ fn category_label(names: &[String], x: f64) -> String {
 
 /// Bar chart of success rate per object and model (with the Wilson
 /// intervals), as SVG text.
-pub fn success_svg(s: &Summary) -> Result<String, String> {
+pub fn success_svg(s: &Summary) -> Result<String, ReportError> {
     let objects: Vec<&String> = s.by_object.keys().collect();
     let models: Vec<String> = s.by_model.keys().cloned().collect();
     let mut out = String::new();
     {
         let root = SVGBackend::with_string(&mut out, (720, 360)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.fill(&WHITE).map_err(plot_err)?;
         let n = objects.len().max(1);
         let mut chart = ChartBuilder::on(&root)
             .caption(
@@ -561,7 +591,7 @@ pub fn success_svg(s: &Summary) -> Result<String, String> {
             .x_label_area_size(40)
             .y_label_area_size(48)
             .build_cartesian_2d(0f64..n as f64, 0f64..1.0)
-            .map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
         let names: Vec<String> = objects.iter().map(|o| o.to_string()).collect();
         chart
             .configure_mesh()
@@ -570,7 +600,7 @@ pub fn success_svg(s: &Summary) -> Result<String, String> {
             .x_label_formatter(&|x| category_label(&names, *x))
             .y_desc("success rate")
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
         let colours = [
             RGBColor(230, 120, 30),
             RGBColor(40, 110, 200),
@@ -589,7 +619,7 @@ pub fn success_svg(s: &Summary) -> Result<String, String> {
                     let x0 = x + 0.1 + mi as f64 * w;
                     Rectangle::new([(x0, 0.0), (x0 + w * 0.9, r.rate.max(0.0))], c.filled())
                 }))
-                .map_err(|e| e.to_string())?
+                .map_err(plot_err)?
                 .label(m.clone())
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], c.filled()));
             chart
@@ -597,21 +627,21 @@ pub fn success_svg(s: &Summary) -> Result<String, String> {
                     let xm = x + 0.1 + mi as f64 * w + w * 0.45;
                     PathElement::new(vec![(xm, r.lo), (xm, r.hi)], BLACK.stroke_width(2))
                 }))
-                .map_err(|e| e.to_string())?;
+                .map_err(plot_err)?;
         }
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
     }
     Ok(out)
 }
 
 /// Bar chart of the median (and p90) time per stage, as SVG text.
-pub fn timing_svg(s: &Summary) -> Result<String, String> {
+pub fn timing_svg(s: &Summary) -> Result<String, ReportError> {
     // One unit per chart: seconds.
     let rows: Vec<(String, f64, f64)> = s
         .timings
@@ -629,7 +659,7 @@ pub fn timing_svg(s: &Summary) -> Result<String, String> {
     let mut out = String::new();
     {
         let root = SVGBackend::with_string(&mut out, (720, 360)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.fill(&WHITE).map_err(plot_err)?;
         let n = rows.len().max(1);
         let top = rows.iter().map(|r| r.2).fold(1e-3, f64::max) * 1.1;
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
@@ -642,7 +672,7 @@ pub fn timing_svg(s: &Summary) -> Result<String, String> {
             .x_label_area_size(40)
             .y_label_area_size(56)
             .build_cartesian_2d(0f64..n as f64, 0f64..top)
-            .map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
@@ -650,7 +680,7 @@ pub fn timing_svg(s: &Summary) -> Result<String, String> {
             .x_label_formatter(&|x| category_label(&names, *x))
             .y_desc("s")
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
         chart
             .draw_series(rows.iter().enumerate().map(|(i, r)| {
                 Rectangle::new(
@@ -658,7 +688,7 @@ pub fn timing_svg(s: &Summary) -> Result<String, String> {
                     RGBColor(40, 110, 200).filled(),
                 )
             }))
-            .map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
         chart
             .draw_series(rows.iter().enumerate().map(|(i, r)| {
                 PathElement::new(
@@ -666,8 +696,8 @@ pub fn timing_svg(s: &Summary) -> Result<String, String> {
                     BLACK.stroke_width(2),
                 )
             }))
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
     }
     Ok(out)
 }
@@ -705,12 +735,12 @@ pub struct Showcase {
 }
 
 /// Histogram of F over the candidates (the paper's Fig. 11, right), SVG.
-pub fn f_histogram_svg(title: &str, f: &[f64]) -> Result<String, String> {
+pub fn f_histogram_svg(title: &str, f: &[f64]) -> Result<String, ReportError> {
     let v: Vec<f64> = f.iter().copied().filter(|x| x.is_finite()).collect();
     let mut out = String::new();
     {
         let root = SVGBackend::with_string(&mut out, (420, 260)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.fill(&WHITE).map_err(plot_err)?;
         let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, x| {
             (a.0.min(*x), a.1.max(*x))
         });
@@ -732,13 +762,13 @@ pub fn f_histogram_svg(title: &str, f: &[f64]) -> Result<String, String> {
             .x_label_area_size(30)
             .y_label_area_size(40)
             .build_cartesian_2d(lo..hi, 0f64..top)
-            .map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
         chart
             .configure_mesh()
             .x_desc("F (lower is better)")
             .y_desc("candidates")
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
         chart
             .draw_series(counts.iter().enumerate().map(|(i, c)| {
                 let x0 = lo + i as f64 * w;
@@ -747,14 +777,14 @@ pub fn f_histogram_svg(title: &str, f: &[f64]) -> Result<String, String> {
                     RGBColor(40, 110, 200).filled(),
                 )
             }))
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
     }
     Ok(out)
 }
 
 /// The self-contained HTML page.
-pub fn html(s: &Summary) -> Result<String, String> {
+pub fn html(s: &Summary) -> Result<String, ReportError> {
     html_with(s, &BTreeMap::new())
 }
 
@@ -763,7 +793,7 @@ pub fn html(s: &Summary) -> Result<String, String> {
 pub fn html_with(
     s: &Summary,
     show: &BTreeMap<(String, String), Showcase>,
-) -> Result<String, String> {
+) -> Result<String, ReportError> {
     let mut h = String::new();
     let title = format!("graspbed report: {}", s.suites.join(", "));
     h += &format!(
@@ -907,21 +937,21 @@ pub fn html_with(
 
 /// Writes `summary.json` and `index.html` for the results in `results`
 /// into `out`. Returns the summary.
-pub fn write_report(results: &Path, out: &Path) -> Result<Summary, String> {
+pub fn write_report(results: &Path, out: &Path) -> Result<Summary, ReportError> {
     let records = crate::suite::read_results(results)?;
     if records.is_empty() {
-        return Err(format!("{}: holds no trial results", results.display()));
+        return Err(file_err(results, "holds no trial results"));
     }
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| file_err(out, format!("cannot create: {e}")))?;
     let s = summarise(&records);
     let sj = out.join("summary.json");
     std::fs::write(
         &sj,
-        serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?,
+        serde_json::to_string_pretty(&s).map_err(|e| file_err(&sj, e))?,
     )
-    .map_err(|e| format!("{}: {e}", sj.display()))?;
+    .map_err(|e| file_err(&sj, e))?;
     let sm = out.join("summary.md");
-    std::fs::write(&sm, markdown(&s)).map_err(|e| format!("{}: {e}", sm.display()))?;
+    std::fs::write(&sm, markdown(&s)).map_err(|e| file_err(&sm, e))?;
     // Per (object, model): the first trial (by index) with images.
     let base = results.parent().unwrap_or(Path::new("."));
     let mut show: BTreeMap<(String, String), Showcase> = BTreeMap::new();
@@ -959,7 +989,7 @@ pub fn write_report(results: &Path, out: &Path) -> Result<Summary, String> {
         );
     }
     let ix = out.join("index.html");
-    std::fs::write(&ix, html_with(&s, &show)?).map_err(|e| format!("{}: {e}", ix.display()))?;
+    std::fs::write(&ix, html_with(&s, &show)?).map_err(|e| file_err(&ix, e))?;
     Ok(s)
 }
 

@@ -162,6 +162,52 @@ fn normalise(p: &Path) -> PathBuf {
     out
 }
 
+/// Why a suite could not be loaded, run or merged; every message names
+/// the file (and the field).
+#[derive(Debug, thiserror::Error)]
+pub enum SuiteError {
+    /// A file cannot be read, parsed, created or written, or does not hold
+    /// what it should.
+    #[error("{path}: {reason}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// A field of the suite file is invalid.
+    #[error("{path}: {field}: {reason}")]
+    Field {
+        /// The suite file.
+        path: PathBuf,
+        /// The field (`scenes[0]`, `pose_jitter.xy_m`, ...).
+        field: String,
+        /// Why.
+        reason: String,
+    },
+    /// A trial's scene is invalid.
+    #[error("{0}")]
+    Scene(#[from] crate::scene::SceneError),
+    /// The same trial is in two results files.
+    #[error("trial '{trial}' is in both {first} and {second}")]
+    Duplicate {
+        /// The trial's id.
+        trial: String,
+        /// The first file.
+        first: PathBuf,
+        /// The second file.
+        second: PathBuf,
+    },
+}
+
+/// A [`SuiteError::File`].
+fn file_err(path: &Path, reason: impl std::fmt::Display) -> SuiteError {
+    SuiteError::File {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
+
 /// The files a scene entry names, sorted: a path, or a glob pattern
 /// (`*`, `?`, `[...]`, `**` for any depth of folders; the `glob` crate's
 /// rules) relative to the suite file.
@@ -189,9 +235,9 @@ fn expand(base: &Path, entry: &str) -> Result<Vec<PathBuf>, String> {
 }
 
 /// Reads and checks a suite file; errors name the file and the field.
-pub fn load(path: &Path) -> Result<Suite, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+pub fn load(path: &Path) -> Result<Suite, SuiteError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| file_err(path, format!("cannot read: {e}")))?;
     let spec: SuiteSpec = toml::from_str(&text).map_err(|e| {
         let at = e
             .span()
@@ -200,9 +246,13 @@ pub fn load(path: &Path) -> Result<Suite, String> {
                 format!("line {}: ", before.matches('\n').count() + 1)
             })
             .unwrap_or_default();
-        format!("{}: {at}{}", path.display(), e.message().trim_end())
+        file_err(path, format!("{at}{}", e.message().trim_end()))
     })?;
-    let bad = |field: &str, why: String| format!("{}: {field}: {why}", path.display());
+    let bad = |field: &str, why: String| SuiteError::Field {
+        path: path.to_path_buf(),
+        field: field.to_string(),
+        reason: why,
+    };
     if spec.scenes.is_empty() {
         return Err(bad("scenes", "lists no scene".into()));
     }
@@ -321,11 +371,11 @@ pub fn load(path: &Path) -> Result<Suite, String> {
 }
 
 /// The scene of a trial: the file with the trial's variants applied.
-pub fn trial_scene(p: &TrialParams) -> Result<crate::Scene, String> {
+pub fn trial_scene(p: &TrialParams) -> Result<crate::Scene, SuiteError> {
     let text = std::fs::read_to_string(&p.scene)
-        .map_err(|e| format!("{}: cannot read: {e}", p.scene.display()))?;
+        .map_err(|e| file_err(&p.scene, format!("cannot read: {e}")))?;
     let mut spec: crate::scene::SceneSpec =
-        toml::from_str(&text).map_err(|e| format!("{}: {}", p.scene.display(), e.message()))?;
+        toml::from_str(&text).map_err(|e| file_err(&p.scene, e.message()))?;
     spec.seed = p.seed;
     if let Some(o) = spec.objects.first_mut() {
         if let Some(t) = p.textured {
@@ -342,7 +392,7 @@ pub fn trial_scene(p: &TrialParams) -> Result<crate::Scene, String> {
         o.position[1] += p.jitter[1];
         o.rpy_deg[2] += p.jitter[2];
     }
-    crate::scene::validate(&p.scene, spec).map_err(|e| e.to_string())
+    Ok(crate::scene::validate(&p.scene, spec)?)
 }
 
 /// One line of `results.jsonl`.
@@ -384,7 +434,7 @@ pub fn run_one(p: &TrialParams, artifacts: Option<PathBuf>) -> Outcome {
             scene: p.scene.display().to_string(),
             seed: p.seed,
             model: p.model.name().into(),
-            error: Some(e.clone()),
+            error: Some(e.to_string()),
             failure: Some(format!("error: {e}")),
             failure_stage: Some("error".into()),
             ..Default::default()
@@ -409,11 +459,11 @@ pub struct RunOptions {
 
 /// Reads complete result lines of `path` (a line cut by a kill is
 /// dropped). Errors name the file and line.
-pub fn read_results(path: &Path) -> Result<Vec<TrialRecord>, String> {
+pub fn read_results(path: &Path) -> Result<Vec<TrialRecord>, SuiteError> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(format!("{}: cannot read: {e}", path.display())),
+        Err(e) => return Err(file_err(path, format!("cannot read: {e}"))),
     };
     let complete = text.ends_with('\n');
     let lines: Vec<&str> = text.lines().collect();
@@ -426,7 +476,7 @@ pub fn read_results(path: &Path) -> Result<Vec<TrialRecord>, String> {
             Ok(r) => out.push(r),
             // The last line of a killed run may be cut short.
             Err(_) if i + 1 == lines.len() && !complete => {}
-            Err(e) => return Err(format!("{}: line {}: {e}", path.display(), i + 1)),
+            Err(e) => return Err(file_err(path, format!("line {}: {e}", i + 1))),
         }
     }
     Ok(out)
@@ -458,11 +508,11 @@ pub fn run_suite(
     out: &Path,
     opts: RunOptions,
     progress: &mut dyn FnMut(usize, usize, &str),
-) -> Result<SuiteSummary, String> {
+) -> Result<SuiteSummary, SuiteError> {
     let t0 = Instant::now();
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| file_err(out, format!("cannot create: {e}")))?;
     let probe = out.join(".graspbed_write_test");
-    std::fs::write(&probe, b"ok").map_err(|e| format!("{}: not writable: {e}", out.display()))?;
+    std::fs::write(&probe, b"ok").map_err(|e| file_err(out, format!("not writable: {e}")))?;
     let _ = std::fs::remove_file(&probe);
     let results = out.join("results.jsonl");
     let mut done = BTreeSet::new();
@@ -470,14 +520,16 @@ pub fn run_suite(
         let old = read_results(&results)?;
         for r in &old {
             if r.suite != suite.spec.name || r.suite_hash != suite.hash {
-                return Err(format!(
-                    "{}: holds results of suite '{}' ({}), not of {} ('{}', {})",
-                    results.display(),
-                    r.suite,
-                    r.suite_hash,
-                    suite.path.display(),
-                    suite.spec.name,
-                    suite.hash
+                return Err(file_err(
+                    &results,
+                    format!(
+                        "holds results of suite '{}' ({}), not of {} ('{}', {})",
+                        r.suite,
+                        r.suite_hash,
+                        suite.path.display(),
+                        suite.spec.name,
+                        suite.hash
+                    ),
                 ));
             }
             done.insert(r.trial.clone());
@@ -485,18 +537,18 @@ pub fn run_suite(
         // Rewrite without a cut last line before appending.
         let mut text = String::new();
         for r in &old {
-            text += &serde_json::to_string(r).map_err(|e| e.to_string())?;
+            text += &serde_json::to_string(r).map_err(|e| file_err(&results, e))?;
             text.push('\n');
         }
         let tmp = out.join("results.jsonl.tmp");
-        std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, &results).map_err(|e| format!("{}: {e}", results.display()))?;
+        std::fs::write(&tmp, text).map_err(|e| file_err(&tmp, e))?;
+        std::fs::rename(&tmp, &results).map_err(|e| file_err(&results, e))?;
     } else if results.exists() && opts.overwrite {
-        std::fs::remove_file(&results).map_err(|e| format!("{}: {e}", results.display()))?;
+        std::fs::remove_file(&results).map_err(|e| file_err(&results, e))?;
     } else if results.exists() {
-        return Err(format!(
-            "{} exists: pass --resume to continue it, --overwrite to replace it, or choose another --out",
-            results.display()
+        return Err(file_err(
+            &results,
+            "exists: pass --resume to continue it, --overwrite to replace it, or choose another --out",
         ));
     }
     let mine: Vec<(usize, &TrialParams)> = suite
@@ -519,7 +571,7 @@ pub fn run_suite(
         .create(true)
         .append(true)
         .open(&results)
-        .map_err(|e| format!("{}: {e}", results.display()))?;
+        .map_err(|e| file_err(&results, e))?;
     let jobs = if opts.jobs == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
@@ -558,7 +610,7 @@ pub fn run_suite(
             };
             let line = serde_json::to_string(&rec).unwrap_or_default();
             if let Err(e) = writeln!(file, "{line}").and_then(|_| file.flush()) {
-                write_err.get_or_insert(format!("{}: {e}", results.display()));
+                write_err.get_or_insert(file_err(&results, e));
             }
             summary.ran += 1;
             summary.successes += o.success as usize;
@@ -594,34 +646,35 @@ pub fn run_suite(
 /// Combines shards' results files into `out`: every record must come from
 /// the same suite (name and hash), and no trial may appear twice. Returns
 /// the number of records written.
-pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize, String> {
+pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize, SuiteError> {
     let mut by_trial: BTreeMap<String, (PathBuf, TrialRecord)> = BTreeMap::new();
     let mut suite: Option<(String, String, PathBuf)> = None;
     for p in inputs {
         if !p.exists() {
-            return Err(format!("{}: no such file", p.display()));
+            return Err(file_err(p, "no such file"));
         }
         for r in read_results(p)? {
             match &suite {
                 None => suite = Some((r.suite.clone(), r.suite_hash.clone(), p.clone())),
                 Some((n, h, first)) if *n != r.suite || *h != r.suite_hash => {
-                    return Err(format!(
-                        "{}: results of suite '{}' ({}) do not match {} (suite '{n}', {h})",
-                        p.display(),
-                        r.suite,
-                        r.suite_hash,
-                        first.display()
+                    return Err(file_err(
+                        p,
+                        format!(
+                            "results of suite '{}' ({}) do not match {} (suite '{n}', {h})",
+                            r.suite,
+                            r.suite_hash,
+                            first.display()
+                        ),
                     ))
                 }
                 _ => {}
             }
             if let Some((q, _)) = by_trial.get(&r.trial) {
-                return Err(format!(
-                    "trial '{}' is in both {} and {}",
-                    r.trial,
-                    q.display(),
-                    p.display()
-                ));
+                return Err(SuiteError::Duplicate {
+                    trial: r.trial.clone(),
+                    first: q.clone(),
+                    second: p.clone(),
+                });
             }
             by_trial.insert(r.trial.clone(), (p.clone(), r));
         }
@@ -630,10 +683,10 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize, String> {
     recs.sort_by_key(|r| r.index);
     let mut text = String::new();
     for r in &recs {
-        text += &serde_json::to_string(r).map_err(|e| e.to_string())?;
+        text += &serde_json::to_string(r).map_err(|e| file_err(out, e))?;
         text.push('\n');
     }
-    std::fs::write(out, text).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::write(out, text).map_err(|e| file_err(out, e))?;
     Ok(recs.len())
 }
 

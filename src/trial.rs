@@ -333,6 +333,7 @@ fn episode_in(
                             &top,
                             eye,
                         )
+                        .map_err(|e| e.to_string())
                     });
                 save_artifact(out, dir, "model.png", r);
                 clock.lap(out, "images");
