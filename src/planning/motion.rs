@@ -297,39 +297,7 @@ pub fn execute_grasp(
     let base_from_world = world_from_base.inverse();
     let q_now = robot.current_joint_positions();
     let max_open = robot.model().gripper.max_opening_m;
-    // Pick the finger assignment the arm reaches best.
-    let mut best: Option<(Grasp, crate::robot::IkResult, bool)> = None;
-    for (g, flipped) in [(*grasp, false), (grasp.flipped(), true)] {
-        let r = solve(
-            robot.model(),
-            &(base_from_world * g.world_from_tcp),
-            &q_now,
-            &ik,
-        );
-        let better = match &best {
-            None => true,
-            Some((_, b, _)) => {
-                let rank = |s: IkStatus| match s {
-                    IkStatus::Reached => 0,
-                    IkStatus::Approximate => 1,
-                    IkStatus::Unreachable => 2,
-                };
-                let dist = |q: &[f64]| {
-                    q.iter()
-                        .zip(&q_now)
-                        .map(|(a, b)| (a - b).abs())
-                        .sum::<f64>()
-                };
-                (rank(r.status), dist(&r.q)) < (rank(b.status), dist(&b.q))
-            }
-        };
-        if better {
-            best = Some((g, r, flipped));
-        }
-    }
-    let Some((g, r_grasp, flipped)) = best else {
-        unreachable!("two candidates were tried")
-    };
+    let (g, r_grasp, flipped) = best_assignment(&*robot, grasp, &base_from_world, &q_now, &ik);
     let mut report = ExecReport {
         reach_failure: None,
         ik_status: r_grasp.status,
@@ -439,50 +407,104 @@ pub fn execute_grasp(
     // Hold.
     hold(robot, trial.hold_s, Phase::Hold)?;
     robot.phase_done(Phase::Hold);
-    // Shake: linear along base x then y, then wrist pitch then roll.
     if trial.shake && trial.shake_s > 0.0 {
         let q_top = lift_path.last().cloned().unwrap_or(q_grasp);
-        let n = (trial.shake_s / robot.dt_s()).round() as usize;
-        let half = n / 2;
-        let mut q = q_top.clone();
-        let model = robot.model().clone();
-        let w = std::f64::consts::TAU * trial.shake_hz;
-        robot.set_phase(Phase::Shake);
-        for k in 0..n {
-            let t = k as f64 * robot.dt_s();
-            let target = if k < half {
-                let s = trial.shake_linear_m * (w * t).sin();
-                let d = if k < half / 2 {
-                    Vec3::new(s, 0.0, 0.0)
-                } else {
-                    Vec3::new(0.0, s, 0.0)
-                };
-                let pose = Iso3::from_parts(
-                    (base_lift.translation.vector + d).into(),
-                    base_lift.rotation,
-                );
-                let r = solve(&model, &pose, &q, &ik);
-                if r.status == IkStatus::Reached {
-                    q = r.q;
-                }
-                q.clone()
-            } else {
-                let a = trial.shake_angle_deg.to_radians() * (w * t).sin();
-                let mut qq = q_top.clone();
-                let j = if k < half + (n - half) / 2 {
-                    qq.len().saturating_sub(2)
-                } else {
-                    qq.len() - 1
-                };
-                qq[j] += a;
-                qq
-            };
-            robot.send_joint_positions(&target);
-            robot.step()?;
-        }
-        robot.send_joint_positions(&q_top);
-        hold(robot, SHAKE_SETTLE_S, Phase::Shake)?;
-        robot.phase_done(Phase::Shake);
+        shake(robot, trial, &base_lift, q_top, &ik)?;
     }
     Ok(report)
+}
+
+/// The finger assignment (the grasp or its flip) the arm reaches best
+/// from `q_now`: reached before approximate before unreachable, then the
+/// smaller joint motion. Returns the grasp, its IK and whether it is the
+/// flip.
+fn best_assignment(
+    robot: &dyn Robot,
+    grasp: &Grasp,
+    base_from_world: &Iso3,
+    q_now: &[f64],
+    ik: &IkOptions,
+) -> (Grasp, crate::robot::IkResult, bool) {
+    let mut best: Option<(Grasp, crate::robot::IkResult, bool)> = None;
+    for (g, flipped) in [(*grasp, false), (grasp.flipped(), true)] {
+        let r = solve(
+            robot.model(),
+            &(base_from_world * g.world_from_tcp),
+            q_now,
+            ik,
+        );
+        let better = match &best {
+            None => true,
+            Some((_, b, _)) => {
+                let rank = |s: IkStatus| match s {
+                    IkStatus::Reached => 0,
+                    IkStatus::Approximate => 1,
+                    IkStatus::Unreachable => 2,
+                };
+                let dist = |q: &[f64]| q.iter().zip(q_now).map(|(a, b)| (a - b).abs()).sum::<f64>();
+                (rank(r.status), dist(&r.q)) < (rank(b.status), dist(&b.q))
+            }
+        };
+        if better {
+            best = Some((g, r, flipped));
+        }
+    }
+    match best {
+        Some(b) => b,
+        None => unreachable!("two candidates were tried"),
+    }
+}
+
+/// The shake after the hold: linear along base x then y, then wrist
+/// pitch then roll, about the lift's end pose `base_lift` (joints
+/// `q_top`); then a still settle.
+fn shake(
+    robot: &mut dyn Robot,
+    trial: &TrialSpec,
+    base_lift: &Iso3,
+    q_top: Vec<f64>,
+    ik: &IkOptions,
+) -> Result<(), BodyError> {
+    let n = (trial.shake_s / robot.dt_s()).round() as usize;
+    let half = n / 2;
+    let mut q = q_top.clone();
+    let model = robot.model().clone();
+    let w = std::f64::consts::TAU * trial.shake_hz;
+    robot.set_phase(Phase::Shake);
+    for k in 0..n {
+        let t = k as f64 * robot.dt_s();
+        let target = if k < half {
+            let s = trial.shake_linear_m * (w * t).sin();
+            let d = if k < half / 2 {
+                Vec3::new(s, 0.0, 0.0)
+            } else {
+                Vec3::new(0.0, s, 0.0)
+            };
+            let pose = Iso3::from_parts(
+                (base_lift.translation.vector + d).into(),
+                base_lift.rotation,
+            );
+            let r = solve(&model, &pose, &q, ik);
+            if r.status == IkStatus::Reached {
+                q = r.q;
+            }
+            q.clone()
+        } else {
+            let a = trial.shake_angle_deg.to_radians() * (w * t).sin();
+            let mut qq = q_top.clone();
+            let j = if k < half + (n - half) / 2 {
+                qq.len().saturating_sub(2)
+            } else {
+                qq.len() - 1
+            };
+            qq[j] += a;
+            qq
+        };
+        robot.send_joint_positions(&target);
+        robot.step()?;
+    }
+    robot.send_joint_positions(&q_top);
+    hold(robot, SHAKE_SETTLE_S, Phase::Shake)?;
+    robot.phase_done(Phase::Shake);
+    Ok(())
 }
