@@ -380,7 +380,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut counts: BTreeMap<(String, String), (usize, usize)> = BTreeMap::new();
     let mut per_model: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let mut scores: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
-    let mut times: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let mut times: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
     let mut recon: BTreeMap<String, Vec<ReconSummary>> = BTreeMap::new();
     let mut fig9: BTreeMap<(String, String), Fig9Samples> = BTreeMap::new();
     for r in records {
@@ -409,30 +409,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         if let (true, Some(f)) = (executed, num(&r.outcome, &["plan", "best", "f"])) {
             scores.entry(m.clone()).or_default().push((f, success));
         }
-        if let Some(w) = num(&r.outcome, &["wall_s"]) {
-            times.entry("trial_wall_s").or_default().push(w);
-        }
-        if let Some(p) = num(&r.outcome, &["plan", "planning_ms"]) {
-            times.entry("planning_ms").or_default().push(p);
-        }
-        // Per-stage wall times of the trial (`stage_s`: [name, s] pairs).
-        if let Some(st) = r.outcome["stage_s"].as_array() {
-            for (name, key) in [
-                ("settle", "stage_settle_s"),
-                ("model", "stage_model_s"),
-                ("plan", "stage_plan_s"),
-                ("execute", "stage_execute_s"),
-                ("deliver", "stage_deliver_s"),
-            ] {
-                if let Some(t) = st
-                    .iter()
-                    .find(|e| e[0].as_str() == Some(name))
-                    .and_then(|e| e[1].as_f64())
-                {
-                    times.entry(key).or_default().push(t);
-                }
-            }
-        }
+        trial_times(r, &mut times);
         // The typed reconstruction record (None: not reconstructed, or a
         // record this build cannot read).
         let rc: Option<ReconSummary> =
@@ -487,35 +464,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         s.timings.insert(k.to_string(), spread(v));
     }
     for (o, rows) in recon {
-        let mean = |f: &dyn Fn(&ReconSummary) -> Option<f64>| {
-            let v: Vec<f64> = rows
-                .iter()
-                .filter_map(f)
-                .filter(|x| x.is_finite())
-                .collect();
-            if v.is_empty() {
-                f64::NAN
-            } else {
-                v.iter().sum::<f64>() / v.len() as f64
-            }
-        };
-        s.reconstruction.insert(
-            o,
-            ReconRow {
-                n: rows.len(),
-                ate_mm: mean(&|r| r.sparse.ate_mm),
-                scale_error_pct: mean(&|r| r.sparse.scale_error_pct.map(f64::abs)),
-                accuracy_mm: mean(&|r| r.dense.accuracy_mm),
-                completeness_pct: mean(&|r| r.dense.completeness_pct),
-                completeness_well_seen_pct: mean(&|r| r.dense.completeness_well_seen_pct),
-                completeness_by_view_angle_pct: [0, 1, 2, 3]
-                    .map(|b| mean(&|r| r.dense.completeness_by_view_angle_pct.and_then(|a| a[b]))),
-                normal_error_deg: mean(&|r| r.dense.normal_error_deg),
-                surface_voxels: mean(&|r| r.dense.surface_voxels.map(|n| n as f64)),
-                stations_merged: mean(&|r| Some(r.stations.stations_merged as f64)),
-                stations: mean(&|r| Some(r.stations.stations as f64)),
-            },
-        );
+        s.reconstruction.insert(o, recon_row(&rows));
     }
     for ((o, m), (pts, cand, ta, tb)) in fig9 {
         s.fig9.push(Fig9Row {
@@ -529,6 +478,66 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         });
     }
     s
+}
+
+/// The mean reconstruction metrics of one object's trials (NaN where none
+/// has the figure).
+fn recon_row(rows: &[ReconSummary]) -> ReconRow {
+    let mean = |f: &dyn Fn(&ReconSummary) -> Option<f64>| {
+        let v: Vec<f64> = rows
+            .iter()
+            .filter_map(f)
+            .filter(|x| x.is_finite())
+            .collect();
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    ReconRow {
+        n: rows.len(),
+        ate_mm: mean(&|r| r.sparse.ate_mm),
+        scale_error_pct: mean(&|r| r.sparse.scale_error_pct.map(f64::abs)),
+        accuracy_mm: mean(&|r| r.dense.accuracy_mm),
+        completeness_pct: mean(&|r| r.dense.completeness_pct),
+        completeness_well_seen_pct: mean(&|r| r.dense.completeness_well_seen_pct),
+        completeness_by_view_angle_pct: [0, 1, 2, 3]
+            .map(|b| mean(&|r| r.dense.completeness_by_view_angle_pct.and_then(|a| a[b]))),
+        normal_error_deg: mean(&|r| r.dense.normal_error_deg),
+        surface_voxels: mean(&|r| r.dense.surface_voxels.map(|n| n as f64)),
+        stations_merged: mean(&|r| Some(r.stations.stations_merged as f64)),
+        stations: mean(&|r| Some(r.stations.stations as f64)),
+    }
+}
+
+/// A trial's wall time, planning time and per-stage wall times into
+/// `times`.
+fn trial_times(r: &TrialRecord, times: &mut BTreeMap<&'static str, Vec<f64>>) {
+    if let Some(w) = num(&r.outcome, &["wall_s"]) {
+        times.entry("trial_wall_s").or_default().push(w);
+    }
+    if let Some(p) = num(&r.outcome, &["plan", "planning_ms"]) {
+        times.entry("planning_ms").or_default().push(p);
+    }
+    // Per-stage wall times of the trial (`stage_s`: [name, s] pairs).
+    if let Some(st) = r.outcome["stage_s"].as_array() {
+        for (name, key) in [
+            ("settle", "stage_settle_s"),
+            ("model", "stage_model_s"),
+            ("plan", "stage_plan_s"),
+            ("execute", "stage_execute_s"),
+            ("deliver", "stage_deliver_s"),
+        ] {
+            if let Some(t) = st
+                .iter()
+                .find(|e| e[0].as_str() == Some(name))
+                .and_then(|e| e[1].as_f64())
+            {
+                times.entry(key).or_default().push(t);
+            }
+        }
+    }
 }
 
 fn esc(s: &str) -> String {
