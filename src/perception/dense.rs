@@ -1967,38 +1967,14 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     });
     let origin = aligned_origin(&Point3::new(lo[0], lo[1], lo[2]), cfg.voxel_m);
     let t1 = Instant::now();
-    let views: Vec<(Iso3, Point3)> = report
-        .pairs
-        .iter()
-        .filter_map(|&(a, _)| world_from_cam.get(a).copied().flatten())
-        .map(|w| (w.inverse(), Point3::from(w.translation.vector)))
-        .collect();
-    let k = input.intrinsics;
-    let vox_area = cfg.voxel_m * cfg.voxel_m * k.fx * k.fy;
-    let seen = |p: &Point3, n: &Vec3| -> f64 {
-        views
-            .iter()
-            .map(|(cam_from_world, c)| {
-                let q = cam_from_world * p;
-                if q.z <= 1e-3 {
-                    return 0.0;
-                }
-                let (u, v) = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
-                if u < 0.0 || v < 0.0 || u >= k.width as f64 || v >= k.height as f64 {
-                    return 0.0;
-                }
-                let to_cam = c - p;
-                let d = to_cam.norm();
-                let cos = (n.dot(&to_cam) / d).max(0.0);
-                vox_area * cos / (q.z * q.z)
-            })
-            .sum()
-    };
-    let (voted, n_voted, threshold) = if cfg.vote_visibility_floor < 1.0 {
-        vote_seen(&oriented, &origin, cfg, Some(&seen))
-    } else {
-        vote(&oriented, &origin, cfg)
-    };
+    let (voted, n_voted, threshold) = vote_voxels(
+        &oriented,
+        &origin,
+        &world_from_cam,
+        &report.pairs,
+        &input.intrinsics,
+        cfg,
+    );
     report.voted_voxels = n_voted;
     report.kept_voxels = voted.len();
     report.vote_threshold = threshold;
@@ -2018,41 +1994,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         return fail(why, oriented, report);
     }
     let t3 = Instant::now();
-    let cams: Vec<Iso3> = world_from_cam
-        .iter()
-        .flatten()
-        .step_by(cfg.carve_every.max(1))
-        .copied()
-        .collect();
-    let solid = fill_solid(
-        &surface,
-        &origin,
-        cfg.voxel_m,
-        input.support_z,
-        &input.intrinsics,
-        &cams,
-        cfg.silhouette_fraction,
-    );
-    let rect = cfg
-        .footprint_bounds
-        .then(|| FootprintRect::aligned(&surface, cfg.voxel_m, 0.4))
-        .flatten();
-    let solid = if let Some(rect) = rect {
-        let on_surface: std::collections::HashSet<[i32; 3]> =
-            surface.iter().map(|s| s.index).collect();
-        solid
-            .into_iter()
-            .filter(|i| {
-                on_surface.contains(i)
-                    || rect.contains(
-                        origin.x + (i[0] as f64 + 0.5) * cfg.voxel_m,
-                        origin.y + (i[1] as f64 + 0.5) * cfg.voxel_m,
-                    )
-            })
-            .collect()
-    } else {
-        solid
-    };
+    let solid = carve_solid(&surface, &origin, &world_from_cam, input, cfg);
     report.solid_voxels = solid.len();
     report.fill_ms = t3.elapsed().as_secs_f64() * 1e3;
     let observed = surface.len();
@@ -2080,6 +2022,97 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         voted,
         model,
         report,
+    }
+}
+
+/// The vote of the oriented points into voxels at `origin` (weighted by
+/// how well the pairs' first cameras see each voxel, unless
+/// `vote_visibility_floor` is 1). Returns the kept voxels, how many were
+/// voted and the vote threshold.
+fn vote_voxels(
+    oriented: &[OrientedPoint],
+    origin: &Point3,
+    world_from_cam: &[Option<Iso3>],
+    pairs: &[(usize, usize)],
+    k: &Intrinsics,
+    cfg: &DenseConfig,
+) -> (Vec<VotedVoxel>, usize, f32) {
+    let views: Vec<(Iso3, Point3)> = pairs
+        .iter()
+        .filter_map(|&(a, _)| world_from_cam.get(a).copied().flatten())
+        .map(|w| (w.inverse(), Point3::from(w.translation.vector)))
+        .collect();
+    let vox_area = cfg.voxel_m * cfg.voxel_m * k.fx * k.fy;
+    let seen = |p: &Point3, n: &Vec3| -> f64 {
+        views
+            .iter()
+            .map(|(cam_from_world, c)| {
+                let q = cam_from_world * p;
+                if q.z <= 1e-3 {
+                    return 0.0;
+                }
+                let (u, v) = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
+                if u < 0.0 || v < 0.0 || u >= k.width as f64 || v >= k.height as f64 {
+                    return 0.0;
+                }
+                let to_cam = c - p;
+                let d = to_cam.norm();
+                let cos = (n.dot(&to_cam) / d).max(0.0);
+                vox_area * cos / (q.z * q.z)
+            })
+            .sum()
+    };
+    if cfg.vote_visibility_floor < 1.0 {
+        vote_seen(oriented, origin, cfg, Some(&seen))
+    } else {
+        vote(oriented, origin, cfg)
+    }
+}
+
+/// The solid under the surface (carved with every `carve_every`-th
+/// camera), kept inside the surface's footprint rectangle where
+/// `footprint_bounds` asks for it.
+fn carve_solid(
+    surface: &[SurfaceVoxel],
+    origin: &Point3,
+    world_from_cam: &[Option<Iso3>],
+    input: &DenseInput,
+    cfg: &DenseConfig,
+) -> Vec<[i32; 3]> {
+    let cams: Vec<Iso3> = world_from_cam
+        .iter()
+        .flatten()
+        .step_by(cfg.carve_every.max(1))
+        .copied()
+        .collect();
+    let solid = fill_solid(
+        surface,
+        origin,
+        cfg.voxel_m,
+        input.support_z,
+        &input.intrinsics,
+        &cams,
+        cfg.silhouette_fraction,
+    );
+    let rect = cfg
+        .footprint_bounds
+        .then(|| FootprintRect::aligned(surface, cfg.voxel_m, 0.4))
+        .flatten();
+    if let Some(rect) = rect {
+        let on_surface: std::collections::HashSet<[i32; 3]> =
+            surface.iter().map(|s| s.index).collect();
+        solid
+            .into_iter()
+            .filter(|i| {
+                on_surface.contains(i)
+                    || rect.contains(
+                        origin.x + (i[0] as f64 + 0.5) * cfg.voxel_m,
+                        origin.y + (i[1] as f64 + 0.5) * cfg.voxel_m,
+                    )
+            })
+            .collect()
+    } else {
+        solid
     }
 }
 
