@@ -277,50 +277,7 @@ impl RobotModel {
         for link in [&names.camera_link, &names.laser_link, &names.palm_link] {
             raw_path(link)?;
         }
-        // Gripper.
-        let joint = |n: &str| -> Result<&urdf_rs::Joint, RobotError> {
-            urdf.joints
-                .iter()
-                .find(|j| j.name == n)
-                .ok_or_else(|| err(format!("has no joint named '{n}'")))
-        };
-        let mut max_open = 0.0;
-        for n in &names.finger_joints {
-            let j = joint(n)?;
-            if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
-                return Err(err(format!("finger joint '{n}' must be prismatic")));
-            }
-            if j.limit.upper.partial_cmp(&j.limit.lower) != Some(std::cmp::Ordering::Greater) {
-                return Err(err(format!("finger joint '{n}' has an empty range")));
-            }
-            max_open += j.limit.upper;
-        }
-        let mut pad_travel = f64::MAX;
-        for n in &names.pad_joints {
-            let j = joint(n)?;
-            if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
-                return Err(err(format!("pad joint '{n}' must be prismatic")));
-            }
-            pad_travel = pad_travel.min(j.limit.upper - j.limit.lower);
-        }
-        let pad_link = urdf
-            .links
-            .iter()
-            .find(|l| l.name == names.pad_links[0])
-            .ok_or_else(|| err(format!("has no link named '{}'", names.pad_links[0])))?;
-        let pad_box = pad_link
-            .collision
-            .iter()
-            .find_map(|c| match &c.geometry {
-                urdf_rs::Geometry::Box { size } => Some(size.0),
-                _ => None,
-            })
-            .ok_or_else(|| {
-                err(format!(
-                    "pad link '{}' needs a box collision",
-                    pad_link.name
-                ))
-            })?;
+        let (max_open, pad_travel, pad_box) = gripper_joints(&urdf, names, &err)?;
         let base_box = urdf
             .links
             .iter()
@@ -355,35 +312,12 @@ impl RobotModel {
         };
         let zero = vec![0.0; model.arm_joints.len()];
         model.base_from_laser = model.fk_link(&zero, &names.laser_link).unwrap_or_default();
-        // Palm clearance: the palm's collision box corners in the tcp frame.
-        let tcp = model.fk(&zero);
-        let palm = model.fk_link(&zero, &names.palm_link).unwrap_or_default();
-        let tcp_from_palm = tcp.inverse() * palm;
-        let palm_link = model.urdf.links.iter().find(|l| l.name == names.palm_link);
-        let mut clearance = f64::MAX;
-        if let Some(l) = palm_link {
-            for c in &l.collision {
-                if let urdf_rs::Geometry::Box { size } = &c.geometry {
-                    let o = urdf_origin(&c.origin);
-                    for corner in 0..8 {
-                        let s = |k: usize| if corner & (1 << k) != 0 { 0.5 } else { -0.5 };
-                        let p = crate::math::Point3::new(
-                            s(0) * size.0[0],
-                            s(1) * size.0[1],
-                            s(2) * size.0[2],
-                        );
-                        let z = (tcp_from_palm * o * p).z;
-                        clearance = clearance.min(-z);
-                    }
-                }
-            }
-        }
-        if clearance == f64::MAX || clearance <= 0.0 {
-            return Err(err(format!(
+        let clearance = palm_clearance(&model).ok_or_else(|| {
+            err(format!(
                 "palm link '{}' needs a box collision behind the tcp",
                 names.palm_link
-            )));
-        }
+            ))
+        })?;
         model.gripper.palm_clearance_m = clearance;
         if model.gripper.max_opening_m < 0.01 {
             return Err(err(format!(
@@ -565,6 +499,91 @@ impl RobotModel {
         }
         t.translation.vector
     }
+}
+
+/// The gripper's joints and pad in `urdf`: the opening (the fingers'
+/// upper limits together, m), the pads' travel (m) and the pad's box
+/// (x, y, z extents, m). Errors name the joint or link.
+fn gripper_joints(
+    urdf: &urdf_rs::Robot,
+    names: &RobotNames,
+    err: &dyn Fn(String) -> RobotError,
+) -> Result<(f64, f64, [f64; 3]), RobotError> {
+    let joint = |n: &str| -> Result<&urdf_rs::Joint, RobotError> {
+        urdf.joints
+            .iter()
+            .find(|j| j.name == n)
+            .ok_or_else(|| err(format!("has no joint named '{n}'")))
+    };
+    let mut max_open = 0.0;
+    for n in &names.finger_joints {
+        let j = joint(n)?;
+        if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
+            return Err(err(format!("finger joint '{n}' must be prismatic")));
+        }
+        if j.limit.upper.partial_cmp(&j.limit.lower) != Some(std::cmp::Ordering::Greater) {
+            return Err(err(format!("finger joint '{n}' has an empty range")));
+        }
+        max_open += j.limit.upper;
+    }
+    let mut pad_travel = f64::MAX;
+    for n in &names.pad_joints {
+        let j = joint(n)?;
+        if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
+            return Err(err(format!("pad joint '{n}' must be prismatic")));
+        }
+        pad_travel = pad_travel.min(j.limit.upper - j.limit.lower);
+    }
+    let pad_link = urdf
+        .links
+        .iter()
+        .find(|l| l.name == names.pad_links[0])
+        .ok_or_else(|| err(format!("has no link named '{}'", names.pad_links[0])))?;
+    let pad_box = pad_link
+        .collision
+        .iter()
+        .find_map(|c| match &c.geometry {
+            urdf_rs::Geometry::Box { size } => Some(size.0),
+            _ => None,
+        })
+        .ok_or_else(|| {
+            err(format!(
+                "pad link '{}' needs a box collision",
+                pad_link.name
+            ))
+        })?;
+    Ok((max_open, pad_travel, pad_box))
+}
+
+/// How far behind the tcp the palm's collision box starts (the nearest of
+/// its corners along -z of the tcp frame at zero joints), m; None without
+/// such a box.
+fn palm_clearance(model: &RobotModel) -> Option<f64> {
+    let names = &model.names;
+    let zero = vec![0.0; model.arm_joints.len()];
+    let tcp = model.fk(&zero);
+    let palm = model.fk_link(&zero, &names.palm_link).unwrap_or_default();
+    let tcp_from_palm = tcp.inverse() * palm;
+    let palm_link = model.urdf.links.iter().find(|l| l.name == names.palm_link);
+    let mut clearance = f64::MAX;
+    if let Some(l) = palm_link {
+        for c in &l.collision {
+            if let urdf_rs::Geometry::Box { size } = &c.geometry {
+                let o = urdf_origin(&c.origin);
+                for corner in 0..8 {
+                    let s = |k: usize| if corner & (1 << k) != 0 { 0.5 } else { -0.5 };
+                    let p = crate::math::Point3::new(
+                        s(0) * size.0[0],
+                        s(1) * size.0[1],
+                        s(2) * size.0[2],
+                    );
+                    let z = (tcp_from_palm * o * p).z;
+                    clearance = clearance.min(-z);
+                }
+            }
+        }
+    }
+    (clearance != f64::MAX && clearance > 0.0).then_some(clearance)
 }
 
 /// The bundled robot description.
