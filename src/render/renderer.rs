@@ -612,48 +612,9 @@ impl Renderer {
         for (i, o) in scene.objects.iter().enumerate() {
             let rm = RenderMesh::from_trimesh(&o.mesh);
             meshes.push(self.upload_mesh(&rm, &o.name));
-            let has_uv = o.mesh.uvs.len() == o.mesh.positions.len() && !o.mesh.uvs.is_empty();
-            let material = if let Some(path) = &o.texture {
-                let tex = match textures.get(path) {
-                    Some(&k) => materials[k].bind_group.clone(),
-                    None => {
-                        let img = load_texture(path)?;
-                        self.texture(&img, &path.display().to_string())
-                    }
-                };
-                let (lo, hi) = o.mesh.bounds();
-                materials.push(Material {
-                    bind_group: tex,
-                    colour: [1.0; 3],
-                    colour2: [1.0; 3],
-                    mode: if has_uv {
-                        TexMode::Uv
-                    } else {
-                        TexMode::Triplanar
-                    },
-                    repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
-                });
-                textures.insert(path.clone(), materials.len() - 1);
-                materials.len() - 1
-            } else if let Some(seed) = o.procedural_texture_seed {
-                let img = crate::scene::texture::procedural_texture(seed, 512);
-                let img = image::DynamicImage::ImageRgb8(img).to_rgba8();
-                let tex = self.texture(&img, &format!("{} procedural", o.name));
-                let (lo, hi) = o.mesh.bounds();
-                materials.push(Material {
-                    bind_group: tex,
-                    colour: [1.0; 3],
-                    colour2: [1.0; 3],
-                    mode: if has_uv {
-                        TexMode::Uv
-                    } else {
-                        TexMode::Triplanar
-                    },
-                    repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
-                });
-                materials.len() - 1
-            } else {
-                plain(&mut materials, o.mesh.diffuse)
+            let material = match self.object_texture(o, &mut textures, &mut materials)? {
+                Some(m) => m,
+                None => plain(&mut materials, o.mesh.diffuse),
             };
             drawables.push(Drawable {
                 mesh: meshes.len() - 1,
@@ -677,30 +638,7 @@ impl Renderer {
         for link in &model.urdf.links {
             for (k, vis) in link.visual.iter().enumerate() {
                 let label = format!("{}#{k}", link.name);
-                let mesh = match &vis.geometry {
-                    urdf_rs::Geometry::Box { size } => geometry::cuboid(size.0),
-                    urdf_rs::Geometry::Cylinder { radius, length } => {
-                        geometry::cylinder(*radius, *length, 24)
-                    }
-                    urdf_rs::Geometry::Capsule { radius, length } => {
-                        geometry::capsule(*radius, *length, 24)
-                    }
-                    urdf_rs::Geometry::Sphere { radius } => geometry::sphere(*radius, 24),
-                    urdf_rs::Geometry::Mesh { filename, scale } => {
-                        let p = resolve_mesh(&urdf_dir, filename);
-                        let tm =
-                            crate::mesh::TriMesh::load_obj(&p).map_err(|e| RenderError::Asset {
-                                path: model.path.display().to_string(),
-                                reason: format!(
-                                    "link '{}' visual mesh {}: {e}",
-                                    link.name,
-                                    p.display()
-                                ),
-                            })?;
-                        let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
-                        RenderMesh::from_trimesh(&tm.scaled(s))
-                    }
-                };
+                let mesh = visual_mesh(model, &urdf_dir, &link.name, &vis.geometry)?;
                 meshes.push(self.upload_mesh(&mesh, &label));
                 let colour = vis
                     .material
@@ -737,6 +675,60 @@ impl Renderer {
             settings,
             effects,
         })
+    }
+
+    /// The material of a textured object (its texture file, uploaded once
+    /// per file, or its procedural texture; UV-mapped where the mesh has
+    /// UVs, else projected), appended to `materials`; None for an
+    /// untextured object.
+    fn object_texture(
+        &mut self,
+        o: &crate::scene::ObjectDesc,
+        textures: &mut BTreeMap<PathBuf, usize>,
+        materials: &mut Vec<Material>,
+    ) -> Result<Option<usize>, RenderError> {
+        let has_uv = o.mesh.uvs.len() == o.mesh.positions.len() && !o.mesh.uvs.is_empty();
+        if let Some(path) = &o.texture {
+            let tex = match textures.get(path) {
+                Some(&k) => materials[k].bind_group.clone(),
+                None => {
+                    let img = load_texture(path)?;
+                    self.texture(&img, &path.display().to_string())
+                }
+            };
+            let (lo, hi) = o.mesh.bounds();
+            materials.push(Material {
+                bind_group: tex,
+                colour: [1.0; 3],
+                colour2: [1.0; 3],
+                mode: if has_uv {
+                    TexMode::Uv
+                } else {
+                    TexMode::Triplanar
+                },
+                repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
+            });
+            textures.insert(path.clone(), materials.len() - 1);
+            return Ok(Some(materials.len() - 1));
+        } else if let Some(seed) = o.procedural_texture_seed {
+            let img = crate::scene::texture::procedural_texture(seed, 512);
+            let img = image::DynamicImage::ImageRgb8(img).to_rgba8();
+            let tex = self.texture(&img, &format!("{} procedural", o.name));
+            let (lo, hi) = o.mesh.bounds();
+            materials.push(Material {
+                bind_group: tex,
+                colour: [1.0; 3],
+                colour2: [1.0; 3],
+                mode: if has_uv {
+                    TexMode::Uv
+                } else {
+                    TexMode::Triplanar
+                },
+                repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
+            });
+            return Ok(Some(materials.len() - 1));
+        }
+        Ok(None)
     }
 
     fn ensure_targets(&mut self, width: u32, height: u32) {
@@ -1311,6 +1303,31 @@ fn downsample_linear(img: &RgbaImage) -> RgbaImage {
             linear_to_srgb8(acc[2] / 4.0),
             (acc[3] / 4.0).round() as u8,
         ])
+    })
+}
+
+/// The render mesh of one URDF visual of link `link` (boxes, cylinders,
+/// capsules and spheres built here; mesh files read from `urdf_dir`).
+fn visual_mesh(
+    model: &crate::robot::RobotModel,
+    urdf_dir: &Path,
+    link: &str,
+    shape: &urdf_rs::Geometry,
+) -> Result<RenderMesh, RenderError> {
+    Ok(match shape {
+        urdf_rs::Geometry::Box { size } => geometry::cuboid(size.0),
+        urdf_rs::Geometry::Cylinder { radius, length } => geometry::cylinder(*radius, *length, 24),
+        urdf_rs::Geometry::Capsule { radius, length } => geometry::capsule(*radius, *length, 24),
+        urdf_rs::Geometry::Sphere { radius } => geometry::sphere(*radius, 24),
+        urdf_rs::Geometry::Mesh { filename, scale } => {
+            let p = resolve_mesh(urdf_dir, filename);
+            let tm = crate::mesh::TriMesh::load_obj(&p).map_err(|e| RenderError::Asset {
+                path: model.path.display().to_string(),
+                reason: format!("link '{}' visual mesh {}: {e}", link, p.display()),
+            })?;
+            let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
+            RenderMesh::from_trimesh(&tm.scaled(s))
+        }
     })
 }
 
