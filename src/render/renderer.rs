@@ -338,68 +338,13 @@ impl Renderer {
                 uniform_entry(2, wgpu::ShaderStages::COMPUTE, false),
             ],
         });
-        const VIEW: &str = include_str!("../../shaders/view.wgsl");
-        let mesh_src = shader(
+        let (mesh_pipeline, overlay_pipeline, depth_pipeline) = Self::pipelines(
             device,
-            "mesh.wgsl",
-            &format!("{VIEW}{}", include_str!("../../shaders/mesh.wgsl")),
+            &view_layout,
+            &draw_layout,
+            &tex_layout,
+            &depth_layout,
         );
-        let overlay_src = shader(
-            device,
-            "overlay.wgsl",
-            &format!("{VIEW}{}", include_str!("../../shaders/overlay.wgsl")),
-        );
-        let depth_src = shader(
-            device,
-            "depth.wgsl",
-            include_str!("../../shaders/depth.wgsl"),
-        );
-        let mesh_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("mesh"),
-            bind_group_layouts: &[Some(&view_layout), Some(&draw_layout), Some(&tex_layout)],
-            immediate_size: 0,
-        });
-        let overlay_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("overlay"),
-            bind_group_layouts: &[Some(&view_layout)],
-            immediate_size: 0,
-        });
-        let depth_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("depth copy"),
-            bind_group_layouts: &[Some(&depth_layout)],
-            immediate_size: 0,
-        });
-        let mesh_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
-        let mesh_pipeline = scene_pipeline(
-            device,
-            "mesh",
-            &mesh_layout,
-            &mesh_src,
-            std::mem::size_of::<Vertex>() as u64,
-            &mesh_attrs,
-            true,
-            wgpu::BlendState::REPLACE,
-        );
-        let overlay_attrs =
-            wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x4];
-        let overlay_pipeline = scene_pipeline(
-            device,
-            "overlay",
-            &overlay_layout,
-            &overlay_src,
-            std::mem::size_of::<OverlayVertex>() as u64,
-            &overlay_attrs,
-            false,
-            wgpu::BlendState::ALPHA_BLENDING,
-        );
-        let depth_pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("depth copy"),
-            layout: Some(&depth_pl),
-            module: &depth_src,
-            entry_point: Some("cs_main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
         let view_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("view"),
             size: std::mem::size_of::<ViewUniform>() as u64,
@@ -445,6 +390,84 @@ impl Renderer {
             sampler,
             targets: None,
         }
+    }
+
+    /// The scene's mesh and overlay render pipelines and the depth-copy
+    /// compute pipeline, from the shaders in `shaders/`.
+    fn pipelines(
+        device: &wgpu::Device,
+        view_layout: &wgpu::BindGroupLayout,
+        draw_layout: &wgpu::BindGroupLayout,
+        tex_layout: &wgpu::BindGroupLayout,
+        depth_layout: &wgpu::BindGroupLayout,
+    ) -> (
+        wgpu::RenderPipeline,
+        wgpu::RenderPipeline,
+        wgpu::ComputePipeline,
+    ) {
+        const VIEW: &str = include_str!("../../shaders/view.wgsl");
+        let mesh_src = shader(
+            device,
+            "mesh.wgsl",
+            &format!("{VIEW}{}", include_str!("../../shaders/mesh.wgsl")),
+        );
+        let overlay_src = shader(
+            device,
+            "overlay.wgsl",
+            &format!("{VIEW}{}", include_str!("../../shaders/overlay.wgsl")),
+        );
+        let depth_src = shader(
+            device,
+            "depth.wgsl",
+            include_str!("../../shaders/depth.wgsl"),
+        );
+        let mesh_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("mesh"),
+            bind_group_layouts: &[Some(view_layout), Some(draw_layout), Some(tex_layout)],
+            immediate_size: 0,
+        });
+        let overlay_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("overlay"),
+            bind_group_layouts: &[Some(view_layout)],
+            immediate_size: 0,
+        });
+        let depth_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("depth copy"),
+            bind_group_layouts: &[Some(depth_layout)],
+            immediate_size: 0,
+        });
+        let mesh_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
+        let mesh_pipeline = scene_pipeline(
+            device,
+            "mesh",
+            &mesh_layout,
+            &mesh_src,
+            std::mem::size_of::<Vertex>() as u64,
+            &mesh_attrs,
+            true,
+            wgpu::BlendState::REPLACE,
+        );
+        let overlay_attrs =
+            wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x4];
+        let overlay_pipeline = scene_pipeline(
+            device,
+            "overlay",
+            &overlay_layout,
+            &overlay_src,
+            std::mem::size_of::<OverlayVertex>() as u64,
+            &overlay_attrs,
+            false,
+            wgpu::BlendState::ALPHA_BLENDING,
+        );
+        let depth_pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("depth copy"),
+            layout: Some(&depth_pl),
+            module: &depth_src,
+            entry_point: Some("cs_main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        (mesh_pipeline, overlay_pipeline, depth_pipeline)
     }
 
     fn draw_buffer(
