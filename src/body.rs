@@ -236,11 +236,8 @@ impl SimRobot<NoMonitor> {
     /// A settled robot of `scene` with the shared renderer as its wrist
     /// camera and no monitor.
     pub fn settled(scene: &Scene) -> Result<Self, SetupError> {
-        let sim = SimWorld::new(scene)?;
-        let camera = SimCamera::new(scene)?;
-        let mut r = SimRobot::new(sim, Some(camera), scene.seed, NoMonitor);
-        r.settle(scene.physics.settle_s)
-            .map_err(SetupError::Settle)?;
+        let mut r = Self::settled_without_camera(scene)?;
+        r.set_camera(SimCamera::new(scene)?);
         Ok(r)
     }
 }

@@ -483,14 +483,3 @@ pub fn plan_grasp(
     let ctx = robot_context(robot, task, Some(&map));
     plan(model, &ctx, &planner_config(planner, task), search)
 }
-
-/// The robot's estimate of its first camera's centre (for the model
-/// image), world frame.
-pub fn first_camera_centre(p: &Perceived) -> Option<crate::math::Point3> {
-    p.model
-        .world_from_cam
-        .first()
-        .copied()
-        .flatten()
-        .map(|c| crate::math::Point3::from(c.translation.vector))
-}

@@ -816,10 +816,14 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
                 }
                 .map_err(|e| anyhow::anyhow!(e))?;
                 if !no_images {
-                    let mut r = graspbed::render::Renderer::shared()?;
-                    if let Some(img) =
-                        graspbed::reconstruction::render_model_image(&sc, &mut r, &run)
-                            .map_err(|e| anyhow::anyhow!("rendering the model: {e}"))?
+                    let mut cam = graspbed::body::SimCamera::new(&sc)?;
+                    if let Some(img) = graspbed::reconstruction::render_model_image(
+                        &sc,
+                        &mut cam.renderer,
+                        &cam.world,
+                        &run,
+                    )
+                    .map_err(|e| anyhow::anyhow!("rendering the model: {e}"))?
                     {
                         let p = dir.join("model.png");
                         img.save(&p)

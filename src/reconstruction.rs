@@ -106,7 +106,7 @@ pub struct ReconRun {
 /// status in the model instead.
 pub fn run_reconstruction(scene: &Scene, opts: &ReconOptions) -> Result<ReconRun, ReconError> {
     let mut robot = SimRobot::settled(scene)?;
-    reconstruct_in(scene, &mut robot, opts)
+    reconstruct_in(scene, &scene.task(), &mut robot, opts)
 }
 
 /// The job on a robot whose world has already settled (an episode's): the
@@ -115,14 +115,12 @@ pub fn run_reconstruction(scene: &Scene, opts: &ReconOptions) -> Result<ReconRun
 /// start with the stage (`localise:`, `observe:`).
 pub fn reconstruct_in<M: StepMonitor>(
     scene: &Scene,
+    task: &crate::task::Task,
     robot: &mut SimRobot<M>,
     opts: &ReconOptions,
 ) -> Result<ReconRun, ReconError> {
-    if robot.camera_mut().is_none() {
-        robot.set_camera(SimCamera::new(scene)?);
-    }
-    let task = scene.task();
-    let p = crate::episode::perceive(robot, &task, opts)?;
+    robot.camera_or_try_insert(|| SimCamera::new(scene))?;
+    let p = crate::episode::perceive(robot, task, opts)?;
     let obj = scene.objects.first().ok_or(ReconError::NoTarget)?;
     let sim: &SimWorld = robot.sim();
     let world_from_object = sim.truth_object_pose(0);
@@ -514,6 +512,7 @@ pub fn paper_points(scene: &str) -> Option<u32> {
 pub fn render_model_image(
     scene: &Scene,
     renderer: &mut Renderer,
+    world: &crate::render::WorldAssets,
     run: &ReconRun,
 ) -> Result<Option<image::RgbImage>, crate::render::RenderError> {
     let Some(d) = run.dense.as_ref().filter(|d| d.status == DenseStatus::Ok) else {
@@ -521,7 +520,16 @@ pub fn render_model_image(
     };
     // The robot's own estimate of the first camera (no truth).
     let eye = run.model.world_from_cam[0].map(|c| crate::math::Point3::from(c.translation.vector));
-    model_image(scene, renderer, &d.model, d.observed_surface, &[], eye).map(Some)
+    model_image(
+        scene,
+        renderer,
+        world,
+        &d.model,
+        d.observed_surface,
+        &[],
+        eye,
+    )
+    .map(Some)
 }
 
 /// Renders a voxel model with the object itself hidden: the first
@@ -530,16 +538,17 @@ pub fn render_model_image(
 /// (pad-sized rectangles, tcp frame) in blue, the first one filled. The
 /// view looks at the model from `eye` (default: from the robot's side,
 /// above), 0.8 times as far.
+#[allow(clippy::too_many_arguments)]
 pub fn model_image(
     scene: &Scene,
     renderer: &mut Renderer,
+    world: &crate::render::WorldAssets,
     model: &crate::model::VoxelModel,
     observed: usize,
     grasps: &[crate::planning::Grasp],
     eye: Option<crate::math::Point3>,
 ) -> Result<image::RgbImage, crate::render::RenderError> {
     use crate::math::{Iso3, Point3, Vec3};
-    let world = renderer.load_scene(scene)?;
     let m = model;
     let n = m.surface.len().max(1) as f64;
     let centre = Point3::from(m.surface.iter().map(|v| v.position.coords).sum::<Vec3>() / n);
@@ -585,6 +594,6 @@ pub fn model_image(
         links: Default::default(),
         objects: vec![Iso3::translation(0.0, 0.0, -100.0); scene.objects.len()],
     };
-    let f = renderer.render(&world, &poses, &view, Some(&ov))?;
+    let f = renderer.render(world, &poses, &view, Some(&ov))?;
     Ok(f.image.rgb)
 }

@@ -302,7 +302,7 @@ fn episode_in(
         ModelSource::Oracle | ModelSource::Reconstructed => {
             out.planner = opts.planner.name().into();
             let (built, observed, eye) = if opts.model == ModelSource::Reconstructed {
-                match reconstructed_model(scene, robot, opts, out)? {
+                match reconstructed_model(scene, &task, robot, opts, out)? {
                     Some(m) => m,
                     None => return Ok(()),
                 }
@@ -328,6 +328,7 @@ fn episode_in(
                         crate::reconstruction::model_image(
                             scene,
                             &mut c.renderer,
+                            &c.world,
                             model,
                             observed,
                             &top,
@@ -480,6 +481,7 @@ type ReconstructedModel = Option<(crate::model::VoxelModel, usize, Option<crate:
 /// estimate of its first camera centre (for the model image).
 fn reconstructed_model(
     scene: &Scene,
+    task: &crate::task::Task,
     robot: &mut TrialRobot,
     opts: &TrialOptions,
     out: &mut Outcome,
@@ -488,7 +490,7 @@ fn reconstructed_model(
     use crate::perception::reconstruct::ReconStatus;
     camera_in(scene, robot)?;
     let mut ropts = crate::reconstruction::ReconOptions {
-        observation: scene.observation,
+        observation: task.observation,
         ..Default::default()
     };
     ropts.dense.voxel_m = opts.voxel_m;
@@ -497,7 +499,7 @@ fn reconstructed_model(
         .validate()
         .map_err(|e| TrialError::Config(e.to_string()))?;
     let t0 = Instant::now();
-    let run = match crate::reconstruction::reconstruct_in(scene, robot, &ropts) {
+    let run = match crate::reconstruction::reconstruct_in(scene, task, robot, &ropts) {
         Ok(r) => r,
         Err(crate::reconstruction::ReconError::Observation(e)) => {
             // Its message names its stage (`localise: ...`, `observe: ...`).

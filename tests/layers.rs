@@ -80,6 +80,11 @@ fn code_only(text: &str) -> String {
                 out.push(if b[i] == b'\n' { b'\n' } else { b' ' });
                 i += 1;
             }
+        } else if b[i..].starts_with(b"'\"'") || b[i..].starts_with(b"'\\\"'") {
+            // A quote as a char literal opens no string.
+            let n = if b[i + 1] == b'\\' { 4 } else { 3 };
+            out.extend_from_slice(&b[i..i + n]);
+            i += n;
         } else if b[i] == b'"' {
             out.push(b'"');
             i += 1;
@@ -414,7 +419,7 @@ fn the_checker_flags_an_import_against_the_order() {
         src("sim", "use crate::math::f;"),
         src(
             "perception::observe",
-            "// crate::sim in a comment is fine\nuse crate::math::f;\nfn g() { crate::sim::step(); }",
+            "// crate::sim in a comment is fine\nuse crate::math::f;\nfn g() { let q = ['\"', '\\\"']; crate::sim::step(); }",
         ),
     ];
     let v = check(&tree);

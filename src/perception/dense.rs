@@ -2195,7 +2195,7 @@ mod tests {
                 let deg = if i < 20 { i as f64 } else { 40.0 + i as f64 };
                 let a = deg.to_radians();
                 let eye = centre + Vec3::new(-a.cos(), a.sin(), 0.5) * 0.22;
-                Some(crate::render::look_at(eye, centre, Vec3::z()))
+                Some(crate::math::look_at(eye, centre, Vec3::z()))
             })
             .collect();
         let cfg = DenseConfig {
@@ -2408,7 +2408,7 @@ mod tests {
                 let el = 35f64.to_radians();
                 let eye =
                     target + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * 0.28;
-                Some(crate::render::look_at(eye, target, Vec3::z()))
+                Some(crate::math::look_at(eye, target, Vec3::z()))
             })
             .collect();
         let images = cams
@@ -2752,7 +2752,7 @@ mod tests {
                     let el = el.to_radians();
                     let eye = target
                         + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * 0.3;
-                    crate::render::look_at(eye, target, Vec3::z())
+                    crate::math::look_at(eye, target, Vec3::z())
                 })
             })
             .collect();
@@ -2823,7 +2823,7 @@ mod tests {
                 let el = (25.0 + 55.0 * i as f64 / 11.0f64).to_radians();
                 let eye =
                     target + Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * 0.22;
-                crate::render::look_at(eye, target, Vec3::z())
+                crate::math::look_at(eye, target, Vec3::z())
             })
             .collect();
         let seen: Vec<SurfaceVoxel> = oracle

@@ -41,16 +41,6 @@ pub enum ObservationError {
     NoFrames,
 }
 
-impl ObservationError {
-    /// The stage it belongs to: `localise` or `observe`.
-    pub fn stage(&self) -> &'static str {
-        match self {
-            ObservationError::Localise(_) => "localise",
-            _ => "observe",
-        }
-    }
-}
-
 /// Still time at the observation path's first view before the first
 /// frame (the arm's oscillation dies down), s.
 pub const FIRST_VIEW_HOLD_S: f64 = 0.4;

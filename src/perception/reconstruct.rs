@@ -1679,7 +1679,7 @@ mod tests {
         // fit must find ~5, beyond the [0.3, 3] search about 1 alone.
         let centre = [0.45, 0.0];
         let scan_z = 0.33;
-        let cam0 = crate::render::look_at(
+        let cam0 = crate::math::look_at(
             Point3::new(0.25, 0.0, 0.45),
             Point3::new(centre[0], centre[1], scan_z),
             crate::math::Vec3::z(),

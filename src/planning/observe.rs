@@ -185,7 +185,7 @@ pub fn camera_path(target: Point3, base: Pose2, cfg: &ObservationConfig) -> Vec<
             let el = el.to_radians();
             let eye = target
                 + Vec3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * cfg.standoff_m;
-            crate::render::look_at(eye, target, Vec3::z())
+            crate::math::look_at(eye, target, Vec3::z())
         })
         .collect()
 }

@@ -711,7 +711,7 @@ impl Renderer {
         materials: &mut Vec<Material>,
     ) -> Result<Option<usize>, RenderError> {
         let has_uv = o.mesh.uvs.len() == o.mesh.positions.len() && !o.mesh.uvs.is_empty();
-        if let Some(path) = &o.texture {
+        let (tex, file) = if let Some(path) = &o.texture {
             let tex = match textures.get(path) {
                 Some(&k) => materials[k].bind_group.clone(),
                 None => {
@@ -719,39 +719,31 @@ impl Renderer {
                     self.texture(&img, &path.display().to_string())
                 }
             };
-            let (lo, hi) = o.mesh.bounds();
-            materials.push(Material {
-                bind_group: tex,
-                colour: [1.0; 3],
-                colour2: [1.0; 3],
-                mode: if has_uv {
-                    TexMode::Uv
-                } else {
-                    TexMode::Triplanar
-                },
-                repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
-            });
-            textures.insert(path.clone(), materials.len() - 1);
-            return Ok(Some(materials.len() - 1));
+            (tex, Some(path))
         } else if let Some(seed) = o.procedural_texture_seed {
             let img = crate::scene::texture::procedural_texture(seed, 512);
             let img = image::DynamicImage::ImageRgb8(img).to_rgba8();
-            let tex = self.texture(&img, &format!("{} procedural", o.name));
-            let (lo, hi) = o.mesh.bounds();
-            materials.push(Material {
-                bind_group: tex,
-                colour: [1.0; 3],
-                colour2: [1.0; 3],
-                mode: if has_uv {
-                    TexMode::Uv
-                } else {
-                    TexMode::Triplanar
-                },
-                repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
-            });
-            return Ok(Some(materials.len() - 1));
+            (self.texture(&img, &format!("{} procedural", o.name)), None)
+        } else {
+            return Ok(None);
+        };
+        let (lo, hi) = o.mesh.bounds();
+        materials.push(Material {
+            bind_group: tex,
+            colour: [1.0; 3],
+            colour2: [1.0; 3],
+            mode: if has_uv {
+                TexMode::Uv
+            } else {
+                TexMode::Triplanar
+            },
+            repeat_per_m: (1.0 / (hi - lo).max().max(1e-3)) as f32,
+        });
+        let m = materials.len() - 1;
+        if let Some(path) = file {
+            textures.insert(path.clone(), m);
         }
-        Ok(None)
+        Ok(Some(m))
     }
 
     fn ensure_targets(&mut self, width: u32, height: u32) {
