@@ -13,6 +13,7 @@
 //!   finger), `x = y × z`.
 
 pub mod camera;
+pub mod lm;
 
 pub use camera::Intrinsics;
 

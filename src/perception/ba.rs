@@ -17,6 +17,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix6, SMatrix, Vector2, Vector3, Vector6};
 
+use crate::math::lm::{minimise, LmDamping, LmProblem, Shrink};
 use crate::math::{Intrinsics, Iso3, UnitQuat};
 
 /// One image measurement: `point` seen by `camera` at pixel `uv`.
@@ -220,6 +221,262 @@ fn total_cost(
     (cost, sq)
 }
 
+/// The damping schedule of the reprojection solvers.
+const BA_DAMPING: LmDamping = LmDamping {
+    initial: 0.0,
+    shrink: Shrink::DivideBy(3.0),
+    grow_on_worse: 4.0,
+    grow_on_singular: 10.0,
+    tries: 10,
+    floor: 1e-9,
+};
+
+/// Weight of the scale anchor, px per m of |t| error (1 mm = 10 px).
+const ANCHOR_W: f64 = 1e4;
+
+/// Adds `lambda` times the diagonal (at least 1e-9) plus 1e-12 to `a`'s
+/// diagonal: the LM damping of one block.
+fn damp<const N: usize>(a: &mut SMatrix<f64, N, N>, lambda: f64) {
+    for j in 0..N {
+        a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
+    }
+}
+
+/// Bundle adjustment as an [`LmProblem`]: the free unknowns' indices, the
+/// gauge terms, the last linearisation and the candidate.
+struct BaProblem<'a> {
+    k: &'a Intrinsics,
+    cameras: &'a mut [Iso3],
+    points: &'a mut [Vector3<f64>],
+    ms: Vec<&'a Measurement>,
+    /// Free-camera index per camera (`usize::MAX`: fixed).
+    cam_index: Vec<usize>,
+    /// Free-point index per point (`usize::MAX`: fixed).
+    pt_index: Vec<usize>,
+    /// Measurements (indices into `ms`) per free point.
+    by_point: Vec<Vec<usize>>,
+    huber_px: f64,
+    anchor: Option<(usize, f64)>,
+    priors: Vec<CentrePrior>,
+    centre_weight: f64,
+    rotation_weight: f64,
+    // The last linearisation: camera blocks and gradients, point blocks
+    // and gradients, and each measurement's camera-point block.
+    u: Vec<Matrix6<f64>>,
+    bc: Vec<Vector6<f64>>,
+    v: Vec<Matrix3<f64>>,
+    bp: Vec<Vector3<f64>>,
+    w: Vec<SMatrix<f64, 6, 3>>,
+    // Scratch of the reduced camera system.
+    blocks: Vec<Matrix6<f64>>,
+    ys: Vec<(usize, SMatrix<f64, 6, 3>, SMatrix<f64, 6, 3>)>,
+    // The candidate and its squared-error sum; the current one's.
+    new_cams: Vec<Iso3>,
+    new_pts: Vec<Vector3<f64>>,
+    new_sq: f64,
+    sq: f64,
+}
+
+impl BaProblem<'_> {
+    /// Cost of the gauge terms (scale anchor and centre priors), px^2.
+    fn gauge_cost(&self, cams: &[Iso3]) -> f64 {
+        let (cw, rw) = (self.centre_weight, self.rotation_weight);
+        self.anchor
+            .map(|(c, dist)| (ANCHOR_W * (cams[c].translation.vector.norm() - dist)).powi(2))
+            .unwrap_or(0.0)
+            + self
+                .priors
+                .iter()
+                .map(|p| p.terms(&cams[p.camera], cw, rw).0)
+                .sum::<f64>()
+    }
+
+    /// Robust cost (with the gauge terms) and squared-error sum of `cams`
+    /// and `pts`.
+    fn cost_of(&self, cams: &[Iso3], pts: &[Vector3<f64>]) -> (f64, f64) {
+        let (c, sq) = total_cost(self.k, cams, pts, &self.ms, self.huber_px);
+        (c + self.gauge_cost(cams), sq)
+    }
+
+    /// The gauge terms' Gauss-Newton blocks, added to the camera blocks.
+    fn linearise_gauge(&mut self) {
+        if let Some((c, dist)) = self.anchor {
+            let t = self.cameras[c].translation.vector;
+            let n = t.norm().max(1e-12);
+            let mut j = Vector6::<f64>::zeros();
+            j.fixed_rows_mut::<3>(3).copy_from(&(t / n * ANCHOR_W));
+            let r = ANCHOR_W * (n - dist);
+            let ci = self.cam_index[c];
+            self.u[ci] += j * j.transpose();
+            self.bc[ci] -= j * r;
+        }
+        for p in &self.priors {
+            let (_, h, g) = p.terms(
+                &self.cameras[p.camera],
+                self.centre_weight,
+                self.rotation_weight,
+            );
+            let ci = self.cam_index[p.camera];
+            self.u[ci] += h;
+            self.bc[ci] += g;
+        }
+    }
+
+    /// The damped reduced camera system (Schur complement of the points)
+    /// and its right-hand side; `vinv` are the damped point blocks' inverses.
+    fn reduced_system(
+        &mut self,
+        lambda: f64,
+        vinv: &[Matrix3<f64>],
+    ) -> (DMatrix<f64>, DVector<f64>) {
+        let nc = self.u.len();
+        let nr = 6 * nc;
+        // Assembled as 6 x 6 blocks (upper triangle, row-major by camera)
+        // and copied into one matrix.
+        self.blocks.clear();
+        self.blocks.resize(nc * nc, Matrix6::zeros());
+        let mut rhs = DVector::<f64>::zeros(nr);
+        for (ci, (uc, b)) in self.u.iter().zip(&self.bc).enumerate() {
+            let mut a = *uc;
+            damp(&mut a, lambda);
+            self.blocks[ci * nc + ci] += a;
+            let mut v = rhs.fixed_rows_mut::<6>(6 * ci);
+            v += b;
+        }
+        for (pi, list) in self.by_point.iter().enumerate() {
+            self.ys.clear();
+            let (cam_index, ms, w) = (&self.cam_index, &self.ms, &self.w);
+            self.ys.extend(list.iter().filter_map(|&i| {
+                let ci = cam_index[ms[i].camera];
+                (ci != usize::MAX).then(|| (ci, w[i] * vinv[pi], w[i]))
+            }));
+            for (a, (ca, ya, _)) in self.ys.iter().enumerate() {
+                let sub = ya * self.bp[pi];
+                let mut v = rhs.fixed_rows_mut::<6>(6 * ca);
+                v -= sub;
+                for (cb, _, wb) in &self.ys[a..] {
+                    if ca <= cb {
+                        sub_outer(&mut self.blocks[ca * nc + cb], ya, wb);
+                    } else {
+                        sub_outer(&mut self.blocks[cb * nc + ca], wb, ya);
+                    }
+                }
+            }
+        }
+        let mut s = DMatrix::<f64>::zeros(nr, nr);
+        for ca in 0..nc {
+            for cb in ca..nc {
+                let b = &self.blocks[ca * nc + cb];
+                for c in 0..6 {
+                    for r in 0..6 {
+                        s[(6 * ca + r, 6 * cb + c)] = b[(r, c)];
+                        s[(6 * cb + c, 6 * ca + r)] = b[(r, c)];
+                    }
+                }
+            }
+        }
+        (s, rhs)
+    }
+}
+
+impl LmProblem for BaProblem<'_> {
+    fn linearise(&mut self, _cost: f64) -> bool {
+        let (nc, np) = (self.u.len(), self.v.len());
+        self.u = vec![Matrix6::zeros(); nc];
+        self.bc = vec![Vector6::zeros(); nc];
+        self.v = vec![Matrix3::zeros(); np];
+        self.bp = vec![Vector3::zeros(); np];
+        self.w = vec![SMatrix::zeros(); self.ms.len()];
+        for (i, m) in self.ms.iter().enumerate() {
+            let Some((r, jc, jp)) =
+                linearise(self.k, &self.cameras[m.camera], &self.points[m.point], m.uv)
+            else {
+                continue;
+            };
+            let (wt, _) = huber(r.norm(), self.huber_px);
+            let (ci, pi) = (self.cam_index[m.camera], self.pt_index[m.point]);
+            if ci != usize::MAX {
+                self.u[ci] += wt * jc.transpose() * jc;
+                self.bc[ci] -= wt * jc.transpose() * r;
+            }
+            if pi != usize::MAX {
+                self.v[pi] += wt * jp.transpose() * jp;
+                self.bp[pi] -= wt * jp.transpose() * r;
+            }
+            if ci != usize::MAX && pi != usize::MAX {
+                self.w[i] = wt * jc.transpose() * jp;
+            }
+        }
+        self.linearise_gauge();
+        true
+    }
+
+    fn candidate(&mut self, lambda: f64) -> Option<f64> {
+        let vinv: Vec<Matrix3<f64>> = self
+            .v
+            .iter()
+            .map(|vp| {
+                let mut a = *vp;
+                damp(&mut a, lambda);
+                a.try_inverse().unwrap_or_else(Matrix3::zeros)
+            })
+            .collect();
+        let (s, rhs) = self.reduced_system(lambda, &vinv);
+        let dc = if s.nrows() > 0 {
+            s.cholesky()?.solve(&rhs)
+        } else {
+            DVector::zeros(0)
+        };
+        self.new_cams.copy_from_slice(self.cameras);
+        for (i, c) in self.new_cams.iter_mut().enumerate() {
+            let ci = self.cam_index[i];
+            if ci != usize::MAX {
+                *c = perturb(c, &dc.fixed_rows::<6>(6 * ci).into_owned());
+            }
+        }
+        // Back-substitution for the points.
+        self.new_pts.copy_from_slice(self.points);
+        for (i, p) in self.new_pts.iter_mut().enumerate() {
+            let pi = self.pt_index[i];
+            if pi == usize::MAX {
+                continue;
+            }
+            let mut b = self.bp[pi];
+            for &mi in &self.by_point[pi] {
+                let ci = self.cam_index[self.ms[mi].camera];
+                if ci != usize::MAX {
+                    b -= self.w[mi].transpose() * dc.fixed_rows::<6>(6 * ci);
+                }
+            }
+            *p += vinv[pi] * b;
+        }
+        let (c2, sq2) = self.cost_of(&self.new_cams, &self.new_pts);
+        self.new_sq = sq2;
+        Some(c2)
+    }
+
+    fn accept(&mut self) {
+        self.cameras.copy_from_slice(&self.new_cams);
+        self.points.copy_from_slice(&self.new_pts);
+        self.sq = self.new_sq;
+    }
+}
+
+/// Index of each of `n` unknowns among the free ones (those `fixed` marks
+/// false), and their count; `usize::MAX` for fixed ones and for those
+/// beyond `fixed`'s length.
+fn free_indices(n: usize, fixed: &[bool]) -> (Vec<usize>, usize) {
+    let mut index = vec![usize::MAX; n];
+    let mut free = 0;
+    for (i, f) in fixed.iter().enumerate() {
+        if !f {
+            index[i] = free;
+            free += 1;
+        }
+    }
+    (index, free)
+}
+
 /// Adjusts the cameras and points not marked fixed so as to minimise the
 /// robust reprojection cost over `measurements`. Cameras and points are
 /// changed in place; measurements touching only fixed unknowns are ignored.
@@ -237,23 +494,8 @@ pub fn bundle_adjust(
     gauge: &Gauge,
     cfg: &BaConfig,
 ) -> BaReport {
-    let scale_anchor = gauge.scale_anchor;
-    let mut cam_index = vec![usize::MAX; cameras.len()];
-    let mut nc = 0;
-    for (i, f) in camera_fixed.iter().enumerate() {
-        if !f {
-            cam_index[i] = nc;
-            nc += 1;
-        }
-    }
-    let mut pt_index = vec![usize::MAX; points.len()];
-    let mut np = 0;
-    for (i, f) in point_fixed.iter().enumerate() {
-        if !f {
-            pt_index[i] = np;
-            np += 1;
-        }
-    }
+    let (cam_index, nc) = free_indices(cameras.len(), camera_fixed);
+    let (pt_index, np) = free_indices(points.len(), point_fixed);
     let ms: Vec<&Measurement> = measurements
         .iter()
         .filter(|m| cam_index[m.camera] != usize::MAX || pt_index[m.point] != usize::MAX)
@@ -267,29 +509,14 @@ pub fn bundle_adjust(
     if ms.is_empty() {
         return report;
     }
-    let d = cfg.huber_px;
-    let anchor = scale_anchor.filter(|a| a.0 < cameras.len() && cam_index[a.0] != usize::MAX);
-    const ANCHOR_W: f64 = 1e4;
+    let free_camera = |c: usize| c < cameras.len() && cam_index[c] != usize::MAX;
+    let anchor = gauge.scale_anchor.filter(|a| free_camera(a.0));
     let priors: Vec<CentrePrior> = gauge
         .centres
         .iter()
-        .filter(|p| p.camera < cameras.len() && cam_index[p.camera] != usize::MAX)
+        .filter(|p| free_camera(p.camera))
         .copied()
         .collect();
-    let (cw, rw) = (gauge.centre_weight, gauge.rotation_weight);
-    let anchor_cost = |cams: &[Iso3]| {
-        anchor
-            .map(|(c, dist)| (ANCHOR_W * (cams[c].translation.vector.norm() - dist)).powi(2))
-            .unwrap_or(0.0)
-            + priors
-                .iter()
-                .map(|p| p.terms(&cams[p.camera], cw, rw).0)
-                .sum::<f64>()
-    };
-    let (mut cost, sq) = total_cost(k, cameras, points, &ms, d);
-    cost += anchor_cost(cameras);
-    report.initial_rms_px = (sq / ms.len() as f64).sqrt();
-    report.final_rms_px = report.initial_rms_px;
     // Measurements grouped by free point, for the Schur complement.
     let mut by_point: Vec<Vec<usize>> = vec![Vec::new(); np];
     for (i, m) in ms.iter().enumerate() {
@@ -297,163 +524,49 @@ pub fn bundle_adjust(
             by_point[pt_index[m.point]].push(i);
         }
     }
-    let mut lambda = cfg.initial_lambda;
-    let nr = 6 * nc;
-    let mut blocks: Vec<Matrix6<f64>> = Vec::new();
-    let mut ys: Vec<(usize, SMatrix<f64, 6, 3>, SMatrix<f64, 6, 3>)> = Vec::new();
-    let (mut new_cams, mut new_pts) = (cameras.to_vec(), points.to_vec());
-    for _ in 0..cfg.max_iterations {
-        let mut u = vec![Matrix6::<f64>::zeros(); nc];
-        let mut bc = vec![Vector6::<f64>::zeros(); nc];
-        let mut v = vec![Matrix3::<f64>::zeros(); np];
-        let mut bp = vec![Vector3::<f64>::zeros(); np];
-        let mut w: Vec<SMatrix<f64, 6, 3>> = vec![SMatrix::zeros(); ms.len()];
-        for (i, m) in ms.iter().enumerate() {
-            let Some((r, jc, jp)) = linearise(k, &cameras[m.camera], &points[m.point], m.uv) else {
-                continue;
-            };
-            let (wt, _) = huber(r.norm(), d);
-            let (ci, pi) = (cam_index[m.camera], pt_index[m.point]);
-            if ci != usize::MAX {
-                u[ci] += wt * jc.transpose() * jc;
-                bc[ci] -= wt * jc.transpose() * r;
-            }
-            if pi != usize::MAX {
-                v[pi] += wt * jp.transpose() * jp;
-                bp[pi] -= wt * jp.transpose() * r;
-            }
-            if ci != usize::MAX && pi != usize::MAX {
-                w[i] = wt * jc.transpose() * jp;
-            }
-        }
-        if let Some((c, dist)) = anchor {
-            let t = cameras[c].translation.vector;
-            let n = t.norm().max(1e-12);
-            let mut j = Vector6::<f64>::zeros();
-            j.fixed_rows_mut::<3>(3).copy_from(&(t / n * ANCHOR_W));
-            let r = ANCHOR_W * (n - dist);
-            let ci = cam_index[c];
-            u[ci] += j * j.transpose();
-            bc[ci] -= j * r;
-        }
-        for p in &priors {
-            let (_, h, g) = p.terms(&cameras[p.camera], cw, rw);
-            let ci = cam_index[p.camera];
-            u[ci] += h;
-            bc[ci] += g;
-        }
-        let mut accepted = false;
-        for _ in 0..10 {
-            let vinv: Vec<Matrix3<f64>> = v
-                .iter()
-                .map(|vp| {
-                    let mut a = *vp;
-                    for j in 0..3 {
-                        a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
-                    }
-                    a.try_inverse().unwrap_or_else(Matrix3::zeros)
-                })
-                .collect();
-            // The reduced camera system, assembled as 6 x 6 blocks (upper
-            // triangle, row-major by camera) and copied into one matrix.
-            blocks.clear();
-            blocks.resize(nc * nc, Matrix6::zeros());
-            let mut rhs = DVector::<f64>::zeros(nr);
-            for (ci, (uc, b)) in u.iter().zip(&bc).enumerate() {
-                let mut a = *uc;
-                for j in 0..6 {
-                    a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
-                }
-                blocks[ci * nc + ci] += a;
-                let mut v = rhs.fixed_rows_mut::<6>(6 * ci);
-                v += b;
-            }
-            for (pi, list) in by_point.iter().enumerate() {
-                ys.clear();
-                ys.extend(list.iter().filter_map(|&i| {
-                    let ci = cam_index[ms[i].camera];
-                    (ci != usize::MAX).then(|| (ci, w[i] * vinv[pi], w[i]))
-                }));
-                for (a, (ca, ya, _)) in ys.iter().enumerate() {
-                    let sub = ya * bp[pi];
-                    let mut v = rhs.fixed_rows_mut::<6>(6 * ca);
-                    v -= sub;
-                    for (cb, _, wb) in &ys[a..] {
-                        if ca <= cb {
-                            sub_outer(&mut blocks[ca * nc + cb], ya, wb);
-                        } else {
-                            sub_outer(&mut blocks[cb * nc + ca], wb, ya);
-                        }
-                    }
-                }
-            }
-            let mut s = DMatrix::<f64>::zeros(nr, nr);
-            for ca in 0..nc {
-                for cb in ca..nc {
-                    let b = &blocks[ca * nc + cb];
-                    for c in 0..6 {
-                        for r in 0..6 {
-                            s[(6 * ca + r, 6 * cb + c)] = b[(r, c)];
-                            s[(6 * cb + c, 6 * ca + r)] = b[(r, c)];
-                        }
-                    }
-                }
-            }
-            let dc = if nr > 0 {
-                match s.cholesky() {
-                    Some(ch) => ch.solve(&rhs),
-                    None => {
-                        lambda *= 10.0;
-                        continue;
-                    }
-                }
-            } else {
-                DVector::zeros(0)
-            };
-            new_cams.copy_from_slice(cameras);
-            for (i, c) in new_cams.iter_mut().enumerate() {
-                let ci = cam_index[i];
-                if ci != usize::MAX {
-                    *c = perturb(c, &dc.fixed_rows::<6>(6 * ci).into_owned());
-                }
-            }
-            new_pts.copy_from_slice(points);
-            for (i, p) in new_pts.iter_mut().enumerate() {
-                let pi = pt_index[i];
-                if pi == usize::MAX {
-                    continue;
-                }
-                let mut b = bp[pi];
-                for &mi in &by_point[pi] {
-                    let ci = cam_index[ms[mi].camera];
-                    if ci != usize::MAX {
-                        b -= w[mi].transpose() * dc.fixed_rows::<6>(6 * ci);
-                    }
-                }
-                *p += vinv[pi] * b;
-            }
-            let (c2, sq2) = total_cost(k, &new_cams, &new_pts, &ms, d);
-            let c2 = c2 + anchor_cost(&new_cams);
-            if c2 < cost {
-                let rel = (cost - c2) / cost.max(1e-300);
-                cameras.copy_from_slice(&new_cams);
-                points.copy_from_slice(&new_pts);
-                cost = c2;
-                report.final_rms_px = (sq2 / ms.len() as f64).sqrt();
-                report.iterations += 1;
-                lambda = (lambda / 3.0).max(1e-9);
-                accepted = true;
-                if rel < cfg.tolerance {
-                    return report;
-                }
-                break;
-            }
-            lambda *= 4.0;
-        }
-        if !accepted {
-            break;
-        }
-    }
+    let (new_cams, new_pts) = (cameras.to_vec(), points.to_vec());
+    let mut problem = BaProblem {
+        k,
+        cameras,
+        points,
+        ms,
+        cam_index,
+        pt_index,
+        by_point,
+        huber_px: cfg.huber_px,
+        anchor,
+        priors,
+        centre_weight: gauge.centre_weight,
+        rotation_weight: gauge.rotation_weight,
+        u: vec![Matrix6::zeros(); nc],
+        bc: Vec::new(),
+        v: vec![Matrix3::zeros(); np],
+        bp: Vec::new(),
+        w: Vec::new(),
+        blocks: Vec::new(),
+        ys: Vec::new(),
+        new_cams,
+        new_pts,
+        new_sq: 0.0,
+        sq: 0.0,
+    };
+    let (cost, sq) = problem.cost_of(problem.cameras, problem.points);
+    problem.sq = sq;
+    let n = problem.ms.len() as f64;
+    report.initial_rms_px = (sq / n).sqrt();
+    let damping = LmDamping {
+        initial: cfg.initial_lambda,
+        ..BA_DAMPING
+    };
+    let out = minimise(
+        &mut problem,
+        cost,
+        cfg.max_iterations,
+        cfg.tolerance,
+        &damping,
+    );
+    report.iterations = out.iterations;
+    report.final_rms_px = (problem.sq / n).sqrt();
     report
 }
 
@@ -470,6 +583,52 @@ fn sub_outer(dst: &mut Matrix6<f64>, a: &SMatrix<f64, 6, 3>, b: &SMatrix<f64, 6,
         for r in 0..6 {
             d[6 * c + r] -= a[r] * b0 + a[6 + r] * b1 + a[12 + r] * b2;
         }
+    }
+}
+
+/// The single-camera pose solve as an [`LmProblem`].
+struct PoseProblem<'a, F> {
+    k: &'a Intrinsics,
+    points: &'a [Vector3<f64>],
+    uvs: &'a [[f64; 2]],
+    huber_px: f64,
+    prior: Option<(CentrePrior, f64, f64)>,
+    cam: Iso3,
+    next: Iso3,
+    h: Matrix6<f64>,
+    g: Vector6<f64>,
+    cost_of: F,
+}
+
+impl<F: Fn(&Iso3) -> f64> LmProblem for PoseProblem<'_, F> {
+    fn linearise(&mut self, _cost: f64) -> bool {
+        self.h = Matrix6::zeros();
+        self.g = Vector6::zeros();
+        for (x, uv) in self.points.iter().zip(self.uvs) {
+            if let Some((r, jc, _)) = linearise(self.k, &self.cam, x, *uv) {
+                let (wt, _) = huber(r.norm(), self.huber_px);
+                self.h += wt * jc.transpose() * jc;
+                self.g -= wt * jc.transpose() * r;
+            }
+        }
+        if let Some((p, cw, rw)) = self.prior {
+            let (_, hp, gp) = p.terms(&self.cam, cw, rw);
+            self.h += hp;
+            self.g += gp;
+        }
+        true
+    }
+
+    fn candidate(&mut self, lambda: f64) -> Option<f64> {
+        let mut a = self.h;
+        damp(&mut a, lambda);
+        let step = a.cholesky()?.solve(&self.g);
+        self.next = perturb(&self.cam, &step);
+        Some((self.cost_of)(&self.next))
+    }
+
+    fn accept(&mut self) {
+        self.cam = self.next;
     }
 }
 
@@ -510,50 +669,31 @@ pub fn solve_pose_with_prior(
                 .map(|(p, cw, rw)| p.terms(cam, cw, rw).0)
                 .unwrap_or(0.0)
     };
-    let mut cam = init;
-    let mut cost = cost_of(&cam);
-    let mut lambda = cfg.initial_lambda;
-    for _ in 0..cfg.max_iterations.max(1) * 2 {
-        let mut h = Matrix6::<f64>::zeros();
-        let mut g = Vector6::<f64>::zeros();
-        for (x, uv) in points.iter().zip(uvs) {
-            if let Some((r, jc, _)) = linearise(k, &cam, x, *uv) {
-                let (wt, _) = huber(r.norm(), d);
-                h += wt * jc.transpose() * jc;
-                g -= wt * jc.transpose() * r;
-            }
-        }
-        if let Some((p, cw, rw)) = prior {
-            let (_, hp, gp) = p.terms(&cam, cw, rw);
-            h += hp;
-            g += gp;
-        }
-        let mut accepted = false;
-        for _ in 0..10 {
-            let mut a = h;
-            for j in 0..6 {
-                a[(j, j)] += lambda * a[(j, j)].max(1e-9) + 1e-12;
-            }
-            let Some(step) = a.cholesky().map(|c| c.solve(&g)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let next = perturb(&cam, &step);
-            let c2 = cost_of(&next);
-            if c2 < cost {
-                let rel = (cost - c2) / cost.max(1e-300);
-                cam = next;
-                cost = c2;
-                lambda = (lambda / 3.0).max(1e-9);
-                accepted = rel >= cfg.tolerance;
-                break;
-            }
-            lambda *= 4.0;
-        }
-        if !accepted {
-            break;
-        }
-    }
+    let mut problem = PoseProblem {
+        k,
+        points,
+        uvs,
+        huber_px: d,
+        prior,
+        cam: init,
+        next: init,
+        h: Matrix6::zeros(),
+        g: Vector6::zeros(),
+        cost_of,
+    };
+    let cost = (problem.cost_of)(&init);
+    let damping = LmDamping {
+        initial: cfg.initial_lambda,
+        ..BA_DAMPING
+    };
+    minimise(
+        &mut problem,
+        cost,
+        cfg.max_iterations.max(1) * 2,
+        cfg.tolerance,
+        &damping,
+    );
+    let cam = problem.cam;
     let errs = points
         .iter()
         .zip(uvs)

@@ -9,6 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::RobotModel;
+use crate::math::lm::{minimise, LmDamping, LmProblem, Shrink};
 use crate::math::{Iso3, Vec3};
 
 /// Tolerances and weights of the IK solver.
@@ -86,69 +87,109 @@ fn pose_error(target: &Iso3, cur: &Iso3) -> (Vec3, Vec3) {
     (dp, dr)
 }
 
-fn descend(model: &RobotModel, target: &Iso3, q0: &[f64], o: &IkOptions) -> (Vec<f64>, f64) {
-    let n = model.dof();
-    let mut q = q0.to_vec();
-    model.clamp(&mut q);
-    let cost = |q: &[f64]| {
-        let (dp, dr) = pose_error(target, &model.fk(q));
-        dp.norm_squared() + (dr * o.rot_weight_m).norm_squared()
-    };
-    let mut c = cost(&q);
-    let mut lambda = 1e-3;
-    // Cost `stall_iterations` ago (see [`IkOptions::stall_iterations`]).
-    let mut c_back = c;
-    let stall = o.stall_iterations;
-    for it in 0..o.max_iters {
+/// The damping schedule of the IK descent.
+const IK_DAMPING: LmDamping = LmDamping {
+    initial: 1e-3,
+    shrink: Shrink::MultiplyBy(0.3),
+    grow_on_worse: 10.0,
+    grow_on_singular: 10.0,
+    tries: 8,
+    floor: 1e-9,
+};
+
+/// Largest joint step of one IK iteration, rad.
+const IK_MAX_STEP_RAD: f64 = 0.4;
+
+/// The damped least-squares IK descent as an [`LmProblem`]: the pose error
+/// (position, m, and rotation scaled by `rot_weight_m`) over the joints.
+struct IkProblem<'a> {
+    model: &'a RobotModel,
+    target: &'a Iso3,
+    o: &'a IkOptions,
+    q: Vec<f64>,
+    next: Vec<f64>,
+    jtj: nalgebra::DMatrix<f64>,
+    jte: nalgebra::DVector<f64>,
+    /// Linearisations so far, and the cost `stall_iterations` ago (see
+    /// [`IkOptions::stall_iterations`]).
+    linearisations: usize,
+    cost_back: f64,
+}
+
+impl IkProblem<'_> {
+    fn cost(&self, q: &[f64]) -> f64 {
+        let (dp, dr) = pose_error(self.target, &self.model.fk(q));
+        dp.norm_squared() + (dr * self.o.rot_weight_m).norm_squared()
+    }
+}
+
+impl LmProblem for IkProblem<'_> {
+    fn linearise(&mut self, cost: f64) -> bool {
+        let (it, stall) = (self.linearisations, self.o.stall_iterations);
+        self.linearisations += 1;
         if stall > 0 && it % stall == stall - 1 {
-            if c > 0.99 * c_back {
-                break;
+            if cost > 0.99 * self.cost_back {
+                return false;
             }
-            c_back = c;
+            self.cost_back = cost;
         }
-        let (cur, jac) = model.fk_jacobian(&q);
-        let (dp, dr) = pose_error(target, &cur);
+        let (cur, jac) = self.model.fk_jacobian(&self.q);
+        let (dp, dr) = pose_error(self.target, &cur);
         let mut e = nalgebra::DVector::zeros(6);
-        let mut jw = jac.clone();
+        let mut jw = jac;
         for k in 0..3 {
             e[k] = dp[k];
-            e[k + 3] = dr[k] * o.rot_weight_m;
-            for i in 0..n {
-                jw[(k + 3, i)] *= o.rot_weight_m;
+            e[k + 3] = dr[k] * self.o.rot_weight_m;
+            for i in 0..self.q.len() {
+                jw[(k + 3, i)] *= self.o.rot_weight_m;
             }
         }
         if e.norm() < 1e-7 {
-            break;
+            return false;
         }
         let jt = jw.transpose();
-        let mut improved = false;
-        for _ in 0..8 {
-            let a = &jt * &jw + nalgebra::DMatrix::identity(n, n) * lambda;
-            let Some(dq) = a.cholesky().map(|ch| ch.solve(&(&jt * &e))) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let mut q1: Vec<f64> = q
-                .iter()
-                .zip(dq.iter())
-                .map(|(a, b)| a + b.clamp(-0.4, 0.4))
-                .collect();
-            model.clamp(&mut q1);
-            let c1 = cost(&q1);
-            if c1 < c {
-                q = q1;
-                c = c1;
-                lambda = (lambda * 0.3).max(1e-9);
-                improved = true;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
+        self.jtj = &jt * &jw;
+        self.jte = &jt * &e;
+        true
     }
-    (q, c)
+
+    fn candidate(&mut self, lambda: f64) -> Option<f64> {
+        let n = self.q.len();
+        let a = &self.jtj + nalgebra::DMatrix::identity(n, n) * lambda;
+        let dq = a.cholesky()?.solve(&self.jte);
+        self.next = self
+            .q
+            .iter()
+            .zip(dq.iter())
+            .map(|(a, b)| a + b.clamp(-IK_MAX_STEP_RAD, IK_MAX_STEP_RAD))
+            .collect();
+        self.model.clamp(&mut self.next);
+        Some(self.cost(&self.next))
+    }
+
+    fn accept(&mut self) {
+        std::mem::swap(&mut self.q, &mut self.next);
+    }
+}
+
+fn descend(model: &RobotModel, target: &Iso3, q0: &[f64], o: &IkOptions) -> (Vec<f64>, f64) {
+    let mut q = q0.to_vec();
+    model.clamp(&mut q);
+    let mut problem = IkProblem {
+        model,
+        target,
+        o,
+        q,
+        next: Vec::new(),
+        jtj: nalgebra::DMatrix::zeros(0, 0),
+        jte: nalgebra::DVector::zeros(0),
+        linearisations: 0,
+        cost_back: 0.0,
+    };
+    let c = problem.cost(&problem.q);
+    problem.cost_back = c;
+    let out = minimise(&mut problem, c, o.max_iters, 0.0, &IK_DAMPING);
+    (problem.q, out.cost)
 }
 
 /// Solves for `base_from_tcp = target`, starting from `seed` (rad) and a
