@@ -390,185 +390,30 @@ struct P1Data {
 /// Plans grasps on `model` for the robot in `ctx`.
 pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search: Search) -> Plan {
     let t0 = Instant::now();
-    let g = ctx.model.gripper;
-    let v = model.voxel_m;
-    let pad_vox = (g.pad_width_m * g.pad_length_m / (v * v)).max(1.0);
-    let s0 = cfg.s0_fraction * 2.0 * pad_vox;
-    let s_min = (cfg.min_pad_fraction * pad_vox).ceil() as usize;
-    let solid = model.solid_centres();
-    let mut state = Eval {
-        model,
-        ctx,
-        cfg,
-        s0,
-        s_min: s_min.max(1),
-        solid_columns: solid_columns(&solid, v),
-        com: crate::math::Point3::from(
-            solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64,
-        ),
-        height: {
-            let lo = solid.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
-            let hi = solid.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
-            (hi - lo + v).max(v)
-        },
-        out: Vec::new(),
-        p1_visited: 0,
-        seen: vec![Visit::None; model.surface.len()],
-    };
+    let mut state = Eval::new(model, ctx, cfg);
     let max_el = cfg.max_normal_elevation_deg.to_radians().sin();
-    let mut fallback_flat = false;
+    let usable = |k: usize| model.surface[k].normal.z.abs() <= max_el;
     let reach = Reach::new(ctx, cfg);
     let world_from_base = ctx.base.to_iso3();
     let mut here = HereReach::default();
-    // A lower bound on a feasible candidate's F, known without IK: F1 + F2,
-    // plus the least base-move cost c3 where the arm certainly cannot take
-    // it from where the base stands.
-    let bound = |c: &Candidate| {
-        if reach.certainly_unreachable(&world_from_base, &c.grasp) {
-            c.f_lower + cfg.w3 * cfg.c3
-        } else {
-            c.f_lower
-        }
-    };
-    let usable = |k: usize| model.surface[k].normal.z.abs() <= max_el;
-    match search {
+    let fallback_flat = match search {
         Search::Flat => {
             for k in 0..model.surface.len() {
                 if usable(k) {
                     state.p1(k);
                 }
             }
+            false
         }
         Search::Hierarchical => {
-            // Level C first; if no C region yields a feasible grasp (a
-            // model with little flat area), the same on level B.
-            for level in [&model.level_c, &model.level_b] {
-                // Stage 1: one representative per group voxel (the member
-                // nearest the group's mean position), evaluated at the
-                // coarse rotations (`rep_step_deg`) and scored by
-                // `group_score`.
-                let mut scored: Vec<(f64, usize)> = Vec::new();
-                for (ci, c) in level.iter().enumerate() {
-                    let rep = c
-                        .members
-                        .iter()
-                        .map(|&m| m as usize)
-                        .filter(|&m| usable(m))
-                        .min_by(|&a, &b| {
-                            let da = (model.surface[a].position - c.position).norm();
-                            let db = (model.surface[b].position - c.position).norm();
-                            da.total_cmp(&db).then(a.cmp(&b))
-                        });
-                    let Some(rep) = rep else { continue };
-                    if state.seen[rep] != Visit::None {
-                        continue;
-                    }
-                    let before = state.out.len();
-                    state.p1_rotations(rep, Visit::Coarse);
-                    scored.push((group_score(&state.out[before..], &bound), ci));
-                }
-                // Stage 2: all members of the most promising group voxels;
-                // past `refine_c` (up to `max_refine_c`), go on down the
-                // list only while the next group's score is below the best
-                // F reached from where the base stands so far (IK run
-                // lazily, in order of the bound, and kept for the
-                // reachability phase).
-                scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                for (n, &(score, ci)) in scored.iter().enumerate() {
-                    if n >= cfg.max_refine_c.max(cfg.refine_c) {
-                        break;
-                    }
-                    if n >= cfg.refine_c && score >= here.best(&state.out, &reach, &world_from_base)
-                    {
-                        break;
-                    }
-                    for &m in &level[ci].members {
-                        let m = m as usize;
-                        if usable(m) && !state.visited(m) {
-                            state.p1(m);
-                        }
-                    }
-                }
-                if state.out.iter().any(|c| c.rejected.is_none()) {
-                    break;
-                }
-            }
-            // No group gave a feasible grasp: fall back to the remaining
-            // level-A voxels.
-            if state.out.iter().all(|c| c.rejected.is_some()) {
-                fallback_flat = true;
-                for k in 0..model.surface.len() {
-                    if usable(k) && !state.visited(k) {
-                        state.p1(k);
-                    }
-                }
-            }
+            search_hierarchical(&mut state, &reach, &world_from_base, &mut here, &usable)
         }
-    }
+    };
     let p1_visited = state.p1_visited;
     let mut all = state.out;
     let search_ms = t0.elapsed().as_secs_f64() * 1e3;
-    // Reachability by branch and bound on F: a candidate's bound is
-    // w1 F1 + w2 F2 until its IK from where the base stands is known; if
-    // that fails its bound rises to + w3 c3 (a base move costs at least
-    // c3) and the base placement runs only if it is popped again. Candidates
-    // whose bound cannot beat the best F found need no IK at all.
-    let mut heap: BinaryHeap<Reverse<(Key, u8)>> = BinaryHeap::new();
-    for (i, c) in all.iter().enumerate() {
-        if c.rejected.is_none() {
-            heap.push(Reverse((Key(c.f_lower, !c.arm_aligned, i), 0)));
-        }
-    }
-    let mut best_f = f64::INFINITY;
-    let mut ik_checks = here.checks;
-    let mut placements = 0;
-    // The base must come at least this close: travel >= distance beyond reach.
-    let shoulder_w = ctx.base.to_iso3() * crate::math::Point3::from(ctx.model.shoulder_in_base());
-    let min_travel = |g: &Grasp| {
-        let d = (Vec3::from(g.world_from_tcp.translation.vector) - shoulder_w.coords).norm();
-        (d - ctx.model.max_reach_m()).max(0.0)
-    };
-    while let Some(Reverse((Key(bound, aligned, i), stage))) = heap.pop() {
-        if bound >= best_f {
-            break;
-        }
-        let c = &mut all[i];
-        if stage == 0 {
-            let known = here.known.get(i).copied().flatten();
-            if known.is_none() {
-                ik_checks += 1;
-            }
-            let r = known.unwrap_or_else(|| reach.reaches(&world_from_base, &c.grasp));
-            if let Some(fl) = r {
-                c.f3 = Some(0.0);
-                c.f = Some(c.f_lower);
-                c.flipped = fl;
-                best_f = best_f.min(c.f_lower);
-            } else if ctx.map.is_some() {
-                let b =
-                    c.f_lower + cfg.w3 * (cfg.c3 + min_travel(&c.grasp) / cfg.base_move_scale_m);
-                heap.push(Reverse((Key(b, aligned, i), 1)));
-            } else {
-                c.rejected = Some(Rejection::Unreachable);
-            }
-        } else {
-            if placements >= cfg.max_base_placements {
-                continue;
-            }
-            ik_checks += 1;
-            placements += 1;
-            match reach.placed(&c.grasp) {
-                Some((f3, base, fl)) => {
-                    c.f3 = Some(f3);
-                    c.f = Some(c.f_lower + cfg.w3 * f3);
-                    c.base = Some(base);
-                    c.flipped = fl;
-                    best_f = best_f.min(c.f_lower + cfg.w3 * f3);
-                }
-                None => c.rejected = Some(Rejection::Unreachable),
-            }
-        }
-    }
+    let ik_checks = here.checks
+        + reach_by_branch_and_bound(&mut all, &here, &reach, &world_from_base, ctx, cfg);
     let mut rejected: BTreeMap<String, usize> = BTreeMap::new();
     for c in &all {
         if let Some(r) = c.rejected {
@@ -600,6 +445,166 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         surface_voxels: model.surface.len(),
         fallback_flat,
     }
+}
+
+/// The hierarchical search (paper 4.3): group voxels of level C, then B,
+/// scored by a representative, the most promising refined member by
+/// member; the remaining level-A voxels when no group gives a feasible
+/// grasp. `usable` says whether a surface voxel may be a P1. Returns
+/// whether that flat fallback ran.
+fn search_hierarchical(
+    state: &mut Eval,
+    reach: &Reach,
+    world_from_base: &Iso3,
+    here: &mut HereReach,
+    usable: &dyn Fn(usize) -> bool,
+) -> bool {
+    let (model, cfg) = (state.model, state.cfg);
+    // A lower bound on a feasible candidate's F, known without IK: F1 + F2,
+    // plus the least base-move cost c3 where the arm certainly cannot take
+    // it from where the base stands.
+    let bound = |c: &Candidate| {
+        if reach.certainly_unreachable(world_from_base, &c.grasp) {
+            c.f_lower + cfg.w3 * cfg.c3
+        } else {
+            c.f_lower
+        }
+    };
+    // Level C first; if no C region yields a feasible grasp (a model with
+    // little flat area), the same on level B.
+    for level in [&model.level_c, &model.level_b] {
+        // Stage 1: one representative per group voxel (the member nearest
+        // the group's mean position), evaluated at the coarse rotations
+        // (`rep_step_deg`) and scored by `group_score`.
+        let mut scored: Vec<(f64, usize)> = Vec::new();
+        for (ci, c) in level.iter().enumerate() {
+            let rep = c
+                .members
+                .iter()
+                .map(|&m| m as usize)
+                .filter(|&m| usable(m))
+                .min_by(|&a, &b| {
+                    let da = (model.surface[a].position - c.position).norm();
+                    let db = (model.surface[b].position - c.position).norm();
+                    da.total_cmp(&db).then(a.cmp(&b))
+                });
+            let Some(rep) = rep else { continue };
+            if state.seen[rep] != Visit::None {
+                continue;
+            }
+            let before = state.out.len();
+            state.p1_rotations(rep, Visit::Coarse);
+            scored.push((group_score(&state.out[before..], &bound), ci));
+        }
+        // Stage 2: all members of the most promising group voxels; past
+        // `refine_c` (up to `max_refine_c`), go on down the list only while
+        // the next group's score is below the best F reached from where the
+        // base stands so far (IK run lazily, in order of the bound, and
+        // kept for the reachability phase).
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (n, &(score, ci)) in scored.iter().enumerate() {
+            if n >= cfg.max_refine_c.max(cfg.refine_c) {
+                break;
+            }
+            if n >= cfg.refine_c && score >= here.best(&state.out, reach, world_from_base) {
+                break;
+            }
+            for &m in &level[ci].members {
+                let m = m as usize;
+                if usable(m) && !state.visited(m) {
+                    state.p1(m);
+                }
+            }
+        }
+        if state.out.iter().any(|c| c.rejected.is_none()) {
+            break;
+        }
+    }
+    // No group gave a feasible grasp: fall back to the remaining level-A
+    // voxels.
+    if state.out.iter().all(|c| c.rejected.is_some()) {
+        for k in 0..model.surface.len() {
+            if usable(k) && !state.visited(k) {
+                state.p1(k);
+            }
+        }
+        return true;
+    }
+    false
+}
+
+/// Reachability by branch and bound on F: a candidate's bound is
+/// w1 F1 + w2 F2 until its IK from where the base stands is known; if that
+/// fails its bound rises to + w3 c3 (a base move costs at least c3) and the
+/// base placement runs only if it is popped again. Candidates whose bound
+/// cannot beat the best F found need no IK at all. Sets each candidate's
+/// F3, F, base and flip, or rejects it as unreachable; returns the IK
+/// checks run (beyond those `here` already counted).
+fn reach_by_branch_and_bound(
+    all: &mut [Candidate],
+    here: &HereReach,
+    reach: &Reach,
+    world_from_base: &Iso3,
+    ctx: &RobotContext,
+    cfg: &PlannerConfig,
+) -> usize {
+    let mut heap: BinaryHeap<Reverse<(Key, u8)>> = BinaryHeap::new();
+    for (i, c) in all.iter().enumerate() {
+        if c.rejected.is_none() {
+            heap.push(Reverse((Key(c.f_lower, !c.arm_aligned, i), 0)));
+        }
+    }
+    let mut best_f = f64::INFINITY;
+    let mut ik_checks = 0;
+    let mut placements = 0;
+    // The base must come at least this close: travel >= distance beyond reach.
+    let shoulder_w = ctx.base.to_iso3() * crate::math::Point3::from(ctx.model.shoulder_in_base());
+    let min_travel = |g: &Grasp| {
+        let d = (Vec3::from(g.world_from_tcp.translation.vector) - shoulder_w.coords).norm();
+        (d - ctx.model.max_reach_m()).max(0.0)
+    };
+    while let Some(Reverse((Key(bound, aligned, i), stage))) = heap.pop() {
+        if bound >= best_f {
+            break;
+        }
+        let c = &mut all[i];
+        if stage == 0 {
+            let known = here.known.get(i).copied().flatten();
+            if known.is_none() {
+                ik_checks += 1;
+            }
+            let r = known.unwrap_or_else(|| reach.reaches(world_from_base, &c.grasp));
+            if let Some(fl) = r {
+                c.f3 = Some(0.0);
+                c.f = Some(c.f_lower);
+                c.flipped = fl;
+                best_f = best_f.min(c.f_lower);
+            } else if ctx.map.is_some() {
+                let b =
+                    c.f_lower + cfg.w3 * (cfg.c3 + min_travel(&c.grasp) / cfg.base_move_scale_m);
+                heap.push(Reverse((Key(b, aligned, i), 1)));
+            } else {
+                c.rejected = Some(Rejection::Unreachable);
+            }
+        } else {
+            if placements >= cfg.max_base_placements {
+                continue;
+            }
+            ik_checks += 1;
+            placements += 1;
+            match reach.placed(&c.grasp) {
+                Some((f3, base, fl)) => {
+                    c.f3 = Some(f3);
+                    c.f = Some(c.f_lower + cfg.w3 * f3);
+                    c.base = Some(base);
+                    c.flipped = fl;
+                    best_f = best_f.min(c.f_lower + cfg.w3 * f3);
+                }
+                None => c.rejected = Some(Rejection::Unreachable),
+            }
+        }
+    }
+    ik_checks
 }
 
 /// How promising a group voxel is, from its representative's candidates:
@@ -763,6 +768,38 @@ enum Visit {
     Coarse,
     /// At every rotation.
     Full,
+}
+
+impl<'a> Eval<'a> {
+    /// The evaluator's state before any P1: pad area in voxels, the solid
+    /// model's columns, centre of mass and height.
+    fn new(model: &'a VoxelModel, ctx: &'a RobotContext<'a>, cfg: &'a PlannerConfig) -> Self {
+        let g = ctx.model.gripper;
+        let v = model.voxel_m;
+        let pad_vox = (g.pad_width_m * g.pad_length_m / (v * v)).max(1.0);
+        let s_min = (cfg.min_pad_fraction * pad_vox).ceil() as usize;
+        let solid = model.solid_centres();
+        let (lo, hi) = solid
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.z), hi.max(p.z))
+            });
+        Eval {
+            model,
+            ctx,
+            cfg,
+            s0: cfg.s0_fraction * 2.0 * pad_vox,
+            s_min: s_min.max(1),
+            solid_columns: solid_columns(&solid, v),
+            com: crate::math::Point3::from(
+                solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64,
+            ),
+            height: (hi - lo + v).max(v),
+            out: Vec::new(),
+            p1_visited: 0,
+            seen: vec![Visit::None; model.surface.len()],
+        }
+    }
 }
 
 impl Eval<'_> {
