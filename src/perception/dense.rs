@@ -1588,69 +1588,244 @@ pub fn fill_solid(
     cameras: &[Iso3],
     silhouette_fraction: f64,
 ) -> Vec<[i32; 3]> {
-    if surface.is_empty() {
+    let Some(grid) = CarveGrid::around(surface, origin, voxel_m, support_z) else {
         return Vec::new();
-    }
-    let v = voxel_m;
-    let mut lo = [i32::MAX; 3];
-    let mut hi = [i32::MIN; 3];
-    for s in surface {
-        for a in 0..3 {
-            lo[a] = lo[a].min(s.index[a] - 1);
-            hi[a] = hi[a].max(s.index[a] + 1);
-        }
-    }
-    if let Some(z) = support_z {
-        // Nothing below the support: first cell whose centre is above it.
-        let kz = ((z - origin.z) / v - 0.5).ceil() as i32;
-        lo[2] = lo[2].max(kz);
-    }
-    if (0..3).any(|a| lo[a] > hi[a]) {
-        return Vec::new();
-    }
-    let dims = [0, 1, 2].map(|a| (hi[a] - lo[a] + 1) as usize);
-    let lin = |i: [i32; 3]| {
-        ((i[2] - lo[2]) as usize * dims[1] + (i[1] - lo[1]) as usize) * dims[0]
-            + (i[0] - lo[0]) as usize
     };
-    let inside = |i: [i32; 3]| (0..3).all(|a| i[a] >= lo[a] && i[a] <= hi[a]);
-    let centre = |i: [i32; 3]| {
-        Vector3::new(
-            origin.x + (i[0] as f64 + 0.5) * v,
-            origin.y + (i[1] as f64 + 0.5) * v,
-            origin.z + (i[2] as f64 + 0.5) * v,
-        )
-    };
-    let mut carved = vec![false; dims[0] * dims[1] * dims[2]];
+    let n = grid.len();
+    let mut carved = vec![false; n];
     // Per cell: views that see it, and views where it is outside the
     // silhouette.
-    let mut views = vec![0u16; carved.len()];
-    let mut outs = vec![0u16; carved.len()];
+    let mut views = vec![0u16; n];
+    let mut outs = vec![0u16; n];
     // The surface voxel in each cell (usize::MAX: none), a dense grid
     // (the loops below look cells up per camera).
-    let mut surf_at = vec![usize::MAX; carved.len()];
-    for (n, s) in surface.iter().enumerate() {
-        if inside(s.index) {
-            surf_at[lin(s.index)] = n;
+    let mut surf_at = vec![usize::MAX; n];
+    for (i, s) in surface.iter().enumerate() {
+        if grid.inside(s.index) {
+            surf_at[grid.lin(s.index)] = i;
         }
     }
-    // Silhouette carving on quarter-resolution masks.
-    const SUB: f64 = 4.0;
-    let (mw, mh) = (
-        (k.width as f64 / SUB).ceil() as usize,
-        (k.height as f64 / SUB).ceil() as usize,
-    );
     for cam in cameras {
-        let cfw = cam.inverse();
+        let cam_from_world = cam.inverse();
+        let mask = SilhouetteMask::of(surface, &cam_from_world, k, voxel_m);
+        grid.vote_silhouette(&mask, &cam_from_world, k, &surf_at, &mut views, &mut outs);
+        grid.carve_free_space(surface, cam, &surf_at, &mut carved);
+    }
+    // An incomplete surface has an incomplete silhouette: a cell is carved
+    // by silhouettes only when it is outside them in at least this
+    // fraction of the views that see it.
+    for (li, c) in carved.iter_mut().enumerate() {
+        if views[li] > 0 && outs[li] as f64 >= silhouette_fraction * views[li] as f64 {
+            *c = true;
+        }
+    }
+    let (lo, hi) = (grid.lo, grid.hi);
+    let mut solid = Vec::new();
+    for z in lo[2]..=hi[2] {
+        for y in lo[1]..=hi[1] {
+            for x in lo[0]..=hi[0] {
+                let i = [x, y, z];
+                let li = grid.lin(i);
+                let keep = match surf_at[li] {
+                    usize::MAX => !carved[li],
+                    n => {
+                        (grid.centre(i) - surface[n].position.coords).dot(&surface[n].normal) <= 0.0
+                    }
+                };
+                if keep {
+                    solid.push(i);
+                }
+            }
+        }
+    }
+    solid
+}
+
+/// The box of voxel cells [`fill_solid`] carves: the surface's bounds
+/// grown by one cell, nothing below the support.
+struct CarveGrid {
+    /// Lowest and highest voxel index per axis (inclusive).
+    lo: [i32; 3],
+    hi: [i32; 3],
+    /// Cells per axis.
+    dims: [usize; 3],
+    /// Model origin (corner of voxel [0, 0, 0]), world frame, m.
+    origin: Point3,
+    /// Voxel size, m.
+    voxel_m: f64,
+}
+
+impl CarveGrid {
+    /// The grid around `surface`; None when it is empty or lies wholly
+    /// below the support height `support_z` (world z, m).
+    fn around(
+        surface: &[SurfaceVoxel],
+        origin: &Point3,
+        voxel_m: f64,
+        support_z: Option<f64>,
+    ) -> Option<Self> {
+        if surface.is_empty() {
+            return None;
+        }
+        let mut lo = [i32::MAX; 3];
+        let mut hi = [i32::MIN; 3];
+        for s in surface {
+            for a in 0..3 {
+                lo[a] = lo[a].min(s.index[a] - 1);
+                hi[a] = hi[a].max(s.index[a] + 1);
+            }
+        }
+        if let Some(z) = support_z {
+            // Nothing below the support: first cell whose centre is above it.
+            let kz = ((z - origin.z) / voxel_m - 0.5).ceil() as i32;
+            lo[2] = lo[2].max(kz);
+        }
+        if (0..3).any(|a| lo[a] > hi[a]) {
+            return None;
+        }
+        let dims = [0, 1, 2].map(|a| (hi[a] - lo[a] + 1) as usize);
+        Some(CarveGrid {
+            lo,
+            hi,
+            dims,
+            origin: *origin,
+            voxel_m,
+        })
+    }
+
+    fn len(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+
+    /// Linear index of cell `i` (x fastest).
+    fn lin(&self, i: [i32; 3]) -> usize {
+        let (lo, dims) = (self.lo, self.dims);
+        ((i[2] - lo[2]) as usize * dims[1] + (i[1] - lo[1]) as usize) * dims[0]
+            + (i[0] - lo[0]) as usize
+    }
+
+    fn inside(&self, i: [i32; 3]) -> bool {
+        (0..3).all(|a| i[a] >= self.lo[a] && i[a] <= self.hi[a])
+    }
+
+    /// Centre of cell `i`, world frame, m.
+    fn centre(&self, i: [i32; 3]) -> Vector3<f64> {
+        let (o, v) = (self.origin, self.voxel_m);
+        Vector3::new(
+            o.x + (i[0] as f64 + 0.5) * v,
+            o.y + (i[1] as f64 + 0.5) * v,
+            o.z + (i[2] as f64 + 0.5) * v,
+        )
+    }
+
+    /// Counts, per non-surface cell, the views that see it (`views`) and
+    /// those where it falls outside the silhouette (`outs`).
+    fn vote_silhouette(
+        &self,
+        mask: &SilhouetteMask,
+        cam_from_world: &Iso3,
+        k: &Intrinsics,
+        surf_at: &[usize],
+        views: &mut [u16],
+        outs: &mut [u16],
+    ) {
+        let (lo, hi) = (self.lo, self.hi);
+        // The cell centres in the camera frame, stepped along x.
+        let step_x = cam_from_world.rotation * Vector3::new(self.voxel_m, 0.0, 0.0);
+        for z in lo[2]..=hi[2] {
+            for y in lo[1]..=hi[1] {
+                let row = self.lin([lo[0], y, z]);
+                let mut pc = cam_from_world * Point3::from(self.centre([lo[0], y, z]));
+                for xi in 0..self.dims[0] {
+                    let li = row + xi;
+                    let here = pc;
+                    pc += step_x;
+                    if surf_at[li] != usize::MAX {
+                        continue;
+                    }
+                    let Some(uv) = k.project(&here) else { continue };
+                    if here.z <= 0.0 || !k.contains(uv) {
+                        continue;
+                    }
+                    if let Some(out) = mask.outside_at(uv) {
+                        views[li] += 1;
+                        if out {
+                            outs[li] += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Free-space carving along the rays from the surface voxels facing the
+    /// camera at `world_from_cam` towards it: cells in front of a voxel's
+    /// surface on such a ray are empty.
+    fn carve_free_space(
+        &self,
+        surface: &[SurfaceVoxel],
+        world_from_cam: &Iso3,
+        surf_at: &[usize],
+        carved: &mut [bool],
+    ) {
+        let v = self.voxel_m;
+        let cc = world_from_cam.translation.vector;
+        for s in surface {
+            let to_cam = cc - s.position.coords;
+            let dist = to_cam.norm();
+            let dir = to_cam / dist.max(1e-12);
+            if s.normal.dot(&dir) < 0.2 {
+                continue;
+            }
+            let mut t = 0.5 * v;
+            while t < dist {
+                let p = s.position.coords + dir * t;
+                let i = index_of(&Point3::from(p), &self.origin, v);
+                if !self.inside(i) {
+                    break;
+                }
+                let li = self.lin(i);
+                if surf_at[li] == usize::MAX
+                    && (self.centre(i) - s.position.coords).dot(&s.normal) > 0.0
+                {
+                    carved[li] = true;
+                }
+                t += 0.5 * v;
+            }
+        }
+    }
+}
+
+/// The surface's silhouette in one view, on a quarter-resolution mask:
+/// each surface voxel splatted as a disc, holes filled (everything the
+/// border cannot reach is inside).
+struct SilhouetteMask {
+    /// Per mask pixel (row-major): outside the silhouette.
+    outside: Vec<bool>,
+    /// Mask width and height, pixels.
+    mw: usize,
+    mh: usize,
+}
+
+impl SilhouetteMask {
+    /// Image pixels per mask pixel.
+    const SUB: f64 = 4.0;
+
+    fn of(surface: &[SurfaceVoxel], cam_from_world: &Iso3, k: &Intrinsics, voxel_m: f64) -> Self {
+        let sub = Self::SUB;
+        let (mw, mh) = (
+            (k.width as f64 / sub).ceil() as usize,
+            (k.height as f64 / sub).ceil() as usize,
+        );
         let mut mask = vec![false; mw * mh];
         for s in surface {
-            let pc = cfw * s.position;
+            let pc = cam_from_world * s.position;
             if pc.z <= 1e-3 {
                 continue;
             }
             let Some(uv) = k.project(&pc) else { continue };
-            let rad = (k.fx * v * 0.9 / pc.z / SUB).max(0.75);
-            let (cx, cy) = (uv[0] / SUB, uv[1] / SUB);
+            let rad = (k.fx * voxel_m * 0.9 / pc.z / sub).max(0.75);
+            let (cx, cy) = (uv[0] / sub, uv[1] / sub);
             let (x0, x1) = ((cx - rad).floor().max(0.0), (cx + rad).ceil());
             let (y0, y1) = ((cy - rad).floor().max(0.0), (cy + rad).ceil());
             let mut y = y0 as usize;
@@ -1666,126 +1841,65 @@ pub fn fill_solid(
                 y += 1;
             }
         }
-        // Fill holes: everything the border cannot reach is inside.
-        let mut outside = vec![false; mw * mh];
-        let mut q: Vec<usize> = Vec::new();
-        for x in 0..mw {
-            for y in [0, mh - 1] {
-                let i = y * mw + x;
-                if !mask[i] && !outside[i] {
-                    outside[i] = true;
-                    q.push(i);
-                }
-            }
+        SilhouetteMask {
+            outside: flood_from_border(&mask, mw, mh),
+            mw,
+            mh,
         }
-        for y in 0..mh {
-            for x in [0, mw - 1] {
-                let i = y * mw + x;
-                if !mask[i] && !outside[i] {
-                    outside[i] = true;
-                    q.push(i);
-                }
-            }
-        }
-        while let Some(i) = q.pop() {
-            let (x, y) = (i % mw, i / mw);
-            let mut push = |j: usize| {
-                if !mask[j] && !outside[j] {
-                    outside[j] = true;
-                    q.push(j);
-                }
-            };
-            if x > 0 {
-                push(i - 1);
-            }
-            if x + 1 < mw {
-                push(i + 1);
-            }
-            if y > 0 {
-                push(i - mw);
-            }
-            if y + 1 < mh {
-                push(i + mw);
-            }
-        }
-        // The cell centres in the camera frame, stepped along x.
-        let step_x = cfw.rotation * Vector3::new(v, 0.0, 0.0);
-        for z in lo[2]..=hi[2] {
-            for y in lo[1]..=hi[1] {
-                let row = lin([lo[0], y, z]);
-                let mut pc = cfw * Point3::from(centre([lo[0], y, z]));
-                for xi in 0..dims[0] {
-                    let li = row + xi;
-                    let here = pc;
-                    pc += step_x;
-                    if surf_at[li] != usize::MAX {
-                        continue;
-                    }
-                    let Some(uv) = k.project(&here) else { continue };
-                    if here.z <= 0.0 || !k.contains(uv) {
-                        continue;
-                    }
-                    let (mx, my) = ((uv[0] / SUB) as usize, (uv[1] / SUB) as usize);
-                    if mx < mw && my < mh {
-                        views[li] += 1;
-                        if outside[my * mw + mx] {
-                            outs[li] += 1;
-                        }
-                    }
-                }
-            }
-        }
-        // Free-space carving along rays to the surface voxels facing this
-        // camera.
-        let cc = cam.translation.vector;
-        for s in surface {
-            let to_cam = cc - s.position.coords;
-            let dist = to_cam.norm();
-            let dir = to_cam / dist.max(1e-12);
-            if s.normal.dot(&dir) < 0.2 {
-                continue;
-            }
-            let mut t = 0.5 * v;
-            while t < dist {
-                let p = s.position.coords + dir * t;
-                let i = index_of(&Point3::from(p), origin, v);
-                if !inside(i) {
-                    break;
-                }
-                let li = lin(i);
-                if surf_at[li] == usize::MAX && (centre(i) - s.position.coords).dot(&s.normal) > 0.0
-                {
-                    carved[li] = true;
-                }
-                t += 0.5 * v;
+    }
+
+    /// Whether image pixel `uv` lies outside the silhouette; None off the mask.
+    fn outside_at(&self, uv: [f64; 2]) -> Option<bool> {
+        let (mx, my) = ((uv[0] / Self::SUB) as usize, (uv[1] / Self::SUB) as usize);
+        (mx < self.mw && my < self.mh).then(|| self.outside[my * self.mw + mx])
+    }
+}
+
+/// The pixels of a `mw` x `mh` mask (row-major) that the border reaches
+/// through pixels the mask leaves false (4-connected).
+fn flood_from_border(mask: &[bool], mw: usize, mh: usize) -> Vec<bool> {
+    let mut outside = vec![false; mw * mh];
+    let mut q: Vec<usize> = Vec::new();
+    for x in 0..mw {
+        for y in [0, mh - 1] {
+            let i = y * mw + x;
+            if !mask[i] && !outside[i] {
+                outside[i] = true;
+                q.push(i);
             }
         }
     }
-    // An incomplete surface has an incomplete silhouette: a cell is carved
-    // by silhouettes only when it is outside them in at least this
-    // fraction of the views that see it.
-    for (li, c) in carved.iter_mut().enumerate() {
-        if views[li] > 0 && outs[li] as f64 >= silhouette_fraction * views[li] as f64 {
-            *c = true;
-        }
-    }
-    let mut solid = Vec::new();
-    for z in lo[2]..=hi[2] {
-        for y in lo[1]..=hi[1] {
-            for x in lo[0]..=hi[0] {
-                let i = [x, y, z];
-                let li = lin(i);
-                let keep = match surf_at[li] {
-                    usize::MAX => !carved[li],
-                    n => (centre(i) - surface[n].position.coords).dot(&surface[n].normal) <= 0.0,
-                };
-                if keep {
-                    solid.push(i);
-                }
+    for y in 0..mh {
+        for x in [0, mw - 1] {
+            let i = y * mw + x;
+            if !mask[i] && !outside[i] {
+                outside[i] = true;
+                q.push(i);
             }
         }
     }
-    solid
+    while let Some(i) = q.pop() {
+        let (x, y) = (i % mw, i / mw);
+        let mut push = |j: usize| {
+            if !mask[j] && !outside[j] {
+                outside[j] = true;
+                q.push(j);
+            }
+        };
+        if x > 0 {
+            push(i - 1);
+        }
+        if x + 1 < mw {
+            push(i + 1);
+        }
+        if y > 0 {
+            push(i - mw);
+        }
+        if y + 1 < mh {
+            push(i + mw);
+        }
+    }
+    outside
 }
 
 /// Surface voxels on the unseen boundary of `solid` (see
