@@ -209,39 +209,7 @@ impl RobotModel {
             Ok(out)
         };
         let tcp_raw = raw_path(&names.tcp_link)?;
-        let mut arm_joints = Vec::new();
-        let mut limits = Vec::new();
-        for j in &tcp_raw {
-            match j.joint_type {
-                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                    let (lo, hi) = if matches!(j.joint_type, urdf_rs::JointType::Continuous) {
-                        (-std::f64::consts::PI, std::f64::consts::PI)
-                    } else {
-                        (j.limit.lower, j.limit.upper)
-                    };
-                    if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                        return Err(err(format!(
-                            "joint '{}' has impossible limits [{lo}, {hi}]",
-                            j.name
-                        )));
-                    }
-                    let vel = if j.limit.velocity > 0.0 { j.limit.velocity } else { 1.0 };
-                    arm_joints.push(j.name.clone());
-                    limits.push(JointLimits {
-                        lower: lo,
-                        upper: hi,
-                        velocity: vel,
-                    });
-                }
-                urdf_rs::JointType::Fixed => {}
-                ref t => {
-                    return Err(err(format!(
-                        "joint '{}' on the arm chain is {t:?}; only revolute, continuous and fixed joints are supported there",
-                        j.name
-                    )))
-                }
-            }
-        }
+        let (arm_joints, limits) = arm_chain(&tcp_raw, &err)?;
         if arm_joints.len() < 3 {
             return Err(err(format!(
                 "the chain from '{root}' to '{}' has {} moving joints; an arm needs at least 3",
@@ -278,18 +246,7 @@ impl RobotModel {
             raw_path(link)?;
         }
         let (max_open, pad_travel, pad_box) = gripper_joints(&urdf, names, &err)?;
-        let base_box = urdf
-            .links
-            .iter()
-            .find(|l| l.name == root)
-            .and_then(|l| {
-                l.collision.iter().find_map(|c| match &c.geometry {
-                    urdf_rs::Geometry::Box { size } => Some([size.0[0] / 2.0, size.0[1] / 2.0]),
-                    urdf_rs::Geometry::Cylinder { radius, .. } => Some([*radius, *radius]),
-                    _ => None,
-                })
-            })
-            .unwrap_or([0.2, 0.2]);
+        let base_box = base_half_extents(&urdf, &root);
         let mut model = RobotModel {
             path: path.to_path_buf(),
             names: names.clone(),
@@ -499,6 +456,65 @@ impl RobotModel {
         }
         t.translation.vector
     }
+}
+
+/// The moving joints of the arm chain `tcp_raw` (root to tcp), with their
+/// limits: revolute and continuous joints (continuous ones get
+/// [-pi, pi]); fixed joints are skipped, any other type is an error.
+fn arm_chain(
+    tcp_raw: &[&urdf_rs::Joint],
+    err: &dyn Fn(String) -> RobotError,
+) -> Result<(Vec<String>, Vec<JointLimits>), RobotError> {
+    let mut arm_joints = Vec::new();
+    let mut limits = Vec::new();
+    for j in tcp_raw {
+        match j.joint_type {
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                let (lo, hi) = if matches!(j.joint_type, urdf_rs::JointType::Continuous) {
+                    (-std::f64::consts::PI, std::f64::consts::PI)
+                } else {
+                    (j.limit.lower, j.limit.upper)
+                };
+                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                    return Err(err(format!(
+                        "joint '{}' has impossible limits [{lo}, {hi}]",
+                        j.name
+                    )));
+                }
+                let vel = if j.limit.velocity > 0.0 { j.limit.velocity } else { 1.0 };
+                arm_joints.push(j.name.clone());
+                limits.push(JointLimits {
+                    lower: lo,
+                    upper: hi,
+                    velocity: vel,
+                });
+            }
+            urdf_rs::JointType::Fixed => {}
+            ref t => {
+                return Err(err(format!(
+                    "joint '{}' on the arm chain is {t:?}; only revolute, continuous and fixed joints are supported there",
+                    j.name
+                )))
+            }
+        }
+    }
+    Ok((arm_joints, limits))
+}
+
+/// Half extents (x, y, m) of the root link's first box or cylinder
+/// collision, the base footprint; 0.2 m x 0.2 m when it has none.
+fn base_half_extents(urdf: &urdf_rs::Robot, root: &str) -> [f64; 2] {
+    urdf.links
+        .iter()
+        .find(|l| l.name == root)
+        .and_then(|l| {
+            l.collision.iter().find_map(|c| match &c.geometry {
+                urdf_rs::Geometry::Box { size } => Some([size.0[0] / 2.0, size.0[1] / 2.0]),
+                urdf_rs::Geometry::Cylinder { radius, .. } => Some([*radius, *radius]),
+                _ => None,
+            })
+        })
+        .unwrap_or([0.2, 0.2])
 }
 
 /// The gripper's joints and pad in `urdf`: the opening (the fingers'
