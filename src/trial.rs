@@ -161,7 +161,7 @@ pub enum TrialError {
     Config(String),
     /// The robot log could not be written.
     #[error("record: {0}")]
-    Record(String),
+    Record(#[from] crate::robot::log::LogError),
 }
 
 /// Wall time per stage, added up under each name.
@@ -198,20 +198,17 @@ fn run_inner(scene: &Scene, opts: &TrialOptions, out: &mut Outcome) -> Result<()
     let mut clock = StageClock(Instant::now());
     let mut res = episode_in(&scene, opts, &mut robot, out, &mut clock);
     if let Some(Err(e)) = robot.finish_log() {
-        res = res.and(Err(TrialError::Record(e.to_string())));
+        res = res.and(Err(TrialError::Record(e)));
     }
     out.sim_steps = robot.sim().steps();
     out.sim_time_s = robot.sim().time_s();
     if let Some(dir) = &opts.artifacts {
         let poses = crate::render::BodyPoses::from_sim(robot.sim());
         let r = camera_in(&scene, &mut robot)
-            .map_err(|e| e.to_string())
+            .map_err(ArtifactError::from)
             .and_then(|c| {
                 let cam = crate::sweep::overview_camera(&scene, 640, 480);
-                c.renderer
-                    .render(&c.world, &poses, &cam, None)
-                    .map(|f| f.image.rgb)
-                    .map_err(|e| e.to_string())
+                Ok(c.renderer.render(&c.world, &poses, &cam, None)?.image.rgb)
             });
         save_artifact(out, dir, "lift.png", r);
         clock.lap(out, "images");
@@ -275,7 +272,7 @@ fn episode_in(
     clock.lap(out, "settle");
     let task = scene.task();
     if let Some(dir) = &opts.record {
-        robot.start_log(start_record(dir, scene, &task, opts, robot).map_err(TrialError::Record)?);
+        robot.start_log(start_record(dir, scene, &task, opts, robot)?);
     }
     let target = &scene.objects[0];
     // Candidate grasps (with the base pose each needs), best first.
@@ -323,9 +320,9 @@ fn episode_in(
             if let Some(dir) = &opts.artifacts {
                 let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.0).collect();
                 let r = camera_in(scene, robot)
-                    .map_err(|e| e.to_string())
+                    .map_err(ArtifactError::from)
                     .and_then(|c| {
-                        crate::reconstruction::model_image(
+                        Ok(crate::reconstruction::model_image(
                             scene,
                             &mut c.renderer,
                             &c.world,
@@ -333,8 +330,7 @@ fn episode_in(
                             observed,
                             &top,
                             eye,
-                        )
-                        .map_err(|e| e.to_string())
+                        )?)
                     });
                 save_artifact(out, dir, "model.png", r);
                 clock.lap(out, "images");
@@ -415,17 +411,29 @@ fn start_record(
     task: &crate::task::Task,
     opts: &TrialOptions,
     robot: &TrialRobot,
-) -> Result<crate::robot::log::LogWriter, String> {
+) -> Result<crate::robot::log::LogWriter, crate::robot::log::LogError> {
     use crate::robot::interface::{Clock, JointTrajectoryClient};
-    use crate::robot::log::{LogHeader, LogWriter, FORMAT, VERSION};
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    use crate::robot::log::{LogError, LogHeader, LogWriter, FORMAT, VERSION};
+    let io = |path: &std::path::Path, reason: String| LogError::Io {
+        path: path.to_path_buf(),
+        reason,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e.to_string()))?;
     let urdf = dir.join("robot.urdf");
-    std::fs::copy(&scene.robot.model.path, &urdf)
-        .map_err(|e| format!("copying the URDF to {}: {e}", urdf.display()))?;
+    std::fs::copy(&scene.robot.model.path, &urdf).map_err(|e| {
+        io(
+            &urdf,
+            format!("copying {}: {e}", scene.robot.model.path.display()),
+        )
+    })?;
     let brain = crate::replay::BrainRecord {
         voxel_m: opts.voxel_m,
         planner: opts.planner,
         planner_config: opts.planner_config.clone(),
+    };
+    let header_path = dir.join("log.json");
+    let to_json = |what: &str, v: Result<serde_json::Value, serde_json::Error>| {
+        v.map_err(|e| io(&header_path, format!("serialising the {what}: {e}")))
     };
     let header = LogHeader {
         format: FORMAT.into(),
@@ -433,11 +441,13 @@ fn start_record(
         dt_s: robot.dt_s(),
         start_s: robot.time_s(),
         joint_names: robot.joint_names(),
-        task: serde_json::to_value(task.record(std::path::Path::new("robot.urdf")))
-            .map_err(|e| e.to_string())?,
-        brain: serde_json::to_value(brain).map_err(|e| e.to_string())?,
+        task: to_json(
+            "task",
+            serde_json::to_value(task.record(std::path::Path::new("robot.urdf"))),
+        )?,
+        brain: to_json("brain settings", serde_json::to_value(brain))?,
     };
-    LogWriter::create(dir, &header).map_err(|e| e.to_string())
+    LogWriter::create(dir, &header)
 }
 
 /// The trial robot's wrist camera, made on first use (the shared GPU,
@@ -449,18 +459,42 @@ fn camera_in<'a>(
     robot.camera_or_try_insert(|| SimCamera::new(scene))
 }
 
+/// Why a report image of a trial is missing.
+#[derive(Debug, thiserror::Error)]
+enum ArtifactError {
+    /// The wrist camera (renderer) could not be made.
+    #[error("{0}")]
+    Setup(#[from] crate::body::SetupError),
+    /// The frame could not be rendered.
+    #[error("{0}")]
+    Render(#[from] crate::render::RenderError),
+    /// The reconstruction kept no frames to draw.
+    #[error("no frames")]
+    NoFrames,
+    /// The image could not be written.
+    #[error("{path}: {reason}")]
+    Write {
+        path: std::path::PathBuf,
+        reason: String,
+    },
+}
+
 /// Saves one report image of a trial; the file (or why not) goes into
 /// `out.artifacts`. Never fails the trial.
 fn save_artifact(
     out: &mut Outcome,
     dir: &std::path::Path,
     name: &str,
-    img: Result<image::RgbImage, String>,
+    img: Result<image::RgbImage, ArtifactError>,
 ) {
     let p = dir.join(name);
+    let write = |path: &std::path::Path, reason: String| ArtifactError::Write {
+        path: path.to_path_buf(),
+        reason,
+    };
     let r = img.and_then(|img| {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        img.save(&p).map_err(|e| format!("{}: {e}", p.display()))
+        std::fs::create_dir_all(dir).map_err(|e| write(dir, e.to_string()))?;
+        img.save(&p).map_err(|e| write(&p, e.to_string()))
     });
     out.artifacts.push(match r {
         Ok(()) => name.to_string(),
@@ -514,7 +548,7 @@ fn reconstructed_model(
     out.reconstruction = Some(run.summary(&scene.name, t0.elapsed().as_secs_f64()));
     if let Some(dir) = &opts.artifacts {
         let mid = run.observation.captures.len() / 2;
-        let img = run.tracks_image(mid).ok_or_else(|| "no frames".to_string());
+        let img = run.tracks_image(mid).ok_or(ArtifactError::NoFrames);
         save_artifact(out, dir, "tracks.png", img);
     }
     let eye = run

@@ -37,12 +37,28 @@ pub fn centroid(mesh: &TriMesh) -> Point3 {
     Point3::from(c / v)
 }
 
+/// Why there is no oracle grasp.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OracleError {
+    /// The mesh has no triangles or vertices.
+    #[error("the mesh has no surface")]
+    NoSurface,
+    /// No horizontal closing direction fits the open jaws.
+    #[error(
+        "no horizontal direction across which the object fits the {max_opening_mm:.0} mm jaws"
+    )]
+    TooWide {
+        /// The gripper's largest opening, mm.
+        max_opening_mm: f64,
+    },
+}
+
 /// Computes the oracle grasp for `mesh` posed at `world_from_object`.
 pub fn oracle_grasp(
     mesh: &TriMesh,
     world_from_object: &Iso3,
     gripper: &GripperGeometry,
-) -> Result<Grasp, String> {
+) -> Result<Grasp, OracleError> {
     let mut rng = ChaCha8Rng::seed_from_u64(0x0_5ac1e);
     let pts: Vec<Point3> = mesh
         .sample_surface(6000, &mut rng)
@@ -51,7 +67,7 @@ pub fn oracle_grasp(
         .chain(mesh.positions.iter().map(|p| world_from_object * p))
         .collect();
     if pts.is_empty() {
-        return Err("the mesh has no surface".into());
+        return Err(OracleError::NoSurface);
     }
     let com = world_from_object * centroid(mesh);
     let bottom = pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
@@ -110,11 +126,8 @@ pub fn oracle_grasp(
             }
         }
     }
-    let (_, z, width, mid, d) = best.ok_or_else(|| {
-        format!(
-            "no horizontal direction across which the object fits the {:.0} mm jaws",
-            gripper.max_opening_m * 1e3
-        )
+    let (_, z, width, mid, d) = best.ok_or(OracleError::TooWide {
+        max_opening_mm: gripper.max_opening_m * 1e3,
     })?;
     let zc = Vec3::new(0.0, 0.0, -1.0);
     let y = d;

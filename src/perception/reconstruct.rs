@@ -871,7 +871,7 @@ pub fn reconstruct(input: &ReconstructInput, cfg: &ReconstructConfig) -> SparseM
     }
 
     if let Err(why) = sequential(&mut st, input, cfg, &mut report) {
-        let mut m = SparseModel::failed(ReconStatus::Diverged(why), n, report);
+        let mut m = SparseModel::failed(ReconStatus::Diverged(why.to_string()), n, report);
         m.report.total_ms = t_all.elapsed().as_secs_f64() * 1e3;
         return m;
     }
@@ -1135,6 +1135,18 @@ fn best_initial(
     best.filter(|b| b.0.is_finite()).map(|(_, c, r)| (c, r))
 }
 
+/// Why the sequential stage stopped: a run of frames, longer than
+/// [`ReconstructConfig::max_unposed_run`], whose cameras could not be found.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "frames {first}..={last}: too few tracked points with known 3-D position to find the camera"
+)]
+struct UnposedRun {
+    /// First and last frame of the run.
+    first: usize,
+    last: usize,
+}
+
 /// The sequential reconstruction (paper 4.3): each further frame's pose
 /// from the points it sees (with the FK prior), new points by motion
 /// stereo, a windowed bundle adjustment every `window_every` frames. Err:
@@ -1144,7 +1156,7 @@ fn sequential(
     input: &ReconstructInput,
     cfg: &ReconstructConfig,
     report: &mut ReconReport,
-) -> Result<(), String> {
+) -> Result<(), UnposedRun> {
     let (k, n) = (input.intrinsics, input.frames);
     let t_seq = Instant::now();
     let mut order: Vec<usize> = Vec::new();
@@ -1197,10 +1209,10 @@ fn sequential(
             unposed_run += 1;
             if unposed_run > cfg.max_unposed_run {
                 report.sequential_ms = t_seq.elapsed().as_secs_f64() * 1e3;
-                return Err(format!(
-                    "frames {}..={f}: too few tracked points with known 3-D position to find the camera",
-                    f + 1 - unposed_run
-                ));
+                return Err(UnposedRun {
+                    first: f + 1 - unposed_run,
+                    last: f,
+                });
             }
             continue;
         }
