@@ -9,6 +9,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use maud::{Markup, PreEscaped};
 use plotters::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
@@ -540,13 +541,6 @@ fn trial_times(r: &TrialRecord, times: &mut BTreeMap<&'static str, Vec<f64>>) {
     }
 }
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
 fn f1(x: f64) -> String {
     if x.is_finite() {
         format!("{x:.1}")
@@ -713,20 +707,8 @@ pub fn timing_svg(s: &Summary) -> Result<String, ReportError> {
 
 /// Standard base64 (RFC 4648, with padding).
 pub fn base64(data: &[u8]) -> String {
-    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(data.len().div_ceil(3) * 4);
-    for c in data.chunks(3) {
-        let b = [c[0], *c.get(1).unwrap_or(&0), *c.get(2).unwrap_or(&0)];
-        let n = ((b[0] as u32) << 16) | ((b[1] as u32) << 8) | b[2] as u32;
-        for k in 0..4 {
-            if k <= c.len() {
-                out.push(T[((n >> (18 - 6 * k)) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD.encode(data)
 }
 
 /// What the report shows of one (object, model): the images of its first
@@ -792,156 +774,232 @@ pub fn f_histogram_svg(title: &str, f: &[f64]) -> Result<String, ReportError> {
     Ok(out)
 }
 
+/// The page's style sheet.
+const CSS: &str = "body{font-family:sans-serif;margin:2em;max-width:1100px}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}td:first-child,th:first-child{text-align:left}figure{display:inline-block;margin:4px}";
+
 /// The self-contained HTML page.
 pub fn html(s: &Summary) -> Result<String, ReportError> {
     html_with(s, &BTreeMap::new())
 }
 
 /// The page with the per-object showcases ((object, model) -> images and
-/// F values) embedded.
+/// F values) embedded. Built with maud: the markup is checked when the
+/// crate compiles and every interpolated text is escaped.
 pub fn html_with(
     s: &Summary,
     show: &BTreeMap<(String, String), Showcase>,
 ) -> Result<String, ReportError> {
-    let mut h = String::new();
     let title = format!("graspbed report: {}", s.suites.join(", "));
-    h += &format!(
-        "<!doctype html><html><head><meta charset=\"utf-8\"><title>{}</title><style>body{{font-family:sans-serif;margin:2em;max-width:1100px}}table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}th{{background:#eee}}td:first-child,th:first-child{{text-align:left}}</style></head><body><h1>{}</h1><p>{} trials.</p>",
-        esc(&title),
-        esc(&title),
-        s.trials
-    );
+    let success_plot = PreEscaped(success_svg(s)?);
+    let timing_plot = PreEscaped(timing_svg(s)?);
+    let showcases = showcases_html(show)?;
+    let page = maud::html! {
+        (maud::DOCTYPE)
+        html {
+            head {
+                meta charset="utf-8";
+                title { (title) }
+                style { (PreEscaped(CSS)) }
+            }
+            body {
+                h1 { (title) }
+                p { (s.trials) " trials." }
+                h2 { "Success rate (95 % Wilson interval)" }
+                (success_table(s))
+                (success_plot)
+                (failures_html(s))
+                h2 { "Stage timings" }
+                table {
+                    tr { th { "stage" } th { "n" } th { "median" } th { "p90" } }
+                    @for (k, v) in &s.timings {
+                        tr { td { (k) } td { (v.n) } td { (f1(v.median)) } td { (f1(v.p90)) } }
+                    }
+                }
+                (timing_plot)
+                (reconstruction_html(s))
+                (fig9_html(s))
+                (showcases)
+            }
+        }
+    };
+    Ok(page.into_string() + "\n")
+}
+
+/// Success per object and model, the perception gap, and the totals.
+fn success_table(s: &Summary) -> Markup {
     let models: Vec<&String> = s.by_model.keys().collect();
-    h += "<h2>Success rate (95 % Wilson interval)</h2><table><tr><th>object</th>";
-    for m in &models {
-        h += &format!("<th>{}</th>", esc(m));
-    }
-    h += "<th>reconstructed - oracle</th></tr>";
-    for (o, rates) in &s.by_object {
-        h += &format!("<tr><td>{}</td>", esc(o));
-        for m in &models {
-            h += &format!(
-                "<td>{}</td>",
-                rates.get(*m).map(pct).unwrap_or_else(|| "-".into())
-            );
-        }
-        h += &format!(
-            "<td>{}</td></tr>",
-            s.perception_gap
-                .get(o)
-                .map(|g| format!("{:+.0} %", g * 100.0))
-                .unwrap_or_else(|| "-".into())
-        );
-    }
-    h += "<tr><th>all</th>";
-    for m in &models {
-        h += &format!("<th>{}</th>", pct(&s.by_model[*m]));
-    }
-    h += "<th></th></tr></table>";
-    h += &success_svg(s)?;
-    h += "<h2>Failures per stage</h2><table><tr><th>model</th><th>stage</th><th>trials</th></tr>";
-    for (m, st) in &s.failure_stages {
-        for (k, v) in st {
-            h += &format!(
-                "<tr><td>{}</td><td>{}</td><td>{v}</td></tr>",
-                esc(m),
-                esc(k)
-            );
+    maud::html! {
+        table {
+            tr {
+                th { "object" }
+                @for m in &models { th { (m) } }
+                th { "reconstructed - oracle" }
+            }
+            @for (o, rates) in &s.by_object {
+                tr {
+                    td { (o) }
+                    @for m in &models {
+                        td { (rates.get(*m).map(pct).unwrap_or_else(|| "-".into())) }
+                    }
+                    td {
+                        (s.perception_gap
+                            .get(o)
+                            .map(|g| format!("{:+.0} %", g * 100.0))
+                            .unwrap_or_else(|| "-".into()))
+                    }
+                }
+            }
+            tr {
+                th { "all" }
+                @for m in &models { th { (pct(&s.by_model[*m])) } }
+                th {}
+            }
         }
     }
-    h += "</table><h2>Failures per reason</h2><table><tr><th>reason</th><th>trials</th></tr>";
+}
+
+/// Failures per stage and per reason, and the planner score's AUC.
+fn failures_html(s: &Summary) -> Markup {
     let mut reasons: Vec<(&String, &usize)> = s.failure_reasons.iter().collect();
     reasons.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
-    for (k, v) in reasons {
-        h += &format!("<tr><td>{}</td><td>{v}</td></tr>", esc(k));
-    }
-    h += "</table><h2>Planner score against outcome</h2><p>ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information).</p><table><tr><th>model</th><th>AUC</th></tr>";
-    for (m, a) in &s.f_auc {
-        h += &format!(
-            "<tr><td>{}</td><td>{}</td></tr>",
-            esc(m),
-            a.map(|a| format!("{a:.2}"))
-                .unwrap_or_else(|| "- (needs successes and failures)".into())
-        );
-    }
-    h += "</table><h2>Stage timings</h2><table><tr><th>stage</th><th>n</th><th>median</th><th>p90</th></tr>";
-    for (k, v) in &s.timings {
-        h += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            esc(k),
-            v.n,
-            f1(v.median),
-            f1(v.p90)
-        );
-    }
-    h += "</table>";
-    h += &timing_svg(s)?;
-    h += "<h2>Reconstruction per object</h2><table><tr><th>object</th><th>n</th><th>ATE mm</th><th>|scale error| %</th><th>accuracy mm</th><th>completeness %</th><th>well-seen completeness %</th><th>completeness % by best view angle 0-45 / 45-60 / 60-75 / 75-90 deg</th><th>normal error deg</th><th>surface voxels</th><th>stations merged / observed</th></tr>";
-    for (o, r) in &s.reconstruction {
-        h += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td></tr>",
-            esc(o),
-            r.n,
-            f1(r.ate_mm),
-            f1(r.scale_error_pct),
-            f1(r.accuracy_mm),
-            f1(r.completeness_pct),
-            f1(r.completeness_well_seen_pct),
-            r.completeness_by_view_angle_pct
-                .map(f1)
-                .join(" / "),
-            f1(r.normal_error_deg),
-            f1(r.surface_voxels),
-            f1(r.stations_merged),
-            f1(r.stations)
-        );
-    }
-    h += "</table><h2>Paper Fig. 9, ours next to theirs</h2><p>Points: surface voxels planned on; candidates: hierarchical search; time A: with the hierarchy, B: without (flat). Paper: Pentium M 2.0 GHz, seconds.</p><table><tr><th>object</th><th>model</th><th>points</th><th>candidates</th><th>A ms</th><th>B ms</th><th>paper points</th><th>paper candidates</th><th>paper A s</th><th>paper B s</th></tr>";
-    for r in &s.fig9 {
-        let p = r.paper;
-        h += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            esc(&r.object),
-            esc(&r.model),
-            f1(r.points),
-            f1(r.candidates),
-            f1(r.time_a_ms),
-            f1(r.time_b_ms),
-            p.map(|p| p.0.to_string()).unwrap_or_else(|| "-".into()),
-            p.map(|p| p.1.to_string()).unwrap_or_else(|| "-".into()),
-            p.map(|p| format!("{:.2}", p.2)).unwrap_or_else(|| "-".into()),
-            p.map(|p| format!("{:.1}", p.3)).unwrap_or_else(|| "-".into()),
-        );
-    }
-    h += "</table>";
-    if !show.is_empty() {
-        h += "<h2>Per object</h2><p>For each object and model source, the first seed's trial: a wrist frame with its tracks (green trails, red: points with a 3-D position), the model planned on with the best grasps' finger planes (paper Fig. 11, left; orange: reconstructed surface voxels, grey: closure of the unseen side, blue: finger planes, the best filled), the distribution of F over the candidates (Fig. 11, right) and the scene at the end of the trial.</p>";
-        for ((o, m), sc) in show {
-            h += &format!(
-                "<h3>{} ({}): {}</h3><p>{}</p><div>",
-                esc(o),
-                esc(m),
-                if sc.success { "lifted" } else { "failed" },
-                esc(&sc.trial)
-            );
-            for (cap, png) in &sc.images {
-                h += &format!(
-                    "<figure style=\"display:inline-block;margin:4px\"><img width=\"320\" alt=\"{c}\" src=\"data:image/png;base64,{}\"><figcaption>{c}</figcaption></figure>",
-                    base64(png),
-                    c = esc(cap)
-                );
+    maud::html! {
+        h2 { "Failures per stage" }
+        table {
+            tr { th { "model" } th { "stage" } th { "trials" } }
+            @for (m, st) in &s.failure_stages {
+                @for (k, v) in st {
+                    tr { td { (m) } td { (k) } td { (v) } }
+                }
             }
-            if !sc.f_values.is_empty() {
-                h += &f_histogram_svg(
-                    &format!("F over {} candidates", sc.f_values.len()),
-                    &sc.f_values,
-                )?;
+        }
+        h2 { "Failures per reason" }
+        table {
+            tr { th { "reason" } th { "trials" } }
+            @for (k, v) in &reasons {
+                tr { td { (k) } td { (v) } }
             }
-            h += "</div>";
+        }
+        h2 { "Planner score against outcome" }
+        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information)." }
+        table {
+            tr { th { "model" } th { "AUC" } }
+            @for (m, a) in &s.f_auc {
+                tr {
+                    td { (m) }
+                    td {
+                        (a.map(|a| format!("{a:.2}"))
+                            .unwrap_or_else(|| "- (needs successes and failures)".into()))
+                    }
+                }
+            }
         }
     }
-    h += "</body></html>\n";
-    Ok(h)
+}
+
+/// The reconstruction's quality per object.
+fn reconstruction_html(s: &Summary) -> Markup {
+    maud::html! {
+        h2 { "Reconstruction per object" }
+        table {
+            tr {
+                th { "object" } th { "n" } th { "ATE mm" } th { "|scale error| %" }
+                th { "accuracy mm" } th { "completeness %" } th { "well-seen completeness %" }
+                th { "completeness % by best view angle 0-45 / 45-60 / 60-75 / 75-90 deg" }
+                th { "normal error deg" } th { "surface voxels" } th { "stations merged / observed" }
+            }
+            @for (o, r) in &s.reconstruction {
+                tr {
+                    td { (o) }
+                    td { (r.n) }
+                    td { (f1(r.ate_mm)) }
+                    td { (f1(r.scale_error_pct)) }
+                    td { (f1(r.accuracy_mm)) }
+                    td { (f1(r.completeness_pct)) }
+                    td { (f1(r.completeness_well_seen_pct)) }
+                    td { (r.completeness_by_view_angle_pct.map(f1).join(" / ")) }
+                    td { (f1(r.normal_error_deg)) }
+                    td { (f1(r.surface_voxels)) }
+                    td { (f1(r.stations_merged)) " / " (f1(r.stations)) }
+                }
+            }
+        }
+    }
+}
+
+/// The paper's Fig. 9 figures next to ours.
+fn fig9_html(s: &Summary) -> Markup {
+    let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
+    maud::html! {
+        h2 { "Paper Fig. 9, ours next to theirs" }
+        p {
+            "Points: surface voxels planned on; candidates: hierarchical search; time A: with \
+             the hierarchy, B: without (flat). Paper: Pentium M 2.0 GHz, seconds."
+        }
+        table {
+            tr {
+                th { "object" } th { "model" } th { "points" } th { "candidates" } th { "A ms" }
+                th { "B ms" } th { "paper points" } th { "paper candidates" } th { "paper A s" }
+                th { "paper B s" }
+            }
+            @for r in &s.fig9 {
+                tr {
+                    td { (r.object) }
+                    td { (r.model) }
+                    td { (f1(r.points)) }
+                    td { (f1(r.candidates)) }
+                    td { (f1(r.time_a_ms)) }
+                    td { (f1(r.time_b_ms)) }
+                    td { (or_dash(r.paper.map(|p| p.0.to_string()))) }
+                    td { (or_dash(r.paper.map(|p| p.1.to_string()))) }
+                    td { (or_dash(r.paper.map(|p| format!("{:.2}", p.2)))) }
+                    td { (or_dash(r.paper.map(|p| format!("{:.1}", p.3)))) }
+                }
+            }
+        }
+    }
+}
+
+/// The per-object showcases: images and the F histogram of each (object,
+/// model)'s first trial; nothing when there are none.
+fn showcases_html(show: &BTreeMap<(String, String), Showcase>) -> Result<Markup, ReportError> {
+    if show.is_empty() {
+        return Ok(maud::html! {});
+    }
+    let mut histograms = Vec::with_capacity(show.len());
+    for sc in show.values() {
+        histograms.push(if sc.f_values.is_empty() {
+            None
+        } else {
+            Some(PreEscaped(f_histogram_svg(
+                &format!("F over {} candidates", sc.f_values.len()),
+                &sc.f_values,
+            )?))
+        });
+    }
+    Ok(maud::html! {
+        h2 { "Per object" }
+        p {
+            "For each object and model source, the first seed's trial: a wrist frame with its \
+             tracks (green trails, red: points with a 3-D position), the model planned on with \
+             the best grasps' finger planes (paper Fig. 11, left; orange: reconstructed surface \
+             voxels, grey: closure of the unseen side, blue: finger planes, the best filled), \
+             the distribution of F over the candidates (Fig. 11, right) and the scene at the \
+             end of the trial."
+        }
+        @for (((o, m), sc), hist) in show.iter().zip(histograms) {
+            h3 { (o) " (" (m) "): " (if sc.success { "lifted" } else { "failed" }) }
+            p { (sc.trial) }
+            div {
+                @for (cap, png) in &sc.images {
+                    figure {
+                        img width="320" alt=(cap) src={ "data:image/png;base64," (base64(png)) };
+                        figcaption { (cap) }
+                    }
+                }
+                @if let Some(h) = hist { (h) }
+            }
+        }
+    })
 }
 
 /// Writes `summary.json` and `index.html` for the results in `results`
