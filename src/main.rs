@@ -583,12 +583,17 @@ fn check_cmd(a: CheckArgs) -> anyhow::Result<ExitCode> {
     let mut bad = 0;
     for f in &files {
         match scene::load(f) {
-            Ok(s) => println!(
-                "ok: {} ({} objects, robot {})",
-                f.display(),
-                s.objects.len(),
-                s.robot.model.path.display()
-            ),
+            Ok(s) => {
+                for w in s.warnings() {
+                    println!("warning: {w}");
+                }
+                println!(
+                    "ok: {} ({} objects, robot {})",
+                    f.display(),
+                    s.objects.len(),
+                    s.robot.model.path.display()
+                )
+            }
             Err(e) => {
                 println!("error: {e}");
                 bad += 1;

@@ -3,6 +3,7 @@
 //! sampling) that simulation and evaluation share. Units are whatever the
 //! file holds until [`TriMesh::scaled`] is applied; after that, metres.
 
+pub mod import;
 pub mod ply;
 pub mod shapes;
 
@@ -46,71 +47,32 @@ pub struct TriMesh {
     pub diffuse: [f32; 3],
     /// Diffuse texture image file, if any (from the MTL `map_Kd` or an override).
     pub texture: Option<PathBuf>,
+    /// The material parts, in triangle order (OBJ files: one per material
+    /// used); empty when the mesh has no materials, and then `diffuse` and
+    /// `texture` hold for all of it.
+    pub parts: Vec<MeshPart>,
+}
+
+/// A run of a mesh's triangles sharing one material.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MeshPart {
+    /// Index of its first triangle in [`TriMesh::indices`].
+    pub first_triangle: usize,
+    /// Its number of triangles.
+    pub triangles: usize,
+    /// Diffuse colour (linear RGB in 0..1).
+    pub diffuse: [f32; 3],
+    /// Its texture image file, when it has one that exists.
+    pub texture: Option<PathBuf>,
+    /// The material names a texture file that does not exist.
+    pub texture_missing: bool,
 }
 
 impl TriMesh {
-    /// Loads every model of an OBJ file into one mesh. Polygons are
-    /// triangulated; the first material's `Kd` and `map_Kd` are used.
+    /// Loads an OBJ, STL or PLY file ([`import::load_mesh`]), dropping its
+    /// warnings.
     pub fn load_obj(path: &Path) -> Result<TriMesh, MeshError> {
-        let err = |reason: String| MeshError::Load {
-            path: path.to_path_buf(),
-            reason,
-        };
-        if !path.is_file() {
-            return Err(err("file not found".into()));
-        }
-        let opts = tobj::LoadOptions {
-            triangulate: true,
-            single_index: true,
-            ..Default::default()
-        };
-        let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| err(e.to_string()))?;
-        if models.is_empty() {
-            return Err(err("the file holds no geometry".into()));
-        }
-        let mut mesh = TriMesh {
-            diffuse: [0.7, 0.7, 0.7],
-            ..Default::default()
-        };
-        let mut has_uv = true;
-        for m in &models {
-            if m.mesh.texcoords.len() / 2 != m.mesh.positions.len() / 3 {
-                has_uv = false;
-            }
-        }
-        for m in &models {
-            let base = mesh.positions.len() as u32;
-            let p = &m.mesh.positions;
-            for i in 0..p.len() / 3 {
-                let v = Point3::new(p[3 * i] as f64, p[3 * i + 1] as f64, p[3 * i + 2] as f64);
-                if !v.iter().all(|c| c.is_finite()) {
-                    return Err(err(format!("vertex {i} of '{}' is not finite", m.name)));
-                }
-                mesh.positions.push(v);
-                if has_uv {
-                    mesh.uvs
-                        .push([m.mesh.texcoords[2 * i], m.mesh.texcoords[2 * i + 1]]);
-                }
-            }
-            for t in m.mesh.indices.chunks_exact(3) {
-                mesh.indices.push([base + t[0], base + t[1], base + t[2]]);
-            }
-        }
-        if mesh.indices.is_empty() {
-            return Err(err("the file holds no triangles".into()));
-        }
-        if let Ok(mats) = materials {
-            if let Some(mat) = mats.first() {
-                if let Some(kd) = mat.diffuse {
-                    mesh.diffuse = kd;
-                }
-                if let Some(tex) = &mat.diffuse_texture {
-                    let dir = path.parent().unwrap_or(Path::new("."));
-                    mesh.texture = Some(dir.join(tex));
-                }
-            }
-        }
-        Ok(mesh)
+        import::load_mesh(path).map(|i| i.mesh)
     }
 
     /// Writes the mesh as OBJ (with `mtllib` if `mtl_name` is given), vertex
@@ -157,6 +119,73 @@ impl TriMesh {
             p.z *= s[2];
         }
         m
+    }
+
+    /// Returns a copy turned from a y-up file (y up, z towards the viewer)
+    /// into the project's z-up frame: +90 deg about x, `(x, y, z) -> (x, -z, y)`.
+    pub fn y_up_to_z_up(&self) -> TriMesh {
+        let mut m = self.clone();
+        for p in &mut m.positions {
+            *p = Point3::new(p.x, -p.z, p.y);
+        }
+        m
+    }
+
+    /// Whether the surface is closed and manifold: with vertices welded by
+    /// position (to a millionth of the bounding-box diagonal, so that seams
+    /// of split UVs weld), every edge is shared by exactly two triangles
+    /// that run it in opposite directions.
+    pub fn is_closed(&self) -> bool {
+        use std::collections::HashMap;
+        let (lo, hi) = self.bounds();
+        let tol = ((hi - lo).norm() * 1e-6).max(1e-12);
+        let mut ids: HashMap<[i64; 3], u32> = HashMap::new();
+        let weld: Vec<u32> = self
+            .positions
+            .iter()
+            .map(|p| {
+                let key = [0, 1, 2].map(|k| ((p[k] - lo[k]) / tol).round() as i64);
+                let n = ids.len() as u32;
+                *ids.entry(key).or_insert(n)
+            })
+            .collect();
+        // Directed edge -> count.
+        let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
+        for t in &self.indices {
+            let v = t.map(|i| weld[i as usize]);
+            if v[0] == v[1] || v[1] == v[2] || v[0] == v[2] {
+                continue;
+            }
+            for k in 0..3 {
+                *edges.entry((v[k], v[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        !edges.is_empty()
+            && edges
+                .iter()
+                .all(|(&(a, b), &n)| n == 1 && edges.get(&(b, a)) == Some(&1))
+    }
+
+    /// Volume of the vertices' convex hull, cubic (file units); 0 when they
+    /// span no volume.
+    pub fn hull_volume(&self) -> f64 {
+        let pts = self.rapier_vertices();
+        if pts.len() < 4 {
+            return 0.0;
+        }
+        let (hv, tris) = rapier3d::parry::transformation::convex_hull(&pts);
+        if hv.len() < 4 {
+            return 0.0;
+        }
+        let hull = TriMesh {
+            positions: hv
+                .iter()
+                .map(|v| Point3::new(v.x as f64, v.y as f64, v.z as f64))
+                .collect(),
+            indices: tris,
+            ..Default::default()
+        };
+        hull.signed_volume().abs()
     }
 
     /// Appends another mesh (indices shifted).

@@ -34,6 +34,12 @@ impl RenderMesh {
     /// Converts a triangle mesh: smooth normals across gentle bends
     /// (below [`CREASE_ANGLE_RAD`]), sharp ones across creases.
     pub fn from_trimesh(m: &TriMesh) -> RenderMesh {
+        Self::from_trimesh_triangles(m, 0..m.indices.len())
+    }
+
+    /// The triangles `range` of `m` (indices into its triangle list), with
+    /// normals smoothed over the whole mesh, as [`Self::from_trimesh`].
+    pub fn from_trimesh_triangles(m: &TriMesh, range: std::ops::Range<usize>) -> RenderMesh {
         let face_n: Vec<Vec3> = (0..m.indices.len()).map(|i| m.tri_normal(i)).collect();
         let face_area: Vec<f64> = m
             .indices
@@ -63,8 +69,14 @@ impl RenderMesh {
             }
         }
         let cos_crease = CREASE_ANGLE_RAD.cos();
-        let mut vertices = Vec::with_capacity(m.indices.len() * 3);
-        for (f, t) in m.indices.iter().enumerate() {
+        let mut vertices = Vec::with_capacity(range.len() * 3);
+        for (f, t) in m
+            .indices
+            .iter()
+            .enumerate()
+            .skip(range.start)
+            .take(range.len())
+        {
             // Degenerate triangles (e.g. at the poles of a lathe) draw nothing
             // and have no normal.
             if face_area[f] < 1e-14 {

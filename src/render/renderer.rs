@@ -496,10 +496,17 @@ impl Renderer {
         (buf, bind)
     }
 
-    /// Uploads an RGBA8 sRGB image with a full mip chain (averaged in
-    /// linear light).
+    /// Uploads an RGBA8 sRGB image of any size with a full mip chain
+    /// (averaged in linear light; level sizes halve rounding down, as wgpu
+    /// sizes them). An image larger than the device allows is halved first.
     fn texture(&self, img: &RgbaImage, label: &str) -> wgpu::BindGroup {
         let device = &self.gpu.device;
+        let max_dim = device.limits().max_texture_dimension_2d.max(1);
+        let mut top = std::borrow::Cow::Borrowed(img);
+        while top.width() > max_dim || top.height() > max_dim {
+            top = std::borrow::Cow::Owned(downsample_linear(&top));
+        }
+        let img = top.as_ref();
         let (w, h) = img.dimensions();
         let levels = 32 - w.max(h).leading_zeros();
         let tex = device.create_texture(&wgpu::TextureDescriptor {
@@ -633,10 +640,40 @@ impl Renderer {
         }
         // Objects.
         for (i, o) in scene.objects.iter().enumerate() {
+            if o.texture.is_none() && o.mesh.parts.len() > 1 {
+                // One drawable per material part.
+                for (k, part) in o.mesh.parts.iter().enumerate() {
+                    let range = part.first_triangle..part.first_triangle + part.triangles;
+                    let rm = RenderMesh::from_trimesh_triangles(&o.mesh, range);
+                    meshes.push(self.upload_mesh(&rm, &format!("{}#{k}", o.name)));
+                    let tex = match (&part.texture, part.texture_missing) {
+                        (Some(p), _) => Some(TextureSource::File(p)),
+                        (None, true) => Some(TextureSource::Procedural(
+                            o.procedural_texture_seed.unwrap_or_default(),
+                        )),
+                        (None, false) => o.procedural_texture_seed.map(TextureSource::Procedural),
+                    };
+                    let material = match tex {
+                        Some(t) => self.textured_material(o, t, &mut textures, &mut materials)?,
+                        None => plain(&mut materials, part.diffuse),
+                    };
+                    drawables.push(Drawable {
+                        mesh: meshes.len() - 1,
+                        material,
+                        attach: Attach::Object(i),
+                    });
+                }
+                continue;
+            }
             let rm = RenderMesh::from_trimesh(&o.mesh);
             meshes.push(self.upload_mesh(&rm, &o.name));
-            let material = match self.object_texture(o, &mut textures, &mut materials)? {
-                Some(m) => m,
+            let tex = match (&o.texture, o.procedural_texture_seed) {
+                (Some(p), _) => Some(TextureSource::File(p)),
+                (None, Some(seed)) => Some(TextureSource::Procedural(seed)),
+                (None, None) => None,
+            };
+            let material = match tex {
+                Some(t) => self.textured_material(o, t, &mut textures, &mut materials)?,
                 None => plain(&mut materials, o.mesh.diffuse),
             };
             drawables.push(Drawable {
@@ -700,32 +737,33 @@ impl Renderer {
         })
     }
 
-    /// The material of a textured object (its texture file, uploaded once
-    /// per file, or its procedural texture; UV-mapped where the mesh has
-    /// UVs, else projected), appended to `materials`; None for an
-    /// untextured object.
-    fn object_texture(
+    /// A textured material of object `o` (a texture file, uploaded once
+    /// per file, or a procedural texture), appended to `materials`:
+    /// UV-mapped where the mesh has UVs, else projected (triplanar).
+    fn textured_material(
         &mut self,
         o: &crate::scene::ObjectDesc,
+        source: TextureSource,
         textures: &mut BTreeMap<PathBuf, usize>,
         materials: &mut Vec<Material>,
-    ) -> Result<Option<usize>, RenderError> {
+    ) -> Result<usize, RenderError> {
         let has_uv = o.mesh.uvs.len() == o.mesh.positions.len() && !o.mesh.uvs.is_empty();
-        let (tex, file) = if let Some(path) = &o.texture {
-            let tex = match textures.get(path) {
-                Some(&k) => materials[k].bind_group.clone(),
-                None => {
-                    let img = load_texture(path)?;
-                    self.texture(&img, &path.display().to_string())
-                }
-            };
-            (tex, Some(path))
-        } else if let Some(seed) = o.procedural_texture_seed {
-            let img = crate::scene::texture::procedural_texture(seed, 512);
-            let img = image::DynamicImage::ImageRgb8(img).to_rgba8();
-            (self.texture(&img, &format!("{} procedural", o.name)), None)
-        } else {
-            return Ok(None);
+        let (tex, file) = match source {
+            TextureSource::File(path) => {
+                let tex = match textures.get(path) {
+                    Some(&k) => materials[k].bind_group.clone(),
+                    None => {
+                        let img = load_texture(path)?;
+                        self.texture(&img, &path.display().to_string())
+                    }
+                };
+                (tex, Some(path))
+            }
+            TextureSource::Procedural(seed) => {
+                let img = crate::scene::texture::procedural_texture(seed, 512);
+                let img = image::DynamicImage::ImageRgb8(img).to_rgba8();
+                (self.texture(&img, &format!("{} procedural", o.name)), None)
+            }
         };
         let (lo, hi) = o.mesh.bounds();
         materials.push(Material {
@@ -743,7 +781,7 @@ impl Renderer {
         if let Some(path) = file {
             textures.insert(path.clone(), m);
         }
-        Ok(Some(m))
+        Ok(m)
     }
 
     fn ensure_targets(&mut self, width: u32, height: u32) {
@@ -1285,6 +1323,15 @@ fn resolve_mesh(dir: &Path, filename: &str) -> PathBuf {
     }
 }
 
+/// Where an object's texture comes from.
+#[derive(Clone, Copy)]
+enum TextureSource<'a> {
+    /// A PNG or JPEG file.
+    File(&'a PathBuf),
+    /// The procedural texture of this seed.
+    Procedural(u64),
+}
+
 /// Loads a PNG/JPEG texture as RGBA8 (sRGB).
 fn load_texture(path: &Path) -> Result<RgbaImage, RenderError> {
     image::open(path)
@@ -1295,11 +1342,12 @@ fn load_texture(path: &Path) -> Result<RgbaImage, RenderError> {
         })
 }
 
-/// Halves an sRGB image, averaging 2 x 2 blocks in linear light (odd sizes
-/// round up; edge pixels repeat).
+/// Halves an sRGB image, averaging 2 x 2 blocks in linear light. Sizes
+/// round down, as a mip level's do (an odd size's last row or column only
+/// feeds the level above); a side of 1 stays 1, its pixel repeated.
 fn downsample_linear(img: &RgbaImage) -> RgbaImage {
     let (w, h) = img.dimensions();
-    let (nw, nh) = (w.div_ceil(2).max(1), h.div_ceil(2).max(1));
+    let (nw, nh) = ((w / 2).max(1), (h / 2).max(1));
     let lut: Vec<f32> = (0..=255u8).map(srgb8_to_linear).collect();
     RgbaImage::from_fn(nw, nh, |x, y| {
         let mut acc = [0f32; 4];
@@ -1360,5 +1408,25 @@ mod tests {
         let m = downsample_linear(&img);
         assert_eq!(m.dimensions(), (2, 2));
         assert_eq!(m.get_pixel(0, 0).0[0], 188);
+    }
+
+    #[test]
+    fn mip_chain_sizes_are_wgpus_for_any_texture_size() {
+        // wgpu sizes level k as max(1, size >> k); write_texture refuses
+        // any other size (a 1200 x 542 texture once failed with 136 rows
+        // copied into a 135-row level).
+        for (w, h) in [(1200u32, 542u32), (420, 420), (7, 1), (1, 5), (513, 257)] {
+            let mut level = RgbaImage::new(w, h);
+            let levels = 32 - w.max(h).leading_zeros();
+            for k in 0..levels {
+                assert_eq!(
+                    level.dimensions(),
+                    ((w >> k).max(1), (h >> k).max(1)),
+                    "{w}x{h} level {k}"
+                );
+                level = downsample_linear(&level);
+            }
+            assert_eq!(level.dimensions(), (1, 1));
+        }
     }
 }

@@ -85,6 +85,15 @@ pub struct ObjectDesc {
     pub world_from_object: Iso3,
     /// Collision shape construction.
     pub collision: CollisionSpec,
+    /// Per-axis scale applied to the mesh file.
+    pub scale: [f64; 3],
+    /// Family, for reports.
+    pub family: Option<String>,
+    /// Difficulty grade, for reports.
+    pub grade: Option<u32>,
+    /// What was wrong with the object's files but not fatal, each naming
+    /// the file.
+    pub warnings: Vec<String>,
 }
 
 /// The robot as a scene places it.
@@ -142,6 +151,15 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// What was wrong with the scene's files but not fatal (missing or
+    /// unreadable material textures, open meshes), each naming the file.
+    pub fn warnings(&self) -> Vec<String> {
+        self.objects
+            .iter()
+            .flat_map(|o| o.warnings.iter().cloned())
+            .collect()
+    }
+
     /// The brain's brief: the known map, the robot model, the configs and
     /// the rough target hint (the scene's `target_hint`, or the placed
     /// target's bounding-box centre with seeded noise of
@@ -739,43 +757,22 @@ fn object(
             (ObjectSource::Mesh(p.clone()), p, None)
         }
     };
-    cx.finite(&f("scale"), &o.scale)?;
-    if o.scale.iter().any(|s| *s <= 0.0) {
-        return Err(cx.invalid(f("scale"), format!("must be positive, got {:?}", o.scale)));
-    }
-    let raw = TriMesh::load_obj(&mesh_path).map_err(|e| cx.invalid(f("mesh"), e.to_string()))?;
-    let mesh = raw.scaled(o.scale);
-    let texture = match (&o.texture, o.textured) {
-        (Some(t), _) => {
-            let p = cx.file(&f("texture"), t)?;
-            let ext = p
-                .extension()
-                .and_then(|e| e.to_str())
-                .unwrap_or("")
-                .to_ascii_lowercase();
-            if !matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
-                return Err(cx.invalid(
-                    f("texture"),
-                    format!("must be PNG or JPEG, got '{}'", p.display()),
-                ));
-            }
-            Some(p)
+    let (mut mesh, closed, file_warnings) = object_mesh(cx, i, o, &mesh_path)?;
+    let (texture, procedural_texture_seed) = object_texture(cx, i, o, &mut mesh)?;
+    if !o.textured {
+        for part in &mut mesh.parts {
+            part.texture = None;
+            part.texture_missing = false;
         }
-        (None, true) => mesh.texture.clone().filter(|t| t.is_file()),
-        (None, false) => None,
+        mesh.texture = None;
+    }
+    // An open surface has no volume of its own: its convex hull stands in
+    // for a mass from `density_kg_m3`.
+    let volume = if closed {
+        mesh.signed_volume().abs()
+    } else {
+        mesh.hull_volume()
     };
-    if let Some(t) = &mesh.texture {
-        if o.textured && o.texture.is_none() && !t.is_file() {
-            return Err(cx.invalid(
-                f("mesh"),
-                format!(
-                    "its material names texture {} which does not exist",
-                    t.display()
-                ),
-            ));
-        }
-    }
-    let volume = mesh.signed_volume().abs();
     let mass_kg = match (o.mass_kg, o.density_kg_m3) {
         (Some(_), Some(_)) => {
             return Err(cx.invalid(
@@ -801,8 +798,21 @@ fn object(
             }
         },
     };
-    if !(mass_kg > 0.0 && mass_kg.is_finite()) {
-        return Err(cx.invalid(f("mass_kg"), format!("gives a mass of {mass_kg} kg")));
+    let (lo_kg, hi_kg) = OBJECT_MASS_RANGE_KG;
+    if !(mass_kg.is_finite() && (lo_kg..=hi_kg).contains(&mass_kg)) {
+        let field = if o.density_kg_m3.is_some() {
+            "density_kg_m3"
+        } else {
+            "mass_kg"
+        };
+        return Err(cx.invalid(
+            f(field),
+            format!(
+                "gives a mass of {mass_kg:.3e} kg; objects must weigh from {} g to {} kg",
+                lo_kg * 1e3,
+                hi_kg
+            ),
+        ));
     }
     let friction = o.friction.or(entry.map(|e| e.friction)).unwrap_or(0.8);
     cx.non_negative(&f("friction"), friction)?;
@@ -819,18 +829,191 @@ fn object(
         tables,
         model,
     )?;
+    let warnings = object_warnings(cx, i, o, &mesh_path, closed, file_warnings);
     Ok(ObjectDesc {
         name: o.name.clone(),
         source,
         mesh: Arc::new(mesh),
         mesh_path,
         texture,
-        procedural_texture_seed: o.procedural_texture_seed,
+        procedural_texture_seed,
         mass_kg,
         friction,
         world_from_object,
         collision: o.collision,
+        scale: o.scale,
+        family: o.family.clone(),
+        grade: o.grade,
+        warnings,
     })
+}
+
+/// Smallest and largest extent of an object's bounding box (after
+/// `scale`), m: from a screw to a shoebox.
+pub const OBJECT_SIZE_RANGE_M: (f64, f64) = (0.005, 0.5);
+/// Thinnest an object may be along its thinnest axis, m (a sheet of card).
+pub const OBJECT_MIN_THICKNESS_M: f64 = 0.001;
+/// Lightest and heaviest object, kg.
+pub const OBJECT_MASS_RANGE_KG: (f64, f64) = (0.001, 5.0);
+/// Least volume an object's mesh (or, when open, its convex hull) must
+/// enclose, m^3 (a 1 mm cube).
+pub const OBJECT_MIN_VOLUME_M3: f64 = 1e-9;
+
+/// Loads object `i`'s mesh (OBJ, STL or PLY), scales and turns it into the
+/// z-up object frame, and checks that its size lies in
+/// [`OBJECT_SIZE_RANGE_M`] and that it encloses volume. Returns it,
+/// whether its surface is closed, and the file's import warnings.
+fn object_mesh(
+    cx: &Ctx,
+    i: usize,
+    o: &spec::ObjectSpec,
+    mesh_path: &Path,
+) -> Result<(TriMesh, bool, Vec<String>), SceneError> {
+    let f = |name: &str| format!("objects[{i}].{name}");
+    cx.finite(&f("scale"), &o.scale)?;
+    if o.scale.iter().any(|s| *s <= 0.0) {
+        return Err(cx.invalid(f("scale"), format!("must be positive, got {:?}", o.scale)));
+    }
+    let imported = crate::mesh::import::load_mesh(mesh_path)
+        .map_err(|e| cx.invalid(f("mesh"), e.to_string()))?;
+    let mut mesh = imported.mesh.scaled(o.scale);
+    if o.up_axis == spec::UpAxis::Y {
+        mesh = mesh.y_up_to_z_up();
+    }
+    let (lo, hi) = mesh.bounds();
+    let ext = hi - lo;
+    let (largest, smallest) = (ext.max(), ext.min());
+    let (min_m, max_m) = OBJECT_SIZE_RANGE_M;
+    if !(largest.is_finite() && (min_m..=max_m).contains(&largest)) {
+        return Err(cx.invalid(
+            f("scale"),
+            format!(
+                "makes {} {:.4} m across at its largest; objects must measure from {} mm to {} m (is the mesh in mm? then scale = [0.001, 0.001, 0.001])",
+                mesh_path.display(),
+                largest,
+                min_m * 1e3,
+                max_m
+            ),
+        ));
+    }
+    if smallest < OBJECT_MIN_THICKNESS_M {
+        return Err(cx.invalid(
+            f("mesh"),
+            format!(
+                "{} is {:.2} mm thin at its thinnest (at least {} mm): a flat sheet encloses no volume",
+                mesh_path.display(),
+                smallest * 1e3,
+                OBJECT_MIN_THICKNESS_M * 1e3
+            ),
+        ));
+    }
+    let closed = mesh.is_closed();
+    let volume = if closed {
+        mesh.signed_volume().abs()
+    } else {
+        mesh.hull_volume()
+    };
+    if volume < OBJECT_MIN_VOLUME_M3 {
+        return Err(cx.invalid(
+            f("mesh"),
+            format!(
+                "{} encloses {volume:.2e} m^3; an object needs at least {OBJECT_MIN_VOLUME_M3:.0e} m^3",
+                mesh_path.display()
+            ),
+        ));
+    }
+    Ok((mesh, closed, imported.warnings))
+}
+
+/// Object `i`'s texture: the scene's own `texture` (an error when it is
+/// missing or does not decode), or the mesh's single material texture;
+/// and the procedural texture seed: the scene's, or one from the object's
+/// name when a material's texture is missing or does not decode (such a
+/// part is then marked missing).
+fn object_texture(
+    cx: &Ctx,
+    i: usize,
+    o: &spec::ObjectSpec,
+    mesh: &mut TriMesh,
+) -> Result<(Option<PathBuf>, Option<u64>), SceneError> {
+    let f = |name: &str| format!("objects[{i}].{name}");
+    let mut seed = o.procedural_texture_seed;
+    let fallback_seed = || {
+        // FNV-1a of the name: stable across runs and platforms.
+        o.name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        })
+    };
+    if !o.textured {
+        return Ok((None, seed));
+    }
+    if let Some(t) = &o.texture {
+        let p = cx.file(&f("texture"), t)?;
+        texture_decodes(&p).map_err(|why| cx.invalid(f("texture"), why))?;
+        return Ok((Some(p), seed));
+    }
+    for part in &mut mesh.parts {
+        if part
+            .texture
+            .as_ref()
+            .is_some_and(|t| texture_decodes(t).is_err())
+        {
+            part.texture = None;
+            part.texture_missing = true;
+        }
+    }
+    let bad = mesh.parts.iter().any(|p| p.texture_missing);
+    if bad && seed.is_none() {
+        seed = Some(fallback_seed());
+    }
+    let single = match mesh.parts.as_slice() {
+        [one] => one.texture.clone(),
+        [] => mesh.texture.clone().filter(|t| texture_decodes(t).is_ok()),
+        _ => None,
+    };
+    mesh.texture = single.clone();
+    Ok((single, seed))
+}
+
+/// Whether `path` decodes as an image; Err: why not.
+pub fn texture_decodes(path: &Path) -> Result<(), String> {
+    image::ImageReader::open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .with_guessed_format()
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .decode()
+        .map(|_| ())
+        .map_err(|e| {
+            format!(
+                "{} is not a readable PNG or JPEG image: {e}",
+                path.display()
+            )
+        })
+}
+
+/// The warnings of object `i`: its mesh file's (missing or unreadable
+/// textures), and an open surface's when its mass comes from a density.
+fn object_warnings(
+    cx: &Ctx,
+    i: usize,
+    o: &spec::ObjectSpec,
+    mesh_path: &Path,
+    closed: bool,
+    file_warnings: Vec<String>,
+) -> Vec<String> {
+    let mut w: Vec<String> = file_warnings
+        .into_iter()
+        .filter(|_| o.textured && o.texture.is_none())
+        .map(|m| format!("{}: objects[{i}].mesh: {m}", cx.path.display()))
+        .collect();
+    if !closed && o.density_kg_m3.is_some() {
+        w.push(format!(
+            "{}: objects[{i}].mesh: {} is open or not manifold; its mass comes from its convex hull's volume",
+            cx.path.display(),
+            mesh_path.display()
+        ));
+    }
+    w
 }
 
 /// Checks that object `i` (named `name`, `mesh` released at

@@ -218,6 +218,17 @@ pub enum CollisionSpec {
     Decomposition,
 }
 
+/// The up axis of a mesh file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum UpAxis {
+    /// z up, the project's convention.
+    #[default]
+    Z,
+    /// y up (z towards the viewer).
+    Y,
+}
+
 /// One object: from the catalogue or from a mesh file.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -227,9 +238,21 @@ pub struct ObjectSpec {
     /// A catalogue object (`box`, `cup`, `toy`, `stapler`, `ornament`, `bottle`).
     #[serde(default)]
     pub catalogue: Option<String>,
-    /// An OBJ mesh file, relative to the scene file; MTL/texture picked up if present.
+    /// A mesh file (OBJ with its MTL and textures, STL or PLY), relative to
+    /// the scene file.
     #[serde(default)]
     pub mesh: Option<String>,
+    /// Which axis of the mesh file points up: `z` (default) or `y` (most
+    /// glTF-era exports); a y-up mesh is turned +90 deg about x after
+    /// `scale`.
+    #[serde(default)]
+    pub up_axis: UpAxis,
+    /// The object's family, for reports (e.g. `box`, `mug`); free text.
+    #[serde(default)]
+    pub family: Option<String>,
+    /// The object's difficulty grade for reports, 1 (easiest) to 5.
+    #[serde(default)]
+    pub grade: Option<u32>,
     /// Use the textured variant (catalogue) or the texture (mesh). Default true.
     #[serde(default = "yes")]
     pub textured: bool,
