@@ -852,7 +852,7 @@ fn object(
 /// `scale`), m: from a screw to a shoebox.
 pub const OBJECT_SIZE_RANGE_M: (f64, f64) = (0.005, 0.5);
 /// Thinnest an object may be along its thinnest axis, m (a sheet of card).
-pub const OBJECT_MIN_THICKNESS_M: f64 = 0.001;
+pub const OBJECT_MIN_THICKNESS_M: f64 = 0.0005;
 /// Lightest and heaviest object, kg.
 pub const OBJECT_MASS_RANGE_KG: (f64, f64) = (0.001, 5.0);
 /// Least volume an object's mesh (or, when open, its convex hull) must
