@@ -63,6 +63,34 @@ enum Cmd {
     Plan(PlanArgs),
     /// Regenerate the object catalogue (meshes, materials, textures) from its seeds.
     Assets(AssetsArgs),
+    /// Generated object sets: `objects generate` writes a graded family of
+    /// unknown objects (meshes, a scene per object and a suite).
+    #[command(subcommand)]
+    Objects(ObjectsCmd),
+}
+
+/// `graspbed objects ...`.
+#[derive(clap::Subcommand)]
+enum ObjectsCmd {
+    /// Write COUNT objects (COUNT / 2 shapes over 7 families, each textured
+    /// and texture-less) drawn from SEED: DIR/meshes/<shape>/ (OBJ + MTL +
+    /// PNG), DIR/scenes/<object>.toml (with family and grade) and
+    /// DIR/suite.toml. The same count and seed give the same bytes.
+    Generate(GenerateArgs),
+}
+
+/// Arguments of `graspbed objects generate`.
+#[derive(clap::Args)]
+struct GenerateArgs {
+    /// Number of objects.
+    #[arg(long, default_value_t = 64)]
+    count: usize,
+    /// Seed every shape, mass, friction and texture is drawn from.
+    #[arg(long, default_value_t = 2026)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 /// Arguments of `graspbed run`.
@@ -328,6 +356,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
         Cmd::Reconstruct(a) => reconstruct_cmd(a),
         Cmd::Plan(a) => plan_cmd(a),
         Cmd::Assets(a) => assets_cmd(a),
+        Cmd::Objects(ObjectsCmd::Generate(a)) => objects_generate_cmd(a),
     }
 }
 
@@ -966,6 +995,24 @@ fn plan_cmd(a: PlanArgs) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `graspbed objects generate`.
+fn objects_generate_cmd(a: GenerateArgs) -> anyhow::Result<ExitCode> {
+    let GenerateArgs { count, seed, out } = a;
+    if count == 0 {
+        anyhow::bail!("--count must be at least 1");
+    }
+    let set = scene::family::generate(&out, count, seed)
+        .with_context(|| format!("writing the object set to {}", out.display()))?;
+    println!(
+        "wrote {} objects ({} files) to {}; suite: {}",
+        set.scenes.len(),
+        set.files.len(),
+        out.display(),
+        set.suite.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 

@@ -98,6 +98,8 @@ pub struct ReconRun {
     pub observe_s: f64,
     /// Tracking + reconstruction, s.
     pub perception_s: f64,
+    /// The target's truth (mesh, scale, settled pose), for re-scoring.
+    pub target: crate::eval::outcome::TargetTruth,
 }
 
 /// Runs the job on a fresh world of `scene`: builds and settles it, with
@@ -165,6 +167,7 @@ pub fn reconstruct_in<M: StepMonitor>(
     };
     let eval = eval_sparse(&p.model, &truths, &p.tracked);
     Ok(ReconRun {
+        target: crate::eval::outcome::TargetTruth::of(obj, &world_from_object),
         observation: p.observation,
         truths,
         tracked: p.tracked,
@@ -454,6 +457,7 @@ impl ReconRun {
             &ej,
             serde_json::to_string_pretty(&serde_json::json!({
                 "summary": summary,
+                "target": self.target,
                 "evaluation": self.eval,
                 "dense": self.dense_eval,
                 "dense_report": self.dense.as_ref().map(|d| &d.report),

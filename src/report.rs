@@ -110,6 +110,32 @@ pub fn markdown(s: &Summary) -> String {
             .collect();
         let _ = writeln!(m, "| {o} | {} |", cells.join(" | "));
     }
+    for (name, rows) in [
+        ("family", &s.by_family),
+        ("grade", &s.by_grade),
+        ("texture", &s.by_texture),
+    ] {
+        if rows.is_empty() {
+            continue;
+        }
+        let _ = writeln!(
+            m,
+            "\n| {name} | {} |\n|---|{}",
+            models
+                .iter()
+                .map(|k| k.as_str())
+                .collect::<Vec<_>>()
+                .join(" | "),
+            "---|".repeat(models.len())
+        );
+        for (k, rates) in rows {
+            let cells: Vec<String> = models
+                .iter()
+                .map(|mk| rates.get(*mk).map(rate_text).unwrap_or_else(|| "-".into()))
+                .collect();
+            let _ = writeln!(m, "| {k} | {} |", cells.join(" | "));
+        }
+    }
     let _ = writeln!(
         m,
         "\n| model | failures per stage | ROC-AUC of F |\n|---|---|---|"
@@ -135,11 +161,23 @@ pub fn markdown(s: &Summary) -> String {
     }
     let _ = writeln!(m, "\n| failure reason | trials |\n|---|---|");
     for (r, n) in &s.failure_reasons {
-        let _ = writeln!(m, "| {} | {n} |", r.replace('|', "/"));
+        let text = s.failure_reason_text.get(r).unwrap_or(r);
+        let _ = writeln!(m, "| {} | {n} |", text.replace('|', "/"));
     }
-    let _ = writeln!(m, "\n| timing | n | median | p90 |\n|---|---|---|---|");
+    let _ = writeln!(
+        m,
+        "\n| timing | unit | n | median | p90 |\n|---|---|---|---|---|"
+    );
     for (k, t) in &s.timings {
-        let _ = writeln!(m, "| {k} | {} | {:.3} | {:.3} |", t.n, t.median, t.p90);
+        let (label, unit) = timing_label(k);
+        let _ = writeln!(
+            m,
+            "| {label} | {} | {} | {:.3} | {:.3} |",
+            unit.name(),
+            t.n,
+            t.median,
+            t.p90
+        );
     }
     let _ = writeln!(
         m,
@@ -308,6 +346,76 @@ pub struct Fig9Row {
     pub paper: Option<(u32, u32, f64, f64)>,
 }
 
+/// One failed trial, for the report's list.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FailedTrial {
+    /// Trial id.
+    pub trial: String,
+    /// Object.
+    pub object: String,
+    /// Model source.
+    pub model: String,
+    /// Seed.
+    pub seed: u64,
+    /// The stage that failed (`error` for a broken trial).
+    pub stage: String,
+    /// The failure or error, as the trial gave it.
+    pub reason: String,
+}
+
+/// The numbers of a failure reason, in order (as [`reason_key`] takes
+/// them out).
+fn reason_numbers(failure: &str) -> Vec<f64> {
+    let head = failure.split(" (").next().unwrap_or(failure);
+    let mut out = Vec::new();
+    let mut cur = String::new();
+    for c in head.chars().chain(std::iter::once(' ')) {
+        if c.is_ascii_digit() || (!cur.is_empty() && c == '.') {
+            cur.push(c);
+        } else if !cur.is_empty() {
+            out.push(cur.trim_end_matches('.').parse().unwrap_or(f64::NAN));
+            cur.clear();
+        }
+    }
+    out
+}
+
+/// A reason key with each `#` replaced by the range its numbers took.
+fn reason_with_ranges(key: &str, numbers: &[Vec<f64>]) -> String {
+    let mut out = String::new();
+    let mut k = 0;
+    for c in key.chars() {
+        if c != '#' {
+            out.push(c);
+            continue;
+        }
+        let v: Vec<f64> = numbers
+            .iter()
+            .filter_map(|n| n.get(k).copied())
+            .filter(|x| x.is_finite())
+            .collect();
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let fmt = |x: f64| {
+            if x.fract() == 0.0 {
+                format!("{x:.0}")
+            } else {
+                format!("{x:.1}")
+            }
+        };
+        out.push_str(&match v.len() {
+            0 => "?".to_string(),
+            _ if lo == hi => fmt(lo),
+            _ => format!("{}-{}", fmt(lo), fmt(hi)),
+        });
+        k += 1;
+    }
+    out
+}
+
 /// Everything in the report.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Summary {
@@ -319,13 +427,27 @@ pub struct Summary {
     pub by_model: BTreeMap<String, Rate>,
     /// Success per object and model source.
     pub by_object: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Success per object family and model source (objects whose scene
+    /// names a `family`).
+    pub by_family: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Success per difficulty grade (`grade N`) and model source.
+    pub by_grade: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Success of textured and texture-less objects per model source.
+    pub by_texture: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Each object's family and grade, where its scene names them.
+    pub object_class: BTreeMap<String, (String, Option<u32>)>,
+    /// Every failed trial: id, object, model, seed, stage and reason.
+    pub failed_trials: Vec<FailedTrial>,
     /// Reconstructed minus oracle success rate per object (what perception
     /// costs), where both ran.
     pub perception_gap: BTreeMap<String, f64>,
     /// Failures per stage, per model source.
     pub failure_stages: BTreeMap<String, BTreeMap<String, usize>>,
-    /// Failures per reason (numbers taken out).
+    /// Failures per reason (numbers taken out: [`reason_key`]).
     pub failure_reasons: BTreeMap<String, usize>,
+    /// Each reason key with its numbers as the range they took
+    /// ("slipped 11-23 mm in the hand"), for display.
+    pub failure_reason_text: BTreeMap<String, String>,
     /// ROC-AUC of the best candidate's F for success, per model source
     /// (0.5: F says nothing; 1: lower F always succeeded).
     pub f_auc: BTreeMap<String, Option<f64>>,
@@ -384,8 +506,32 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut times: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
     let mut recon: BTreeMap<String, Vec<ReconSummary>> = BTreeMap::new();
     let mut fig9: BTreeMap<(String, String), Fig9Samples> = BTreeMap::new();
+    let mut classes: BTreeMap<(&'static str, String, String), (usize, usize)> = BTreeMap::new();
+    let mut reason_nums: BTreeMap<String, Vec<Vec<f64>>> = BTreeMap::new();
     for r in records {
         let (o, m, success) = (obj(r), model(r), ok(r));
+        let target = &r.outcome["target"];
+        let family = target["family"].as_str().map(str::to_string);
+        let grade = target["grade"].as_u64().map(|g| g as u32);
+        let textured = target["textured"].as_bool();
+        if let Some(f) = &family {
+            s.object_class.insert(o.clone(), (f.clone(), grade));
+        }
+        let class_keys = [
+            ("family", family.clone()),
+            ("grade", grade.map(|g| format!("grade {g}"))),
+            (
+                "texture",
+                textured.map(|t| if t { "textured" } else { "texture-less" }.to_string()),
+            ),
+        ];
+        for (kind, key) in class_keys {
+            if let Some(key) = key {
+                let c = classes.entry((kind, key, m.clone())).or_default();
+                c.0 += 1;
+                c.1 += success as usize;
+            }
+        }
         let c = counts.entry((o.clone(), m.clone())).or_default();
         c.0 += 1;
         c.1 += success as usize;
@@ -399,8 +545,23 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
                 .or_default()
                 .entry(stage.to_string())
                 .or_default() += 1;
-            let why = r.outcome["failure"].as_str().unwrap_or("unknown");
+            let why = r.outcome["failure"]
+                .as_str()
+                .or_else(|| r.outcome["error"].as_str())
+                .unwrap_or("unknown");
             *s.failure_reasons.entry(reason_key(why)).or_default() += 1;
+            reason_nums
+                .entry(reason_key(why))
+                .or_default()
+                .push(reason_numbers(why));
+            s.failed_trials.push(FailedTrial {
+                trial: r.trial.clone(),
+                object: o.clone(),
+                model: m.clone(),
+                seed: r.params.seed,
+                stage: stage.to_string(),
+                reason: why.to_string(),
+            });
         }
         let executed = r.outcome["grasp"].is_object()
             && !matches!(
@@ -452,6 +613,18 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     }
     for (m, (n, k)) in &per_model {
         s.by_model.insert(m.clone(), wilson(*k, *n));
+    }
+    for ((kind, key, m), (n, k)) in classes {
+        let table = match kind {
+            "family" => &mut s.by_family,
+            "grade" => &mut s.by_grade,
+            _ => &mut s.by_texture,
+        };
+        table.entry(key).or_default().insert(m, wilson(k, n));
+    }
+    for (key, nums) in &reason_nums {
+        s.failure_reason_text
+            .insert(key.clone(), reason_with_ranges(key, nums));
     }
     for (o, rates) in &s.by_object {
         if let (Some(a), Some(b)) = (rates.get("reconstructed"), rates.get("oracle")) {
@@ -577,23 +750,32 @@ fn category_label(names: &[String], x: f64) -> String {
 
 /// Bar chart of success rate per object and model (with the Wilson
 /// intervals), as SVG text.
+///
+/// The bars are per family when the objects are classed (a chart of 60
+/// objects is unreadable), else per object. The y axis runs to 1.3 so that
+/// the legend sits above the tallest bar, never over one.
 pub fn success_svg(s: &Summary) -> Result<String, ReportError> {
-    let objects: Vec<&String> = s.by_object.keys().collect();
+    let (by, what) = if s.by_family.is_empty() {
+        (&s.by_object, "object")
+    } else {
+        (&s.by_family, "family")
+    };
+    let objects: Vec<&String> = by.keys().collect();
     let models: Vec<String> = s.by_model.keys().cloned().collect();
     let mut out = String::new();
     {
-        let root = SVGBackend::with_string(&mut out, (720, 360)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut out, (900, 380)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let n = objects.len().max(1);
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                "Success rate by object (95 % Wilson interval)",
+                format!("Success rate by {what} (95 % Wilson interval)"),
                 ("sans-serif", 18),
             )
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(48)
-            .build_cartesian_2d(0f64..n as f64, 0f64..1.0)
+            .build_cartesian_2d(0f64..n as f64, 0f64..1.3)
             .map_err(plot_err)?;
         let names: Vec<String> = objects.iter().map(|o| o.to_string()).collect();
         chart
@@ -602,6 +784,13 @@ pub fn success_svg(s: &Summary) -> Result<String, ReportError> {
             .x_labels(n * 2 + 1)
             .x_label_formatter(&|x| category_label(&names, *x))
             .y_desc("success rate")
+            .y_label_formatter(&|y| {
+                if *y <= 1.0 + 1e-9 {
+                    format!("{y:.1}")
+                } else {
+                    String::new()
+                }
+            })
             .draw()
             .map_err(plot_err)?;
         let colours = [
@@ -615,7 +804,7 @@ pub fn success_svg(s: &Summary) -> Result<String, ReportError> {
             let bars: Vec<(f64, Rate)> = objects
                 .iter()
                 .enumerate()
-                .filter_map(|(i, o)| s.by_object[*o].get(m).map(|r| (i as f64, *r)))
+                .filter_map(|(i, o)| by[*o].get(m).map(|r| (i as f64, *r)))
                 .collect();
             chart
                 .draw_series(bars.iter().map(|(x, r)| {
@@ -634,7 +823,8 @@ pub fn success_svg(s: &Summary) -> Result<String, ReportError> {
         }
         chart
             .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
             .border_style(BLACK)
             .draw()
             .map_err(plot_err)?;
@@ -643,37 +833,88 @@ pub fn success_svg(s: &Summary) -> Result<String, ReportError> {
     Ok(out)
 }
 
-/// Bar chart of the median (and p90) time per stage, as SVG text.
-pub fn timing_svg(s: &Summary) -> Result<String, ReportError> {
-    // One unit per chart: seconds.
+/// The unit a timing key is in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TimeUnit {
+    /// Seconds (`..._s`).
+    Seconds,
+    /// Milliseconds (`..._ms`, `..._ms_per_frame`).
+    Milliseconds,
+}
+
+impl TimeUnit {
+    /// `s` or `ms`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TimeUnit::Seconds => "s",
+            TimeUnit::Milliseconds => "ms",
+        }
+    }
+}
+
+/// A timing key's label and unit (`stage_model_s` -> "model", s).
+pub fn timing_label(key: &str) -> (String, TimeUnit) {
+    let unit = if key.ends_with("_ms") || key.ends_with("_ms_per_frame") {
+        TimeUnit::Milliseconds
+    } else {
+        TimeUnit::Seconds
+    };
+    let label = match key {
+        "trial_wall_s" => "whole trial",
+        "stage_settle_s" => "settle",
+        "stage_model_s" => "model (localise, observe, reconstruct; or oracle)",
+        "stage_plan_s" => "plan",
+        "stage_execute_s" => "execute (drive, grasp, lift, hold, shake)",
+        "stage_deliver_s" => "deliver",
+        "observe_s" => "observe (all stations)",
+        "planning_ms" => "grasp planning",
+        "sparse_ms" => "sparse reconstruction",
+        "dense_ms" => "dense stage",
+        "klt_ms_per_frame" => "KLT tracking per frame",
+        other => other,
+    };
+    (label.to_string(), unit)
+}
+
+fn f2(x: f64) -> String {
+    if !x.is_finite() {
+        "-".into()
+    } else if x.abs() >= 10.0 {
+        format!("{x:.1}")
+    } else {
+        format!("{x:.2}")
+    }
+}
+
+/// Bar chart of the median (bar) and p90 (line) time of the stages
+/// measured in `unit`, on an axis of that unit, as SVG text.
+pub fn timing_svg(s: &Summary, unit: TimeUnit) -> Result<String, ReportError> {
     let rows: Vec<(String, f64, f64)> = s
         .timings
         .iter()
-        .filter(|(_, v)| v.n > 0)
-        .map(|(k, v)| {
-            let to_s = if k.ends_with("_ms") || k.ends_with("_ms_per_frame") {
-                1e-3
-            } else {
-                1.0
-            };
-            (k.clone(), v.median * to_s, v.p90 * to_s)
-        })
+        .filter(|(k, v)| v.n > 0 && timing_label(k).1 == unit)
+        .map(|(k, v)| (timing_label(k).0, v.median, v.p90))
         .collect();
     let mut out = String::new();
+    if rows.is_empty() {
+        return Ok(out);
+    }
     {
-        let root = SVGBackend::with_string(&mut out, (720, 360)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut out, (900, 380)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
-        let n = rows.len().max(1);
+        let n = rows.len();
         let top = rows.iter().map(|r| r.2).fold(1e-3, f64::max) * 1.1;
-        let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+        // Short labels under the bars: the text before any parenthesis.
+        let names: Vec<String> = rows
+            .iter()
+            .map(|r| r.0.split(" (").next().unwrap_or(&r.0).to_string())
+            .collect();
+        let caption = format!("Time per stage, {}: median (bar), p90 (line)", unit.name());
         let mut chart = ChartBuilder::on(&root)
-            .caption(
-                "Time per stage: median (bar), p90 (line), seconds",
-                ("sans-serif", 18),
-            )
+            .caption(caption, ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(40)
-            .y_label_area_size(56)
+            .y_label_area_size(64)
             .build_cartesian_2d(0f64..n as f64, 0f64..top)
             .map_err(plot_err)?;
         chart
@@ -681,7 +922,7 @@ pub fn timing_svg(s: &Summary) -> Result<String, ReportError> {
             .disable_x_mesh()
             .x_labels(n * 2 + 1)
             .x_label_formatter(&|x| category_label(&names, *x))
-            .y_desc("s")
+            .y_desc(unit.name())
             .draw()
             .map_err(plot_err)?;
         chart
@@ -791,7 +1032,8 @@ pub fn html_with(
 ) -> Result<String, ReportError> {
     let title = format!("graspbed report: {}", s.suites.join(", "));
     let success_plot = PreEscaped(success_svg(s)?);
-    let timing_plot = PreEscaped(timing_svg(s)?);
+    let timing_plot_s = PreEscaped(timing_svg(s, TimeUnit::Seconds)?);
+    let timing_plot_ms = PreEscaped(timing_svg(s, TimeUnit::Milliseconds)?);
     let showcases = showcases_html(show)?;
     let page = maud::html! {
         (maud::DOCTYPE)
@@ -807,15 +1049,18 @@ pub fn html_with(
                 h2 { "Success rate (95 % Wilson interval)" }
                 (success_table(s))
                 (success_plot)
+                (classes_html(s))
                 (failures_html(s))
                 h2 { "Stage timings" }
                 table {
-                    tr { th { "stage" } th { "n" } th { "median" } th { "p90" } }
+                    tr { th { "stage" } th { "unit" } th { "n" } th { "median" } th { "p90" } }
                     @for (k, v) in &s.timings {
-                        tr { td { (k) } td { (v.n) } td { (f1(v.median)) } td { (f1(v.p90)) } }
+                        @let (label, unit) = timing_label(k);
+                        tr { td { (label) } td { (unit.name()) } td { (v.n) } td { (f2(v.median)) } td { (f2(v.p90)) } }
                     }
                 }
-                (timing_plot)
+                (timing_plot_s)
+                (timing_plot_ms)
                 (reconstruction_html(s))
                 (fig9_html(s))
                 (showcases)
@@ -825,19 +1070,27 @@ pub fn html_with(
     Ok(page.into_string() + "\n")
 }
 
-/// Success per object and model, the perception gap, and the totals.
+/// Success per object and model (with the object's family and grade when
+/// its scene names them), the perception gap, and the totals.
 fn success_table(s: &Summary) -> Markup {
     let models: Vec<&String> = s.by_model.keys().collect();
+    let classed = !s.object_class.is_empty();
     maud::html! {
         table {
             tr {
                 th { "object" }
+                @if classed { th { "family" } th { "grade" } }
                 @for m in &models { th { (m) } }
                 th { "reconstructed - oracle" }
             }
             @for (o, rates) in &s.by_object {
                 tr {
                     td { (o) }
+                    @if classed {
+                        @let c = s.object_class.get(o);
+                        td { (c.map(|c| c.0.as_str()).unwrap_or("-")) }
+                        td { (c.and_then(|c| c.1).map(|g| g.to_string()).unwrap_or_else(|| "-".into())) }
+                    }
                     @for m in &models {
                         td { (rates.get(*m).map(pct).unwrap_or_else(|| "-".into())) }
                     }
@@ -851,9 +1104,42 @@ fn success_table(s: &Summary) -> Markup {
             }
             tr {
                 th { "all" }
+                @if classed { th {} th {} }
                 @for m in &models { th { (pct(&s.by_model[*m])) } }
                 th {}
             }
+        }
+    }
+}
+
+/// Success per class (family, grade or texture) and model.
+fn class_table(
+    name: &str,
+    rows: &BTreeMap<String, BTreeMap<String, Rate>>,
+    models: &[&String],
+) -> Markup {
+    maud::html! {
+        table {
+            tr { th { (name) } @for m in models { th { (m) } } }
+            @for (k, rates) in rows {
+                tr {
+                    td { (k) }
+                    @for m in models { td { (rates.get(*m).map(pct).unwrap_or_else(|| "-".into())) } }
+                }
+            }
+        }
+    }
+}
+
+/// Success by family, grade and texture, when the objects are classed.
+fn classes_html(s: &Summary) -> Markup {
+    let models: Vec<&String> = s.by_model.keys().collect();
+    maud::html! {
+        @if !s.by_family.is_empty() {
+            h2 { "Success by family, grade and texture (95 % Wilson interval)" }
+            (class_table("family", &s.by_family, &models))
+            (class_table("grade", &s.by_grade, &models))
+            (class_table("texture", &s.by_texture, &models))
         }
     }
 }
@@ -876,7 +1162,19 @@ fn failures_html(s: &Summary) -> Markup {
         table {
             tr { th { "reason" } th { "trials" } }
             @for (k, v) in &reasons {
-                tr { td { (k) } td { (v) } }
+                tr { td { (s.failure_reason_text.get(*k).unwrap_or(k)) } td { (v) } }
+            }
+        }
+        @if !s.failed_trials.is_empty() {
+            h2 { "Failed trials (" (s.failed_trials.len()) ")" }
+            table {
+                tr { th { "trial" } th { "object" } th { "model" } th { "seed" } th { "stage" } th { "reason" } }
+                @for t in &s.failed_trials {
+                    tr {
+                        td { (t.trial) } td { (t.object) } td { (t.model) } td { (t.seed) }
+                        td { (t.stage) } td style="text-align:left" { (t.reason) }
+                    }
+                }
             }
         }
         h2 { "Planner score against outcome" }
@@ -1135,5 +1433,61 @@ mod tests {
             reason_key("dropped at t = 23.38 s; lifted 0.000 m"),
             "dropped at t = # s; lifted # m"
         );
+    }
+
+    #[test]
+    fn reasons_show_the_range_of_their_numbers() {
+        let fails = [
+            "slipped 11.2 mm in the hand",
+            "slipped 23 mm in the hand",
+            "slipped 14 mm in the hand (x 2)",
+        ];
+        let key = reason_key(fails[0]);
+        let nums: Vec<Vec<f64>> = fails.iter().map(|f| reason_numbers(f)).collect();
+        assert_eq!(nums[2], vec![14.0]);
+        assert_eq!(
+            reason_with_ranges(&key, &nums),
+            "slipped 11.2-23 mm in the hand"
+        );
+        let one = reason_key("dropped at t = 23.38 s; lifted 0.000 m");
+        let n = vec![reason_numbers("dropped at t = 23.38 s; lifted 0.000 m")];
+        assert_eq!(
+            reason_with_ranges(&one, &n),
+            "dropped at t = 23.4 s; lifted 0 m"
+        );
+    }
+
+    #[test]
+    fn timing_keys_read_as_labels_in_their_own_units() {
+        assert_eq!(
+            timing_label("stage_plan_s"),
+            ("plan".to_string(), TimeUnit::Seconds)
+        );
+        assert_eq!(timing_label("planning_ms").1, TimeUnit::Milliseconds);
+        assert_eq!(timing_label("klt_ms_per_frame").1, TimeUnit::Milliseconds);
+        let mut s = Summary::default();
+        s.timings.insert(
+            "planning_ms".into(),
+            Spread {
+                n: 3,
+                median: 20.0,
+                p90: 30.0,
+            },
+        );
+        s.timings.insert(
+            "stage_model_s".into(),
+            Spread {
+                n: 3,
+                median: 9.0,
+                p90: 12.0,
+            },
+        );
+        let secs = timing_svg(&s, TimeUnit::Seconds).unwrap();
+        let ms = timing_svg(&s, TimeUnit::Milliseconds).unwrap();
+        assert!(
+            secs.contains("model") && !secs.contains("grasp planning"),
+            "{secs}"
+        );
+        assert!(ms.contains("grasp planning") && !ms.contains("model"));
     }
 }

@@ -270,6 +270,10 @@ fn episode_in(
         .settle(scene.physics.settle_s)
         .map_err(crate::body::SetupError::Settle)?;
     clock.lap(out, "settle");
+    out.target = Some(crate::eval::outcome::TargetTruth::of(
+        &scene.objects[0],
+        &robot.sim().truth_object_pose(0),
+    ));
     let task = scene.task();
     if let Some(dir) = &opts.record {
         robot.start_log(start_record(dir, scene, &task, opts, robot)?);

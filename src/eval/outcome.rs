@@ -119,6 +119,50 @@ pub struct PlanSummary {
     pub f_values: Vec<f64>,
 }
 
+/// The target as the judge knew it, so that anyone can re-score the
+/// trial's outputs (`oriented_points.ply`, `voxels.ply`, world frame) with
+/// their own tools. The object frame is the mesh file's coordinates times
+/// `scale`, then turned z-up (`up_axis = "y"`: +90 deg about x);
+/// `world_from_object` maps it into the world frame (z up, m).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TargetTruth {
+    /// The mesh file.
+    pub mesh: String,
+    /// Per-axis scale applied to the file's coordinates.
+    pub scale: [f64; 3],
+    /// The file's up axis (`z` or `y`).
+    pub up_axis: String,
+    /// Whether the object was textured in this trial.
+    pub textured: bool,
+    /// The object's family and grade from the scene, if given.
+    pub family: Option<String>,
+    /// Difficulty grade, 1 (easiest) to 5.
+    pub grade: Option<u32>,
+    /// The true pose after settling, before the robot moved:
+    /// `[x, y, z, qx, qy, qz, qw]` (m; unit quaternion).
+    pub world_from_object: [f64; 7],
+}
+
+impl TargetTruth {
+    /// The truth of `object` settled at `world_from_object`.
+    pub fn of(object: &crate::scene::ObjectDesc, world_from_object: &crate::math::Iso3) -> Self {
+        let t = world_from_object.translation.vector;
+        let q = world_from_object.rotation.into_inner();
+        TargetTruth {
+            mesh: object.mesh_path.display().to_string(),
+            scale: object.scale,
+            up_axis: match object.up_axis {
+                crate::scene::spec::UpAxis::Z => "z".into(),
+                crate::scene::spec::UpAxis::Y => "y".into(),
+            },
+            textured: object.textured,
+            family: object.family.clone(),
+            grade: object.grade,
+            world_from_object: [t.x, t.y, t.z, q.i, q.j, q.k, q.w],
+        }
+    }
+}
+
 /// One trial's result.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Outcome {
@@ -165,6 +209,9 @@ pub struct Outcome {
     pub sim_time_s: f64,
     /// Wall-clock time of the trial, s.
     pub wall_s: f64,
+    /// The target's truth (mesh, scale, family, grade, settled pose);
+    /// null when the world did not settle.
+    pub target: Option<TargetTruth>,
     /// Wall-clock time of each stage the trial went through, s, in order:
     /// `settle`, `model` (the oracle voxel model, or localise + observe +
     /// reconstruct: the `reconstruction` summary splits that further),

@@ -260,6 +260,9 @@ mod tests {
             assert!(ext.max() < 0.16 && ext.min() > 0.02, "{}: {ext:?}", e.name);
             assert!(lo.z.abs() < 1e-9, "{} must rest on z = 0", e.name);
             assert!(m.signed_volume() > 0.0, "{} has inward triangles", e.name);
+            // The cup's handle is a tube whose capped ends sit inside the
+            // wall; the others are closed surfaces.
+            assert_eq!(m.is_closed(), e.name != "cup", "{}", e.name);
             assert!((0.05..=0.5).contains(&e.mass_kg));
             assert_eq!(m.uvs.len(), m.positions.len());
             // Every object is mirror-symmetric about its x-z plane.

@@ -7,6 +7,7 @@
 
 pub mod catalogue;
 pub use crate::mesh::shapes;
+pub mod family;
 pub mod spec;
 pub mod texture;
 
@@ -87,6 +88,10 @@ pub struct ObjectDesc {
     pub collision: CollisionSpec,
     /// Per-axis scale applied to the mesh file.
     pub scale: [f64; 3],
+    /// The mesh file's up axis.
+    pub up_axis: spec::UpAxis,
+    /// Whether it is drawn textured.
+    pub textured: bool,
     /// Family, for reports.
     pub family: Option<String>,
     /// Difficulty grade, for reports.
@@ -842,6 +847,8 @@ fn object(
         world_from_object,
         collision: o.collision,
         scale: o.scale,
+        up_axis: o.up_axis,
+        textured: o.textured,
         family: o.family.clone(),
         grade: o.grade,
         warnings,
