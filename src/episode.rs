@@ -147,7 +147,15 @@ pub fn perceive(
     let model = reconstruct(&input, &opts.reconstruct);
     let fk_rms_mm = fk_consistency_mm(&model, &input.own_cams);
     let mut perception_s = t1.elapsed().as_secs_f64();
-    let found = observation.localised.centre_xy();
+    // Aimed at the hint, the further stations aim at what the first one
+    // reconstructed above the support instead.
+    let found = match observation.aim {
+        crate::perception::observe::AimSource::Laser
+        | crate::perception::observe::AimSource::Camera => Some(observation.target_xy),
+        crate::perception::observe::AimSource::Hint => {
+            Some(centre_above(&model, task.support_height()).unwrap_or(observation.target_xy))
+        }
+    };
     let mut stations = Vec::new();
     let mut station_failures = Vec::new();
     if let (true, ReconStatus::Ok, Some(centre)) =
@@ -192,6 +200,22 @@ pub fn perceive(
         observe_s,
         perception_s,
     })
+}
+
+/// The median x, y (world, m) of the sparse points above the support
+/// (`support_z` + 3 mm); None with fewer than 10 of them.
+fn centre_above(model: &SparseModel, support_z: Option<f64>) -> Option<[f64; 2]> {
+    let floor = support_z.unwrap_or(f64::NEG_INFINITY) + 0.003;
+    let (mut xs, mut ys): (Vec<f64>, Vec<f64>) = model
+        .points
+        .iter()
+        .filter(|p| p.position.z > floor)
+        .map(|p| (p.position.x, p.position.y))
+        .unzip();
+    if xs.len() < 10 {
+        return None;
+    }
+    Some([crate::math::median(&mut xs), crate::math::median(&mut ys)])
 }
 
 /// The further stations: stow the arm, drive, observe and reconstruct

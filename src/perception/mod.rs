@@ -25,4 +25,5 @@ pub mod localise;
 pub mod observe;
 pub mod reconstruct;
 pub mod register;
+pub mod search_view;
 pub mod synthetic;

@@ -62,10 +62,30 @@ pub struct Capture {
     pub odometry: Pose2,
 }
 
+/// Where the observation aimed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AimSource {
+    /// The laser cluster's centre.
+    Laser,
+    /// The scan plane missed the object (one lying below it: a plate, a
+    /// ring); a steep wrist-camera view of the hinted spot found it on the
+    /// support ([`crate::perception::search_view`]).
+    Camera,
+    /// Neither found it: the camera looks at the task's hint, on the
+    /// support the map has there.
+    Hint,
+}
+
 /// Everything observation produced.
 pub struct Observation {
     /// The laser's answer.
     pub localised: Localised,
+    /// Where the camera aimed, world x, y (m): the laser's centre, or the
+    /// hint when the laser found nothing.
+    pub target_xy: [f64; 2],
+    /// Which of the two.
+    pub aim: AimSource,
     /// The laser's pose when it scanned, as the robot estimates it
     /// (odometry x mounting), world frame.
     pub world_from_laser: Iso3,
@@ -81,7 +101,11 @@ pub struct Observation {
 
 /// Localises the target near `target_hint` (world x, y, m: the task's
 /// rough position) with one laser scan, against the known `furniture`,
-/// plans the observation and captures the frames. Errors name the stage.
+/// plans the observation and captures the frames. When the scan finds
+/// nothing but furniture and the map has a support under the hint below
+/// the scan plane, the object may lie under the plane (a plate, a ring):
+/// the camera then aims at the hint on that support ([`AimSource::Hint`]).
+/// Errors name the stage.
 pub fn observe(
     robot: &mut dyn Robot,
     target_hint: [f64; 2],
@@ -103,25 +127,94 @@ pub fn observe(
         target_hint,
         &LocaliseConfig::default(),
     );
-    let centre = match &localised {
-        Localised::Found { centre_xy, .. } => *centre_xy,
-        Localised::NotFound { reason } => return Err(ObservationError::Localise(reason.clone())),
-    };
     let scan_z = world_from_laser.translation.z;
+    let (centre, aim_z, aim) = match &localised {
+        Localised::Found { centre_xy, .. } => (*centre_xy, scan_z, AimSource::Laser),
+        Localised::NotFound { reason } => match support_under(furniture, target_hint) {
+            // Nothing above the furniture in the scan plane: the object
+            // may lie below it. Look down at the hinted spot.
+            Some(top) if top < scan_z => match search(robot, target_hint, top, furniture, cfg)? {
+                Some(xy) => (xy, top, AimSource::Camera),
+                None => (target_hint, top, AimSource::Hint),
+            },
+            _ => return Err(ObservationError::Localise(reason.clone())),
+        },
+    };
     let q_now = robot.current_joint_positions();
     let t = std::time::Instant::now();
-    let plan = plan_observation(&model, odo, &q_now, centre, scan_z, cfg)?;
+    let plan = plan_observation(&model, odo, &q_now, centre, aim_z, cfg)?;
     let plan_s = t.elapsed().as_secs_f64();
     let t = std::time::Instant::now();
     let captures = capture(robot, &plan, cfg)?;
     Ok(Observation {
         localised,
+        target_xy: centre,
+        aim,
         world_from_laser,
         plan,
         captures,
         plan_s,
         capture_s: t.elapsed().as_secs_f64(),
     })
+}
+
+/// The search view: the camera 0.32 m from the hinted spot on the support
+/// (`support_z`), looking down at 75 deg; the object's centre on the
+/// support as [`crate::perception::search_view::find_object`] sees it
+/// (within 0.15 m of the hint, the localiser's search radius), or None.
+fn search(
+    robot: &mut dyn Robot,
+    hint: [f64; 2],
+    support_z: f64,
+    furniture: &[Furniture],
+    cfg: &ObservationConfig,
+) -> Result<Option<[f64; 2]>, ObservationError> {
+    let view = ObservationConfig {
+        frames: 2,
+        standoff_m: 0.32,
+        arc_deg: 0.0,
+        elevation_low_deg: 75.0,
+        elevation_high_deg: 75.0,
+        aim_height_m: 0.0,
+        ..*cfg
+    };
+    let model = robot.model().clone();
+    let q_now = robot.current_joint_positions();
+    let plan = plan_observation(&model, robot.current_pose(), &q_now, hint, support_z, &view)?;
+    let captures = capture(robot, &plan, &view)?;
+    let Some(last) = captures.last() else {
+        return Ok(None);
+    };
+    let Some(world_from_cam) = crate::perception::reconstruct::own_camera_pose(&model, last) else {
+        return Ok(None);
+    };
+    let on_support =
+        |xy: [f64; 2]| support_under(furniture, xy).is_some_and(|z| (z - support_z).abs() < 1e-6);
+    Ok(crate::perception::search_view::find_object(
+        &last.image.rgb,
+        &last.image.intrinsics,
+        &world_from_cam,
+        support_z,
+        hint,
+        0.15,
+        &on_support,
+    )
+    .map(|f| f.centre_xy))
+}
+
+/// The top of the highest furniture whose footprint holds `xy` (world,
+/// m), if any.
+fn support_under(furniture: &[Furniture], xy: [f64; 2]) -> Option<f64> {
+    furniture
+        .iter()
+        .filter(|t| {
+            t.contains(
+                &crate::math::Point3::new(xy[0], xy[1], t.top_z() - 1e-3),
+                0.0,
+            )
+        })
+        .map(Furniture::top_z)
+        .reduce(f64::max)
 }
 
 /// Moves the arm to the plan's first view (joint space, then a short

@@ -1624,8 +1624,12 @@ pub fn track_observation(
     let t0 = Instant::now();
     let mut tracker = Tracker::new(*cfg);
     let mut stats = Vec::with_capacity(obs.captures.len());
+    // Aimed at the rough hint (the laser missed the object), the object
+    // may sit anywhere in view: track over the whole frame.
+    let windowed = obs.aim != crate::perception::observe::AimSource::Hint;
     for c in &obs.captures {
         let roi = own_camera_pose(model, c)
+            .filter(|_| windowed)
             .map(|w| object_window(&c.image.intrinsics, &w, &obs.plan.target, half_px));
         stats.push(tracker.process(c.index, &c.image.gray, roi));
     }
