@@ -279,10 +279,14 @@ fn num(v: &Value, path: &[&str]) -> Option<f64> {
 /// A failure reason with the numbers taken out, so that like failures
 /// count together ("plan: no feasible grasp among # candidates ...").
 pub fn reason_key(failure: &str) -> String {
+    let chars: Vec<char> = failure.chars().collect();
     let mut out = String::new();
     let mut in_num = false;
-    for c in failure.chars() {
-        if c.is_ascii_digit() || (in_num && c == '.') {
+    for (i, &c) in chars.iter().enumerate() {
+        // A point belongs to a number only between digits ("0.5", not
+        // the "..=" of a range).
+        let decimal = c == '.' && in_num && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit());
+        if c.is_ascii_digit() || decimal {
             if !in_num {
                 out.push('#');
             }
@@ -366,16 +370,26 @@ pub struct FailedTrial {
 /// The numbers of a failure reason, in order (as [`reason_key`] takes
 /// them out).
 fn reason_numbers(failure: &str) -> Vec<f64> {
-    let head = failure.split(" (").next().unwrap_or(failure);
+    let head: Vec<char> = failure
+        .split(" (")
+        .next()
+        .unwrap_or(failure)
+        .chars()
+        .collect();
     let mut out = Vec::new();
     let mut cur = String::new();
-    for c in head.chars().chain(std::iter::once(' ')) {
-        if c.is_ascii_digit() || (!cur.is_empty() && c == '.') {
+    for (i, &c) in head.iter().enumerate() {
+        let decimal =
+            c == '.' && !cur.is_empty() && head.get(i + 1).is_some_and(|d| d.is_ascii_digit());
+        if c.is_ascii_digit() || decimal {
             cur.push(c);
         } else if !cur.is_empty() {
-            out.push(cur.trim_end_matches('.').parse().unwrap_or(f64::NAN));
+            out.push(cur.parse().unwrap_or(f64::NAN));
             cur.clear();
         }
+    }
+    if !cur.is_empty() {
+        out.push(cur.parse().unwrap_or(f64::NAN));
     }
     out
 }
@@ -402,6 +416,8 @@ fn reason_with_ranges(key: &str, numbers: &[Vec<f64>]) -> String {
         let fmt = |x: f64| {
             if x.fract() == 0.0 {
                 format!("{x:.0}")
+            } else if x.abs() < 1.0 {
+                format!("{x:.3}")
             } else {
                 format!("{x:.1}")
             }
@@ -1016,7 +1032,7 @@ pub fn f_histogram_svg(title: &str, f: &[f64]) -> Result<String, ReportError> {
 }
 
 /// The page's style sheet.
-const CSS: &str = "body{font-family:sans-serif;margin:2em;max-width:1100px}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}td:first-child,th:first-child{text-align:left}figure{display:inline-block;margin:4px}";
+const CSS: &str = "body{font-family:sans-serif;margin:2em;max-width:1100px}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}td:first-child,th:first-child{text-align:left}figure{display:inline-block;margin:4px}td.reason{text-align:left;max-width:640px;overflow-wrap:anywhere;font-size:90%}";
 
 /// The self-contained HTML page.
 pub fn html(s: &Summary) -> Result<String, ReportError> {
@@ -1047,9 +1063,14 @@ pub fn html_with(
                 h1 { (title) }
                 p { (s.trials) " trials." }
                 h2 { "Success rate (95 % Wilson interval)" }
-                (success_table(s))
+                table {
+                    tr { th { "model" } th { "success" } }
+                    @for (m, r) in &s.by_model { tr { td { (m) } td { (pct(r)) } } }
+                }
                 (success_plot)
                 (classes_html(s))
+                h2 { "Success per object" }
+                (success_table(s))
                 (failures_html(s))
                 h2 { "Stage timings" }
                 table {
@@ -1168,11 +1189,11 @@ fn failures_html(s: &Summary) -> Markup {
         @if !s.failed_trials.is_empty() {
             h2 { "Failed trials (" (s.failed_trials.len()) ")" }
             table {
-                tr { th { "trial" } th { "object" } th { "model" } th { "seed" } th { "stage" } th { "reason" } }
+                tr { th { "object" } th { "model" } th { "seed" } th { "stage" } th { "reason" } }
                 @for t in &s.failed_trials {
-                    tr {
-                        td { (t.trial) } td { (t.object) } td { (t.model) } td { (t.seed) }
-                        td { (t.stage) } td style="text-align:left" { (t.reason) }
+                    tr title=(t.trial) {
+                        td { (t.object) } td { (t.model) } td { (t.seed) }
+                        td { (t.stage) } td.reason { (t.reason) }
                     }
                 }
             }
@@ -1449,6 +1470,12 @@ mod tests {
             reason_with_ranges(&key, &nums),
             "slipped 11.2-23 mm in the hand"
         );
+        let range = "reconstruct: diverged: frames 14..=19: too few";
+        assert_eq!(
+            reason_key(range),
+            "reconstruct: diverged: frames #..=#: too few"
+        );
+        assert_eq!(reason_numbers(range), vec![14.0, 19.0]);
         let one = reason_key("dropped at t = 23.38 s; lifted 0.000 m");
         let n = vec![reason_numbers("dropped at t = 23.38 s; lifted 0.000 m")];
         assert_eq!(
