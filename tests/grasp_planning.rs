@@ -166,9 +166,11 @@ fn a_long_bar_is_best_held_at_its_centre_and_end_grasps_score_and_do_worse() {
         .filter(|k| offset(k).abs() > 0.115 && k.f.is_some())
         .min_by(|a, b| a.f.unwrap().total_cmp(&b.f.unwrap()))
         .or_else(|| {
+            // None was reached by the branch and bound: the best top-down
+            // one (an orientation the arm takes over the table).
             plan.ranked
                 .iter()
-                .filter(|k| offset(k).abs() > 0.115)
+                .filter(|k| offset(k).abs() > 0.115 && k.approach[2] < -0.95)
                 .min_by(|a, b| a.f_lower.total_cmp(&b.f_lower))
         })
         .expect("an end candidate");
@@ -460,5 +462,45 @@ fn the_voxel_model_of_a_mesh_has_a_hierarchy_whose_c_voxels_know_their_a_voxels(
         for &a in &b.members {
             assert_eq!(m.level_b_cell(m.surface[a as usize].index), b.index);
         }
+    }
+}
+
+/// A 20 mm high box and a 40 mm sphere: the 36 mm pads would reach into
+/// the table if centred on the contact, so the hand slides back along its
+/// approach until the fingertips clear the support; the planner then finds
+/// grasps on the true model, and they lift.
+#[test]
+fn low_objects_get_grasps_with_the_fingertips_clear_of_the_table_and_lift() {
+    let dir = tempfile::tempdir().unwrap();
+    let low_box = graspbed::mesh::shapes::box_mesh([0.06, 0.04, 0.02]);
+    low_box
+        .write_obj(&dir.path().join("low_box.obj"), None)
+        .unwrap();
+    let sphere = graspbed::mesh::shapes::ellipsoid([0.0; 3], [0.02; 3], 48, [0.0, 0.0, 1.0, 1.0]);
+    sphere
+        .write_obj(&dir.path().join("sphere.obj"), None)
+        .unwrap();
+    for (file, z) in [("low_box.obj", 0.3105), ("sphere.obj", 0.3205)] {
+        let text = format!(
+            "seed = 1\n{}\n[[objects]]\nname = \"low\"\nmesh = \"{file}\"\nmass_kg = 0.08\nfriction = 0.8\nposition = [0.45, 0.0, {z}]\nrpy_deg = [0.0, 0.0, 15.0]\n",
+            common::TABLE
+        );
+        let path = common::write_scene(dir.path(), &text);
+        let sc = graspbed::scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let out = graspbed::run_trial(
+            &sc,
+            &graspbed::TrialOptions {
+                model: graspbed::ModelSource::Oracle,
+                ..Default::default()
+            },
+        );
+        eprintln!("{file}: {}", out.to_json_line());
+        assert!(out.error.is_none(), "{file}: {:?}", out.error);
+        assert!(out.success, "{file}: {:?}", out.failure);
+        // The fingertips (half the bundled 36 mm pad beyond the tcp along
+        // the approach) stayed above the 0.30 m table top.
+        let g = out.grasp.as_ref().unwrap();
+        let tip_z = g.position_m[2] + g.approach[2] * 0.018;
+        assert!(tip_z > 0.30, "{file}: fingertips at z = {tip_z:.4} m");
     }
 }

@@ -631,6 +631,49 @@ fn group_score(cands: &[Candidate], bound: &dyn Fn(&Candidate) -> f64) -> f64 {
 }
 
 /// Points as separate coordinate arrays (t, u, w), m.
+/// The voxels of `soa` inside the pad footprint (half sizes `hw` across,
+/// `hl` along the approach, the pad slid back by `slide`) at rotation
+/// (`cphi`, `sphi`): pushed into `inside` as (t, model index via
+/// `index`); returns the largest t and whether any lies behind P1's pad
+/// (t < -`tol`). The footprint test runs in chunks, branch-free, then on
+/// the members.
+#[allow(clippy::too_many_arguments)]
+fn footprint(
+    soa: &Soa,
+    index: impl Fn(usize) -> usize,
+    cphi: f64,
+    sphi: f64,
+    hw: f64,
+    hl: f64,
+    slide: f64,
+    tol: f64,
+    inside: &mut Vec<(f64, usize)>,
+) -> (f64, bool) {
+    let mut t_max = f64::NEG_INFINITY;
+    let mut protrudes = false;
+    inside.clear();
+    const L: usize = 8;
+    let n = soa.t.len();
+    for c0 in (0..n).step_by(L) {
+        let c1 = (c0 + L).min(n);
+        let (us, ws) = (&soa.u[c0..c1], &soa.w[c0..c1]);
+        let mut mask = [false; L];
+        for (k, m) in mask.iter_mut().enumerate().take(c1 - c0) {
+            let (u, w) = (us[k], ws[k]);
+            *m = ((cphi * w - sphi * u).abs() <= hw) & ((cphi * u + sphi * w + slide).abs() <= hl);
+        }
+        for (k, &m) in mask.iter().enumerate().take(c1 - c0) {
+            if m {
+                let t = soa.t[c0 + k];
+                t_max = t_max.max(t);
+                protrudes |= t < -tol;
+                inside.push((t, index(c0 + k)));
+            }
+        }
+    }
+    (t_max, protrudes)
+}
+
 struct Soa {
     t: Vec<f64>,
     u: Vec<f64>,
@@ -975,40 +1018,45 @@ impl Eval<'_> {
         let (hw, hl) = (g.pad_width_m / 2.0, g.pad_length_m / 2.0);
         let p1 = self.model.surface[k].position;
         let (cphi, sphi) = (phi.cos(), phi.sin());
-        // Counter side: the farthest voxel along a inside the footprint
-        // (the footprint test in chunks, branch-free, then the members).
-        let mut t_max = f64::NEG_INFINITY;
-        let mut protrudes = false;
-        inside.clear();
-        const L: usize = 8;
-        let n = d.near.t.len();
-        for c0 in (0..n).step_by(L) {
-            let c1 = (c0 + L).min(n);
-            let (us, ws) = (&d.near.u[c0..c1], &d.near.w[c0..c1]);
-            let mut mask = [false; L];
-            for (k, m) in mask.iter_mut().enumerate().take(c1 - c0) {
-                let (u, w) = (us[k], ws[k]);
-                *m = ((cphi * w - sphi * u).abs() <= hw) & ((cphi * u + sphi * w).abs() <= hl);
-            }
-            for (k, &m) in mask.iter().enumerate().take(c1 - c0) {
-                if m {
-                    let t = d.near.t[c0 + k];
-                    t_max = t_max.max(t);
-                    protrudes |= t < -tol;
-                    inside.push((t, d.near_index[c0 + k]));
-                }
-            }
-        }
-        let width = t_max.max(0.0);
+        // Counter side: the farthest voxel along a inside the footprint.
+        let (mut t_max, mut protrudes) = footprint(
+            &d.near,
+            |i| d.near_index[i],
+            cphi,
+            sphi,
+            hw,
+            hl,
+            0.0,
+            tol,
+            inside,
+        );
+        let mut width = t_max.max(0.0);
         let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
             x, d.a, z,
         ]));
-        let tcp = p1 + d.a * (width / 2.0);
-        let grasp = Grasp {
-            world_from_tcp: Iso3::from_parts(
+        let world_from_hand = |width: f64, slide: f64| {
+            let tcp = p1 + d.a * (width / 2.0) - z * slide;
+            Iso3::from_parts(
                 tcp.coords.into(),
                 nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
-            ),
+            )
+        };
+        // A low object: the hand slides back along its approach until the
+        // fingertips clear the support, and only the part of the pad that
+        // still meets the object counts (P1 must stay on the pad).
+        let mut slide = 0.0;
+        if let Some(need) = self.support_slide(&world_from_hand(width, 0.0), width, &z) {
+            if need > 0.0 && need <= hl - self.model.voxel_m {
+                slide = need;
+                (t_max, protrudes) =
+                    footprint(&d.rel, |i| i, cphi, sphi, hw, hl, slide, tol, inside);
+                width = t_max.max(0.0);
+            }
+        }
+        let world_from_tcp = world_from_hand(width, slide);
+        let tcp = crate::math::Point3::from(world_from_tcp.translation.vector);
+        let grasp = Grasp {
+            world_from_tcp,
             width_m: width,
         };
         let mut c = Candidate {
@@ -1065,7 +1113,7 @@ impl Eval<'_> {
             Some(Rejection::NormalsNotPerpendicular)
         } else if self.hits_support(&grasp) {
             Some(Rejection::CollisionSupport)
-        } else if protrudes || self.hits_model(d, cphi, sphi, width) {
+        } else if protrudes || self.hits_model(d, cphi, sphi, width, slide) {
             Some(Rejection::CollisionModel)
         } else if !c.f2.is_finite() {
             // An empty side: the balance cannot be judged (the paper's
@@ -1077,8 +1125,9 @@ impl Eval<'_> {
         c
     }
 
-    /// Fingers (open, swept along the approach) or palm meet the model.
-    fn hits_model(&self, d: &P1Data, cphi: f64, sphi: f64, width: f64) -> bool {
+    /// Fingers (open, swept along the approach) or palm meet the model;
+    /// the hand slid back along its approach by `slide` (m).
+    fn hits_model(&self, d: &P1Data, cphi: f64, sphi: f64, width: f64, slide: f64) -> bool {
         let g = self.ctx.model.gripper;
         let cfg = self.cfg;
         let tol = cfg.contact_tolerance_m;
@@ -1104,7 +1153,7 @@ impl Eval<'_> {
             let mut hit = false;
             for k in 0..c1 - c0 {
                 let y = (ts[k] - half).abs();
-                let z = cphi * us[k] + sphi * ws[k];
+                let z = cphi * us[k] + sphi * ws[k] + slide;
                 let x = (cphi * ws[k] - sphi * us[k]).abs();
                 let near = (y <= outer) & (z <= z_hi) & (z >= z_lo - cfg.palm_depth_m);
                 let finger = (x <= hw) & (z >= z_lo) & (y > half + tol);
@@ -1116,6 +1165,32 @@ impl Eval<'_> {
             }
         }
         false
+    }
+
+    /// How far (m) the hand at `hand` (opening `width`, approach `z`)
+    /// must slide back along its approach for every corner to clear the
+    /// support plane by `support_clearance_m` plus 0.5 mm; None without a
+    /// support or for an approach less than 30 deg below the horizontal
+    /// (sliding back then hardly lifts the fingers).
+    fn support_slide(&self, hand: &Iso3, width: f64, z: &Vec3) -> Option<f64> {
+        let zs = self.model.support_z?;
+        let down = -z.z;
+        if down < 0.5 {
+            return None;
+        }
+        let g = self.ctx.model.gripper;
+        let cfg = self.cfg;
+        let margin = cfg.open_margin_m.min(g.max_opening_m - width).max(0.0);
+        let outer = width / 2.0 + margin / 2.0 + cfg.finger_thickness_m;
+        let hw = g.pad_width_m / 2.0 + cfg.palm_side_margin_m;
+        let mut deficit = f64::NEG_INFINITY;
+        for sx in [-hw, hw] {
+            for sy in [-outer, outer] {
+                let p = hand * crate::math::Point3::new(sx, sy, g.finger_tip_m);
+                deficit = deficit.max(zs + cfg.support_clearance_m + 5e-4 - p.z);
+            }
+        }
+        Some(deficit / down)
     }
 
     /// Any hand corner below the support plane (+ clearance) at the grasp
