@@ -3,6 +3,8 @@
 //! simulator truth.
 //!
 //! * [`localise`]: the target's position and range from a laser scan.
+//! * [`search_view`]: an object the laser plane missed, found in one
+//!   steep wrist-camera view of the hinted spot.
 //! * [`observe`]: localise, plan the observation, capture the frames.
 //! * [`klt`]: Shi-Tomasi features and pyramidal Lucas-Kanade tracking.
 //! * [`factorize`]: Tomasi-Kanade factorisation with the metric upgrade.

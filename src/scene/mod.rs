@@ -1,6 +1,8 @@
 //! Scenes: TOML files ([`spec`]) validated into runtime [`Scene`]s, the
 //! object catalogue ([`catalogue`]) with its procedural meshes
-//! ([`shapes`]) and textures ([`texture`]).
+//! ([`shapes`]) and textures ([`texture`]), and the graded family of
+//! unknown objects ([`family`]). Mesh files load through
+//! [`crate::mesh::import`].
 //!
 //! Every problem found in a scene file is reported as a [`SceneError`]
 //! naming the file, the field (a path such as `objects[1].mass_kg`) and why.
