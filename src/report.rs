@@ -114,6 +114,7 @@ pub fn markdown(s: &Summary) -> String {
         ("family", &s.by_family),
         ("grade", &s.by_grade),
         ("texture", &s.by_texture),
+        ("physics", &s.by_physics),
     ] {
         if rows.is_empty() {
             continue;
@@ -134,6 +135,21 @@ pub fn markdown(s: &Summary) -> String {
                 .map(|mk| rates.get(*mk).map(rate_text).unwrap_or_else(|| "-".into()))
                 .collect();
             let _ = writeln!(m, "| {k} | {} |", cells.join(" | "));
+        }
+    }
+    if !s.physics_agreement.is_empty() {
+        let _ = writeln!(
+            m,
+            "\n| physics | model | same outcome as at the scene's settings |\n|---|---|---|"
+        );
+        for (label, per) in &s.physics_agreement {
+            for (mk, (agree, n)) in per {
+                let _ = writeln!(
+                    m,
+                    "| {label} | {mk} | {agree}/{n} = {:.0} % |",
+                    100.0 * *agree as f64 / (*n).max(1) as f64
+                );
+            }
         }
     }
     let _ = writeln!(
@@ -350,6 +366,16 @@ pub struct Fig9Row {
     pub paper: Option<(u32, u32, f64, f64)>,
 }
 
+/// A trial's physics setting as a label: `dt/D, Fx iterations` (1 where
+/// the suite does not sweep it).
+fn physics_label(p: &crate::suite::TrialParams) -> String {
+    format!(
+        "dt/{}, {}x iterations",
+        p.dt_divisor.unwrap_or(1),
+        p.solver_iterations_factor.unwrap_or(1)
+    )
+}
+
 /// One failed trial, for the report's list.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct FailedTrial {
@@ -450,6 +476,13 @@ pub struct Summary {
     pub by_grade: BTreeMap<String, BTreeMap<String, Rate>>,
     /// Success of textured and texture-less objects per model source.
     pub by_texture: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Success per physics setting (`dt/4, 2x iterations`, ...) and model,
+    /// when the suite sweeps them.
+    pub by_physics: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Per physics setting other than the scene's own, and model: trials
+    /// whose outcome (success or not) agrees with the same trial at the
+    /// scene's settings, and trials compared.
+    pub physics_agreement: BTreeMap<String, BTreeMap<String, (usize, usize)>>,
     /// Each object's family and grade, where its scene names them.
     pub object_class: BTreeMap<String, (String, Option<u32>)>,
     /// Every failed trial: id, object, model, seed, stage and reason.
@@ -524,6 +557,8 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut fig9: BTreeMap<(String, String), Fig9Samples> = BTreeMap::new();
     let mut classes: BTreeMap<(&'static str, String, String), (usize, usize)> = BTreeMap::new();
     let mut reason_nums: BTreeMap<String, Vec<Vec<f64>>> = BTreeMap::new();
+    // (physics-free id) -> physics label -> (model, success).
+    let mut by_setting: BTreeMap<String, BTreeMap<String, (String, bool)>> = BTreeMap::new();
     for r in records {
         let (o, m, success) = (obj(r), model(r), ok(r));
         let target = &r.outcome["target"];
@@ -532,6 +567,18 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         let textured = target["textured"].as_bool();
         if let Some(f) = &family {
             s.object_class.insert(o.clone(), (f.clone(), grade));
+        }
+        if r.params.dt_divisor.is_some() || r.params.solver_iterations_factor.is_some() {
+            let label = physics_label(&r.params);
+            let c = classes
+                .entry(("physics", label.clone(), m.clone()))
+                .or_default();
+            c.0 += 1;
+            c.1 += success as usize;
+            by_setting
+                .entry(r.params.physics_free_id())
+                .or_default()
+                .insert(label, (m.clone(), success));
         }
         let class_keys = [
             ("family", family.clone()),
@@ -634,9 +681,30 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         let table = match kind {
             "family" => &mut s.by_family,
             "grade" => &mut s.by_grade,
+            "physics" => &mut s.by_physics,
             _ => &mut s.by_texture,
         };
         table.entry(key).or_default().insert(m, wilson(k, n));
+    }
+    let base = physics_label(&crate::suite::TrialParams {
+        dt_divisor: Some(1),
+        solver_iterations_factor: Some(1),
+        ..records[0].params.clone()
+    });
+    for settings in by_setting.values() {
+        let Some((_, ok0)) = settings.get(&base) else {
+            continue;
+        };
+        for (label, (m, ok)) in settings.iter().filter(|(l, _)| **l != base) {
+            let e = s
+                .physics_agreement
+                .entry(label.clone())
+                .or_default()
+                .entry(m.clone())
+                .or_default();
+            e.0 += (ok == ok0) as usize;
+            e.1 += 1;
+        }
     }
     for (key, nums) in &reason_nums {
         s.failure_reason_text
@@ -1161,6 +1229,18 @@ fn classes_html(s: &Summary) -> Markup {
             (class_table("family", &s.by_family, &models))
             (class_table("grade", &s.by_grade, &models))
             (class_table("texture", &s.by_texture, &models))
+        }
+        @if !s.by_physics.is_empty() {
+            h2 { "Success by physics setting (convergence)" }
+            (class_table("physics", &s.by_physics, &models))
+            table {
+                tr { th { "physics" } th { "model" } th { "same outcome as at the scene's settings" } }
+                @for (label, per) in &s.physics_agreement {
+                    @for (mk, (agree, n)) in per {
+                        tr { td { (label) } td { (mk) } td { (agree) "/" (n) } }
+                    }
+                }
+            }
         }
     }
 }

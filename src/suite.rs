@@ -65,6 +65,14 @@ pub struct SuiteSpec {
     /// Object pose randomisation.
     #[serde(default)]
     pub pose_jitter: PoseJitter,
+    /// Physics time-step divisors to sweep (empty: the scene's `dt_s`):
+    /// 4 runs the trial at dt / 4, a convergence check.
+    #[serde(default)]
+    pub dt_divisor: Vec<u32>,
+    /// Solver-iteration factors to sweep (empty: the scene's): 2 runs the
+    /// trial with twice the scene's `solver_iterations`.
+    #[serde(default)]
+    pub solver_iterations_factor: Vec<u32>,
 }
 
 fn default_models() -> Vec<ModelSource> {
@@ -94,6 +102,12 @@ pub struct TrialParams {
     pub mass_kg: Option<f64>,
     /// The pose jitter drawn for this trial: dx, dy (m), dyaw (deg).
     pub jitter: [f64; 3],
+    /// Physics time-step divisor, when the suite sweeps it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt_divisor: Option<u32>,
+    /// Solver-iteration factor, when the suite sweeps it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver_iterations_factor: Option<u32>,
 }
 
 impl TrialParams {
@@ -115,7 +129,24 @@ impl TrialParams {
         if let Some(m) = self.mass_kg {
             s += &format!("|mass_kg={m}");
         }
+        if let Some(d) = self.dt_divisor {
+            s += &format!("|dt_divisor={d}");
+        }
+        if let Some(f) = self.solver_iterations_factor {
+            s += &format!("|solver_iterations_factor={f}");
+        }
         s
+    }
+
+    /// The id without the physics settings: the same trial at another
+    /// time step or solver setting shares it.
+    pub fn physics_free_id(&self) -> String {
+        TrialParams {
+            dt_divisor: None,
+            solver_iterations_factor: None,
+            ..self.clone()
+        }
+        .id()
     }
 }
 
@@ -281,6 +312,14 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
             ));
         }
     }
+    for (field, v) in [
+        ("dt_divisor", &spec.dt_divisor),
+        ("solver_iterations_factor", &spec.solver_iterations_factor),
+    ] {
+        if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !(1..=16).contains(*x)) {
+            return Err(bad(&format!("{field}[{i}]"), format!("{x} is not in 1-16")));
+        }
+    }
     let j = spec.pose_jitter;
     if !(j.xy_m.is_finite() && j.xy_m >= 0.0 && j.xy_m <= 0.1) {
         return Err(bad(
@@ -326,6 +365,21 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
     } else {
         spec.textured.iter().map(|t| Some(*t)).collect()
     };
+    let opt_u = |v: &[u32]| -> Vec<Option<u32>> {
+        if v.is_empty() {
+            vec![None]
+        } else {
+            v.iter().map(|x| Some(*x)).collect()
+        }
+    };
+    let physics: Vec<(Option<u32>, Option<u32>)> = opt_u(&spec.dt_divisor)
+        .into_iter()
+        .flat_map(|d| {
+            opt_u(&spec.solver_iterations_factor)
+                .into_iter()
+                .map(move |f| (d, f))
+        })
+        .collect();
     let mut trials = Vec::new();
     for scene in &scenes {
         for &seed in &spec.seeds {
@@ -345,16 +399,20 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
                                     }
                                 };
                                 let jitter = [draw(j.xy_m), draw(j.xy_m), draw(j.yaw_deg)];
-                                trials.push(TrialParams {
-                                    scene: scene.clone(),
-                                    seed,
-                                    model,
-                                    planner,
-                                    textured: tex,
-                                    friction: fr,
-                                    mass_kg: mass,
-                                    jitter,
-                                });
+                                for &(dt_divisor, solver_iterations_factor) in &physics {
+                                    trials.push(TrialParams {
+                                        scene: scene.clone(),
+                                        seed,
+                                        model,
+                                        planner,
+                                        textured: tex,
+                                        friction: fr,
+                                        mass_kg: mass,
+                                        jitter,
+                                        dt_divisor,
+                                        solver_iterations_factor,
+                                    });
+                                }
                             }
                         }
                     }
@@ -391,6 +449,12 @@ pub fn trial_scene(p: &TrialParams) -> Result<crate::Scene, SuiteError> {
         o.position[0] += p.jitter[0];
         o.position[1] += p.jitter[1];
         o.rpy_deg[2] += p.jitter[2];
+    }
+    if let Some(d) = p.dt_divisor {
+        spec.physics.dt_s /= d as f64;
+    }
+    if let Some(f) = p.solver_iterations_factor {
+        spec.physics.solver_iterations *= f as usize;
     }
     Ok(crate::scene::validate(&p.scene, spec)?)
 }
@@ -693,6 +757,53 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize, SuiteError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn physics_sweeps_multiply_the_trials_and_change_only_dt_and_iterations() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dir = std::env::temp_dir().join(format!("graspbed-physics-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let suite = dir.join("s.toml");
+        std::fs::write(
+            &suite,
+            format!(
+                "name = \"p\"\nscenes = [{:?}]\nseeds = [1]\nmodels = [\"oracle\"]\ndt_divisor = [1, 4]\nsolver_iterations_factor = [1, 2]\n",
+                root.join("scenes/paper/box.toml").display().to_string()
+            ),
+        )
+        .unwrap();
+        let s = load(&suite).unwrap();
+        assert_eq!(s.trials.len(), 4);
+        let ids: BTreeSet<String> = s.trials.iter().map(TrialParams::id).collect();
+        assert_eq!(ids.len(), 4);
+        let free: BTreeSet<String> = s.trials.iter().map(TrialParams::physics_free_id).collect();
+        assert_eq!(free.len(), 1);
+        let base = trial_scene(&s.trials[0]).unwrap();
+        let fine = s
+            .trials
+            .iter()
+            .find(|t| t.dt_divisor == Some(4) && t.solver_iterations_factor == Some(2))
+            .unwrap();
+        let fine = trial_scene(fine).unwrap();
+        assert!((fine.physics.dt_s * 4.0 - base.physics.dt_s).abs() < 1e-12);
+        assert_eq!(
+            fine.physics.solver_iterations,
+            2 * base.physics.solver_iterations
+        );
+        assert_eq!(
+            fine.objects[0].world_from_object,
+            base.objects[0].world_from_object
+        );
+        // Out of range is an error naming the field.
+        std::fs::write(
+            &suite,
+            "name = \"p\"\nscenes = [\"x.toml\"]\nseeds = [1]\ndt_divisor = [0]\n",
+        )
+        .unwrap();
+        let e = load(&suite).unwrap_err().to_string();
+        assert!(e.contains("dt_divisor[0]"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn scene_patterns_match_files_at_any_depth() {
