@@ -14,7 +14,7 @@ fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
 }
 
 #[test]
-fn oracle_grasps_lift_every_catalogue_object() {
+fn oracle_grasps_lift_every_catalogue_object_but_the_toy_which_goes_inside() {
     // The simulator check: the direct top-down oracle grasp (no planner).
     let mut failed = Vec::new();
     for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
@@ -40,7 +40,14 @@ fn oracle_grasps_lift_every_catalogue_object() {
             o.lift.pad_compression_m
         );
     }
-    assert!(failed.is_empty(), "oracle grasps failed: {failed:?}");
+    // The toy's ellipsoid body: its direct grasp lifts, but only with the
+    // hand 20-odd mm inside the body (rigid pads on a curved surface), and
+    // the judge must not count that.
+    assert_eq!(failed.len(), 1, "oracle grasps failed: {failed:?}");
+    assert!(
+        failed[0].starts_with("toy: Some(\"hand inside the object"),
+        "{failed:?}"
+    );
 }
 
 #[test]
@@ -188,4 +195,25 @@ rpy_deg = [0.0, 0.0, 30.0]
     assert!((hi.x - lo.x - 0.12).abs() < 1e-6);
     let out = run_trial(&sc, &TrialOptions::default());
     assert!(out.success, "{}", out.to_json_line());
+}
+
+#[test]
+fn a_lift_with_the_hand_deep_inside_the_object_is_a_failure() {
+    // A generated mug whose oracle grasp the simulator lifts with the hand
+    // 20-odd mm into the object: no real hand does that.
+    let p = common::root().join("scenes/objects/scenes/lathe_23.toml");
+    let o = run(
+        &p,
+        &TrialOptions {
+            model: graspbed::ModelSource::Oracle,
+            ..Default::default()
+        },
+    );
+    eprintln!("{}", o.to_json_line());
+    assert!(o.error.is_none(), "{:?}", o.error);
+    assert!(o.lift.peak_penetration_m > 0.010, "{}", o.to_json_line());
+    assert!(!o.success);
+    let f = o.failure.unwrap_or_default();
+    assert!(f.starts_with("hand inside the object"), "{f}");
+    assert_eq!(o.failure_stage.as_deref(), Some("execute"));
 }

@@ -18,6 +18,11 @@ pub struct JudgeCriteria {
     pub max_tilt_deg: f64,
     /// Slip beyond which the object counts as dropped, m.
     pub drop_slip_m: f64,
+    /// Deepest hand-object penetration a success may have, m: beyond it
+    /// the hand went into the object, which no real hand does. 10 mm for
+    /// now: with today's contact a clean grasp's pads already sink 2-7 mm
+    /// (a 3 mm bound waits for the conforming pads).
+    pub max_penetration_m: f64,
 }
 
 impl Default for JudgeCriteria {
@@ -27,6 +32,7 @@ impl Default for JudgeCriteria {
             max_slip_m: 0.010,
             max_tilt_deg: 15.0,
             drop_slip_m: 0.03,
+            max_penetration_m: 0.010,
         }
     }
 }
@@ -82,6 +88,12 @@ impl Judge {
         let l = &self.lift;
         let failure = if !self.reached_hold_end {
             Some("the trial ended before the hold".to_string())
+        } else if l.peak_penetration_m > c.max_penetration_m {
+            Some(format!(
+                "hand inside the object: {:.1} mm deep (> {:.0} mm)",
+                l.peak_penetration_m * 1e3,
+                c.max_penetration_m * 1e3
+            ))
         } else if l.lifted_m < c.min_lift_m {
             if !l.both_pads_contact {
                 Some(format!(
@@ -214,5 +226,33 @@ pub fn judge_delivery(
         height_m: p.z - d.zone_centre[2],
         speed_m_s,
         report,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn held(penetration_m: f64) -> Option<String> {
+        let mut j = Judge::new(0, JudgeCriteria::default());
+        j.reached_hold_end = true;
+        j.lift = LiftOutcome {
+            lifted_m: 0.1,
+            slip_m: 0.001,
+            tilt_deg: 1.0,
+            pad_contacts: [true, true],
+            both_pads_contact: true,
+            peak_penetration_m: penetration_m,
+            ..Default::default()
+        };
+        j.verdict().2
+    }
+
+    #[test]
+    fn a_held_lift_fails_only_when_the_hand_went_too_deep_into_the_object() {
+        assert_eq!(held(0.005), None);
+        assert_eq!(held(0.010), None);
+        let f = held(0.0217).unwrap();
+        assert_eq!(f, "hand inside the object: 21.7 mm deep (> 10 mm)");
     }
 }

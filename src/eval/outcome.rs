@@ -176,7 +176,8 @@ pub struct Outcome {
     pub seed: u64,
     /// Where the model came from (`oracle`, `reconstructed`, `oracle_direct`).
     pub model: String,
-    /// Lifted >= 0.08 m with slip < 10 mm and tilt < 15 deg at the end of the hold.
+    /// Lifted >= 0.08 m with slip < 10 mm and tilt < 15 deg at the end of the
+    /// hold, the hand never more than 10 mm inside the object.
     pub success: bool,
     /// Why not, in a few words; null on success.
     pub failure: Option<String>,
