@@ -65,14 +65,16 @@ impl KnownMap {
     /// highest furniture top whose footprint holds `xy`, else the floor
     /// (0), else None.
     pub fn support_height(&self, xy: [f64; 2]) -> Option<f64> {
-        let mut best: Option<f64> = None;
-        for t in &self.furniture {
-            let top = t.top_z();
-            let probe = Point3::new(xy[0], xy[1], top - 1e-3);
-            if t.contains(&probe, 0.0) {
-                best = Some(best.map_or(top, |b: f64| b.max(top)));
-            }
-        }
-        best.or(self.floor.then_some(0.0))
+        furniture_top_under(&self.furniture, xy).or(self.floor.then_some(0.0))
     }
+}
+
+/// The top (world z, m) of the highest of `furniture` whose footprint
+/// holds `xy` (world x, y, m); None when none does.
+pub fn furniture_top_under(furniture: &[Furniture], xy: [f64; 2]) -> Option<f64> {
+    furniture
+        .iter()
+        .filter(|t| t.contains(&Point3::new(xy[0], xy[1], t.top_z() - 1e-3), 0.0))
+        .map(Furniture::top_z)
+        .reduce(f64::max)
 }

@@ -295,25 +295,42 @@ fn num(v: &Value, path: &[&str]) -> Option<f64> {
 /// A failure reason with the numbers taken out, so that like failures
 /// count together ("plan: no feasible grasp among # candidates ...").
 pub fn reason_key(failure: &str) -> String {
-    let chars: Vec<char> = failure.chars().collect();
-    let mut out = String::new();
-    let mut in_num = false;
-    for (i, &c) in chars.iter().enumerate() {
-        // A point belongs to a number only between digits ("0.5", not
-        // the "..=" of a range).
-        let decimal = c == '.' && in_num && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit());
+    split_numbers(failure).0
+}
+
+/// A failure reason's head (the text before " (", trimmed) with each
+/// number replaced by `#`, and the numbers in order. A point belongs to a
+/// number only between digits ("0.5", not the "..=" of a range).
+fn split_numbers(failure: &str) -> (String, Vec<f64>) {
+    let head: Vec<char> = failure
+        .split(" (")
+        .next()
+        .unwrap_or(failure)
+        .chars()
+        .collect();
+    let mut key = String::new();
+    let mut nums = Vec::new();
+    let mut cur = String::new();
+    for (i, &c) in head.iter().enumerate() {
+        let decimal =
+            c == '.' && !cur.is_empty() && head.get(i + 1).is_some_and(|d| d.is_ascii_digit());
         if c.is_ascii_digit() || decimal {
-            if !in_num {
-                out.push('#');
+            if cur.is_empty() {
+                key.push('#');
             }
-            in_num = true;
+            cur.push(c);
         } else {
-            in_num = false;
-            out.push(c);
+            if !cur.is_empty() {
+                nums.push(cur.parse().unwrap_or(f64::NAN));
+                cur.clear();
+            }
+            key.push(c);
         }
     }
-    // Keep the head: the detail after a parenthesis is per trial.
-    out.split(" (").next().unwrap_or(&out).trim().to_string()
+    if !cur.is_empty() {
+        nums.push(cur.parse().unwrap_or(f64::NAN));
+    }
+    (key.trim().to_string(), nums)
 }
 
 /// Reconstruction metrics of one object (means over its reconstructed
@@ -396,28 +413,7 @@ pub struct FailedTrial {
 /// The numbers of a failure reason, in order (as [`reason_key`] takes
 /// them out).
 fn reason_numbers(failure: &str) -> Vec<f64> {
-    let head: Vec<char> = failure
-        .split(" (")
-        .next()
-        .unwrap_or(failure)
-        .chars()
-        .collect();
-    let mut out = Vec::new();
-    let mut cur = String::new();
-    for (i, &c) in head.iter().enumerate() {
-        let decimal =
-            c == '.' && !cur.is_empty() && head.get(i + 1).is_some_and(|d| d.is_ascii_digit());
-        if c.is_ascii_digit() || decimal {
-            cur.push(c);
-        } else if !cur.is_empty() {
-            out.push(cur.parse().unwrap_or(f64::NAN));
-            cur.clear();
-        }
-    }
-    if !cur.is_empty() {
-        out.push(cur.parse().unwrap_or(f64::NAN));
-    }
-    out
+    split_numbers(failure).1
 }
 
 /// A reason key with each `#` replaced by the range its numbers took.

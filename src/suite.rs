@@ -353,29 +353,11 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
             }
         }
     }
-    let opt = |v: &[f64]| -> Vec<Option<f64>> {
-        if v.is_empty() {
-            vec![None]
-        } else {
-            v.iter().map(|x| Some(*x)).collect()
-        }
-    };
-    let textured: Vec<Option<bool>> = if spec.textured.is_empty() {
-        vec![None]
-    } else {
-        spec.textured.iter().map(|t| Some(*t)).collect()
-    };
-    let opt_u = |v: &[u32]| -> Vec<Option<u32>> {
-        if v.is_empty() {
-            vec![None]
-        } else {
-            v.iter().map(|x| Some(*x)).collect()
-        }
-    };
-    let physics: Vec<(Option<u32>, Option<u32>)> = opt_u(&spec.dt_divisor)
+    let textured = each_or_scene(&spec.textured);
+    let physics: Vec<(Option<u32>, Option<u32>)> = each_or_scene(&spec.dt_divisor)
         .into_iter()
         .flat_map(|d| {
-            opt_u(&spec.solver_iterations_factor)
+            each_or_scene(&spec.solver_iterations_factor)
                 .into_iter()
                 .map(move |f| (d, f))
         })
@@ -386,8 +368,8 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
             for &model in &spec.models {
                 for &planner in &spec.planners {
                     for &tex in &textured {
-                        for fr in opt(&spec.friction) {
-                            for mass in opt(&spec.mass_kg) {
+                        for fr in each_or_scene(&spec.friction) {
+                            for mass in each_or_scene(&spec.mass_kg) {
                                 let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
                                     seed ^ 0x6a17_7e5d_0000_0000,
                                 );
@@ -426,6 +408,16 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
         spec,
         trials,
     })
+}
+
+/// A sweep's values as overrides: each of `v`, or one `None` (the
+/// scene's own) when it is empty.
+fn each_or_scene<T: Copy>(v: &[T]) -> Vec<Option<T>> {
+    if v.is_empty() {
+        vec![None]
+    } else {
+        v.iter().copied().map(Some).collect()
+    }
 }
 
 /// The scene of a trial: the file with the trial's variants applied.

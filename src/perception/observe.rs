@@ -130,15 +130,18 @@ pub fn observe(
     let scan_z = world_from_laser.translation.z;
     let (centre, aim_z, aim) = match &localised {
         Localised::Found { centre_xy, .. } => (*centre_xy, scan_z, AimSource::Laser),
-        Localised::NotFound { reason } => match support_under(furniture, target_hint) {
-            // Nothing above the furniture in the scan plane: the object
-            // may lie below it. Look down at the hinted spot.
-            Some(top) if top < scan_z => match search(robot, target_hint, top, furniture, cfg)? {
-                Some(xy) => (xy, top, AimSource::Camera),
-                None => (target_hint, top, AimSource::Hint),
-            },
-            _ => return Err(ObservationError::Localise(reason.clone())),
-        },
+        Localised::NotFound { reason } => {
+            match crate::map::furniture_top_under(furniture, target_hint) {
+                // Nothing above the furniture in the scan plane: the object
+                // may lie below it. Look down at the hinted spot.
+                Some(top) if top < scan_z => match search(robot, target_hint, top, furniture, cfg)?
+                {
+                    Some(xy) => (xy, top, AimSource::Camera),
+                    None => (target_hint, top, AimSource::Hint),
+                },
+                _ => return Err(ObservationError::Localise(reason.clone())),
+            }
+        }
     };
     let q_now = robot.current_joint_positions();
     let t = std::time::Instant::now();
@@ -188,8 +191,9 @@ fn search(
     let Some(world_from_cam) = crate::perception::reconstruct::own_camera_pose(&model, last) else {
         return Ok(None);
     };
-    let on_support =
-        |xy: [f64; 2]| support_under(furniture, xy).is_some_and(|z| (z - support_z).abs() < 1e-6);
+    let on_support = |xy: [f64; 2]| {
+        crate::map::furniture_top_under(furniture, xy).is_some_and(|z| (z - support_z).abs() < 1e-6)
+    };
     Ok(crate::perception::search_view::find_object(
         &last.image.rgb,
         &last.image.intrinsics,
@@ -200,21 +204,6 @@ fn search(
         &on_support,
     )
     .map(|f| f.centre_xy))
-}
-
-/// The top of the highest furniture whose footprint holds `xy` (world,
-/// m), if any.
-fn support_under(furniture: &[Furniture], xy: [f64; 2]) -> Option<f64> {
-    furniture
-        .iter()
-        .filter(|t| {
-            t.contains(
-                &crate::math::Point3::new(xy[0], xy[1], t.top_z() - 1e-3),
-                0.0,
-            )
-        })
-        .map(Furniture::top_z)
-        .reduce(f64::max)
 }
 
 /// Moves the arm to the plan's first view (joint space, then a short

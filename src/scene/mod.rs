@@ -764,7 +764,7 @@ fn object(
             (ObjectSource::Mesh(p.clone()), p, None)
         }
     };
-    let (mut mesh, closed, file_warnings) = object_mesh(cx, i, o, &mesh_path)?;
+    let (mut mesh, closed, volume, file_warnings) = object_mesh(cx, i, o, &mesh_path)?;
     let (texture, procedural_texture_seed) = object_texture(cx, i, o, &mut mesh)?;
     if !o.textured {
         for part in &mut mesh.parts {
@@ -773,13 +773,6 @@ fn object(
         }
         mesh.texture = None;
     }
-    // An open surface has no volume of its own: its convex hull stands in
-    // for a mass from `density_kg_m3`.
-    let volume = if closed {
-        mesh.signed_volume().abs()
-    } else {
-        mesh.hull_volume()
-    };
     let mass_kg = match (o.mass_kg, o.density_kg_m3) {
         (Some(_), Some(_)) => {
             return Err(cx.invalid(
@@ -871,13 +864,14 @@ pub const OBJECT_MIN_VOLUME_M3: f64 = 1e-9;
 /// Loads object `i`'s mesh (OBJ, STL or PLY), scales and turns it into the
 /// z-up object frame, and checks that its size lies in
 /// [`OBJECT_SIZE_RANGE_M`] and that it encloses volume. Returns it,
-/// whether its surface is closed, and the file's import warnings.
+/// whether its surface is closed, its volume (m^3; an open surface's is
+/// its convex hull's) and the file's import warnings.
 fn object_mesh(
     cx: &Ctx,
     i: usize,
     o: &spec::ObjectSpec,
     mesh_path: &Path,
-) -> Result<(TriMesh, bool, Vec<String>), SceneError> {
+) -> Result<(TriMesh, bool, f64, Vec<String>), SceneError> {
     let f = |name: &str| format!("objects[{i}].{name}");
     cx.finite(&f("scale"), &o.scale)?;
     if o.scale.iter().any(|s| *s <= 0.0) {
@@ -931,7 +925,7 @@ fn object_mesh(
             ),
         ));
     }
-    Ok((mesh, closed, imported.warnings))
+    Ok((mesh, closed, volume, imported.warnings))
 }
 
 /// Object `i`'s texture: the scene's own `texture` (an error when it is
