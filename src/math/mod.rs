@@ -51,6 +51,20 @@ pub fn from_rapier(pose: &rapier3d::math::Pose) -> Iso3 {
     )
 }
 
+/// The 4-connected neighbours of cell `i` of a `w` x `h` row-major grid
+/// (left, right, up, down; those inside the grid).
+pub fn neighbours4(i: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
+    let (x, y) = (i % w, i / w);
+    [
+        (x > 0).then(|| i - 1),
+        (x + 1 < w).then(|| i + 1),
+        (y > 0).then(|| i - w),
+        (y + 1 < h).then(|| i + w),
+    ]
+    .into_iter()
+    .flatten()
+}
+
 /// Rotation from roll, pitch, yaw in radians (extrinsic x, then y, then z:
 /// `R = Rz(yaw) * Ry(pitch) * Rx(roll)`), the URDF `rpy` convention.
 pub fn rot_from_rpy(roll: f64, pitch: f64, yaw: f64) -> UnitQuat {

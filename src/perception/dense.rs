@@ -1879,24 +1879,14 @@ fn flood_from_border(mask: &[bool], mw: usize, mh: usize) -> Vec<bool> {
         }
     }
     while let Some(i) = q.pop() {
-        let (x, y) = (i % mw, i / mw);
         let mut push = |j: usize| {
             if !mask[j] && !outside[j] {
                 outside[j] = true;
                 q.push(j);
             }
         };
-        if x > 0 {
-            push(i - 1);
-        }
-        if x + 1 < mw {
-            push(i + 1);
-        }
-        if y > 0 {
-            push(i - mw);
-        }
-        if y + 1 < mh {
-            push(i + mw);
+        for j in crate::math::neighbours4(i, mw, mh) {
+            push(j);
         }
     }
     outside

@@ -123,24 +123,14 @@ fn largest_blob(hit: &[Option<[f64; 2]>], w: usize, h: usize) -> Option<Found> {
         seen[start] = true;
         while let Some(i) = stack.pop() {
             blob.push(hit[i].unwrap_or_default());
-            let (x, y) = (i % w, i / w);
             let mut visit = |j: usize| {
                 if !seen[j] && hit[j].is_some() {
                     seen[j] = true;
                     stack.push(j);
                 }
             };
-            if x > 0 {
-                visit(i - 1);
-            }
-            if x + 1 < w {
-                visit(i + 1);
-            }
-            if y > 0 {
-                visit(i - w);
-            }
-            if y + 1 < h {
-                visit(i + w);
+            for j in crate::math::neighbours4(i, w, h) {
+                visit(j);
             }
         }
         if blob.len() > best.len() {
