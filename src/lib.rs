@@ -42,6 +42,7 @@
 
 pub mod bench;
 pub mod body;
+pub mod contact;
 pub mod episode;
 pub mod eval;
 pub mod map;

@@ -90,6 +90,9 @@ pub struct JointLimits {
     pub upper: f64,
     /// Speed limit, rad/s.
     pub velocity: f64,
+    /// Torque limit (URDF `limit effort`), N m; infinite when the URDF
+    /// gives none.
+    pub effort: f64,
 }
 
 /// The gripper's geometry as planning sees it (tcp frame, metres).
@@ -103,6 +106,8 @@ pub struct GripperGeometry {
     pub pad_length_m: f64,
     /// Pad compliance travel, m.
     pub pad_travel_m: f64,
+    /// Pad thickness along the closing axis (foam and backing), m.
+    pub pad_thickness_m: f64,
     /// Distance from the tcp back to the palm's face (along -z), m.
     pub palm_clearance_m: f64,
     /// How far finger bodies reach beyond the tcp along +z, m.
@@ -258,6 +263,7 @@ impl RobotModel {
                 pad_width_m: pad_box[0],
                 pad_length_m: pad_box[2],
                 pad_travel_m: pad_travel,
+                pad_thickness_m: pad_box[1],
                 palm_clearance_m: 0.0,
                 finger_tip_m: pad_box[2] / 2.0,
             },
@@ -487,6 +493,11 @@ fn arm_chain(
                     lower: lo,
                     upper: hi,
                     velocity: vel,
+                    effort: if j.limit.effort > 0.0 {
+                        j.limit.effort
+                    } else {
+                        f64::INFINITY
+                    },
                 });
             }
             urdf_rs::JointType::Fixed => {}

@@ -118,6 +118,8 @@ pub struct RobotDesc {
     pub encoder_noise_rad: f64,
     /// Arm joint positions at the start, rad.
     pub initial_joints: Vec<f64>,
+    /// The foam on the pads.
+    pub pad_foam: crate::contact::PadFoam,
 }
 
 /// A validated scene, ready to simulate.
@@ -571,6 +573,7 @@ fn robot_desc(cx: &Ctx, r: &spec::RobotSpec) -> Result<RobotDesc, SceneError> {
             format!("{} N is beyond any jaw gripper (max 500)", r.grip_force_n),
         ));
     }
+    pad_foam(cx, &r.pad_foam, model.gripper.pad_thickness_m)?;
     cx.non_negative("robot.odometry_slip_frac", r.odometry_slip_frac)?;
     cx.non_negative("robot.encoder_noise_rad", r.encoder_noise_rad)?;
     let initial_joints = match &r.initial_joints {
@@ -609,7 +612,47 @@ fn robot_desc(cx: &Ctx, r: &spec::RobotSpec) -> Result<RobotDesc, SceneError> {
         odometry_slip_frac: r.odometry_slip_frac,
         encoder_noise_rad: r.encoder_noise_rad,
         initial_joints,
+        pad_foam: r.pad_foam,
     })
+}
+
+/// Checks `[robot.pad_foam]`: a foam's modulus, thinner than the pad,
+/// a friction coefficient and a damping time in range.
+fn pad_foam(cx: &Ctx, f: &crate::contact::PadFoam, pad_thickness_m: f64) -> Result<(), SceneError> {
+    use crate::contact::{FOAM_MAX_MODULUS_PA, FOAM_MIN_MODULUS_PA};
+    cx.positive("robot.pad_foam.modulus_pa", f.modulus_pa)?;
+    if !(FOAM_MIN_MODULUS_PA..=FOAM_MAX_MODULUS_PA).contains(&f.modulus_pa) {
+        return Err(cx.invalid(
+            "robot.pad_foam.modulus_pa",
+            format!(
+                "{} Pa is not a foam's modulus ({FOAM_MIN_MODULUS_PA}..{FOAM_MAX_MODULUS_PA} Pa)",
+                f.modulus_pa
+            ),
+        ));
+    }
+    cx.positive("robot.pad_foam.thickness_m", f.thickness_m)?;
+    if f.thickness_m >= pad_thickness_m - 1e-4 {
+        return Err(cx.invalid(
+            "robot.pad_foam.thickness_m",
+            format!(
+                "{:.1} mm of foam does not fit in the URDF's {:.1} mm pad (a backing must remain)",
+                f.thickness_m * 1e3,
+                pad_thickness_m * 1e3
+            ),
+        ));
+    }
+    cx.positive("robot.pad_foam.friction", f.friction)?;
+    if f.friction > 3.0 {
+        return Err(cx.invalid(
+            "robot.pad_foam.friction",
+            format!("{} is beyond any foam's friction (max 3)", f.friction),
+        ));
+    }
+    cx.non_negative("robot.pad_foam.retardation_s", f.retardation_s)?;
+    if f.retardation_s > 0.1 {
+        return Err(cx.invalid("robot.pad_foam.retardation_s", "must be at most 0.1 s"));
+    }
+    Ok(())
 }
 
 /// Checks the target hint and its noise.
@@ -1102,10 +1145,12 @@ fn physics_and_trial(cx: &Ctx, ph: &PhysicsSpec, tr: &TrialSpec) -> Result<(), S
         ("physics.length_unit_m", ph.length_unit_m),
         ("physics.arm_stiffness", ph.arm_stiffness),
         ("physics.arm_damping", ph.arm_damping),
-        ("physics.pad_stiffness_n_m", ph.pad_stiffness_n_m),
         ("physics.pad_damping_n_s_m", ph.pad_damping_n_s_m),
     ] {
         cx.positive(name, v)?;
+    }
+    if ph.pad_cells.iter().any(|&n| n == 0 || n > 64) {
+        return Err(cx.invalid("physics.pad_cells", "each count must be between 1 and 64"));
     }
     for (name, v) in [
         ("trial.approach_m", tr.approach_m),

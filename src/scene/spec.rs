@@ -98,6 +98,10 @@ pub struct RobotSpec {
     /// Link and joint names, for robots other than the bundled one.
     #[serde(default)]
     pub names: crate::robot::RobotNames,
+    /// The foam on the pads' faces: `modulus_pa`, `thickness_m`,
+    /// `friction`, `retardation_s` (see [`crate::contact::PadFoam`]).
+    #[serde(default)]
+    pub pad_foam: crate::contact::PadFoam,
 }
 
 fn default_grip() -> f64 {
@@ -114,6 +118,7 @@ impl Default for RobotSpec {
             encoder_noise_rad: 0.0,
             initial_joints: None,
             names: Default::default(),
+            pad_foam: Default::default(),
         }
     }
 }
@@ -315,12 +320,18 @@ pub struct PhysicsSpec {
     /// Arm joint motor damping. Default 630.
     #[serde(default = "default_arm_d")]
     pub arm_damping: f64,
-    /// Pad spring stiffness, N/m. Default 1e4 (1.5 mm at 15 N).
-    #[serde(default = "default_pad_k")]
-    pub pad_stiffness_n_m: f64,
-    /// Pad damping, N s/m. Default 50.
+    /// Pad damping, N s/m. Default 50. The pad's spring stiffness is the
+    /// foam's on a flat face, E A / h (`robot.pad_foam`).
     #[serde(default = "default_pad_d")]
     pub pad_damping_n_s_m: f64,
+    /// Foam cells of each pad in the simulator, across the pad's width
+    /// (tcp x) and along its length (tcp z): each is a Winkler spring whose
+    /// compression a ray measures every step ([`crate::contact`]). Default
+    /// `[10, 14]`: 2.6 mm cells on the bundled 26 x 36 mm pad; halving
+    /// them changes a patch's area and torsion by under 10 %
+    /// (`tests/pad_foam.rs`).
+    #[serde(default = "default_pad_cells")]
+    pub pad_cells: [usize; 2],
     /// How the simulator moves the base: `planar` (a link of the arm's
     /// multibody on x, y, yaw joints driven by servos: the contact solver
     /// knows its velocity, so a held object is carried), `kinematic` (the
@@ -368,11 +379,11 @@ fn default_arm_k() -> f64 {
 fn default_arm_d() -> f64 {
     630.0
 }
-fn default_pad_k() -> f64 {
-    1e4
-}
 fn default_pad_d() -> f64 {
     50.0
+}
+fn default_pad_cells() -> [usize; 2] {
+    [10, 14]
 }
 
 impl Default for PhysicsSpec {
@@ -385,8 +396,8 @@ impl Default for PhysicsSpec {
             length_unit_m: default_length_unit(),
             arm_stiffness: default_arm_k(),
             arm_damping: default_arm_d(),
-            pad_stiffness_n_m: default_pad_k(),
             pad_damping_n_s_m: default_pad_d(),
+            pad_cells: default_pad_cells(),
             base_joints: BaseJoints::Auto,
         }
     }

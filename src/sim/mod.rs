@@ -8,6 +8,7 @@
 
 pub mod base;
 pub mod lrf;
+pub mod pad;
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -386,6 +387,10 @@ pub struct SimWorld {
     encoder_rng: ChaCha8Rng,
     steps: u64,
     dt: f64,
+    /// The pads' foam and its contacts.
+    foam: pad::PadFoamContacts,
+    /// Each object's body, collider and friction coefficient.
+    object_contact: Vec<(RigidBodyHandle, ColliderHandle, f64)>,
 }
 
 fn link_id(world: &PhysicsWorld, h: MultibodyJointHandle) -> Option<usize> {
@@ -409,6 +414,17 @@ impl SimWorld {
             let palm = model.fk_link(&zero, &names.palm_link).unwrap_or_default();
             palm.inverse() * model.fk(&zero)
         };
+        let foam = install_pad_foam(&mut world, &robot, &palm_from_tcp, scene)?;
+        let object_contact = objects
+            .iter()
+            .map(|o| {
+                let mu = world
+                    .colliders
+                    .get(o.collider)
+                    .map_or(0.5, |c| c.friction());
+                (o.body, o.collider, mu as f64)
+            })
+            .collect();
         let seed = scene.seed;
         let drive = BaseDrive::new(
             scene.robot.base_start,
@@ -438,6 +454,8 @@ impl SimWorld {
             steps: 0,
             dt: ph.dt_s,
             model,
+            foam,
+            object_contact,
         })
     }
 
@@ -521,6 +539,26 @@ impl SimWorld {
             self.joint_coord(self.robot.pads[0], true),
             self.joint_coord(self.robot.pads[1], true),
         ]
+    }
+
+    /// The pads' spring forces (left, right), N: their compression times
+    /// the foam's flat-face stiffness.
+    fn pad_forces(&self) -> [f64; 2] {
+        let c = self.pad_compression();
+        let k = [self.foam.faces[0].grid, self.foam.faces[1].grid]
+            .map(|g| g.foam.flat_stiffness_n_m(g.size_m[0] * g.size_m[1]));
+        [k[0] * c[0].max(0.0), k[1] * c[1].max(0.0)]
+    }
+
+    /// The foam grid of pad `pad` (0 left, 1 right).
+    pub fn foam_grid(&self, pad: usize) -> crate::contact::FoamGrid {
+        self.foam.faces[pad.min(1)].grid
+    }
+
+    /// The foam patch of each pad (left, right) on object `i` in the last
+    /// step (simulator truth).
+    pub fn truth_pad_patches(&self, i: usize) -> [pad::PadContact; 2] {
+        [self.foam.contacts[0][i], self.foam.contacts[1][i]]
     }
 
     /// The base pose as the robot's odometry estimates it.
@@ -609,7 +647,8 @@ impl SimWorld {
             .arm
             .iter()
             .zip(&self.arm_setpoint)
-            .map(|(h, q)| (*h, JointAxis::AngX, *q, k, d, None))
+            .zip(&self.model.limits)
+            .map(|((h, q), l)| (*h, JointAxis::AngX, *q, k, d, Some(l.effort)))
             .collect();
         for f in self.robot.fingers {
             cmds.push((
@@ -627,12 +666,15 @@ impl SimWorld {
                     link.joint
                         .data
                         .set_motor_position(axis, target as f32, k as f32, d as f32);
-                    if let Some(f) = max_force {
+                    if let Some(f) = max_force.filter(|f| f.is_finite()) {
                         link.joint.data.set_motor_max_force(axis, f as f32);
                     }
                 }
             }
         }
+        let forces = self.pad_forces();
+        self.foam
+            .update(&mut self.world, &self.object_contact, forces);
         self.world.step();
         self.steps += 1;
         if !self.world.quarantine().is_empty() {
@@ -736,9 +778,10 @@ impl SimWorld {
                     .is_some_and(|p| p.has_any_active_contact())
             })
         };
+        let foam = |p: usize| self.foam.contacts[p][i].patch.force_n > 0.0;
         [
-            touching(&self.robot.pad_colliders[0]),
-            touching(&self.robot.pad_colliders[1]),
+            foam(0) || touching(&self.robot.pad_colliders[0]),
+            foam(1) || touching(&self.robot.pad_colliders[1]),
         ]
     }
 
@@ -887,7 +930,16 @@ fn insert_robot(
     let q0 = scene.robot.initial_joints.clone();
     let grip = scene.robot.grip_force_n;
     let open0 = model.gripper.max_opening_m / 2.0;
-    let joint_names = set_joint_motors(&mut urdf, &sim_urdf, &model, ph, &q0, grip, open0);
+    let joint_names = set_joint_motors(
+        &mut urdf,
+        &sim_urdf,
+        &model,
+        ph,
+        &q0,
+        grip,
+        open0,
+        &scene.robot.pad_foam,
+    );
     let link_names: Vec<String> = urdf
         .links
         .iter()
@@ -1028,9 +1080,12 @@ fn set_joint_motors(
     q0: &[f64],
     grip: f64,
     open0: f64,
+    foam: &crate::contact::PadFoam,
 ) -> Vec<String> {
     let names = &model.names;
     let (k_arm, d_arm) = (ph.arm_stiffness, ph.arm_damping);
+    let g = &model.gripper;
+    let pad_stiffness = foam.flat_stiffness_n_m(g.pad_width_m * g.pad_length_m);
     let mut joint_names = Vec::new();
     for j in &mut urdf.joints {
         let jname = sim_urdf.joints[j.urdf_joint_index].name.clone();
@@ -1054,18 +1109,74 @@ fn set_joint_motors(
                 .set_motor_position(JointAxis::LinX, open0 as f32, FINGER_K, FINGER_D);
             j.joint.set_motor_max_force(JointAxis::LinX, grip as f32);
         } else if names.pad_joints.contains(&jname) {
+            // The pad's spring: the foam's stiffness on a flat face.
             j.joint
                 .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
             j.joint.set_motor_position(
                 JointAxis::LinX,
                 0.0,
-                ph.pad_stiffness_n_m as f32,
+                pad_stiffness as f32,
                 ph.pad_damping_n_s_m as f32,
             );
         }
         joint_names.push(jname);
     }
     joint_names
+}
+
+/// Cuts each pad's collision box back to its backing and sets up the foam
+/// on its face ([`pad`]): the face normal is the tcp's -y on the left pad
+/// and +y on the right one, its width along the tcp's x.
+fn install_pad_foam(
+    world: &mut PhysicsWorld,
+    robot: &RobotHandles,
+    palm_from_tcp: &Iso3,
+    scene: &Scene,
+) -> Result<pad::PadFoamContacts, SimError> {
+    let model = &scene.robot.model;
+    let rerr = |reason: String| robot_err(model, reason);
+    let world_from_tcp = world
+        .bodies
+        .get(robot.palm)
+        .map(|b| from_rapier(b.position()) * palm_from_tcp)
+        .ok_or_else(|| rerr("the palm has no body".into()))?;
+    let names = &model.names;
+    let mut faces = Vec::new();
+    for (p, sign) in [(0usize, -1.0), (1, 1.0)] {
+        let body = robot
+            .link_bodies
+            .get(&names.pad_links[p])
+            .copied()
+            .ok_or_else(|| rerr(format!("pad link '{}' has no body", names.pad_links[p])))?;
+        let world_from_pad = world
+            .bodies
+            .get(body)
+            .map(|b| from_rapier(b.position()))
+            .ok_or_else(|| rerr("pad body lost".into()))?;
+        let to_pad = world_from_pad.rotation.inverse() * world_from_tcp.rotation;
+        let normal = to_pad * (crate::math::Vec3::y() * sign);
+        let width = to_pad * crate::math::Vec3::x();
+        let collider = robot.pad_colliders[p]
+            .first()
+            .copied()
+            .ok_or_else(|| rerr("pad links need collision shapes".into()))?;
+        let face = pad::install_face(
+            &mut world.colliders,
+            p,
+            body,
+            collider,
+            normal,
+            width,
+            scene.robot.pad_foam,
+            scene.physics.pad_cells,
+        )
+        .map_err(|e| rerr(e.to_string()))?;
+        faces.push(face);
+    }
+    let faces: [pad::PadFace; 2] = faces
+        .try_into()
+        .map_err(|_| rerr("two pads expected".into()))?;
+    Ok(pad::PadFoamContacts::new(faces, scene.objects.len()))
 }
 
 /// Couples the fingers (the URDF mimic) and puts the arm at `q0` and the

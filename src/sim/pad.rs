@@ -1,0 +1,395 @@
+//! The pads' foam in the simulator ([`crate::contact`]): a grid of
+//! Winkler cells on each pad's face whose gaps to each object a ray from
+//! the pad measures every step.
+//!
+//! The normal force and the sliding friction are rapier's contact between
+//! the pad and the object, at one point (the pad's collision face is a
+//! flat pyramid, [`FACE_APEX_M`]); the pad's compliance is its spring, of
+//! the foam's stiffness on a flat face (E A / h). What a point contact
+//! lacks is the patch: nothing resists turning about the pad's normal. So
+//! the foam is pressed into the measured gaps at the pad's spring force
+//! ([`FoamGrid::press`], the same call the planner makes on its voxel
+//! model), and the patch's torsional friction, mu ∫ p r dA about its centre
+//! of pressure, acts through one impulse joint per pad and object,
+//! re-anchored every step at that centre: a velocity motor towards rest
+//! about the normal, capped at that torque (MuJoCo's soft-finger contact,
+//! condim 4, with the radius from the pressure instead of a hand-set one).
+//!
+//! Why not the whole contact through the foam: measured on rapier 0.36, a
+//! joint's motor springs act as position corrections, not forces (a
+//! velocity motor driving a free ball at 0.1 m/s left it at rest 0.057 m
+//! on; a 10 N load pushed a 20 kN/m motor spring 70 mm), and a one-sided
+//! limit held at the foam's indentation let a box tip into the foam (the
+//! limit holds one point), and the joint's sliding-friction motors on the
+//! pads' multibody links threw a held box out of the jaws. The angular
+//! velocity motor towards rest does resist loads: the held cylinder's
+//! breakaway torque is within 25 % of mu ∫ p r dA (`tests/pad_foam.rs`).
+//!
+//! The torsion cap acts on its own, not in a Coulomb ellipsoid with the
+//! sliding friction as MuJoCo's: a load that twists and slides at once
+//! meets up to sqrt(2) times the combined limit.
+
+use rapier3d::prelude::*;
+
+use crate::contact::{FoamGrid, PadFoam, Patch};
+use crate::math::{from_rapier, to_rapier, Iso3, Point3, UnitQuat, Vec3};
+
+/// Damping of the torsional friction motor, N m s/rad (compliance under
+/// 1 % of a 1e-3 kg m^2 object's inverse inertia).
+const TORSION_DAMPING_NMS: f32 = 1.0e2;
+/// A pad touches an object whose nearest point is closer to its face than
+/// this, m (rapier keeps contacts within about this of the surface).
+const TOUCH_GAP_M: f64 = 0.0005;
+/// How far the centre of the pad's collision face is raised, m: the face
+/// is a flat pyramid, so that rapier's contact with it is one point (a
+/// flat face would give a line or area contact whose corner points' own
+/// friction resists turning, twice the foam's torsion on a cylinder,
+/// measured). Faces tilted less than atan(0.5 / 13) = 2.2 deg to the pad
+/// still meet the apex.
+pub const FACE_APEX_M: f64 = 0.0005;
+/// How far in front of the foam the cells measure their gap, m.
+const GAP_REACH_M: f64 = 0.005;
+
+/// One pad's face and foam in its link's frame.
+#[derive(Clone, Debug)]
+pub struct PadFace {
+    /// The pad link's body.
+    pub body: RigidBodyHandle,
+    /// `pad_from_face`: origin at the face's centre; x along the pad's
+    /// width (tcp x), y along its normal towards the object, z along its
+    /// length (tcp z).
+    pub pad_from_face: Iso3,
+    /// The foam cells on the face.
+    pub grid: FoamGrid,
+}
+
+/// A pad's contact with one object in the last step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PadContact {
+    /// The foam's patch on the object.
+    pub patch: Patch,
+    /// The contact's friction coefficient (foam x object).
+    pub friction: f64,
+}
+
+/// Where a pad's torsional friction acts in the coming step.
+#[derive(Clone, Copy, Debug)]
+struct Anchor {
+    /// The nearest point's gap from the pad's face, m.
+    nearest_m: f64,
+    /// The patch at the normal force.
+    patch: Patch,
+    /// The contact's friction coefficient.
+    friction: f64,
+}
+
+/// The smallest of `gaps`, m (infinite when none).
+fn nearest(gaps: &[Option<f64>]) -> f64 {
+    gaps.iter().flatten().copied().fold(f64::INFINITY, f64::min)
+}
+
+/// The foam contact state of both pads against every object.
+#[derive(Clone, Debug)]
+pub struct PadFoamContacts {
+    /// Left and right pad faces.
+    pub faces: [PadFace; 2],
+    /// Joints by pad and object (created on first contact).
+    joints: [Vec<Option<ImpulseJointHandle>>; 2],
+    /// Last step's contacts by pad and object.
+    pub contacts: [Vec<PadContact>; 2],
+}
+
+/// Why a pad could not carry foam.
+#[derive(Debug, thiserror::Error)]
+pub enum PadError {
+    /// The pad link's collision shape is not one box.
+    #[error("pad link {0}: its collision shape must be one box (the foam's backing)")]
+    NotABox(usize),
+    /// The foam does not fit in the pad.
+    #[error(
+        "pad link {pad}: the foam ({foam_mm:.1} mm) must be thinner than the pad ({pad_mm:.1} mm)"
+    )]
+    TooThin {
+        /// Which pad.
+        pad: usize,
+        /// Foam thickness, mm.
+        foam_mm: f64,
+        /// Pad thickness along its normal, mm.
+        pad_mm: f64,
+    },
+}
+
+/// The face of the pad's collision box towards `toward_tcp` (the face
+/// normal in the pad link's frame), with the foam's grid of `cells`.
+pub fn install_face(
+    colliders: &mut ColliderSet,
+    pad: usize,
+    body: RigidBodyHandle,
+    collider: ColliderHandle,
+    toward_tcp: Vec3,
+    width_axis: Vec3,
+    foam: PadFoam,
+    cells: [usize; 2],
+) -> Result<PadFace, PadError> {
+    let c = colliders.get(collider).ok_or(PadError::NotABox(pad))?;
+    let c = c.clone();
+    let half = c
+        .shape()
+        .as_cuboid()
+        .map(|b| b.half_extents)
+        .ok_or(PadError::NotABox(pad))?;
+    let pad_from_box = c
+        .position_wrt_parent()
+        .map(from_rapier)
+        .unwrap_or_else(Iso3::identity);
+    // The box axis along the normal, and the box's extents along the
+    // width and the length.
+    let n_box = pad_from_box.rotation.inverse() * toward_tcp;
+    let axis = (0..3)
+        .max_by(|&a, &b| n_box[a].abs().total_cmp(&n_box[b].abs()))
+        .unwrap_or(1);
+    if n_box[axis].abs() < 0.999 {
+        return Err(PadError::NotABox(pad));
+    }
+    let he = Vec3::new(half.x as f64, half.y as f64, half.z as f64);
+    let thick = 2.0 * he[axis];
+    let h = foam.thickness_m;
+    if h >= thick - 1e-4 {
+        return Err(PadError::TooThin {
+            pad,
+            foam_mm: h * 1e3,
+            pad_mm: thick * 1e3,
+        });
+    }
+    let extent = |dir: Vec3| {
+        let d = pad_from_box.rotation.inverse() * dir;
+        2.0 * (d.x.abs() * he.x + d.y.abs() * he.y + d.z.abs() * he.z)
+    };
+    let n = toward_tcp.normalize();
+    let w = (width_axis - n * width_axis.dot(&n)).normalize();
+    let l = w.cross(&n);
+    let size = [extent(w), extent(l)];
+    let centre = pad_from_box.translation.vector + n * he[axis];
+    // The collision box with its face raised to an apex at the centre.
+    let n_col = pad_from_box.rotation.inverse() * n;
+    let mut pts: Vec<Vector> = Vec::with_capacity(9);
+    for i in 0..8 {
+        let sgn = |b: usize| if i & (1 << b) != 0 { 1.0 } else { -1.0 };
+        pts.push(Vector::new(
+            (sgn(0) * he.x) as f32,
+            (sgn(1) * he.y) as f32,
+            (sgn(2) * he.z) as f32,
+        ));
+    }
+    let apex = n_col * (he[axis] + FACE_APEX_M);
+    pts.push(Vector::new(apex.x as f32, apex.y as f32, apex.z as f32));
+    if let (Some(shape), Some(c)) = (SharedShape::convex_hull(&pts), colliders.get_mut(collider)) {
+        c.set_shape(shape);
+    }
+    let rot =
+        nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[w, n, l]));
+    Ok(PadFace {
+        body,
+        pad_from_face: Iso3::from_parts(centre.into(), UnitQuat::from_rotation_matrix(&rot)),
+        grid: FoamGrid {
+            foam,
+            size_m: size,
+            cells,
+        },
+    })
+}
+
+impl PadFoamContacts {
+    /// Contacts for the two faces and `objects` objects.
+    pub fn new(faces: [PadFace; 2], objects: usize) -> Self {
+        PadFoamContacts {
+            faces,
+            joints: [vec![None; objects], vec![None; objects]],
+            contacts: [
+                vec![PadContact::default(); objects],
+                vec![PadContact::default(); objects],
+            ],
+        }
+    }
+
+    /// Measures every pad's foam against every object at the pads' normal
+    /// forces `force_n` (N, left and right) and sets the torsional friction
+    /// joints for the coming step. `objects`: each object's body, collider
+    /// and friction coefficient.
+    pub fn update(
+        &mut self,
+        world: &mut PhysicsWorld,
+        objects: &[(RigidBodyHandle, ColliderHandle, f64)],
+        force_n: [f64; 2],
+    ) {
+        for pad in 0..2 {
+            for (i, &(body, collider, mu_obj)) in objects.iter().enumerate() {
+                let gaps = self.measure(world, pad, collider);
+                let contact = gaps
+                    .filter(|g| nearest(g) <= TOUCH_GAP_M)
+                    .and_then(|g| self.press(pad, &g, force_n[pad], mu_obj));
+                self.contacts[pad][i] = contact.map(|c| c.0).unwrap_or_default();
+                self.set_joint(world, pad, i, body, contact.map(|c| c.1));
+            }
+        }
+    }
+
+    /// Each cell's gap to the object's collider along the pad's normal,
+    /// from the uncompressed face (m; negative inside the foam; None:
+    /// nothing within the foam and [`GAP_REACH_M`] in front), or None when
+    /// the object is nowhere near the pad.
+    fn measure(
+        &mut self,
+        world: &PhysicsWorld,
+        pad: usize,
+        collider: ColliderHandle,
+    ) -> Option<Vec<Option<f64>>> {
+        let face = &self.faces[pad];
+        let pb = world.bodies.get(face.body)?;
+        let col = world.colliders.get(collider)?;
+        let world_from_face = from_rapier(pb.position()) * face.pad_from_face;
+        let g = &face.grid;
+        let h = g.foam.thickness_m;
+        // Quick reject: the foam's box (and the reach in front) against
+        // the object's bounding box.
+        let half = Vec3::new(
+            g.size_m[0] / 2.0,
+            (h + GAP_REACH_M) / 2.0,
+            g.size_m[1] / 2.0,
+        );
+        let centre = world_from_face * Point3::new(0.0, (GAP_REACH_M - h) / 2.0, 0.0);
+        let r = world_from_face.rotation.to_rotation_matrix();
+        let ext = Vec3::from_fn(|a, _| (0..3).map(|b| r[(a, b)].abs() * half[b]).sum());
+        let aabb = col.compute_aabb();
+        let (mn, mx) = (aabb.mins, aabb.maxs);
+        let overlaps = (0..3)
+            .all(|a| centre[a] + ext[a] >= mn[a] as f64 && centre[a] - ext[a] <= mx[a] as f64);
+        if !overlaps {
+            return None;
+        }
+        let n = world_from_face.rotation * Vec3::y();
+        let dir = Vector::new(n.x as f32, n.y as f32, n.z as f32);
+        let mut gaps = Vec::with_capacity(g.len());
+        for c in g.cell_centres() {
+            let o = world_from_face * Point3::new(c[0], -h, c[1]);
+            let ray = Ray::new(Vector::new(o.x as f32, o.y as f32, o.z as f32), dir);
+            gaps.push(
+                col.shape()
+                    .cast_ray(col.position(), &ray, (h + GAP_REACH_M) as f32, true)
+                    .map(|t| t as f64 - h),
+            );
+        }
+        gaps.iter().any(|g| g.is_some()).then_some(gaps)
+    }
+
+    /// The foam pressed into the object at `force_n`: the contact and the
+    /// anchor of its torsional friction.
+    fn press(
+        &self,
+        pad: usize,
+        gaps: &[Option<f64>],
+        force_n: f64,
+        mu_obj: f64,
+    ) -> Option<(PadContact, Anchor)> {
+        let g = &self.faces[pad].grid;
+        if force_n <= 0.0 {
+            return None;
+        }
+        let (_, patch) = g.press(gaps, force_n).unwrap_or_else(|| {
+            // Beyond what the foam carries: every touching cell bottoms out.
+            let g0 = nearest(gaps);
+            let full =
+                g.foam.thickness_m + gaps.iter().flatten().map(|x| x - g0).fold(0.0, f64::max);
+            let d: Vec<f64> = gaps
+                .iter()
+                .map(|x| {
+                    x.map_or(f64::NEG_INFINITY, |x| {
+                        (full - (x - g0)).min(g.foam.thickness_m)
+                    })
+                })
+                .collect();
+            (full, g.patch(&d))
+        });
+        let contact = PadContact {
+            patch,
+            friction: g.foam.friction * mu_obj,
+        };
+        Some((
+            contact,
+            Anchor {
+                nearest_m: nearest(gaps),
+                patch,
+                friction: contact.friction,
+            },
+        ))
+    }
+
+    fn set_joint(
+        &mut self,
+        world: &mut PhysicsWorld,
+        pad: usize,
+        i: usize,
+        body: RigidBodyHandle,
+        anchor: Option<Anchor>,
+    ) {
+        let face = &self.faces[pad];
+        let Some(a) = anchor else {
+            if let Some(j) =
+                self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false))
+            {
+                j.data.set_enabled(false);
+            }
+            return;
+        };
+        let (Some(pb), Some(ob)) = (world.bodies.get(face.body), world.bodies.get(body)) else {
+            return;
+        };
+        let p = &a.patch;
+        if p.force_n <= 0.0 {
+            if let Some(j) =
+                self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false))
+            {
+                j.data.set_enabled(false);
+            }
+            return;
+        }
+        let world_from_pad = from_rapier(pb.position());
+        let world_from_obj = from_rapier(ob.position());
+        let world_from_face = world_from_pad * face.pad_from_face;
+        // The anchor: the centre of pressure, on the object's nearest
+        // point's plane.
+        let anchor = world_from_face * Point3::new(p.centre_m[0], a.nearest_m, p.centre_m[1]);
+        let n = world_from_face.rotation * Vec3::y();
+        let w = world_from_face.rotation * Vec3::x();
+        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+            n,
+            w,
+            n.cross(&w),
+        ]));
+        let world_from_anchor =
+            Iso3::from_parts(anchor.coords.into(), UnitQuat::from_rotation_matrix(&rot));
+        let mut joint = GenericJoint::default();
+        joint.set_contacts_enabled(true);
+        joint.set_local_frame1(to_rapier(&(world_from_pad.inverse() * world_from_anchor)));
+        joint.set_local_frame2(to_rapier(&(world_from_obj.inverse() * world_from_anchor)));
+        // Torsional friction: a velocity motor towards rest about the
+        // normal through the centre of pressure, capped at mu ∫ p r dA.
+        joint.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+        joint.set_motor(JointAxis::AngX, 0.0, 0.0, 0.0, TORSION_DAMPING_NMS);
+        joint.set_motor_max_force(JointAxis::AngX, (a.friction * p.torsion_nm) as f32);
+        match self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false)) {
+            Some(j) => {
+                // Keep the last impulses: they warm-start the solver and
+                // give the next step's force.
+                for (new, old) in joint.motors.iter_mut().zip(&j.data.motors) {
+                    new.impulse = old.impulse;
+                }
+                j.data = joint;
+            }
+            None => {
+                let h = world.impulse_joints.insert(face.body, body, joint, true);
+                self.joints[pad][i] = Some(h);
+            }
+        }
+    }
+}

@@ -1,0 +1,172 @@
+//! The pads' foam in the simulator against the Winkler layer's closed
+//! forms: the patch on a rigid cylinder and sphere, the full pad on a flat
+//! face, the torque that starts a held cylinder turning about the closing
+//! axis, and their change when the cells are halved.
+
+mod common;
+
+use graspbed::contact::{winkler_cylinder_half_width, winkler_sphere_radius};
+use graspbed::math::{to_rapier, Iso3, Vec3};
+use graspbed::scene;
+use graspbed::sim::{GripperCommand, SimWorld};
+use rapier3d::prelude::*;
+
+/// A world without gravity whose only object is `shape`, centred between
+/// the open jaws with `tcp_from_object`'s orientation, fixed or free.
+fn jaws_around(
+    shape: SharedShape,
+    tcp_from_object: Iso3,
+    fixed: bool,
+    cells: [usize; 2],
+) -> SimWorld {
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::bar_scene(dir.path(), "");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let text = format!(
+        "{text}\n[physics]\ngravity = [0.0, 0.0, 0.0]\npad_cells = [{}, {}]\n",
+        cells[0], cells[1]
+    );
+    std::fs::write(&p, text).unwrap();
+    let sc = scene::load(&p).unwrap();
+    let mut sim = SimWorld::new(&sc).unwrap();
+    let world_from_object = sim.truth_tcp_pose() * tcp_from_object;
+    let o = sim.objects[0].clone();
+    let c = sim.world.colliders.get_mut(o.collider).unwrap();
+    c.set_shape(shape);
+    c.set_density(500.0);
+    let b = sim.world.bodies.get_mut(o.body).unwrap();
+    b.set_position(to_rapier(&world_from_object), true);
+    if fixed {
+        b.set_body_type(RigidBodyType::Fixed, true);
+    }
+    sim.set_gripper(GripperCommand::Close);
+    sim.run(150).unwrap();
+    sim
+}
+
+/// The cylinder's axis along the pads' length (tcp z).
+fn along_length() -> Iso3 {
+    Iso3::rotation(Vec3::x() * std::f64::consts::FRAC_PI_2)
+}
+
+#[test]
+fn a_pad_on_a_rigid_cylinder_touches_the_winkler_width() {
+    let sim = jaws_around(
+        SharedShape::cylinder(0.025, 0.03),
+        along_length(),
+        true,
+        [10, 14],
+    );
+    let foam = sim.foam_grid(0).foam;
+    for c in sim.truth_pad_patches(0) {
+        let p = c.patch;
+        assert!(p.force_n > 10.0, "{p:?}");
+        // The cylinder is longer than the pad: the whole length touches.
+        let a = winkler_cylinder_half_width(&foam, p.force_n, 0.03, 0.036);
+        let rel = p.extent_m[0] / (2.0 * a) - 1.0;
+        assert!(
+            rel.abs() < 0.15,
+            "width {:.1} mm vs {:.1}: {p:?}",
+            p.extent_m[0] * 1e3,
+            2e3 * a
+        );
+    }
+}
+
+#[test]
+fn a_pad_on_a_rigid_sphere_touches_the_winkler_area() {
+    let sim = jaws_around(SharedShape::ball(0.03), Iso3::identity(), true, [10, 14]);
+    let foam = sim.foam_grid(0).foam;
+    for c in sim.truth_pad_patches(0) {
+        let p = c.patch;
+        let a = winkler_sphere_radius(&foam, p.force_n, 0.03);
+        let rel = p.area_m2 / (std::f64::consts::PI * a * a) - 1.0;
+        assert!(
+            rel.abs() < 0.15,
+            "area {:.0} mm2 vs {:.0}: {p:?}",
+            p.area_m2 * 1e6,
+            std::f64::consts::PI * a * a * 1e6
+        );
+    }
+}
+
+#[test]
+fn a_pad_on_a_flat_face_touches_all_of_it() {
+    let sim = jaws_around(
+        SharedShape::cuboid(0.03, 0.02, 0.02),
+        Iso3::identity(),
+        true,
+        [10, 14],
+    );
+    for c in sim.truth_pad_patches(0) {
+        assert_eq!(c.patch.cells, 140, "{:?}", c.patch);
+    }
+}
+
+/// ∫ p r dA over the Winkler strip of a cylinder of radius `r` along the
+/// pad's length `l` at force `f`, by a 400 x 400 midpoint sum (r from the
+/// strip's centre).
+fn cylinder_torsion(foam: &graspbed::contact::PadFoam, f: f64, r: f64, l: f64) -> f64 {
+    let a = winkler_cylinder_half_width(foam, f, r, l);
+    let d0 = a * a / (2.0 * r);
+    let n = 400;
+    let (dx, dz) = (2.0 * a / n as f64, l / n as f64);
+    let mut t = 0.0;
+    for i in 0..n {
+        let x = -a + (i as f64 + 0.5) * dx;
+        let p = foam.modulus_pa / foam.thickness_m * (d0 - x * x / (2.0 * r));
+        for j in 0..n {
+            let z = -l / 2.0 + (j as f64 + 0.5) * dz;
+            t += p * x.hypot(z) * dx * dz;
+        }
+    }
+    t
+}
+
+/// Ramps a torque about the closing axis (tcp y) on a held cylinder and
+/// returns the torque at which it starts turning (N m) and the hold's
+/// patches.
+fn breakaway_torque(cells: [usize; 2]) -> (f64, [graspbed::sim::pad::PadContact; 2]) {
+    let mut sim = jaws_around(
+        SharedShape::cylinder(0.025, 0.03),
+        along_length(),
+        false,
+        cells,
+    );
+    let held = sim.truth_pad_patches(0);
+    let axis = sim.truth_tcp_pose().rotation * Vec3::y();
+    let body = sim.objects[0].body;
+    let ramp_nm_s = 0.25;
+    for step in 0..600 {
+        let tau = ramp_nm_s * step as f64 * sim.dt();
+        let b = sim.world.bodies.get_mut(body).unwrap();
+        b.reset_torques(true);
+        let t = axis * tau;
+        b.add_torque(Vector::new(t.x as f32, t.y as f32, t.z as f32), true);
+        sim.step().unwrap();
+        let w = sim.world.bodies.get(body).unwrap().angvel();
+        let w = Vec3::new(w.x as f64, w.y as f64, w.z as f64).dot(&axis);
+        if w.abs() > 0.2 {
+            return (tau, held);
+        }
+    }
+    panic!("the cylinder never turned");
+}
+
+#[test]
+fn a_held_cylinder_starts_turning_at_mu_times_the_integral_of_p_r() {
+    let (tau, held) = breakaway_torque([10, 14]);
+    let foam = graspbed::contact::PadFoam::default();
+    let expect: f64 = held
+        .iter()
+        .map(|c| c.friction * cylinder_torsion(&foam, c.patch.force_n, 0.03, 0.036))
+        .sum();
+    let rel = tau / expect - 1.0;
+    assert!(
+        rel.abs() < 0.25,
+        "breakaway {tau:.3} N m vs mu ∫ p r dA {expect:.3}: {held:?}"
+    );
+    // Halving the cells moves it by under 10 %.
+    let (fine, _) = breakaway_torque([20, 28]);
+    assert!((fine / tau - 1.0).abs() < 0.10, "{fine:.3} vs {tau:.3}");
+}
