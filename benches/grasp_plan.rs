@@ -36,6 +36,7 @@ fn bench(c: &mut Criterion) {
                 base: sc.robot.base_start,
                 q_now: sc.robot.initial_joints.clone(),
                 map: Some(&map),
+                pads: Default::default(),
             };
             let time = |s: Search| {
                 let mut best = f64::INFINITY;

@@ -31,10 +31,13 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PadFoam {
-    /// Compressive Young's modulus E, Pa. Default 1e5: a soft closed-cell
-    /// sponge rubber of ASTM D1056 grade 2 (2-5 psi, 14-34 kPa, at 25 %
-    /// compression-deflection: E = 55-138 kPa), the kind of thin sponge
-    /// the paper glues on its fingers.
+    /// Compressive Young's modulus E, Pa. Default 4.27e4: a very soft
+    /// closed-cell sponge rubber of ASTM D1056 grade 1 (0.5-2 psi,
+    /// 3.4-14 kPa, at 25 % compression-deflection: E = 14-55 kPa), the kind
+    /// of thin sponge the paper glues on its fingers. With the default 4 mm
+    /// on the bundled 26 x 36 mm pad its flat-face stiffness E A / h is
+    /// 1e4 N/m, the pad spring measured stable with a 0.1 kg pad at 60 Hz
+    /// (2.3e4 N/m, E = 1e5 Pa, blew up on a 40 mm sphere).
     pub modulus_pa: f64,
     /// Uncompressed thickness h, m, measured from the pad face (the URDF
     /// pad's face towards the tcp) into the pad; the rest of the pad is its
@@ -53,7 +56,7 @@ pub struct PadFoam {
 impl Default for PadFoam {
     fn default() -> Self {
         PadFoam {
-            modulus_pa: 1.0e5,
+            modulus_pa: 4.27e4,
             thickness_m: 0.004,
             friction: 1.0,
             retardation_s: 0.0005,
@@ -269,7 +272,7 @@ impl FoamGrid {
         let h = self.foam.thickness_m;
         let k = self.cell_stiffness_n_m();
         let g0 = gap.iter().flatten().copied().fold(f64::INFINITY, f64::min);
-        if !g0.is_finite() || force_n <= 0.0 {
+        if !g0.is_finite() || !(force_n > 0.0 && force_n.is_finite()) {
             return None;
         }
         let compressions = |s: f64| -> Vec<f64> {
@@ -294,6 +297,52 @@ impl FoamGrid {
             }
         }
         Some((hi, self.patch(&compressions(hi))))
+    }
+}
+
+impl FoamGrid {
+    /// [`FoamGrid::press`], or, where the foam cannot carry `force_n`,
+    /// every touching cell bottomed out on the backing (whose rigid
+    /// contact carries the rest). None when nothing is in front or the
+    /// force is not positive.
+    pub fn pressed(&self, gap: &[Option<f64>], force_n: f64) -> Option<(f64, Patch)> {
+        if !(force_n > 0.0 && force_n.is_finite()) {
+            return None;
+        }
+        self.press(gap, force_n).or_else(|| {
+            let h = self.foam.thickness_m;
+            let g0 = gap.iter().flatten().copied().fold(f64::INFINITY, f64::min);
+            if !g0.is_finite() {
+                return None;
+            }
+            let full = h + gap.iter().flatten().map(|g| g - g0).fold(0.0, f64::max);
+            let d: Vec<f64> = gap
+                .iter()
+                .map(|g| g.map_or(f64::NEG_INFINITY, |g| (full - (g - g0)).min(h)))
+                .collect();
+            Some((full, self.patch(&d)))
+        })
+    }
+}
+
+/// How the pads press: their foam and the grip force. The robot knows
+/// both; the planner presses its model with them, the simulator its
+/// objects.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PadPress {
+    /// The foam.
+    pub foam: PadFoam,
+    /// Force each finger closes with, N.
+    pub grip_force_n: f64,
+}
+
+impl Default for PadPress {
+    fn default() -> Self {
+        PadPress {
+            foam: PadFoam::default(),
+            grip_force_n: 15.0,
+        }
     }
 }
 
@@ -350,7 +399,7 @@ mod tests {
     fn a_pad_on_a_cylinder_touches_the_winkler_width() {
         for cell in [0.002, 0.001] {
             let g = grid(cell);
-            for (r, f) in [(0.03, 15.0), (0.05, 10.0), (0.02, 20.0)] {
+            for (r, f) in [(0.03, 10.0), (0.05, 5.0), (0.02, 15.0)] {
                 let (_, p) = g.press(&cylinder_gaps(&g, r), f).unwrap();
                 let a = winkler_cylinder_half_width(&g.foam, f, r, PAD[1]);
                 let rel = p.extent_m[0] / (2.0 * a) - 1.0;
@@ -364,7 +413,7 @@ mod tests {
     fn a_pad_on_a_sphere_touches_the_winkler_area_and_twists_at_mu_p_r_da() {
         for cell in [0.002, 0.001] {
             let g = grid(cell);
-            for (r, f) in [(0.03, 10.0), (0.05, 5.0)] {
+            for (r, f) in [(0.03, 4.0), (0.05, 2.0)] {
                 let (_, p) = g.press(&sphere_gaps(&g, r), f).unwrap();
                 let a = winkler_sphere_radius(&g.foam, f, r);
                 let rel = p.area_m2 / (std::f64::consts::PI * a * a) - 1.0;
@@ -395,20 +444,24 @@ mod tests {
     #[test]
     fn refining_the_cells_changes_the_patch_by_under_ten_percent() {
         let (coarse, fine) = (grid(0.002), grid(0.001));
-        for (name, gaps) in [
+        for (name, gaps, f) in [
             (
                 "cylinder",
                 cylinder_gaps as fn(&FoamGrid, f64) -> Vec<Option<f64>>,
+                10.0,
             ),
-            ("sphere", sphere_gaps),
+            ("sphere", sphere_gaps, 4.0),
         ] {
-            let (_, a) = coarse.press(&gaps(&coarse, 0.03), 15.0).unwrap();
-            let (_, b) = fine.press(&gaps(&fine, 0.03), 15.0).unwrap();
-            for (what, x, y) in [
-                ("area", a.area_m2, b.area_m2),
-                ("torsion", a.torsion_nm, b.torsion_nm),
-                ("width", a.extent_m[0], b.extent_m[0]),
-            ] {
+            let (_, a) = coarse.press(&gaps(&coarse, 0.03), f).unwrap();
+            let (_, b) = fine.press(&gaps(&fine, 0.03), f).unwrap();
+            // The cylinder's area is whole cells across a 20 mm strip (one
+            // 2 mm column is 10 %): its interpolated width is the measure.
+            let area = if name == "cylinder" {
+                ("width", a.extent_m[0], b.extent_m[0])
+            } else {
+                ("area", a.area_m2, b.area_m2)
+            };
+            for (what, x, y) in [area, ("torsion", a.torsion_nm, b.torsion_nm)] {
                 assert!((x / y - 1.0).abs() < 0.10, "{name} {what}: {x} vs {y}");
             }
         }

@@ -365,6 +365,7 @@ pub fn robot_context<'a>(
         base: robot.current_pose(),
         q_now: robot.current_joint_positions(),
         map,
+        pads: task.pads,
     }
 }
 

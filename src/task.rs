@@ -38,6 +38,8 @@ pub struct Task {
     pub trial: TrialSpec,
     /// Where to deliver the object after the lift, if at all.
     pub delivery: Option<DeliverySpec>,
+    /// The pads' foam and grip force.
+    pub pads: crate::contact::PadPress,
 }
 
 impl Task {
@@ -112,6 +114,10 @@ pub struct TaskRecord {
     pub trial: TrialSpec,
     /// The delivery, if any.
     pub delivery: Option<DeliverySpec>,
+    /// The pads' foam and grip force (absent in logs before it: the
+    /// defaults).
+    #[serde(default)]
+    pub pads: crate::contact::PadPress,
 }
 
 impl Task {
@@ -145,6 +151,7 @@ impl Task {
             observation: self.observation,
             trial: self.trial.clone(),
             delivery: self.delivery.clone(),
+            pads: self.pads,
         }
     }
 }
@@ -206,6 +213,7 @@ impl TaskRecord {
             observation: self.observation,
             trial: self.trial.clone(),
             delivery: self.delivery.clone(),
+            pads: self.pads,
         })
     }
 }

@@ -36,6 +36,7 @@ fn plan_scene_at(sc: &Scene, search: Search, voxel_m: f64) -> (graspbed::model::
         base: sc.robot.base_start,
         q_now: sc.robot.initial_joints.clone(),
         map: Some(&map),
+        pads: Default::default(),
     };
     let p = plan(&model, &ctx, &PlannerConfig::default(), search);
     (model, p)
@@ -513,5 +514,47 @@ fn low_objects_get_grasps_with_the_fingertips_clear_of_the_table() {
         if lifts {
             assert!(out.success, "{file}: {:?}", out.failure);
         }
+    }
+}
+
+#[test]
+fn pressed_foam_leaves_at_least_the_bands_grasps_feasible() {
+    use graspbed::planning::grasp_plan::ContactArea;
+    // The paper's toy (an ellipsoid body), bottle (a cylinder) and box:
+    // the foam pressed at 15 N leaves at least as many grasps feasible as
+    // the paper's 2 mm band (measured: toy 5273 against 4121, bottle
+    // 20702 against 19271, box 9117 against 9076).
+    for name in ["toy", "bottle", "box"] {
+        let sc = scene::load(&common::paper_scene(name)).unwrap();
+        let o = &sc.objects[0];
+        let model = graspbed::eval::oracle_model::oracle_model(
+            &o.mesh,
+            &o.world_from_object,
+            0.003,
+            graspbed::trial::support_height(&sc),
+            HierarchyConfig::default(),
+        );
+        let map = graspbed::trial::base_map(&sc);
+        let ctx = RobotContext {
+            model: &sc.robot.model,
+            base: sc.robot.base_start,
+            q_now: sc.robot.initial_joints.clone(),
+            map: Some(&map),
+            pads: Default::default(),
+        };
+        let s = |area| {
+            let cfg = PlannerConfig {
+                contact_area: area,
+                ..PlannerConfig::default()
+            };
+            let p = plan(&model, &ctx, &cfg, Search::Flat);
+            (p.feasible(), p.best().map(|c| c.s_pads))
+        };
+        let (band_ok, _) = s(ContactArea::Band);
+        let (foam_ok, _) = s(ContactArea::Foam);
+        assert!(
+            foam_ok >= band_ok,
+            "{name}: feasible {foam_ok} vs {band_ok}"
+        );
     }
 }

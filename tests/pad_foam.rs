@@ -12,16 +12,21 @@ use graspbed::sim::{GripperCommand, SimWorld};
 use rapier3d::prelude::*;
 
 /// A world without gravity whose only object is `shape`, centred between
-/// the open jaws with `tcp_from_object`'s orientation, fixed or free.
+/// the open jaws with `tcp_from_object`'s orientation, fixed or free,
+/// gripped with `grip_n` per finger.
 fn jaws_around(
     shape: SharedShape,
     tcp_from_object: Iso3,
     fixed: bool,
     cells: [usize; 2],
+    grip_n: f64,
 ) -> SimWorld {
     let dir = tempfile::tempdir().unwrap();
     let p = common::bar_scene(dir.path(), "");
-    let text = std::fs::read_to_string(&p).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap().replace(
+        "seed = 3",
+        &format!("seed = 3\n[robot]\ngrip_force_n = {grip_n}"),
+    );
     let text = format!(
         "{text}\n[physics]\ngravity = [0.0, 0.0, 0.0]\npad_cells = [{}, {}]\n",
         cells[0], cells[1]
@@ -56,11 +61,12 @@ fn a_pad_on_a_rigid_cylinder_touches_the_winkler_width() {
         along_length(),
         true,
         [10, 14],
+        8.0,
     );
     let foam = sim.foam_grid(0).foam;
     for c in sim.truth_pad_patches(0) {
         let p = c.patch;
-        assert!(p.force_n > 10.0, "{p:?}");
+        assert!(p.force_n > 6.0, "{p:?}");
         // The cylinder is longer than the pad: the whole length touches.
         let a = winkler_cylinder_half_width(&foam, p.force_n, 0.03, 0.036);
         let rel = p.extent_m[0] / (2.0 * a) - 1.0;
@@ -75,7 +81,13 @@ fn a_pad_on_a_rigid_cylinder_touches_the_winkler_width() {
 
 #[test]
 fn a_pad_on_a_rigid_sphere_touches_the_winkler_area() {
-    let sim = jaws_around(SharedShape::ball(0.03), Iso3::identity(), true, [10, 14]);
+    let sim = jaws_around(
+        SharedShape::ball(0.03),
+        Iso3::identity(),
+        true,
+        [10, 14],
+        4.0,
+    );
     let foam = sim.foam_grid(0).foam;
     for c in sim.truth_pad_patches(0) {
         let p = c.patch;
@@ -97,6 +109,7 @@ fn a_pad_on_a_flat_face_touches_all_of_it() {
         Iso3::identity(),
         true,
         [10, 14],
+        15.0,
     );
     for c in sim.truth_pad_patches(0) {
         assert_eq!(c.patch.cells, 140, "{:?}", c.patch);
@@ -132,6 +145,7 @@ fn breakaway_torque(cells: [usize; 2]) -> (f64, [graspbed::sim::pad::PadContact;
         along_length(),
         false,
         cells,
+        8.0,
     );
     let held = sim.truth_pad_patches(0);
     let axis = sim.truth_tcp_pose().rotation * Vec3::y();

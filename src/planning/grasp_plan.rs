@@ -8,10 +8,13 @@
 //!   the two rotations whose approach lies in the vertical plane of a
 //!   yaw-first arm, which a 5-DOF arm can take). Finger 2 touches the counter
 //!   side: the farthest surface voxel along a inside the pad's footprint.
-//! * **F1, contact area**: S = number of surface voxels within
-//!   `contact_tolerance_m` of both pad planes inside the footprints,
-//!   facing their pad; F1 = c if S >= S0, exp(S0 / S) if 0 < S < S0, infinite
-//!   if S = 0.
+//! * **F1, contact area**: S = the paper's count of surface voxels within
+//!   `contact_tolerance_m` of both pad planes inside the footprints, facing
+//!   their pad (`contact_area = "band"`, the default), or the area both
+//!   pads' foam touches pressed at the grip force into those voxels (a
+//!   Winkler layer, [`crate::contact`], the model the simulator's pads use;
+//!   `"foam"`), in voxel areas; F1 = c if S >= S0, exp(S0 / S) if
+//!   0 < S < S0, infinite if S = 0.
 //! * **F2, gravity balance** (4.2.2): the solid model is split by the vertical
 //!   plane through the grasp axis; m_u, m_v are the two parts' gravity
 //!   moments about the axis; M = K |m_u - m_v| / (m_u + m_v); F2 = c if
@@ -66,17 +69,22 @@ pub struct PlannerConfig {
     /// criterion beats any penalised one.
     pub c: f64,
     /// S0 as a fraction of what two pads flat on a face cover
-    /// (2 x pad area / voxel area). Default 0.5: half the pads in contact
-    /// already holds under the pads' 5 mm compliance.
+    /// (2 x pad area / voxel area). Default 0.5: half the pads' foam in
+    /// contact (a 60 mm cylinder under the default foam at 15 N: 65 %).
     pub s0_fraction: f64,
     /// Minimum contact per pad, as a fraction of one pad's voxel footprint;
     /// below it the candidate is rejected. Default 0.1 (a pad touching on a
     /// corner or an edge only).
     pub min_pad_fraction: f64,
-    /// Voxels within this distance of a pad plane touch it, m. Default
-    /// 0.002: about what the compliant pads give under the grip (1.5 mm
-    /// at 15 N measured), so S counts area the pads really press on; a
-    /// curved surface then scores less than a flat one, as it should.
+    /// How S is measured ([`ContactArea`]). Default `band`: with `foam`
+    /// the hierarchical search's best F on the toy at 3 mm is 3.63 against
+    /// the flat search's 2.77 (`tests/grasp_planning.rs` asks for 5 %), so
+    /// the search's refinement needs rework before it is the default.
+    pub contact_area: ContactArea,
+    /// Voxels within this distance of a pad plane touch it (`band`), and
+    /// voxels up to this far behind a pad's plane do not count as the model
+    /// protruding through the pad, m. Default 0.002: about what the
+    /// compliant pads give under the grip (1.5 mm at 15 N measured).
     pub contact_tolerance_m: f64,
     /// Beyond the paper: M also grows when the centre of mass is not
     /// safely below the grasp axis (above it the object is an inverted
@@ -185,6 +193,7 @@ impl Default for PlannerConfig {
             c: 1.0,
             s0_fraction: 0.5,
             min_pad_fraction: 0.1,
+            contact_area: ContactArea::Band,
             contact_tolerance_m: 0.002,
             penalise_com_above_axis: true,
             com_margin_m: 0.005,
@@ -367,6 +376,20 @@ pub struct RobotContext<'a> {
     pub q_now: Vec<f64>,
     /// The known map for base placement (None: the base may not move).
     pub map: Option<&'a OccupancyGrid>,
+    /// The pads' foam and grip force (F1's contact area).
+    pub pads: crate::contact::PadPress,
+}
+
+/// How F1's contact area S is measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactArea {
+    /// The paper's: surface voxels within `contact_tolerance_m` of the
+    /// flat pad.
+    #[default]
+    Band,
+    /// The pads' foam pressed at the grip force ([`crate::contact`]).
+    Foam,
 }
 
 /// Per-P1 data shared by all rotations about the normal. Voxel offsets
@@ -797,6 +820,8 @@ struct Eval<'a> {
     com: crate::math::Point3,
     /// Height of the solid model, m.
     height: f64,
+    /// The pad's foam cells, about a voxel each.
+    grid: crate::contact::FoamGrid,
     out: Vec<Candidate>,
     p1_visited: usize,
     seen: Vec<Visit>,
@@ -838,6 +863,11 @@ impl<'a> Eval<'a> {
                 solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64,
             ),
             height: (hi - lo + v).max(v),
+            grid: crate::contact::FoamGrid::with_cell_size(
+                ctx.pads.foam,
+                [g.pad_width_m, g.pad_length_m],
+                v,
+            ),
             out: Vec::new(),
             p1_visited: 0,
             seen: vec![Visit::None; model.surface.len()],
@@ -1080,20 +1110,12 @@ impl Eval<'_> {
             arm_aligned: false,
             rejected: None,
         };
-        // Contact voxels on each pad, and their mean normals.
-        let (mut s1, mut s2) = (0usize, 0usize);
-        let (mut n1, mut n2) = (Vec3::zeros(), Vec3::zeros());
-        for &(t, j) in inside.iter() {
-            let nn = self.model.surface[j].normal;
-            if t.abs() <= tol && nn.dot(&-d.a) > 0.5 {
-                s1 += 1;
-                n1 += nn;
-            }
-            if (t_max - t).abs() <= tol && nn.dot(&d.a) > 0.5 {
-                s2 += 1;
-                n2 += nn;
-            }
-        }
+        // Contact on each pad (in voxel areas) and the sum of the normals
+        // under it.
+        let [(s1, n1), (s2, n2)] = match cfg.contact_area {
+            ContactArea::Band => self.band(d, t_max, inside),
+            ContactArea::Foam => self.pressed(d, cphi, sphi, slide, t_max, inside),
+        };
         c.s_pads = [s1, s2];
         c.s = s1 + s2;
         c.f1 = if c.s == 0 {
@@ -1123,6 +1145,90 @@ impl Eval<'_> {
             None
         };
         c
+    }
+
+    /// The paper's S on each pad: the surface voxels `inside` its
+    /// footprint within `contact_tolerance_m` of its plane and facing it,
+    /// and the sum of their normals.
+    fn band(&self, d: &P1Data, t_max: f64, inside: &[(f64, usize)]) -> [(usize, Vec3); 2] {
+        let tol = self.cfg.contact_tolerance_m;
+        let (mut s1, mut s2) = (0usize, 0usize);
+        let (mut n1, mut n2) = (Vec3::zeros(), Vec3::zeros());
+        for &(t, j) in inside {
+            let nn = self.model.surface[j].normal;
+            if t.abs() <= tol && nn.dot(&-d.a) > 0.5 {
+                s1 += 1;
+                n1 += nn;
+            }
+            if (t_max - t).abs() <= tol && nn.dot(&d.a) > 0.5 {
+                s2 += 1;
+                n2 += nn;
+            }
+        }
+        [(s1, n1), (s2, n2)]
+    }
+
+    /// Each pad's foam pressed at the grip force into the surface voxels
+    /// `inside` its footprint that face it (pad 1 at t = 0, pad 2 at
+    /// `t_max`): the area it touches in voxel areas, and the sum of those
+    /// voxels' normals. One cell per voxel; the simulator presses the same
+    /// foam ([`crate::contact::FoamGrid::pressed`]) into ray-measured gaps.
+    fn pressed(
+        &self,
+        d: &P1Data,
+        cphi: f64,
+        sphi: f64,
+        slide: f64,
+        t_max: f64,
+        inside: &[(f64, usize)],
+    ) -> [(usize, Vec3); 2] {
+        let g = &self.grid;
+        let [nx, nz] = g.cells;
+        let cs = g.cell_size_m();
+        let (hw, hl) = (g.size_m[0] / 2.0, g.size_m[1] / 2.0);
+        let cell = |j: usize| {
+            let (u, w) = (d.rel.u[j], d.rel.w[j]);
+            let x = cphi * w - sphi * u;
+            let z = cphi * u + sphi * w + slide;
+            let ix = (((x + hw) / cs[0]).floor().max(0.0) as usize).min(nx - 1);
+            let iz = (((z + hl) / cs[1]).floor().max(0.0) as usize).min(nz - 1);
+            iz * nx + ix
+        };
+        let mut gaps = [vec![None; g.len()], vec![None; g.len()]];
+        let mut normals = [vec![Vec3::zeros(); g.len()], vec![Vec3::zeros(); g.len()]];
+        for &(t, j) in inside {
+            let nn = self.model.surface[j].normal;
+            let c = cell(j);
+            for (pad, gap, faces) in [
+                (0, t, nn.dot(&-d.a) > 0.5),
+                (1, t_max - t, nn.dot(&d.a) > 0.5),
+            ] {
+                if faces {
+                    let slot = &mut gaps[pad][c];
+                    *slot = Some(slot.map_or(gap, |s: f64| s.min(gap)));
+                    normals[pad][c] += nn;
+                }
+            }
+        }
+        let v2 = self.model.voxel_m * self.model.voxel_m;
+        let force = self.ctx.pads.grip_force_n;
+        [0, 1].map(|pad| {
+            let Some((advance, patch)) = g.pressed(&gaps[pad], force) else {
+                return (0, Vec3::zeros());
+            };
+            let g0 = gaps[pad]
+                .iter()
+                .flatten()
+                .copied()
+                .fold(f64::INFINITY, f64::min);
+            let n: Vec3 = gaps[pad]
+                .iter()
+                .zip(&normals[pad])
+                .filter(|(gap, _)| gap.is_some_and(|x| x - g0 < advance))
+                .map(|(_, n)| *n)
+                .sum();
+            ((patch.area_m2 / v2).round() as usize, n)
+        })
     }
 
     /// Fingers (open, swept along the approach) or palm meet the model;

@@ -183,6 +183,10 @@ impl Scene {
             observation: self.observation,
             trial: self.trial.clone(),
             delivery: self.delivery.clone(),
+            pads: crate::contact::PadPress {
+                foam: self.robot.pad_foam,
+                grip_force_n: self.robot.grip_force_n,
+            },
         }
     }
 

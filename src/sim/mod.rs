@@ -647,8 +647,7 @@ impl SimWorld {
             .arm
             .iter()
             .zip(&self.arm_setpoint)
-            .zip(&self.model.limits)
-            .map(|((h, q), l)| (*h, JointAxis::AngX, *q, k, d, Some(l.effort)))
+            .map(|(h, q)| (*h, JointAxis::AngX, *q, k, d, None))
             .collect();
         for f in self.robot.fingers {
             cmds.push((
@@ -666,7 +665,7 @@ impl SimWorld {
                     link.joint
                         .data
                         .set_motor_position(axis, target as f32, k as f32, d as f32);
-                    if let Some(f) = max_force.filter(|f| f.is_finite()) {
+                    if let Some(f) = max_force {
                         link.joint.data.set_motor_max_force(axis, f as f32);
                     }
                 }

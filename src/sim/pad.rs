@@ -292,24 +292,7 @@ impl PadFoamContacts {
         mu_obj: f64,
     ) -> Option<(PadContact, Anchor)> {
         let g = &self.faces[pad].grid;
-        if force_n <= 0.0 {
-            return None;
-        }
-        let (_, patch) = g.press(gaps, force_n).unwrap_or_else(|| {
-            // Beyond what the foam carries: every touching cell bottoms out.
-            let g0 = nearest(gaps);
-            let full =
-                g.foam.thickness_m + gaps.iter().flatten().map(|x| x - g0).fold(0.0, f64::max);
-            let d: Vec<f64> = gaps
-                .iter()
-                .map(|x| {
-                    x.map_or(f64::NEG_INFINITY, |x| {
-                        (full - (x - g0)).min(g.foam.thickness_m)
-                    })
-                })
-                .collect();
-            (full, g.patch(&d))
-        });
+        let (_, patch) = g.pressed(gaps, force_n)?;
         let contact = PadContact {
             patch,
             friction: g.foam.friction * mu_obj,
@@ -345,7 +328,7 @@ impl PadFoamContacts {
             return;
         };
         let p = &a.patch;
-        if p.force_n <= 0.0 {
+        if !(p.force_n > 0.0 && (a.friction * p.torsion_nm).is_finite()) {
             if let Some(j) =
                 self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false))
             {
