@@ -31,7 +31,7 @@
 //! | layer | modules | side |
 //! |---|---|---|
 //! | 0 | [`math`] | brain |
-//! | 1 | [`map`], [`mesh`] | brain |
+//! | 1 | [`map`], [`mesh`], [`contact`] (the pads' foam) | brain |
 //! | 2 | [`model`] | brain |
 //! | 3 | [`robot`] (kinematics, the [`robot::interface`]) | brain |
 //! | 4 | [`perception`], [`planning`] | brain |

@@ -14,7 +14,7 @@ fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
 }
 
 #[test]
-fn oracle_grasps_lift_every_catalogue_object_but_the_toy_which_goes_inside() {
+fn oracle_grasps_lift_every_catalogue_object_but_the_cup_which_goes_inside() {
     // The simulator check: the direct top-down oracle grasp (no planner).
     let mut failed = Vec::new();
     for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
@@ -40,12 +40,13 @@ fn oracle_grasps_lift_every_catalogue_object_but_the_toy_which_goes_inside() {
             o.lift.pad_compression_m
         );
     }
-    // The toy's ellipsoid body: its direct grasp lifts, but only with the
-    // hand 20-odd mm inside the body (rigid pads on a curved surface), and
-    // the judge must not count that.
+    // The cup: its direct top-down grasp lifts with a finger 14.5 mm
+    // inside its body (measured), and the judge must not count that. (The
+    // toy's ellipsoid body went 20-odd mm inside on rigid pads; with the
+    // foam's torsional friction it lifts, 5.9 mm.)
     assert_eq!(failed.len(), 1, "oracle grasps failed: {failed:?}");
     assert!(
-        failed[0].starts_with("toy: Some(\"hand inside the object"),
+        failed[0].starts_with("cup: Some(\"hand inside the object"),
         "{failed:?}"
     );
 }

@@ -29,7 +29,7 @@ use std::path::{Path, PathBuf};
 fn layer(module: &str) -> Option<u8> {
     Some(match module {
         "math" => 0,
-        "map" | "mesh" => 1,
+        "map" | "mesh" | "contact" => 1,
         "model" => 2,
         "robot" => 3,
         "perception" | "planning" => 4,
