@@ -18,8 +18,9 @@
 //! adds the same torsional friction with a hand-set radius; here the
 //! radius follows from the pressure over the patch.
 //!
-//! The simulator measures each cell's compression by a ray from the pad's
-//! backing along its normal ([`crate::sim`]); the planner presses the pad
+//! The simulator measures each cell's gap to an object by a ray from the
+//! foam's base along the pad's normal (`sim::pad`) and presses the foam
+//! into those gaps at the pad's force; the planner presses the pad
 //! into its voxel model at the grip force ([`FoamGrid::press`]). Both use
 //! [`PadFoam`]'s modulus, thickness and friction and [`FoamGrid`]'s
 //! sums.
@@ -47,10 +48,6 @@ pub struct PadFoam {
     /// object's. Default 1.0 (sponge rubber on dry card, wood or plastic:
     /// 0.8-1.2).
     pub friction: f64,
-    /// Kelvin-Voigt retardation time of the foam, s: each cell's damping is
-    /// k times this. Default 0.0005: a loss factor of about 0.2 at the
-    /// 60 Hz a held 0.3 kg object rings at on the two pads.
-    pub retardation_s: f64,
 }
 
 impl Default for PadFoam {
@@ -59,7 +56,6 @@ impl Default for PadFoam {
             modulus_pa: 4.27e4,
             thickness_m: 0.004,
             friction: 1.0,
-            retardation_s: 0.0005,
         }
     }
 }
@@ -104,31 +100,11 @@ pub struct Patch {
     /// ∫ p r dA about the centre of pressure, N m: the torsional friction
     /// torque is the contact's friction coefficient times this.
     pub torsion_nm: f64,
-    /// Normal stiffness of the compressed cells, N/m.
-    pub stiffness_n_m: f64,
-    /// Second moments of the cells' stiffness about the centre of
-    /// pressure, N m: (sum k dw^2, sum k dl^2, sum k dw dl), dw and dl the
-    /// cell offsets along the width and the length. Tilting the pad by a
-    /// small angle about an in-plane axis u resists with the torque
-    /// v^T I v per radian, v = n x u ([`Patch::roll_stiffness_nm`]).
-    pub roll_moments_nm: [f64; 3],
-    /// Deepest compression, m.
-    pub max_compression_m: f64,
     /// Extent of the contact along the width and the length, m: where the
     /// compression falls to zero, interpolated between a compressed cell
     /// and its uncompressed neighbour (at the pad's border, or next to a
     /// cell with nothing in front, the cell's outer edge).
     pub extent_m: [f64; 2],
-}
-
-impl Patch {
-    /// Rotational stiffness about the in-plane axis through the centre of
-    /// pressure perpendicular to the in-plane unit direction `v` = (along
-    /// the width, along the length), N m/rad.
-    pub fn roll_stiffness_nm(&self, v: [f64; 2]) -> f64 {
-        let [ww, ll, wl] = self.roll_moments_nm;
-        v[0] * v[0] * ww + v[1] * v[1] * ll + 2.0 * v[0] * v[1] * wl
-    }
 }
 
 impl FoamGrid {
@@ -218,10 +194,8 @@ impl FoamGrid {
             let f = k * di;
             p.force_n += f;
             p.cells += 1;
-            p.stiffness_n_m += k;
             sx += f * c[0];
             sz += f * c[1];
-            p.max_compression_m = p.max_compression_m.max(di);
             let (ix, iz) = ((i % nx) as isize, (i / nx) as isize);
             for (a, step) in [(0usize, (1isize, 0isize)), (1, (0, 1))] {
                 for sign in [-1isize, 1] {
@@ -255,9 +229,6 @@ impl FoamGrid {
             let c = self.cell_centre(i);
             let (dx, dz) = (c[0] - p.centre_m[0], c[1] - p.centre_m[1]);
             p.torsion_nm += k * di * dx.hypot(dz);
-            p.roll_moments_nm[0] += k * dx * dx;
-            p.roll_moments_nm[1] += k * dz * dz;
-            p.roll_moments_nm[2] += k * dx * dz;
         }
         p
     }
@@ -271,8 +242,8 @@ impl FoamGrid {
     pub fn press(&self, gap: &[Option<f64>], force_n: f64) -> Option<(f64, Patch)> {
         let h = self.foam.thickness_m;
         let k = self.cell_stiffness_n_m();
-        let g0 = gap.iter().flatten().copied().fold(f64::INFINITY, f64::min);
-        if !g0.is_finite() || !(force_n > 0.0 && force_n.is_finite()) {
+        let g0 = nearest_gap(gap);
+        if !(g0.is_finite() && force_n > 0.0 && force_n.is_finite()) {
             return None;
         }
         let compressions = |s: f64| -> Vec<f64> {
@@ -311,7 +282,7 @@ impl FoamGrid {
         }
         self.press(gap, force_n).or_else(|| {
             let h = self.foam.thickness_m;
-            let g0 = gap.iter().flatten().copied().fold(f64::INFINITY, f64::min);
+            let g0 = nearest_gap(gap);
             if !g0.is_finite() {
                 return None;
             }
@@ -323,6 +294,11 @@ impl FoamGrid {
             Some((full, self.patch(&d)))
         })
     }
+}
+
+/// The smallest of `gaps`, m (infinite when none).
+pub fn nearest_gap(gaps: &[Option<f64>]) -> f64 {
+    gaps.iter().flatten().copied().fold(f64::INFINITY, f64::min)
 }
 
 /// How the pads press: their foam and the grip force. The robot knows

@@ -10,10 +10,10 @@
 //!   side: the farthest surface voxel along a inside the pad's footprint.
 //! * **F1, contact area**: S = the paper's count of surface voxels within
 //!   `contact_tolerance_m` of both pad planes inside the footprints, facing
-//!   their pad (`contact_area = "band"`, the default), or the area both
+//!   their pad ([`ContactArea::Band`], the default), or the area both
 //!   pads' foam touches pressed at the grip force into those voxels (a
 //!   Winkler layer, [`crate::contact`], the model the simulator's pads use;
-//!   `"foam"`), in voxel areas; F1 = c if S >= S0, exp(S0 / S) if
+//!   [`ContactArea::Foam`]), in voxel areas; F1 = c if S >= S0, exp(S0 / S) if
 //!   0 < S < S0, infinite if S = 0.
 //! * **F2, gravity balance** (4.2.2): the solid model is split by the vertical
 //!   plane through the grasp axis; m_u, m_v are the two parts' gravity
@@ -69,14 +69,14 @@ pub struct PlannerConfig {
     /// criterion beats any penalised one.
     pub c: f64,
     /// S0 as a fraction of what two pads flat on a face cover
-    /// (2 x pad area / voxel area). Default 0.5: half the pads' foam in
-    /// contact (a 60 mm cylinder under the default foam at 15 N: 65 %).
+    /// (2 x pad area / voxel area). Default 0.5: half the pads in contact
+    /// already holds under the pads' compliance.
     pub s0_fraction: f64,
     /// Minimum contact per pad, as a fraction of one pad's voxel footprint;
     /// below it the candidate is rejected. Default 0.1 (a pad touching on a
     /// corner or an edge only).
     pub min_pad_fraction: f64,
-    /// How S is measured ([`ContactArea`]). Default `band`: with `foam`
+    /// How S is measured ([`ContactArea`]). Default `Band`: with `Foam`
     /// the hierarchical search's best F on the toy at 3 mm is 3.63 against
     /// the flat search's 2.77 (`tests/grasp_planning.rs` asks for 5 %), so
     /// the search's refinement needs rework before it is the default.
@@ -1216,11 +1216,7 @@ impl Eval<'_> {
             let Some((advance, patch)) = g.pressed(&gaps[pad], force) else {
                 return (0, Vec3::zeros());
             };
-            let g0 = gaps[pad]
-                .iter()
-                .flatten()
-                .copied()
-                .fold(f64::INFINITY, f64::min);
+            let g0 = crate::contact::nearest_gap(&gaps[pad]);
             let n: Vec3 = gaps[pad]
                 .iter()
                 .zip(&normals[pad])

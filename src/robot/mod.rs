@@ -90,9 +90,6 @@ pub struct JointLimits {
     pub upper: f64,
     /// Speed limit, rad/s.
     pub velocity: f64,
-    /// Torque limit (URDF `limit effort`), N m; infinite when the URDF
-    /// gives none.
-    pub effort: f64,
 }
 
 /// The gripper's geometry as planning sees it (tcp frame, metres).
@@ -493,11 +490,6 @@ fn arm_chain(
                     lower: lo,
                     upper: hi,
                     velocity: vel,
-                    effort: if j.limit.effort > 0.0 {
-                        j.limit.effort
-                    } else {
-                        f64::INFINITY
-                    },
                 });
             }
             urdf_rs::JointType::Fixed => {}

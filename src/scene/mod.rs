@@ -621,7 +621,7 @@ fn robot_desc(cx: &Ctx, r: &spec::RobotSpec) -> Result<RobotDesc, SceneError> {
 }
 
 /// Checks `[robot.pad_foam]`: a foam's modulus, thinner than the pad,
-/// a friction coefficient and a damping time in range.
+/// a friction coefficient in range.
 fn pad_foam(cx: &Ctx, f: &crate::contact::PadFoam, pad_thickness_m: f64) -> Result<(), SceneError> {
     use crate::contact::{FOAM_MAX_MODULUS_PA, FOAM_MIN_MODULUS_PA};
     cx.positive("robot.pad_foam.modulus_pa", f.modulus_pa)?;
@@ -651,10 +651,6 @@ fn pad_foam(cx: &Ctx, f: &crate::contact::PadFoam, pad_thickness_m: f64) -> Resu
             "robot.pad_foam.friction",
             format!("{} is beyond any foam's friction (max 3)", f.friction),
         ));
-    }
-    cx.non_negative("robot.pad_foam.retardation_s", f.retardation_s)?;
-    if f.retardation_s > 0.1 {
-        return Err(cx.invalid("robot.pad_foam.retardation_s", "must be at most 0.1 s"));
     }
     Ok(())
 }

@@ -99,7 +99,7 @@ pub struct RobotSpec {
     #[serde(default)]
     pub names: crate::robot::RobotNames,
     /// The foam on the pads' faces: `modulus_pa`, `thickness_m`,
-    /// `friction`, `retardation_s` (see [`crate::contact::PadFoam`]).
+    /// `friction` (see [`crate::contact::PadFoam`]).
     #[serde(default)]
     pub pad_foam: crate::contact::PadFoam,
 }

@@ -391,6 +391,18 @@ pub struct SimWorld {
     foam: pad::PadFoamContacts,
     /// Each object's body, collider and friction coefficient.
     object_contact: Vec<(RigidBodyHandle, ColliderHandle, f64)>,
+    /// The pads' spring stiffness ([`pad_spring_n_m`]), N/m.
+    pad_spring_n_m: f64,
+}
+
+/// The pads' spring stiffness, N/m: their foam's pressed flat over the
+/// URDF pad's face, E A / h.
+fn pad_spring_n_m(scene: &Scene) -> f64 {
+    let g = &scene.robot.model.gripper;
+    scene
+        .robot
+        .pad_foam
+        .flat_stiffness_n_m(g.pad_width_m * g.pad_length_m)
 }
 
 fn link_id(world: &PhysicsWorld, h: MultibodyJointHandle) -> Option<usize> {
@@ -456,6 +468,7 @@ impl SimWorld {
             model,
             foam,
             object_contact,
+            pad_spring_n_m: pad_spring_n_m(scene),
         })
     }
 
@@ -544,10 +557,8 @@ impl SimWorld {
     /// The pads' spring forces (left, right), N: their compression times
     /// the foam's flat-face stiffness.
     fn pad_forces(&self) -> [f64; 2] {
-        let c = self.pad_compression();
-        let k = [self.foam.faces[0].grid, self.foam.faces[1].grid]
-            .map(|g| g.foam.flat_stiffness_n_m(g.size_m[0] * g.size_m[1]));
-        [k[0] * c[0].max(0.0), k[1] * c[1].max(0.0)]
+        self.pad_compression()
+            .map(|c| self.pad_spring_n_m * c.max(0.0))
     }
 
     /// The foam grid of pad `pad` (0 left, 1 right).
@@ -937,7 +948,7 @@ fn insert_robot(
         &q0,
         grip,
         open0,
-        &scene.robot.pad_foam,
+        pad_spring_n_m(scene),
     );
     let link_names: Vec<String> = urdf
         .links
@@ -1069,7 +1080,7 @@ fn mark_links(
 
 /// Motors of every joint: the planar base's servos, the arm's position
 /// motors at `q0`, the force-limited fingers (`grip` N) at `open0`, the
-/// pads' springs. Returns the joints' names in the URDF robot's order.
+/// pads' springs (`pad_spring` N/m). Returns the joints' names in the URDF robot's order.
 #[allow(clippy::too_many_arguments)]
 fn set_joint_motors(
     urdf: &mut UrdfRobot,
@@ -1079,12 +1090,10 @@ fn set_joint_motors(
     q0: &[f64],
     grip: f64,
     open0: f64,
-    foam: &crate::contact::PadFoam,
+    pad_spring: f64,
 ) -> Vec<String> {
     let names = &model.names;
     let (k_arm, d_arm) = (ph.arm_stiffness, ph.arm_damping);
-    let g = &model.gripper;
-    let pad_stiffness = foam.flat_stiffness_n_m(g.pad_width_m * g.pad_length_m);
     let mut joint_names = Vec::new();
     for j in &mut urdf.joints {
         let jname = sim_urdf.joints[j.urdf_joint_index].name.clone();
@@ -1114,7 +1123,7 @@ fn set_joint_motors(
             j.joint.set_motor_position(
                 JointAxis::LinX,
                 0.0,
-                pad_stiffness as f32,
+                pad_spring as f32,
                 ph.pad_damping_n_s_m as f32,
             );
         }
@@ -1161,7 +1170,6 @@ fn install_pad_foam(
             .ok_or_else(|| rerr("pad links need collision shapes".into()))?;
         let face = pad::install_face(
             &mut world.colliders,
-            p,
             body,
             collider,
             normal,
@@ -1169,7 +1177,7 @@ fn install_pad_foam(
             scene.robot.pad_foam,
             scene.physics.pad_cells,
         )
-        .map_err(|e| rerr(e.to_string()))?;
+        .map_err(|e| rerr(format!("pad link '{}': {e}", names.pad_links[p])))?;
         faces.push(face);
     }
     let faces: [pad::PadFace; 2] = faces

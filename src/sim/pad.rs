@@ -31,7 +31,7 @@
 
 use rapier3d::prelude::*;
 
-use crate::contact::{FoamGrid, PadFoam, Patch};
+use crate::contact::{nearest_gap, FoamGrid, PadFoam, Patch};
 use crate::math::{from_rapier, to_rapier, Iso3, Point3, UnitQuat, Vec3};
 
 /// Damping of the torsional friction motor, N m s/rad (compliance under
@@ -72,22 +72,6 @@ pub struct PadContact {
     pub friction: f64,
 }
 
-/// Where a pad's torsional friction acts in the coming step.
-#[derive(Clone, Copy, Debug)]
-struct Anchor {
-    /// The nearest point's gap from the pad's face, m.
-    nearest_m: f64,
-    /// The patch at the normal force.
-    patch: Patch,
-    /// The contact's friction coefficient.
-    friction: f64,
-}
-
-/// The smallest of `gaps`, m (infinite when none).
-fn nearest(gaps: &[Option<f64>]) -> f64 {
-    gaps.iter().flatten().copied().fold(f64::INFINITY, f64::min)
-}
-
 /// The foam contact state of both pads against every object.
 #[derive(Clone, Debug)]
 pub struct PadFoamContacts {
@@ -103,27 +87,14 @@ pub struct PadFoamContacts {
 #[derive(Debug, thiserror::Error)]
 pub enum PadError {
     /// The pad link's collision shape is not one box.
-    #[error("pad link {0}: its collision shape must be one box (the foam's backing)")]
-    NotABox(usize),
-    /// The foam does not fit in the pad.
-    #[error(
-        "pad link {pad}: the foam ({foam_mm:.1} mm) must be thinner than the pad ({pad_mm:.1} mm)"
-    )]
-    TooThin {
-        /// Which pad.
-        pad: usize,
-        /// Foam thickness, mm.
-        foam_mm: f64,
-        /// Pad thickness along its normal, mm.
-        pad_mm: f64,
-    },
+    #[error("its collision shape must be one box facing the tcp")]
+    NotABox,
 }
 
 /// The face of the pad's collision box towards `toward_tcp` (the face
 /// normal in the pad link's frame), with the foam's grid of `cells`.
 pub fn install_face(
     colliders: &mut ColliderSet,
-    pad: usize,
     body: RigidBodyHandle,
     collider: ColliderHandle,
     toward_tcp: Vec3,
@@ -131,13 +102,12 @@ pub fn install_face(
     foam: PadFoam,
     cells: [usize; 2],
 ) -> Result<PadFace, PadError> {
-    let c = colliders.get(collider).ok_or(PadError::NotABox(pad))?;
-    let c = c.clone();
+    let c = colliders.get(collider).ok_or(PadError::NotABox)?;
     let half = c
         .shape()
         .as_cuboid()
         .map(|b| b.half_extents)
-        .ok_or(PadError::NotABox(pad))?;
+        .ok_or(PadError::NotABox)?;
     let pad_from_box = c
         .position_wrt_parent()
         .map(from_rapier)
@@ -149,18 +119,9 @@ pub fn install_face(
         .max_by(|&a, &b| n_box[a].abs().total_cmp(&n_box[b].abs()))
         .unwrap_or(1);
     if n_box[axis].abs() < 0.999 {
-        return Err(PadError::NotABox(pad));
+        return Err(PadError::NotABox);
     }
     let he = Vec3::new(half.x as f64, half.y as f64, half.z as f64);
-    let thick = 2.0 * he[axis];
-    let h = foam.thickness_m;
-    if h >= thick - 1e-4 {
-        return Err(PadError::TooThin {
-            pad,
-            foam_mm: h * 1e3,
-            pad_mm: thick * 1e3,
-        });
-    }
     let extent = |dir: Vec3| {
         let d = pad_from_box.rotation.inverse() * dir;
         2.0 * (d.x.abs() * he.x + d.y.abs() * he.y + d.z.abs() * he.z)
@@ -222,14 +183,15 @@ impl PadFoamContacts {
         objects: &[(RigidBodyHandle, ColliderHandle, f64)],
         force_n: [f64; 2],
     ) {
-        for pad in 0..2 {
+        for (pad, &force) in force_n.iter().enumerate() {
             for (i, &(body, collider, mu_obj)) in objects.iter().enumerate() {
-                let gaps = self.measure(world, pad, collider);
-                let contact = gaps
-                    .filter(|g| nearest(g) <= TOUCH_GAP_M)
-                    .and_then(|g| self.press(pad, &g, force_n[pad], mu_obj));
-                self.contacts[pad][i] = contact.map(|c| c.0).unwrap_or_default();
-                self.set_joint(world, pad, i, body, contact.map(|c| c.1));
+                let touch = self
+                    .measure(world, pad, collider)
+                    .map(|g| (nearest_gap(&g), g))
+                    .filter(|(g0, _)| *g0 <= TOUCH_GAP_M)
+                    .and_then(|(g0, g)| Some((self.press(pad, &g, force, mu_obj)?, g0)));
+                self.contacts[pad][i] = touch.map(|t| t.0).unwrap_or_default();
+                self.set_joint(world, pad, i, body, touch);
             }
         }
     }
@@ -239,7 +201,7 @@ impl PadFoamContacts {
     /// nothing within the foam and [`GAP_REACH_M`] in front), or None when
     /// the object is nowhere near the pad.
     fn measure(
-        &mut self,
+        &self,
         world: &PhysicsWorld,
         pad: usize,
         collider: ColliderHandle,
@@ -282,66 +244,55 @@ impl PadFoamContacts {
         gaps.iter().any(|g| g.is_some()).then_some(gaps)
     }
 
-    /// The foam pressed into the object at `force_n`: the contact and the
-    /// anchor of its torsional friction.
+    /// The foam pressed into the object at `force_n`.
     fn press(
         &self,
         pad: usize,
         gaps: &[Option<f64>],
         force_n: f64,
         mu_obj: f64,
-    ) -> Option<(PadContact, Anchor)> {
+    ) -> Option<PadContact> {
         let g = &self.faces[pad].grid;
         let (_, patch) = g.pressed(gaps, force_n)?;
-        let contact = PadContact {
+        Some(PadContact {
             patch,
             friction: g.foam.friction * mu_obj,
-        };
-        Some((
-            contact,
-            Anchor {
-                nearest_m: nearest(gaps),
-                patch,
-                friction: contact.friction,
-            },
-        ))
+        })
     }
 
+    /// Stops the torsional friction of pad `pad` on object `i`.
+    fn disable(&self, world: &mut PhysicsWorld, pad: usize, i: usize) {
+        if let Some(j) = self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false)) {
+            j.data.set_enabled(false);
+        }
+    }
+
+    /// Anchors the torsional friction of pad `pad` on object `i` (body
+    /// `body`) at the contact's centre of pressure, on the plane of the
+    /// object's nearest point (`touch`: the contact and that point's gap,
+    /// m), or stops it without a contact.
     fn set_joint(
         &mut self,
         world: &mut PhysicsWorld,
         pad: usize,
         i: usize,
         body: RigidBodyHandle,
-        anchor: Option<Anchor>,
+        touch: Option<(PadContact, f64)>,
     ) {
         let face = &self.faces[pad];
-        let Some(a) = anchor else {
-            if let Some(j) =
-                self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false))
-            {
-                j.data.set_enabled(false);
-            }
+        let cap = touch.map(|(c, _)| c.friction * c.patch.torsion_nm);
+        let (Some((c, nearest_m)), Some(cap)) = (touch, cap.filter(|t| t.is_finite())) else {
+            self.disable(world, pad, i);
             return;
         };
         let (Some(pb), Some(ob)) = (world.bodies.get(face.body), world.bodies.get(body)) else {
             return;
         };
-        let p = &a.patch;
-        if !(p.force_n > 0.0 && (a.friction * p.torsion_nm).is_finite()) {
-            if let Some(j) =
-                self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false))
-            {
-                j.data.set_enabled(false);
-            }
-            return;
-        }
+        let p = &c.patch;
         let world_from_pad = from_rapier(pb.position());
         let world_from_obj = from_rapier(ob.position());
         let world_from_face = world_from_pad * face.pad_from_face;
-        // The anchor: the centre of pressure, on the object's nearest
-        // point's plane.
-        let anchor = world_from_face * Point3::new(p.centre_m[0], a.nearest_m, p.centre_m[1]);
+        let anchor = world_from_face * Point3::new(p.centre_m[0], nearest_m, p.centre_m[1]);
         let n = world_from_face.rotation * Vec3::y();
         let w = world_from_face.rotation * Vec3::x();
         let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
@@ -359,11 +310,10 @@ impl PadFoamContacts {
         // normal through the centre of pressure, capped at mu ∫ p r dA.
         joint.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
         joint.set_motor(JointAxis::AngX, 0.0, 0.0, 0.0, TORSION_DAMPING_NMS);
-        joint.set_motor_max_force(JointAxis::AngX, (a.friction * p.torsion_nm) as f32);
+        joint.set_motor_max_force(JointAxis::AngX, cap as f32);
         match self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false)) {
             Some(j) => {
-                // Keep the last impulses: they warm-start the solver and
-                // give the next step's force.
+                // Keep the last impulses: they warm-start the solver.
                 for (new, old) in joint.motors.iter_mut().zip(&j.data.motors) {
                     new.impulse = old.impulse;
                 }
