@@ -246,12 +246,15 @@ impl FoamGrid {
         if !(g0.is_finite() && force_n > 0.0 && force_n.is_finite()) {
             return None;
         }
-        let compressions = |s: f64| -> Vec<f64> {
+        let compression =
+            move |g: &Option<f64>, s: f64| g.map_or(f64::NEG_INFINITY, |g| (s - (g - g0)).min(h));
+        // Summed without a buffer: the bisection calls it ~50 times a press,
+        // every simulator step.
+        let force = |s: f64| {
             gap.iter()
-                .map(|g| g.map_or(f64::NEG_INFINITY, |g| (s - (g - g0)).min(h)))
-                .collect()
+                .map(|g| k * compression(g, s).max(0.0))
+                .sum::<f64>()
         };
-        let force = |s: f64| compressions(s).iter().map(|d| k * d.max(0.0)).sum::<f64>();
         let smax = h + gap.iter().flatten().map(|g| g - g0).fold(0.0, f64::max);
         if force(smax) < force_n {
             return None;
@@ -267,7 +270,8 @@ impl FoamGrid {
                 hi = mid;
             }
         }
-        Some((hi, self.patch(&compressions(hi))))
+        let d: Vec<f64> = gap.iter().map(|g| compression(g, hi)).collect();
+        Some((hi, self.patch(&d)))
     }
 }
 
