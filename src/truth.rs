@@ -8,6 +8,15 @@
 use crate::math::{Iso3, Pose2};
 use crate::robot::interface::Phase;
 
+/// How deep the hand is in an object, and with which part.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HandPenetration {
+    /// Deepest overlap of a hand collider with the object, m (>= 0).
+    pub depth_m: f64,
+    /// The URDF link of that collider (None when nothing overlaps).
+    pub link: Option<String>,
+}
+
 /// What only the simulator knows.
 pub trait Truth {
     /// Simulated time, s.
@@ -24,8 +33,8 @@ pub trait Truth {
     fn base_pose(&self) -> Pose2;
     /// Whether each pad (left, right) touches object `i` now.
     fn pad_contacts(&self, i: usize) -> [bool; 2];
-    /// Deepest penetration between any hand collider and object `i`, m.
-    fn hand_penetration(&self, i: usize) -> f64;
+    /// Deepest penetration between any hand collider and object `i`.
+    fn hand_penetration(&self, i: usize) -> HandPenetration;
     /// Whether a hand collider other than the pads touches object `i`.
     fn non_pad_contact(&self, i: usize) -> bool;
     /// Face-to-face opening of the fingers' pads, m.

@@ -14,9 +14,8 @@ fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
 }
 
 #[test]
-fn oracle_grasps_lift_every_catalogue_object_but_the_cup_which_goes_inside() {
+fn oracle_grasps_lift_every_catalogue_object_with_the_hand_out_of_it() {
     // The simulator check: the direct top-down oracle grasp (no planner).
-    let mut failed = Vec::new();
     for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
         let o = run(
             &common::paper_scene(name),
@@ -27,12 +26,11 @@ fn oracle_grasps_lift_every_catalogue_object_but_the_cup_which_goes_inside() {
         );
         eprintln!("{}", o.to_json_line());
         assert!(o.error.is_none(), "{name}: {:?}", o.error);
-        if !o.success {
-            failed.push(format!("{name}: {:?}", o.failure));
-            continue;
-        }
+        assert!(o.success, "{name}: {:?}", o.failure);
         assert!(o.lift.lifted_m >= 0.08, "{name}");
         assert!(o.lift.both_pads_contact, "{name}");
+        // Past the foam, the hand stays within the judge's 3 mm.
+        assert!(o.lift.peak_penetration_m <= 0.003, "{name}");
         // Compliant pads really compress under the grip force.
         assert!(
             o.lift.pad_compression_m.iter().all(|c| *c > 0.0005),
@@ -40,15 +38,6 @@ fn oracle_grasps_lift_every_catalogue_object_but_the_cup_which_goes_inside() {
             o.lift.pad_compression_m
         );
     }
-    // The cup: its direct top-down grasp lifts with a finger 14.5 mm
-    // inside its body (measured), and the judge must not count that. (The
-    // toy's ellipsoid body went 20-odd mm inside on rigid pads; with the
-    // foam's torsional friction it lifts, 5.9 mm.)
-    assert_eq!(failed.len(), 1, "oracle grasps failed: {failed:?}");
-    assert!(
-        failed[0].starts_with("cup: Some(\"hand inside the object"),
-        "{failed:?}"
-    );
 }
 
 #[test]
@@ -199,22 +188,41 @@ rpy_deg = [0.0, 0.0, 30.0]
 }
 
 #[test]
-fn a_lift_with_the_hand_deep_inside_the_object_is_a_failure() {
-    // A generated mug whose oracle grasp the simulator lifts with the hand
-    // 20-odd mm into the object: no real hand does that.
-    let p = common::root().join("scenes/objects/scenes/lathe_23.toml");
+fn a_hand_driven_down_into_a_box_top_fails_as_inside_and_a_clean_grasp_stays_out() {
+    let p = common::paper_scene("box");
+    let direct = TrialOptions {
+        model: graspbed::ModelSource::OracleDirect,
+        ..Default::default()
+    };
+    let clean = run(&p, &direct);
+    eprintln!("{}", clean.to_json_line());
+    assert!(clean.success, "{}", clean.to_json_line());
+    // Into the foam is the foam's compression; past it, within 1 mm.
+    assert!(
+        clean.lift.peak_penetration_m <= 0.001,
+        "{}",
+        clean.to_json_line()
+    );
+    // The same grasp with the jaws opened to 10 mm only: the fingers come
+    // down on the box's top, and the arm's motors push them on.
+    let edit = |g: &Grasp| Grasp {
+        width_m: 0.010,
+        ..*g
+    };
     let o = run(
         &p,
         &TrialOptions {
-            model: graspbed::ModelSource::Oracle,
-            ..Default::default()
+            grasp_edit: Some(&edit),
+            ..direct
         },
     );
     eprintln!("{}", o.to_json_line());
     assert!(o.error.is_none(), "{:?}", o.error);
-    assert!(o.lift.peak_penetration_m > 0.010, "{}", o.to_json_line());
     assert!(!o.success);
-    let f = o.failure.unwrap_or_default();
+    assert!(o.lift.peak_penetration_m > 0.003, "{}", o.to_json_line());
+    let f = o.failure.clone().unwrap_or_default();
     assert!(f.starts_with("hand inside the object"), "{f}");
+    let link = o.lift.peak_penetration_link.clone().unwrap_or_default();
+    assert!(!link.starts_with("pad"), "{link}: {f}");
     assert_eq!(o.failure_stage.as_deref(), Some("execute"));
 }

@@ -19,9 +19,10 @@ pub struct JudgeCriteria {
     /// Slip beyond which the object counts as dropped, m.
     pub drop_slip_m: f64,
     /// Deepest hand-object penetration a success may have, m: beyond it
-    /// the hand went into the object, which no real hand does. 10 mm for
-    /// now: with today's contact a clean grasp's pads already sink 2-7 mm
-    /// (a 3 mm bound waits for the conforming pads).
+    /// the hand went into the object, which no real hand does. 3 mm. The
+    /// depth is measured into the hand's rigid parts: an object inside a
+    /// pad's foam only compresses it, so a pad counts from its backing
+    /// ([`crate::sim::pad::PadFace::backing`]).
     pub max_penetration_m: f64,
 }
 
@@ -32,7 +33,7 @@ impl Default for JudgeCriteria {
             max_slip_m: 0.010,
             max_tilt_deg: 15.0,
             drop_slip_m: 0.03,
-            max_penetration_m: 0.010,
+            max_penetration_m: 0.003,
         }
     }
 }
@@ -90,9 +91,10 @@ impl Judge {
             Some("the trial ended before the hold".to_string())
         } else if l.peak_penetration_m > c.max_penetration_m {
             Some(format!(
-                "hand inside the object: {:.1} mm deep (> {:.0} mm)",
+                "hand inside the object: {:.1} mm deep (> {:.0} mm){}",
                 l.peak_penetration_m * 1e3,
-                c.max_penetration_m * 1e3
+                c.max_penetration_m * 1e3,
+                penetration_where(l)
             ))
         } else if l.lifted_m < c.min_lift_m {
             if !l.both_pads_contact {
@@ -129,12 +131,36 @@ impl Judge {
     }
 }
 
+/// ", link LINK while PHASE" for a penetration failure, when known.
+fn penetration_where(l: &LiftOutcome) -> String {
+    let mut s = String::new();
+    if let Some(link) = &l.peak_penetration_link {
+        s += &format!(", link {link}");
+    }
+    if let Some(p) = l.peak_penetration_phase {
+        s += &format!(" in phase {}", phase_name(p));
+    }
+    s
+}
+
+/// The snake_case name a phase has in the JSON records.
+fn phase_name(p: Phase) -> String {
+    serde_json::to_value(p)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_else(|| format!("{p:?}"))
+}
+
 impl StepMonitor for Judge {
     fn on_step(&mut self, sim: &dyn Truth, phase: Phase) {
         let i = self.target;
         if phase >= Phase::Approach {
-            self.lift.peak_penetration_m =
-                self.lift.peak_penetration_m.max(sim.hand_penetration(i));
+            let p = sim.hand_penetration(i);
+            if p.depth_m > self.lift.peak_penetration_m {
+                self.lift.peak_penetration_m = p.depth_m;
+                self.lift.peak_penetration_link = p.link;
+                self.lift.peak_penetration_phase = Some(phase);
+            }
         }
         if matches!(phase, Phase::Lift | Phase::Hold | Phase::Shake) {
             let (Some(c), Some(z0)) = (self.closed_rel, self.rest_z) else {
@@ -250,9 +276,26 @@ mod tests {
 
     #[test]
     fn a_held_lift_fails_only_when_the_hand_went_too_deep_into_the_object() {
-        assert_eq!(held(0.005), None);
-        assert_eq!(held(0.010), None);
+        assert_eq!(held(0.002), None);
+        assert_eq!(held(0.003), None);
         let f = held(0.0217).unwrap();
-        assert_eq!(f, "hand inside the object: 21.7 mm deep (> 10 mm)");
+        assert_eq!(f, "hand inside the object: 21.7 mm deep (> 3 mm)");
+    }
+
+    #[test]
+    fn a_penetration_failure_names_the_link_and_the_phase() {
+        let mut j = Judge::new(0, JudgeCriteria::default());
+        j.reached_hold_end = true;
+        j.lift = LiftOutcome {
+            lifted_m: 0.1,
+            peak_penetration_m: 0.0125,
+            peak_penetration_link: Some("finger_left".into()),
+            peak_penetration_phase: Some(Phase::Close),
+            ..Default::default()
+        };
+        assert_eq!(
+            j.verdict().2.unwrap(),
+            "hand inside the object: 12.5 mm deep (> 3 mm), link finger_left in phase close"
+        );
     }
 }

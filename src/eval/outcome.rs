@@ -23,6 +23,11 @@ pub struct LiftOutcome {
     pub non_pad_contact: bool,
     /// Deepest hand-object penetration seen, m.
     pub peak_penetration_m: f64,
+    /// The hand link that went deepest (null when the hand never
+    /// overlapped the object).
+    pub peak_penetration_link: Option<String>,
+    /// The phase in which it went deepest.
+    pub peak_penetration_phase: Option<crate::robot::interface::Phase>,
     /// Finger opening when closed (encoders), m.
     pub closed_width_m: f64,
     /// Pad compression when closed (left, right), m.

@@ -8,8 +8,10 @@
 
 pub mod base;
 pub mod lrf;
+pub mod overlap;
 pub mod pad;
 
+use crate::truth::HandPenetration;
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
@@ -196,6 +198,8 @@ pub struct RobotHandles {
     pub pad_colliders: [Vec<ColliderHandle>; 2],
     /// Every collider of the hand (palm, fingers, pads, camera).
     pub hand_colliders: Vec<ColliderHandle>,
+    /// The URDF link of each of `hand_colliders` (same order).
+    pub hand_collider_links: Vec<String>,
     /// Body of each URDF link that has one, by link name.
     pub link_bodies: BTreeMap<String, RigidBodyHandle>,
 }
@@ -393,6 +397,51 @@ pub struct SimWorld {
     object_contact: Vec<(RigidBodyHandle, ColliderHandle, f64)>,
     /// The pads' spring stiffness ([`pad_spring_n_m`]), N/m.
     pad_spring_n_m: f64,
+    /// Convex parts of each hand collider (`robot.hand_colliders` order)
+    /// and of each object's collider, for the judge's overlap depth.
+    overlap_parts: OverlapParts,
+}
+
+/// Convex parts of the hand's and the objects' colliders ([`overlap`]).
+#[derive(Clone, Debug)]
+struct OverlapParts {
+    hand: Vec<Vec<overlap::ConvexPart>>,
+    objects: Vec<Vec<overlap::ConvexPart>>,
+}
+
+impl OverlapParts {
+    /// The parts of the `hand` colliders (each pad's as its rigid backing
+    /// only, `faces`) and of the `objects`.
+    fn new(
+        world: &PhysicsWorld,
+        hand: &[ColliderHandle],
+        faces: &[pad::PadFace],
+        objects: &[ObjectHandles],
+    ) -> Self {
+        let parts = |c: ColliderHandle, spacing: Option<f64>| {
+            world
+                .colliders
+                .get(c)
+                .map(|c| overlap::convex_parts(c.shared_shape(), spacing))
+                .unwrap_or_default()
+        };
+        let spacing = overlap::SAMPLE_SPACING_M;
+        let hand = hand
+            .iter()
+            .map(|c| match faces.iter().find(|f| f.collider == *c) {
+                Some(f) => f
+                    .backing
+                    .and_then(|(pose, half)| overlap::box_part(&pose, half, spacing))
+                    .into_iter()
+                    .collect(),
+                None => parts(*c, Some(spacing)),
+            })
+            .collect();
+        OverlapParts {
+            hand,
+            objects: objects.iter().map(|o| parts(o.collider, None)).collect(),
+        }
+    }
 }
 
 /// The pads' spring stiffness, N/m: their foam's pressed flat over the
@@ -427,6 +476,7 @@ impl SimWorld {
             palm.inverse() * model.fk(&zero)
         };
         let foam = install_pad_foam(&mut world, &robot, &palm_from_tcp, scene)?;
+        let overlap_parts = OverlapParts::new(&world, &robot.hand_colliders, &foam.faces, &objects);
         let object_contact = objects
             .iter()
             .map(|o| {
@@ -469,6 +519,7 @@ impl SimWorld {
             foam,
             object_contact,
             pad_spring_n_m: pad_spring_n_m(scene),
+            overlap_parts,
         })
     }
 
@@ -795,15 +846,50 @@ impl SimWorld {
         ]
     }
 
-    /// Deepest penetration between any hand collider and object `i`, m (>= 0).
-    pub fn truth_hand_penetration(&self, i: usize) -> f64 {
-        let oc = self.objects[i].collider;
-        self.robot
+    /// Deepest penetration between any hand collider and object `i`
+    /// (depth >= 0, m) and the hand link it belongs to (None when no hand
+    /// collider overlaps the object): the shapes' overlap measured by
+    /// plane tests on sampled points ([`overlap`]), for the pairs whose
+    /// bounding boxes meet.
+    pub fn truth_hand_penetration(&self, i: usize) -> HandPenetration {
+        let mut deepest = HandPenetration::default();
+        let (Some(object), Some(object_parts)) = (
+            self.world.colliders.get(self.objects[i].collider),
+            self.overlap_parts.objects.get(i),
+        ) else {
+            return deepest;
+        };
+        let object_box = object.compute_aabb();
+        let world_from_object = from_rapier(object.position());
+        for ((c, link), parts) in self
+            .robot
             .hand_colliders
             .iter()
-            .filter_map(|c| self.world.narrow_phase.contact_pair(*c, oc))
-            .filter_map(|p| p.find_deepest_contact().map(|(_, c)| -(c.dist as f64)))
-            .fold(0.0, f64::max)
+            .zip(&self.robot.hand_collider_links)
+            .zip(&self.overlap_parts.hand)
+        {
+            let Some(hand) = self
+                .world
+                .colliders
+                .get(*c)
+                .filter(|h| h.compute_aabb().intersects(&object_box))
+            else {
+                continue;
+            };
+            let depth = overlap::overlap_depth(
+                &from_rapier(hand.position()),
+                parts,
+                &world_from_object,
+                object_parts,
+            );
+            if depth > deepest.depth_m {
+                deepest = HandPenetration {
+                    depth_m: depth,
+                    link: Some(link.clone()),
+                };
+            }
+        }
+        deepest
     }
 
     /// Whether any hand collider other than the pads touches object `i`
@@ -1011,10 +1097,13 @@ fn insert_robot(
     if pad_colliders.iter().any(|c| c.is_empty()) {
         return Err(rerr("pad links need collision shapes".into()));
     }
-    let hand_colliders = hand_links
+    let (hand_colliders, hand_collider_links) = hand_links
         .iter()
-        .flat_map(|l| link_colliders.get(l).cloned().unwrap_or_default())
-        .collect();
+        .flat_map(|l| {
+            let cs = link_colliders.get(l).cloned().unwrap_or_default();
+            cs.into_iter().map(move |c| (c, l.clone()))
+        })
+        .unzip();
     couple_and_pose(world, &model, &arm, fingers, &q0, open0)?;
     Ok((
         RobotHandles {
@@ -1026,6 +1115,7 @@ fn insert_robot(
             palm,
             pad_colliders,
             hand_colliders,
+            hand_collider_links,
             link_bodies,
         },
         q0,
@@ -1311,7 +1401,7 @@ impl crate::truth::Truth for SimWorld {
     fn pad_contacts(&self, i: usize) -> [bool; 2] {
         self.truth_pad_contacts(i)
     }
-    fn hand_penetration(&self, i: usize) -> f64 {
+    fn hand_penetration(&self, i: usize) -> HandPenetration {
         self.truth_hand_penetration(i)
     }
     fn non_pad_contact(&self, i: usize) -> bool {

@@ -55,12 +55,19 @@ const GAP_REACH_M: f64 = 0.005;
 pub struct PadFace {
     /// The pad link's body.
     pub body: RigidBodyHandle,
+    /// The pad's collision shape (the pyramid-faced box).
+    pub collider: ColliderHandle,
     /// `pad_from_face`: origin at the face's centre; x along the pad's
     /// width (tcp x), y along its normal towards the object, z along its
     /// length (tcp z).
     pub pad_from_face: Iso3,
     /// The foam cells on the face.
     pub grid: FoamGrid,
+    /// `collider_from_backing` and the half extents (m) of the pad's rigid
+    /// backing: its collision box less the foam's thickness on the face
+    /// side (None: the foam is the whole pad). An object inside the foam
+    /// only compresses it; inside the backing, the hand is in the object.
+    pub backing: Option<(Iso3, Vec3)>,
 }
 
 /// A pad's contact with one object in the last step.
@@ -149,8 +156,17 @@ pub fn install_face(
     }
     let rot =
         nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[w, n, l]));
+    let backing = (2.0 * he[axis] > foam.thickness_m).then(|| {
+        let mut half = he;
+        half[axis] -= foam.thickness_m / 2.0;
+        let mut centre = Vec3::zeros();
+        centre[axis] = -n_col[axis].signum() * foam.thickness_m / 2.0;
+        (Iso3::translation(centre.x, centre.y, centre.z), half)
+    });
     Ok(PadFace {
+        backing,
         body,
+        collider,
         pad_from_face: Iso3::from_parts(centre.into(), UnitQuat::from_rotation_matrix(&rot)),
         grid: FoamGrid {
             foam,
