@@ -736,7 +736,7 @@ impl SimWorld {
         let forces = self.pad_forces();
         self.foam
             .update(&mut self.world, &self.object_contact, forces);
-        self.world.step();
+        self.world.step_with_events(&self.foam, &());
         self.steps += 1;
         if !self.world.quarantine().is_empty() {
             return Err(self.non_finite(format!(

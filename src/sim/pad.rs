@@ -4,7 +4,9 @@
 //!
 //! The normal force and the sliding friction are rapier's contact between
 //! the pad and the object, at one point (the pad's collision face is a
-//! flat pyramid, [`FACE_APEX_M`]); the pad's compliance is its spring, of
+//! flat pyramid, [`FACE_APEX_M`]), along the face's normal as the foam's
+//! cells push (the contact hook, `impl PhysicsHooks for
+//! PadFoamContacts`); the pad's compliance is its spring, of
 //! the foam's stiffness on a flat face (E A / h). What a point contact
 //! lacks is the patch: nothing resists turning about the pad's normal. So
 //! the foam is pressed into the measured gaps at the pad's spring force
@@ -88,6 +90,21 @@ pub struct PadFoamContacts {
     joints: [Vec<Option<ImpulseJointHandle>>; 2],
     /// Last step's contacts by pad and object.
     pub contacts: [Vec<PadContact>; 2],
+    /// The face contacts the coming step's solver sees (the hook's data).
+    face_contacts: Vec<FaceContact>,
+}
+
+/// A pad face pressed on an object, as the contact hook applies it.
+#[derive(Clone, Copy, Debug)]
+struct FaceContact {
+    /// The pad's collider.
+    pad: ColliderHandle,
+    /// The object's collider.
+    object: ColliderHandle,
+    /// `world_from_face` at the start of the step.
+    world_from_face: Iso3,
+    /// Half the face's size (width, length), m.
+    half_size_m: [f64; 2],
 }
 
 /// Why a pad could not carry foam.
@@ -153,6 +170,8 @@ pub fn install_face(
     pts.push(Vector::new(apex.x as f32, apex.y as f32, apex.z as f32));
     if let (Some(shape), Some(c)) = (SharedShape::convex_hull(&pts), colliders.get_mut(collider)) {
         c.set_shape(shape);
+        // Its contacts' normal is the face's (`PadFoamContacts`'s hook).
+        c.set_active_hooks(c.active_hooks() | ActiveHooks::MODIFY_SOLVER_CONTACTS);
     }
     let rot =
         nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[w, n, l]));
@@ -186,6 +205,7 @@ impl PadFoamContacts {
                 vec![PadContact::default(); objects],
                 vec![PadContact::default(); objects],
             ],
+            face_contacts: Vec::new(),
         }
     }
 
@@ -199,11 +219,22 @@ impl PadFoamContacts {
         objects: &[(RigidBodyHandle, ColliderHandle, f64)],
         force_n: [f64; 2],
     ) {
+        self.face_contacts.clear();
         for (pad, &force) in force_n.iter().enumerate() {
             for (i, &(body, collider, mu_obj)) in objects.iter().enumerate() {
-                let touch = self
+                let measured = self
                     .measure(world, pad, collider)
-                    .map(|g| (nearest_gap(&g), g))
+                    .map(|g| (nearest_gap(&g), g));
+                if let (Some(_), Some(pb)) = (&measured, world.bodies.get(self.faces[pad].body)) {
+                    let face = &self.faces[pad];
+                    self.face_contacts.push(FaceContact {
+                        pad: face.collider,
+                        object: collider,
+                        world_from_face: from_rapier(pb.position()) * face.pad_from_face,
+                        half_size_m: face.grid.size_m.map(|s| s / 2.0),
+                    });
+                }
+                let touch = measured
                     .filter(|(g0, _)| *g0 <= TOUCH_GAP_M)
                     .and_then(|(g0, g)| Some((self.press(pad, &g, force, mu_obj)?, g0)));
                 self.contacts[pad][i] = touch.map(|t| t.0).unwrap_or_default();
@@ -340,5 +371,61 @@ impl PadFoamContacts {
                 self.joints[pad][i] = Some(h);
             }
         }
+    }
+}
+
+/// How far a solver contact's point on the pad may lie from the face's
+/// raised plane, or outside its edges, and still count as on the face, m.
+const ON_FACE_TOLERANCE_M: f64 = 0.001;
+
+impl PhysicsHooks for PadFoamContacts {
+    /// A contact of a pad's face acts along the face's normal, as the
+    /// foam's cells do (each is a spring along that normal). Rapier's
+    /// separations stay: also setting them to the cells' nearest gap made
+    /// the held cylinder's breakaway torque move 16 % when the cells were
+    /// halved (against under 10 % without), for 67 against 64 of 76 quick
+    /// oracle trials lifted, no clear gain.
+    ///
+    /// Why: the face is a flat pyramid (see [`FACE_APEX_M`]), and on
+    /// rapier 0.36 its contact with a hull sometimes came out along a
+    /// wrong normal: measured on a held superquadric, one step's normal was
+    /// 75 deg off the face's, with a +0.1 mm separation, so the solver let
+    /// go; the fingers closed 33 mm in that step, 29 mm into the object.
+    /// Contacts on the pad's sides, back or edges are left as rapier made
+    /// them.
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let (c1, c2) = (context.collider1, context.collider2);
+        let Some((fc, pad_first)) = self.face_contacts.iter().find_map(|f| {
+            if f.pad == c1 && f.object == c2 {
+                Some((f, true))
+            } else if f.pad == c2 && f.object == c1 {
+                Some((f, false))
+            } else {
+                None
+            }
+        }) else {
+            return;
+        };
+        let Some(rigid) = context.rigid_mut() else {
+            return;
+        };
+        let face_from_world = fc.world_from_face.inverse();
+        let on_face = |p: Vector| {
+            let q = face_from_world * Point3::new(p.x as f64, p.y as f64, p.z as f64);
+            q.x.abs() <= fc.half_size_m[0] + ON_FACE_TOLERANCE_M
+                && q.z.abs() <= fc.half_size_m[1] + ON_FACE_TOLERANCE_M
+                && q.y >= -ON_FACE_TOLERANCE_M
+                && q.y <= FACE_APEX_M + ON_FACE_TOLERANCE_M
+        };
+        let all_on_face = rigid
+            .solver_contacts
+            .iter()
+            .all(|c| on_face(if pad_first { c.anchor1 } else { c.anchor2 }));
+        if rigid.solver_contacts.is_empty() || !all_on_face {
+            return;
+        }
+        let n = fc.world_from_face.rotation * Vec3::y();
+        let n = if pad_first { n } else { -n };
+        *rigid.normal = Vector::new(n.x as f32, n.y as f32, n.z as f32);
     }
 }
