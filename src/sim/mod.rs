@@ -849,8 +849,11 @@ impl SimWorld {
     /// Deepest penetration between any hand collider and object `i`
     /// (depth >= 0, m) and the hand link it belongs to (None when no hand
     /// collider overlaps the object): the shapes' overlap measured by
-    /// plane tests on sampled points ([`overlap`]), for the pairs whose
-    /// bounding boxes meet.
+    /// plane tests on sampled points ([`overlap`]), for the pairs that
+    /// rapier has within its prediction distance. Measured (direct oracle
+    /// trials, default cells): box 1467, cup 408 and bottle 513 steps/s
+    /// when every hand collider whose bounding box met the object's was
+    /// tested.
     pub fn truth_hand_penetration(&self, i: usize) -> HandPenetration {
         let mut deepest = HandPenetration::default();
         let (Some(object), Some(object_parts)) = (
@@ -868,11 +871,18 @@ impl SimWorld {
             .zip(&self.robot.hand_collider_links)
             .zip(&self.overlap_parts.hand)
         {
+            // Rapier's contact pairs are the broad filter: a collider with
+            // no manifold point is farther than the prediction distance.
+            let near = self
+                .world
+                .narrow_phase
+                .contact_pair(*c, self.objects[i].collider)
+                .is_some_and(|p| p.manifolds().iter().any(|m| !m.points.is_empty()));
             let Some(hand) = self
                 .world
                 .colliders
                 .get(*c)
-                .filter(|h| h.compute_aabb().intersects(&object_box))
+                .filter(|h| near && h.compute_aabb().intersects(&object_box))
             else {
                 continue;
             };

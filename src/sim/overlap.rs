@@ -25,9 +25,10 @@ use rapier3d::prelude::*;
 
 use crate::math::{Iso3, Point3, Vec3};
 
-/// Spacing of the sample points on each face, m. A flat face pressed on a
-/// curved body reads its depth low by at most the sag over half this, on a
-/// 20 mm radius about 0.025 mm.
+/// Spacing of the sample points along each face's edges, m; inside the
+/// faces they are twice as far apart. A flat face pressed on a curved body
+/// reads its depth low by the sag between samples, on a 20 mm radius at
+/// most 0.1 mm.
 pub const SAMPLE_SPACING_M: f64 = 0.002;
 
 /// One convex part of a collider, in the collider's frame.
@@ -61,20 +62,35 @@ impl ConvexPart {
             if n.dot(&(a.coords - centre)) < 0.0 {
                 n = -n;
             }
-            planes.push((n, n.dot(&a.coords)));
+            // Coplanar triangles (a fan on a flat face) give one plane.
+            let d = n.dot(&a.coords);
+            if !planes
+                .iter()
+                .any(|(m, e): &(Vec3, f64)| m.dot(&n) > 1.0 - 1e-9 && (e - d).abs() < 1e-7)
+            {
+                planes.push((n, d));
+            }
             let Some(spacing_m) = spacing_m else {
                 continue;
             };
+            // The edges every `spacing_m`, the inside on a grid twice as
+            // coarse: a corner or an edge of the other shape in the face
+            // is among its vertices, or crosses the grid.
+            for (p, q) in [(a, b), (b, c), (c, a)] {
+                let k = ((q - p).norm() / spacing_m).ceil().max(1.0) as usize;
+                samples.extend((1..k).map(|i| p + (q - p) * (i as f64 / k as f64)));
+            }
             let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
-            let k = (longest / spacing_m).ceil().max(1.0) as usize;
-            for i in 0..=k {
-                for j in 0..=(k - i) {
+            let k = (longest / (2.0 * spacing_m)).ceil().max(1.0) as usize;
+            for i in 1..k {
+                for j in 1..(k - i) {
                     let (u, v) = (i as f64 / k as f64, j as f64 / k as f64);
                     samples.push(a + (b - a) * u + (c - a) * v);
                 }
             }
         }
         if planes.len() < 4 {
+            // Not a solid (a flat or degenerate part).
             return None;
         }
         let mut lo = verts[0];
