@@ -221,17 +221,21 @@ impl PadFoamContacts {
     ) {
         self.face_contacts.clear();
         for (pad, &force) in force_n.iter().enumerate() {
+            let face = &self.faces[pad];
+            let Some(pb) = world.bodies.get(face.body) else {
+                continue;
+            };
+            let world_from_face = from_rapier(pb.position()) * face.pad_from_face;
             for (i, &(body, collider, mu_obj)) in objects.iter().enumerate() {
                 let measured = self
-                    .measure(world, pad, collider)
+                    .measure(world, pad, &world_from_face, collider)
                     .map(|g| (nearest_gap(&g), g));
-                if let (Some(_), Some(pb)) = (&measured, world.bodies.get(self.faces[pad].body)) {
-                    let face = &self.faces[pad];
+                if measured.is_some() {
                     self.face_contacts.push(FaceContact {
-                        pad: face.collider,
+                        pad: self.faces[pad].collider,
                         object: collider,
-                        world_from_face: from_rapier(pb.position()) * face.pad_from_face,
-                        half_size_m: face.grid.size_m.map(|s| s / 2.0),
+                        world_from_face,
+                        half_size_m: self.faces[pad].grid.size_m.map(|s| s / 2.0),
                     });
                 }
                 let touch = measured
@@ -243,20 +247,20 @@ impl PadFoamContacts {
         }
     }
 
-    /// Each cell's gap to the object's collider along the pad's normal,
-    /// from the uncompressed face (m; negative inside the foam; None:
+    /// Each cell's gap to the object's collider along the pad's normal
+    /// (`world_from_face`: the face now), from the uncompressed face (m;
+    /// negative inside the foam; None:
     /// nothing within the foam and [`GAP_REACH_M`] in front), or None when
     /// the object is nowhere near the pad.
     fn measure(
         &self,
         world: &PhysicsWorld,
         pad: usize,
+        world_from_face: &Iso3,
         collider: ColliderHandle,
     ) -> Option<Vec<Option<f64>>> {
         let face = &self.faces[pad];
-        let pb = world.bodies.get(face.body)?;
         let col = world.colliders.get(collider)?;
-        let world_from_face = from_rapier(pb.position()) * face.pad_from_face;
         let g = &face.grid;
         let h = g.foam.thickness_m;
         // Quick reject: the foam's box (and the reach in front) against
