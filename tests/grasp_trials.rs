@@ -45,7 +45,7 @@ fn oracle_grasps_lift_every_catalogue_object_but_the_toy_which_pivots() {
     // The toy's direct grasp closes on a line below its hull's centre of
     // mass, so only torsional friction holds it; with the pads pushing
     // along their own normal (the foam's), it turns in the pads and a
-    // finger goes into it (measured: slip 30 mm, 28 mm deep). The
+    // finger goes into it (measured: slip 19 mm, 23 mm deep in the shake). The
     // planner's toy grasps lift.
     assert_eq!(
         failed.len(),
