@@ -65,6 +65,14 @@ impl PadFoam {
     pub fn flat_stiffness_n_m(&self, area_m2: f64) -> f64 {
         self.modulus_pa * area_m2 / self.thickness_m
     }
+
+    /// The layer's stiffness sheared over `area_m2` (the face sliding
+    /// parallel to the backing), N/m: G A / h, with the shear modulus of a
+    /// foam G = 3/8 E (Gibson and Ashby, "Cellular Solids", 2nd ed., 1997,
+    /// eq. 5.6, for open and closed cells alike).
+    pub fn shear_stiffness_n_m(&self, area_m2: f64) -> f64 {
+        0.375 * self.modulus_pa * area_m2 / self.thickness_m
+    }
 }
 
 /// Largest `PadFoam::modulus_pa` accepted, Pa: stiffer than a hard rubber

@@ -14,9 +14,8 @@ fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
 }
 
 #[test]
-fn oracle_grasps_lift_every_catalogue_object_but_the_toy_which_pivots() {
+fn oracle_grasps_lift_every_catalogue_object_and_the_toy_does_not_pivot() {
     // The simulator check: the direct top-down oracle grasp (no planner).
-    let mut failed = Vec::new();
     for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
         let o = run(
             &common::paper_scene(name),
@@ -27,39 +26,69 @@ fn oracle_grasps_lift_every_catalogue_object_but_the_toy_which_pivots() {
         );
         eprintln!("{}", o.to_json_line());
         assert!(o.error.is_none(), "{name}: {:?}", o.error);
-        if !o.success {
-            failed.push((name, o));
-            continue;
-        }
-        assert!(o.lift.lifted_m >= 0.08, "{name}");
         assert!(o.lift.both_pads_contact, "{name}");
-        // Past the foam, the hand stays within the judge's 3 mm.
-        assert!(o.lift.peak_penetration_m <= 0.003, "{name}");
         // Compliant pads really compress under the grip force.
         assert!(
             o.lift.pad_compression_m.iter().all(|c| *c > 0.0005),
             "{name}: {:?}",
             o.lift.pad_compression_m
         );
+        if name == "toy" {
+            // The toy's direct grasp closes on a line below its hull's
+            // centre of mass, so only the pads' torsional friction holds
+            // it (held in MuJoCo with soft-finger contact: slip 1.1 mm,
+            // tilt 1.9 deg). It stays put in the pads (before the stick
+            // anchors: slip 19 mm); a pad's corner, pressed into the
+            // body's curve, reaches 3.2 mm past the foam in the shake,
+            // which the judge fails, so its success is not asserted.
+            assert!(o.lift.lifted_m >= 0.08, "toy: {}", o.to_json_line());
+            assert!(
+                o.lift.slip_m < 0.005 && o.lift.tilt_deg < 5.0,
+                "toy: {}",
+                o.to_json_line()
+            );
+            continue;
+        }
+        assert!(o.success, "{name}: {}", o.to_json_line());
+        assert!(o.lift.lifted_m >= 0.08, "{name}");
+        // Past the foam, the hand stays within the judge's 3 mm.
+        assert!(o.lift.peak_penetration_m <= 0.003, "{name}");
     }
-    // The toy's direct grasp closes on a line below its hull's centre of
-    // mass, so only torsional friction holds it; with the pads pushing
-    // along their own normal (the foam's), it turns in the pads and a
-    // finger goes into it (measured: slip 19 mm, 23 mm deep in the shake). The
-    // planner's toy grasps lift.
-    assert_eq!(
-        failed.len(),
-        1,
-        "{:?}",
-        failed.iter().map(|f| f.0).collect::<Vec<_>>()
-    );
-    let (name, o) = &failed[0];
-    assert_eq!(*name, "toy");
-    assert!(
-        o.lift.slip_m > 0.01 || o.lift.tilt_deg > 15.0,
-        "{}",
-        o.to_json_line()
-    );
+}
+
+/// `scene` (a generated object's scene file) with its mesh path made
+/// absolute and the time step set to `dt_s`, written into `dir`.
+fn with_time_step(dir: &std::path::Path, scene: &str, dt_s: f64) -> std::path::PathBuf {
+    let src = common::root().join("scenes/objects/scenes").join(scene);
+    let text = std::fs::read_to_string(&src).unwrap();
+    let meshes = common::root().join("scenes/objects/meshes");
+    let text = text.replace("../meshes", &meshes.display().to_string());
+    let path = dir.join(format!("dt_{dt_s}_{scene}"));
+    std::fs::write(&path, format!("{text}\n[physics]\ndt_s = {dt_s}\n")).unwrap();
+    path
+}
+
+#[test]
+fn a_held_box_does_not_creep_down_the_pads_at_a_quarter_of_the_step() {
+    // Rapier's velocity-level friction let a held box creep down the pads
+    // as the substeps shrank: 3.3 mm at 60 Hz, 12.9 mm (a "slipped"
+    // failure) at 240 Hz. The pads' stick anchors hold both.
+    let dir = tempfile::tempdir().unwrap();
+    let mut slips = Vec::new();
+    for dt in [1.0 / 60.0, 1.0 / 240.0] {
+        let o = run(
+            &with_time_step(dir.path(), "box_00.toml", dt),
+            &TrialOptions {
+                model: graspbed::ModelSource::Oracle,
+                ..Default::default()
+            },
+        );
+        assert!(o.success, "dt {dt}: {}", o.to_json_line());
+        assert!(o.lift.slip_m < 0.002, "dt {dt}: {}", o.to_json_line());
+        assert!(o.lift.tilt_deg < 2.0, "dt {dt}: {}", o.to_json_line());
+        slips.push(o.lift.slip_m);
+    }
+    assert!((slips[0] - slips[1]).abs() < 0.001, "{slips:?}");
 }
 
 #[test]

@@ -13,9 +13,18 @@
 //! ([`FoamGrid::press`], the same call the planner makes on its voxel
 //! model), and the patch's torsional friction, mu ∫ p r dA about its centre
 //! of pressure, acts through one impulse joint per pad and object,
-//! re-anchored every step at that centre: a velocity motor towards rest
-//! about the normal, capped at that torque (MuJoCo's soft-finger contact,
-//! condim 4, with the radius from the pressure instead of a hand-set one).
+//! re-anchored every step at that centre: a velocity motor about the
+//! normal, capped at that torque (MuJoCo's soft-finger contact, condim 4,
+//! with the radius from the pressure instead of a hand-set one).
+//!
+//! A sticking contact holds its place: each pad keeps a stick anchor on
+//! each object it touches (`StickAnchor`), a material point of both and
+//! their turn about the normal at the first touch. The sliding friction
+//! (through the solver contacts' tangent velocity, set in the hook) and
+//! the torsion motor aim at returning the anchor's drift in
+//! [`STICK_RETURN_TIME_S`], so rapier's velocity-level friction no longer
+//! lets a held object creep by the solver's residual; past the foam's
+//! shear at Coulomb's limit, the anchor slides with the object.
 //!
 //! Why not the whole contact through the foam: measured on rapier 0.36, a
 //! joint's motor springs act as position corrections, not forces (a
@@ -51,6 +60,13 @@ const TOUCH_GAP_M: f64 = 0.0005;
 pub const FACE_APEX_M: f64 = 0.0005;
 /// How far in front of the foam the cells measure their gap, m.
 const GAP_REACH_M: f64 = 0.005;
+
+/// Time constant of the stick anchors' return, s: a sticking contact's
+/// drift from its anchor is fed back as a tangential velocity of drift / tau.
+/// Three 60 Hz steps, so that the correction made in one step of the
+/// coarsest supported step is a third of the drift (a stable, geometric
+/// return); in seconds, so that it does not change with the step.
+const STICK_RETURN_TIME_S: f64 = 0.05;
 
 /// One pad's face and foam in its link's frame.
 #[derive(Clone, Debug)]
@@ -90,6 +106,8 @@ pub struct PadFoamContacts {
     joints: [Vec<Option<ImpulseJointHandle>>; 2],
     /// Last step's contacts by pad and object.
     pub contacts: [Vec<PadContact>; 2],
+    /// The stick anchors by pad and object (None: not touching).
+    anchors: [Vec<Option<StickAnchor>>; 2],
     /// The face contacts the coming step's solver sees (the hook's data).
     face_contacts: Vec<FaceContact>,
 }
@@ -105,6 +123,44 @@ struct FaceContact {
     world_from_face: Iso3,
     /// Half the face's size (width, length), m.
     half_size_m: [f64; 2],
+    /// The velocity of the object relative to the pad that the friction
+    /// aims at, m/s, world frame (the stick anchor's return), or None when
+    /// the pad does not touch.
+    tangent_velocity: Option<Vec3>,
+}
+
+/// Where a sticking pad contact holds: the same material point on the pad
+/// and on the object, at the first touch. Rapier's friction is
+/// velocity-level: each substep leaves a residual sliding velocity, which
+/// a sticking contact integrates into a creep that grows with the number
+/// of substeps (measured on a held box lifted 10 cm: 3.3 mm at 60 Hz,
+/// 12.9 mm at 240 Hz, 8.8 mm at 60 Hz with 4x the solver iterations,
+/// whatever the friction model, contact softness or arm gains). A foam
+/// pad holds a sticking patch by shear, like a bristle model's bristle
+/// (Dahl; Haessig and Friedland, "On the modeling and simulation of
+/// friction", 1991): the anchor's drift is fed back to the solver as a
+/// tangential velocity target, and it slides along with the object once
+/// the drift passes the foam's shear at Coulomb's limit (mu N / k_t).
+/// The solver still caps the friction at mu N, so a load beyond it slides.
+#[derive(Clone, Copy, Debug)]
+struct StickAnchor {
+    /// The anchor in the pad body's frame, m.
+    pad_point: Point3,
+    /// The anchor in the object body's frame, m.
+    object_point: Point3,
+    /// `pad_from_object`'s rotation when it sticks (its turn about the
+    /// face's normal is held as the position is).
+    pad_from_object: UnitQuat,
+}
+
+/// What a stick anchor asks of the coming step: the object's velocity
+/// relative to the pad that returns it to the anchor.
+#[derive(Clone, Copy, Debug)]
+struct StickReturn {
+    /// Linear, at the anchor, m/s, world frame.
+    linear: Vec3,
+    /// Angular about the face's normal (towards the object), rad/s.
+    angular: f64,
 }
 
 /// Why a pad could not carry foam.
@@ -205,6 +261,7 @@ impl PadFoamContacts {
                 vec![PadContact::default(); objects],
                 vec![PadContact::default(); objects],
             ],
+            anchors: [vec![None; objects], vec![None; objects]],
             face_contacts: Vec::new(),
         }
     }
@@ -230,19 +287,23 @@ impl PadFoamContacts {
                 let measured = self
                     .measure(world, pad, &world_from_face, collider)
                     .map(|g| (nearest_gap(&g), g));
+                let touch = measured
+                    .as_ref()
+                    .filter(|(g0, _)| *g0 <= TOUCH_GAP_M)
+                    .and_then(|(g0, g)| Some((self.press(pad, g, force, mu_obj)?, *g0)));
+                let ret = self.stick(world, pad, i, body, &world_from_face, touch);
+                let tangent_velocity = ret.map(|r| r.linear);
                 if measured.is_some() {
                     self.face_contacts.push(FaceContact {
                         pad: self.faces[pad].collider,
                         object: collider,
                         world_from_face,
                         half_size_m: self.faces[pad].grid.size_m.map(|s| s / 2.0),
+                        tangent_velocity,
                     });
                 }
-                let touch = measured
-                    .filter(|(g0, _)| *g0 <= TOUCH_GAP_M)
-                    .and_then(|(g0, g)| Some((self.press(pad, &g, force, mu_obj)?, g0)));
                 self.contacts[pad][i] = touch.map(|t| t.0).unwrap_or_default();
-                self.set_joint(world, pad, i, body, touch);
+                self.set_joint(world, pad, i, body, touch.zip(ret.map(|r| r.angular)));
             }
         }
     }
@@ -311,6 +372,73 @@ impl PadFoamContacts {
         })
     }
 
+    /// Moves the stick anchor of pad `pad` on object `i` (body `body`) and
+    /// returns the object's velocity relative to the pad that returns it
+    /// (m/s, world frame), or None (and no anchor) without a contact.
+    /// `touch`: the contact and its nearest point's gap (m); the anchor is
+    /// set at its centre of pressure on first touch.
+    fn stick(
+        &mut self,
+        world: &PhysicsWorld,
+        pad: usize,
+        i: usize,
+        body: RigidBodyHandle,
+        world_from_face: &Iso3,
+        touch: Option<(PadContact, f64)>,
+    ) -> Option<StickReturn> {
+        let face = &self.faces[pad];
+        let (Some((c, nearest_m)), Some(pb), Some(ob)) =
+            (touch, world.bodies.get(face.body), world.bodies.get(body))
+        else {
+            self.anchors[pad][i] = None;
+            return None;
+        };
+        let world_from_pad = from_rapier(pb.position());
+        let world_from_obj = from_rapier(ob.position());
+        let anchor = self.anchors[pad][i].get_or_insert_with(|| {
+            let p =
+                world_from_face * Point3::new(c.patch.centre_m[0], nearest_m, c.patch.centre_m[1]);
+            StickAnchor {
+                pad_point: world_from_pad.inverse() * p,
+                object_point: world_from_obj.inverse() * p,
+                pad_from_object: world_from_pad.rotation.inverse() * world_from_obj.rotation,
+            }
+        });
+        let n = world_from_face.rotation * Vec3::y();
+        let on_pad = world_from_pad * anchor.pad_point;
+        let d = world_from_obj * anchor.object_point - on_pad;
+        let mut drift = d - n * n.dot(&d);
+        // The drift at which the foam's shear reaches Coulomb's limit.
+        let g = &face.grid;
+        let [w, l] = g.size_m;
+        let k_t = g.foam.shear_stiffness_n_m(w * l);
+        let slide_m = c.friction * c.patch.force_n / k_t;
+        let len = drift.norm();
+        if len > slide_m {
+            // Sliding: the anchor on the pad follows the object.
+            let follow = drift * (1.0 - slide_m / len);
+            anchor.pad_point = world_from_pad.inverse() * (on_pad + follow);
+            drift -= follow;
+        }
+        // The turn about the normal, against the face's torsional
+        // stiffness k_t (w^2 + l^2) / 12 (its polar moment of area).
+        let held = world_from_pad.rotation * anchor.pad_from_object;
+        let mut turn = (world_from_obj.rotation * held.inverse())
+            .scaled_axis()
+            .dot(&n);
+        let slide_rad = c.friction * c.patch.torsion_nm / (k_t * (w * w + l * l) / 12.0);
+        if turn.abs() > slide_rad {
+            let follow = turn - slide_rad.copysign(turn);
+            let about_n = UnitQuat::from_scaled_axis(n * follow);
+            anchor.pad_from_object = world_from_pad.rotation.inverse() * about_n * held;
+            turn -= follow;
+        }
+        Some(StickReturn {
+            linear: -drift / STICK_RETURN_TIME_S,
+            angular: -turn / STICK_RETURN_TIME_S,
+        })
+    }
+
     /// Stops the torsional friction of pad `pad` on object `i`.
     fn disable(&self, world: &mut PhysicsWorld, pad: usize, i: usize) {
         if let Some(j) = self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false)) {
@@ -320,19 +448,21 @@ impl PadFoamContacts {
 
     /// Anchors the torsional friction of pad `pad` on object `i` (body
     /// `body`) at the contact's centre of pressure, on the plane of the
-    /// object's nearest point (`touch`: the contact and that point's gap,
-    /// m), or stops it without a contact.
+    /// object's nearest point (`touch`: the contact, that point's gap, m,
+    /// and the stick anchor's angular return, rad/s), or stops it without
+    /// a contact.
     fn set_joint(
         &mut self,
         world: &mut PhysicsWorld,
         pad: usize,
         i: usize,
         body: RigidBodyHandle,
-        touch: Option<(PadContact, f64)>,
+        touch: Option<((PadContact, f64), f64)>,
     ) {
         let face = &self.faces[pad];
-        let cap = touch.map(|(c, _)| c.friction * c.patch.torsion_nm);
-        let (Some((c, nearest_m)), Some(cap)) = (touch, cap.filter(|t| t.is_finite())) else {
+        let cap = touch.map(|((c, _), _)| c.friction * c.patch.torsion_nm);
+        let (Some(((c, nearest_m), turn_back)), Some(cap)) = (touch, cap.filter(|t| t.is_finite()))
+        else {
             self.disable(world, pad, i);
             return;
         };
@@ -357,10 +487,17 @@ impl PadFoamContacts {
         joint.set_contacts_enabled(true);
         joint.set_local_frame1(to_rapier(&(world_from_pad.inverse() * world_from_anchor)));
         joint.set_local_frame2(to_rapier(&(world_from_obj.inverse() * world_from_anchor)));
-        // Torsional friction: a velocity motor towards rest about the
-        // normal through the centre of pressure, capped at mu ∫ p r dA.
+        // Torsional friction: a velocity motor about the normal through the
+        // centre of pressure, towards the stick anchor's turn, capped at
+        // mu ∫ p r dA.
         joint.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
-        joint.set_motor(JointAxis::AngX, 0.0, 0.0, 0.0, TORSION_DAMPING_NMS);
+        joint.set_motor(
+            JointAxis::AngX,
+            0.0,
+            turn_back as f32,
+            0.0,
+            TORSION_DAMPING_NMS,
+        );
         joint.set_motor_max_force(JointAxis::AngX, cap as f32);
         match self.joints[pad][i].and_then(|h| world.impulse_joints.get_mut(h, false)) {
             Some(j) => {
@@ -431,5 +568,14 @@ impl PhysicsHooks for PadFoamContacts {
         let n = fc.world_from_face.rotation * Vec3::y();
         let n = if pad_first { n } else { -n };
         *rigid.normal = Vector::new(n.x as f32, n.y as f32, n.z as f32);
+        // The solver aims body 2's velocity relative to body 1 at a
+        // contact's tangent velocity.
+        if let Some(v) = fc.tangent_velocity {
+            let v = if pad_first { v } else { -v };
+            let v = Vector::new(v.x as f32, v.y as f32, v.z as f32);
+            for c in rigid.solver_contacts.iter_mut() {
+                c.tangent_velocity = v;
+            }
+        }
     }
 }
