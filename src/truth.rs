@@ -17,6 +17,16 @@ pub struct HandPenetration {
     pub link: Option<String>,
 }
 
+/// The hardest push of the hand's rigid parts other than the pads on an
+/// object: what a collision looks like to a wrist force sensor.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HandStrike {
+    /// The contact force, N (the solver's impulse over the step).
+    pub force_n: f64,
+    /// The URDF link that pushed (None when none touched).
+    pub link: Option<String>,
+}
+
 /// What only the simulator knows.
 pub trait Truth {
     /// Simulated time, s.
@@ -35,6 +45,9 @@ pub trait Truth {
     fn pad_contacts(&self, i: usize) -> [bool; 2];
     /// Deepest penetration between any hand collider and object `i`.
     fn hand_penetration(&self, i: usize) -> HandPenetration;
+    /// The hardest push of a hand collider other than the pads on object
+    /// `i` in the last step.
+    fn hand_strike(&self, i: usize) -> HandStrike;
     /// Whether a hand collider other than the pads touches object `i`.
     fn non_pad_contact(&self, i: usize) -> bool;
     /// Face-to-face opening of the fingers' pads, m.

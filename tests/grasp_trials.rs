@@ -239,7 +239,7 @@ rpy_deg = [0.0, 0.0, 30.0]
 }
 
 #[test]
-fn a_hand_driven_down_into_a_box_top_fails_as_inside_and_a_clean_grasp_stays_out() {
+fn a_hand_driven_down_into_a_box_top_stalls_and_fails_as_a_collision_and_a_clean_grasp_stays_out() {
     let p = common::paper_scene("box");
     let direct = TrialOptions {
         model: graspbed::ModelSource::OracleDirect,
@@ -248,6 +248,7 @@ fn a_hand_driven_down_into_a_box_top_fails_as_inside_and_a_clean_grasp_stays_out
     let clean = run(&p, &direct);
     eprintln!("{}", clean.to_json_line());
     assert!(clean.success, "{}", clean.to_json_line());
+    assert_eq!(clean.lift.approach_strike_n, 0.0);
     // Into the foam is the foam's compression; past it, within 1 mm.
     assert!(
         clean.lift.peak_penetration_m <= 0.001,
@@ -255,7 +256,9 @@ fn a_hand_driven_down_into_a_box_top_fails_as_inside_and_a_clean_grasp_stays_out
         clean.to_json_line()
     );
     // The same grasp with the jaws opened to 10 mm only: the fingers come
-    // down on the box's top, and the arm's motors push them on.
+    // down on the box's top. The arm's servos are capped at the URDF's
+    // effort limits, so the arm stalls on the box (measured: 3.4 mm in,
+    // against 8.3 mm with unlimited servos) and the push fails the trial.
     let edit = |g: &Grasp| Grasp {
         width_m: 0.010,
         ..*g
@@ -270,10 +273,14 @@ fn a_hand_driven_down_into_a_box_top_fails_as_inside_and_a_clean_grasp_stays_out
     eprintln!("{}", o.to_json_line());
     assert!(o.error.is_none(), "{:?}", o.error);
     assert!(!o.success);
-    assert!(o.lift.peak_penetration_m > 0.003, "{}", o.to_json_line());
+    assert!(o.lift.peak_penetration_m < 0.005, "{}", o.to_json_line());
+    assert!(o.lift.approach_strike_n > 5.0, "{}", o.to_json_line());
     let f = o.failure.clone().unwrap_or_default();
-    assert!(f.starts_with("hand inside the object"), "{f}");
-    let link = o.lift.peak_penetration_link.clone().unwrap_or_default();
-    assert!(!link.starts_with("pad"), "{link}: {f}");
+    assert!(
+        f.starts_with("the hand struck the object on the approach"),
+        "{f}"
+    );
+    let link = o.lift.approach_strike_link.clone().unwrap_or_default();
+    assert!(link.starts_with("finger"), "{link}: {f}");
     assert_eq!(o.failure_stage.as_deref(), Some("execute"));
 }

@@ -273,3 +273,24 @@ fn a_bad_observation_path_names_its_field() {
         graspbed::planning::observe::ObservationConfig::default().standoff_m
     );
 }
+
+#[test]
+fn a_negative_joint_effort_is_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = std::fs::read_to_string(common::root().join("assets/robots/yamabico_katana.urdf"))
+        .unwrap()
+        .replacen("effort=\"20\"", "effort=\"-20\"", 1);
+    std::fs::write(dir.path().join("weak.urdf"), urdf).unwrap();
+    let p = common::write_scene(
+        dir.path(),
+        &format!(
+            "[robot]\nurdf = \"weak.urdf\"\n{}",
+            with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+        ),
+    );
+    let e = scene::load(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("robot.urdf") && e.contains("effort") && e.contains("-20"),
+        "{e}"
+    );
+}

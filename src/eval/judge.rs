@@ -24,6 +24,11 @@ pub struct JudgeCriteria {
     /// pad's foam only compresses it, so a pad counts from its backing
     /// ([`crate::sim::pad::PadFace::backing`]).
     pub max_penetration_m: f64,
+    /// Hardest push of a hand link other than the pads on the object
+    /// during the approach that a success may have, N: 5 N. Beyond it the
+    /// hand collided with the object before closing (a real arm with a
+    /// wrist force sensor or motor-current monitoring stops there).
+    pub max_approach_strike_n: f64,
 }
 
 impl Default for JudgeCriteria {
@@ -34,6 +39,7 @@ impl Default for JudgeCriteria {
             max_tilt_deg: 15.0,
             drop_slip_m: 0.03,
             max_penetration_m: 0.003,
+            max_approach_strike_n: 5.0,
         }
     }
 }
@@ -87,7 +93,17 @@ impl Judge {
     pub fn verdict(&self) -> (LiftOutcome, Option<ShakeOutcome>, Option<String>) {
         let c = &self.criteria;
         let l = &self.lift;
-        let failure = if !self.reached_hold_end {
+        let failure = if l.approach_strike_n > c.max_approach_strike_n {
+            Some(format!(
+                "the hand struck the object on the approach: {:.1} N (> {:.0} N){}",
+                l.approach_strike_n,
+                c.max_approach_strike_n,
+                l.approach_strike_link
+                    .as_ref()
+                    .map(|k| format!(", link {k}"))
+                    .unwrap_or_default()
+            ))
+        } else if !self.reached_hold_end {
             Some("the trial ended before the hold".to_string())
         } else if l.peak_penetration_m > c.max_penetration_m {
             Some(format!(
@@ -154,6 +170,13 @@ fn phase_name(p: Phase) -> String {
 impl StepMonitor for Judge {
     fn on_step(&mut self, sim: &dyn Truth, phase: Phase) {
         let i = self.target;
+        if phase == Phase::Approach {
+            let s = sim.hand_strike(i);
+            if s.force_n > self.lift.approach_strike_n {
+                self.lift.approach_strike_n = s.force_n;
+                self.lift.approach_strike_link = s.link;
+            }
+        }
         if phase >= Phase::Approach {
             let p = sim.hand_penetration(i);
             if p.depth_m > self.lift.peak_penetration_m {
@@ -280,6 +303,27 @@ mod tests {
         assert_eq!(held(0.003), None);
         let f = held(0.0217).unwrap();
         assert_eq!(f, "hand inside the object: 21.7 mm deep (> 3 mm)");
+    }
+
+    #[test]
+    fn a_push_on_the_approach_fails_first_and_names_the_link() {
+        let mut j = Judge::new(0, JudgeCriteria::default());
+        j.reached_hold_end = true;
+        j.lift = LiftOutcome {
+            lifted_m: 0.1,
+            pad_contacts: [true, true],
+            both_pads_contact: true,
+            approach_strike_n: 4.9,
+            ..Default::default()
+        };
+        assert_eq!(j.verdict().2, None);
+        j.lift.approach_strike_n = 23.4;
+        j.lift.approach_strike_link = Some("finger_left".into());
+        j.lift.peak_penetration_m = 0.004;
+        assert_eq!(
+            j.verdict().2.unwrap(),
+            "the hand struck the object on the approach: 23.4 N (> 5 N), link finger_left"
+        );
     }
 
     #[test]

@@ -28,6 +28,11 @@ pub struct LiftOutcome {
     pub peak_penetration_link: Option<String>,
     /// The phase in which it went deepest.
     pub peak_penetration_phase: Option<crate::robot::interface::Phase>,
+    /// Hardest push of a hand link other than the pads on the object
+    /// during the approach, N (a collision before the jaws close).
+    pub approach_strike_n: f64,
+    /// The link that pushed hardest then (null when none touched).
+    pub approach_strike_link: Option<String>,
     /// Finger opening when closed (encoders), m.
     pub closed_width_m: f64,
     /// Pad compression when closed (left, right), m.

@@ -90,6 +90,9 @@ pub struct JointLimits {
     pub upper: f64,
     /// Speed limit, rad/s.
     pub velocity: f64,
+    /// Torque limit, N m (URDF `limit effort`; infinite where the URDF
+    /// gives none or 0). The simulator caps the joint's servo at it.
+    pub effort: f64,
 }
 
 /// The gripper's geometry as planning sees it (tcp frame, metres).
@@ -485,11 +488,23 @@ fn arm_chain(
                     )));
                 }
                 let vel = if j.limit.velocity > 0.0 { j.limit.velocity } else { 1.0 };
+                if !(j.limit.effort >= 0.0) {
+                    return Err(err(format!(
+                        "joint '{}' has an impossible effort limit {} N m (it must be >= 0; 0 means none)",
+                        j.name, j.limit.effort
+                    )));
+                }
+                let effort = if j.limit.effort > 0.0 {
+                    j.limit.effort
+                } else {
+                    f64::INFINITY
+                };
                 arm_joints.push(j.name.clone());
                 limits.push(JointLimits {
                     lower: lo,
                     upper: hi,
                     velocity: vel,
+                    effort,
                 });
             }
             urdf_rs::JointType::Fixed => {}

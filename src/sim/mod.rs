@@ -902,6 +902,34 @@ impl SimWorld {
         deepest
     }
 
+    /// The largest contact force of a hand collider other than the pads on
+    /// object `i` in the last step, N, and its link.
+    pub fn truth_hand_strike(&self, i: usize) -> crate::truth::HandStrike {
+        let oc = self.objects[i].collider;
+        let pads: Vec<ColliderHandle> =
+            self.robot.pad_colliders.iter().flatten().copied().collect();
+        let mut strike = crate::truth::HandStrike::default();
+        for (c, link) in self
+            .robot
+            .hand_colliders
+            .iter()
+            .zip(&self.robot.hand_collider_links)
+            .filter(|(c, _)| !pads.contains(c))
+        {
+            let Some(pair) = self.world.narrow_phase.contact_pair(*c, oc) else {
+                continue;
+            };
+            let force = pair.total_impulse_magnitude() as f64 / self.dt;
+            if force > strike.force_n {
+                strike = crate::truth::HandStrike {
+                    force_n: force,
+                    link: Some(link.clone()),
+                };
+            }
+        }
+        strike
+    }
+
     /// Whether any hand collider other than the pads touches object `i`
     /// (e.g. the palm pressing on it).
     pub fn truth_non_pad_contact(&self, i: usize) -> bool {
@@ -1210,6 +1238,12 @@ fn set_joint_motors(
                 .set_motor_model(JointAxis::AngX, MotorModel::AccelerationBased);
             j.joint
                 .set_motor_position(JointAxis::AngX, q0[i] as f32, k_arm as f32, d_arm as f32);
+            // The servo's torque is the joint's effort limit at most, so
+            // a collision stalls the arm instead of driving it through.
+            let effort = model.limits[i].effort;
+            if effort.is_finite() {
+                j.joint.set_motor_max_force(JointAxis::AngX, effort as f32);
+            }
         } else if names.finger_joints.contains(&jname) {
             j.joint
                 .set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
@@ -1416,6 +1450,9 @@ impl crate::truth::Truth for SimWorld {
     }
     fn non_pad_contact(&self, i: usize) -> bool {
         self.truth_non_pad_contact(i)
+    }
+    fn hand_strike(&self, i: usize) -> crate::truth::HandStrike {
+        self.truth_hand_strike(i)
     }
     fn finger_opening(&self) -> f64 {
         SimWorld::finger_opening(self)
