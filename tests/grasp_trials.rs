@@ -37,17 +37,13 @@ fn oracle_grasps_lift_every_catalogue_object_and_the_toy_does_not_pivot() {
             // The toy's direct grasp closes on a line below its hull's
             // centre of mass, so only the pads' torsional friction holds
             // it (held in MuJoCo with soft-finger contact: slip 1.1 mm,
-            // tilt 1.9 deg). It stays put in the pads (before the stick
-            // anchors: slip 19 mm); a pad's corner, pressed into the
-            // body's curve, reaches 3.2 mm past the foam in the shake,
-            // which the judge fails, so its success is not asserted.
-            assert!(o.lift.lifted_m >= 0.08, "toy: {}", o.to_json_line());
+            // tilt 1.9 deg). Before the stick anchors it turned in the
+            // pads: slip 19 mm.
             assert!(
                 o.lift.slip_m < 0.005 && o.lift.tilt_deg < 5.0,
                 "toy: {}",
                 o.to_json_line()
             );
-            continue;
         }
         assert!(o.success, "{name}: {}", o.to_json_line());
         assert!(o.lift.lifted_m >= 0.08, "{name}");
@@ -257,8 +253,9 @@ fn a_hand_driven_down_into_a_box_top_stalls_and_fails_as_a_collision_and_a_clean
     );
     // The same grasp with the jaws opened to 10 mm only: the fingers come
     // down on the box's top. The arm's servos are capped at the URDF's
-    // effort limits, so the arm stalls on the box (measured: 3.4 mm in,
-    // against 8.3 mm with unlimited servos) and the push fails the trial.
+    // effort limits, so the arm stalls on the box within the judge's 3 mm
+    // (measured: 2.0 mm in at 97 N; 8.3 mm with unlimited servos and
+    // 60 Hz contacts) and the push fails the trial.
     let edit = |g: &Grasp| Grasp {
         width_m: 0.010,
         ..*g
@@ -273,7 +270,7 @@ fn a_hand_driven_down_into_a_box_top_stalls_and_fails_as_a_collision_and_a_clean
     eprintln!("{}", o.to_json_line());
     assert!(o.error.is_none(), "{:?}", o.error);
     assert!(!o.success);
-    assert!(o.lift.peak_penetration_m < 0.005, "{}", o.to_json_line());
+    assert!(o.lift.peak_penetration_m <= 0.003, "{}", o.to_json_line());
     assert!(o.lift.approach_strike_n > 5.0, "{}", o.to_json_line());
     let f = o.failure.clone().unwrap_or_default();
     assert!(

@@ -1146,6 +1146,9 @@ fn physics_and_trial(cx: &Ctx, ph: &PhysicsSpec, tr: &TrialSpec) -> Result<(), S
         ("physics.arm_stiffness", ph.arm_stiffness),
         ("physics.arm_damping", ph.arm_damping),
         ("physics.pad_damping_n_s_m", ph.pad_damping_n_s_m),
+        ("physics.contact_hz", ph.contact_hz),
+        ("physics.contact_damping_ratio", ph.contact_damping_ratio),
+        ("physics.contact_prediction_m", ph.contact_prediction_m),
     ] {
         cx.positive(name, v)?;
     }

@@ -332,6 +332,20 @@ pub struct PhysicsSpec {
     /// (`tests/pad_foam.rs`).
     #[serde(default = "default_pad_cells")]
     pub pad_cells: [usize; 2],
+    /// Natural frequency of rapier's soft contacts, Hz. Default 120. A
+    /// contact's steady penetration under a load F is about
+    /// F / (m_eff (2 pi f)^2): at 60 Hz a 0.1 kg pad's corner sank 2.6 mm
+    /// into a held toy under the 15 N grip; at 120 Hz a quarter of that.
+    #[serde(default = "default_contact_hz")]
+    pub contact_hz: f64,
+    /// Damping ratio of rapier's soft contacts. Default 10 (no bounce).
+    #[serde(default = "default_contact_damping")]
+    pub contact_damping_ratio: f64,
+    /// How far apart rapier already makes (speculative) contacts, m.
+    /// Default 0.005: farther than the hand moves in one 60 Hz step of the
+    /// shake, so that no contact is first seen already deep.
+    #[serde(default = "default_prediction")]
+    pub contact_prediction_m: f64,
     /// How the simulator moves the base: `planar` (a link of the arm's
     /// multibody on x, y, yaw joints driven by servos: the contact solver
     /// knows its velocity, so a held object is carried), `kinematic` (the
@@ -385,6 +399,15 @@ fn default_pad_d() -> f64 {
 fn default_pad_cells() -> [usize; 2] {
     [10, 14]
 }
+fn default_contact_hz() -> f64 {
+    120.0
+}
+fn default_contact_damping() -> f64 {
+    10.0
+}
+fn default_prediction() -> f64 {
+    0.005
+}
 
 impl Default for PhysicsSpec {
     fn default() -> Self {
@@ -398,6 +421,9 @@ impl Default for PhysicsSpec {
             arm_damping: default_arm_d(),
             pad_damping_n_s_m: default_pad_d(),
             pad_cells: default_pad_cells(),
+            contact_hz: default_contact_hz(),
+            contact_damping_ratio: default_contact_damping(),
+            contact_prediction_m: default_prediction(),
             base_joints: BaseJoints::Auto,
         }
     }

@@ -955,7 +955,11 @@ fn robot_err(model: &crate::robot::RobotModel, reason: String) -> SimError {
 
 /// An empty world with the scene's gravity and the integration parameters
 /// that make grasps behave (see `shared/NOTES.md`): friction in the bias
-/// pass, contacts recycled within 2 mm, the hand-scale length unit.
+/// pass, contacts recycled within 2 mm, the hand-scale length unit, and
+/// the scene's contact stiffness and prediction distance
+/// ([`crate::scene::PhysicsSpec::contact_hz`]). Measured on 76 quick oracle
+/// trials at dt and dt/4: 60 Hz contacts with rapier's 2 mm prediction lifted
+/// 65 and 69 (66 outcomes agreeing); 120 Hz with 5 mm, 72 and 72 (72).
 fn physics_world(ph: &crate::scene::PhysicsSpec) -> PhysicsWorld {
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::new(
@@ -973,7 +977,9 @@ fn physics_world(ph: &crate::scene::PhysicsSpec) -> PhysicsWorld {
         // length unit; 1 m lets light objects rock on 5 mm of slack.
         ip.length_unit = ph.length_unit_m as f32;
         ip.normalized_contact_recycle_distance = 0.002 / ph.length_unit_m as f32;
-        ip.contact_softness = SpringCoefficients::new(60.0, 10.0);
+        ip.contact_softness =
+            SpringCoefficients::new(ph.contact_hz as f32, ph.contact_damping_ratio as f32);
+        ip.normalized_prediction_distance = (ph.contact_prediction_m / ph.length_unit_m) as f32;
     }
     world
 }
