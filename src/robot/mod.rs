@@ -488,7 +488,7 @@ fn arm_chain(
                     )));
                 }
                 let vel = if j.limit.velocity > 0.0 { j.limit.velocity } else { 1.0 };
-                if !(j.limit.effort >= 0.0) {
+                if j.limit.effort.is_nan() || j.limit.effort < 0.0 {
                     return Err(err(format!(
                         "joint '{}' has an impossible effort limit {} N m (it must be >= 0; 0 means none)",
                         j.name, j.limit.effort
