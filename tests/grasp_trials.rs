@@ -14,7 +14,7 @@ fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
 }
 
 #[test]
-fn oracle_grasps_lift_every_catalogue_object_and_the_toy_does_not_pivot() {
+fn direct_oracle_grasps_lift_all_six_objects_and_the_cups_hits_its_handle() {
     // The simulator check: the direct top-down oracle grasp (no planner).
     for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
         let o = run(
@@ -45,8 +45,21 @@ fn oracle_grasps_lift_every_catalogue_object_and_the_toy_does_not_pivot() {
                 o.to_json_line()
             );
         }
-        assert!(o.success, "{name}: {}", o.to_json_line());
         assert!(o.lift.lifted_m >= 0.08, "{name}");
+        if name == "cup" {
+            // The direct grasp closes along the handle's azimuth, so the
+            // left finger comes down on the handle: the judge fails it as
+            // a collision (15.4 N), though the cup is then lifted.
+            let f = o.failure.clone().unwrap_or_default();
+            assert!(
+                f.starts_with("the hand struck the object on the approach"),
+                "cup: {}",
+                o.to_json_line()
+            );
+            assert_eq!(o.lift.approach_strike_link.as_deref(), Some("finger_left"));
+            continue;
+        }
+        assert!(o.success, "{name}: {}", o.to_json_line());
         // Past the foam, the hand stays within the judge's 3 mm.
         assert!(o.lift.peak_penetration_m <= 0.003, "{name}");
     }

@@ -7,6 +7,7 @@
 //! for evaluation and rendering only, never for perception or planning.
 
 pub mod base;
+pub mod foam_gaps;
 pub mod lrf;
 pub mod overlap;
 pub mod pad;

@@ -44,6 +44,7 @@ use rapier3d::prelude::*;
 
 use crate::contact::{nearest_gap, FoamGrid, PadFoam, Patch};
 use crate::math::{from_rapier, to_rapier, Iso3, Point3, UnitQuat, Vec3};
+use crate::sim::foam_gaps::HeightFieldTarget;
 
 /// Damping of the torsional friction motor, N m s/rad (compliance under
 /// 1 % of a 1e-3 kg m^2 object's inverse inertia).
@@ -110,6 +111,9 @@ pub struct PadFoamContacts {
     anchors: [Vec<Option<StickAnchor>>; 2],
     /// The face contacts the coming step's solver sees (the hook's data).
     face_contacts: Vec<FaceContact>,
+    /// By object: the collision shape last seen and its parts for the
+    /// cells' height field (None: the cells cast rays).
+    targets: Vec<Option<(SharedShape, Option<HeightFieldTarget>)>>,
 }
 
 /// A pad face pressed on an object, as the contact hook applies it.
@@ -263,6 +267,7 @@ impl PadFoamContacts {
             ],
             anchors: [vec![None; objects], vec![None; objects]],
             face_contacts: Vec::new(),
+            targets: vec![None; objects],
         }
     }
 
@@ -277,6 +282,15 @@ impl PadFoamContacts {
         force_n: [f64; 2],
     ) {
         self.face_contacts.clear();
+        for (i, &(_, collider, _)) in objects.iter().enumerate() {
+            let Some(shape) = world.colliders.get(collider).map(|c| c.shared_shape()) else {
+                continue;
+            };
+            let seen = matches!(&self.targets[i], Some((old, _)) if std::sync::Arc::ptr_eq(&old.0, &shape.0));
+            if !seen {
+                self.targets[i] = Some((shape.clone(), HeightFieldTarget::new(shape)));
+            }
+        }
         for (pad, &force) in force_n.iter().enumerate() {
             let face = &self.faces[pad];
             let Some(pb) = world.bodies.get(face.body) else {
@@ -285,7 +299,7 @@ impl PadFoamContacts {
             let world_from_face = from_rapier(pb.position()) * face.pad_from_face;
             for (i, &(body, collider, mu_obj)) in objects.iter().enumerate() {
                 let measured = self
-                    .measure(world, pad, &world_from_face, collider)
+                    .measure(world, pad, i, &world_from_face, collider)
                     .map(|g| (nearest_gap(&g), g));
                 let touch = measured
                     .as_ref()
@@ -317,6 +331,7 @@ impl PadFoamContacts {
         &self,
         world: &PhysicsWorld,
         pad: usize,
+        i: usize,
         world_from_face: &Iso3,
         collider: ColliderHandle,
     ) -> Option<Vec<Option<f64>>> {
@@ -340,6 +355,11 @@ impl PadFoamContacts {
             .all(|a| centre[a] + ext[a] >= mn[a] as f64 && centre[a] - ext[a] <= mx[a] as f64);
         if !overlaps {
             return None;
+        }
+        if let Some((_, Some(target))) = &self.targets[i] {
+            let face_from_collider = world_from_face.inverse() * from_rapier(col.position());
+            let gaps = target.gaps(&face_from_collider, &g.cell_centres(), h, GAP_REACH_M);
+            return gaps.iter().any(|g| g.is_some()).then_some(gaps);
         }
         let n = world_from_face.rotation * Vec3::y();
         let dir = Vector::new(n.x as f32, n.y as f32, n.z as f32);
