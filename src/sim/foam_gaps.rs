@@ -9,7 +9,9 @@
 //!
 //! - on a 30 mm ball's 24 x 24 hull, parry's ray casts read up to 5.6 mm
 //!   farther than the ball (whose facets lie within 0.26 mm of it); these
-//!   projections read within 0.27 mm (`tests` below);
+//!   projections read within 0.27 mm (`tests` below). Its GJK ray cast
+//!   (`minkowski_ray_cast`) has known time-of-impact errors
+//!   (dimforge/parry#429);
 //! - on the bundled bottle's hull (about a thousand faces) its GJK ray
 //!   casts were 40 % of a direct grasp trial's time (perf), 280 a step.
 //!
