@@ -294,3 +294,18 @@ fn a_negative_joint_effort_is_rejected() {
         "{e}"
     );
 }
+
+#[test]
+fn unphysical_contact_settings_name_the_field() {
+    for (field, value) in [
+        ("contact_hz", "0.0"),
+        ("contact_damping_ratio", "-1.0"),
+        ("contact_prediction_m", "nan"),
+    ] {
+        let e = err_of(&format!(
+            "{}\n[physics]\n{field} = {value}\n",
+            with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+        ));
+        assert!(e.contains(&format!("physics.{field}")), "{field}: {e}");
+    }
+}
