@@ -218,17 +218,24 @@ fn deepest_inside(dst_from_src: &Iso3, src: &[ConvexPart], dst: &[ConvexPart]) -
     let inside =
         |p: &Point3, (lo, hi): &(Point3, Point3)| (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]);
     let mut deepest = 0.0f64;
+    let mut near: Vec<usize> = Vec::with_capacity(dst.len());
     for s in src {
-        if !boxes
-            .iter()
-            .any(|b| (0..3).all(|a| s.bounds.0[a] <= b.1[a] && s.bounds.1[a] >= b.0[a]))
-        {
+        // Only the dst parts whose boxes meet this part's.
+        near.clear();
+        near.extend(
+            boxes
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| (0..3).all(|a| s.bounds.0[a] <= b.1[a] && s.bounds.1[a] >= b.0[a]))
+                .map(|(k, _)| k),
+        );
+        if near.is_empty() {
             continue;
         }
         for p in &s.samples {
-            for (d, b) in dst.iter().zip(&boxes) {
-                if inside(p, b) {
-                    deepest = deepest.max(d.depth(&(dst_from_src * p)));
+            for &k in &near {
+                if inside(p, &boxes[k]) {
+                    deepest = deepest.max(dst[k].depth(&(dst_from_src * p)));
                 }
             }
         }
