@@ -1,6 +1,8 @@
 //! The pads' foam in the simulator ([`crate::contact`]): a grid of
-//! Winkler cells on each pad's face whose gaps to each object a ray from
-//! the pad measures every step.
+//! Winkler cells on each pad's face whose gaps to each object are measured
+//! along the pad's normal every step (the object's faces projected onto
+//! the cells, [`crate::sim::foam_gaps`]; a ray per cell for primitive
+//! shapes).
 //!
 //! The normal force and the sliding friction are rapier's contact between
 //! the pad and the object, at one point (the pad's collision face is a
@@ -322,7 +324,7 @@ impl PadFoamContacts {
         }
     }
 
-    /// Each cell's gap to the object's collider along the pad's normal
+    /// Each cell's gap to object `i`'s collider along the pad's normal
     /// (`world_from_face`: the face now), from the uncompressed face (m;
     /// negative inside the foam; None:
     /// nothing within the foam and [`GAP_REACH_M`] in front), or None when
