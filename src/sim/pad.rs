@@ -24,7 +24,7 @@
 //! their turn about the normal at the first touch. The sliding friction
 //! (through the solver contacts' tangent velocity, set in the hook) and
 //! the torsion motor aim at returning the anchor's drift in
-//! [`STICK_RETURN_TIME_S`], so rapier's velocity-level friction no longer
+//! `STICK_RETURN_TIME_S`, so rapier's velocity-level friction no longer
 //! lets a held object creep by the solver's residual; past the foam's
 //! shear at Coulomb's limit, the anchor slides with the object.
 //!
