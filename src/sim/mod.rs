@@ -903,21 +903,24 @@ impl SimWorld {
         deepest
     }
 
+    /// The hand colliders other than the pads, with their URDF links.
+    fn non_pad_hand_colliders(&self) -> impl Iterator<Item = (ColliderHandle, &String)> {
+        let pads = &self.robot.pad_colliders;
+        self.robot
+            .hand_colliders
+            .iter()
+            .zip(&self.robot.hand_collider_links)
+            .filter(move |(c, _)| !pads.iter().flatten().any(|p| p == *c))
+            .map(|(c, link)| (*c, link))
+    }
+
     /// The largest contact force of a hand collider other than the pads on
     /// object `i` in the last step, N, and its link.
     pub fn truth_hand_strike(&self, i: usize) -> crate::truth::HandStrike {
         let oc = self.objects[i].collider;
-        let pads: Vec<ColliderHandle> =
-            self.robot.pad_colliders.iter().flatten().copied().collect();
         let mut strike = crate::truth::HandStrike::default();
-        for (c, link) in self
-            .robot
-            .hand_colliders
-            .iter()
-            .zip(&self.robot.hand_collider_links)
-            .filter(|(c, _)| !pads.contains(c))
-        {
-            let Some(pair) = self.world.narrow_phase.contact_pair(*c, oc) else {
+        for (c, link) in self.non_pad_hand_colliders() {
+            let Some(pair) = self.world.narrow_phase.contact_pair(c, oc) else {
                 continue;
             };
             let force = pair.total_impulse_magnitude() as f64 / self.dt;
@@ -935,13 +938,8 @@ impl SimWorld {
     /// (e.g. the palm pressing on it).
     pub fn truth_non_pad_contact(&self, i: usize) -> bool {
         let oc = self.objects[i].collider;
-        let pads: Vec<ColliderHandle> =
-            self.robot.pad_colliders.iter().flatten().copied().collect();
-        self.robot
-            .hand_colliders
-            .iter()
-            .filter(|c| !pads.contains(c))
-            .filter_map(|c| self.world.narrow_phase.contact_pair(*c, oc))
+        self.non_pad_hand_colliders()
+            .filter_map(|(c, _)| self.world.narrow_phase.contact_pair(c, oc))
             .any(|p| p.has_any_active_contact())
     }
 }
