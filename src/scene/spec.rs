@@ -335,15 +335,19 @@ pub struct PhysicsSpec {
     /// Natural frequency of rapier's soft contacts, Hz. Default 120. A
     /// contact's steady penetration under a load F is about
     /// F / (m_eff (2 pi f)^2): at 60 Hz a 0.1 kg pad's corner sank 2.6 mm
-    /// into a held toy under the 15 N grip; at 120 Hz a quarter of that.
+    /// into a held toy under the 15 N grip (by that estimate, a quarter of
+    /// that at 120 Hz; measured at 120 Hz, the toy's direct grasp reads 0.0 mm
+    /// past the foam).
     #[serde(default = "default_contact_hz")]
     pub contact_hz: f64,
     /// Damping ratio of rapier's soft contacts. Default 10 (no bounce).
     #[serde(default = "default_contact_damping")]
     pub contact_damping_ratio: f64,
     /// How far apart rapier already makes (speculative) contacts, m.
-    /// Default 0.005: farther than the hand moves in one 60 Hz step of the
-    /// shake, so that no contact is first seen already deep.
+    /// Default 0.005. Measured with 120 Hz contacts on 76 quick oracle
+    /// trials: 72 lifted at dt and 72 at dt/4 with 5 mm, against 66 and
+    /// 72 with rapier's default (2 mm at the default length unit). Why it
+    /// helps at dt is not established.
     #[serde(default = "default_prediction")]
     pub contact_prediction_m: f64,
     /// How the simulator moves the base: `planar` (a link of the arm's

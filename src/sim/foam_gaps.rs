@@ -12,8 +12,8 @@
 //!   projections read within 0.27 mm (`tests` below). Its GJK ray cast
 //!   (`minkowski_ray_cast`) has known time-of-impact errors
 //!   (dimforge/parry#429);
-//! - on the bundled bottle's hull (about a thousand faces) its GJK ray
-//!   casts were 40 % of a direct grasp trial's time (perf), 280 a step.
+//! - its GJK ray casts took about 39 % of the time of two direct bottle
+//!   trials and one cup trial (perf), 280 rays a step.
 //!
 //! The result is that of a solid ray cast (a ray that starts inside the
 //! part reads 0 from its origin). Shapes that are not convex polyhedra,
