@@ -13,13 +13,15 @@ use std::time::Instant;
 
 use crate::math::{Iso3, Pose2};
 use crate::model::VoxelModel;
-use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel};
+use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel, DenseStatus};
 use crate::perception::klt::KltConfig;
 use crate::perception::observe::{observe, Observation, ObservationError};
+use crate::perception::occupancy::{silhouettes, SilhouetteRun};
 use crate::perception::reconstruct::{
-    input_from_observation, reconstruct, track_observation, ReconStatus, ReconstructConfig,
-    SparseModel, Tracked,
+    input_from_observation, own_camera_pose, reconstruct, track_observation, ReconStatus,
+    ReconstructConfig, SparseModel, Tracked,
 };
+use crate::perception::silhouette::{SilhouetteConfig, SurfaceClasses, TargetColumn};
 use crate::planning::grasp_plan::{plan, Plan, PlannerConfig, RobotContext, Search};
 use crate::planning::motion::{execute_grasp, ExecReport};
 use crate::planning::observe::ObservationConfig;
@@ -43,6 +45,8 @@ pub struct ReconOptions {
     pub dense: DenseConfig,
     /// Skip the dense stage (sparse only).
     pub sparse_only: bool,
+    /// The silhouettes, the occupancy grid and the visual hull.
+    pub silhouette: SilhouetteConfig,
 }
 
 impl ReconOptions {
@@ -108,8 +112,16 @@ pub struct Perceived {
     pub tracked: Tracked,
     /// Its sparse model.
     pub model: SparseModel,
-    /// The dense model (None: sparse only, or the sparse stage failed).
+    /// The planner's model: the photometric dense model, or the visual
+    /// hull when that failed and [`SilhouetteConfig::hull_fallback`] is on
+    /// (see [`DenseModel::source`]); None: sparse only, or no model.
     pub dense: Option<DenseModel>,
+    /// Why the photometric model failed, when the hull stands in for it
+    /// (`too_few_features: ...`, `dense: ...`).
+    pub photometric_failure: Option<String>,
+    /// The silhouettes, the occupancy grid and the hull (None: off, or no
+    /// support height or background to learn).
+    pub silhouettes: Option<SilhouetteRun>,
     /// The first station's camera centres against the arm's own FK path,
     /// RMS mm ([`fk_consistency_mm`]).
     pub fk_rms_mm: Option<f64>,
@@ -158,9 +170,9 @@ pub fn perceive(
     };
     let mut stations = Vec::new();
     let mut station_failures = Vec::new();
-    if let (true, ReconStatus::Ok, Some(centre)) =
-        (opts.observation.stations > 1, &model.status, found)
-    {
+    // The further stations observe even when the first station's tracks
+    // failed: the silhouettes need every view.
+    if let (true, Some(centre)) = (opts.observation.stations > 1, found) {
         let start = observation
             .captures
             .first()
@@ -178,7 +190,7 @@ pub fn perceive(
         perception_s += times.1;
     }
     let t1 = Instant::now();
-    let dense_model = (model.status == ReconStatus::Ok && !opts.sparse_only).then(|| {
+    let mut dense_model = (model.status == ReconStatus::Ok && !opts.sparse_only).then(|| {
         merged_dense(
             &observation,
             &model,
@@ -188,12 +200,65 @@ pub fn perceive(
             &opts.dense,
         )
     });
+    let column = TargetColumn {
+        centre_xy: found.unwrap_or(observation.target_xy),
+        support_z: task.support_height().unwrap_or(f64::NAN),
+    };
+    let sil = (opts.silhouette.enabled && column.support_z.is_finite())
+        .then(|| {
+            let own: Vec<(&image::RgbImage, Iso3)> = observation
+                .captures
+                .iter()
+                .chain(stations.iter().flat_map(|s| &s.observation.captures))
+                .filter_map(|c| Some((&c.image.rgb, own_camera_pose(&model_r, c)?)))
+                .collect();
+            let k = observation.captures.first()?.image.intrinsics;
+            let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
+            silhouettes(
+                &own,
+                &k,
+                &column,
+                &classes,
+                opts.dense.voxel_m,
+                opts.dense.hierarchy,
+                &opts.silhouette,
+            )
+        })
+        .flatten();
+    let mut photometric_failure = None;
+    let photometric_ok = dense_model
+        .as_ref()
+        .is_some_and(|d| d.status == DenseStatus::Ok);
+    let hull = sil.as_ref().and_then(|s| s.hull.clone());
+    if let (false, true, false, Some(hull)) = (
+        photometric_ok,
+        opts.silhouette.hull_fallback,
+        opts.sparse_only,
+        hull,
+    ) {
+        photometric_failure = Some(match (&model.status, &dense_model) {
+            (ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r), _) => {
+                format!("{}: {r}", model.status.name())
+            }
+            (
+                _,
+                Some(DenseModel {
+                    status: DenseStatus::Failed(r),
+                    ..
+                }),
+            ) => format!("dense: {r}"),
+            _ => "no dense model".into(),
+        });
+        dense_model = Some(DenseModel::from_hull(hull));
+    }
     perception_s += t1.elapsed().as_secs_f64();
     Ok(Perceived {
         observation,
         tracked,
         model,
         dense: dense_model,
+        photometric_failure,
+        silhouettes: sil,
         fk_rms_mm,
         stations,
         station_failures,

@@ -263,6 +263,11 @@ struct ReconstructArgs {
     /// Stop after the sparse reconstruction.
     #[arg(long)]
     sparse_only: bool,
+    /// No silhouettes: no occupancy grid (`occupancy.ply`) and no visual
+    /// hull standing in for a photometric model that failed (texture-less
+    /// objects then get no model).
+    #[arg(long)]
+    no_silhouettes: bool,
     /// Voxel size of the dense model, mm.
     #[arg(long, default_value_t = 3.0)]
     voxel_mm: f64,
@@ -749,6 +754,7 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
         no_global_ba,
         no_images,
         sparse_only,
+        no_silhouettes,
         voxel_mm,
         vote_visibility_floor,
         pairs,
@@ -820,6 +826,7 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
             }
         }
         opts.sparse_only = sparse_only;
+        opts.silhouette.enabled = !no_silhouettes;
         opts.dense.voxel_m = voxel_mm * 1e-3;
         opts.dense
             .validate()
@@ -864,11 +871,15 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
                             .with_context(|| format!("writing {}", p.display()))?;
                     }
                 }
-                failed |= run.model.status != graspbed::perception::reconstruct::ReconStatus::Ok
-                    || run
-                        .dense
+                // A scene reconstructed when it has the model asked for:
+                // the sparse one, or a dense one (photometric or hull).
+                failed |= if sparse_only {
+                    run.model.status != graspbed::perception::reconstruct::ReconStatus::Ok
+                } else {
+                    run.dense
                         .as_ref()
-                        .is_some_and(|d| d.status != graspbed::perception::dense::DenseStatus::Ok);
+                        .is_none_or(|d| d.status != graspbed::perception::dense::DenseStatus::Ok)
+                };
                 println!("{}", serde_json::to_string(&summary)?);
             }
             Err(e) => {

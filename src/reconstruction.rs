@@ -80,8 +80,17 @@ pub struct ReconRun {
     pub model: SparseModel,
     /// Against the truth.
     pub eval: ReconEval,
-    /// The dense model (None: sparse only, or the sparse stage failed).
+    /// The planner's model (photometric, or the visual hull standing in;
+    /// None: sparse only, or no model).
     pub dense: Option<DenseModel>,
+    /// Why the photometric model failed, when the hull stands in for it.
+    pub photometric_failure: Option<String>,
+    /// The silhouettes, the occupancy grid and the hull.
+    pub silhouettes: Option<crate::perception::occupancy::SilhouetteRun>,
+    /// The robot's own FK camera poses against the true ones over every
+    /// frame: median and max centre error, mm, and median rotation error,
+    /// deg (evaluation only).
+    pub fk_camera_error: Option<(f64, f64, f64)>,
     /// The dense model against the truth.
     pub dense_eval: Option<DenseEval>,
     /// The true-surface samples that evaluation counted (empty without a
@@ -166,7 +175,19 @@ pub fn reconstruct_in<M: StepMonitor>(
         None => (None, Vec::new()),
     };
     let eval = eval_sparse(&p.model, &truths, &p.tracked);
+    let fk_camera_error = fk_camera_error(
+        crate::robot::interface::Robot::model(robot),
+        p.observation.captures.iter().chain(
+            stations
+                .iter()
+                .flat_map(|s| &s.station.observation.captures),
+        ),
+        truths.iter().chain(stations.iter().flat_map(|s| &s.truths)),
+    );
     Ok(ReconRun {
+        photometric_failure: p.photometric_failure,
+        silhouettes: p.silhouettes,
+        fk_camera_error,
         target: crate::eval::outcome::TargetTruth::of(obj, &world_from_object),
         observation: p.observation,
         truths,
@@ -182,6 +203,36 @@ pub fn reconstruct_in<M: StepMonitor>(
         observe_s: p.observe_s,
         perception_s: p.perception_s,
     })
+}
+
+/// The robot's own FK camera poses of `captures` against the true ones
+/// of `truths` (same order): median and max centre error, mm, and median
+/// rotation error, deg. None without a pair.
+fn fk_camera_error<'a>(
+    model: &crate::robot::RobotModel,
+    captures: impl Iterator<Item = &'a crate::perception::observe::Capture>,
+    truths: impl Iterator<Item = &'a CaptureTruth>,
+) -> Option<(f64, f64, f64)> {
+    let (mut d, mut a): (Vec<f64>, Vec<f64>) = captures
+        .zip(truths)
+        .filter_map(|(c, t)| {
+            let own = crate::perception::reconstruct::own_camera_pose(model, c)?;
+            let truth = t.frame.world_from_cam;
+            Some((
+                (own.translation.vector - truth.translation.vector).norm() * 1e3,
+                own.rotation.angle_to(&truth.rotation).to_degrees(),
+            ))
+        })
+        .unzip();
+    if d.is_empty() {
+        return None;
+    }
+    let max = d.iter().copied().fold(0.0, f64::max);
+    Some((
+        crate::math::median(&mut d),
+        max,
+        crate::math::median(&mut a),
+    ))
 }
 
 impl ReconRun {
@@ -284,8 +335,20 @@ impl ReconRun {
         let d = self.dense.as_ref();
         let e = self.dense_eval.as_ref();
         let ef = |f: &dyn Fn(&DenseEval) -> f64| e.and_then(|e| finite(f(e)));
+        let sil = self.silhouettes.as_ref();
+        let counts = sil.map(|s| s.occupancy.counts());
         DenseSummary {
             dense_status: d.map(|d| d.status.name().to_string()),
+            model_source: d.map(|d| d.source.name().to_string()),
+            photometric_failure: self.photometric_failure.clone(),
+            occupancy_free: counts.map(|c| c.free),
+            occupancy_occupied: counts.map(|c| c.occupied),
+            occupancy_unknown: counts.map(|c| c.unknown),
+            mask_share_median: sil.map(|s| s.mask_share_median),
+            background_bins: sil.map(|s| s.background.background_bins),
+            silhouette_ms: sil.map(|s| s.ms),
+            fk_camera_error_mm: self.fk_camera_error.map(|e| [e.0, e.1]),
+            fk_camera_error_deg: self.fk_camera_error.map(|e| e.2),
             dense_reason: d.and_then(|d| match &d.status {
                 DenseStatus::Failed(r) => Some(r.clone()),
                 DenseStatus::Ok => None,
@@ -477,6 +540,10 @@ impl ReconRun {
                 crate::eval::dense::write_completeness_ply(&self.dense_samples, &p)
                     .map_err(|e| io(&p, &e))?;
             }
+        }
+        if let Some(sil) = &self.silhouettes {
+            let p = dir.join("occupancy.ply");
+            sil.occupancy.write_ply(&p).map_err(|e| io(&p, &e))?;
         }
         if !images {
             return Ok(());

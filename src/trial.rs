@@ -524,7 +524,7 @@ fn reconstructed_model(
     opts: &TrialOptions,
     out: &mut Outcome,
 ) -> Result<ReconstructedModel, TrialError> {
-    use crate::perception::dense::DenseStatus;
+    use crate::perception::dense::{DenseStatus, ModelSource};
     use crate::perception::reconstruct::ReconStatus;
     camera_in(scene, robot)?;
     let mut ropts = crate::reconstruction::ReconOptions {
@@ -562,7 +562,14 @@ fn reconstructed_model(
         .copied()
         .flatten()
         .map(|c| crate::math::Point3::from(c.translation.vector));
-    if let ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r) = &run.model.status {
+    // The visual hull stands in for a photometric model that failed.
+    let hull = run
+        .dense
+        .as_ref()
+        .is_some_and(|d| d.source == ModelSource::SilhouetteHull);
+    if let (false, ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r)) =
+        (hull, &run.model.status)
+    {
         out.failure = Some(format!("reconstruct: {}: {r}", run.model.status.name()));
         return Ok(None);
     }

@@ -46,17 +46,30 @@ fn the_bottle_is_lifted_on_its_reconstructed_model() {
 }
 
 #[test]
-fn a_texture_less_object_fails_at_the_reconstruct_stage() {
+fn a_texture_less_object_is_planned_on_its_visual_hull() {
     let dir = tempfile::tempdir().unwrap();
     let p = common::textureless_box_scene(dir.path());
     let o = run(&p);
-    assert_eq!(o["success"], false, "{o}");
-    assert_eq!(o["failure_stage"], "reconstruct", "{o}");
+    // The tracks fail for want of texture; the silhouettes' hull stands in.
+    let r = &o["reconstruction"];
+    assert_eq!(r["status"], "too_few_features", "{o}");
+    assert_eq!(r["model_source"], "silhouette_hull", "{o}");
     assert!(
-        o["failure"].as_str().unwrap().contains("too_few_features"),
+        r["photometric_failure"]
+            .as_str()
+            .unwrap()
+            .contains("too_few_features"),
         "{o}"
     );
-    assert!(o["plan"].is_null(), "{o}");
+    // Every station observed, the grid carved with all three states.
+    assert_eq!(r["stations"], 3, "{o}");
+    for k in ["occupancy_free", "occupancy_occupied", "occupancy_unknown"] {
+        assert!(r[k].as_u64().unwrap() > 0, "{k}: {o}");
+    }
+    // The planner found grasps on the hull, and the trial got past the
+    // reconstruct stage.
+    assert!(o["plan"]["feasible"].as_u64().unwrap() > 0, "{o}");
+    assert_ne!(o["failure_stage"], "reconstruct", "{o}");
 }
 
 #[test]

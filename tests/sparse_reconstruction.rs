@@ -1,7 +1,8 @@
 //! On rendered frames: the sparse reconstruction of
 //! each catalogue object (localise, observe, track, factorise, bundle
 //! adjust, sequential reconstruction, scale, registration), measured
-//! against the simulator's truth; the texture-less variant fails cleanly.
+//! against the simulator's truth; the texture-less variant fails cleanly
+//! and gets its visual hull from the silhouettes.
 
 mod common;
 
@@ -125,12 +126,15 @@ fn three_stations_reconstruct_more_of_the_surface_than_one() {
 }
 
 #[test]
-fn the_texture_less_object_fails_with_too_few_features() {
+fn the_texture_less_object_fails_with_too_few_features_and_gets_its_visual_hull() {
+    use graspbed::perception::dense::{DenseStatus, ModelSource};
+    use graspbed::perception::occupancy::CellState;
     let dir = tempfile::tempdir().unwrap();
     let p = common::textureless_box_scene(dir.path());
     let sc = scene::load(&p).unwrap();
     let run = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
-    eprintln!("{}", run.summary("box_plain", 0.0));
+    let s = serde_json::to_value(run.summary("box_plain", 0.0)).unwrap();
+    eprintln!("{s}");
     match &run.model.status {
         ReconStatus::TooFewFeatures(reason) => {
             assert!(reason.contains("too little texture"), "{reason}")
@@ -138,6 +142,71 @@ fn the_texture_less_object_fails_with_too_few_features() {
         other => panic!("texture-less box: {other:?}"),
     }
     assert!(run.model.points.is_empty());
+    // The further stations were observed all the same: their frames carve.
+    assert_eq!(run.stations.len(), 2, "{s}");
+    assert!(run
+        .photometric_failure
+        .as_deref()
+        .is_some_and(|f| f.starts_with("too_few_features")));
+    // The visual hull stands in: a model with a solid and a surface.
+    let d = run.dense.as_ref().expect("the hull");
+    assert_eq!(
+        (d.status.clone(), d.source),
+        (DenseStatus::Ok, ModelSource::SilhouetteHull)
+    );
+    assert_eq!(s["model_source"], "silhouette_hull", "{s}");
+    let m = &d.model;
+    assert!(m.surface.len() > 500 && !m.level_c.is_empty(), "{s}");
+    // A visual hull holds the object: every sample of the true surface
+    // lies in a solid voxel or within a voxel and a half of one.
+    let obj = &sc.objects[0];
+    let pose = run.truths[0].world_from_object.expect("truth");
+    let solid: std::collections::HashSet<[i32; 3]> = m.solid.iter().copied().collect();
+    let index = |p: &graspbed::math::Point3| {
+        [0, 1, 2].map(|a| ((p[a] - m.origin[a]) / m.voxel_m).floor() as i32)
+    };
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(7);
+    let samples = obj.mesh.sample_surface(2000, &mut rng);
+    let outside = samples
+        .iter()
+        .map(|(q, n)| pose * (q - n * 0.5 * m.voxel_m))
+        .filter(|p| {
+            let i = index(p);
+            !(-1..=1).any(|dz| {
+                (-1..=1)
+                    .any(|dy| (-1..=1).any(|dx| solid.contains(&[i[0] + dx, i[1] + dy, i[2] + dz])))
+            })
+        })
+        .count();
+    assert!(
+        outside <= 20,
+        "{outside} of 2000 true-surface samples outside the hull: {s}"
+    );
+    // And it is not much more: its volume within 2x the box's, the seen
+    // surface mostly covered.
+    let (solid_cm3, true_cm3) = (
+        s["solid_cm3"].as_f64().unwrap(),
+        s["true_cm3"].as_f64().unwrap(),
+    );
+    assert!(solid_cm3 > true_cm3 && solid_cm3 < 2.0 * true_cm3, "{s}");
+    assert!(s["completeness_pct"].as_f64().unwrap() > 60.0, "{s}");
+    // The grid has all three states, and the target's centre is occupied.
+    let sil = run.silhouettes.as_ref().unwrap();
+    let c = sil.occupancy.counts();
+    assert!(c.free > 0 && c.occupied > 0 && c.unknown > 0, "{c:?}");
+    let centre = samples
+        .iter()
+        .fold(graspbed::math::Point3::origin(), |a, (q, _)| {
+            a + (pose * q).coords / samples.len() as f64
+        });
+    let o = &sil.occupancy;
+    let ci = [0, 1, 2].map(|a| ((centre[a] - o.origin[a]) / o.voxel_m).floor() as i32);
+    assert_eq!(o.state(ci), Some(CellState::Occupied));
+    // `occupancy.ply` is written with the other exports.
+    run.write_data(dir.path(), &run.summary("box_plain", 0.0))
+        .unwrap();
+    let ply = std::fs::read_to_string(dir.path().join("occupancy.ply")).unwrap();
+    assert!(ply.starts_with("ply") && ply.contains("property uchar state"));
 }
 
 /// The further stations: each reconstructed alone within the

@@ -105,6 +105,30 @@ pub struct SparseSummary {
 pub struct DenseSummary {
     /// `ok` or `failed`.
     pub dense_status: Option<String>,
+    /// What the planner's model was built from: `photometric` or
+    /// `silhouette_hull` (the visual hull standing in for a photometric
+    /// model that failed).
+    pub model_source: Option<String>,
+    /// Why the photometric model failed, when the hull stands in for it.
+    pub photometric_failure: Option<String>,
+    /// Occupancy grid cells carved free by the silhouettes.
+    pub occupancy_free: Option<usize>,
+    /// Cells inside the visual hull.
+    pub occupancy_occupied: Option<usize>,
+    /// Cells too few cameras saw.
+    pub occupancy_unknown: Option<usize>,
+    /// Median share of a carving frame's pixels segmented as object.
+    pub mask_share_median: Option<f64>,
+    /// Background colour bins learnt.
+    pub background_bins: Option<usize>,
+    /// Silhouettes, carving and hull, ms.
+    pub silhouette_ms: Option<f64>,
+    /// The robot's own FK camera centres against the true ones over every
+    /// frame (all stations), median and max, mm, and the median rotation
+    /// error, deg: how well the poses the silhouettes carve with are known.
+    pub fk_camera_error_mm: Option<[f64; 2]>,
+    /// The median FK camera rotation error, deg.
+    pub fk_camera_error_deg: Option<f64>,
     /// Why it failed.
     pub dense_reason: Option<String>,
     /// Frame pairs used.

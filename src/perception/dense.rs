@@ -425,6 +425,8 @@ impl DenseStatus {
 pub struct DenseModel {
     /// Outcome.
     pub status: DenseStatus,
+    /// What the model was built from.
+    pub source: ModelSource,
     /// The raw oriented points.
     pub oriented: Vec<OrientedPoint>,
     /// The voxels that passed the vote (the thick shell).
@@ -438,6 +440,53 @@ pub struct DenseModel {
     pub observed_surface: usize,
     /// Counts and timings.
     pub report: DenseReport,
+}
+
+/// What a [`DenseModel`] was built from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelSource {
+    /// The photometric dense stage (affine patches, votes): textured
+    /// surface.
+    Photometric,
+    /// The visual hull of the silhouettes
+    /// ([`crate::perception::occupancy`]), when the photometric stage had
+    /// too little texture.
+    SilhouetteHull,
+}
+
+impl ModelSource {
+    /// Short name for records: `photometric` or `silhouette_hull`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ModelSource::Photometric => "photometric",
+            ModelSource::SilhouetteHull => "silhouette_hull",
+        }
+    }
+}
+
+impl DenseModel {
+    /// A model from the visual hull: every surface voxel counts as
+    /// observed (the hull's faces were all seen as silhouette edges), no
+    /// oriented points or votes.
+    pub fn from_hull(model: VoxelModel) -> DenseModel {
+        let report = DenseReport {
+            surface_voxels: model.surface.len(),
+            solid_voxels: model.solid.len(),
+            level_b: model.level_b.len(),
+            level_c: model.level_c.len(),
+            ..Default::default()
+        };
+        DenseModel {
+            status: DenseStatus::Ok,
+            source: ModelSource::SilhouetteHull,
+            observed_surface: model.surface.len(),
+            oriented: Vec::new(),
+            voted: Vec::new(),
+            model,
+            report,
+        }
+    }
 }
 
 /// What the dense stage reads: the frames' pixels and the sparse model.
@@ -2025,6 +2074,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     if let Err(e) = cfg.validate() {
         return DenseModel {
             status: DenseStatus::Failed(e.0),
+            source: ModelSource::Photometric,
             observed_surface: 0,
             oriented: Vec::new(),
             voted: Vec::new(),
@@ -2049,6 +2099,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
         DenseModel {
             status: DenseStatus::Failed(why),
+            source: ModelSource::Photometric,
             observed_surface: 0,
             oriented,
             voted: Vec::new(),
@@ -2121,6 +2172,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     report.total_ms = t0.elapsed().as_secs_f64() * 1e3;
     DenseModel {
         status: DenseStatus::Ok,
+        source: ModelSource::Photometric,
         observed_surface: observed,
         oriented,
         voted,

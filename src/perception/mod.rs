@@ -15,6 +15,12 @@
 //! * [`dense`]: affine triangle patches, oriented points, voxel voting,
 //!   thinning, the solid model and the hierarchy: the planner's
 //!   [`crate::model::VoxelModel`] from images.
+//! * [`silhouette`]: the object's mask in each frame against a background
+//!   colour model learnt from the robot's own frames (texture-less
+//!   objects).
+//! * [`occupancy`]: a free / occupied / unknown grid carved from the
+//!   silhouettes with the robot's own camera poses; the visual hull as a
+//!   [`crate::model::VoxelModel`].
 //! * [`register`]: point-to-plane ICP of one observation station's
 //!   oriented points onto another's (odometry slip between stations).
 //! * [`synthetic`]: a rendered-free synthetic sequence for tests and benches.
@@ -25,7 +31,9 @@ pub mod factorize;
 pub mod klt;
 pub mod localise;
 pub mod observe;
+pub mod occupancy;
 pub mod reconstruct;
 pub mod register;
 pub mod search_view;
+pub mod silhouette;
 pub mod synthetic;

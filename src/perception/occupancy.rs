@@ -1,0 +1,576 @@
+//! A three-state occupancy grid of the object's neighbourhood carved from
+//! the silhouettes ([`crate::perception::silhouette`]) with the robot's
+//! own camera poses, and the visual hull it gives.
+//!
+//! The grid is a box of `voxel_m` cells standing on the support, centred
+//! on the localised target. Each cell's centre is projected into every
+//! `carve_every`-th frame:
+//! - **free** where at least `min_background_views` frames show
+//!   background there (a ray from the camera reached the background
+//!   through it: space carving, Kutulakos and Seitz 2000, on binary
+//!   silhouettes, i.e. the visual hull of Laurentini 1994);
+//! - **occupied** where it is not free and at least `min_seen_views`
+//!   frames saw it (inside every silhouette that covers it);
+//! - **unknown** where fewer frames saw it.
+//!
+//! Occupied here means "inside the visual hull": a concavity no camera
+//! saw into (a cup's inside seen only from the side) stays occupied. The
+//! planner's model from the hull ([`Occupancy::hull_model`]) is the
+//! largest 6-connected body of occupied cells (and of unknown ones, by
+//! default), its exposed faces the surface ([`crate::perception::dense::closure_voxels`]),
+//! each surface point then moved along its normal onto the hull's
+//! boundary by bisection against the silhouettes.
+//!
+//! Reads only pixels, the robot's own camera poses, the laser's target
+//! and the known map's support height.
+
+use rayon::prelude::*;
+
+use super::silhouette::{
+    segment, BackgroundModel, Mask, SilhouetteConfig, SurfaceClasses, TargetColumn, View,
+};
+use crate::math::{Intrinsics, Iso3, Point3};
+use crate::model::{HierarchyConfig, VoxelModel};
+
+/// One cell's state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CellState {
+    /// A camera saw background through it.
+    Free,
+    /// Inside every silhouette that covers it, seen often enough.
+    Occupied,
+    /// Too few cameras saw it.
+    Unknown,
+}
+
+/// Cells of each state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct OccupancyCounts {
+    /// Free cells.
+    pub free: usize,
+    /// Occupied cells.
+    pub occupied: usize,
+    /// Unknown cells.
+    pub unknown: usize,
+}
+
+/// A silhouette with the camera it was taken by.
+#[derive(Clone, Copy, Debug)]
+pub struct MaskView<'a> {
+    /// The object's mask in the frame.
+    pub mask: &'a Mask,
+    /// The robot's own estimate of the camera pose (optical frame), world frame.
+    pub cam_from_world: Iso3,
+}
+
+/// The carved grid.
+#[derive(Clone, Debug)]
+pub struct Occupancy {
+    /// World position of the corner of cell `[0, 0, 0]`, m (its z is the
+    /// support's height).
+    pub origin: Point3,
+    /// Cell side, m.
+    pub voxel_m: f64,
+    /// Cells along x, y, z.
+    pub dims: [usize; 3],
+    /// Per cell (x fastest, then y, then z): frames that saw its centre.
+    seen: Vec<u16>,
+    /// Per cell: frames that showed background at its centre.
+    background: Vec<u16>,
+    /// Frames carved with.
+    pub views: usize,
+    /// The thresholds used.
+    min_background_views: u16,
+    min_seen_views: u16,
+}
+
+impl Occupancy {
+    /// Carves the grid about `column` from `views` (see the module doc).
+    pub fn carve(
+        views: &[MaskView],
+        k: &Intrinsics,
+        column: &TargetColumn,
+        voxel_m: f64,
+        cfg: &SilhouetteConfig,
+    ) -> Occupancy {
+        let n_xy = (2.0 * cfg.region_half_m / voxel_m).ceil().max(1.0) as usize;
+        let n_z = (cfg.region_height_m / voxel_m).ceil().max(1.0) as usize;
+        let origin = Point3::new(
+            column.centre_xy[0] - 0.5 * n_xy as f64 * voxel_m,
+            column.centre_xy[1] - 0.5 * n_xy as f64 * voxel_m,
+            column.support_z,
+        );
+        let dims = [n_xy, n_xy, n_z];
+        let layer = n_xy * n_xy;
+        let mut seen = vec![0u16; layer * n_z];
+        let mut background = vec![0u16; layer * n_z];
+        seen.par_chunks_mut(layer)
+            .zip(background.par_chunks_mut(layer))
+            .enumerate()
+            .for_each(|(z, (s, b))| {
+                let pz = origin.z + (z as f64 + 0.5) * voxel_m;
+                for v in views {
+                    for y in 0..n_xy {
+                        let py = origin.y + (y as f64 + 0.5) * voxel_m;
+                        for x in 0..n_xy {
+                            let p = Point3::new(origin.x + (x as f64 + 0.5) * voxel_m, py, pz);
+                            let q = v.cam_from_world * p;
+                            if q.z <= 1e-3 {
+                                continue;
+                            }
+                            let Some(obj) = k.project(&q).and_then(|uv| v.mask.at(uv)) else {
+                                continue;
+                            };
+                            let i = y * n_xy + x;
+                            s[i] = s[i].saturating_add(1);
+                            if !obj {
+                                b[i] = b[i].saturating_add(1);
+                            }
+                        }
+                    }
+                }
+            });
+        Occupancy {
+            origin,
+            voxel_m,
+            dims,
+            seen,
+            background,
+            views: views.len(),
+            min_background_views: cfg.min_background_views,
+            min_seen_views: cfg.min_seen_views,
+        }
+    }
+
+    /// The linear index of cell `i` (None outside the grid).
+    fn lin(&self, i: [i32; 3]) -> Option<usize> {
+        let inside = (0..3).all(|a| i[a] >= 0 && (i[a] as usize) < self.dims[a]);
+        inside
+            .then(|| (i[2] as usize * self.dims[1] + i[1] as usize) * self.dims[0] + i[0] as usize)
+    }
+
+    /// The cell of linear index `l`.
+    fn cell(&self, l: usize) -> [i32; 3] {
+        let (nx, ny) = (self.dims[0], self.dims[1]);
+        [
+            (l % nx) as i32,
+            ((l / nx) % ny) as i32,
+            (l / (nx * ny)) as i32,
+        ]
+    }
+
+    /// The state of cell `i`; None outside the grid.
+    pub fn state(&self, i: [i32; 3]) -> Option<CellState> {
+        self.lin(i).map(|l| self.state_at(l))
+    }
+
+    fn state_at(&self, l: usize) -> CellState {
+        if self.background[l] >= self.min_background_views {
+            CellState::Free
+        } else if self.seen[l] >= self.min_seen_views {
+            CellState::Occupied
+        } else {
+            CellState::Unknown
+        }
+    }
+
+    /// Centre of cell `i`, world frame, m.
+    pub fn centre(&self, i: [i32; 3]) -> Point3 {
+        self.origin
+            + (nalgebra::Vector3::new(i[0] as f64, i[1] as f64, i[2] as f64).add_scalar(0.5))
+                * self.voxel_m
+    }
+
+    /// Cells of each state.
+    pub fn counts(&self) -> OccupancyCounts {
+        let mut c = OccupancyCounts::default();
+        for l in 0..self.seen.len() {
+            match self.state_at(l) {
+                CellState::Free => c.free += 1,
+                CellState::Occupied => c.occupied += 1,
+                CellState::Unknown => c.unknown += 1,
+            }
+        }
+        c
+    }
+
+    /// The largest 6-connected body of occupied cells (with the unknown
+    /// cells joined to it when `unknown_as_occupied`), by its number of
+    /// occupied cells; sorted by index. Empty when nothing is occupied.
+    pub fn body(&self, unknown_as_occupied: bool) -> Vec<[i32; 3]> {
+        let n = self.seen.len();
+        let member = |l: usize| match self.state_at(l) {
+            CellState::Occupied => true,
+            CellState::Unknown => unknown_as_occupied,
+            CellState::Free => false,
+        };
+        let mut label = vec![u32::MAX; n];
+        let mut best: Option<(usize, u32)> = None;
+        let mut stack = Vec::new();
+        let mut next = 0u32;
+        for start in 0..n {
+            if label[start] != u32::MAX || self.state_at(start) != CellState::Occupied {
+                continue;
+            }
+            label[start] = next;
+            stack.push(start);
+            let mut occupied = 0;
+            while let Some(l) = stack.pop() {
+                occupied += usize::from(self.state_at(l) == CellState::Occupied);
+                let c = self.cell(l);
+                for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
+                    let mut j = c;
+                    j[a] += d;
+                    if let Some(m) = self.lin(j) {
+                        if label[m] == u32::MAX && member(m) {
+                            label[m] = next;
+                            stack.push(m);
+                        }
+                    }
+                }
+            }
+            if best.is_none_or(|(o, _)| occupied > o) {
+                best = Some((occupied, next));
+            }
+            next += 1;
+        }
+        let Some((_, id)) = best else {
+            return Vec::new();
+        };
+        let mut out: Vec<[i32; 3]> = (0..n)
+            .filter(|&l| label[l] == id)
+            .map(|l| self.cell(l))
+            .collect();
+        out.sort_unstable();
+        out
+    }
+
+    /// The planner's model from the visual hull (see the module doc):
+    /// None when the grid holds no occupied cell or the body has no
+    /// exposed face.
+    pub fn hull_model(
+        &self,
+        views: &[MaskView],
+        k: &Intrinsics,
+        cfg: &SilhouetteConfig,
+        hierarchy: HierarchyConfig,
+    ) -> Option<VoxelModel> {
+        let solid = self.body(cfg.unknown_as_occupied);
+        if solid.is_empty() {
+            return None;
+        }
+        let support_z = Some(self.origin.z);
+        let mut surface = crate::perception::dense::closure_voxels(
+            &[],
+            &solid,
+            &self.origin,
+            self.voxel_m,
+            support_z,
+        );
+        if surface.is_empty() {
+            return None;
+        }
+        let carved = |p: &Point3| {
+            let mut bg = 0u16;
+            for v in views {
+                let q = v.cam_from_world * p;
+                if q.z > 1e-3 && k.project(&q).and_then(|uv| v.mask.at(uv)) == Some(false) {
+                    bg += 1;
+                    if bg >= self.min_background_views {
+                        return true;
+                    }
+                }
+            }
+            false
+        };
+        let h = self.voxel_m;
+        surface.par_iter_mut().for_each(|s| {
+            // The hull's boundary along the normal, between half a cell
+            // in (inside) and a cell and a half out (carved); kept in its
+            // cell.
+            let (mut a, mut b) = (-0.5 * h, 1.5 * h);
+            if carved(&(s.position + s.normal * a)) || !carved(&(s.position + s.normal * b)) {
+                return;
+            }
+            for _ in 0..6 {
+                let m = 0.5 * (a + b);
+                if carved(&(s.position + s.normal * m)) {
+                    b = m;
+                } else {
+                    a = m;
+                }
+            }
+            let c = self.centre(s.index);
+            let p = s.position + s.normal * (0.5 * (a + b));
+            let off = (p - c).map(|d| d.clamp(-0.5 * h, 0.5 * h));
+            s.position = c + off;
+        });
+        let mut model = VoxelModel {
+            voxel_m: self.voxel_m,
+            origin: self.origin,
+            surface,
+            solid,
+            level_b: Vec::new(),
+            level_c: Vec::new(),
+            hierarchy,
+            hierarchy_offsets: [[0; 3]; 2],
+            support_z,
+        };
+        model.build_hierarchy(hierarchy);
+        Some(model)
+    }
+
+    /// Writes the occupied and unknown cells' centres as an ASCII PLY
+    /// point cloud (MeshLab, CloudCompare, Open3D open it), world frame,
+    /// metres, with a colour (occupied orange, unknown grey) and `state`
+    /// (1 occupied, 2 unknown). Free cells are left out.
+    pub fn write_ply(&self, path: &std::path::Path) -> std::io::Result<()> {
+        use crate::mesh::ply::{write_vertices, Property, ScalarType};
+        let cells: Vec<(usize, CellState)> = (0..self.seen.len())
+            .map(|l| (l, self.state_at(l)))
+            .filter(|(_, s)| *s != CellState::Free)
+            .collect();
+        let cols = [
+            ("x", ScalarType::Float),
+            ("y", ScalarType::Float),
+            ("z", ScalarType::Float),
+            ("red", ScalarType::UChar),
+            ("green", ScalarType::UChar),
+            ("blue", ScalarType::UChar),
+            ("state", ScalarType::UChar),
+        ];
+        write_vertices(
+            path,
+            "graspbed occupancy: cell centres, world frame, metres; state 1 occupied, 2 unknown (free cells omitted)",
+            false,
+            &cols,
+            cells.len(),
+            cells.into_iter().map(|(l, s)| {
+                let p = self.centre(self.cell(l));
+                let (rgb, st) = match s {
+                    CellState::Occupied => ([230u8, 140, 40], 1u8),
+                    _ => ([150, 150, 150], 2),
+                };
+                vec![
+                    Property::Float(p.x as f32),
+                    Property::Float(p.y as f32),
+                    Property::Float(p.z as f32),
+                    Property::UChar(rgb[0]),
+                    Property::UChar(rgb[1]),
+                    Property::UChar(rgb[2]),
+                    Property::UChar(st),
+                ]
+            }),
+        )
+    }
+}
+
+/// What the silhouettes made of the object.
+#[derive(Clone, Debug)]
+pub struct SilhouetteRun {
+    /// The background's colours, learnt from the frames.
+    pub background: BackgroundModel,
+    /// The carved grid.
+    pub occupancy: Occupancy,
+    /// The planner's model from the hull (None: nothing occupied).
+    pub hull: Option<VoxelModel>,
+    /// Median share of a carving frame's pixels that show the object.
+    pub mask_share_median: f64,
+    /// Wall time: learning, segmenting, carving and the hull, ms.
+    pub ms: f64,
+}
+
+/// Learns the background, segments every `carve_every`-th frame and
+/// carves the grid about `column` (see the module doc). `frames` are the
+/// colour images with the robot's own `world_from_cam`; `classes` the
+/// known map's surfaces the background is learnt per. None when no
+/// background could be learnt (no frame, or every pixel's ray passes the
+/// target).
+pub fn silhouettes(
+    frames: &[(&image::RgbImage, Iso3)],
+    k: &Intrinsics,
+    column: &TargetColumn,
+    classes: &SurfaceClasses,
+    voxel_m: f64,
+    hierarchy: HierarchyConfig,
+    cfg: &SilhouetteConfig,
+) -> Option<SilhouetteRun> {
+    let t0 = std::time::Instant::now();
+    let chosen: Vec<View> = frames
+        .iter()
+        .step_by(cfg.carve_every.max(1))
+        .map(|(rgb, w)| View {
+            rgb,
+            world_from_cam: *w,
+        })
+        .collect();
+    let background = BackgroundModel::learn(&chosen, k, column, classes, cfg)?;
+    let masks: Vec<Mask> = chosen
+        .par_iter()
+        .map(|v| segment(v, k, &background, cfg.max_hole_px))
+        .collect();
+    let views: Vec<MaskView> = masks
+        .iter()
+        .zip(&chosen)
+        .map(|(mask, v)| MaskView {
+            mask,
+            cam_from_world: v.world_from_cam.inverse(),
+        })
+        .collect();
+    let occupancy = Occupancy::carve(&views, k, column, voxel_m, cfg);
+    let hull = occupancy.hull_model(&views, k, cfg, hierarchy);
+    let mut shares: Vec<f64> = masks
+        .iter()
+        .map(|m| m.area() as f64 / m.object.len().max(1) as f64)
+        .collect();
+    let mask_share_median = if shares.is_empty() {
+        0.0
+    } else {
+        crate::math::median(&mut shares)
+    };
+    Some(SilhouetteRun {
+        background,
+        occupancy,
+        hull,
+        mask_share_median,
+        ms: t0.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{look_at, Vec3};
+
+    /// Exact masks of a sphere (radius `r`, centre `c`) seen by cameras on
+    /// a ring around it, at the given elevations.
+    fn sphere_views(c: Point3, r: f64, elevations: &[f64]) -> (Intrinsics, Vec<(Iso3, Mask)>) {
+        let k = Intrinsics::from_hfov(200, 150, 60f64.to_radians());
+        let mut out = Vec::new();
+        for (e, &el) in elevations.iter().enumerate() {
+            for a in 0..8 {
+                let az = (a as f64 * 45.0 + e as f64 * 20.0).to_radians();
+                let (el, d) = (el.to_radians(), 0.3);
+                let eye = c + Vec3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * d;
+                let world_from_cam = look_at(eye, c, Vec3::z());
+                let cam_from_world = world_from_cam.inverse();
+                let object = (0..k.height)
+                    .flat_map(|v| (0..k.width).map(move |u| (u, v)))
+                    .map(|(u, v)| {
+                        let ray = world_from_cam.rotation * k.ray([u as f64 + 0.5, v as f64 + 0.5]);
+                        let to_c = c - eye;
+                        let along = to_c.dot(&ray);
+                        (to_c - ray * along).norm() < r
+                    })
+                    .collect();
+                let mask = Mask {
+                    width: k.width,
+                    height: k.height,
+                    object,
+                };
+                out.push((cam_from_world, mask));
+            }
+        }
+        (k, out)
+    }
+
+    #[test]
+    fn carving_exact_silhouettes_of_a_sphere_gives_its_hull_and_surface() {
+        // A 30 mm ball resting on a table at z 0.7, seen from 24 views.
+        let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
+        let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
+        let views: Vec<MaskView> = vs
+            .iter()
+            .map(|(cam_from_world, mask)| MaskView {
+                mask,
+                cam_from_world: *cam_from_world,
+            })
+            .collect();
+        let column = TargetColumn {
+            centre_xy: [0.41, 0.09],
+            support_z: 0.7,
+        };
+        let cfg = SilhouetteConfig {
+            region_half_m: 0.06,
+            region_height_m: 0.08,
+            min_background_views: 1,
+            ..Default::default()
+        };
+        let occ = Occupancy::carve(&views, &k, &column, 0.004, &cfg);
+        let counts = occ.counts();
+        assert!(counts.free > 0 && counts.occupied > 0, "{counts:?}");
+        let model = occ
+            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
+            .expect("a hull");
+        // The solid's volume: the ball's (113 cm3) and at most the hull's
+        // excess (24 views leave a thin shell).
+        let vol = model.solid.len() as f64 * 0.004f64.powi(3);
+        let ball = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        assert!(vol > 0.9 * ball && vol < 1.4 * ball, "{vol} against {ball}");
+        // Surface points on the sphere within a millimetre and a half
+        // (median), normals within 15 deg.
+        let mut d: Vec<f64> = model
+            .surface
+            .iter()
+            .filter(|s| s.position.z > 0.71)
+            .map(|s| ((s.position - c).norm() - r).abs())
+            .collect();
+        let mut ang: Vec<f64> = model
+            .surface
+            .iter()
+            .filter(|s| s.position.z > 0.71)
+            .map(|s| s.normal.angle(&(s.position - c)).to_degrees())
+            .collect();
+        let (dm, am) = (crate::math::median(&mut d), crate::math::median(&mut ang));
+        assert!(dm < 0.0015, "median surface distance {dm}");
+        assert!(am < 15.0, "median normal error {am}");
+        // No cell is unknown near the ball: every view covers it.
+        assert_eq!(occ.state([15, 15, 7]), Some(CellState::Occupied));
+        assert_eq!(occ.state([0, 0, 19]), Some(CellState::Free));
+        assert_eq!(occ.state([0, 0, 99]), None);
+    }
+
+    #[test]
+    fn cells_no_camera_saw_are_unknown_and_join_the_body_only_when_asked() {
+        // One camera looking down at the ball from above: the cells
+        // outside its frustum are unknown, those under the ball occupied.
+        let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
+        let (k, vs) = sphere_views(c, r, &[89.0]);
+        let views: Vec<MaskView> = vs
+            .iter()
+            .take(1)
+            .map(|(cam_from_world, mask)| MaskView {
+                mask,
+                cam_from_world: *cam_from_world,
+            })
+            .collect();
+        let column = TargetColumn {
+            centre_xy: [0.4, 0.1],
+            support_z: 0.7,
+        };
+        let cfg = SilhouetteConfig {
+            region_half_m: 0.3,
+            region_height_m: 0.08,
+            min_background_views: 1,
+            min_seen_views: 1,
+            ..Default::default()
+        };
+        let occ = Occupancy::carve(&views, &k, &column, 0.01, &cfg);
+        let counts = occ.counts();
+        assert!(
+            counts.unknown > 0 && counts.free > 0 && counts.occupied > 0,
+            "{counts:?}"
+        );
+        // The corner of the 0.6 m grid is outside the camera's view.
+        assert_eq!(occ.state([0, 0, 0]), Some(CellState::Unknown));
+        // A single top view leaves the column under the ball occupied.
+        assert_eq!(occ.state([30, 30, 0]), Some(CellState::Occupied));
+        let known = occ.body(false);
+        let with_unknown = occ.body(true);
+        assert!(!known.is_empty() && with_unknown.len() >= known.len());
+        assert!(known
+            .iter()
+            .all(|i| occ.state(*i) == Some(CellState::Occupied)));
+    }
+}
