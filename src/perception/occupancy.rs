@@ -306,6 +306,7 @@ impl Occupancy {
             let off = (p - c).map(|d| d.clamp(-0.5 * h, 0.5 * h));
             s.position = c + off;
         });
+        plane_fit_normals(&mut surface);
         let mut model = VoxelModel {
             voxel_m: self.voxel_m,
             origin: self.origin,
@@ -363,6 +364,57 @@ impl Occupancy {
                 ]
             }),
         )
+    }
+}
+
+/// Each surface voxel's normal from the plane through the (refined)
+/// surface points within two cells: the normal of their covariance's
+/// smallest eigenvalue, turned to the side of the neighbourhood normal.
+/// Measured on the generated texture-less boxes: the voxel-count normals
+/// of [`crate::perception::dense::closure_voxels`] alone are 24-34 deg
+/// off the true faces (median) on hull points that lie on the faces.
+fn plane_fit_normals(surface: &mut [crate::model::SurfaceVoxel]) {
+    let at: std::collections::HashMap<[i32; 3], usize> = surface
+        .iter()
+        .enumerate()
+        .map(|(k, v)| (v.index, k))
+        .collect();
+    let fitted: Vec<Option<crate::math::Vec3>> = surface
+        .par_iter()
+        .map(|v| {
+            let mut pts = Vec::with_capacity(125);
+            for dz in -2..=2 {
+                for dy in -2..=2 {
+                    for dx in -2..=2 {
+                        let j = [v.index[0] + dx, v.index[1] + dy, v.index[2] + dz];
+                        if let Some(&k) = at.get(&j) {
+                            pts.push(surface[k].position.coords);
+                        }
+                    }
+                }
+            }
+            if pts.len() < 6 {
+                return None;
+            }
+            let mean = pts.iter().sum::<crate::math::Vec3>() / pts.len() as f64;
+            let cov = pts
+                .iter()
+                .map(|p| (p - mean) * (p - mean).transpose())
+                .sum::<nalgebra::Matrix3<f64>>();
+            let eig = nalgebra::SymmetricEigen::new(cov);
+            let (i, _) = eig
+                .eigenvalues
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))?;
+            let n = eig.eigenvectors.column(i).into_owned();
+            Some(if n.dot(&v.normal) < 0.0 { -n } else { n })
+        })
+        .collect();
+    for (v, n) in surface.iter_mut().zip(fitted) {
+        if let Some(n) = n.and_then(|n| n.try_normalize(1e-9)) {
+            v.normal = n;
+        }
     }
 }
 
