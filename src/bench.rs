@@ -102,6 +102,8 @@ struct Samples {
     sparse: Vec<f64>,
     patch_vote: Vec<f64>,
     thin_fill: Vec<f64>,
+    /// Silhouettes, carving and the visual hull, ms.
+    silhouette: Vec<f64>,
     observe: Vec<f64>,
     obs_plan: Vec<f64>,
     obs_capture: Vec<f64>,
@@ -226,6 +228,9 @@ fn object_samples(sc: &crate::scene::Scene, s: &mut Samples) -> Result<(), Bench
         s.patch_vote.push(d.report.patch_ms + d.report.vote_ms);
         s.thin_fill
             .push(d.report.thin_ms + d.report.fill_ms + d.report.hierarchy_ms);
+    }
+    if let Some(sil) = &run.silhouettes {
+        s.silhouette.push(sil.ms);
     }
     // The target is for models of 800-1500 surface voxels: the 5 mm oracle
     // models (949-2271 voxels); the 3 mm ones (2663-6893) are reported
@@ -359,6 +364,14 @@ fn rows(s: Samples) -> Vec<BenchRow> {
             Some(50.0),
             None,
             "paper 5.1, 4.2, 5.2",
+        ),
+        row(
+            "silhouettes + occupancy + hull",
+            "ms",
+            s.silhouette,
+            None,
+            None,
+            "all stations: background learnt, every 2nd frame segmented and carved, hull",
         ),
         row(
             "model surface voxels, 5 mm",
