@@ -102,6 +102,9 @@ pub struct Station {
     /// RMS distance of its reconstructed camera centres from the arm's own
     /// FK camera centres, mm, see [`fk_consistency_mm`].
     pub fk_rms_mm: Option<f64>,
+    /// The surface voxels of the hull it was expected to see from a new
+    /// direction, when next-best view chose it.
+    pub nbv_gain: Option<usize>,
 }
 
 /// What perception made of the object (no truth in it).
@@ -181,6 +184,8 @@ pub fn perceive(
             robot,
             task,
             opts,
+            &observation,
+            model.status == ReconStatus::Ok,
             start,
             centre,
             &mut stations,
@@ -206,12 +211,7 @@ pub fn perceive(
     };
     let sil = (opts.silhouette.enabled && column.support_z.is_finite())
         .then(|| {
-            let own: Vec<(&image::RgbImage, Iso3)> = observation
-                .captures
-                .iter()
-                .chain(stations.iter().flat_map(|s| &s.observation.captures))
-                .filter_map(|c| Some((&c.image.rgb, own_camera_pose(&model_r, c)?)))
-                .collect();
+            let own = own_frames(&model_r, &observation, &stations);
             let k = observation.captures.first()?.image.intrinsics;
             let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
             silhouettes(
@@ -284,24 +284,38 @@ fn centre_above(model: &SparseModel, support_z: Option<f64>) -> Option<[f64; 2]>
 }
 
 /// The further stations: stow the arm, drive, observe and reconstruct
-/// again at each. Returns (observation s, perception s).
+/// again at each: the fixed ones of [`ObservationConfig::station_poses`],
+/// or each chosen by [`next_best_stations`] (see
+/// [`ObservationConfig::station_choice`]; `first_tracked`: the first
+/// station's sparse model is Ok).
+/// Returns (observation s, perception s).
+#[allow(clippy::too_many_arguments)]
 fn further_stations(
     robot: &mut dyn Robot,
     task: &Task,
     opts: &ReconOptions,
+    first: &Observation,
+    first_tracked: bool,
     start: Pose2,
     centre: [f64; 2],
     stations: &mut Vec<Station>,
     failures: &mut Vec<String>,
 ) -> (f64, f64) {
+    use crate::planning::observe::StationChoice;
+    let nbv = match opts.observation.station_choice {
+        StationChoice::Fixed => false,
+        StationChoice::NextBestView => true,
+        StationChoice::Auto => !first_tracked,
+    };
+    if nbv {
+        return next_best_stations(robot, task, opts, first, start, centre, stations, failures);
+    }
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let map = task.base_map();
     let free = |x: f64, y: f64| {
         map.cell_of(x, y)
             .is_some_and(|(i, j)| !map.is_occupied(i, j))
     };
-    let model_r = robot.model().clone();
-    let half = opts.window_half();
     for (k, goal) in opts
         .observation
         .station_poses(start, centre, &free)
@@ -312,58 +326,198 @@ fn further_stations(
         let Some(goal) = goal else {
             failures.push(format!(
                 "station {k}: no free place for the base within {:.0} mm behind its pose {:+.0} deg about the object",
-                crate::planning::observe::STATION_BACKOFF_M * 1e3,
+                opts.observation.station_backoff_m * 1e3,
                 opts.observation.station_azimuth_deg(k)
             ));
             continue;
         };
-        let t = Instant::now();
-        let sim_t0 = robot.time_s();
-        let q = robot.current_joint_positions();
-        let home = model_r.home();
-        let drove = crate::planning::motion::stow(robot, &q, &home)
-            .map_err(crate::planning::drive::DriveError::from)
-            .and_then(|_| {
-                crate::planning::drive::drive_to(robot, &map, goal, &Default::default()).map(|_| ())
-            });
-        if let Err(e) = drove {
-            failures.push(format!("station {k}: drive: {e}"));
-            observe_s += t.elapsed().as_secs_f64();
-            continue;
+        match visit_station(robot, task, opts, goal, &mut observe_s, &mut perception_s) {
+            Ok(st) => stations.push(st),
+            Err(e) => failures.push(format!("station {k}: {e}")),
         }
-        let drive_sim_s = robot.time_s() - sim_t0;
-        let obs = observe(
-            robot,
-            task.target_hint_xy,
-            &task.map.furniture,
-            &opts.observation,
-        );
-        observe_s += t.elapsed().as_secs_f64();
-        let obs = match obs {
-            Ok(o) => o,
-            Err(e) => {
-                failures.push(format!("station {k}: {e}"));
-                continue;
-            }
-        };
-        let t = Instant::now();
-        let tracked = track_observation(&obs, &model_r, &opts.klt, half);
-        let Some(input) = input_from_observation(&obs, &model_r, &tracked.tracker.tracks) else {
-            failures.push(format!("station {k}: observe: no frames captured"));
-            continue;
-        };
-        let m = reconstruct(&input, &opts.reconstruct);
-        let fk_rms_mm = fk_consistency_mm(&m, &input.own_cams);
-        perception_s += t.elapsed().as_secs_f64();
-        stations.push(Station {
-            goal,
-            observation: obs,
-            tracked,
-            model: m,
-            merged_from: None,
-            drive_sim_s,
-            fk_rms_mm,
+    }
+    (observe_s, perception_s)
+}
+
+/// Stows the arm, drives to `goal`, observes and reconstructs there; the
+/// wall times are added to `observe_s` and `perception_s`. Errors say
+/// which stage failed (`drive: ...`, `observe: ...`).
+fn visit_station(
+    robot: &mut dyn Robot,
+    task: &Task,
+    opts: &ReconOptions,
+    goal: Pose2,
+    observe_s: &mut f64,
+    perception_s: &mut f64,
+) -> Result<Station, String> {
+    let map = task.base_map();
+    let model_r = robot.model().clone();
+    let t = Instant::now();
+    let sim_t0 = robot.time_s();
+    let q = robot.current_joint_positions();
+    let home = model_r.home();
+    let drove = crate::planning::motion::stow(robot, &q, &home)
+        .map_err(crate::planning::drive::DriveError::from)
+        .and_then(|_| {
+            crate::planning::drive::drive_to(robot, &map, goal, &Default::default()).map(|_| ())
         });
+    if let Err(e) = drove {
+        *observe_s += t.elapsed().as_secs_f64();
+        return Err(format!("drive: {e}"));
+    }
+    let drive_sim_s = robot.time_s() - sim_t0;
+    let obs = observe(
+        robot,
+        task.target_hint_xy,
+        &task.map.furniture,
+        &opts.observation,
+    );
+    *observe_s += t.elapsed().as_secs_f64();
+    let obs = obs.map_err(|e| e.to_string())?;
+    let t = Instant::now();
+    let tracked = track_observation(&obs, &model_r, &opts.klt, opts.window_half());
+    let Some(input) = input_from_observation(&obs, &model_r, &tracked.tracker.tracks) else {
+        return Err("observe: no frames captured".into());
+    };
+    let m = reconstruct(&input, &opts.reconstruct);
+    let fk_rms_mm = fk_consistency_mm(&m, &input.own_cams);
+    *perception_s += t.elapsed().as_secs_f64();
+    Ok(Station {
+        goal,
+        observation: obs,
+        tracked,
+        model: m,
+        merged_from: None,
+        drive_sim_s,
+        fk_rms_mm,
+        nbv_gain: None,
+    })
+}
+
+/// The colour frames of `first` and `stations` with the robot's own FK
+/// camera poses.
+fn own_frames<'a>(
+    model: &crate::robot::RobotModel,
+    first: &'a Observation,
+    stations: &'a [Station],
+) -> Vec<(&'a image::RgbImage, Iso3)> {
+    first
+        .captures
+        .iter()
+        .chain(stations.iter().flat_map(|s| &s.observation.captures))
+        .filter_map(|c| Some((&c.image.rgb, own_camera_pose(model, c)?)))
+        .collect()
+}
+
+/// Further stations by next-best view ([`crate::planning::next_view`]):
+/// before each, the visual hull of every frame so far is carved and the
+/// candidate that would see most of its surface from a new direction is
+/// visited; a candidate that cannot be driven to or observed from is
+/// dropped and the next best tried. Stops at the `stations` budget, when
+/// no candidate is left, or when the best gain is under `nbv_min_gain` of
+/// the hull's surface. Returns (observation s, perception s).
+#[allow(clippy::too_many_arguments)]
+fn next_best_stations(
+    robot: &mut dyn Robot,
+    task: &Task,
+    opts: &ReconOptions,
+    first: &Observation,
+    start: Pose2,
+    centre: [f64; 2],
+    stations: &mut Vec<Station>,
+    failures: &mut Vec<String>,
+) -> (f64, f64) {
+    use crate::planning::next_view::{candidates, view_gain};
+    let (mut observe_s, mut perception_s) = (0.0, 0.0);
+    let cfg = &opts.observation;
+    let map = task.base_map();
+    let free = |x: f64, y: f64| {
+        map.cell_of(x, y)
+            .is_some_and(|(i, j)| !map.is_occupied(i, j))
+    };
+    let mut cands = candidates(start, centre, cfg.nbv_step_deg, cfg.nbv_backoff_m, &free);
+    let (Some(k), Some(support_z)) = (
+        first.captures.first().map(|c| c.image.intrinsics),
+        task.support_height(),
+    ) else {
+        return (observe_s, perception_s);
+    };
+    let column = TargetColumn {
+        centre_xy: centre,
+        support_z,
+    };
+    let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
+    let scan_z = first.plan.target.z - cfg.aim_height_m;
+    let model_r = robot.model().clone();
+    while 1 + stations.len() < cfg.stations && !cands.is_empty() {
+        let t = Instant::now();
+        let frames = own_frames(&model_r, first, stations);
+        let hull = silhouettes(
+            &frames,
+            &k,
+            &column,
+            &classes,
+            opts.dense.voxel_m,
+            opts.dense.hierarchy,
+            &opts.silhouette,
+        )
+        .and_then(|s| s.hull);
+        let seen_from: Vec<crate::math::Point3> = frames
+            .iter()
+            .step_by(4)
+            .map(|(_, w)| crate::math::Point3::from(w.translation.vector))
+            .collect();
+        let Some(hull) = hull else {
+            failures.push("next-best view: no visual hull to choose by".into());
+            break;
+        };
+        // Each candidate's views as the arm would reach them there (IK at
+        // every 8th view, the rest interpolated): a candidate the arm
+        // cannot observe from gains nothing.
+        let coarse = ObservationConfig {
+            plan_stride: 8,
+            ..*cfg
+        };
+        let home = model_r.home();
+        let gains: Vec<usize> = cands
+            .iter()
+            .map(|c| {
+                let Ok(plan) = crate::planning::observe::plan_observation(
+                    &model_r, c.base, &home, centre, scan_z, &coarse,
+                ) else {
+                    return 0;
+                };
+                let cams: Vec<Iso3> = plan
+                    .views
+                    .iter()
+                    .step_by(4)
+                    .map(|v| v.world_from_cam)
+                    .collect();
+                view_gain(&hull, &seen_from, &cams, &k, 75.0, 30.0)
+            })
+            .collect();
+        perception_s += t.elapsed().as_secs_f64();
+        let Some((best, &gain)) = gains
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))
+        else {
+            break;
+        };
+        if (gain as f64) < cfg.nbv_min_gain * hull.surface.len() as f64 {
+            break;
+        }
+        let c = cands.remove(best);
+        match visit_station(robot, task, opts, c.base, &mut observe_s, &mut perception_s) {
+            Ok(mut st) => {
+                st.nbv_gain = Some(gain);
+                stations.push(st);
+            }
+            Err(e) => failures.push(format!(
+                "station at {:+.0} deg (next-best view): {e}",
+                c.azimuth_deg
+            )),
+        }
     }
     (observe_s, perception_s)
 }

@@ -254,6 +254,15 @@ struct ReconstructArgs {
     /// `observation.station_step_deg`, 24).
     #[arg(long)]
     station_step_deg: Option<f64>,
+    /// How far a blocked station may back off from the object, m
+    /// (default 0.12).
+    #[arg(long)]
+    station_backoff_m: Option<f64>,
+    /// How the further stations are chosen: `fixed`, `next_best_view`, or
+    /// `auto` (next-best view when the first station's tracks fail; the
+    /// scene's `observation.station_choice`, default auto).
+    #[arg(long)]
+    station_choice: Option<String>,
     /// Skip the final global bundle adjustment.
     #[arg(long)]
     no_global_ba: bool,
@@ -751,6 +760,8 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
         frames,
         stations,
         station_step_deg,
+        station_backoff_m,
+        station_choice,
         no_global_ba,
         no_images,
         sparse_only,
@@ -795,6 +806,23 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
                 anyhow::bail!("--stations: must be between 1 and 8, got {n}");
             }
             opts.observation.stations = n;
+        }
+        if let Some(c) = &station_choice {
+            use graspbed::planning::observe::StationChoice;
+            opts.observation.station_choice = match c.as_str() {
+                "fixed" => StationChoice::Fixed,
+                "next_best_view" => StationChoice::NextBestView,
+                "auto" => StationChoice::Auto,
+                other => anyhow::bail!(
+                    "--station-choice: must be fixed, next_best_view or auto, got {other}"
+                ),
+            };
+        }
+        if let Some(b) = station_backoff_m {
+            if !(b.is_finite() && (0.0..=1.0).contains(&b)) {
+                anyhow::bail!("--station-backoff-m: must be in [0, 1] m, got {b}");
+            }
+            opts.observation.station_backoff_m = b;
         }
         if let Some(d) = station_step_deg {
             if !(d.is_finite() && d > 0.0 && d <= 90.0) {

@@ -434,6 +434,7 @@ impl ReconRun {
                             .first()
                             .map(|c| [c.odometry.x, c.odometry.y, c.odometry.yaw]),
                         drive_sim_s: s.drive_sim_s,
+                        nbv_gain: s.nbv_gain,
                     }
                 })
                 .collect(),

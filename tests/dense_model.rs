@@ -262,3 +262,43 @@ fn registering_the_stations_takes_back_odometry_slip() {
         .unwrap()
         .is_empty());
 }
+
+#[test]
+fn next_best_views_tighten_the_visual_hull_of_a_texture_less_box() {
+    // The same texture-less box observed from the fixed stations (all on
+    // the robot's side of the table) and from stations chosen by
+    // next-best view round the table.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = common::textureless_box_scene(dir.path());
+    let fixed = reconstruct_line(&scene, dir.path(), &["--station-choice", "fixed"]);
+    let nbv = reconstruct_line(&scene, dir.path(), &["--station-choice", "next_best_view"]);
+    for s in [&fixed, &nbv] {
+        assert_eq!(s["model_source"], "silhouette_hull", "{s}");
+    }
+    // The chosen stations say what they were expected to see.
+    let details = nbv["station_details"].as_array().unwrap();
+    assert!(!details.is_empty(), "{nbv}");
+    assert!(
+        details.iter().all(|d| d["nbv_gain"].as_u64().unwrap() > 0),
+        "{nbv}"
+    );
+    assert!(fixed["station_details"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|d| d["nbv_gain"].is_null()));
+    let f = |s: &serde_json::Value, k: &str| s[k].as_f64().unwrap();
+    assert!(
+        f(&nbv, "accuracy_mm") < 0.7 * f(&fixed, "accuracy_mm"),
+        "mean error {} mm with next-best views, {} mm fixed",
+        f(&nbv, "accuracy_mm"),
+        f(&fixed, "accuracy_mm")
+    );
+    assert!(
+        f(&nbv, "solid_cm3") < f(&fixed, "solid_cm3"),
+        "{} cm3 against {} cm3 (true {})",
+        f(&nbv, "solid_cm3"),
+        f(&fixed, "solid_cm3"),
+        f(&nbv, "true_cm3")
+    );
+}

@@ -61,8 +61,14 @@ fn a_texture_less_object_is_planned_on_its_visual_hull() {
             .contains("too_few_features"),
         "{o}"
     );
-    // Every station observed, the grid carved with all three states.
-    assert_eq!(r["stations"], 3, "{o}");
+    // The further stations chosen by next-best view (the tracks failed),
+    // the grid carved with all three states.
+    let details = r["station_details"].as_array().unwrap();
+    assert!(!details.is_empty(), "{o}");
+    assert!(
+        details.iter().all(|d| d["nbv_gain"].as_u64().is_some()),
+        "{o}"
+    );
     for k in ["occupancy_free", "occupancy_occupied", "occupancy_unknown"] {
         assert!(r[k].as_u64().unwrap() > 0, "{k}: {o}");
     }

@@ -251,6 +251,9 @@ pub struct StationSummary {
     pub end: Option<[f64; 3]>,
     /// Simulated time driving there, s.
     pub drive_sim_s: f64,
+    /// The hull's surface voxels next-best view expected it to see from a
+    /// new direction (None: a fixed station).
+    pub nbv_gain: Option<usize>,
 }
 
 impl std::fmt::Display for ReconSummary {

@@ -43,10 +43,18 @@ pub struct SilhouetteConfig {
     /// levels a bin).
     pub colour_bins: u32,
     /// Rays passing nearer than this to the target's vertical axis are not
-    /// learnt as background, m. Default 0.15 (hand-size objects are at
-    /// most 0.3 m across).
+    /// learnt as background, m. Default 0.13: every bundled and generated
+    /// object lies within 0.10 m of its centre (and pose jitter moves it
+    /// 0.02 m). The wrist camera must stay outside the column: a ray from
+    /// inside it always passes near the axis, so nothing the camera sees
+    /// from there is learnt (measured: at 0.15 m and 0.3 m the light floor
+    /// squares seen from the side stations were never learnt and became
+    /// object).
     pub exclusion_radius_m: f64,
-    /// Height of that excluded column above the support, m. Default 0.3.
+    /// Height of that excluded column above the support, m. Default 0.2
+    /// (the tallest bundled object is 0.12 m; the camera, 0.22 m from the
+    /// aim point 0.03 m above the support, is above 0.2 m wherever it is
+    /// within 0.13 m of the axis).
     pub column_height_m: f64,
     /// Learn from every this-many-th pixel in x and y. Default 4.
     pub sample_stride: u32,
@@ -82,8 +90,8 @@ impl Default for SilhouetteConfig {
             enabled: true,
             hull_fallback: true,
             colour_bins: 32,
-            exclusion_radius_m: 0.15,
-            column_height_m: 0.3,
+            exclusion_radius_m: 0.13,
+            column_height_m: 0.2,
             sample_stride: 4,
             min_bin_share: 1e-4,
             max_hole_px: 400,

@@ -7,6 +7,7 @@ pub mod deliver;
 pub mod drive;
 pub mod grasp_plan;
 pub mod motion;
+pub mod next_view;
 pub mod observe;
 
 use crate::math::{Iso3, Vec3};

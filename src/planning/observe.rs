@@ -64,6 +64,31 @@ pub struct ObservationConfig {
     /// (a 0.4 m square base, 0.45 m from the object) stands in the table,
     /// backs off and sees the far faces only at grazing angles.
     pub station_step_deg: f64,
+    /// How much farther from the object than the first station a station
+    /// may stand when its turned pose is blocked by furniture, m. Default
+    /// 0.12.
+    pub station_backoff_m: f64,
+    /// How the further stations are chosen: `fixed` (0, +-`station_step_deg`,
+    /// ...), `next_best_view` (each chosen by
+    /// [`crate::planning::next_view`] among stations all round the object;
+    /// `stations` is then the budget) or `auto` (next-best view when the
+    /// first station's tracks failed, as on a texture-less object, else
+    /// fixed). Default `auto`: measured on the generated box_07, next-best
+    /// view tightens the texture-less variant's hull (mean error 8.0 to
+    /// 2.9 mm) but the textured variant's far stations do not
+    /// reconstruct from their tracks (completeness 42.7 %, against 78.8 %
+    /// from the fixed stations, all three merged).
+    pub station_choice: StationChoice,
+    /// Azimuth between the next-best-view candidates, degrees. Default 30.
+    pub nbv_step_deg: f64,
+    /// How far a next-best-view candidate may back off from the object
+    /// where furniture is in the way, m. Default 0.4 (the bundled base
+    /// beside the bundled table stands 0.7 m from the object and still
+    /// reaches every view).
+    pub nbv_backoff_m: f64,
+    /// Stop when the best candidate would see fewer than this fraction of
+    /// the model's surface voxels from a new direction. Default 0.05.
+    pub nbv_min_gain: f64,
 }
 
 impl Default for ObservationConfig {
@@ -79,12 +104,29 @@ impl Default for ObservationConfig {
             plan_stride: 1,
             stations: 3,
             station_step_deg: 24.0,
+            station_backoff_m: STATION_BACKOFF_M,
+            station_choice: StationChoice::Auto,
+            nbv_step_deg: 30.0,
+            nbv_backoff_m: 0.4,
+            nbv_min_gain: 0.05,
         }
     }
 }
 
-/// How much farther from the object than the first station a station may
-/// stand when its turned pose is blocked by furniture, m.
+/// How the further observation stations are chosen
+/// ([`ObservationConfig::station_choice`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StationChoice {
+    /// Fixed turns of `station_step_deg` about the object.
+    Fixed,
+    /// Next-best view, always.
+    NextBestView,
+    /// Next-best view when the first station's tracks failed.
+    Auto,
+}
+
+/// The default of [`ObservationConfig::station_backoff_m`], m.
 pub const STATION_BACKOFF_M: f64 = 0.12;
 
 impl ObservationConfig {
@@ -100,7 +142,7 @@ impl ObservationConfig {
     /// times `station_step_deg`, so that each sees the object as the first
     /// does, from another side. A turned pose where `free(x, y)` is false
     /// (the base would stand in furniture) backs away from the centre along
-    /// its bearing, 5 mm at a time, up to [`STATION_BACKOFF_M`]; None where
+    /// its bearing, 5 mm at a time, up to `station_backoff_m`; None where
     /// that finds no free place. The first station is `base` itself.
     pub fn station_poses(
         &self,
@@ -118,7 +160,7 @@ impl ObservationConfig {
                 let a = self.station_azimuth_deg(k).to_radians();
                 let (s, c) = a.sin_cos();
                 let (ux, uy) = ((c * dx - s * dy) / d0, (s * dx + c * dy) / d0);
-                (0..=(STATION_BACKOFF_M / 0.005).round() as usize)
+                (0..=(self.station_backoff_m.max(0.0) / 0.005).round() as usize)
                     .map(|i| d0 + 0.005 * i as f64)
                     .map(|d| Pose2 {
                         x: centre_xy[0] + ux * d,

@@ -427,6 +427,23 @@ fn observation(
             format!("must be in (0, 90] deg, got {}", o.station_step_deg),
         ));
     }
+    for (field, v, lo, hi) in [
+        ("observation.nbv_step_deg", o.nbv_step_deg, 5.0, 180.0),
+        ("observation.nbv_backoff_m", o.nbv_backoff_m, 0.0, 1.0),
+        ("observation.nbv_min_gain", o.nbv_min_gain, 0.0, 1.0),
+    ] {
+        cx.finite(field, &[v])?;
+        if !(lo..=hi).contains(&v) {
+            return Err(cx.invalid(field, format!("must be in [{lo}, {hi}], got {v}")));
+        }
+    }
+    cx.finite("observation.station_backoff_m", &[o.station_backoff_m])?;
+    if !(0.0..=1.0).contains(&o.station_backoff_m) {
+        return Err(cx.invalid(
+            "observation.station_backoff_m",
+            format!("must be in [0, 1] m, got {}", o.station_backoff_m),
+        ));
+    }
     Ok(*o)
 }
 

@@ -1,0 +1,185 @@
+//! The next observation station (paper 6.2: "plan next camera
+//! viewpoint"), chosen by how much of the current model's surface it would
+//! see from a new direction.
+//!
+//! Candidates are base poses on the circle of the first station about the
+//! object, every `nbv_step_deg` of azimuth (backed off along their bearing
+//! up to `nbv_backoff_m` where furniture of the known map is in the way).
+//! Each candidate's camera poses are the nominal observation path from
+//! there ([`crate::planning::observe::camera_path`], no IK). Its gain
+//! ([`view_gain`]) counts the model's surface voxels that some camera of
+//! the candidate sees face-on (within `facing` of the normal, inside the
+//! frame) from a direction more than `novelty_deg` away from every camera
+//! that has already looked at the voxel. This is a surface-coverage form
+//! of the volumetric information gain of Isler, Sabzevari, Delmerico and
+//! Scaramuzza (ICRA 2016): on a visual hull the voxels no camera has
+//! looked at from near their normal are where the hull stands out of the
+//! object (a box's far faces and the roof over its top).
+//!
+//! Reads the robot's own model of the object, the known map and the
+//! robot's pose: no truth.
+
+use crate::math::{Intrinsics, Iso3, Point3, Pose2, Vec3};
+use crate::model::VoxelModel;
+
+/// One candidate station.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StationCandidate {
+    /// Its azimuth about the object from the first station, degrees.
+    pub azimuth_deg: f64,
+    /// The base pose (facing the object as the first station does).
+    pub base: Pose2,
+}
+
+/// The candidate stations about `centre_xy` (world x, y, m) turned from
+/// `first` by every multiple of `step_deg` (0 excluded), each backed off
+/// from the centre along its bearing 5 mm at a time up to `backoff_m`
+/// until `free(x, y)`; those that find no free place are left out.
+pub fn candidates(
+    first: Pose2,
+    centre_xy: [f64; 2],
+    step_deg: f64,
+    backoff_m: f64,
+    free: &dyn Fn(f64, f64) -> bool,
+) -> Vec<StationCandidate> {
+    let (dx, dy) = (first.x - centre_xy[0], first.y - centre_xy[1]);
+    let d0 = dx.hypot(dy).max(1e-9);
+    let n = (360.0 / step_deg.max(1.0)).round().max(1.0) as usize;
+    (1..n)
+        .filter_map(|k| {
+            let az = k as f64 * 360.0 / n as f64;
+            let az = if az > 180.0 { az - 360.0 } else { az };
+            let (s, c) = az.to_radians().sin_cos();
+            let (ux, uy) = ((c * dx - s * dy) / d0, (s * dx + c * dy) / d0);
+            (0..=(backoff_m.max(0.0) / 0.005).round() as usize)
+                .map(|i| d0 + 0.005 * i as f64)
+                .map(|d| Pose2 {
+                    x: centre_xy[0] + ux * d,
+                    y: centre_xy[1] + uy * d,
+                    yaw: crate::math::wrap_angle(first.yaw + az.to_radians()),
+                })
+                .find(|p| free(p.x, p.y))
+                .map(|base| StationCandidate {
+                    azimuth_deg: az,
+                    base,
+                })
+        })
+        .collect()
+}
+
+/// How many of `model`'s surface voxels a camera of `cams`
+/// (`world_from_cam`, intrinsics `k`) sees inside its frame with the
+/// voxel's normal within `facing_deg` of the ray to it, from a direction
+/// more than `novelty_deg` away from every centre in `seen_from` (the
+/// cameras that already looked; world frame, m). See the module doc.
+pub fn view_gain(
+    model: &VoxelModel,
+    seen_from: &[Point3],
+    cams: &[Iso3],
+    k: &Intrinsics,
+    facing_deg: f64,
+    novelty_deg: f64,
+) -> usize {
+    let cos_facing = facing_deg.to_radians().cos();
+    let cos_novel = novelty_deg.to_radians().cos();
+    let views: Vec<(Iso3, Point3)> = cams
+        .iter()
+        .map(|w| (w.inverse(), Point3::from(w.translation.vector)))
+        .collect();
+    model
+        .surface
+        .iter()
+        .filter(|v| {
+            views.iter().any(|(cam_from_world, c)| {
+                let to: Vec3 = (c - v.position).normalize();
+                if to.dot(&v.normal) < cos_facing {
+                    return false;
+                }
+                let q = cam_from_world * v.position;
+                if !k.project(&q).is_some_and(|uv| k.contains(uv)) {
+                    return false;
+                }
+                seen_from
+                    .iter()
+                    .all(|s| (s - v.position).normalize().dot(&to) < cos_novel)
+            })
+        })
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::SurfaceVoxel;
+
+    /// A model of two walls facing +x and -x at x = +-0.03 about (0.5, 0),
+    /// 0.7 m high.
+    fn walls() -> VoxelModel {
+        let mut surface = Vec::new();
+        for (i, sx) in [-1.0f64, 1.0].into_iter().enumerate() {
+            for j in 0..10 {
+                for kz in 0..10 {
+                    surface.push(SurfaceVoxel {
+                        index: [i as i32, j, kz],
+                        position: Point3::new(
+                            0.5 + 0.03 * sx,
+                            -0.015 + 0.003 * j as f64,
+                            0.7 + 0.003 * kz as f64,
+                        ),
+                        normal: Vec3::new(sx, 0.0, 0.0),
+                    });
+                }
+            }
+        }
+        VoxelModel {
+            voxel_m: 0.003,
+            origin: Point3::origin(),
+            surface,
+            solid: Vec::new(),
+            level_b: Vec::new(),
+            level_c: Vec::new(),
+            hierarchy: Default::default(),
+            hierarchy_offsets: [[0; 3]; 2],
+            support_z: Some(0.7),
+        }
+    }
+
+    #[test]
+    fn a_view_from_the_unseen_side_gains_its_faces_and_a_repeat_gains_nothing() {
+        let k = Intrinsics::default();
+        let target = Point3::new(0.5, 0.0, 0.71);
+        let front = crate::math::look_at(Point3::new(0.25, 0.0, 0.8), target, Vec3::z());
+        let back = crate::math::look_at(Point3::new(0.75, 0.0, 0.8), target, Vec3::z());
+        let m = walls();
+        let seen = [Point3::from(front.translation.vector)];
+        // From the front: the -x wall (100 voxels) is new before any look,
+        // and nothing is new after the same look.
+        assert_eq!(view_gain(&m, &[], &[front], &k, 75.0, 30.0), 100);
+        assert_eq!(view_gain(&m, &seen, &[front], &k, 75.0, 30.0), 0);
+        // From behind: the +x wall, never looked at from its side.
+        assert_eq!(view_gain(&m, &seen, &[back], &k, 75.0, 30.0), 100);
+    }
+
+    #[test]
+    fn candidates_circle_the_object_and_back_off_from_furniture() {
+        let first = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        // A table over x in [0.3, 0.8], |y| < 0.4, as the base sees it.
+        let free = |x: f64, y: f64| !((0.3..0.8).contains(&x) && y.abs() < 0.4);
+        let c = candidates(first, [0.5, 0.0], 90.0, 0.2, &free);
+        let az: Vec<f64> = c.iter().map(|c| c.azimuth_deg).collect();
+        assert_eq!(az, vec![90.0, 180.0, -90.0]);
+        // +90 deg stands at y = -0.5 (0.5 from the centre: free); the far
+        // side at x = 1.0; each faces the object.
+        assert!((c[0].base.x - 0.5).abs() < 1e-9 && (c[0].base.y + 0.5).abs() < 1e-9);
+        assert!((c[1].base.x - 1.0).abs() < 1e-9 && c[1].base.y.abs() < 1e-9);
+        assert!((crate::math::wrap_angle(c[1].base.yaw - std::f64::consts::PI)).abs() < 1e-9);
+        // Without room to back off, the far side finds no place.
+        let tight = |x: f64, y: f64| !((0.3..1.25).contains(&x) && y.abs() < 0.4);
+        let c = candidates(first, [0.5, 0.0], 90.0, 0.2, &tight);
+        assert_eq!(c.len(), 2);
+    }
+}
