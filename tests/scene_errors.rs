@@ -252,10 +252,25 @@ fn a_bad_observation_path_names_its_field() {
             "station_step_deg = nan",
             "finite",
         ),
+        ("observation.nbv_step_deg", "nbv_step_deg = 1.0", "[5, 180]"),
+        ("observation.nbv_min_gain", "nbv_min_gain = nan", "finite"),
+        (
+            "observation.station_backoff_m",
+            "station_backoff_m = -0.1",
+            "[0, 1]",
+        ),
     ] {
         let e = err_of(&format!("{obj}\n[observation]\n{line}\n"));
         assert!(e.contains(field) && e.contains(why), "{line}: {e}");
     }
+    // A station choice that is not one: the line, and the choices.
+    let e = err_of(&format!(
+        "{obj}\n[observation]\nstation_choice = \"sometimes\"\n"
+    ));
+    assert!(
+        e.contains("line ") && e.contains("`sometimes`") && e.contains("`next_best_view`"),
+        "{e}"
+    );
     let e = err_of(&format!("{obj}\n[observation]\nframe = 40\n"));
     assert!(e.contains("unknown field") && e.contains("frame"), "{e}");
     // A valid one is what the scene holds.
