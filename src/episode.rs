@@ -308,7 +308,11 @@ fn further_stations(
         StationChoice::Auto => !first_tracked,
     };
     if nbv {
-        return next_best_stations(robot, task, opts, first, start, centre, stations, failures);
+        if let Some(times) =
+            next_best_stations(robot, task, opts, first, start, centre, stations, failures)
+        {
+            return times;
+        }
     }
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let map = task.base_map();
@@ -415,7 +419,9 @@ fn own_frames<'a>(
 /// visited; a candidate that cannot be driven to or observed from is
 /// dropped and the next best tried. Stops at the `stations` budget, when
 /// no candidate is left, or when the best gain is under `nbv_min_gain` of
-/// the hull's surface. Returns (observation s, perception s).
+/// the hull's surface. Returns (observation s, perception s); None when
+/// the first station's frames give no hull to choose by (the fixed
+/// stations are then observed instead).
 #[allow(clippy::too_many_arguments)]
 fn next_best_stations(
     robot: &mut dyn Robot,
@@ -426,7 +432,7 @@ fn next_best_stations(
     centre: [f64; 2],
     stations: &mut Vec<Station>,
     failures: &mut Vec<String>,
-) -> (f64, f64) {
+) -> Option<(f64, f64)> {
     use crate::planning::next_view::{candidates, view_gain};
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let cfg = &opts.observation;
@@ -440,7 +446,7 @@ fn next_best_stations(
         first.captures.first().map(|c| c.image.intrinsics),
         task.support_height(),
     ) else {
-        return (observe_s, perception_s);
+        return None;
     };
     let column = TargetColumn {
         centre_xy: centre,
@@ -468,6 +474,9 @@ fn next_best_stations(
             .map(|(_, w)| crate::math::Point3::from(w.translation.vector))
             .collect();
         let Some(hull) = hull else {
+            if stations.is_empty() {
+                return None;
+            }
             failures.push("next-best view: no visual hull to choose by".into());
             break;
         };
@@ -519,7 +528,7 @@ fn next_best_stations(
             )),
         }
     }
-    (observe_s, perception_s)
+    Some((observe_s, perception_s))
 }
 
 /// The dense stage over the first station's sequence and every further
