@@ -898,6 +898,18 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
                         img.save(&p)
                             .with_context(|| format!("writing {}", p.display()))?;
                     }
+                    if let Some(img) = graspbed::reconstruction::render_observation_image(
+                        &sc,
+                        &mut cam.renderer,
+                        &cam.world,
+                        &run,
+                    )
+                    .map_err(|e| anyhow::anyhow!("rendering the observation: {e}"))?
+                    {
+                        let p = dir.join("observation.png");
+                        img.save(&p)
+                            .with_context(|| format!("writing {}", p.display()))?;
+                    }
                 }
                 // A scene reconstructed when it has the model asked for:
                 // the sparse one, or a dense one (photometric or hull).

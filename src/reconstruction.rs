@@ -604,6 +604,102 @@ pub fn render_model_image(
     .map(Some)
 }
 
+/// The report's view of the observation: the planner's model (seen surface
+/// orange, closure grey), the occupancy grid's unknown cells within 3 cm
+/// of it (translucent grey, every other one) and each station's camera path as the robot's own
+/// forward kinematics gives it (one colour per station, a dot every 8th
+/// frame), from above and behind the first station. None without a model.
+pub fn render_observation_image(
+    scene: &Scene,
+    renderer: &mut Renderer,
+    world: &crate::render::WorldAssets,
+    run: &ReconRun,
+) -> Result<Option<image::RgbImage>, crate::render::RenderError> {
+    use crate::math::{Point3, Vec3};
+    let Some(d) = run.dense.as_ref().filter(|d| d.status == DenseStatus::Ok) else {
+        return Ok(None);
+    };
+    let m = &d.model;
+    let n = m.surface.len().max(1) as f64;
+    let centre = Point3::from(m.surface.iter().map(|v| v.position.coords).sum::<Vec3>() / n);
+    let robot = &scene.robot.model;
+    let paths: Vec<Vec<Point3>> = std::iter::once(&run.observation)
+        .chain(run.stations.iter().map(|s| &s.station.observation))
+        .map(|o| {
+            o.captures
+                .iter()
+                .filter_map(|c| crate::perception::reconstruct::own_camera_pose(robot, c))
+                .map(|w| Point3::from(w.translation.vector))
+                .collect()
+        })
+        .collect();
+    let b = scene.robot.base_start;
+    let towards = Vec3::new(b.x - centre.x, b.y - centre.y, 0.0)
+        .try_normalize(1e-9)
+        .unwrap_or(-Vec3::x());
+    let eye = centre + towards * 0.55 + Vec3::new(0.0, 0.0, 0.75);
+    let view =
+        crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), scene.render.intrinsics, 0.02);
+    let mut ov = crate::render::overlay::Overlay::new();
+    let k = d.observed_surface.min(m.surface.len());
+    let pos = |s: &[crate::model::SurfaceVoxel]| s.iter().map(|v| v.position).collect::<Vec<_>>();
+    ov.voxels(
+        &pos(&m.surface[..k]),
+        m.voxel_m * 0.9,
+        [1.0, 0.55, 0.1, 1.0],
+    );
+    ov.voxels(
+        &pos(&m.surface[k..]),
+        m.voxel_m * 0.6,
+        [0.55, 0.55, 0.55, 1.0],
+    );
+    if let Some(sil) = &run.silhouettes {
+        let o = &sil.occupancy;
+        // Only the unknown cells within 3 cm of the model's box: the dome
+        // above the object that no camera looked into says nothing of it.
+        let (lo, hi) = m.surface.iter().fold(
+            (Vec3::repeat(f64::MAX), Vec3::repeat(f64::MIN)),
+            |(lo, hi), v| (lo.inf(&v.position.coords), hi.sup(&v.position.coords)),
+        );
+        let near = |p: &Point3| (0..3).all(|a| p[a] > lo[a] - 0.03 && p[a] < hi[a] + 0.03);
+        let mut unknown = Vec::new();
+        for z in 0..o.dims[2] as i32 {
+            for y in 0..o.dims[1] as i32 {
+                for x in 0..o.dims[0] as i32 {
+                    let c = o.centre([x, y, z]);
+                    if (x + y + z) % 2 == 0
+                        && near(&c)
+                        && o.state([x, y, z])
+                            == Some(crate::perception::occupancy::CellState::Unknown)
+                    {
+                        unknown.push(c);
+                    }
+                }
+            }
+        }
+        ov.voxels(&unknown, o.voxel_m * 0.8, [0.6, 0.6, 0.6, 0.25]);
+    }
+    let colours = [
+        [0.1, 0.3, 1.0, 1.0],
+        [0.1, 0.7, 0.2, 1.0],
+        [0.8, 0.1, 0.6, 1.0],
+        [0.9, 0.8, 0.1, 1.0],
+    ];
+    for (i, p) in paths.iter().enumerate() {
+        let c = colours[i % colours.len()];
+        let segs: Vec<(Point3, Point3)> = p.windows(2).map(|w| (w[0], w[1])).collect();
+        ov.segments(&segs, c, 2.0);
+        let dots: Vec<Point3> = p.iter().step_by(8).copied().collect();
+        ov.points(&dots, c, 5.0);
+    }
+    let poses = crate::render::BodyPoses {
+        links: Default::default(),
+        objects: vec![crate::math::Iso3::translation(0.0, 0.0, -100.0); scene.objects.len()],
+    };
+    let f = renderer.render(world, &poses, &view, Some(&ov))?;
+    Ok(Some(f.image.rgb))
+}
+
 /// Renders a voxel model with the object itself hidden: the first
 /// `observed` surface voxels orange with blue normals, the rest (the
 /// closure of the unseen side) grey, and each grasp's two finger planes

@@ -10,7 +10,7 @@
 //!    [`SilhouetteConfig::column_height_m`] above it, cannot show the
 //!    object: its colour goes into a histogram of `colour_bins`³ sRGB bins.
 //!    A bin is background when it and its 26 neighbours hold at least
-//!    `min_bin_share` of the samples. This learns the table, the floor and
+//!    `min_bin_share` of that surface's samples. This learns the table, the floor and
 //!    whatever else stands around, in the lighting of these frames.
 //! 2. **Segmentation**: a pixel is object when its colour's bin is not
 //!    background. Background holes of fewer than `max_hole_px` pixels
@@ -59,7 +59,11 @@ pub struct SilhouetteConfig {
     /// Learn from every this-many-th pixel in x and y. Default 4.
     pub sample_stride: u32,
     /// A colour bin (with its 26 neighbours) is background when it holds
-    /// at least this share of the background samples. Default 1e-4.
+    /// at least this share of its surface's background samples. Default
+    /// 1e-3: a flat tool reaching past the excluded column leaks a few of
+    /// its pixels into the table's samples, and at 1e-4 that made its
+    /// colour the table's (tool_25_plain: no hull; at 1e-3, completeness
+    /// 91 %, mean error 1.8 mm).
     pub min_bin_share: f64,
     /// Background holes inside the silhouette smaller than this are filled
     /// (px). Default 400 (a 20 x 20 px patch).
@@ -93,7 +97,7 @@ impl Default for SilhouetteConfig {
             exclusion_radius_m: 0.13,
             column_height_m: 0.2,
             sample_stride: 4,
-            min_bin_share: 1e-4,
+            min_bin_share: 1e-3,
             max_hole_px: 400,
             carve_every: 2,
             min_background_views: 2,
