@@ -123,6 +123,29 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     assert!((pct - want).abs() < 1e-6, "{pct} against {want}");
     assert!(rows.iter().all(|r| r[9].parse::<f64>().unwrap() <= 90.0));
     assert!(ev["dense_report"]["pairs"].as_array().unwrap().len() >= 40);
+    // The textured box keeps its photometric model; the silhouettes' grid
+    // is written beside it, and the observation image shows the three
+    // stations' camera paths (blue, green, magenta) and the model.
+    assert_eq!(line["model_source"], "photometric", "{line}");
+    let occ = std::fs::read_to_string(dir.path().join("occupancy.ply")).unwrap();
+    let occupied = line["occupancy_occupied"].as_u64().unwrap();
+    let unknown = line["occupancy_unknown"].as_u64().unwrap();
+    assert!(
+        occ.contains(&format!("element vertex {}\n", occupied + unknown)),
+        "{line}"
+    );
+    let obs = image::open(dir.path().join("observation.png"))
+        .unwrap()
+        .to_rgb8();
+    let count = |f: &dyn Fn(&[u8; 3]) -> bool| obs.pixels().filter(|p| f(&p.0)).count();
+    let blue = count(&|p| p[2] > 150 && p[0] < 100 && p[1] < 150);
+    let green = count(&|p| p[1] > 150 && p[1] as i32 > p[0] as i32 + 60 && p[2] < 160);
+    let magenta = count(&|p| p[0] > 180 && p[2] > 150 && p[1] < 130);
+    let orange = count(&|p| p[0] > 150 && p[1] > 60 && p[1] < 190 && p[2] < 90);
+    assert!(
+        blue > 50 && green > 50 && magenta > 50 && orange > 10,
+        "blue {blue}, green {green}, magenta {magenta}, orange {orange}"
+    );
 }
 
 #[test]
