@@ -316,10 +316,7 @@ fn further_stations(
     }
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let map = task.base_map();
-    let free = |x: f64, y: f64| {
-        map.cell_of(x, y)
-            .is_some_and(|(i, j)| !map.is_occupied(i, j))
-    };
+    let free = |x: f64, y: f64| map.is_free_at(x, y);
     for (k, goal) in opts
         .observation
         .station_poses(start, centre, &free)
@@ -335,7 +332,15 @@ fn further_stations(
             ));
             continue;
         };
-        match visit_station(robot, task, opts, goal, &mut observe_s, &mut perception_s) {
+        match visit_station(
+            robot,
+            task,
+            opts,
+            &map,
+            goal,
+            &mut observe_s,
+            &mut perception_s,
+        ) {
             Ok(st) => stations.push(st),
             Err(e) => failures.push(format!("station {k}: {e}")),
         }
@@ -343,18 +348,20 @@ fn further_stations(
     (observe_s, perception_s)
 }
 
-/// Stows the arm, drives to `goal`, observes and reconstructs there; the
-/// wall times are added to `observe_s` and `perception_s`. Errors say
-/// which stage failed (`drive: ...`, `observe: ...`).
+/// Stows the arm, drives to `goal` on the base's `map`, observes and
+/// reconstructs there; the wall times are added to `observe_s` and
+/// `perception_s`. Errors say which stage failed (`drive: ...`,
+/// `observe: ...`).
+#[allow(clippy::too_many_arguments)]
 fn visit_station(
     robot: &mut dyn Robot,
     task: &Task,
     opts: &ReconOptions,
+    map: &crate::planning::base_path::OccupancyGrid,
     goal: Pose2,
     observe_s: &mut f64,
     perception_s: &mut f64,
 ) -> Result<Station, String> {
-    let map = task.base_map();
     let model_r = robot.model().clone();
     let t = Instant::now();
     let sim_t0 = robot.time_s();
@@ -363,7 +370,7 @@ fn visit_station(
     let drove = crate::planning::motion::stow(robot, &q, &home)
         .map_err(crate::planning::drive::DriveError::from)
         .and_then(|_| {
-            crate::planning::drive::drive_to(robot, &map, goal, &Default::default()).map(|_| ())
+            crate::planning::drive::drive_to(robot, map, goal, &Default::default()).map(|_| ())
         });
     if let Err(e) = drove {
         *observe_s += t.elapsed().as_secs_f64();
@@ -437,10 +444,7 @@ fn next_best_stations(
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let cfg = &opts.observation;
     let map = task.base_map();
-    let free = |x: f64, y: f64| {
-        map.cell_of(x, y)
-            .is_some_and(|(i, j)| !map.is_occupied(i, j))
-    };
+    let free = |x: f64, y: f64| map.is_free_at(x, y);
     let mut cands = candidates(start, centre, cfg.nbv_step_deg, cfg.nbv_backoff_m, &free);
     let (Some(k), Some(support_z)) = (
         first.captures.first().map(|c| c.image.intrinsics),
@@ -517,7 +521,15 @@ fn next_best_stations(
             break;
         }
         let c = cands.remove(best);
-        match visit_station(robot, task, opts, c.base, &mut observe_s, &mut perception_s) {
+        match visit_station(
+            robot,
+            task,
+            opts,
+            &map,
+            c.base,
+            &mut observe_s,
+            &mut perception_s,
+        ) {
             Ok(mut st) => {
                 st.nbv_gain = Some(gain);
                 stations.push(st);

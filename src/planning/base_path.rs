@@ -118,6 +118,13 @@ impl OccupancyGrid {
     pub fn is_occupied(&self, i: usize, j: usize) -> bool {
         self.occupied[j * self.nx + i]
     }
+
+    /// Whether world point (x, y), m, lies in a free cell of the map
+    /// (outside the map is not free).
+    pub fn is_free_at(&self, x: f64, y: f64) -> bool {
+        self.cell_of(x, y)
+            .is_some_and(|(i, j)| !self.is_occupied(i, j))
+    }
 }
 
 /// The harmonic potential over a grid, for one goal.

@@ -1445,10 +1445,7 @@ impl<'a> Reach<'a> {
                     y: sy - (sn * s.x + c * s.y),
                     yaw,
                 };
-                let free = map
-                    .cell_of(pose.x, pose.y)
-                    .is_some_and(|(i, j)| !map.is_occupied(i, j));
-                if !free {
+                if !map.is_free_at(pose.x, pose.y) {
                     continue;
                 }
                 let travel = (pose.x - here.x).hypot(pose.y - here.y)
