@@ -33,8 +33,9 @@ pub struct StationCandidate {
 
 /// The candidate stations about `centre_xy` (world x, y, m) turned from
 /// `first` by every multiple of `step_deg` (0 excluded), each backed off
-/// from the centre along its bearing 5 mm at a time up to `backoff_m`
-/// until `free(x, y)`; those that find no free place are left out.
+/// up to `backoff_m` where furniture is in the way
+/// ([`crate::planning::observe::turned_station`]); those that find no
+/// free place are left out.
 pub fn candidates(
     first: Pose2,
     centre_xy: [f64; 2],
@@ -42,27 +43,17 @@ pub fn candidates(
     backoff_m: f64,
     free: &dyn Fn(f64, f64) -> bool,
 ) -> Vec<StationCandidate> {
-    let (dx, dy) = (first.x - centre_xy[0], first.y - centre_xy[1]);
-    let d0 = dx.hypot(dy).max(1e-9);
     let n = (360.0 / step_deg.max(1.0)).round().max(1.0) as usize;
     (1..n)
         .filter_map(|k| {
             let az = k as f64 * 360.0 / n as f64;
             let az = if az > 180.0 { az - 360.0 } else { az };
-            let (s, c) = az.to_radians().sin_cos();
-            let (ux, uy) = ((c * dx - s * dy) / d0, (s * dx + c * dy) / d0);
-            (0..=(backoff_m.max(0.0) / 0.005).round() as usize)
-                .map(|i| d0 + 0.005 * i as f64)
-                .map(|d| Pose2 {
-                    x: centre_xy[0] + ux * d,
-                    y: centre_xy[1] + uy * d,
-                    yaw: crate::math::wrap_angle(first.yaw + az.to_radians()),
-                })
-                .find(|p| free(p.x, p.y))
-                .map(|base| StationCandidate {
+            crate::planning::observe::turned_station(first, centre_xy, az, backoff_m, free).map(
+                |base| StationCandidate {
                     azimuth_deg: az,
                     base,
-                })
+                },
+            )
         })
         .collect()
 }

@@ -150,27 +150,47 @@ impl ObservationConfig {
         centre_xy: [f64; 2],
         free: &dyn Fn(f64, f64) -> bool,
     ) -> Vec<Option<Pose2>> {
-        let (dx, dy) = (base.x - centre_xy[0], base.y - centre_xy[1]);
-        let d0 = dx.hypot(dy).max(1e-9);
         (0..self.stations.max(1))
             .map(|k| {
                 if k == 0 {
                     return Some(base);
                 }
-                let a = self.station_azimuth_deg(k).to_radians();
-                let (s, c) = a.sin_cos();
-                let (ux, uy) = ((c * dx - s * dy) / d0, (s * dx + c * dy) / d0);
-                (0..=(self.station_backoff_m.max(0.0) / 0.005).round() as usize)
-                    .map(|i| d0 + 0.005 * i as f64)
-                    .map(|d| Pose2 {
-                        x: centre_xy[0] + ux * d,
-                        y: centre_xy[1] + uy * d,
-                        yaw: crate::math::wrap_angle(base.yaw + a),
-                    })
-                    .find(|p| free(p.x, p.y))
+                turned_station(
+                    base,
+                    centre_xy,
+                    self.station_azimuth_deg(k),
+                    self.station_backoff_m,
+                    free,
+                )
             })
             .collect()
     }
+}
+
+/// `base` turned about `centre_xy` (world x, y, m) by `azimuth_deg`,
+/// facing the centre as `base` does; where `free(x, y)` is false it backs
+/// away from the centre along its bearing, 5 mm at a time, up to
+/// `backoff_m`. None where that finds no free place.
+pub fn turned_station(
+    base: Pose2,
+    centre_xy: [f64; 2],
+    azimuth_deg: f64,
+    backoff_m: f64,
+    free: &dyn Fn(f64, f64) -> bool,
+) -> Option<Pose2> {
+    let (dx, dy) = (base.x - centre_xy[0], base.y - centre_xy[1]);
+    let d0 = dx.hypot(dy).max(1e-9);
+    let a = azimuth_deg.to_radians();
+    let (s, c) = a.sin_cos();
+    let (ux, uy) = ((c * dx - s * dy) / d0, (s * dx + c * dy) / d0);
+    (0..=(backoff_m.max(0.0) / 0.005).round() as usize)
+        .map(|i| d0 + 0.005 * i as f64)
+        .map(|d| Pose2 {
+            x: centre_xy[0] + ux * d,
+            y: centre_xy[1] + uy * d,
+            yaw: crate::math::wrap_angle(base.yaw + a),
+        })
+        .find(|p| free(p.x, p.y))
 }
 
 /// One planned frame.
