@@ -886,29 +886,34 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
                 .map_err(|e| anyhow::anyhow!(e))?;
                 if !no_images {
                     let mut cam = graspbed::body::SimCamera::new(&sc)?;
-                    if let Some(img) = graspbed::reconstruction::render_model_image(
-                        &sc,
-                        &mut cam.renderer,
-                        &cam.world,
-                        &run,
-                    )
-                    .map_err(|e| anyhow::anyhow!("rendering the model: {e}"))?
-                    {
-                        let p = dir.join("model.png");
-                        img.save(&p)
-                            .with_context(|| format!("writing {}", p.display()))?;
-                    }
-                    if let Some(img) = graspbed::reconstruction::render_observation_image(
-                        &sc,
-                        &mut cam.renderer,
-                        &cam.world,
-                        &run,
-                    )
-                    .map_err(|e| anyhow::anyhow!("rendering the observation: {e}"))?
-                    {
-                        let p = dir.join("observation.png");
-                        img.save(&p)
-                            .with_context(|| format!("writing {}", p.display()))?;
+                    type Render =
+                        fn(
+                            &graspbed::scene::Scene,
+                            &mut graspbed::render::Renderer,
+                            &graspbed::render::WorldAssets,
+                            &graspbed::reconstruction::ReconRun,
+                        )
+                            -> Result<Option<image::RgbImage>, graspbed::render::RenderError>;
+                    let images: [(&str, &str, Render); 2] = [
+                        (
+                            "model",
+                            "model.png",
+                            graspbed::reconstruction::render_model_image,
+                        ),
+                        (
+                            "observation",
+                            "observation.png",
+                            graspbed::reconstruction::render_observation_image,
+                        ),
+                    ];
+                    for (what, file, render) in images {
+                        let img = render(&sc, &mut cam.renderer, &cam.world, &run)
+                            .map_err(|e| anyhow::anyhow!("rendering the {what}: {e}"))?;
+                        if let Some(img) = img {
+                            let p = dir.join(file);
+                            img.save(&p)
+                                .with_context(|| format!("writing {}", p.display()))?;
+                        }
                     }
                 }
                 // A scene reconstructed when it has the model asked for:

@@ -604,10 +604,39 @@ pub fn render_model_image(
     .map(Some)
 }
 
+/// The mean of `model`'s surface points, world frame, m.
+fn surface_centre(model: &crate::model::VoxelModel) -> crate::math::Point3 {
+    let n = model.surface.len().max(1) as f64;
+    let sum: crate::math::Vec3 = model.surface.iter().map(|v| v.position.coords).sum();
+    crate::math::Point3::from(sum / n)
+}
+
+/// Draws `model`'s first `observed` surface voxels orange and the rest
+/// (the closure) smaller and grey; returns how many were drawn orange.
+fn surface_voxels(
+    ov: &mut crate::render::overlay::Overlay,
+    model: &crate::model::VoxelModel,
+    observed: usize,
+) -> usize {
+    let k = observed.min(model.surface.len());
+    let pos = |s: &[crate::model::SurfaceVoxel]| s.iter().map(|v| v.position).collect::<Vec<_>>();
+    ov.voxels(
+        &pos(&model.surface[..k]),
+        model.voxel_m * 0.9,
+        [1.0, 0.55, 0.1, 1.0],
+    );
+    ov.voxels(
+        &pos(&model.surface[k..]),
+        model.voxel_m * 0.6,
+        [0.55, 0.55, 0.55, 1.0],
+    );
+    k
+}
+
 /// The report's view of the observation: the planner's model (seen surface
 /// orange, closure grey), the occupancy grid's unknown cells within 3 cm
-/// of it (translucent grey, every other one) and each station's camera path as the robot's own
-/// forward kinematics gives it (one colour per station, a dot every 8th
+/// of it (translucent grey, every other one) and each station's camera
+/// path as the robot's own forward kinematics gives it (one colour per station, a dot every 8th
 /// frame), from above and behind the first station. None without a model.
 pub fn render_observation_image(
     scene: &Scene,
@@ -620,8 +649,7 @@ pub fn render_observation_image(
         return Ok(None);
     };
     let m = &d.model;
-    let n = m.surface.len().max(1) as f64;
-    let centre = Point3::from(m.surface.iter().map(|v| v.position.coords).sum::<Vec3>() / n);
+    let centre = surface_centre(m);
     let robot = &scene.robot.model;
     let paths: Vec<Vec<Point3>> = std::iter::once(&run.observation)
         .chain(run.stations.iter().map(|s| &s.station.observation))
@@ -641,18 +669,7 @@ pub fn render_observation_image(
     let view =
         crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), scene.render.intrinsics, 0.02);
     let mut ov = crate::render::overlay::Overlay::new();
-    let k = d.observed_surface.min(m.surface.len());
-    let pos = |s: &[crate::model::SurfaceVoxel]| s.iter().map(|v| v.position).collect::<Vec<_>>();
-    ov.voxels(
-        &pos(&m.surface[..k]),
-        m.voxel_m * 0.9,
-        [1.0, 0.55, 0.1, 1.0],
-    );
-    ov.voxels(
-        &pos(&m.surface[k..]),
-        m.voxel_m * 0.6,
-        [0.55, 0.55, 0.55, 1.0],
-    );
+    surface_voxels(&mut ov, m, d.observed_surface);
     if let Some(sil) = &run.silhouettes {
         let o = &sil.occupancy;
         // Only the unknown cells within 3 cm of the model's box: the dome
@@ -718,8 +735,7 @@ pub fn model_image(
 ) -> Result<image::RgbImage, crate::render::RenderError> {
     use crate::math::{Iso3, Point3, Vec3};
     let m = model;
-    let n = m.surface.len().max(1) as f64;
-    let centre = Point3::from(m.surface.iter().map(|v| v.position.coords).sum::<Vec3>() / n);
+    let centre = surface_centre(m);
     let b = scene.robot.base_start;
     let eye0 = eye.unwrap_or_else(|| {
         let towards = Vec3::new(b.x - centre.x, b.y - centre.y, 0.0)
@@ -732,11 +748,7 @@ pub fn model_image(
     let view =
         crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), scene.render.intrinsics, 0.02);
     let mut ov = crate::render::overlay::Overlay::new();
-    let k = observed.min(m.surface.len());
-    let seen: Vec<Point3> = m.surface[..k].iter().map(|v| v.position).collect();
-    let unseen: Vec<Point3> = m.surface[k..].iter().map(|v| v.position).collect();
-    ov.voxels(&seen, m.voxel_m * 0.9, [1.0, 0.55, 0.1, 1.0]);
-    ov.voxels(&unseen, m.voxel_m * 0.6, [0.55, 0.55, 0.55, 1.0]);
+    let k = surface_voxels(&mut ov, m, observed);
     let segs: Vec<(Point3, Point3)> = m.surface[..k]
         .iter()
         .step_by(3)

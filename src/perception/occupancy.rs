@@ -527,18 +527,23 @@ mod tests {
         (k, out)
     }
 
+    /// The views of the first `n` of `vs`.
+    fn mask_views(vs: &[(Iso3, Mask)], n: usize) -> Vec<MaskView<'_>> {
+        vs.iter()
+            .take(n)
+            .map(|(cam_from_world, mask)| MaskView {
+                mask,
+                cam_from_world: *cam_from_world,
+            })
+            .collect()
+    }
+
     #[test]
     fn carving_exact_silhouettes_of_a_sphere_gives_its_hull_and_surface() {
         // A 30 mm ball resting on a table at z 0.7, seen from 24 views.
         let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
         let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
-        let views: Vec<MaskView> = vs
-            .iter()
-            .map(|(cam_from_world, mask)| MaskView {
-                mask,
-                cam_from_world: *cam_from_world,
-            })
-            .collect();
+        let views = mask_views(&vs, vs.len());
         let column = TargetColumn {
             centre_xy: [0.41, 0.09],
             support_z: 0.7,
@@ -589,14 +594,7 @@ mod tests {
         // outside its frustum are unknown, those under the ball occupied.
         let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
         let (k, vs) = sphere_views(c, r, &[89.0]);
-        let views: Vec<MaskView> = vs
-            .iter()
-            .take(1)
-            .map(|(cam_from_world, mask)| MaskView {
-                mask,
-                cam_from_world: *cam_from_world,
-            })
-            .collect();
+        let views = mask_views(&vs, 1);
         let column = TargetColumn {
             centre_xy: [0.4, 0.1],
             support_z: 0.7,

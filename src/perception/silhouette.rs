@@ -208,7 +208,11 @@ impl TargetColumn {
         } else {
             t0
         };
-        let t = t_star.clamp(t0, if t1.is_finite() { t1 } else { t0.max(t_star) });
+        let t = if t1.is_finite() {
+            t_star.clamp(t0, t1)
+        } else {
+            t_star.max(t0)
+        };
         (rel[0] + t * dir.x).hypot(rel[1] + t * dir.y)
     }
 }
