@@ -37,7 +37,7 @@ pub struct BenchRow {
     /// paper / median (the speed-up over the paper).
     pub speedup_vs_paper: Option<f64>,
     /// What is measured.
-    pub note: &'static str,
+    pub note: String,
 }
 
 fn row(
@@ -46,7 +46,7 @@ fn row(
     mut v: Vec<f64>,
     target: Option<f64>,
     paper: Option<f64>,
-    note: &'static str,
+    note: &str,
 ) -> BenchRow {
     v.retain(|x| x.is_finite());
     let median = crate::math::median(&mut v);
@@ -61,7 +61,7 @@ fn row(
         paper,
         ratio_target: target.map(|t| median / t),
         speedup_vs_paper: paper.map(|p| p / median),
-        note,
+        note: note.into(),
     }
 }
 
@@ -119,16 +119,23 @@ struct Samples {
     /// The same on the default pool (all cores), ms.
     patch_vote_all: Vec<f64>,
     episode_s: f64,
+    /// The texture-less first object's episode with next-best views:
+    /// (station budget, stations observed, wall s, lifted).
+    nbv_episodes: Vec<(usize, usize, f64, bool)>,
 }
 
 /// Runs the benchmarks on the paper scenes named (catalogue objects under
 /// `scenes/paper/`, found from `scenes_dir`); `progress` gets a line per
 /// step. One reconstruction per object (tracking and the sparse stage timed
 /// as the fastest of five runs on the same frames), planning on the
-/// oracle model with both searches, one full episode on the first object.
+/// oracle model with both searches, one full episode on the first object,
+/// and one on its texture-less variant (`scenes_dir/../paper_plain/`, if
+/// there) with stations chosen by next-best view for each station budget
+/// in `nbv_stations`.
 pub fn run_bench(
     scenes_dir: &std::path::Path,
     objects: &[&str],
+    nbv_stations: &[usize],
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<BenchRow>, BenchError> {
     let load = |o: &str| {
@@ -172,7 +179,45 @@ pub fn run_bench(
         s.episode_s,
         stages.join(", ")
     ));
+    let plain = scenes_dir
+        .parent()
+        .map(|d| d.join("paper_plain").join(format!("{first}.toml")))
+        .filter(|p| p.is_file());
+    if let Some(p) = plain {
+        let plain = crate::scene::load(&p)?;
+        for &n in nbv_stations {
+            let e = nbv_episode(&plain, n);
+            progress(&format!(
+                "{first}, texture-less: next-best-view episode with a budget of {n} stations: {} observed, {} in {:.1} s",
+                e.1,
+                if e.3 { "lifted" } else { "not lifted" },
+                e.2
+            ));
+            s.nbv_episodes.push(e);
+        }
+    }
     Ok(rows(s))
+}
+
+/// One full episode on `sc` with next-best-view stations and a budget of
+/// `stations`: (budget, stations observed, wall s, lifted).
+fn nbv_episode(sc: &crate::scene::Scene, stations: usize) -> (usize, usize, f64, bool) {
+    let mut sc = sc.clone();
+    sc.observation.stations = stations;
+    sc.observation.station_choice = crate::planning::observe::StationChoice::NextBestView;
+    let t = Instant::now();
+    let out = crate::trial::run_trial(
+        &sc,
+        &crate::trial::TrialOptions {
+            model: crate::trial::ModelSource::Reconstructed,
+            ..Default::default()
+        },
+    );
+    let observed = out
+        .reconstruction
+        .as_ref()
+        .map_or(0, |r| r.stations.stations);
+    (stations, observed, t.elapsed().as_secs_f64(), out.success)
 }
 
 /// 20 wrist frames of `sc` (after one to warm up), ms each.
@@ -462,6 +507,19 @@ fn rows(s: Samples) -> Vec<BenchRow> {
             "localise to judged lift, reconstructed model",
         ),
     ];
+    for &(budget, observed, wall_s, lifted) in &s.nbv_episodes {
+        rows.push(row(
+            &format!("full episode, texture-less, next-best view, {budget} stations"),
+            "s",
+            vec![wall_s],
+            Some(12.0),
+            None,
+            &format!(
+                "visual hull; {observed} stations observed, {}",
+                if lifted { "lifted" } else { "not lifted" }
+            ),
+        ));
+    }
     // The speed-up is a lower bound target on every object (at least 7x):
     // its worst object, the minimum, is what meets it or not.
     if let Some(r) = rows.iter_mut().find(|r| r.stage == "hierarchy speed-up") {

@@ -13,7 +13,9 @@ use std::time::Instant;
 
 use crate::math::{Iso3, Pose2};
 use crate::model::VoxelModel;
-use crate::perception::dense::{dense, DenseConfig, DenseInput, DenseModel, DenseStatus};
+use crate::perception::dense::{
+    dense, DenseConfig, DenseInput, DenseModel, DenseStatus, ModelSource,
+};
 use crate::perception::klt::KltConfig;
 use crate::perception::observe::{observe, Observation, ObservationError};
 use crate::perception::occupancy::{silhouettes, SilhouetteRun};
@@ -120,8 +122,11 @@ pub struct Perceived {
     /// (see [`DenseModel::source`]); None: sparse only, or no model.
     pub dense: Option<DenseModel>,
     /// Why the photometric model failed, when the hull stands in for it
-    /// (`too_few_features: ...`, `dense: ...`).
+    /// (`too_few_features: ...`, `dense: ...`, `incomplete: ...`).
     pub photometric_failure: Option<String>,
+    /// The photometric model's solid volume over the visual hull's (both
+    /// built: see [`SilhouetteConfig::min_photometric_share`]).
+    pub photometric_hull_share: Option<f64>,
     /// The silhouettes, the occupancy grid and the hull (None: off, or no
     /// support height or background to learn).
     pub silhouettes: Option<SilhouetteRun>,
@@ -195,7 +200,7 @@ pub fn perceive(
         perception_s += times.1;
     }
     let t1 = Instant::now();
-    let mut dense_model = (model.status == ReconStatus::Ok && !opts.sparse_only).then(|| {
+    let dense_model = (model.status == ReconStatus::Ok && !opts.sparse_only).then(|| {
         merged_dense(
             &observation,
             &model,
@@ -225,32 +230,8 @@ pub fn perceive(
             )
         })
         .flatten();
-    let mut photometric_failure = None;
-    let photometric_ok = dense_model
-        .as_ref()
-        .is_some_and(|d| d.status == DenseStatus::Ok);
-    let hull = sil.as_ref().and_then(|s| s.hull.clone());
-    if let (false, true, false, Some(hull)) = (
-        photometric_ok,
-        opts.silhouette.hull_fallback,
-        opts.sparse_only,
-        hull,
-    ) {
-        photometric_failure = Some(match (&model.status, &dense_model) {
-            (ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r), _) => {
-                format!("{}: {r}", model.status.name())
-            }
-            (
-                _,
-                Some(DenseModel {
-                    status: DenseStatus::Failed(r),
-                    ..
-                }),
-            ) => format!("dense: {r}"),
-            _ => "no dense model".into(),
-        });
-        dense_model = Some(DenseModel::from_hull(hull));
-    }
+    let (dense_model, photometric_failure, photometric_hull_share) =
+        planner_model(&model.status, dense_model, sil.as_ref(), opts);
     perception_s += t1.elapsed().as_secs_f64();
     Ok(Perceived {
         observation,
@@ -258,6 +239,7 @@ pub fn perceive(
         model,
         dense: dense_model,
         photometric_failure,
+        photometric_hull_share,
         silhouettes: sil,
         fk_rms_mm,
         stations,
@@ -265,6 +247,69 @@ pub fn perceive(
         observe_s,
         perception_s,
     })
+}
+
+/// The planner's model from the photometric one and the silhouettes:
+/// the hull stands in when the photometric model failed or holds less
+/// than [`SilhouetteConfig::min_photometric_share`] of the hull's volume
+/// (it saw too little of the object); a photometric model that is kept
+/// gets the hull's parts it lacks as keep-out points
+/// ([`crate::perception::occupancy::Occupancy::keep_out`]).
+/// Returns the model, why the photometric one was not used, and the
+/// photometric solid's share of the hull's volume.
+fn planner_model(
+    status: &ReconStatus,
+    dense_model: Option<DenseModel>,
+    sil: Option<&SilhouetteRun>,
+    opts: &ReconOptions,
+) -> (Option<DenseModel>, Option<String>, Option<f64>) {
+    let cfg = &opts.silhouette;
+    let hull = sil.and_then(|s| s.hull.as_ref());
+    let photometric = dense_model
+        .as_ref()
+        .filter(|d| d.status == DenseStatus::Ok && d.source == ModelSource::Photometric);
+    let share = photometric.zip(hull).map(|(d, h)| {
+        let vol = |m: &VoxelModel| m.solid.len() as f64 * m.voxel_m.powi(3);
+        vol(&d.model) / vol(h).max(f64::MIN_POSITIVE)
+    });
+    let failure = match (status, &dense_model) {
+        (ReconStatus::TooFewFeatures(r) | ReconStatus::Diverged(r), _) => {
+            Some(format!("{}: {r}", status.name()))
+        }
+        (
+            _,
+            Some(DenseModel {
+                status: DenseStatus::Failed(r),
+                ..
+            }),
+        ) => Some(format!("dense: {r}")),
+        _ if photometric.is_none() => Some("no dense model".into()),
+        _ => share.filter(|&s| s < cfg.min_photometric_share).map(|s| {
+            format!(
+                "incomplete: the photometric solid is {:.0} % of the visual hull's volume (< {:.0} %)",
+                100.0 * s,
+                100.0 * cfg.min_photometric_share
+            )
+        }),
+    };
+    if let (Some(why), true, false, Some(hull)) =
+        (&failure, cfg.hull_fallback, opts.sparse_only, hull)
+    {
+        return (
+            Some(DenseModel::from_hull(hull.clone())),
+            Some(why.clone()),
+            share,
+        );
+    }
+    let mut dense_model = dense_model;
+    if let (Some(d), Some(s), true) = (&mut dense_model, sil, cfg.keep_out) {
+        if d.source == ModelSource::Photometric && d.status == DenseStatus::Ok {
+            d.model.keep_out =
+                s.occupancy
+                    .keep_out(&d.model, cfg.unknown_join(), cfg.keep_out_margin_m);
+        }
+    }
+    (dense_model, None, share)
 }
 
 /// The median x, y (world, m) of the sparse points above the support

@@ -192,6 +192,11 @@ struct BenchArgs {
     /// runs on the first.
     #[arg(long, default_value = "bottle,box,cup,ornament,stapler,toy")]
     objects: String,
+    /// Station budgets of the texture-less first object's next-best-view
+    /// episodes, comma-separated (the stations-against-time trade-off;
+    /// empty: none).
+    #[arg(long, default_value = "3")]
+    nbv_stations: String,
 }
 
 /// Arguments of `graspbed check`.
@@ -543,7 +548,19 @@ fn bench_cmd(a: BenchArgs) -> anyhow::Result<ExitCode> {
         json,
         markdown,
         objects,
+        nbv_stations,
     } = a;
+    let nbv: Vec<usize> = nbv_stations
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| match s.parse::<usize>() {
+            Ok(n) if (1..=8).contains(&n) => Ok(n),
+            _ => Err(anyhow::anyhow!(
+                "--nbv-stations: {s:?} is not a station budget between 1 and 8"
+            )),
+        })
+        .collect::<anyhow::Result<_>>()?;
     let objs: Vec<&str> = objects
         .split(',')
         .map(str::trim)
@@ -555,7 +572,7 @@ fn bench_cmd(a: BenchArgs) -> anyhow::Result<ExitCode> {
     } else {
         PathBuf::from("scenes/paper")
     };
-    let rows = graspbed::bench::run_bench(&dir, &objs, &mut |l| eprintln!("{l}"))
+    let rows = graspbed::bench::run_bench(&dir, &objs, &nbv, &mut |l| eprintln!("{l}"))
         .map_err(|e| anyhow::anyhow!(e))?;
     if json {
         for r in &rows {
@@ -796,6 +813,7 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
         };
         let mut opts = graspbed::reconstruction::ReconOptions {
             observation: sc.observation,
+            silhouette: sc.silhouette,
             ..Default::default()
         };
         if let Some(f) = frames {
@@ -854,7 +872,9 @@ fn reconstruct_cmd(a: ReconstructArgs) -> anyhow::Result<ExitCode> {
             }
         }
         opts.sparse_only = sparse_only;
-        opts.silhouette.enabled = !no_silhouettes;
+        if no_silhouettes {
+            opts.silhouette.enabled = false;
+        }
         opts.dense.voxel_m = voxel_mm * 1e-3;
         opts.dense
             .validate()

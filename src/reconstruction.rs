@@ -85,6 +85,8 @@ pub struct ReconRun {
     pub dense: Option<DenseModel>,
     /// Why the photometric model failed, when the hull stands in for it.
     pub photometric_failure: Option<String>,
+    /// The photometric solid's share of the visual hull's volume.
+    pub photometric_hull_share: Option<f64>,
     /// The silhouettes, the occupancy grid and the hull.
     pub silhouettes: Option<crate::perception::occupancy::SilhouetteRun>,
     /// The robot's own FK camera poses against the true ones over every
@@ -186,6 +188,7 @@ pub fn reconstruct_in<M: StepMonitor>(
     );
     Ok(ReconRun {
         photometric_failure: p.photometric_failure,
+        photometric_hull_share: p.photometric_hull_share,
         silhouettes: p.silhouettes,
         fk_camera_error,
         target: crate::eval::outcome::TargetTruth::of(obj, &world_from_object),
@@ -344,6 +347,8 @@ impl ReconRun {
             occupancy_free: counts.map(|c| c.free),
             occupancy_occupied: counts.map(|c| c.occupied),
             occupancy_unknown: counts.map(|c| c.unknown),
+            keep_out_points: d.map(|d| d.model.keep_out.len()),
+            photometric_hull_share: self.photometric_hull_share,
             mask_share_median: sil.map(|s| s.mask_share_median),
             background_bins: sil.map(|s| s.background.background_bins),
             silhouette_ms: sil.map(|s| s.ms),
@@ -371,6 +376,7 @@ impl ReconRun {
             completeness_oriented_pct: ef(&|e| e.completeness_oriented_pct),
             completeness_voted_pct: ef(&|e| e.completeness_voted_pct),
             completeness_well_seen_pct: ef(&|e| e.completeness_well_seen_pct),
+            completeness_whole_pct: ef(&|e| e.completeness_whole_pct),
             completeness_by_view_angle_pct: e.map(|e| e.completeness_by_view_angle_pct.map(finite)),
             seen_by_view_angle: e.map(|e| e.seen_by_view_angle),
             normal_error_deg: ef(&|e| e.normal_error_deg),
@@ -611,8 +617,10 @@ fn surface_centre(model: &crate::model::VoxelModel) -> crate::math::Point3 {
     crate::math::Point3::from(sum / n)
 }
 
-/// Draws `model`'s first `observed` surface voxels orange and the rest
-/// (the closure) smaller and grey; returns how many were drawn orange.
+/// Draws `model`'s first `observed` surface voxels orange, the rest (the
+/// closure) smaller and grey, and its keep-out points (the visual hull's
+/// parts the model lacks, [`crate::model::VoxelModel::keep_out`])
+/// translucent violet; returns how many were drawn orange.
 fn surface_voxels(
     ov: &mut crate::render::overlay::Overlay,
     model: &crate::model::VoxelModel,
@@ -630,11 +638,12 @@ fn surface_voxels(
         model.voxel_m * 0.6,
         [0.55, 0.55, 0.55, 1.0],
     );
+    ov.voxels(&model.keep_out, model.voxel_m * 0.7, [0.6, 0.3, 0.9, 0.3]);
     k
 }
 
 /// The report's view of the observation: the planner's model (seen surface
-/// orange, closure grey), the occupancy grid's unknown cells within 3 cm
+/// orange, closure grey, keep-out points translucent violet), the occupancy grid's unknown cells within 3 cm
 /// of it (translucent grey, every other one) and each station's camera
 /// path as the robot's own forward kinematics gives it (one colour per station, a dot every 8th
 /// frame), from above and behind the first station. None without a model.
@@ -719,7 +728,8 @@ pub fn render_observation_image(
 
 /// Renders a voxel model with the object itself hidden: the first
 /// `observed` surface voxels orange with blue normals, the rest (the
-/// closure of the unseen side) grey, and each grasp's two finger planes
+/// closure of the unseen side) grey, the keep-out points (the visual
+/// hull's parts the model lacks) translucent violet, and each grasp's two finger planes
 /// (pad-sized rectangles, tcp frame) in blue, the first one filled. The
 /// view looks at the model from `eye` (default: from the robot's side,
 /// above), 0.8 times as far.

@@ -295,6 +295,7 @@ pub fn replay(dir: &Path) -> Result<Replayed, ReplayError> {
     let mut robot = ReplayRobot::new(&log, (*task.robot).clone());
     let mut opts = crate::episode::ReconOptions {
         observation: task.observation,
+        silhouette: task.silhouette,
         ..Default::default()
     };
     opts.dense.voxel_m = brain.voxel_m;

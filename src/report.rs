@@ -349,6 +349,8 @@ pub struct ReconRow {
     pub completeness_pct: f64,
     /// Mean completeness over the well-seen surface, %.
     pub completeness_well_seen_pct: f64,
+    /// Mean completeness over the whole true surface, seen or not, %.
+    pub completeness_whole_pct: f64,
     /// Mean completeness by the best view's angle (0-45, 45-60, 60-75,
     /// 75-90 deg), %.
     pub completeness_by_view_angle_pct: [f64; 4],
@@ -756,6 +758,7 @@ fn recon_row(rows: &[ReconSummary]) -> ReconRow {
         accuracy_mm: mean(&|r| r.dense.accuracy_mm),
         completeness_pct: mean(&|r| r.dense.completeness_pct),
         completeness_well_seen_pct: mean(&|r| r.dense.completeness_well_seen_pct),
+        completeness_whole_pct: mean(&|r| r.dense.completeness_whole_pct),
         completeness_by_view_angle_pct: [0, 1, 2, 3]
             .map(|b| mean(&|r| r.dense.completeness_by_view_angle_pct.and_then(|a| a[b]))),
         normal_error_deg: mean(&|r| r.dense.normal_error_deg),
@@ -1299,6 +1302,7 @@ fn reconstruction_html(s: &Summary) -> Markup {
             tr {
                 th { "object" } th { "n" } th { "ATE mm" } th { "|scale error| %" }
                 th { "accuracy mm" } th { "completeness %" } th { "well-seen completeness %" }
+                th { "whole-surface completeness %" }
                 th { "completeness % by best view angle 0-45 / 45-60 / 60-75 / 75-90 deg" }
                 th { "normal error deg" } th { "surface voxels" } th { "stations merged / observed" }
             }
@@ -1311,6 +1315,7 @@ fn reconstruction_html(s: &Summary) -> Markup {
                     td { (f1(r.accuracy_mm)) }
                     td { (f1(r.completeness_pct)) }
                     td { (f1(r.completeness_well_seen_pct)) }
+                    td { (f1(r.completeness_whole_pct)) }
                     td { (r.completeness_by_view_angle_pct.map(f1).join(" / ")) }
                     td { (f1(r.normal_error_deg)) }
                     td { (f1(r.surface_voxels)) }

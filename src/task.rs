@@ -16,6 +16,7 @@
 use std::sync::Arc;
 
 use crate::map::KnownMap;
+use crate::perception::silhouette::SilhouetteConfig;
 use crate::planning::deliver::DeliverySpec;
 use crate::planning::motion::TrialSpec;
 use crate::planning::observe::ObservationConfig;
@@ -34,6 +35,8 @@ pub struct Task {
     pub robot: Arc<RobotModel>,
     /// The observation path (stations, frames, standoff, arc, elevations).
     pub observation: ObservationConfig,
+    /// The silhouettes, occupancy and visual hull settings.
+    pub silhouette: SilhouetteConfig,
     /// How to approach, close, lift, hold and shake.
     pub trial: TrialSpec,
     /// Where to deliver the object after the lift, if at all.
@@ -110,6 +113,10 @@ pub struct TaskRecord {
     pub target_hint_xy: [f64; 2],
     /// The observation path.
     pub observation: ObservationConfig,
+    /// The silhouettes' settings (absent in logs before them: the
+    /// defaults).
+    #[serde(default)]
+    pub silhouette: SilhouetteConfig,
     /// The grasp execution.
     pub trial: TrialSpec,
     /// The delivery, if any.
@@ -149,6 +156,7 @@ impl Task {
             floor: self.map.floor,
             target_hint_xy: self.target_hint_xy,
             observation: self.observation,
+            silhouette: self.silhouette,
             trial: self.trial.clone(),
             delivery: self.delivery.clone(),
             pads: self.pads,
@@ -169,6 +177,9 @@ impl TaskRecord {
         };
         let robot = RobotModel::load(&urdf, &self.robot_names)
             .map_err(|e| err("urdf".into(), e.to_string()))?;
+        self.silhouette
+            .validate()
+            .map_err(|e| err(format!("silhouette.{}", e.field), e.reason))?;
         let mut furniture = Vec::new();
         for (i, f) in self.furniture.iter().enumerate() {
             let [x, y, z, w] = f.rotation_xyzw;
@@ -211,6 +222,7 @@ impl TaskRecord {
             target_hint_xy: self.target_hint_xy,
             robot: Arc::new(robot),
             observation: self.observation,
+            silhouette: self.silhouette,
             trial: self.trial.clone(),
             delivery: self.delivery.clone(),
             pads: self.pads,

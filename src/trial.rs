@@ -238,6 +238,7 @@ pub fn plan_summary(
             f1: b.f1,
             f2: b.f2,
             f3: b.f3.unwrap_or(f64::NAN),
+            f4: b.f4,
             f: b.f.unwrap_or(f64::NAN),
             width_m: b.width_m,
             s: b.s,
@@ -529,6 +530,7 @@ fn reconstructed_model(
     camera_in(scene, robot)?;
     let mut ropts = crate::reconstruction::ReconOptions {
         observation: task.observation,
+        silhouette: task.silhouette,
         ..Default::default()
     };
     ropts.dense.voxel_m = opts.voxel_m;

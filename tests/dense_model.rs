@@ -325,3 +325,47 @@ fn next_best_views_tighten_the_visual_hull_of_a_texture_less_box() {
         f(&nbv, "true_cm3")
     );
 }
+
+#[test]
+fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
+    // The generated texture-less cup (`scenes/objects`, lathe_16_plain):
+    // a few features give it a photometric model of a fraction of the
+    // object. Kept (stand-in share 0), the hull's parts it lacks become
+    // keep-out points; with a stand-in share above its own, the hull
+    // stands in.
+    let dir = tempfile::tempdir().unwrap();
+    let root = common::root().join("scenes/objects");
+    let text = std::fs::read_to_string(root.join("scenes/lathe_16_plain.toml"))
+        .unwrap()
+        .replace(
+            "mesh = \"../meshes",
+            &format!("mesh = \"{}", root.join("meshes").display()),
+        );
+    let scene_with = |name: &str, share: f64| {
+        let p = dir.path().join(name);
+        std::fs::write(
+            &p,
+            format!("{text}\n[silhouette]\nmin_photometric_share = {share}\n"),
+        )
+        .unwrap();
+        p
+    };
+    let kept = reconstruct_line(&scene_with("kept.toml", 0.0), dir.path(), &[]);
+    assert_eq!(kept["model_source"], "photometric", "{kept}");
+    let share = kept["photometric_hull_share"].as_f64().unwrap();
+    assert!(share > 0.0 && share < 0.3, "{kept}");
+    assert!(kept["keep_out_points"].as_u64().unwrap() > 100, "{kept}");
+    let hull = reconstruct_line(&scene_with("hull.toml", 0.3), dir.path(), &[]);
+    assert_eq!(hull["model_source"], "silhouette_hull", "{hull}");
+    assert!(
+        hull["photometric_failure"]
+            .as_str()
+            .unwrap()
+            .starts_with("incomplete:"),
+        "{hull}"
+    );
+    assert_eq!(hull["keep_out_points"], 0, "{hull}");
+    // The hull holds more of the cup than the photometric model did.
+    let whole = |s: &serde_json::Value| s["completeness_whole_pct"].as_f64().unwrap();
+    assert!(whole(&hull) > 2.0 * whole(&kept), "{hull}\n{kept}");
+}

@@ -82,7 +82,7 @@ fn a_texture_less_object_is_planned_on_its_visual_hull() {
 fn the_bench_command_times_every_stage() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
         .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .args(["bench", "--json", "--objects", "box"])
+        .args(["bench", "--json", "--objects", "box", "--nbv-stations", "2"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -106,6 +106,7 @@ fn the_bench_command_times_every_stage() {
         "planning, hierarchical",
         "hierarchy speed-up",
         "full episode",
+        "full episode, texture-less, next-best view, 2 stations",
     ] {
         let r = rows
             .iter()
@@ -119,6 +120,17 @@ fn the_bench_command_times_every_stage() {
         .unwrap();
     assert_eq!(paper["paper"], 300.0);
     assert_eq!(paper["target"], 10.0);
+    // The texture-less box's next-best-view episode says how many
+    // stations it observed from, against its 12 s target.
+    let nbv = rows
+        .iter()
+        .find(|r| r["stage"] == "full episode, texture-less, next-best view, 2 stations")
+        .unwrap();
+    assert_eq!(nbv["target"], 12.0);
+    assert!(
+        nbv["note"].as_str().unwrap().contains("stations observed"),
+        "{nbv}"
+    );
 }
 
 #[test]

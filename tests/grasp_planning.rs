@@ -558,3 +558,136 @@ fn pressed_foam_leaves_at_least_the_bands_grasps_feasible() {
         );
     }
 }
+
+/// A 60 x 50 x 50 mm box on the table, turned 20 deg: both pairs of
+/// sides fit the gripper. Its oracle model and the robot's context.
+fn two_way_box(dir: &std::path::Path) -> Scene {
+    graspbed::mesh::shapes::box_mesh([0.06, 0.05, 0.05])
+        .write_obj(&dir.join("two_way.obj"), None)
+        .unwrap();
+    scene_with(
+        dir,
+        "[[objects]]\nname = \"box\"\nmesh = \"two_way.obj\"\nmass_kg = 0.15\nposition = [0.45, 0.0, 0.325]\nrpy_deg = [0.0, 0.0, 20.0]\n",
+    )
+}
+
+/// Plans on `model` for `sc`'s robot where it starts.
+fn plan_on(sc: &Scene, model: &graspbed::model::VoxelModel, cfg: &PlannerConfig) -> Plan {
+    let map = graspbed::trial::base_map(sc);
+    let ctx = RobotContext {
+        model: &sc.robot.model,
+        base: sc.robot.base_start,
+        q_now: sc.robot.initial_joints.clone(),
+        map: Some(&map),
+        pads: Default::default(),
+    };
+    plan(model, &ctx, cfg, Search::Flat)
+}
+
+/// The best grasp's closing axis from finger 1 to finger 2 as planned
+/// (before any flip).
+fn closing_axis(c: &graspbed::planning::grasp_plan::Candidate) -> Vec3 {
+    Vec3::from(c.closing_axis)
+}
+
+#[test]
+fn keep_out_points_move_the_fingers_off_a_part_the_model_lacks() {
+    use graspbed::planning::grasp_plan::Rejection;
+    // The box planned on its true model; then the same model with
+    // keep-out points 15 mm beyond the two sides the fingers closed on
+    // (what the visual hull gives where a photometric model missed a
+    // part).
+    let dir = tempfile::tempdir().unwrap();
+    let sc = two_way_box(dir.path());
+    let (mut model, before) = plan_scene(&sc, Search::Flat);
+    let b = before.best().expect("a feasible grasp").clone();
+    let a = closing_axis(&b);
+    model.keep_out = model
+        .surface
+        .iter()
+        .filter(|s| s.normal.dot(&a).abs() > 0.9)
+        .map(|s| s.position + s.normal * 0.015)
+        .collect();
+    assert!(model.keep_out.len() > 50, "{}", model.keep_out.len());
+    let after = plan_on(&sc, &model, &PlannerConfig::default());
+    // The old best now sweeps a finger through them.
+    let old = after
+        .rejected_candidates
+        .iter()
+        .find(|c| c.p1 == b.p1 && (c.rotation_deg - b.rotation_deg).abs() < 1e-9)
+        .expect("the old best among the rejected");
+    assert_eq!(old.rejected, Some(Rejection::CollisionModel));
+    // No feasible grasp closes across those sides any more; the other
+    // pair still holds one.
+    assert!(after
+        .ranked
+        .iter()
+        .all(|c| closing_axis(c).dot(&a).abs() < 0.5));
+    let best = after.best().expect("a grasp across the other sides");
+    assert!(closing_axis(best).dot(&a).abs() < 0.3);
+}
+
+#[test]
+fn contact_no_camera_saw_costs_f4_and_does_not_count_when_asked() {
+    // The box's true model with the two sides the best grasp closed on
+    // marked unseen (moved to the end of the surface, past `observed`):
+    // what a photometric model's closure of its unseen side is.
+    let dir = tempfile::tempdir().unwrap();
+    let sc = two_way_box(dir.path());
+    let (mut model, before) = plan_scene(&sc, Search::Flat);
+    let b = before.best().expect("a feasible grasp").clone();
+    assert_eq!(b.f4, 0.0, "the true model is all seen");
+    let a = closing_axis(&b);
+    let (seen, unseen): (Vec<_>, Vec<_>) = model
+        .surface
+        .iter()
+        .partition(|s| s.normal.dot(&a).abs() <= 0.9);
+    model.observed = seen.len();
+    model.surface = seen.into_iter().chain(unseen).collect();
+    model.build_hierarchy(HierarchyConfig::default());
+    let along = |c: &graspbed::planning::grasp_plan::Candidate| closing_axis(c).dot(&a).abs() > 0.9;
+    // Default: grasps across the unseen sides cost F4 near 1 and lose.
+    let p = plan_on(&sc, &model, &PlannerConfig::default());
+    let best = p.best().expect("a grasp");
+    assert!(!along(best) && best.f4 < 0.1, "{:?}", best.closing_axis);
+    // Those across the unseen sides hold mostly on them (the edges and
+    // corners in the band are seen).
+    let mut guessed: Vec<f64> = p.ranked.iter().filter(|c| along(c)).map(|c| c.f4).collect();
+    assert!(!guessed.is_empty());
+    let least = guessed.iter().copied().fold(f64::INFINITY, f64::min);
+    let median = graspbed::math::median(&mut guessed);
+    assert!(
+        least > 0.5 && median > 0.9,
+        "F4 least {least}, median {median}"
+    );
+    // Without the term they tie with the best again (F1 and F2 met).
+    let p0 = plan_on(
+        &sc,
+        &model,
+        &PlannerConfig {
+            w4: 0.0,
+            ..PlannerConfig::default()
+        },
+    );
+    let best0 = p0.best().expect("a grasp").f_lower;
+    assert!(
+        (best0 - b.f_lower).abs() < 1e-9,
+        "{best0} against {}",
+        b.f_lower
+    );
+    assert!(p0
+        .ranked
+        .iter()
+        .any(|c| along(c) && (c.f_lower - best0).abs() < 1e-9));
+    // Counting contact only on seen surface, none is feasible.
+    let po = plan_on(
+        &sc,
+        &model,
+        &PlannerConfig {
+            observed_contact_only: true,
+            ..PlannerConfig::default()
+        },
+    );
+    assert!(po.ranked.iter().all(|c| !along(c)));
+    assert!(po.best().is_some());
+}

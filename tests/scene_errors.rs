@@ -290,6 +290,49 @@ fn a_bad_observation_path_names_its_field() {
 }
 
 #[test]
+fn a_bad_silhouette_setting_in_a_scene_names_its_field() {
+    let obj = with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]");
+    for (field, line, why) in [
+        ("silhouette.colour_bins", "colour_bins = 30", "divide 256"),
+        (
+            "silhouette.keep_out_margin_m",
+            "keep_out_margin_m = -0.01",
+            "positive",
+        ),
+        (
+            "silhouette.min_photometric_share",
+            "min_photometric_share = 1.5",
+            "[0, 1]",
+        ),
+        ("silhouette.min_bin_share", "min_bin_share = nan", "[0, 1)"),
+        ("silhouette.carve_every", "carve_every = 0", "at least 1"),
+    ] {
+        let e = err_of(&format!("{obj}\n[silhouette]\n{line}\n"));
+        assert!(e.contains(field) && e.contains(why), "{line}: {e}");
+    }
+    let e = err_of(&format!(
+        "{obj}\n[silhouette]\nunknown_is_occupied = false\n"
+    ));
+    assert!(
+        e.contains("unknown field") && e.contains("unknown_is_occupied"),
+        "{e}"
+    );
+    // A valid one reaches the robot's brief.
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::write_scene(
+        dir.path(),
+        &format!("{obj}\n[silhouette]\nunknown_as_occupied = false\nkeep_out = false\n"),
+    );
+    let sc = scene::load(&p).unwrap();
+    let task = sc.task();
+    assert!(!task.silhouette.unknown_as_occupied && !task.silhouette.keep_out);
+    assert_eq!(
+        task.silhouette.min_photometric_share,
+        graspbed::perception::silhouette::SilhouetteConfig::default().min_photometric_share
+    );
+}
+
+#[test]
 fn a_negative_joint_effort_is_rejected() {
     let dir = tempfile::tempdir().unwrap();
     let urdf = std::fs::read_to_string(common::root().join("assets/robots/yamabico_katana.urdf"))

@@ -47,6 +47,10 @@ pub struct DenseEval {
     /// Fraction of the true surface the cameras saw that lies within 5 mm
     /// of a surface voxel, %.
     pub completeness_pct: f64,
+    /// Fraction of the whole true surface, seen or not, within 5 mm of a
+    /// seen surface voxel, %: what the model holds of the object (the
+    /// closure of the unseen side left out).
+    pub completeness_whole_pct: f64,
     /// The same fraction against the raw oriented points (what the patches
     /// reached before the vote), %.
     pub completeness_oriented_pct: f64,
@@ -157,7 +161,7 @@ pub fn evaluate_dense_samples(
     let near_oriented = NearIndex::new(&oriented);
     let (mut covered_oriented, mut covered_voted) = (0, 0);
     let (mut well_seen, mut covered_well_seen) = (0, 0);
-    let (mut seen, mut covered) = (0, 0);
+    let (mut seen, mut covered, mut covered_any) = (0, 0, 0);
     let (mut bin_seen, mut bin_covered) = ([0usize; 4], [0usize; 4]);
     let mut records = Vec::with_capacity(samples.len());
     for (p, n) in &samples {
@@ -186,6 +190,7 @@ pub fn evaluate_dense_samples(
                 ((c.frame.depth_at(k.width, x, y) as f64 - pc.z).abs() < 0.003).then_some(cos)
             })
             .fold(0.0f64, f64::max);
+        covered_any += near_surface.near(p) as usize;
         records.push(SurfaceSample {
             position: *p,
             normal: *n,
@@ -220,6 +225,7 @@ pub fn evaluate_dense_samples(
         phantom_voted_pct: pct(phantom_voted, vd.len()),
         phantom_surface_pct: pct(phantom_surface, surf.len()),
         completeness_pct: pct(covered, seen),
+        completeness_whole_pct: pct(covered_any, samples.len()),
         completeness_oriented_pct: pct(covered_oriented, seen),
         completeness_voted_pct: pct(covered_voted, seen),
         completeness_well_seen_pct: pct(covered_well_seen, well_seen),

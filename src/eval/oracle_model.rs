@@ -134,6 +134,8 @@ pub fn oracle_model(
         level_b: Vec::new(),
         level_c: Vec::new(),
         hierarchy_offsets: [[0; 3]; 2],
+        keep_out: Vec::new(),
+        observed: usize::MAX,
         hierarchy,
         support_z,
     };

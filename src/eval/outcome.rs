@@ -80,7 +80,9 @@ pub struct PlanBest {
     pub f2: f64,
     /// F3 (reachability).
     pub f3: f64,
-    /// F = w1 F1 + w2 F2 + w3 F3.
+    /// F4 (uncertainty: the share of the contact band no camera saw).
+    pub f4: f64,
+    /// F = w1 F1 + w2 F2 + w3 F3 + w4 F4.
     pub f: f64,
     /// Object width between the pads, m.
     pub width_m: f64,

@@ -117,6 +117,14 @@ pub struct DenseSummary {
     pub occupancy_occupied: Option<usize>,
     /// Cells too few cameras saw.
     pub occupancy_unknown: Option<usize>,
+    /// Keep-out points of the planner's model: the boundary cells of the
+    /// visual hull's parts a photometric model does not explain
+    /// ([`crate::model::VoxelModel::keep_out`]).
+    pub keep_out_points: Option<usize>,
+    /// The photometric model's solid volume over the visual hull's (when
+    /// both were built); below `silhouette.min_photometric_share` the
+    /// hull stands in.
+    pub photometric_hull_share: Option<f64>,
     /// Median share of a carving frame's pixels segmented as object.
     pub mask_share_median: Option<f64>,
     /// Background colour bins learnt.
@@ -167,6 +175,8 @@ pub struct DenseSummary {
     pub completeness_voted_pct: Option<f64>,
     /// Over the surface seen within 60 deg of its normal, %.
     pub completeness_well_seen_pct: Option<f64>,
+    /// Completeness over the whole true surface, seen or not, %.
+    pub completeness_whole_pct: Option<f64>,
     /// By the best view's angle (0-45, 45-60, 60-75, 75-90 deg), %.
     pub completeness_by_view_angle_pct: Option<[Option<f64>; 4]>,
     /// Samples per view-angle bin.

@@ -86,6 +86,21 @@ pub struct VoxelModel {
     pub hierarchy_offsets: [[i32; 3]; 2],
     /// Height of the plane the object stands on (world z, m), if known.
     pub support_z: Option<f64>,
+    /// Points the hand must stay out of besides the model's own voxels,
+    /// world frame, m: the centres of the boundary cells of the visual
+    /// hull's parts this model does not explain (a texture-less handle, an
+    /// unseen back the photometric closure guessed too small; see
+    /// [`crate::perception::occupancy::Occupancy::keep_out`]). The grasp
+    /// planner keeps the fingers' sweeps and the palm out of them as it
+    /// does out of the surface; contacts never count on them. Empty for
+    /// the oracle's and the hull's own models.
+    pub keep_out: Vec<Point3>,
+    /// The surface voxels below this index were seen by a camera; the rest
+    /// close the unseen side ([`crate::perception::dense::closure_voxels`]),
+    /// a guess the planner's contacts do not trust. `usize::MAX` (at or past
+    /// `surface.len()`): every one was seen, or the model is the true
+    /// mesh's.
+    pub observed: usize,
 }
 
 /// Kept groups of one level: (cell, mean normal, level-A members).
@@ -98,7 +113,8 @@ fn floor_div(a: i32, b: i32) -> i32 {
 impl VoxelModel {
     /// A fingerprint of the model (64-bit FNV-1a over the voxel size, the
     /// origin, every surface voxel's index, position and normal and every
-    /// solid voxel's index, bit for bit), as 16 hex digits: two models
+    /// solid voxel's index, how many surface voxels were seen and every
+    /// keep-out point, bit for bit), as 16 hex digits: two models
     /// with the same digest are the same model.
     pub fn digest(&self) -> String {
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -125,7 +141,18 @@ impl VoxelModel {
                 eat(&i.to_le_bytes());
             }
         }
+        eat(&(self.observed.min(self.surface.len()) as u64).to_le_bytes());
+        for p in &self.keep_out {
+            for c in p.coords.iter() {
+                eat(&c.to_bits().to_le_bytes());
+            }
+        }
         format!("{h:016x}")
+    }
+
+    /// Whether surface voxel `k` was seen (see [`VoxelModel::observed`]).
+    pub fn is_observed(&self, k: usize) -> bool {
+        k < self.observed
     }
 
     /// Centre of voxel `idx`, world frame.
@@ -363,6 +390,8 @@ mod tests {
             level_b: Vec::new(),
             level_c: Vec::new(),
             hierarchy_offsets: [[0; 3]; 2],
+            keep_out: Vec::new(),
+            observed: usize::MAX,
             hierarchy: HierarchyConfig::default(),
             support_z: None,
         }

@@ -2068,6 +2068,8 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         level_b: Vec::new(),
         level_c: Vec::new(),
         hierarchy_offsets: [[0; 3]; 2],
+        keep_out: Vec::new(),
+        observed: usize::MAX,
         hierarchy: cfg.hierarchy,
         support_z: input.support_z,
     };
@@ -2163,6 +2165,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     let mut model = VoxelModel {
         surface,
         solid,
+        observed,
         ..empty_model(origin)
     };
     model.build_hierarchy(cfg.hierarchy);

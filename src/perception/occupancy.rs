@@ -195,14 +195,22 @@ impl Occupancy {
         c
     }
 
-    /// The largest 6-connected body of occupied cells (with the unknown
-    /// cells joined to it when `unknown_as_occupied`), by its number of
-    /// occupied cells; sorted by index. Empty when nothing is occupied.
-    pub fn body(&self, unknown_as_occupied: bool) -> Vec<[i32; 3]> {
+    /// The largest 6-connected body of occupied cells, by its number of
+    /// occupied cells, sorted by index; with `unknown_join_m`, the unknown
+    /// cells within that distance of an occupied cell (6-connected steps
+    /// of a cell through unknown cells) belong to it too. Empty when
+    /// nothing is occupied.
+    ///
+    /// The distance keeps the body next to the object: half the grid
+    /// (behind the object and above it, where no camera looked) is
+    /// unknown, and joined whole it made a flat tool's body 12,000 cm3,
+    /// the grid's unseen half, against its 175 cm3.
+    pub fn body(&self, unknown_join_m: Option<f64>) -> Vec<[i32; 3]> {
         let n = self.seen.len();
+        let near = self.unknown_near_occupied(unknown_join_m);
         let member = |l: usize| match self.state_at(l) {
             CellState::Occupied => true,
-            CellState::Unknown => unknown_as_occupied,
+            CellState::Unknown => near[l],
             CellState::Free => false,
         };
         let mut label = vec![u32::MAX; n];
@@ -246,6 +254,42 @@ impl Occupancy {
         out
     }
 
+    /// Per cell: unknown and within `join_m` (6-connected steps of a cell
+    /// through unknown cells) of an occupied cell; all false without
+    /// `join_m`.
+    fn unknown_near_occupied(&self, join_m: Option<f64>) -> Vec<bool> {
+        let n = self.seen.len();
+        let mut near = vec![false; n];
+        let Some(join_m) = join_m else {
+            return near;
+        };
+        let steps = (join_m / self.voxel_m).round().max(0.0) as usize;
+        let mut frontier: Vec<usize> = (0..n)
+            .filter(|&l| self.state_at(l) == CellState::Occupied)
+            .collect();
+        for _ in 0..steps {
+            let mut next = Vec::new();
+            for &l in &frontier {
+                let c = self.cell(l);
+                for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
+                    let mut j = c;
+                    j[a] += d;
+                    if let Some(m) = self.lin(j) {
+                        if !near[m] && self.state_at(m) == CellState::Unknown {
+                            near[m] = true;
+                            next.push(m);
+                        }
+                    }
+                }
+            }
+            if next.is_empty() {
+                break;
+            }
+            frontier = next;
+        }
+        near
+    }
+
     /// The planner's model from the visual hull (see the module doc):
     /// None when the grid holds no occupied cell or the body has no
     /// exposed face.
@@ -256,7 +300,7 @@ impl Occupancy {
         cfg: &SilhouetteConfig,
         hierarchy: HierarchyConfig,
     ) -> Option<VoxelModel> {
-        let solid = self.body(cfg.unknown_as_occupied);
+        let solid = self.body(cfg.unknown_join());
         if solid.is_empty() {
             return None;
         }
@@ -316,10 +360,74 @@ impl Occupancy {
             level_c: Vec::new(),
             hierarchy,
             hierarchy_offsets: [[0; 3]; 2],
+            keep_out: Vec::new(),
+            observed: usize::MAX,
             support_z,
         };
         model.build_hierarchy(hierarchy);
         Some(model)
+    }
+
+    /// The hull's parts `model` does not explain: the centres (world, m)
+    /// of the body's boundary cells ([`Occupancy::body`]: the cells with a
+    /// 6-neighbour outside it) farther than `margin_m` from every solid
+    /// voxel centre of `model`. The visual hull contains the object, so
+    /// these are space the object may fill that the model leaves empty: a
+    /// texture-less part the photometric model has no patches on, or an
+    /// unseen side its closure guessed too small. Boundary cells suffice
+    /// for the planner: a finger swept in from outside the hull crosses
+    /// its boundary before it can reach inside.
+    pub fn keep_out(
+        &self,
+        model: &VoxelModel,
+        unknown_join_m: Option<f64>,
+        margin_m: f64,
+    ) -> Vec<Point3> {
+        let body = self.body(unknown_join_m);
+        if body.is_empty() {
+            return Vec::new();
+        }
+        let mut member = vec![false; self.seen.len()];
+        for c in &body {
+            if let Some(l) = self.lin(*c) {
+                member[l] = true;
+            }
+        }
+        let solid: std::collections::HashSet<[i32; 3]> = model.solid.iter().copied().collect();
+        let v = model.voxel_m;
+        let r = (margin_m / v).ceil() as i32;
+        let explained = |p: &Point3| {
+            let i = [
+                ((p.x - model.origin.x) / v).floor() as i32,
+                ((p.y - model.origin.y) / v).floor() as i32,
+                ((p.z - model.origin.z) / v).floor() as i32,
+            ];
+            for dz in -r..=r {
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let j = [i[0] + dx, i[1] + dy, i[2] + dz];
+                        if solid.contains(&j) && (model.centre(j) - p).norm() <= margin_m {
+                            return true;
+                        }
+                    }
+                }
+            }
+            false
+        };
+        body.iter()
+            .filter(|c| {
+                [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)]
+                    .iter()
+                    .any(|&(a, d)| {
+                        let mut j = **c;
+                        j[a] += d;
+                        // The support below is no boundary.
+                        j[2] >= 0 && self.lin(j).is_none_or(|m| !member[m])
+                    })
+            })
+            .map(|c| self.centre(*c))
+            .filter(|p| !explained(p))
+            .collect()
     }
 
     /// Writes the occupied and unknown cells' centres as an ASCII PLY
@@ -616,11 +724,65 @@ mod tests {
         assert_eq!(occ.state([0, 0, 0]), Some(CellState::Unknown));
         // A single top view leaves the column under the ball occupied.
         assert_eq!(occ.state([30, 30, 0]), Some(CellState::Occupied));
-        let known = occ.body(false);
-        let with_unknown = occ.body(true);
+        let known = occ.body(None);
+        let with_unknown = occ.body(Some(1.0));
         assert!(!known.is_empty() && with_unknown.len() >= known.len());
         assert!(known
             .iter()
             .all(|i| occ.state(*i) == Some(CellState::Occupied)));
+    }
+
+    #[test]
+    fn the_hulls_parts_a_model_lacks_are_kept_out_and_the_rest_is_not() {
+        // The ball's hull; a model of only its half at x < centre (what a
+        // photometric model that saw one side holds).
+        let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
+        let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
+        let views = mask_views(&vs, vs.len());
+        let column = TargetColumn {
+            centre_xy: [0.4, 0.1],
+            support_z: 0.7,
+        };
+        let cfg = SilhouetteConfig {
+            region_half_m: 0.06,
+            region_height_m: 0.08,
+            min_background_views: 1,
+            ..Default::default()
+        };
+        let occ = Occupancy::carve(&views, &k, &column, 0.004, &cfg);
+        let full = occ
+            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
+            .expect("a hull");
+        let margin = 0.006;
+        // The whole hull explains itself.
+        let join = cfg.unknown_join();
+        assert!(occ.keep_out(&full, join, margin).is_empty());
+        let mut half = full.clone();
+        half.solid.retain(|i| full.centre(*i).x < c.x);
+        let kept = occ.keep_out(&half, join, margin);
+        // Every keep-out point lies beyond the half's solid by the margin,
+        // on the ball's far side, and they cover it: the boundary cells
+        // of its far cap (x > c + 2 cm) are all there.
+        assert!(kept.iter().all(|p| p.x > c.x + margin - 0.002), "{kept:?}");
+        let far_cap = full
+            .surface
+            .iter()
+            .filter(|s| full.centre(s.index).x > c.x + 0.02)
+            .map(|s| s.index)
+            .collect::<std::collections::BTreeSet<_>>()
+            .len();
+        let kept_cap = kept.iter().filter(|p| p.x > c.x + 0.02).count();
+        assert!(
+            far_cap > 0 && kept_cap >= far_cap,
+            "{kept_cap} of {far_cap}"
+        );
+        for p in &kept {
+            let nearest = half
+                .solid
+                .iter()
+                .map(|i| (half.centre(*i) - p).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(nearest > margin, "{p:?} is {nearest} m from the model");
+        }
     }
 }

@@ -82,10 +82,33 @@ pub struct SilhouetteConfig {
     pub region_half_m: f64,
     /// Height of the grid above the support, m. Default 0.25.
     pub region_height_m: f64,
-    /// Cells no view saw, next to the object, count as the object's in
-    /// the planner's model (a hand kept out of them stays in observed free
-    /// space). Default true.
+    /// Cells no view saw, next to the object (within `unknown_join_m`),
+    /// count as the object's in the planner's model (a hand kept out of
+    /// them stays in observed free space). Default true.
     pub unknown_as_occupied: bool,
+    /// How far from the cells seen inside the silhouettes an unknown cell
+    /// still joins the object, m. Default 0.009 (three 3 mm cells): the
+    /// underside and back corners a few views missed, not the unseen half
+    /// of the grid.
+    pub unknown_join_m: f64,
+    /// Keep the hand out of the hull's cells that a photometric model does
+    /// not explain (parts it lacks: texture-less or unseen ones), see
+    /// [`crate::perception::occupancy::Occupancy::keep_out`] and
+    /// [`crate::model::VoxelModel::keep_out`]. Default true.
+    pub keep_out: bool,
+    /// Hull cells within this distance of the photometric model's solid
+    /// are the model's own (the hull stands proud of the object by about
+    /// a cell and a half where the views were few), m. Default 0.006: two
+    /// 3 mm cells.
+    pub keep_out_margin_m: f64,
+    /// The hull also stands in for a photometric model whose solid is
+    /// less than this share of the hull's volume: it saw too little of the
+    /// object (sparse features on a texture-less one). Default 0.15: on
+    /// the unknown-objects suite the photometric models of texture-less
+    /// lathes, a superquadric and a tool held 5-13 % of their hull's
+    /// volume (completeness 2-28 %), every textured object's at least 28 %
+    /// (the hull stands proud of the object where the views were few).
+    pub min_photometric_share: f64,
 }
 
 impl Default for SilhouetteConfig {
@@ -105,6 +128,10 @@ impl Default for SilhouetteConfig {
             region_half_m: 0.15,
             region_height_m: 0.25,
             unknown_as_occupied: true,
+            unknown_join_m: 0.009,
+            keep_out: true,
+            keep_out_margin_m: 0.006,
+            min_photometric_share: 0.15,
         }
     }
 }
@@ -120,6 +147,13 @@ pub struct InvalidSilhouetteConfig {
 }
 
 impl SilhouetteConfig {
+    /// How far unknown cells join the object's body
+    /// ([`crate::perception::occupancy::Occupancy::body`]): `unknown_join_m`
+    /// when `unknown_as_occupied`, else none.
+    pub fn unknown_join(&self) -> Option<f64> {
+        self.unknown_as_occupied.then_some(self.unknown_join_m)
+    }
+
     /// Checks every field; the first bad one is named.
     pub fn validate(&self) -> Result<(), InvalidSilhouetteConfig> {
         let bad =
@@ -135,6 +169,8 @@ impl SilhouetteConfig {
             ("column_height_m", self.column_height_m),
             ("region_half_m", self.region_half_m),
             ("region_height_m", self.region_height_m),
+            ("keep_out_margin_m", self.keep_out_margin_m),
+            ("unknown_join_m", self.unknown_join_m),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, format!("{v} must be a positive length"));
@@ -144,6 +180,14 @@ impl SilhouetteConfig {
             return bad(
                 "min_bin_share",
                 format!("{} must lie in [0, 1)", self.min_bin_share),
+            );
+        }
+        if !(self.min_photometric_share.is_finite()
+            && (0.0..=1.0).contains(&self.min_photometric_share))
+        {
+            return bad(
+                "min_photometric_share",
+                format!("{} must lie in [0, 1]", self.min_photometric_share),
             );
         }
         if self.sample_stride == 0 {

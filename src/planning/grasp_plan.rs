@@ -1,5 +1,6 @@
 //! Grasp planning on a [`VoxelModel`] (paper sections 4.2, 4.3 and 5.2):
-//! every candidate is scored by F = w1 F1 + w2 F2 + w3 F3 (lowest best).
+//! every candidate is scored by F = w1 F1 + w2 F2 + w3 F3 + w4 F4 (lowest
+//! best; F4 is beyond the paper).
 //!
 //! * **Candidates** (4.2.1): P1 is a level-A surface voxel. Finger 1's pad
 //!   plane touches P1 with its contact direction along -normal; the closing
@@ -24,10 +25,17 @@
 //!   base standing poses are searched on the known map and
 //!   F3 = c3 + (base travel) / `base_move_scale_m`; unreachable from anywhere
 //!   is a rejection.
+//! * **F4, uncertainty** (beyond the paper): the share of the voxels in
+//!   both pads' contact bands that no camera saw ([`VoxelModel::observed`]:
+//!   the closure that guesses a photometric model's unseen side), 0..1;
+//!   0 on the oracle's and the hull's models. With
+//!   [`PlannerConfig::observed_contact_only`] those voxels do not count
+//!   in S either.
 //! * **Rejections**: contact area too small on a finger, width beyond the
 //!   opening, contact normals not perpendicular to the pad plane, hand in
-//!   collision with the model (at the grasp or while approaching) or with the
-//!   support plane, unreachable.
+//!   collision with the model (at the grasp or while approaching; its
+//!   surface and its keep-out points, [`VoxelModel::keep_out`]: the visual
+//!   hull's parts the model lacks) or with the support plane, unreachable.
 //! * **Search**: flat (every level-A voxel) or hierarchical (5.2: level-C
 //!   voxels first, one representative each, then the level-A voxels inside
 //!   the most promising ones). Both skip contact normals that cannot score
@@ -64,6 +72,17 @@ pub struct PlannerConfig {
     pub w2: f64,
     /// Weight of F3. Default 1.
     pub w3: f64,
+    /// Weight of F4, beyond the paper: the uncertainty of the contact,
+    /// the share of the voxels in both pads' contact band that no camera
+    /// saw (the closure of the model's unseen side,
+    /// [`VoxelModel::observed`]), 0..1. Default 1: a grasp whose contact
+    /// is all guessed costs as much as satisfying F1 (c), so it loses to
+    /// any observed one of equal F1 + F2. 0 on the oracle's and the
+    /// hull's models.
+    pub w4: f64,
+    /// Count S, and a pad's least contact, only on surface a camera saw
+    /// (the closure, a guess, does not hold a pad). Default false.
+    pub observed_contact_only: bool,
     /// The paper's c: F1 and F2 when their criterion is satisfied. Default
     /// 1, below exp(1), the smallest penalised value, so that any satisfied
     /// criterion beats any penalised one.
@@ -190,6 +209,8 @@ impl Default for PlannerConfig {
             w1: 1.0,
             w2: 1.0,
             w3: 1.0,
+            w4: 1.0,
+            observed_contact_only: false,
             c: 1.0,
             s0_fraction: 0.5,
             min_pad_fraction: 0.1,
@@ -308,9 +329,11 @@ pub struct Candidate {
     pub f2: f64,
     /// F3 (None: not evaluated, its lower bound already lost).
     pub f3: Option<f64>,
+    /// F4: the share of the pads' contact band on surface no camera saw.
+    pub f4: f64,
     /// F (None when F3 is).
     pub f: Option<f64>,
-    /// w1 F1 + w2 F2: the lower bound of F.
+    /// w1 F1 + w2 F2 + w4 F4: the lower bound of F.
     pub f_lower: f64,
     /// Where the base must stand (None: where it is).
     pub base: Option<[f64; 3]>,
@@ -406,6 +429,9 @@ struct P1Data {
     /// with their model indices.
     near: Soa,
     near_index: Vec<usize>,
+    /// The model's keep-out points ([`VoxelModel::keep_out`]) relative to
+    /// P1, likewise.
+    keep: Soa,
     m: f64,
     f2: f64,
 }
@@ -900,6 +926,11 @@ impl Eval<'_> {
             let d = o.position - sv.position;
             rel.push(d.dot(&a), d.dot(&e1), d.dot(&e2));
         }
+        let mut keep = Soa::with_capacity(self.model.keep_out.len());
+        for o in &self.model.keep_out {
+            let d = o - sv.position;
+            keep.push(d.dot(&a), d.dot(&e1), d.dot(&e2));
+        }
         let r2 = reach_r * reach_r;
         let mut near = Soa::with_capacity(nsurf / 4);
         let mut near_index = Vec::with_capacity(nsurf / 4);
@@ -951,6 +982,7 @@ impl Eval<'_> {
             rel,
             near,
             near_index,
+            keep,
             m,
             f2,
         }
@@ -1103,6 +1135,7 @@ impl Eval<'_> {
             f1: f64::INFINITY,
             f2: d.f2,
             f3: None,
+            f4: 0.0,
             f: None,
             f_lower: f64::INFINITY,
             base: None,
@@ -1125,7 +1158,8 @@ impl Eval<'_> {
         } else {
             (self.s0 / c.s as f64).exp()
         };
-        c.f_lower = cfg.w1 * c.f1 + cfg.w2 * c.f2;
+        c.f4 = self.unobserved_share(d, t_max, inside);
+        c.f_lower = cfg.w1 * c.f1 + cfg.w2 * c.f2 + cfg.w4 * c.f4;
         let cos_n = cfg.normal_tolerance_deg.to_radians().cos();
         c.rejected = if width + cfg.min_open_margin_m > g.max_opening_m + 1e-9 {
             Some(Rejection::TooWide)
@@ -1147,6 +1181,34 @@ impl Eval<'_> {
         c
     }
 
+    /// Whether surface voxel `j` may hold a pad: seen by a camera, or any
+    /// voxel unless [`PlannerConfig::observed_contact_only`].
+    fn trusted(&self, j: usize) -> bool {
+        !self.cfg.observed_contact_only || self.model.is_observed(j)
+    }
+
+    /// F4: of the surface voxels `inside` the footprint in either pad's
+    /// contact band (within `contact_tolerance_m` of its plane, facing
+    /// it), the share no camera saw; 0 when none is in the band.
+    fn unobserved_share(&self, d: &P1Data, t_max: f64, inside: &[(f64, usize)]) -> f64 {
+        let tol = self.cfg.contact_tolerance_m;
+        let (mut all, mut unseen) = (0usize, 0usize);
+        for &(t, j) in inside {
+            let nn = self.model.surface[j].normal;
+            let band = (t.abs() <= tol && nn.dot(&-d.a) > 0.5)
+                || ((t_max - t).abs() <= tol && nn.dot(&d.a) > 0.5);
+            if band {
+                all += 1;
+                unseen += usize::from(!self.model.is_observed(j));
+            }
+        }
+        if all == 0 {
+            0.0
+        } else {
+            unseen as f64 / all as f64
+        }
+    }
+
     /// The paper's S on each pad: the surface voxels `inside` its
     /// footprint within `contact_tolerance_m` of its plane and facing it,
     /// and the sum of their normals.
@@ -1155,6 +1217,9 @@ impl Eval<'_> {
         let (mut s1, mut s2) = (0usize, 0usize);
         let (mut n1, mut n2) = (Vec3::zeros(), Vec3::zeros());
         for &(t, j) in inside {
+            if !self.trusted(j) {
+                continue;
+            }
             let nn = self.model.surface[j].normal;
             if t.abs() <= tol && nn.dot(&-d.a) > 0.5 {
                 s1 += 1;
@@ -1196,7 +1261,7 @@ impl Eval<'_> {
         };
         let mut gaps = [vec![None; g.len()], vec![None; g.len()]];
         let mut normals = [vec![Vec3::zeros(); g.len()], vec![Vec3::zeros(); g.len()]];
-        for &(t, j) in inside {
+        for &(t, j) in inside.iter().filter(|(_, j)| self.trusted(*j)) {
             let nn = self.model.surface[j].normal;
             let c = cell(j);
             for (pad, gap, faces) in [
@@ -1227,9 +1292,16 @@ impl Eval<'_> {
         })
     }
 
-    /// Fingers (open, swept along the approach) or palm meet the model;
-    /// the hand slid back along its approach by `slide` (m).
+    /// Fingers (open, swept along the approach) or palm meet the model's
+    /// surface or its keep-out points; the hand slid back along its
+    /// approach by `slide` (m).
     fn hits_model(&self, d: &P1Data, cphi: f64, sphi: f64, width: f64, slide: f64) -> bool {
+        self.hits(&d.rel, cphi, sphi, width, slide) || self.hits(&d.keep, cphi, sphi, width, slide)
+    }
+
+    /// Fingers or palm (see [`Eval::hits_model`]) meet one of `pts`
+    /// (relative to P1).
+    fn hits(&self, pts: &Soa, cphi: f64, sphi: f64, width: f64, slide: f64) -> bool {
         let g = self.ctx.model.gripper;
         let cfg = self.cfg;
         let tol = cfg.contact_tolerance_m;
@@ -1247,11 +1319,11 @@ impl Eval<'_> {
         // tips over the whole approach; the palm face must stay 2 mm clear
         // at the grasp.
         const L: usize = 8;
-        let n = d.rel.t.len();
+        let n = pts.t.len();
         let palm_z = -g.palm_clearance_m + cfg.palm_face_clearance_m;
         for c0 in (0..n).step_by(L) {
             let c1 = (c0 + L).min(n);
-            let (ts, us, ws) = (&d.rel.t[c0..c1], &d.rel.u[c0..c1], &d.rel.w[c0..c1]);
+            let (ts, us, ws) = (&pts.t[c0..c1], &pts.u[c0..c1], &pts.w[c0..c1]);
             let mut hit = false;
             for k in 0..c1 - c0 {
                 let y = (ts[k] - half).abs();

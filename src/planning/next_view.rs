@@ -131,6 +131,8 @@ mod tests {
             level_c: Vec::new(),
             hierarchy: Default::default(),
             hierarchy_offsets: [[0; 3]; 2],
+            keep_out: Vec::new(),
+            observed: usize::MAX,
             support_z: Some(0.7),
         }
     }

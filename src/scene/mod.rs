@@ -153,6 +153,8 @@ pub struct Scene {
     pub delivery: Option<DeliverySpec>,
     /// The observation path (`[observation]`, validated).
     pub observation: crate::planning::observe::ObservationConfig,
+    /// The silhouettes and the visual hull (`[silhouette]`, validated).
+    pub silhouette: crate::perception::silhouette::SilhouetteConfig,
     /// An explicit rough target position for the robot, world x, y, m.
     pub target_hint: Option<[f64; 2]>,
     /// Noise of the default hint (1 sigma per axis, clipped at 3 sigma), m.
@@ -181,6 +183,7 @@ impl Scene {
             target_hint_xy: self.target_hint_xy(),
             robot: self.robot.model.clone(),
             observation: self.observation,
+            silhouette: self.silhouette,
             trial: self.trial.clone(),
             delivery: self.delivery.clone(),
             pads: crate::contact::PadPress {
@@ -554,6 +557,9 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
     delivery(&cx, &spec.delivery, &env.map)?;
     let delivery = spec.delivery.clone();
     let observation = observation(&cx, &spec.observation)?;
+    spec.silhouette
+        .validate()
+        .map_err(|e| cx.invalid(format!("silhouette.{}", e.field), e.reason))?;
     Ok(Scene {
         path: path.to_path_buf(),
         name: path
@@ -572,6 +578,7 @@ pub fn validate(path: &Path, spec: SceneSpec) -> Result<Scene, SceneError> {
         render,
         delivery,
         observation,
+        silhouette: spec.silhouette,
         target_hint,
         target_hint_noise_m: spec.target_hint_noise_m,
     })

@@ -60,6 +60,12 @@ pub struct SceneSpec {
     /// bundled arm.
     #[serde(default)]
     pub observation: crate::planning::observe::ObservationConfig,
+    /// The silhouettes, the occupancy grid and the visual hull of the
+    /// reconstructed model (background learning, carving, the hull's
+    /// stand-in and keep-out rules, unknown space as occupied); the
+    /// defaults suit the bundled camera and objects.
+    #[serde(default)]
+    pub silhouette: crate::perception::silhouette::SilhouetteConfig,
 }
 
 fn default_hint_noise() -> f64 {
