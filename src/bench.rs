@@ -119,9 +119,23 @@ struct Samples {
     /// The same on the default pool (all cores), ms.
     patch_vote_all: Vec<f64>,
     episode_s: f64,
-    /// The texture-less first object's episode with next-best views:
-    /// (station budget, stations observed, wall s, lifted).
-    nbv_episodes: Vec<(usize, usize, f64, bool)>,
+    /// The texture-less first object's episodes with next-best views.
+    nbv_episodes: Vec<NbvEpisode>,
+}
+
+/// One full episode with stations chosen by next-best view.
+struct NbvEpisode {
+    /// The station budget.
+    budget: usize,
+    /// Stations observed.
+    observed: usize,
+    /// Wall time, s.
+    wall_s: f64,
+    /// Lifted and held.
+    lifted: bool,
+    /// What the planner's model was built from (`photometric`,
+    /// `silhouette_hull`, or `none`).
+    model_source: String,
 }
 
 /// Runs the benchmarks on the paper scenes named (catalogue objects under
@@ -159,15 +173,8 @@ pub fn run_bench(
         rayon::current_num_threads()
     ));
     // One full episode on the robot's own model.
-    let t = Instant::now();
-    let out = crate::trial::run_trial(
-        &sc,
-        &crate::trial::TrialOptions {
-            model: crate::trial::ModelSource::Reconstructed,
-            ..Default::default()
-        },
-    );
-    s.episode_s = t.elapsed().as_secs_f64();
+    let (out, episode_s) = reconstructed_episode(&sc);
+    s.episode_s = episode_s;
     let stages: Vec<String> = out
         .stage_s
         .iter()
@@ -188,10 +195,11 @@ pub fn run_bench(
         for &n in nbv_stations {
             let e = nbv_episode(&plain, n);
             progress(&format!(
-                "{first}, texture-less: next-best-view episode with a budget of {n} stations: {} observed, {} in {:.1} s",
-                e.1,
-                if e.3 { "lifted" } else { "not lifted" },
-                e.2
+                "{first}, texture-less: next-best-view episode with a budget of {n} stations: {} observed, {}, {} in {:.1} s",
+                e.observed,
+                e.model_source,
+                if e.lifted { "lifted" } else { "not lifted" },
+                e.wall_s
             ));
             s.nbv_episodes.push(e);
         }
@@ -199,25 +207,36 @@ pub fn run_bench(
     Ok(rows(s))
 }
 
-/// One full episode on `sc` with next-best-view stations and a budget of
-/// `stations`: (budget, stations observed, wall s, lifted).
-fn nbv_episode(sc: &crate::scene::Scene, stations: usize) -> (usize, usize, f64, bool) {
-    let mut sc = sc.clone();
-    sc.observation.stations = stations;
-    sc.observation.station_choice = crate::planning::observe::StationChoice::NextBestView;
+/// One trial of `sc` on the robot's own model, and its wall time, s.
+fn reconstructed_episode(sc: &crate::scene::Scene) -> (crate::eval::outcome::Outcome, f64) {
     let t = Instant::now();
     let out = crate::trial::run_trial(
-        &sc,
+        sc,
         &crate::trial::TrialOptions {
             model: crate::trial::ModelSource::Reconstructed,
             ..Default::default()
         },
     );
-    let observed = out
-        .reconstruction
-        .as_ref()
-        .map_or(0, |r| r.stations.stations);
-    (stations, observed, t.elapsed().as_secs_f64(), out.success)
+    (out, t.elapsed().as_secs_f64())
+}
+
+/// One full episode on `sc` with next-best-view stations and a budget of
+/// `stations`.
+fn nbv_episode(sc: &crate::scene::Scene, stations: usize) -> NbvEpisode {
+    let mut sc = sc.clone();
+    sc.observation.stations = stations;
+    sc.observation.station_choice = crate::planning::observe::StationChoice::NextBestView;
+    let (out, wall_s) = reconstructed_episode(&sc);
+    let r = out.reconstruction.as_ref();
+    NbvEpisode {
+        budget: stations,
+        observed: r.map_or(0, |r| r.stations.stations),
+        wall_s,
+        lifted: out.success,
+        model_source: r
+            .and_then(|r| r.dense.model_source.clone())
+            .unwrap_or_else(|| "none".into()),
+    }
 }
 
 /// 20 wrist frames of `sc` (after one to warm up), ms each.
@@ -507,16 +526,21 @@ fn rows(s: Samples) -> Vec<BenchRow> {
             "localise to judged lift, reconstructed model",
         ),
     ];
-    for &(budget, observed, wall_s, lifted) in &s.nbv_episodes {
+    for e in &s.nbv_episodes {
         rows.push(row(
-            &format!("full episode, texture-less, next-best view, {budget} stations"),
+            &format!(
+                "full episode, texture-less, next-best view, {} stations",
+                e.budget
+            ),
             "s",
-            vec![wall_s],
+            vec![e.wall_s],
             Some(12.0),
             None,
             &format!(
-                "visual hull; {observed} stations observed, {}",
-                if lifted { "lifted" } else { "not lifted" }
+                "model {}; stations observed: {}; {}",
+                e.model_source,
+                e.observed,
+                if e.lifted { "lifted" } else { "not lifted" }
             ),
         ));
     }

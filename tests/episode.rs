@@ -128,7 +128,10 @@ fn the_bench_command_times_every_stage() {
         .unwrap();
     assert_eq!(nbv["target"], 12.0);
     assert!(
-        nbv["note"].as_str().unwrap().contains("stations observed"),
+        nbv["note"]
+            .as_str()
+            .unwrap()
+            .contains("stations observed: "),
         "{nbv}"
     );
 }

@@ -29,16 +29,7 @@ fn plan_scene_at(sc: &Scene, search: Search, voxel_m: f64) -> (graspbed::model::
         graspbed::trial::support_height(sc),
         HierarchyConfig::default(),
     );
-    let robot = &sc.robot.model;
-    let map = graspbed::trial::base_map(sc);
-    let ctx = RobotContext {
-        model: robot,
-        base: sc.robot.base_start,
-        q_now: sc.robot.initial_joints.clone(),
-        map: Some(&map),
-        pads: Default::default(),
-    };
-    let p = plan(&model, &ctx, &PlannerConfig::default(), search);
+    let p = plan_on(sc, &model, &PlannerConfig::default(), search);
     (model, p)
 }
 
@@ -534,20 +525,12 @@ fn pressed_foam_leaves_at_least_the_bands_grasps_feasible() {
             graspbed::trial::support_height(&sc),
             HierarchyConfig::default(),
         );
-        let map = graspbed::trial::base_map(&sc);
-        let ctx = RobotContext {
-            model: &sc.robot.model,
-            base: sc.robot.base_start,
-            q_now: sc.robot.initial_joints.clone(),
-            map: Some(&map),
-            pads: Default::default(),
-        };
         let s = |area| {
             let cfg = PlannerConfig {
                 contact_area: area,
                 ..PlannerConfig::default()
             };
-            let p = plan(&model, &ctx, &cfg, Search::Flat);
+            let p = plan_on(&sc, &model, &cfg, Search::Flat);
             (p.feasible(), p.best().map(|c| c.s_pads))
         };
         let (band_ok, _) = s(ContactArea::Band);
@@ -571,8 +554,29 @@ fn two_way_box(dir: &std::path::Path) -> Scene {
     )
 }
 
-/// Plans on `model` for `sc`'s robot where it starts.
-fn plan_on(sc: &Scene, model: &graspbed::model::VoxelModel, cfg: &PlannerConfig) -> Plan {
+/// [`two_way_box`], its true model, the flat search's plan on it and
+/// that plan's best grasp.
+fn two_way_box_planned(
+    dir: &std::path::Path,
+) -> (
+    Scene,
+    graspbed::model::VoxelModel,
+    Plan,
+    graspbed::planning::grasp_plan::Candidate,
+) {
+    let sc = two_way_box(dir);
+    let (model, plan) = plan_scene(&sc, Search::Flat);
+    let best = plan.best().expect("a feasible grasp").clone();
+    (sc, model, plan, best)
+}
+
+/// Plans on `model` for `sc`'s robot where it starts, with the known map.
+fn plan_on(
+    sc: &Scene,
+    model: &graspbed::model::VoxelModel,
+    cfg: &PlannerConfig,
+    search: Search,
+) -> Plan {
     let map = graspbed::trial::base_map(sc);
     let ctx = RobotContext {
         model: &sc.robot.model,
@@ -581,7 +585,7 @@ fn plan_on(sc: &Scene, model: &graspbed::model::VoxelModel, cfg: &PlannerConfig)
         map: Some(&map),
         pads: Default::default(),
     };
-    plan(model, &ctx, cfg, Search::Flat)
+    plan(model, &ctx, cfg, search)
 }
 
 /// The best grasp's closing axis from finger 1 to finger 2 as planned
@@ -598,9 +602,7 @@ fn keep_out_points_move_the_fingers_off_a_part_the_model_lacks() {
     // (what the visual hull gives where a photometric model missed a
     // part).
     let dir = tempfile::tempdir().unwrap();
-    let sc = two_way_box(dir.path());
-    let (mut model, before) = plan_scene(&sc, Search::Flat);
-    let b = before.best().expect("a feasible grasp").clone();
+    let (sc, mut model, _, b) = two_way_box_planned(dir.path());
     let a = closing_axis(&b);
     model.keep_out = model
         .surface
@@ -609,7 +611,7 @@ fn keep_out_points_move_the_fingers_off_a_part_the_model_lacks() {
         .map(|s| s.position + s.normal * 0.015)
         .collect();
     assert!(model.keep_out.len() > 50, "{}", model.keep_out.len());
-    let after = plan_on(&sc, &model, &PlannerConfig::default());
+    let after = plan_on(&sc, &model, &PlannerConfig::default(), Search::Flat);
     // The old best now sweeps a finger through them.
     let old = after
         .rejected_candidates
@@ -633,9 +635,7 @@ fn contact_no_camera_saw_costs_f4_and_does_not_count_when_asked() {
     // marked unseen (moved to the end of the surface, past `observed`):
     // what a photometric model's closure of its unseen side is.
     let dir = tempfile::tempdir().unwrap();
-    let sc = two_way_box(dir.path());
-    let (mut model, before) = plan_scene(&sc, Search::Flat);
-    let b = before.best().expect("a feasible grasp").clone();
+    let (sc, mut model, _, b) = two_way_box_planned(dir.path());
     assert_eq!(b.f4, 0.0, "the true model is all seen");
     let a = closing_axis(&b);
     let (seen, unseen): (Vec<_>, Vec<_>) = model
@@ -647,7 +647,7 @@ fn contact_no_camera_saw_costs_f4_and_does_not_count_when_asked() {
     model.build_hierarchy(HierarchyConfig::default());
     let along = |c: &graspbed::planning::grasp_plan::Candidate| closing_axis(c).dot(&a).abs() > 0.9;
     // Default: grasps across the unseen sides cost F4 near 1 and lose.
-    let p = plan_on(&sc, &model, &PlannerConfig::default());
+    let p = plan_on(&sc, &model, &PlannerConfig::default(), Search::Flat);
     let best = p.best().expect("a grasp");
     assert!(!along(best) && best.f4 < 0.1, "{:?}", best.closing_axis);
     // Those across the unseen sides hold mostly on them (the edges and
@@ -668,6 +668,7 @@ fn contact_no_camera_saw_costs_f4_and_does_not_count_when_asked() {
             w4: 0.0,
             ..PlannerConfig::default()
         },
+        Search::Flat,
     );
     let best0 = p0.best().expect("a grasp").f_lower;
     assert!(
@@ -687,6 +688,7 @@ fn contact_no_camera_saw_costs_f4_and_does_not_count_when_asked() {
             observed_contact_only: true,
             ..PlannerConfig::default()
         },
+        Search::Flat,
     );
     assert!(po.ranked.iter().all(|c| !along(c)));
     assert!(po.best().is_some());

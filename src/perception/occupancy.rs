@@ -646,14 +646,18 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn carving_exact_silhouettes_of_a_sphere_gives_its_hull_and_surface() {
-        // A 30 mm ball resting on a table at z 0.7, seen from 24 views.
-        let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
+    /// A 30 mm ball (centre `c`, radius `r`) resting on a table at z 0.7,
+    /// carved from 24 exact views in 4 mm cells about `column_xy`: the
+    /// grid, its hull and the settings used.
+    fn carved_ball(
+        c: Point3,
+        r: f64,
+        column_xy: [f64; 2],
+    ) -> (Occupancy, VoxelModel, SilhouetteConfig) {
         let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
         let views = mask_views(&vs, vs.len());
         let column = TargetColumn {
-            centre_xy: [0.41, 0.09],
+            centre_xy: column_xy,
             support_z: 0.7,
         };
         let cfg = SilhouetteConfig {
@@ -663,11 +667,19 @@ mod tests {
             ..Default::default()
         };
         let occ = Occupancy::carve(&views, &k, &column, 0.004, &cfg);
-        let counts = occ.counts();
-        assert!(counts.free > 0 && counts.occupied > 0, "{counts:?}");
-        let model = occ
+        let hull = occ
             .hull_model(&views, &k, &cfg, HierarchyConfig::default())
             .expect("a hull");
+        (occ, hull, cfg)
+    }
+
+    #[test]
+    fn carving_exact_silhouettes_of_a_sphere_gives_its_hull_and_surface() {
+        // A 30 mm ball resting on a table at z 0.7, seen from 24 views.
+        let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
+        let (occ, model, _) = carved_ball(c, r, [0.41, 0.09]);
+        let counts = occ.counts();
+        assert!(counts.free > 0 && counts.occupied > 0, "{counts:?}");
         // The solid's volume: the ball's (113 cm3) and at most the hull's
         // excess (24 views leave a thin shell).
         let vol = model.solid.len() as f64 * 0.004f64.powi(3);
@@ -737,22 +749,7 @@ mod tests {
         // The ball's hull; a model of only its half at x < centre (what a
         // photometric model that saw one side holds).
         let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
-        let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
-        let views = mask_views(&vs, vs.len());
-        let column = TargetColumn {
-            centre_xy: [0.4, 0.1],
-            support_z: 0.7,
-        };
-        let cfg = SilhouetteConfig {
-            region_half_m: 0.06,
-            region_height_m: 0.08,
-            min_background_views: 1,
-            ..Default::default()
-        };
-        let occ = Occupancy::carve(&views, &k, &column, 0.004, &cfg);
-        let full = occ
-            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
-            .expect("a hull");
+        let (occ, full, cfg) = carved_ball(c, r, [0.4, 0.1]);
         let margin = 0.006;
         // The whole hull explains itself.
         let join = cfg.unknown_join();
