@@ -105,9 +105,9 @@ pub struct SilhouetteConfig {
     /// less than this share of the hull's volume: it saw too little of the
     /// object (sparse features on a texture-less one). Default 0.15: on
     /// the unknown-objects suite the photometric models of texture-less
-    /// lathes, a superquadric and a tool held 5-13 % of their hull's
-    /// volume (completeness 2-28 %), every textured object's at least 28 %
-    /// (the hull stands proud of the object where the views were few).
+    /// lathes, a superquadric and three tools held 5-14 % of their hull's
+    /// volume, every textured object's at least 29 % (the hull stands
+    /// proud of the object where the views were few).
     pub min_photometric_share: f64,
 }
 
