@@ -218,16 +218,7 @@ pub fn perceive(
         .then(|| {
             let own = own_frames(&model_r, &observation, &stations);
             let k = observation.captures.first()?.image.intrinsics;
-            let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
-            silhouettes(
-                &own,
-                &k,
-                &column,
-                &classes,
-                opts.dense.voxel_m,
-                opts.dense.hierarchy,
-                &opts.silhouette,
-            )
+            carve_silhouettes(&own, &k, &column, task, opts)
         })
         .flatten();
     let (dense_model, photometric_failure, photometric_hull_share) =
@@ -302,11 +293,11 @@ fn planner_model(
         );
     }
     let mut dense_model = dense_model;
-    if let (Some(d), Some(s), true) = (&mut dense_model, sil, cfg.keep_out) {
+    if let (Some(d), Some(s), Some(h), true) = (&mut dense_model, sil, hull, cfg.keep_out) {
         if d.source == ModelSource::Photometric && d.status == DenseStatus::Ok {
-            d.model.keep_out =
-                s.occupancy
-                    .keep_out(&d.model, cfg.unknown_join(), cfg.keep_out_margin_m);
+            d.model.keep_out = s
+                .occupancy
+                .keep_out(&h.solid, &d.model, cfg.keep_out_margin_m);
         }
     }
     (dense_model, None, share)
@@ -450,6 +441,28 @@ fn visit_station(
     })
 }
 
+/// [`silhouettes`] of `frames` about `column`, the background learnt per
+/// surface of the task's known map, the grid at the dense stage's voxel
+/// size.
+fn carve_silhouettes(
+    frames: &[(&image::RgbImage, Iso3)],
+    k: &crate::math::Intrinsics,
+    column: &TargetColumn,
+    task: &Task,
+    opts: &ReconOptions,
+) -> Option<SilhouetteRun> {
+    let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
+    silhouettes(
+        frames,
+        k,
+        column,
+        &classes,
+        opts.dense.voxel_m,
+        opts.dense.hierarchy,
+        &opts.silhouette,
+    )
+}
+
 /// The colour frames of `first` and `stations` with the robot's own FK
 /// camera poses.
 fn own_frames<'a>(
@@ -501,22 +514,12 @@ fn next_best_stations(
         centre_xy: centre,
         support_z,
     };
-    let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
     let scan_z = first.plan.target.z - cfg.aim_height_m;
     let model_r = robot.model().clone();
     while 1 + stations.len() < cfg.stations && !cands.is_empty() {
         let t = Instant::now();
         let frames = own_frames(&model_r, first, stations);
-        let hull = silhouettes(
-            &frames,
-            &k,
-            &column,
-            &classes,
-            opts.dense.voxel_m,
-            opts.dense.hierarchy,
-            &opts.silhouette,
-        )
-        .and_then(|s| s.hull);
+        let hull = carve_silhouettes(&frames, &k, &column, task, opts).and_then(|s| s.hull);
         let seen_from: Vec<crate::math::Point3> = frames
             .iter()
             .step_by(4)

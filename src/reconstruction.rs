@@ -239,6 +239,11 @@ fn fk_camera_error<'a>(
 }
 
 impl ReconRun {
+    /// The planner's model (photometric or the hull) when one was built.
+    pub fn planner_model(&self) -> Option<&DenseModel> {
+        self.dense.as_ref().filter(|d| d.status == DenseStatus::Ok)
+    }
+
     /// How far the target moved while it was observed, from every station
     /// (truth, evaluation only): the largest displacement of any point of its bounding sphere
     /// of 0.1 m radius from its pose at the first capture, mm.
@@ -364,7 +369,7 @@ impl ReconRun {
             oriented_points: d.map(|d| d.oriented.len()),
             voted_voxels: d.map(|d| d.report.voted_voxels),
             kept_voxels: d.map(|d| d.report.kept_voxels),
-            surface_voxels: d.map(|d| d.observed_surface),
+            surface_voxels: d.map(|d| d.observed_surface()),
             closure_voxels: d.map(|d| d.report.closure_voxels),
             model_surface_voxels: d.map(|d| d.model.surface.len()),
             solid_voxels: d.map(|d| d.model.solid.len()),
@@ -593,21 +598,12 @@ pub fn render_model_image(
     world: &crate::render::WorldAssets,
     run: &ReconRun,
 ) -> Result<Option<image::RgbImage>, crate::render::RenderError> {
-    let Some(d) = run.dense.as_ref().filter(|d| d.status == DenseStatus::Ok) else {
+    let Some(d) = run.planner_model() else {
         return Ok(None);
     };
     // The robot's own estimate of the first camera (no truth).
     let eye = run.model.world_from_cam[0].map(|c| crate::math::Point3::from(c.translation.vector));
-    model_image(
-        scene,
-        renderer,
-        world,
-        &d.model,
-        d.observed_surface,
-        &[],
-        eye,
-    )
-    .map(Some)
+    model_image(scene, renderer, world, &d.model, &[], eye).map(Some)
 }
 
 /// The mean of `model`'s surface points, world frame, m.
@@ -617,16 +613,15 @@ fn surface_centre(model: &crate::model::VoxelModel) -> crate::math::Point3 {
     crate::math::Point3::from(sum / n)
 }
 
-/// Draws `model`'s first `observed` surface voxels orange, the rest (the
-/// closure) smaller and grey, and its keep-out points (the visual hull's
+/// Draws `model`'s seen surface voxels ([`crate::model::VoxelModel::observed`]) orange,
+/// the rest (the closure) smaller and grey, and its keep-out points (the visual hull's
 /// parts the model lacks, [`crate::model::VoxelModel::keep_out`])
 /// translucent violet; returns how many were drawn orange.
 fn surface_voxels(
     ov: &mut crate::render::overlay::Overlay,
     model: &crate::model::VoxelModel,
-    observed: usize,
 ) -> usize {
-    let k = observed.min(model.surface.len());
+    let k = model.observed_count();
     let pos = |s: &[crate::model::SurfaceVoxel]| s.iter().map(|v| v.position).collect::<Vec<_>>();
     ov.voxels(
         &pos(&model.surface[..k]),
@@ -642,10 +637,11 @@ fn surface_voxels(
     k
 }
 
-/// The report's view of the observation: the planner's model (seen surface
-/// orange, closure grey, keep-out points translucent violet), the occupancy grid's unknown cells within 3 cm
-/// of it (translucent grey, every other one) and each station's camera
-/// path as the robot's own forward kinematics gives it (one colour per station, a dot every 8th
+/// The report's view of the observation: the planner's model (seen
+/// surface orange, closure grey, keep-out points translucent violet), the
+/// occupancy grid's unknown cells within 3 cm of it (translucent grey,
+/// every other one) and each station's camera path as the robot's own
+/// forward kinematics gives it (one colour per station, a dot every 8th
 /// frame), from above and behind the first station. None without a model.
 pub fn render_observation_image(
     scene: &Scene,
@@ -654,7 +650,7 @@ pub fn render_observation_image(
     run: &ReconRun,
 ) -> Result<Option<image::RgbImage>, crate::render::RenderError> {
     use crate::math::{Point3, Vec3};
-    let Some(d) = run.dense.as_ref().filter(|d| d.status == DenseStatus::Ok) else {
+    let Some(d) = run.planner_model() else {
         return Ok(None);
     };
     let m = &d.model;
@@ -678,7 +674,7 @@ pub fn render_observation_image(
     let view =
         crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), scene.render.intrinsics, 0.02);
     let mut ov = crate::render::overlay::Overlay::new();
-    surface_voxels(&mut ov, m, d.observed_surface);
+    surface_voxels(&mut ov, m);
     if let Some(sil) = &run.silhouettes {
         let o = &sil.occupancy;
         // Only the unknown cells within 3 cm of the model's box: the dome
@@ -726,20 +722,18 @@ pub fn render_observation_image(
     Ok(Some(f.image.rgb))
 }
 
-/// Renders a voxel model with the object itself hidden: the first
-/// `observed` surface voxels orange with blue normals, the rest (the
-/// closure of the unseen side) grey, the keep-out points (the visual
-/// hull's parts the model lacks) translucent violet, and each grasp's two finger planes
-/// (pad-sized rectangles, tcp frame) in blue, the first one filled. The
-/// view looks at the model from `eye` (default: from the robot's side,
-/// above), 0.8 times as far.
-#[allow(clippy::too_many_arguments)]
+/// Renders a voxel model with the object itself hidden: the seen surface
+/// voxels ([`crate::model::VoxelModel::observed`]) orange with blue
+/// normals, the rest (the closure of the unseen side) grey, the keep-out
+/// points (the visual hull's parts the model lacks) translucent violet,
+/// and each grasp's two finger planes (pad-sized rectangles, tcp frame) in
+/// blue, the first one filled. The view looks at the model from `eye`
+/// (default: from the robot's side, above), 0.8 times as far.
 pub fn model_image(
     scene: &Scene,
     renderer: &mut Renderer,
     world: &crate::render::WorldAssets,
     model: &crate::model::VoxelModel,
-    observed: usize,
     grasps: &[crate::planning::Grasp],
     eye: Option<crate::math::Point3>,
 ) -> Result<image::RgbImage, crate::render::RenderError> {
@@ -758,7 +752,7 @@ pub fn model_image(
     let view =
         crate::render::ViewCamera::look_at(eye, centre, Vec3::z(), scene.render.intrinsics, 0.02);
     let mut ov = crate::render::overlay::Overlay::new();
-    let k = surface_voxels(&mut ov, m, observed);
+    let k = surface_voxels(&mut ov, m);
     let segs: Vec<(Point3, Point3)> = m.surface[..k]
         .iter()
         .step_by(3)

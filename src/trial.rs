@@ -303,15 +303,14 @@ fn episode_in(
         }
         ModelSource::Oracle | ModelSource::Reconstructed => {
             out.planner = opts.planner.name().into();
-            let (built, observed, eye) = if opts.model == ModelSource::Reconstructed {
+            let (built, eye) = if opts.model == ModelSource::Reconstructed {
                 match reconstructed_model(scene, &task, robot, opts, out)? {
                     Some(m) => m,
                     None => return Ok(()),
                 }
             } else {
                 let m = oracle_voxel_model(scene, robot.sim(), opts.voxel_m, Default::default());
-                let n = m.surface.len();
-                (m, n, None)
+                (m, None)
             };
             clock.lap(out, "model");
             let model = voxel_model.insert(built);
@@ -332,7 +331,6 @@ fn episode_in(
                             &mut c.renderer,
                             &c.world,
                             model,
-                            observed,
                             &top,
                             eye,
                         )?)
@@ -507,9 +505,9 @@ fn save_artifact(
     });
 }
 
-/// A reconstructed model, its seen surface voxels, the first camera's
-/// estimated centre; None when a stage failed.
-type ReconstructedModel = Option<(crate::model::VoxelModel, usize, Option<crate::math::Point3>)>;
+/// A reconstructed model and the first camera's estimated centre; None
+/// when a stage failed.
+type ReconstructedModel = Option<(crate::model::VoxelModel, Option<crate::math::Point3>)>;
 
 /// The reconstructed model source: observe with the wrist camera from
 /// where the robot stands, reconstruct (sparse + dense), keep the metrics
@@ -576,7 +574,7 @@ fn reconstructed_model(
         return Ok(None);
     }
     match run.dense {
-        Some(d) if d.status == DenseStatus::Ok => Ok(Some((d.model, d.observed_surface, eye))),
+        Some(d) if d.status == DenseStatus::Ok => Ok(Some((d.model, eye))),
         Some(d) => {
             let why = match d.status {
                 DenseStatus::Failed(r) => r,

@@ -269,10 +269,10 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         !m.level_c.is_empty() && m.level_c.len() < m.level_b.len(),
         "{name}: {s}"
     );
-    assert!(m.solid.len() > d.observed_surface / 2, "{name}: {s}");
+    assert!(m.solid.len() > d.observed_surface() / 2, "{name}: {s}");
     // Thinning: far fewer voxels than the voted shell, each one voxel
     // apart from the next along its normal.
-    assert!(d.observed_surface * 2 < d.voted.len(), "{name}: {s}");
+    assert!(d.observed_surface() * 2 < d.voted.len(), "{name}: {s}");
     // The targets on every object: accuracy <= 2 mm (measured,
     // three stations of 67 frames: 0.61 box .. 1.69 mm cup), normal error
     // <= 15 deg (6.3 .. 10.8), completeness >= 70 % (bottle 79, box 87,

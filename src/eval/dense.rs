@@ -127,7 +127,7 @@ pub fn evaluate_dense_samples(
 ) -> (DenseEval, Vec<SurfaceSample>) {
     let m = &dm.model;
     // The reconstructed voxels only (not the closure of the unseen side).
-    let seen_surface = &m.surface[..dm.observed_surface.min(m.surface.len())];
+    let seen_surface = &m.surface[..m.observed_count()];
     let surf: Vec<Point3> = seen_surface.iter().map(|v| v.position).collect();
     let close = closest_surface(&surf, mesh, world_from_object);
     let mut d: Vec<f64> = close.iter().map(|c| c.0).collect();

@@ -126,19 +126,7 @@ pub fn oracle_model(
             }
         }
     }
-    let mut m = VoxelModel {
-        voxel_m,
-        origin,
-        surface,
-        solid,
-        level_b: Vec::new(),
-        level_c: Vec::new(),
-        hierarchy_offsets: [[0; 3]; 2],
-        keep_out: Vec::new(),
-        observed: usize::MAX,
-        hierarchy,
-        support_z,
-    };
+    let mut m = VoxelModel::new(voxel_m, origin, surface, solid, hierarchy, support_z);
     m.build_hierarchy(hierarchy);
     m
 }

@@ -141,13 +141,46 @@ impl VoxelModel {
                 eat(&i.to_le_bytes());
             }
         }
-        eat(&(self.observed.min(self.surface.len()) as u64).to_le_bytes());
+        eat(&(self.observed_count() as u64).to_le_bytes());
         for p in &self.keep_out {
             for c in p.coords.iter() {
                 eat(&c.to_bits().to_le_bytes());
             }
         }
         format!("{h:016x}")
+    }
+
+    /// A model of `surface` and `solid` on the grid of `voxel_m` cells
+    /// whose voxel `[0, 0, 0]` has its corner at `origin`: every surface
+    /// voxel seen, no keep-out points, the hierarchy not built yet
+    /// ([`VoxelModel::build_hierarchy`]).
+    pub fn new(
+        voxel_m: f64,
+        origin: Point3,
+        surface: Vec<SurfaceVoxel>,
+        solid: Vec<[i32; 3]>,
+        hierarchy: HierarchyConfig,
+        support_z: Option<f64>,
+    ) -> VoxelModel {
+        VoxelModel {
+            voxel_m,
+            origin,
+            surface,
+            solid,
+            level_b: Vec::new(),
+            level_c: Vec::new(),
+            hierarchy,
+            hierarchy_offsets: [[0; 3]; 2],
+            support_z,
+            keep_out: Vec::new(),
+            observed: usize::MAX,
+        }
+    }
+
+    /// How many surface voxels were seen: the first this many of
+    /// `surface` (see [`VoxelModel::observed`]).
+    pub fn observed_count(&self) -> usize {
+        self.observed.min(self.surface.len())
     }
 
     /// Whether surface voxel `k` was seen (see [`VoxelModel::observed`]).
@@ -382,19 +415,14 @@ mod tests {
                 });
             }
         }
-        VoxelModel {
-            voxel_m: 0.003,
-            origin: Point3::origin(),
+        VoxelModel::new(
+            0.003,
+            Point3::origin(),
             surface,
-            solid: Vec::new(),
-            level_b: Vec::new(),
-            level_c: Vec::new(),
-            hierarchy_offsets: [[0; 3]; 2],
-            keep_out: Vec::new(),
-            observed: usize::MAX,
-            hierarchy: HierarchyConfig::default(),
-            support_z: None,
-        }
+            Vec::new(),
+            HierarchyConfig::default(),
+            None,
+        )
     }
 
     #[test]

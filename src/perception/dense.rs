@@ -435,9 +435,6 @@ pub struct DenseModel {
     /// [`DenseModel::observed_surface`] surface voxels were seen; the rest
     /// close the unseen side (see [`DenseConfig::close_unseen`]).
     pub model: VoxelModel,
-    /// Surface voxels reconstructed from the images (the rest of
-    /// `model.surface` is closure).
-    pub observed_surface: usize,
     /// Counts and timings.
     pub report: DenseReport,
 }
@@ -466,6 +463,12 @@ impl ModelSource {
 }
 
 impl DenseModel {
+    /// Surface voxels reconstructed from the images: the first this many
+    /// of `model.surface` (the rest is closure; [`VoxelModel::observed`]).
+    pub fn observed_surface(&self) -> usize {
+        self.model.observed_count()
+    }
+
     /// A model from the visual hull: every surface voxel counts as
     /// observed (the hull's faces were all seen as silhouette edges), no
     /// oriented points or votes.
@@ -480,7 +483,6 @@ impl DenseModel {
         DenseModel {
             status: DenseStatus::Ok,
             source: ModelSource::SilhouetteHull,
-            observed_surface: model.surface.len(),
             oriented: Vec::new(),
             voted: Vec::new(),
             model,
@@ -2060,24 +2062,20 @@ pub fn closure_voxels(
 pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     let t0 = Instant::now();
     let mut report = DenseReport::default();
-    let empty_model = |origin: Point3| VoxelModel {
-        voxel_m: cfg.voxel_m,
-        origin,
-        surface: Vec::new(),
-        solid: Vec::new(),
-        level_b: Vec::new(),
-        level_c: Vec::new(),
-        hierarchy_offsets: [[0; 3]; 2],
-        keep_out: Vec::new(),
-        observed: usize::MAX,
-        hierarchy: cfg.hierarchy,
-        support_z: input.support_z,
+    let empty_model = |origin: Point3| {
+        VoxelModel::new(
+            cfg.voxel_m,
+            origin,
+            Vec::new(),
+            Vec::new(),
+            cfg.hierarchy,
+            input.support_z,
+        )
     };
     if let Err(e) = cfg.validate() {
         return DenseModel {
             status: DenseStatus::Failed(e.0),
             source: ModelSource::Photometric,
-            observed_surface: 0,
             oriented: Vec::new(),
             voted: Vec::new(),
             model: empty_model(Point3::origin()),
@@ -2102,7 +2100,6 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         DenseModel {
             status: DenseStatus::Failed(why),
             source: ModelSource::Photometric,
-            observed_surface: 0,
             oriented,
             voted: Vec::new(),
             model: empty_model(Point3::origin()),
@@ -2176,7 +2173,6 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
     DenseModel {
         status: DenseStatus::Ok,
         source: ModelSource::Photometric,
-        observed_surface: observed,
         oriented,
         voted,
         model,
@@ -2685,7 +2681,7 @@ mod tests {
         assert!(outward > 0.98, "{what}: outward {outward}");
         // The reconstructed part of the model (not the closure of the
         // unseen side) lies on the surface with outward normals.
-        let seen = &m.model.surface[..m.observed_surface];
+        let seen = &m.model.surface[..m.observed_surface()];
         assert!(!seen.is_empty());
         let vd = median(seen.iter().map(|v| surf.distance(&v.position)).collect());
         assert!(vd < 1e-3, "{what}: voxels median {vd}");
@@ -2714,7 +2710,7 @@ mod tests {
         let s = scene(&surf, Point3::origin(), 1);
         let m = check_oriented(&surf, &s, "plane");
         // One voxel thick: a plane z = 0 lands in at most two z layers.
-        let zs: std::collections::BTreeSet<i32> = m.model.surface[..m.observed_surface]
+        let zs: std::collections::BTreeSet<i32> = m.model.surface[..m.observed_surface()]
             .iter()
             .map(|v| v.index[2])
             .collect();
@@ -2807,10 +2803,10 @@ mod tests {
             off.oriented.len()
         );
         assert!(
-            on.observed_surface > off.observed_surface * 3 / 2,
+            on.observed_surface() > off.observed_surface() * 3 / 2,
             "{} surface voxels with, {} without",
-            on.observed_surface,
-            off.observed_surface
+            on.observed_surface(),
+            off.observed_surface()
         );
         let md = median(
             on.oriented
@@ -2819,7 +2815,7 @@ mod tests {
                 .collect(),
         );
         assert!(md < 1e-3, "oriented median {md} m");
-        let seen = &on.model.surface[..on.observed_surface];
+        let seen = &on.model.surface[..on.observed_surface()];
         let vd = median(seen.iter().map(|v| surf.distance(&v.position)).collect());
         assert!(vd < 1e-3, "surface voxels median {vd} m");
     }

@@ -351,44 +351,34 @@ impl Occupancy {
             s.position = c + off;
         });
         plane_fit_normals(&mut surface);
-        let mut model = VoxelModel {
-            voxel_m: self.voxel_m,
-            origin: self.origin,
+        let mut model = VoxelModel::new(
+            self.voxel_m,
+            self.origin,
             surface,
             solid,
-            level_b: Vec::new(),
-            level_c: Vec::new(),
             hierarchy,
-            hierarchy_offsets: [[0; 3]; 2],
-            keep_out: Vec::new(),
-            observed: usize::MAX,
             support_z,
-        };
+        );
         model.build_hierarchy(hierarchy);
         Some(model)
     }
 
     /// The hull's parts `model` does not explain: the centres (world, m)
-    /// of the body's boundary cells ([`Occupancy::body`]: the cells with a
-    /// 6-neighbour outside it) farther than `margin_m` from every solid
+    /// of `body`'s boundary cells (the cells with a 6-neighbour outside it;
+    /// `body` is [`Occupancy::body`], the solid of
+    /// [`Occupancy::hull_model`]) farther than `margin_m` from every solid
     /// voxel centre of `model`. The visual hull contains the object, so
     /// these are space the object may fill that the model leaves empty: a
     /// texture-less part the photometric model has no patches on, or an
     /// unseen side its closure guessed too small. Boundary cells suffice
     /// for the planner: a finger swept in from outside the hull crosses
     /// its boundary before it can reach inside.
-    pub fn keep_out(
-        &self,
-        model: &VoxelModel,
-        unknown_join_m: Option<f64>,
-        margin_m: f64,
-    ) -> Vec<Point3> {
-        let body = self.body(unknown_join_m);
+    pub fn keep_out(&self, body: &[[i32; 3]], model: &VoxelModel, margin_m: f64) -> Vec<Point3> {
         if body.is_empty() {
             return Vec::new();
         }
         let mut member = vec![false; self.seen.len()];
-        for c in &body {
+        for c in body {
             if let Some(l) = self.lin(*c) {
                 member[l] = true;
             }
@@ -648,12 +638,8 @@ mod tests {
 
     /// A 30 mm ball (centre `c`, radius `r`) resting on a table at z 0.7,
     /// carved from 24 exact views in 4 mm cells about `column_xy`: the
-    /// grid, its hull and the settings used.
-    fn carved_ball(
-        c: Point3,
-        r: f64,
-        column_xy: [f64; 2],
-    ) -> (Occupancy, VoxelModel, SilhouetteConfig) {
+    /// grid and its hull.
+    fn carved_ball(c: Point3, r: f64, column_xy: [f64; 2]) -> (Occupancy, VoxelModel) {
         let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
         let views = mask_views(&vs, vs.len());
         let column = TargetColumn {
@@ -670,14 +656,14 @@ mod tests {
         let hull = occ
             .hull_model(&views, &k, &cfg, HierarchyConfig::default())
             .expect("a hull");
-        (occ, hull, cfg)
+        (occ, hull)
     }
 
     #[test]
     fn carving_exact_silhouettes_of_a_sphere_gives_its_hull_and_surface() {
         // A 30 mm ball resting on a table at z 0.7, seen from 24 views.
         let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
-        let (occ, model, _) = carved_ball(c, r, [0.41, 0.09]);
+        let (occ, model) = carved_ball(c, r, [0.41, 0.09]);
         let counts = occ.counts();
         assert!(counts.free > 0 && counts.occupied > 0, "{counts:?}");
         // The solid's volume: the ball's (113 cm3) and at most the hull's
@@ -749,14 +735,13 @@ mod tests {
         // The ball's hull; a model of only its half at x < centre (what a
         // photometric model that saw one side holds).
         let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
-        let (occ, full, cfg) = carved_ball(c, r, [0.4, 0.1]);
+        let (occ, full) = carved_ball(c, r, [0.4, 0.1]);
         let margin = 0.006;
         // The whole hull explains itself.
-        let join = cfg.unknown_join();
-        assert!(occ.keep_out(&full, join, margin).is_empty());
+        assert!(occ.keep_out(&full.solid, &full, margin).is_empty());
         let mut half = full.clone();
         half.solid.retain(|i| full.centre(*i).x < c.x);
-        let kept = occ.keep_out(&half, join, margin);
+        let kept = occ.keep_out(&full.solid, &half, margin);
         // Every keep-out point lies beyond the half's solid by the margin,
         // on the ball's far side, and they cover it: the boundary cells
         // of its far cap (x > c + 2 cm) are all there.

@@ -122,19 +122,14 @@ mod tests {
                 }
             }
         }
-        VoxelModel {
-            voxel_m: 0.003,
-            origin: Point3::origin(),
+        VoxelModel::new(
+            0.003,
+            Point3::origin(),
             surface,
-            solid: Vec::new(),
-            level_b: Vec::new(),
-            level_c: Vec::new(),
-            hierarchy: Default::default(),
-            hierarchy_offsets: [[0; 3]; 2],
-            keep_out: Vec::new(),
-            observed: usize::MAX,
-            support_z: Some(0.7),
-        }
+            Vec::new(),
+            Default::default(),
+            Some(0.7),
+        )
     }
 
     #[test]
