@@ -218,7 +218,15 @@ pub fn perceive(
         .then(|| {
             let own = own_frames(&model_r, &observation, &stations);
             let k = observation.captures.first()?.image.intrinsics;
-            carve_silhouettes(&own, &k, &column, task, opts)
+            carve_silhouettes(
+                &own,
+                &k,
+                &column,
+                task,
+                opts,
+                opts.dense.voxel_m,
+                &opts.silhouette,
+            )
         })
         .flatten();
     let (dense_model, photometric_failure, photometric_hull_share) =
@@ -442,14 +450,16 @@ fn visit_station(
 }
 
 /// [`silhouettes`] of `frames` about `column`, the background learnt per
-/// surface of the task's known map, the grid at the dense stage's voxel
-/// size.
+/// surface of the task's known map, the grid's cells `voxel_m` (m) on a
+/// side, the hull's hierarchy as the dense stage's.
 fn carve_silhouettes(
     frames: &[(&image::RgbImage, Iso3)],
     k: &crate::math::Intrinsics,
     column: &TargetColumn,
     task: &Task,
     opts: &ReconOptions,
+    voxel_m: f64,
+    sil: &SilhouetteConfig,
 ) -> Option<SilhouetteRun> {
     let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
     silhouettes(
@@ -457,9 +467,9 @@ fn carve_silhouettes(
         k,
         column,
         &classes,
-        opts.dense.voxel_m,
+        voxel_m,
         opts.dense.hierarchy,
-        &opts.silhouette,
+        sil,
     )
 }
 
@@ -483,8 +493,9 @@ fn own_frames<'a>(
 /// candidate that would see most of its surface from a new direction is
 /// visited; a candidate that cannot be driven to or observed from is
 /// dropped and the next best tried. Stops at the `stations` budget, when
-/// no candidate is left, or when the best gain is under `nbv_min_gain` of
-/// the hull's surface. Returns (observation s, perception s); None when
+/// no candidate is left, when the best gain is under `nbv_min_gain` of
+/// the hull's (weighted) surface, or once the stations after the first
+/// have taken `nbv_time_budget_s` of the robot's clock. Returns (observation s, perception s); None when
 /// the first station's frames give no hull to choose by (the fixed
 /// stations are then observed instead).
 #[allow(clippy::too_many_arguments)]
@@ -516,10 +527,24 @@ fn next_best_stations(
     };
     let scan_z = first.plan.target.z - cfg.aim_height_m;
     let model_r = robot.model().clone();
+    let t_start = robot.time_s();
+    // The hull that chooses is coarser than the planner's: cells of
+    // `nbv_voxel_m`, every `nbv_carve_every`-th frame.
+    let choosing = SilhouetteConfig {
+        carve_every: cfg.nbv_carve_every,
+        ..opts.silhouette
+    };
     while 1 + stations.len() < cfg.stations && !cands.is_empty() {
+        if cfg
+            .nbv_time_budget_s
+            .is_some_and(|b| robot.time_s() - t_start >= b)
+        {
+            break;
+        }
         let t = Instant::now();
         let frames = own_frames(&model_r, first, stations);
-        let hull = carve_silhouettes(&frames, &k, &column, task, opts).and_then(|s| s.hull);
+        let hull = carve_silhouettes(&frames, &k, &column, task, opts, cfg.nbv_voxel_m, &choosing)
+            .and_then(|s| s.hull);
         let seen_from: Vec<crate::math::Point3> = frames
             .iter()
             .step_by(4)
@@ -532,6 +557,7 @@ fn next_best_stations(
             failures.push("next-best view: no visual hull to choose by".into());
             break;
         };
+        let weights = nbv_weights(robot, task, cfg, &hull);
         // Each candidate's views as the arm would reach them there (IK at
         // every 8th view, the rest interpolated): a candidate the arm
         // cannot observe from gains nothing.
@@ -540,13 +566,13 @@ fn next_best_stations(
             ..*cfg
         };
         let home = model_r.home();
-        let gains: Vec<usize> = cands
+        let gains: Vec<f64> = cands
             .iter()
             .map(|c| {
                 let Ok(plan) = crate::planning::observe::plan_observation(
                     &model_r, c.base, &home, centre, scan_z, &coarse,
                 ) else {
-                    return 0;
+                    return 0.0;
                 };
                 let cams: Vec<Iso3> = plan
                     .views
@@ -554,18 +580,18 @@ fn next_best_stations(
                     .step_by(4)
                     .map(|v| v.world_from_cam)
                     .collect();
-                view_gain(&hull, &seen_from, &cams, &k, 75.0, 30.0)
+                view_gain(&hull, &weights, &seen_from, &cams, &k, 75.0, 30.0)
             })
             .collect();
         perception_s += t.elapsed().as_secs_f64();
         let Some((best, &gain)) = gains
             .iter()
             .enumerate()
-            .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))
+            .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0)))
         else {
             break;
         };
-        if (gain as f64) < cfg.nbv_min_gain * hull.surface.len() as f64 {
+        if gain < cfg.nbv_min_gain * weights.iter().sum::<f64>() {
             break;
         }
         let c = cands.remove(best);
@@ -579,7 +605,7 @@ fn next_best_stations(
             &mut perception_s,
         ) {
             Ok(mut st) => {
-                st.nbv_gain = Some(gain);
+                st.nbv_gain = Some(gain.round() as usize);
                 stations.push(st);
             }
             Err(e) => failures.push(format!(
@@ -589,6 +615,32 @@ fn next_best_stations(
         }
     }
     Some((observe_s, perception_s))
+}
+
+/// The weight of each surface voxel of the choosing `hull` in the next
+/// station's gain: [`crate::planning::next_view::grasp_weights`] (with
+/// `cfg`'s `nbv_grasp_*`) about the pads of the best grasps the default planner finds on it from where
+/// the robot stands (all 1 when `nbv_grasp_weight` or
+/// `nbv_grasp_candidates` is 0, or no grasp is feasible).
+fn nbv_weights(
+    robot: &mut dyn Robot,
+    task: &Task,
+    cfg: &ObservationConfig,
+    hull: &VoxelModel,
+) -> Vec<f64> {
+    use crate::planning::next_view::{grasp_pads, grasp_weights};
+    if cfg.nbv_grasp_weight <= 0.0 || cfg.nbv_grasp_candidates == 0 {
+        return vec![1.0; hull.surface.len()];
+    }
+    let p = plan_grasp(
+        robot,
+        task,
+        hull,
+        &PlannerConfig::default(),
+        Search::Hierarchical,
+    );
+    let pads = grasp_pads(&p.ranked, cfg.nbv_grasp_candidates);
+    grasp_weights(hull, &pads, cfg.nbv_grasp_radius_m, cfg.nbv_grasp_weight)
 }
 
 /// The dense stage over the first station's sequence and every further

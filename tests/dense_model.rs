@@ -327,6 +327,27 @@ fn next_best_views_tighten_the_visual_hull_of_a_texture_less_box() {
 }
 
 #[test]
+fn a_time_budget_stops_the_next_best_views_after_the_station_that_spends_it() {
+    // A budget of a millisecond of the robot's clock: the first
+    // next-best-view station is chosen before any time is spent, none
+    // after it, although the station budget allows two.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::paper_scene("box"))
+        .unwrap()
+        .replace(
+            "catalogue = \"box\"",
+            "catalogue = \"box\"\ntextured = false",
+        )
+        + "\n[observation]\nstation_choice = \"next_best_view\"\nnbv_time_budget_s = 0.001\n";
+    let scene = common::write_scene(dir.path(), &text);
+    let r = reconstruct_line(&scene, dir.path(), &[]);
+    assert_eq!(r["stations"], 2, "{r}");
+    let details = r["station_details"].as_array().unwrap();
+    assert_eq!(details.len(), 1, "{r}");
+    assert!(details[0]["nbv_gain"].as_u64().unwrap() > 0, "{r}");
+}
+
+#[test]
 fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
     // The generated texture-less cup (`scenes/objects`, lathe_16_plain):
     // a few features give it a photometric model of a fraction of the

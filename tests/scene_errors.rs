@@ -255,6 +255,36 @@ fn a_bad_observation_path_names_its_field() {
         ("observation.nbv_step_deg", "nbv_step_deg = 1.0", "[5, 180]"),
         ("observation.nbv_min_gain", "nbv_min_gain = nan", "finite"),
         (
+            "observation.nbv_voxel_m",
+            "nbv_voxel_m = 0.05",
+            "[0.001, 0.02]",
+        ),
+        (
+            "observation.nbv_carve_every",
+            "nbv_carve_every = 0",
+            "between 1 and 32",
+        ),
+        (
+            "observation.nbv_grasp_weight",
+            "nbv_grasp_weight = -1.0",
+            "[0, 100]",
+        ),
+        (
+            "observation.nbv_grasp_radius_m",
+            "nbv_grasp_radius_m = inf",
+            "finite",
+        ),
+        (
+            "observation.nbv_grasp_candidates",
+            "nbv_grasp_candidates = 5000",
+            "at most 1000",
+        ),
+        (
+            "observation.nbv_time_budget_s",
+            "nbv_time_budget_s = 0.0",
+            "positive",
+        ),
+        (
             "observation.station_backoff_m",
             "station_backoff_m = -0.1",
             "[0, 1]",

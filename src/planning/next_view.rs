@@ -16,6 +16,11 @@
 //! looked at from near their normal are where the hull stands out of the
 //! object (a box's far faces and the roof over its top).
 //!
+//! Voxels near the best grasps planned on that hull count more
+//! ([`grasp_weights`]): where the pads would go is where an unexplained
+//! part of the hull costs a grasp, so the next look goes there first
+//! (the "near the best grasp candidates").
+//!
 //! Reads the robot's own model of the object, the known map and the
 //! robot's pose: no truth.
 
@@ -58,19 +63,56 @@ pub fn candidates(
         .collect()
 }
 
-/// How many of `model`'s surface voxels a camera of `cams`
-/// (`world_from_cam`, intrinsics `k`) sees inside its frame with the
-/// voxel's normal within `facing_deg` of the ray to it, from a direction
-/// more than `novelty_deg` away from every centre in `seen_from` (the
-/// cameras that already looked; world frame, m). See the module doc.
+/// The pad centres (world frame, m) of the first `n` of `ranked` (a
+/// plan's feasible candidates, best first): each grasp's tcp plus and minus half its width along its
+/// closing axis.
+pub fn grasp_pads(ranked: &[crate::planning::grasp_plan::Candidate], n: usize) -> Vec<Point3> {
+    ranked
+        .iter()
+        .take(n)
+        .flat_map(|c| {
+            let tcp = Point3::from(c.position_m);
+            let a = Vec3::from(c.closing_axis) * (c.width_m / 2.0);
+            [tcp - a, tcp + a]
+        })
+        .collect()
+}
+
+/// Each surface voxel's weight in [`view_gain`]: 1 + `weight` within
+/// `radius_m` (m) of one of `pads` (world frame, m), else 1. A brute-force
+/// scan: a few thousand voxels against at most a few dozen pads.
+pub fn grasp_weights(model: &VoxelModel, pads: &[Point3], radius_m: f64, weight: f64) -> Vec<f64> {
+    let r2 = radius_m * radius_m;
+    model
+        .surface
+        .iter()
+        .map(|v| {
+            let near = pads.iter().any(|p| (p - v.position).norm_squared() <= r2);
+            if near {
+                1.0 + weight
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// The summed `weights` (one per surface voxel of `model`) of the voxels a
+/// camera of `cams` (`world_from_cam`, intrinsics `k`) sees inside its
+/// frame with the voxel's normal within `facing_deg` of the ray to it,
+/// from a direction more than `novelty_deg` away from every centre in
+/// `seen_from` (the cameras that already looked; world frame, m). With
+/// unit weights, the count of those voxels. See the module doc.
 pub fn view_gain(
     model: &VoxelModel,
+    weights: &[f64],
     seen_from: &[Point3],
     cams: &[Iso3],
     k: &Intrinsics,
     facing_deg: f64,
     novelty_deg: f64,
-) -> usize {
+) -> f64 {
+    debug_assert_eq!(weights.len(), model.surface.len());
     let cos_facing = facing_deg.to_radians().cos();
     let cos_novel = novelty_deg.to_radians().cos();
     let views: Vec<(Iso3, Point3)> = cams
@@ -80,7 +122,8 @@ pub fn view_gain(
     model
         .surface
         .iter()
-        .filter(|v| {
+        .zip(weights)
+        .filter(|(v, _)| {
             views.iter().any(|(cam_from_world, c)| {
                 let to: Vec3 = (c - v.position).normalize();
                 if to.dot(&v.normal) < cos_facing {
@@ -95,7 +138,8 @@ pub fn view_gain(
                     .all(|s| (s - v.position).normalize().dot(&to) < cos_novel)
             })
         })
-        .count()
+        .map(|(_, w)| w)
+        .sum()
 }
 
 #[cfg(test)]
@@ -139,13 +183,75 @@ mod tests {
         let front = crate::math::look_at(Point3::new(0.25, 0.0, 0.8), target, Vec3::z());
         let back = crate::math::look_at(Point3::new(0.75, 0.0, 0.8), target, Vec3::z());
         let m = walls();
+        let ones = vec![1.0; m.surface.len()];
         let seen = [Point3::from(front.translation.vector)];
         // From the front: the -x wall (100 voxels) is new before any look,
         // and nothing is new after the same look.
-        assert_eq!(view_gain(&m, &[], &[front], &k, 75.0, 30.0), 100);
-        assert_eq!(view_gain(&m, &seen, &[front], &k, 75.0, 30.0), 0);
+        assert_eq!(view_gain(&m, &ones, &[], &[front], &k, 75.0, 30.0), 100.0);
+        assert_eq!(view_gain(&m, &ones, &seen, &[front], &k, 75.0, 30.0), 0.0);
         // From behind: the +x wall, never looked at from its side.
-        assert_eq!(view_gain(&m, &seen, &[back], &k, 75.0, 30.0), 100);
+        assert_eq!(view_gain(&m, &ones, &seen, &[back], &k, 75.0, 30.0), 100.0);
+    }
+
+    #[test]
+    fn voxels_near_a_grasps_pads_weigh_more_and_tip_the_choice() {
+        let k = Intrinsics::default();
+        let target = Point3::new(0.5, 0.0, 0.71);
+        let front = crate::math::look_at(Point3::new(0.25, 0.0, 0.8), target, Vec3::z());
+        let back = crate::math::look_at(Point3::new(0.75, 0.0, 0.8), target, Vec3::z());
+        let m = walls();
+        // A pad on the +x wall's lower corner: within 10 mm of it, 4 x 4
+        // of that wall's 3 mm voxels (x = 0.53, y from -0.015, z from 0.7).
+        let pad = Point3::new(0.53, -0.0105, 0.7045);
+        let w = grasp_weights(&m, &[pad], 0.0064, 2.0);
+        let heavy: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 1.0).collect();
+        assert_eq!(heavy.len(), 16);
+        assert!(heavy
+            .iter()
+            .all(|&i| m.surface[i].normal.x > 0.0 && w[i] == 3.0));
+        // Unseen, both walls gain their voxels; the +x wall's pad voxels
+        // count three times, so the back view now gains more.
+        let g_front = view_gain(&m, &w, &[], &[front], &k, 75.0, 30.0);
+        let g_back = view_gain(&m, &w, &[], &[back], &k, 75.0, 30.0);
+        assert_eq!((g_front, g_back), (100.0, 132.0));
+    }
+
+    #[test]
+    fn a_grasps_pads_lie_half_its_width_either_side_of_its_tcp() {
+        use crate::planning::grasp_plan::Candidate;
+        let c = Candidate {
+            p1: 0,
+            rotation_deg: 0.0,
+            grasp: crate::planning::Grasp {
+                world_from_tcp: Iso3::identity(),
+                width_m: 0.04,
+            },
+            position_m: [0.5, 0.1, 0.8],
+            approach: [0.0, 0.0, -1.0],
+            closing_axis: [0.0, 1.0, 0.0],
+            width_m: 0.04,
+            s_pads: [10, 10],
+            s: 20,
+            m: 0.0,
+            f1: 1.0,
+            f2: 1.0,
+            f3: None,
+            f4: 0.0,
+            f: None,
+            f_lower: 2.0,
+            base: None,
+            flipped: false,
+            arm_aligned: true,
+            rejected: None,
+        };
+        let far = Candidate {
+            position_m: [0.0, 0.0, 0.0],
+            ..c.clone()
+        };
+        let pads = grasp_pads(&[c, far], 1);
+        assert_eq!(pads.len(), 2);
+        assert!((pads[0] - Point3::new(0.5, 0.08, 0.8)).norm() < 1e-12);
+        assert!((pads[1] - Point3::new(0.5, 0.12, 0.8)).norm() < 1e-12);
     }
 
     #[test]

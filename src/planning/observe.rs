@@ -89,6 +89,33 @@ pub struct ObservationConfig {
     /// Stop when the best candidate would see fewer than this fraction of
     /// the model's surface voxels from a new direction. Default 0.05.
     pub nbv_min_gain: f64,
+    /// Cell size of the visual hull that chooses the next station, m
+    /// (the planner's hull keeps the dense stage's cells). Default 0.006:
+    /// one eighth of the cells of 3 mm, and the gains it ranks by are
+    /// counts of surface cells seen from a new direction, which a
+    /// coarser surface keeps in proportion.
+    pub nbv_voxel_m: f64,
+    /// The choosing hull carves every this-many-th frame (the planner's
+    /// hull every [`crate::perception::silhouette::SilhouetteConfig::carve_every`]-th).
+    /// Default 4: 17 of a station's 67 frames.
+    pub nbv_carve_every: usize,
+    /// Surface voxels of the choosing hull within `nbv_grasp_radius_m` of
+    /// the pads of its `nbv_grasp_candidates` best grasps (planned on that
+    /// hull with the default planner settings) count 1 + this in a
+    /// candidate's gain ([`crate::planning::next_view::grasp_weights`]).
+    /// Default 1: they count double. 0: every voxel counts once.
+    pub nbv_grasp_weight: f64,
+    /// See `nbv_grasp_weight`, m. Default 0.03: about a pad's half
+    /// diagonal (26 x 36 mm pads) plus a voxel.
+    pub nbv_grasp_radius_m: f64,
+    /// See `nbv_grasp_weight`. Default 8.
+    pub nbv_grasp_candidates: usize,
+    /// A time budget for the next-best-view stations, in seconds of the
+    /// robot's clock (simulated time, so a run stays deterministic):
+    /// no further station is chosen once driving to and observing from
+    /// the stations after the first has taken this long. Default none:
+    /// only `stations` and `nbv_min_gain` stop it.
+    pub nbv_time_budget_s: Option<f64>,
 }
 
 impl Default for ObservationConfig {
@@ -109,6 +136,12 @@ impl Default for ObservationConfig {
             nbv_step_deg: 30.0,
             nbv_backoff_m: 0.4,
             nbv_min_gain: 0.05,
+            nbv_voxel_m: 0.006,
+            nbv_carve_every: 4,
+            nbv_grasp_weight: 1.0,
+            nbv_grasp_radius_m: 0.03,
+            nbv_grasp_candidates: 8,
+            nbv_time_budget_s: None,
         }
     }
 }

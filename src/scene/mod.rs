@@ -434,11 +434,45 @@ fn observation(
         ("observation.nbv_step_deg", o.nbv_step_deg, 5.0, 180.0),
         ("observation.nbv_backoff_m", o.nbv_backoff_m, 0.0, 1.0),
         ("observation.nbv_min_gain", o.nbv_min_gain, 0.0, 1.0),
+        ("observation.nbv_voxel_m", o.nbv_voxel_m, 0.001, 0.02),
+        (
+            "observation.nbv_grasp_weight",
+            o.nbv_grasp_weight,
+            0.0,
+            100.0,
+        ),
+        (
+            "observation.nbv_grasp_radius_m",
+            o.nbv_grasp_radius_m,
+            0.0,
+            0.2,
+        ),
     ] {
         cx.finite(field, &[v])?;
         if !(lo..=hi).contains(&v) {
             return Err(cx.invalid(field, format!("must be in [{lo}, {hi}], got {v}")));
         }
+    }
+    if let Some(b) = o.nbv_time_budget_s {
+        cx.finite("observation.nbv_time_budget_s", &[b])?;
+        if b <= 0.0 {
+            return Err(cx.invalid(
+                "observation.nbv_time_budget_s",
+                format!("must be positive (leave it out for no budget), got {b}"),
+            ));
+        }
+    }
+    if o.nbv_grasp_candidates > 1000 {
+        return Err(cx.invalid(
+            "observation.nbv_grasp_candidates",
+            format!("must be at most 1000, got {}", o.nbv_grasp_candidates),
+        ));
+    }
+    if !(1..=32).contains(&o.nbv_carve_every) {
+        return Err(cx.invalid(
+            "observation.nbv_carve_every",
+            format!("must be between 1 and 32, got {}", o.nbv_carve_every),
+        ));
     }
     cx.finite("observation.station_backoff_m", &[o.station_backoff_m])?;
     if !(0.0..=1.0).contains(&o.station_backoff_m) {
