@@ -11,7 +11,7 @@
 //!   side: the farthest surface voxel along a inside the pad's footprint.
 //! * **F1, contact area**: S = the paper's count of surface voxels within
 //!   `contact_tolerance_m` of both pad planes inside the footprints, facing
-//!   their pad ([`ContactArea::Band`]), or, by default, the area both
+//!   their pad ([`ContactArea::Band`], the default), or the area both
 //!   pads' foam touches pressed at the grip force into those voxels (a
 //!   Winkler layer, [`crate::contact`], the model the simulator's pads use;
 //!   [`ContactArea::Foam`]), in voxel areas; F1 = c if S >= S0, exp(S0 / S) if
@@ -95,11 +95,10 @@ pub struct PlannerConfig {
     /// below it the candidate is rejected. Default 0.1 (a pad touching on a
     /// corner or an edge only).
     pub min_pad_fraction: f64,
-    /// How S is measured ([`ContactArea`]). Default `Foam`: the pads'
-    /// foam pressed into the model at the grip force, the contact model
-    /// the simulator presses into the object (the paper's 2 mm band is
-    /// `Band`). Measured: on the six paper objects at 3 and 5 mm, the
-    /// hierarchical search's best F equals the flat search's with either.
+    /// How S is measured ([`ContactArea`]). Default `Band`: with `Foam`
+    /// the hierarchical search's best F on the toy at 3 mm is 3.63 against
+    /// the flat search's 2.77 (`tests/grasp_planning.rs` asks for 5 %), so
+    /// the search's refinement needs rework before it is the default.
     pub contact_area: ContactArea,
     /// Voxels within this distance of a pad plane touch it (`band`), and
     /// voxels up to this far behind a pad's plane do not count as the model
@@ -215,7 +214,7 @@ impl Default for PlannerConfig {
             c: 1.0,
             s0_fraction: 0.5,
             min_pad_fraction: 0.1,
-            contact_area: ContactArea::Foam,
+            contact_area: ContactArea::Band,
             contact_tolerance_m: 0.002,
             penalise_com_above_axis: true,
             com_margin_m: 0.005,
@@ -410,9 +409,9 @@ pub struct RobotContext<'a> {
 pub enum ContactArea {
     /// The paper's: surface voxels within `contact_tolerance_m` of the
     /// flat pad.
+    #[default]
     Band,
     /// The pads' foam pressed at the grip force ([`crate::contact`]).
-    #[default]
     Foam,
 }
 
@@ -525,16 +524,8 @@ fn search_hierarchical(
     for level in [&model.level_c, &model.level_b] {
         // Stage 1: one representative per group voxel (the member nearest
         // the group's mean position), evaluated at the coarse rotations
-        // (`rep_step_deg`) and scored by `group_score`; and scored again
-        // as it might be for another member (`hope`): the representative's
-        // F2 replaced by the least F2 of the group's members, and no
-        // base-move cost. F2 and reach depend on where P1 sits on a group
-        // that spans centimetres (measured on the toy at 5 mm: the flat
-        // search's best member has F2 1.61 and is reached from where the
-        // base stands; its group's representative has F2 2.82 and is
-        // not). The least F2 costs one pass over the solid's columns per
-        // member, no candidate.
-        let mut scored: Vec<(f64, f64, usize)> = Vec::new();
+        // (`rep_step_deg`) and scored by `group_score`.
+        let mut scored: Vec<(f64, usize)> = Vec::new();
         for (ci, c) in level.iter().enumerate() {
             let rep = c
                 .members
@@ -552,35 +543,20 @@ fn search_hierarchical(
             }
             let before = state.out.len();
             state.p1_rotations(rep, Visit::Coarse);
-            let rep_f2 = state.balance(rep).1;
-            let least_f2 = c
-                .members
-                .iter()
-                .map(|&m| m as usize)
-                .filter(|&m| usable(m))
-                .map(|m| state.balance(m).1)
-                .fold(rep_f2, f64::min);
-            let score = group_score(&state.out[before..], &bound);
-            let lower = group_score(&state.out[before..], &|c: &Candidate| c.f_lower);
-            let hope = if lower.is_finite() && rep_f2.is_finite() {
-                lower - cfg.w2 * (rep_f2 - least_f2)
-            } else {
-                lower
-            };
-            scored.push((score, hope, ci));
+            scored.push((group_score(&state.out[before..], &bound), ci));
         }
-        // Stage 2: all members of the most promising group voxels, in the
-        // order of their scores; past `refine_c` (up to `max_refine_c`), a
-        // group is skipped when its `hope` is not below the best F reached
-        // from where the base stands so far (IK run lazily, in order of the
-        // bound, and kept for the reachability phase).
-        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
-        for (n, &(_, hope, ci)) in scored.iter().enumerate() {
+        // Stage 2: all members of the most promising group voxels; past
+        // `refine_c` (up to `max_refine_c`), go on down the list only while
+        // the next group's score is below the best F reached from where the
+        // base stands so far (IK run lazily, in order of the bound, and
+        // kept for the reachability phase).
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (n, &(score, ci)) in scored.iter().enumerate() {
             if n >= cfg.max_refine_c.max(cfg.refine_c) {
                 break;
             }
-            if n >= cfg.refine_c && hope >= here.best(&state.out, reach, world_from_base) {
-                continue;
+            if n >= cfg.refine_c && score >= here.best(&state.out, reach, world_from_base) {
+                break;
             }
             for &m in &level[ci].members {
                 let m = m as usize;
@@ -968,7 +944,37 @@ impl Eval<'_> {
                 near_index.push(j);
             }
         }
-        let (m, f2) = self.balance(k);
+        // F2: moments of the solid about the grasp axis, split by the
+        // vertical plane through it (independent of the rotation about a).
+        let h = a.cross(&Vec3::z());
+        let (m, f2) = if h.norm() < 1e-6 {
+            (0.0, self.cfg.c)
+        } else {
+            let h = h.normalize();
+            let (mut mu, mut mv) = (0.0, 0.0);
+            let (sx, sy) = (sv.position.x, sv.position.y);
+            for &(x, y, n) in &self.solid_columns {
+                let r = ((x - sx) * h.x + (y - sy) * h.y) * n;
+                if r > 0.0 {
+                    mu += r;
+                } else {
+                    mv -= r;
+                }
+            }
+            if mu <= 0.0 || mv <= 0.0 {
+                (self.cfg.k, f64::INFINITY)
+            } else {
+                let mut m = self.cfg.k * (mu - mv).abs() / (mu + mv);
+                if self.cfg.penalise_com_above_axis {
+                    let up = Vec3::z() - a * a.z;
+                    if up.norm() > 1e-6 {
+                        let h = (self.com - sv.position).dot(&up.normalize());
+                        m += self.cfg.k * (h + self.cfg.com_margin_m).max(0.0) / self.height;
+                    }
+                }
+                (m, if m < self.cfg.m0 { self.cfg.c } else { m.exp() })
+            }
+        };
         P1Data {
             a,
             e1,
@@ -980,41 +986,6 @@ impl Eval<'_> {
             m,
             f2,
         }
-    }
-
-    /// F2 at P1 = surface voxel `k`: the moments of the solid about the
-    /// grasp axis (along -normal), split by the vertical plane through it
-    /// (independent of the rotation about the axis); returns (M, F2).
-    fn balance(&self, k: usize) -> (f64, f64) {
-        let sv = &self.model.surface[k];
-        let a = -sv.normal;
-        let h = a.cross(&Vec3::z());
-        if h.norm() < 1e-6 {
-            return (0.0, self.cfg.c);
-        }
-        let h = h.normalize();
-        let (mut mu, mut mv) = (0.0, 0.0);
-        let (sx, sy) = (sv.position.x, sv.position.y);
-        for &(x, y, n) in &self.solid_columns {
-            let r = ((x - sx) * h.x + (y - sy) * h.y) * n;
-            if r > 0.0 {
-                mu += r;
-            } else {
-                mv -= r;
-            }
-        }
-        if mu <= 0.0 || mv <= 0.0 {
-            return (self.cfg.k, f64::INFINITY);
-        }
-        let mut m = self.cfg.k * (mu - mv).abs() / (mu + mv);
-        if self.cfg.penalise_com_above_axis {
-            let up = Vec3::z() - a * a.z;
-            if up.norm() > 1e-6 {
-                let h = (self.com - sv.position).dot(&up.normalize());
-                m += self.cfg.k * (h + self.cfg.com_margin_m).max(0.0) / self.height;
-            }
-        }
-        (m, if m < self.cfg.m0 { self.cfg.c } else { m.exp() })
     }
 
     fn rotations(&self, k: usize, d: &P1Data) -> Vec<(f64, bool)> {

@@ -89,21 +89,21 @@ pub struct ObservationConfig {
     /// Stop when the best candidate would see fewer than this fraction of
     /// the model's surface voxels from a new direction. Default 0.05.
     pub nbv_min_gain: f64,
-    /// Cell size of the visual hull that chooses the next station, m
-    /// (the planner's hull keeps the dense stage's cells). Default 0.006:
-    /// one eighth of the cells of 3 mm, and the gains it ranks by are
-    /// counts of surface cells seen from a new direction, which a
-    /// coarser surface keeps in proportion.
+    /// Cell size of the visual hull that chooses the next station, m.
+    /// Default 0.003, the dense stage's default cells. Measured on 30
+    /// texture-less trials of the unknown-objects suite: 6 mm cells from
+    /// every 4th frame, with `nbv_grasp_weight` 1, lifted 11 where these
+    /// defaults lifted 16.
     pub nbv_voxel_m: f64,
-    /// The choosing hull carves every this-many-th frame (the planner's
-    /// hull every [`crate::perception::silhouette::SilhouetteConfig::carve_every`]-th).
-    /// Default 4: 17 of a station's 67 frames.
+    /// The choosing hull carves every this-many-th frame. Default 2, as
+    /// [`crate::perception::silhouette::SilhouetteConfig::carve_every`].
     pub nbv_carve_every: usize,
     /// Surface voxels of the choosing hull within `nbv_grasp_radius_m` of
     /// the pads of its `nbv_grasp_candidates` best grasps (planned on that
     /// hull with the default planner settings) count 1 + this in a
     /// candidate's gain ([`crate::planning::next_view::grasp_weights`]).
-    /// Default 1: they count double. 0: every voxel counts once.
+    /// Default 0: every voxel counts once (see `nbv_voxel_m` for what
+    /// 1 measured, with the coarser hull).
     pub nbv_grasp_weight: f64,
     /// See `nbv_grasp_weight`, m. Default 0.03: about a pad's half
     /// diagonal (26 x 36 mm pads) plus a voxel.
@@ -136,9 +136,9 @@ impl Default for ObservationConfig {
             nbv_step_deg: 30.0,
             nbv_backoff_m: 0.4,
             nbv_min_gain: 0.05,
-            nbv_voxel_m: 0.006,
-            nbv_carve_every: 4,
-            nbv_grasp_weight: 1.0,
+            nbv_voxel_m: 0.003,
+            nbv_carve_every: 2,
+            nbv_grasp_weight: 0.0,
             nbv_grasp_radius_m: 0.03,
             nbv_grasp_candidates: 8,
             nbv_time_budget_s: None,
