@@ -9,6 +9,7 @@
 //! Layer: episode (imports the brain's layers: math, map, mesh, model,
 //! robot, perception, planning, task).
 
+use rayon::prelude::*;
 use std::time::Instant;
 
 use crate::math::{Iso3, Pose2};
@@ -560,14 +561,16 @@ fn next_best_stations(
         let weights = nbv_weights(robot, task, cfg, &hull);
         // Each candidate's views as the arm would reach them there (IK at
         // every 8th view, the rest interpolated): a candidate the arm
-        // cannot observe from gains nothing.
+        // cannot observe from gains nothing. The candidates in parallel:
+        // their IK was half of a step's time (measured on the texture-less
+        // bottle: 1.4 of 1.8 s, then 1.4 of 2.7 s).
         let coarse = ObservationConfig {
             plan_stride: 8,
             ..*cfg
         };
         let home = model_r.home();
         let gains: Vec<f64> = cands
-            .iter()
+            .par_iter()
             .map(|c| {
                 let Ok(plan) = crate::planning::observe::plan_observation(
                     &model_r, c.base, &home, centre, scan_z, &coarse,
