@@ -90,20 +90,23 @@ pub struct ObservationConfig {
     /// the model's surface voxels from a new direction. Default 0.05.
     pub nbv_min_gain: f64,
     /// Cell size of the visual hull that chooses the next station, m.
-    /// Default 0.003, the dense stage's default cells. Measured on 30
-    /// texture-less trials of the unknown-objects suite: 6 mm cells from
-    /// every 4th frame, with `nbv_grasp_weight` 1, lifted 11 where these
-    /// defaults lifted 16.
+    /// Default 0.006, with `nbv_carve_every` 4: measured on the
+    /// unknown-objects suite's 74 trials that choose by next-best view,
+    /// 52 lifted against 53 with the planner's 3 mm hull from every 2nd
+    /// frame (7 gained, 8 lost), and the texture-less bottle's 3-station
+    /// episode 1.7 s shorter.
     pub nbv_voxel_m: f64,
-    /// The choosing hull carves every this-many-th frame. Default 2, as
-    /// [`crate::perception::silhouette::SilhouetteConfig::carve_every`].
+    /// The choosing hull carves every this-many-th frame. Default 4 (17
+    /// of a station's 67 frames).
     pub nbv_carve_every: usize,
     /// Surface voxels of the choosing hull within `nbv_grasp_radius_m` of
     /// the pads of its `nbv_grasp_candidates` best grasps (planned on that
     /// hull with the default planner settings) count 1 + this in a
     /// candidate's gain ([`crate::planning::next_view::grasp_weights`]).
-    /// Default 0: every voxel counts once (see `nbv_voxel_m` for what
-    /// 1 measured, with the coarser hull).
+    /// Default 0: every voxel counts once. Measured with the foam's S in
+    /// the planner on 30 texture-less trials of the unknown-objects
+    /// suite: weight 1 (with the coarse hull) lifted 11 where weight 0
+    /// lifted 16.
     pub nbv_grasp_weight: f64,
     /// See `nbv_grasp_weight`, m. Default 0.03: about a pad's half
     /// diagonal (26 x 36 mm pads) plus a voxel.
@@ -136,8 +139,8 @@ impl Default for ObservationConfig {
             nbv_step_deg: 30.0,
             nbv_backoff_m: 0.4,
             nbv_min_gain: 0.05,
-            nbv_voxel_m: 0.003,
-            nbv_carve_every: 2,
+            nbv_voxel_m: 0.006,
+            nbv_carve_every: 4,
             nbv_grasp_weight: 0.0,
             nbv_grasp_radius_m: 0.03,
             nbv_grasp_candidates: 8,
