@@ -90,11 +90,12 @@ pub struct ObservationConfig {
     /// the model's surface voxels from a new direction. Default 0.05.
     pub nbv_min_gain: f64,
     /// Cell size of the visual hull that chooses the next station, m.
-    /// Default 0.006, with `nbv_carve_every` 4: measured on the
-    /// unknown-objects suite's 74 trials that choose by next-best view,
-    /// 52 lifted against 53 with the planner's 3 mm hull from every 2nd
-    /// frame (7 gained, 8 lost), and the texture-less bottle's 3-station
-    /// episode 1.7 s shorter.
+    /// Default 0.006, with `nbv_carve_every` 4. Measured on the
+    /// unknown-objects suite's 64 texture-less trials and the 10 textured
+    /// ones of the objects that chose by next-best view on a seed (55
+    /// trials chose by it): 46 lifted, as with the planner's 3 mm hull
+    /// from every 2nd frame (7 gained, 7 lost); the texture-less bottle's
+    /// 3-station episode 1.7 s shorter.
     pub nbv_voxel_m: f64,
     /// The choosing hull carves every this-many-th frame. Default 4 (17
     /// of a station's 67 frames).
