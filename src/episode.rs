@@ -496,9 +496,10 @@ fn own_frames<'a>(
 /// dropped and the next best tried. Stops at the `stations` budget, when
 /// no candidate is left, when the best gain is under `nbv_min_gain` of
 /// the hull's (weighted) surface, or once the stations after the first
-/// have taken `nbv_time_budget_s` of the robot's clock. Returns (observation s, perception s); None when
-/// the first station's frames give no hull to choose by (the fixed
-/// stations are then observed instead).
+/// have taken `nbv_time_budget_s` of the robot's clock. Returns
+/// (observation s, perception s); None when the first station's frames
+/// give no hull to choose by (the fixed stations are then observed
+/// instead).
 #[allow(clippy::too_many_arguments)]
 fn next_best_stations(
     robot: &mut dyn Robot,
