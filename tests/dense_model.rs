@@ -348,6 +348,34 @@ fn a_time_budget_stops_the_next_best_views_after_the_station_that_spends_it() {
 }
 
 #[test]
+fn weighting_the_hull_near_its_best_grasps_raises_the_chosen_stations_gain() {
+    // The texture-less box, one next-best-view station, chosen on the
+    // first station's hull with every voxel counting once and with the
+    // voxels near the pads of the hull's best grasps counting three
+    // times: the weights are at least 1, so the best gain cannot fall,
+    // and it rises when the best station sees any voxel near a pad.
+    let dir = tempfile::tempdir().unwrap();
+    let gain = |weight: f64| {
+        let text = std::fs::read_to_string(common::paper_scene("box"))
+            .unwrap()
+            .replace("catalogue = \"box\"", "catalogue = \"box\"\ntextured = false")
+            + &format!(
+                "\n[observation]\nstation_choice = \"next_best_view\"\nstations = 2\nnbv_grasp_weight = {weight:?}\n"
+            );
+        let scene = common::write_scene(dir.path(), &text);
+        let r = reconstruct_line(&scene, dir.path(), &[]);
+        let details = r["station_details"].as_array().unwrap();
+        assert_eq!(details.len(), 1, "{r}");
+        details[0]["nbv_gain"].as_u64().unwrap()
+    };
+    let (plain, weighted) = (gain(0.0), gain(2.0));
+    assert!(
+        plain > 0 && weighted > plain,
+        "gain {weighted} weighted, {plain} plain"
+    );
+}
+
+#[test]
 fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
     // The generated texture-less cup (`scenes/objects`, lathe_16_plain):
     // a few features give it a photometric model of a fraction of the
