@@ -224,7 +224,7 @@ pub fn perceive(
                 &k,
                 &column,
                 task,
-                opts,
+                opts.dense.hierarchy,
                 opts.dense.voxel_m,
                 &opts.silhouette,
             )
@@ -452,26 +452,18 @@ fn visit_station(
 
 /// [`silhouettes`] of `frames` about `column`, the background learnt per
 /// surface of the task's known map, the grid's cells `voxel_m` (m) on a
-/// side, the hull's hierarchy as the dense stage's.
+/// side, the hull's voxel groups by `hierarchy`.
 fn carve_silhouettes(
     frames: &[(&image::RgbImage, Iso3)],
     k: &crate::math::Intrinsics,
     column: &TargetColumn,
     task: &Task,
-    opts: &ReconOptions,
+    hierarchy: crate::model::HierarchyConfig,
     voxel_m: f64,
     sil: &SilhouetteConfig,
 ) -> Option<SilhouetteRun> {
     let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
-    silhouettes(
-        frames,
-        k,
-        column,
-        &classes,
-        voxel_m,
-        opts.dense.hierarchy,
-        sil,
-    )
+    silhouettes(frames, k, column, &classes, voxel_m, hierarchy, sil)
 }
 
 /// The colour frames of `first` and `stations` with the robot's own FK
@@ -545,8 +537,16 @@ fn next_best_stations(
         }
         let t = Instant::now();
         let frames = own_frames(&model_r, first, stations);
-        let hull = carve_silhouettes(&frames, &k, &column, task, opts, cfg.nbv_voxel_m, &choosing)
-            .and_then(|s| s.hull);
+        let hull = carve_silhouettes(
+            &frames,
+            &k,
+            &column,
+            task,
+            opts.dense.hierarchy,
+            cfg.nbv_voxel_m,
+            &choosing,
+        )
+        .and_then(|s| s.hull);
         let seen_from: Vec<crate::math::Point3> = frames
             .iter()
             .step_by(4)
@@ -623,9 +623,10 @@ fn next_best_stations(
 
 /// The weight of each surface voxel of the choosing `hull` in the next
 /// station's gain: [`crate::planning::next_view::grasp_weights`] (with
-/// `cfg`'s `nbv_grasp_*`) about the pads of the best grasps the default planner finds on it from where
-/// the robot stands (all 1 when `nbv_grasp_weight` or
-/// `nbv_grasp_candidates` is 0, or no grasp is feasible).
+/// `cfg`'s `nbv_grasp_*`) about the pads of the best grasps the default
+/// planner finds on it from where the robot stands (all 1 when
+/// `nbv_grasp_weight` or `nbv_grasp_candidates` is 0, or no grasp is
+/// feasible).
 fn nbv_weights(
     robot: &mut dyn Robot,
     task: &Task,

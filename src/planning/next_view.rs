@@ -64,8 +64,8 @@ pub fn candidates(
 }
 
 /// The pad centres (world frame, m) of the first `n` of `ranked` (a
-/// plan's feasible candidates, best first): each grasp's tcp plus and minus half its width along its
-/// closing axis.
+/// plan's feasible candidates, best first): each grasp's tcp plus and
+/// minus half its width along its closing axis.
 pub fn grasp_pads(ranked: &[crate::planning::grasp_plan::Candidate], n: usize) -> Vec<Point3> {
     ranked
         .iter()
