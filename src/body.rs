@@ -24,13 +24,36 @@ use crate::scene::Scene;
 use crate::sim::lrf::LaserSpec;
 use crate::sim::SimWorld;
 use crate::truth::{NoMonitor, StepMonitor, Truth};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
-/// Objects count as still below this speed (simulator truth), m/s.
-pub const SETTLE_SPEED_M_S: f64 = 0.005;
+/// Objects count as still while no point of theirs moves further than
+/// this (simulator truth), m ... The solver's resting jitter moves a
+/// resting body's points by up to 1.6 mm (measured on a 60 g rounded
+/// body); a body that rolls or slides faster than 8 mm/s is not still.
+pub const SETTLE_STILL_M: f64 = 0.002;
 /// ... for this long, s.
 pub const SETTLE_STILL_S: f64 = 0.25;
+/// An object that is not still when settling runs out of time but moved
+/// less than this over its last [`SETTLE_JITTER_S`] only jitters in place
+/// (rocks or creeps on the solver's resting contact), m: it is put to
+/// sleep like a still one. Measured: 11 of the unknown suite's 64
+/// textured trials jittered so, moving up to 10.6 mm in 4 s.
+pub const SETTLE_JITTER_M: f64 = 0.01;
+/// See [`SETTLE_JITTER_M`], s.
+pub const SETTLE_JITTER_S: f64 = 1.0;
 /// Settling runs at least this long, s.
 pub const SETTLE_MIN_S: f64 = 0.3;
+/// The spin each object is given as settling starts, rad/s, about a
+/// horizontal axis drawn from the scene's seed. A placing hand never lets
+/// go perfectly; without it an object released on a rounded or narrow
+/// face can balance for seconds in the simulator, pass the stillness test
+/// and then tip over while the robot observes it (measured: a rounded body
+/// of the unknown suite stood 3.4 s before it fell 46 mm, spoiling the
+/// model). 0.1 rad/s moves a point 50 mm from the centre of mass at
+/// 5 mm/s: it tips an object at the edge of balance and leaves a stable
+/// one where it was.
+pub const SETTLE_NUDGE_RAD_S: f64 = 0.1;
 
 /// Why a simulated robot could not be set up or could not observe.
 #[derive(Debug, thiserror::Error)]
@@ -173,24 +196,75 @@ impl<M: StepMonitor> SimRobot<M> {
             .collect()
     }
 
-    /// Scenario set-up, not a robot decision: lets the world settle with
-    /// the arm holding its pose until the objects are still
-    /// ([`SETTLE_SPEED_M_S`] for [`SETTLE_STILL_S`], read from simulator
-    /// truth) or `max_s` passes. The monitor sees it as [`Phase::Settle`].
+    /// Scenario set-up, not a robot decision: gives each object a small
+    /// spin ([`SETTLE_NUDGE_RAD_S`], about a horizontal axis drawn from
+    /// the robot's seed), then lets the world settle with the arm holding
+    /// its pose until the objects are still or `max_s` passes. Still: for
+    /// [`SETTLE_STILL_S`] no point of any object moved more than
+    /// [`SETTLE_STILL_M`] (simulator truth). A displacement, not a speed:
+    /// the solver's resting jitter reads as centimetres per second on
+    /// objects that do not go anywhere.
+    ///
+    /// Objects that came to rest (or only jitter in place when the time is
+    /// up, [`SETTLE_JITTER_M`]) are put to sleep: rapier keeps a sleeping
+    /// body where it is until an awake body (the hand) touches it, so the
+    /// solver's resting jitter cannot rock or creep it while the robot
+    /// observes (measured before this: rounded bodies of the unknown suite
+    /// rocked by up to 14 deg or crept 13 mm during the observation); once
+    /// touched, it is simulated as before. The monitor sees it as
+    /// [`Phase::Settle`].
     pub fn settle(&mut self, max_s: f64) -> Result<(), BodyError> {
         let dt = self.sim.dt();
         let need = (SETTLE_STILL_S / dt).ceil() as usize;
         let max_steps = (max_s / dt).ceil() as usize;
         let min_steps = (SETTLE_MIN_S / dt).ceil() as usize;
-        let mut still = 0;
         self.set_phase(Phase::Settle);
+        let n = self.sim.objects.len();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.noise_seed ^ 0x5e77_1e00);
+        for i in 0..n {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            let w = crate::math::Vec3::new(a.cos(), a.sin(), 0.0) * SETTLE_NUDGE_RAD_S;
+            self.sim.nudge_object(i, w);
+        }
+        let radius: Vec<f64> = (0..n).map(|i| self.sim.truth_object_radius(i)).collect();
+        let poses =
+            |sim: &SimWorld| -> Vec<Iso3> { (0..n).map(|i| sim.truth_object_pose(i)).collect() };
+        let mut window = poses(&self.sim);
+        let mut still = 0;
+        let last_s = (SETTLE_JITTER_S / dt).ceil() as usize;
+        let mut before_end = window.clone();
         for k in 0..max_steps {
+            if k + last_s == max_steps {
+                before_end = poses(&self.sim);
+            }
             self.step()?;
-            let moving = (0..self.sim.objects.len())
-                .any(|i| self.sim.truth_object_speed(i) > SETTLE_SPEED_M_S);
-            still = if moving { 0 } else { still + 1 };
+            let now = poses(&self.sim);
+            let moved = window.iter().zip(&now).zip(&radius).any(|((a, b), r)| {
+                let d = a.inverse() * b;
+                d.translation.vector.norm() + r * d.rotation.angle() > SETTLE_STILL_M
+            });
+            if moved {
+                window = now;
+                still = 0;
+            } else {
+                still += 1;
+            }
             if still >= need && k >= min_steps {
                 break;
+            }
+        }
+        if still >= need {
+            self.sim.sleep_objects();
+        } else {
+            // Out of time: objects that only jitter in place (moved less
+            // than SETTLE_JITTER_M over the last SETTLE_JITTER_S) sleep
+            // too; one that rolls or slides on stays awake.
+            let now = poses(&self.sim);
+            for i in 0..n {
+                let d = before_end[i].inverse() * now[i];
+                if d.translation.vector.norm() + radius[i] * d.rotation.angle() < SETTLE_JITTER_M {
+                    self.sim.sleep_object(i);
+                }
             }
         }
         self.phase_done(Phase::Settle);
@@ -348,6 +422,9 @@ impl<M: StepMonitor> Robot for SimRobot<M> {
         self.sim.model()
     }
     fn set_phase(&mut self, phase: Phase) {
+        if phase == Phase::Approach && self.phase != Phase::Approach {
+            self.sim.wake_objects();
+        }
         self.phase = phase;
         if self.log.is_some() && self.logged_phase != Some(phase) {
             self.logged_phase = Some(phase);

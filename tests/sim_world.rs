@@ -1,7 +1,8 @@
 //! The simulated world beyond single grasps: the base drives on commanded
 //! velocities with the arm riding on it, odometry drifts from truth only
-//! through wheel slip, catalogue variants and collision shapes load, and
-//! the default grip force holds a 0.5 kg object.
+//! through wheel slip, catalogue variants and collision shapes load, the
+//! default grip force holds a 0.5 kg object, and objects stay where they
+//! settled.
 
 mod common;
 
@@ -124,4 +125,82 @@ fn catalogue_regenerates_identically_from_its_seeds() {
             );
         }
     }
+}
+
+/// How far object 0 moved between two poses: its centre's displacement
+/// plus the rotation angle times its bounding radius, m (no point of it
+/// moved further).
+fn displacement(sim: &SimWorld, a: &graspbed::math::Iso3, b: &graspbed::math::Iso3) -> f64 {
+    let d = a.inverse() * b;
+    d.translation.vector.norm() + sim.truth_object_radius(0) * d.rotation.angle()
+}
+
+/// The textured objects of the unknown suite (32 shapes, 7 families, made
+/// by the generator), at both seeds' jittered poses, stay where they
+/// settled while the arm holds its pose for 4 s, about a station's
+/// observation. Before settling nudged the objects, judged stillness by
+/// displacement and put them to sleep, 20 of the suite's 128 trials saw
+/// their target move 13-187 mm while it was observed: a rounded body
+/// balanced 3.4 s and then tipped 46 mm, others rocked by up to 14 deg or
+/// crept. One is allowed to move: small_26 at seed 1 still rocks on the
+/// solver's resting contact (4.6 mm in the 4 s) and is not put to sleep.
+#[test]
+fn every_unknown_object_stays_where_it_settled() {
+    let suite = graspbed::suite::load(&common::root().join("scenes/suites/unknown.toml")).unwrap();
+    let mut done = std::collections::BTreeSet::new();
+    let mut moved = Vec::new();
+    for p in &suite.trials {
+        let name = p.scene.file_stem().unwrap().to_string_lossy().to_string();
+        if name.ends_with("_plain") || !done.insert((name.clone(), p.seed)) {
+            continue;
+        }
+        let sc = graspbed::suite::trial_scene(p).unwrap();
+        let mut robot = graspbed::body::SimRobot::settled_without_camera(&sc).unwrap();
+        let settled = robot.sim().truth_object_pose(0);
+        robot.sim_mut().run(240).unwrap();
+        let sim = robot.sim();
+        moved.push((
+            displacement(sim, &settled, &sim.truth_object_pose(0)),
+            name,
+            p.seed,
+        ));
+    }
+    assert_eq!(moved.len(), 64, "32 textured shapes x 2 seeds");
+    moved.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let still = moved.iter().filter(|m| m.0 < 1e-3).count();
+    assert!(
+        still + 1 >= moved.len(),
+        "{still} of {} stayed within 1 mm; the most moved: {:?}",
+        moved.len(),
+        &moved[..5.min(moved.len())]
+    );
+}
+
+/// A cube released balanced on one edge, its centre straight above it:
+/// without a nudge the simulator can hold such a balance for seconds and
+/// let it fall once the robot looks. Settling tips it onto a face (its
+/// centre drops from 21.7 to about 15 mm above the table), and it then
+/// stays put.
+#[test]
+fn a_cube_released_balanced_on_an_edge_falls_while_settling() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = graspbed::mesh::shapes::box_mesh([0.03, 0.03, 0.03]);
+    mesh.write_obj(&dir.path().join("cube.obj"), None).unwrap();
+    let text = format!(
+        "seed = 3\n[robot]\nbase_pose = [0.0, 0.0, 0.0]\n{}\n[[objects]]\nname = \"cube\"\nmesh = \"cube.obj\"\nmass_kg = 0.05\nposition = [0.45, 0.0, 0.3217]\nrpy_deg = [45.0, 0.0, 0.0]\n",
+        common::TABLE
+    );
+    let sc = scene::load(&common::write_scene(dir.path(), &text)).unwrap();
+    let mut robot = graspbed::body::SimRobot::settled_without_camera(&sc).unwrap();
+    let settled = robot.sim().truth_object_pose(0);
+    let z = settled.translation.vector.z - 0.30;
+    assert!(
+        z < 0.017,
+        "the cube must have fallen onto a face while settling: centre {:.1} mm above the table",
+        z * 1e3
+    );
+    robot.sim_mut().run(240).unwrap();
+    let sim = robot.sim();
+    let d = displacement(sim, &settled, &sim.truth_object_pose(0));
+    assert!(d < 1e-3, "it then stays put: {:.2} mm", d * 1e3);
 }

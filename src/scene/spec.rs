@@ -313,7 +313,8 @@ pub struct PhysicsSpec {
     /// Gravity, m/s^2, world frame. Default `[0, 0, -9.81]`.
     #[serde(default = "default_gravity")]
     pub gravity: [f64; 3],
-    /// Longest time objects are given to settle before a trial, s. Default 2.
+    /// Longest time objects are given to settle before a trial, s. Default
+    /// 3: an object nudged off its balance has time to fall and rest.
     #[serde(default = "default_settle")]
     pub settle_s: f64,
     /// Characteristic length of the scene, m: rapier's contact tolerances
@@ -392,7 +393,7 @@ fn default_gravity() -> [f64; 3] {
     [0.0, 0.0, -9.81]
 }
 fn default_settle() -> f64 {
-    2.0
+    3.0
 }
 fn default_length_unit() -> f64 {
     0.1

@@ -801,6 +801,61 @@ impl SimWorld {
             .unwrap_or(0.0)
     }
 
+    /// An upper bound on how far object `i`'s collider reaches from its
+    /// centre of mass, m (truth: the far corner of its world-aligned
+    /// bounding box): a rotation by a rad about the centre of mass moves
+    /// none of its points further than a times this.
+    pub fn truth_object_radius(&self, i: usize) -> f64 {
+        let (Some(b), Some(c)) = (
+            self.world.bodies.get(self.objects[i].body),
+            self.world.colliders.get(self.objects[i].collider),
+        ) else {
+            return 0.0;
+        };
+        let com = b.center_of_mass();
+        let aabb = c.compute_aabb();
+        let (lo, hi) = (aabb.mins, aabb.maxs);
+        Vector::new(
+            (com.x - lo.x).abs().max((hi.x - com.x).abs()),
+            (com.y - lo.y).abs().max((hi.y - com.y).abs()),
+            (com.z - lo.z).abs().max((hi.z - com.z).abs()),
+        )
+        .length() as f64
+    }
+
+    /// Scenario set-up, not a robot action: adds `w` (world frame, rad/s)
+    /// to object `i`'s angular velocity and wakes it.
+    pub fn nudge_object(&mut self, i: usize, w: crate::math::Vec3) {
+        if let Some(b) = self.world.bodies.get_mut(self.objects[i].body) {
+            let v = b.angvel() + Vector::new(w.x as f32, w.y as f32, w.z as f32);
+            b.set_angvel(v, true);
+        }
+    }
+
+    /// Scenario set-up: puts every object to sleep (rapier keeps a
+    /// sleeping body still until an awake one touches it).
+    pub fn sleep_objects(&mut self) {
+        for i in 0..self.objects.len() {
+            self.sleep_object(i);
+        }
+    }
+
+    /// Scenario set-up: puts object `i` to sleep.
+    pub fn sleep_object(&mut self, i: usize) {
+        if let Some(b) = self.world.bodies.get_mut(self.objects[i].body) {
+            b.sleep();
+        }
+    }
+
+    /// Wakes every sleeping object ([`SimWorld::sleep_objects`]).
+    pub fn wake_objects(&mut self) {
+        for o in &self.objects {
+            if let Some(b) = self.world.bodies.get_mut(o.body) {
+                b.wake_up(true);
+            }
+        }
+    }
+
     /// True `world_from_tcp`.
     pub fn truth_tcp_pose(&self) -> Iso3 {
         self.world
