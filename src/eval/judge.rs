@@ -44,12 +44,17 @@ impl Default for JudgeCriteria {
     }
 }
 
+/// An object moved further than this from its settled pose before the
+/// approach counts as knocked, m ([`LiftOutcome::knocked_phase`]).
+pub const KNOCKED_M: f64 = 0.005;
+
 /// Observes a trial and produces the lift and shake outcomes.
 #[derive(Clone, Debug)]
 pub struct Judge {
     target: usize,
     criteria: JudgeCriteria,
     rest_z: Option<f64>,
+    settled: Option<Iso3>,
     closed_rel: Option<Iso3>,
     hold_rel: Option<Iso3>,
     lift: LiftOutcome,
@@ -75,6 +80,7 @@ impl Judge {
             target,
             criteria,
             rest_z: None,
+            settled: None,
             closed_rel: None,
             hold_rel: None,
             lift: LiftOutcome::default(),
@@ -93,6 +99,16 @@ impl Judge {
     pub fn verdict(&self) -> (LiftOutcome, Option<ShakeOutcome>, Option<String>) {
         let c = &self.criteria;
         let l = &self.lift;
+        let knocked = l
+            .knocked_phase
+            .map(|p| {
+                format!(
+                    " (the object had been knocked {:.0} mm before the approach, first in phase {})",
+                    l.moved_before_approach_m * 1e3,
+                    phase_name(p)
+                )
+            })
+            .unwrap_or_default();
         let failure = if l.approach_strike_n > c.max_approach_strike_n {
             Some(format!(
                 "the hand struck the object on the approach: {:.1} N (> {:.0} N){}",
@@ -143,6 +159,7 @@ impl Judge {
         } else {
             None
         };
+        let failure = failure.map(|f| f + &knocked);
         (self.lift.clone(), self.shake.clone(), failure)
     }
 }
@@ -170,6 +187,15 @@ fn phase_name(p: Phase) -> String {
 impl StepMonitor for Judge {
     fn on_step(&mut self, sim: &dyn Truth, phase: Phase) {
         let i = self.target;
+        if let (Some(s), true) = (&self.settled, phase < Phase::Approach) {
+            let d = s.inverse() * sim.object_pose(i);
+            let moved = d.translation.vector.norm() + 0.1 * d.rotation.angle();
+            let l = &mut self.lift;
+            l.moved_before_approach_m = l.moved_before_approach_m.max(moved);
+            if moved > KNOCKED_M && l.knocked_phase.is_none() {
+                l.knocked_phase = Some(phase);
+            }
+        }
         if phase == Phase::Approach {
             let s = sim.hand_strike(i);
             if s.force_n > self.lift.approach_strike_n {
@@ -212,7 +238,10 @@ impl StepMonitor for Judge {
     fn on_phase_end(&mut self, sim: &dyn Truth, phase: Phase) {
         let i = self.target;
         match phase {
-            Phase::Settle => self.rest_z = Some(sim.object_pose(i).translation.z),
+            Phase::Settle => {
+                self.rest_z = Some(sim.object_pose(i).translation.z);
+                self.settled = Some(sim.object_pose(i));
+            }
             Phase::Close => {
                 let pads = sim.pad_contacts(i);
                 self.lift.pad_contacts = pads;

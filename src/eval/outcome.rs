@@ -37,6 +37,14 @@ pub struct LiftOutcome {
     pub closed_width_m: f64,
     /// Pad compression when closed (left, right), m.
     pub pad_compression_m: [f64; 2],
+    /// How far the object had moved from its settled pose before the
+    /// approach began (the robot observing, driving or swinging its arm to
+    /// the pre-grasp knocked it), m: its origin's displacement plus 0.1 m
+    /// times its rotation angle, as `object_moved_mm`.
+    pub moved_before_approach_m: f64,
+    /// The phase in which it first moved more than
+    /// [`crate::eval::judge::KNOCKED_M`] (null when it did not).
+    pub knocked_phase: Option<crate::robot::interface::Phase>,
 }
 
 /// Shake judgement, reported apart from the lift.
