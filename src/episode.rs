@@ -26,7 +26,7 @@ use crate::perception::reconstruct::{
 };
 use crate::perception::silhouette::{SilhouetteConfig, SurfaceClasses, TargetColumn};
 use crate::planning::grasp_plan::{plan, Plan, PlannerConfig, RobotContext, Search};
-use crate::planning::motion::{execute_grasp, ExecReport};
+use crate::planning::motion::{execute_grasp, ExecReport, KeepClear};
 use crate::planning::observe::ObservationConfig;
 use crate::planning::Grasp;
 use crate::robot::interface::{BodyError, Robot};
@@ -779,6 +779,7 @@ pub fn execute_queue(
     edit: Option<&GraspEdit>,
 ) -> Result<Execution, BodyError> {
     let mut ex = Execution::default();
+    let clear = model.and_then(KeepClear::of_model);
     if let Some(Some(b)) = queue.first().map(|q| q.1) {
         let map = task.base_map();
         let start = robot.current_pose();
@@ -802,10 +803,24 @@ pub fn execute_queue(
                 let p = plan(model, &ctx, &planner_config(planner, task), search);
                 ex.replan_ms = p.planning_ms;
                 ex.replan_ik_checks = p.ik_checks;
-                queue = grasp_queue(&p)
+                let replanned: Vec<_> = grasp_queue(&p)
                     .into_iter()
                     .map(|(g, _)| (g, None))
                     .collect();
+                queue = if replanned.is_empty() {
+                    // The base stops within the drive's tolerance of the
+                    // placement, and the re-plan's IK can then miss
+                    // grasps planned there (measured: the paper bottle,
+                    // seed 1). Try those; the arm's own IK decides.
+                    ex.fallbacks += 1;
+                    queue
+                        .into_iter()
+                        .filter(|q| q.1 == Some(b))
+                        .map(|(g, _)| (g, None))
+                        .collect()
+                } else {
+                    replanned
+                };
                 if queue.is_empty() {
                     ex.failure =
                         Some("reach: no reachable grasp from where the base stopped".to_string());
@@ -825,7 +840,7 @@ pub fn execute_queue(
             Some(f) => f(&grasp),
             None => grasp,
         };
-        let report = execute_grasp(robot, &grasp, &task.trial)?;
+        let report = execute_grasp(robot, &grasp, &task.trial, clear.as_ref())?;
         let reach = report.reach_failure.clone();
         ex.last = Some((grasp, report));
         if let Some(r) = reach {

@@ -108,7 +108,7 @@ fn execute(sc: &Scene, g: &graspbed::planning::Grasp) -> graspbed::Outcome {
     let judge = Judge::new(0, JudgeCriteria::default());
     let mut robot = graspbed::body::SimRobot::new(sim, None, sc.seed, judge);
     robot.settle(sc.physics.settle_s).unwrap();
-    let rep = execute_grasp(&mut robot, g, &sc.trial).unwrap();
+    let rep = execute_grasp(&mut robot, g, &sc.trial, None).unwrap();
     assert!(rep.reach_failure.is_none(), "{:?}", rep.reach_failure);
     let (lift, shake, failure) = robot.monitor.verdict();
     graspbed::Outcome {

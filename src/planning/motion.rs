@@ -122,6 +122,184 @@ pub const STOW_HOLD_S: f64 = 0.2;
 /// Still time after the shake, s.
 pub const SHAKE_SETTLE_S: f64 = 0.5;
 
+/// Clearance kept between the hand and [`KeepClear`]'s box on the
+/// joint-space move to the pre-grasp pose, m.
+pub const KEEP_CLEAR_MARGIN_M: f64 = 0.01;
+/// Points of the joint-space move checked against [`KeepClear`].
+const KEEP_CLEAR_SAMPLES: usize = 40;
+/// The pre-grasp via pose rises this much above the box's top at first,
+/// then twice and three times as much, m.
+const VIA_RISE_STEP_M: f64 = 0.04;
+
+/// What the hand keeps out of on its joint-space move to the pre-grasp
+/// pose: the robot's own model of the object as a box (world frame, m;
+/// [`KeepClear::of_model`]). A joint-space move is not a straight line:
+/// measured on the unknown suite, the swing from the stowed arm to the
+/// pre-grasp pose after a base move knocked a 74 mm cylinder 35 mm over
+/// before the approach.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KeepClear {
+    /// Lowest corner, world frame, m.
+    pub lo: [f64; 3],
+    /// Highest corner, world frame, m.
+    pub hi: [f64; 3],
+}
+
+impl KeepClear {
+    /// The box around `model`'s solid voxels and keep-out points; None
+    /// for an empty model.
+    pub fn of_model(model: &crate::model::VoxelModel) -> Option<KeepClear> {
+        let h = model.voxel_m / 2.0;
+        let pts = model
+            .solid_centres()
+            .into_iter()
+            .chain(model.keep_out.iter().copied());
+        let mut b: Option<KeepClear> = None;
+        for p in pts {
+            let k = b.get_or_insert(KeepClear {
+                lo: [p.x - h, p.y - h, p.z - h],
+                hi: [p.x + h, p.y + h, p.z + h],
+            });
+            for (i, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+                k.lo[i] = k.lo[i].min(v - h);
+                k.hi[i] = k.hi[i].max(v + h);
+            }
+        }
+        b
+    }
+
+    /// How deep world point `p` lies in the box grown by `margin`, m: its
+    /// distance to the nearest face, negative outside.
+    fn depth(&self, p: &crate::math::Point3, margin: f64) -> f64 {
+        (0..3)
+            .map(|i| (p[i] - (self.lo[i] - margin)).min(self.hi[i] + margin - p[i]))
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// The hand's outline in the tcp frame with the jaws `open` (m) apart:
+/// the corners of both fingers' pads (outer faces) from the palm to the
+/// fingertips.
+fn hand_outline(g: &crate::robot::GripperGeometry, open: f64) -> Vec<crate::math::Point3> {
+    let hw = g.pad_width_m / 2.0;
+    let y = open / 2.0 + g.pad_thickness_m;
+    let tip = (g.pad_length_m / 2.0).max(g.finger_tip_m);
+    let mut out = Vec::with_capacity(12);
+    for sy in [-1.0, 1.0] {
+        for sx in [-1.0, 1.0] {
+            for z in [-g.palm_clearance_m, 0.0, tip] {
+                out.push(crate::math::Point3::new(sx * hw, sy * y, z));
+            }
+        }
+    }
+    out
+}
+
+/// How deep the hand (outline `hand`, tcp frame) reaches into `clear`
+/// (grown by [`KEEP_CLEAR_MARGIN_M`]) at joints `q`, m (negative: clear).
+fn hand_depth(
+    model: &crate::robot::RobotModel,
+    world_from_base: &Iso3,
+    q: &[f64],
+    hand: &[crate::math::Point3],
+    clear: &KeepClear,
+) -> f64 {
+    let world_from_tcp = world_from_base * model.fk(q);
+    hand.iter()
+        .map(|p| clear.depth(&(world_from_tcp * p), KEEP_CLEAR_MARGIN_M))
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// Whether the hand reaches deeper than `allowed` (m, see [`hand_depth`])
+/// into `clear` on the joint-space line from `from` to `to`.
+fn joint_move_hits(
+    model: &crate::robot::RobotModel,
+    world_from_base: &Iso3,
+    (from, to): (&[f64], &[f64]),
+    hand: &[crate::math::Point3],
+    clear: &KeepClear,
+    allowed: f64,
+) -> bool {
+    (0..=KEEP_CLEAR_SAMPLES).any(|k| {
+        let q = lerp(from, to, k as f64 / KEEP_CLEAR_SAMPLES as f64);
+        hand_depth(model, world_from_base, &q, hand, clear) > allowed
+    })
+}
+
+/// A way to the pre-grasp pose `base_pre` (joints `q_pre`) that keeps the
+/// hand out of `clear`: None when the direct joint-space move from
+/// `q_now` already does (or no way was found; the move stays direct).
+/// Otherwise the joints of a straight vertical descent from a via pose
+/// above the box down to the pre-grasp pose, its first entry the via
+/// (reached by a joint-space move that keeps clear).
+#[allow(clippy::too_many_arguments)]
+fn pregrasp_via(
+    model: &crate::robot::RobotModel,
+    world_from_base: &Iso3,
+    base_pre: &Iso3,
+    q_now: &[f64],
+    q_pre: &[f64],
+    open: f64,
+    clear: &KeepClear,
+    ik: &IkOptions,
+) -> Option<Vec<Vec<f64>>> {
+    let hand = hand_outline(&model.gripper, open);
+    // The pre-grasp pose itself may lie inside the grown box (its
+    // fingertips just above a top face): no move may reach deeper.
+    let allowed = hand_depth(model, world_from_base, q_pre, &hand, clear).max(0.0) + 1e-3;
+    let hits = |a: &[f64], b: &[f64]| {
+        joint_move_hits(model, world_from_base, (a, b), &hand, clear, allowed)
+    };
+    if !hits(q_now, q_pre) {
+        return None;
+    }
+    let world_pre = world_from_base * base_pre;
+    let lowest = hand
+        .iter()
+        .map(|p| (world_pre * p).z)
+        .fold(f64::INFINITY, f64::min);
+    let up = world_from_base.inverse().rotation * Vec3::z();
+    (1..=3).find_map(|k| {
+        let rise =
+            (clear.hi[2] + KEEP_CLEAR_MARGIN_M - lowest).max(0.0) + VIA_RISE_STEP_M * k as f64;
+        let base_via = Iso3::from_parts(
+            (base_pre.translation.vector + up * rise).into(),
+            base_pre.rotation,
+        );
+        let down = cartesian_path(model, &base_via, base_pre, q_pre, CARTESIAN_STEP_M, ik).ok()?;
+        let blocked = hits(q_now, &down[0]) || down.windows(2).any(|w| hits(&w[0], &w[1]));
+        (!blocked).then_some(down)
+    })
+}
+
+/// The largest orientation error, rad, with which the executor takes an
+/// IK solution that reaches the position (1.5 deg; the IK's own tolerance
+/// is 0.57 deg). A 5-DOF arm holds an approach only in its own vertical
+/// plane, and the base stops within 15 mm of a planned placement, so a
+/// grasp planned for the placement can be off by a fraction of a degree
+/// from where it stopped (measured: 0.9 deg on the paper bottle, seed 1).
+/// The pads' foam takes up far more.
+pub const EXEC_ROT_TOL_RAD: f64 = 0.026;
+
+/// IK for execution: [`solve`], with an approximate solution that reaches
+/// the position and is within [`EXEC_ROT_TOL_RAD`] of the orientation
+/// taken as reached.
+fn solve_exec(
+    model: &crate::robot::RobotModel,
+    target: &Iso3,
+    seed: &[f64],
+    ik: &IkOptions,
+) -> crate::robot::IkResult {
+    let mut r = solve(model, target, seed, ik);
+    if r.status == IkStatus::Approximate
+        && r.position_error_m < ik.pos_tol_m
+        && r.orientation_error_rad < EXEC_ROT_TOL_RAD
+    {
+        r.status = IkStatus::Reached;
+    }
+    r
+}
+
 /// Why an execution stopped before the lift.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ReachFailure {
@@ -159,14 +337,13 @@ pub(crate) fn lerp(a: &[f64], b: &[f64], t: f64) -> Vec<f64> {
 /// Plans joint waypoints along a straight line of tcp poses (base frame),
 /// at most `step_m` apart. Fails if any waypoint cannot be reached.
 fn cartesian_path(
-    robot: &dyn Robot,
+    model: &crate::robot::RobotModel,
     from: &Iso3,
     to: &Iso3,
     seed: &[f64],
     step_m: f64,
     ik: &IkOptions,
 ) -> Result<Vec<Vec<f64>>, String> {
-    let model = robot.model();
     let d = (to.translation.vector - from.translation.vector).norm();
     let n = ((d / step_m).ceil() as usize).max(1);
     let mut out = Vec::with_capacity(n + 1);
@@ -174,7 +351,7 @@ fn cartesian_path(
     for i in 0..=n {
         let t = i as f64 / n as f64;
         let pose = from.lerp_slerp(to, t);
-        let r = solve(model, &pose, &q, ik);
+        let r = solve_exec(model, &pose, &q, ik);
         if r.status != IkStatus::Reached {
             return Err(format!(
                 "waypoint {i}/{n} not reachable (position error {:.1} mm, orientation error {:.1} deg)",
@@ -285,12 +462,15 @@ pub(crate) fn hold(robot: &mut dyn Robot, duration: f64, phase: Phase) -> Result
 }
 
 /// Plans and runs a whole grasp trial after settling: pre-grasp, approach,
-/// close, lift, hold, shake. Returns what was planned; physics failures
-/// are errors.
+/// close, lift, hold, shake. With `clear`, the move to the pre-grasp pose
+/// keeps the hand out of it (see [`KeepClear`]), through a via pose above
+/// it where the direct joint-space move would not. Returns what was
+/// planned; physics failures are errors.
 pub fn execute_grasp(
     robot: &mut dyn Robot,
     grasp: &Grasp,
     trial: &TrialSpec,
+    clear: Option<&KeepClear>,
 ) -> Result<ExecReport, BodyError> {
     let ik = IkOptions::default();
     let world_from_base = robot.current_pose().to_iso3();
@@ -327,7 +507,7 @@ pub fn execute_grasp(
         base_grasp.rotation,
     );
     let approach_path = match cartesian_path(
-        &*robot,
+        robot.model(),
         &base_pre,
         &base_grasp,
         &r_grasp.q,
@@ -354,7 +534,7 @@ pub fn execute_grasp(
         .cloned()
         .unwrap_or_else(|| r_grasp.q.clone());
     let lift_path = match cartesian_path(
-        &*robot,
+        robot.model(),
         &base_grasp,
         &base_lift,
         &q_grasp,
@@ -371,16 +551,39 @@ pub fn execute_grasp(
         }
     };
     let open = (g.width_m + OPEN_MARGIN_M).min(max_open);
-    // Pre-grasp: joint-space move, jaws opening.
+    // Pre-grasp: joint-space move, jaws opening; through a via pose above
+    // the object where the direct move would swing the hand into it.
     robot.send_gripper(GripperCommand::Open(open));
+    let via = clear.and_then(|c| {
+        pregrasp_via(
+            robot.model(),
+            &world_from_base,
+            &base_pre,
+            &q_now,
+            &q_pre,
+            open,
+            c,
+            &ik,
+        )
+    });
+    let first = via.as_ref().map_or(&q_pre, |v| &v[0]);
     paced_joint_move(
         robot,
         &q_now,
-        &q_pre,
+        first,
         PREGRASP_SPEED_RAD_S,
         PREGRASP_MIN_S,
         Phase::PreGrasp,
     )?;
+    if let Some(down) = &via {
+        let drop_m = (down.len() - 1) as f64 * CARTESIAN_STEP_M;
+        run_waypoints(
+            robot,
+            down,
+            (drop_m / trial.approach_speed_m_s).max(PREGRASP_MIN_S),
+            Phase::PreGrasp,
+        )?;
+    }
     hold(robot, PREGRASP_HOLD_S, Phase::PreGrasp)?;
     robot.phase_done(Phase::PreGrasp);
     // Approach.
@@ -427,7 +630,7 @@ fn best_assignment(
 ) -> (Grasp, crate::robot::IkResult, bool) {
     let mut best: Option<(Grasp, crate::robot::IkResult, bool)> = None;
     for (g, flipped) in [(*grasp, false), (grasp.flipped(), true)] {
-        let r = solve(
+        let r = solve_exec(
             robot.model(),
             &(base_from_world * g.world_from_tcp),
             q_now,
@@ -507,4 +710,83 @@ fn shake(
     hold(robot, SHAKE_SETTLE_S, Phase::Shake)?;
     robot.phase_done(Phase::Shake);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Pose2;
+    use crate::robot::{default_urdf_path, RobotModel, RobotNames};
+
+    /// The case measured on the unknown suite (cylinder_15_plain, seed
+    /// 2): after a base move the arm swung from where it had stopped to
+    /// the pre-grasp pose above a 74 mm upright cylinder and knocked it
+    /// 35 mm over. The box is that run's hull's extent.
+    fn knocked_case() -> (RobotModel, Iso3, Vec<f64>, Vec<f64>, Iso3, KeepClear) {
+        let model = RobotModel::load(&default_urdf_path(), &RobotNames::default()).unwrap();
+        let world_from_base = Pose2 {
+            x: -0.012_027_931_448_583_8,
+            y: 0.111_158_445_836_054_76,
+            yaw: -0.261_799_387_799_149_7,
+        }
+        .to_iso3();
+        let q_now = vec![0.023149, 1.474214, 0.006886, 0.546651, -2.117033];
+        let q_pre = vec![-0.014366, 0.913705, 0.850108, 1.380335, -1.625371];
+        let base_pre = model.fk(&q_pre);
+        let clear = KeepClear {
+            lo: [0.4075, -0.0532, 0.3],
+            hi: [0.4915, 0.0278, 0.435],
+        };
+        (model, world_from_base, q_now, q_pre, base_pre, clear)
+    }
+
+    #[test]
+    fn a_swing_that_would_cross_the_object_goes_through_a_via_above_it() {
+        let (model, wfb, q_now, q_pre, base_pre, clear) = knocked_case();
+        let open = 0.1;
+        let hand = hand_outline(&model.gripper, open);
+        let allowed = hand_depth(&model, &wfb, &q_pre, &hand, &clear).max(0.0) + 1e-3;
+        assert!(
+            joint_move_hits(&model, &wfb, (&q_now, &q_pre), &hand, &clear, allowed),
+            "the direct swing must enter the box"
+        );
+        let ik = IkOptions::default();
+        let down = pregrasp_via(&model, &wfb, &base_pre, &q_now, &q_pre, open, &clear, &ik)
+            .expect("a via above the box");
+        // The via stands above the box and the descent ends at the
+        // pre-grasp pose; no part of the way reaches into the box deeper
+        // than the pre-grasp pose itself.
+        let via_tcp = wfb * model.fk(&down[0]);
+        assert!(via_tcp.translation.vector.z > clear.hi[2], "{via_tcp}");
+        let end = model.fk(down.last().unwrap());
+        assert!((end.translation.vector - base_pre.translation.vector).norm() < 1e-3);
+        assert!(!joint_move_hits(
+            &model,
+            &wfb,
+            (&q_now, &down[0]),
+            &hand,
+            &clear,
+            allowed
+        ));
+        for w in down.windows(2) {
+            assert!(!joint_move_hits(
+                &model,
+                &wfb,
+                (&w[0], &w[1]),
+                &hand,
+                &clear,
+                allowed
+            ));
+        }
+    }
+
+    #[test]
+    fn a_swing_clear_of_the_object_stays_direct() {
+        let (model, wfb, q_now, q_pre, base_pre, mut clear) = knocked_case();
+        // The same swing with the object 0.3 m further along +y.
+        clear.lo[1] += 0.3;
+        clear.hi[1] += 0.3;
+        let ik = IkOptions::default();
+        assert!(pregrasp_via(&model, &wfb, &base_pre, &q_now, &q_pre, 0.1, &clear, &ik).is_none());
+    }
 }
