@@ -12,7 +12,7 @@
 //! Layer: world (beside sim, render, eval); never imported by the brain.
 
 use crate::math::camera::Intrinsics;
-use crate::math::{Iso3, Pose2};
+use crate::math::{displacement_m, Iso3, Pose2};
 use crate::render::{BodyPoses, FrameTruth, Renderer, WorldAssets};
 use crate::robot::interface::{
     BodyError, CameraFrame, Clock, Gripper, GripperCommand, JointTrajectoryClient, LaserScan,
@@ -239,10 +239,11 @@ impl<M: StepMonitor> SimRobot<M> {
             }
             self.step()?;
             let now = poses(&self.sim);
-            let moved = window.iter().zip(&now).zip(&radius).any(|((a, b), r)| {
-                let d = a.inverse() * b;
-                d.translation.vector.norm() + r * d.rotation.angle() > SETTLE_STILL_M
-            });
+            let moved = window
+                .iter()
+                .zip(&now)
+                .zip(&radius)
+                .any(|((a, b), &r)| displacement_m(a, b, r) > SETTLE_STILL_M);
             if moved {
                 window = now;
                 still = 0;
@@ -261,8 +262,7 @@ impl<M: StepMonitor> SimRobot<M> {
             // too; one that rolls or slides on stays awake.
             let now = poses(&self.sim);
             for i in 0..n {
-                let d = before_end[i].inverse() * now[i];
-                if d.translation.vector.norm() + radius[i] * d.rotation.angle() < SETTLE_JITTER_M {
+                if displacement_m(&before_end[i], &now[i], radius[i]) < SETTLE_JITTER_M {
                     self.sim.sleep_object(i);
                 }
             }

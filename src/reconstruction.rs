@@ -258,10 +258,7 @@ impl ReconRun {
         Some(
             poses
                 .iter()
-                .map(|p| {
-                    let d = first.inverse() * p;
-                    (d.translation.vector.norm() + 0.1 * d.rotation.angle()) * 1e3
-                })
+                .map(|p| crate::math::displacement_m(first, p, 0.1) * 1e3)
                 .fold(0.0, f64::max),
         )
     }

@@ -131,8 +131,7 @@ fn catalogue_regenerates_identically_from_its_seeds() {
 /// plus the rotation angle times its bounding radius, m (no point of it
 /// moved further).
 fn displacement(sim: &SimWorld, a: &graspbed::math::Iso3, b: &graspbed::math::Iso3) -> f64 {
-    let d = a.inverse() * b;
-    d.translation.vector.norm() + sim.truth_object_radius(0) * d.rotation.angle()
+    graspbed::math::displacement_m(a, b, sim.truth_object_radius(0))
 }
 
 /// The textured objects of the unknown suite (32 shapes, 7 families, made

@@ -115,6 +115,15 @@ pub fn swing_angle(q: &UnitQuat, axis: &Vec3) -> f64 {
     swing.angle()
 }
 
+/// How far a body moved from pose `a` to pose `b` (both world from
+/// body), m: its origin's displacement plus the rotation angle times
+/// `radius_m`, which bounds how far any of its points within `radius_m` of
+/// the origin moved.
+pub fn displacement_m(a: &Iso3, b: &Iso3, radius_m: f64) -> f64 {
+    let d = a.inverse() * b;
+    d.translation.vector.norm() + radius_m * d.rotation.angle()
+}
+
 /// Wraps an angle into (-pi, pi].
 pub fn wrap_angle(a: f64) -> f64 {
     let mut a = a % std::f64::consts::TAU;

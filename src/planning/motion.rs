@@ -150,22 +150,14 @@ impl KeepClear {
     /// for an empty model.
     pub fn of_model(model: &crate::model::VoxelModel) -> Option<KeepClear> {
         let h = model.voxel_m / 2.0;
-        let pts = model
-            .solid_centres()
-            .into_iter()
-            .chain(model.keep_out.iter().copied());
-        let mut b: Option<KeepClear> = None;
-        for p in pts {
-            let k = b.get_or_insert(KeepClear {
-                lo: [p.x - h, p.y - h, p.z - h],
-                hi: [p.x + h, p.y + h, p.z + h],
-            });
-            for (i, v) in [p.x, p.y, p.z].into_iter().enumerate() {
-                k.lo[i] = k.lo[i].min(v - h);
-                k.hi[i] = k.hi[i].max(v + h);
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in model.solid_centres().iter().chain(&model.keep_out) {
+            for i in 0..3 {
+                lo[i] = lo[i].min(p[i] - h);
+                hi[i] = hi[i].max(p[i] + h);
             }
         }
-        b
+        (lo[0] <= hi[0]).then_some(KeepClear { lo, hi })
     }
 
     /// How deep world point `p` lies in the box grown by `margin`, m: its
