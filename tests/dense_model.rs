@@ -141,9 +141,13 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     let blue = count(&|p| p[2] > 150 && p[0] < 100 && p[1] < 150);
     let green = count(&|p| p[1] > 150 && p[1] as i32 > p[0] as i32 + 60 && p[2] < 160);
     let magenta = count(&|p| p[0] > 180 && p[2] > 150 && p[1] < 130);
-    let orange = count(&|p| p[0] > 150 && p[1] > 60 && p[1] < 190 && p[2] < 90);
+    // The model's orange, lit from above (about (250, 185, 85)), apart
+    // from the table's beige (about (210, 185, 145)).
+    let orange = count(&|p| {
+        p[0] > 150 && p[1] > 60 && p[1] < 210 && p[2] < 110 && p[0] as i32 > p[2] as i32 + 100
+    });
     assert!(
-        blue > 50 && green > 50 && magenta > 50 && orange > 10,
+        blue > 50 && green > 50 && magenta > 50 && orange > 100,
         "blue {blue}, green {green}, magenta {magenta}, orange {orange}"
     );
 }
@@ -377,14 +381,16 @@ fn weighting_the_hull_near_its_best_grasps_raises_the_chosen_stations_gain() {
 
 #[test]
 fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
-    // The generated texture-less cup (`scenes/objects`, lathe_16_plain):
-    // a few features give it a photometric model of a fraction of the
-    // object. Kept (stand-in share 0), the hull's parts it lacks become
+    // A generated texture-less cup (`scenes/objects`,
+    // lathe_30_plain): a few features give it a photometric model of a
+    // fraction of the object (measured: 8 % of the hull). (lathe_16_plain
+    // served until 16 solver iterations moved the arm's path: its first
+    // station no longer tracks enough features.) Kept (stand-in share 0), the hull's parts it lacks become
     // keep-out points; with a stand-in share above its own, the hull
     // stands in.
     let dir = tempfile::tempdir().unwrap();
     let root = common::root().join("scenes/objects");
-    let text = std::fs::read_to_string(root.join("scenes/lathe_16_plain.toml"))
+    let text = std::fs::read_to_string(root.join("scenes/lathe_30_plain.toml"))
         .unwrap()
         .replace(
             "mesh = \"../meshes",

@@ -9,13 +9,13 @@
 //!   the two rotations whose approach lies in the vertical plane of a
 //!   yaw-first arm, which a 5-DOF arm can take). Finger 2 touches the counter
 //!   side: the farthest surface voxel along a inside the pad's footprint.
-//! * **F1, contact area**: S = the paper's count of surface voxels within
-//!   `contact_tolerance_m` of both pad planes inside the footprints, facing
-//!   their pad ([`ContactArea::Band`], the default), or the area both
-//!   pads' foam touches pressed at the grip force into those voxels (a
-//!   Winkler layer, [`crate::contact`], the model the simulator's pads use;
-//!   [`ContactArea::Foam`]), in voxel areas; F1 = c if S >= S0, exp(S0 / S) if
-//!   0 < S < S0, infinite if S = 0.
+//! * **F1, contact area**: S = the area both pads' foam touches pressed at
+//!   the grip force into the surface voxels inside the footprints that face
+//!   their pad (a Winkler layer, [`crate::contact`], the model the
+//!   simulator's pads use; [`ContactArea::Foam`], the default), or the
+//!   paper's count of those voxels within `contact_tolerance_m` of both pad
+//!   planes ([`ContactArea::Band`]), in voxel areas; F1 = c if S >= S0,
+//!   exp(S0 / S) if 0 < S < S0, infinite if S = 0.
 //! * **F2, gravity balance** (4.2.2): the solid model is split by the vertical
 //!   plane through the grasp axis; m_u, m_v are the two parts' gravity
 //!   moments about the axis; M = K |m_u - m_v| / (m_u + m_v); F2 = c if
@@ -95,10 +95,10 @@ pub struct PlannerConfig {
     /// below it the candidate is rejected. Default 0.1 (a pad touching on a
     /// corner or an edge only).
     pub min_pad_fraction: f64,
-    /// How S is measured ([`ContactArea`]). Default `Band`: with `Foam`
-    /// the hierarchical search's best F on the toy at 3 mm is 3.63 against
-    /// the flat search's 2.77 (`tests/grasp_planning.rs` asks for 5 %), so
-    /// the search's refinement needs rework before it is the default.
+    /// How S is measured ([`ContactArea`]). Default `Foam`, the
+    /// simulator's own pad model (one contact model in both); with 16
+    /// solver iterations it lifts 124/128 oracle trials of the
+    /// unknown-objects suite against the paper's `Band`'s 122/128.
     pub contact_area: ContactArea,
     /// Voxels within this distance of a pad plane touch it (`band`), and
     /// voxels up to this far behind a pad's plane do not count as the model
@@ -214,7 +214,7 @@ impl Default for PlannerConfig {
             c: 1.0,
             s0_fraction: 0.5,
             min_pad_fraction: 0.1,
-            contact_area: ContactArea::Band,
+            contact_area: ContactArea::Foam,
             contact_tolerance_m: 0.002,
             penalise_com_above_axis: true,
             com_margin_m: 0.005,
@@ -409,9 +409,9 @@ pub struct RobotContext<'a> {
 pub enum ContactArea {
     /// The paper's: surface voxels within `contact_tolerance_m` of the
     /// flat pad.
-    #[default]
     Band,
     /// The pads' foam pressed at the grip force ([`crate::contact`]).
+    #[default]
     Foam,
 }
 

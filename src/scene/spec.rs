@@ -300,14 +300,16 @@ fn unit_scale() -> [f64; 3] {
 }
 
 /// Physics settings. The defaults are those measured to make grasps
-/// behave (see the project's NOTES): 60 Hz, 8 solver iterations.
+/// behave (see the project's NOTES and docs/PIPELINE.md, "Physics
+/// notes"): 60 Hz, 16 solver iterations.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PhysicsSpec {
     /// Time step, s. Default 1/60.
     #[serde(default = "default_dt")]
     pub dt_s: f64,
-    /// Solver iterations. Default 8.
+    /// Solver iterations. Default 16: at 8 the hand sank up to 5 mm into
+    /// held objects (docs/PIPELINE.md, "Physics notes").
     #[serde(default = "default_iters")]
     pub solver_iterations: usize,
     /// Gravity, m/s^2, world frame. Default `[0, 0, -9.81]`.
@@ -387,7 +389,7 @@ fn default_dt() -> f64 {
     1.0 / 60.0
 }
 fn default_iters() -> usize {
-    8
+    16
 }
 fn default_gravity() -> [f64; 3] {
     [0.0, 0.0, -9.81]
