@@ -312,11 +312,17 @@ fn the_hierarchical_search_evaluates_each_rotation_once_and_refined_p1_fully() {
     // refined group's members, representatives included, get the rest.
     // No (P1, rotation) may be evaluated twice, and every P1 that the
     // hierarchical search took further than stage 1 has exactly the flat
-    // search's candidates.
+    // search's candidates. A rotation is told apart by its closing axis
+    // too (P1's normal or that levelled, `levelled_axis_max_deg`).
     let sc = scene::load(&common::paper_scene("toy")).unwrap();
     let (_, h) = plan_scene_at(&sc, Search::Hierarchical, 0.005);
     let (_, f) = plan_scene_at(&sc, Search::Flat, 0.005);
-    let key = |c: &graspbed::planning::grasp_plan::Candidate| (c.p1, (c.rotation_deg * 1e6) as i64);
+    let key = |c: &graspbed::planning::grasp_plan::Candidate| {
+        (
+            c.p1,
+            (c.rotation_deg * 1e6) as i64 + i64::from(c.levelled) * 1_000_000_000_000,
+        )
+    };
     let all = |p: &Plan| -> Vec<_> {
         p.ranked
             .iter()
@@ -460,10 +466,9 @@ fn the_voxel_model_of_a_mesh_has_a_hierarchy_whose_c_voxels_know_their_a_voxels(
 /// A 20 mm high box and a 40 mm sphere: the 36 mm pads would reach into
 /// the table if centred on the contact, so the hand slides back along its
 /// approach until the fingertips clear the support. Both get feasible
-/// grasps on the true model with the fingertips above the table; the box
-/// lifts. (The sphere's grasp lifts too, but with the rigid pads the hand
-/// ends 20-odd mm inside it, which the judge refuses: that waits for
-/// conforming pads.)
+/// grasps on the true model with the fingertips above the table, and both
+/// lift (with rigid pads the hand had ended 20-odd mm inside the sphere;
+/// the foam pads and 16 solver iterations hold it with none).
 #[test]
 fn low_objects_get_grasps_with_the_fingertips_clear_of_the_table() {
     let dir = tempfile::tempdir().unwrap();
@@ -475,7 +480,7 @@ fn low_objects_get_grasps_with_the_fingertips_clear_of_the_table() {
     sphere
         .write_obj(&dir.path().join("sphere.obj"), None)
         .unwrap();
-    for (file, z, lifts) in [("low_box.obj", 0.3105, true), ("sphere.obj", 0.3205, false)] {
+    for (file, z) in [("low_box.obj", 0.3105), ("sphere.obj", 0.3205)] {
         let text = format!(
             "seed = 1\n{}\n[[objects]]\nname = \"low\"\nmesh = \"{file}\"\nmass_kg = 0.08\nfriction = 0.8\nposition = [0.45, 0.0, {z}]\nrpy_deg = [0.0, 0.0, 15.0]\n",
             common::TABLE
@@ -502,10 +507,42 @@ fn low_objects_get_grasps_with_the_fingertips_clear_of_the_table() {
         let g = out.grasp.as_ref().expect("an executed grasp");
         let tip_z = g.position_m[2] + g.approach[2] * 0.018;
         assert!(tip_z > 0.30, "{file}: fingertips at z = {tip_z:.4} m");
-        if lifts {
-            assert!(out.success, "{file}: {:?}", out.failure);
-        }
+        assert!(out.success, "{file}: {:?}", out.failure);
     }
+}
+
+/// The generated ring concave_13 (76 x 76 x 12 mm, a rounded 12 mm tube):
+/// at 3 mm voxels no surface voxel lies on the tube's equator, so every P1
+/// normal tilts 14 deg or more, and a closing axis along it lowers one
+/// finger into the table. With the levelled closing axis the true model
+/// gets feasible grasps, the best levelled; without it, none.
+#[test]
+fn a_low_rounded_ring_gets_grasps_with_a_levelled_closing_axis() {
+    // The oracle model of the settled ring, from where the robot stands
+    // after settling (what `graspbed plan` plans on).
+    let sc = scene::load(&common::root().join("scenes/objects/scenes/concave_13.toml")).unwrap();
+    let plan = |cfg: &PlannerConfig| {
+        graspbed::trial::compare_planners(&sc, 0.003, cfg)
+            .unwrap()
+            .flat
+    };
+    let levelled = plan(&PlannerConfig::default());
+    let n_levelled = levelled.ranked.iter().filter(|c| c.levelled).count();
+    eprintln!(
+        "feasible {} ({n_levelled} levelled), rejected {:?}",
+        levelled.feasible(),
+        levelled.rejected
+    );
+    assert!(n_levelled > 0, "{:?}", levelled.rejected);
+    let best = levelled.best().unwrap();
+    assert!(best.closing_axis[2].abs() < 1e-9, "{:?}", best.closing_axis);
+    let normal_only = plan(&PlannerConfig {
+        levelled_axis_max_deg: 0.0,
+        ..PlannerConfig::default()
+    });
+    eprintln!("without: {:?}", normal_only.rejected);
+    assert_eq!(normal_only.feasible(), 0, "{:?}", normal_only.rejected);
+    assert!(normal_only.candidates > 10_000);
 }
 
 #[test]

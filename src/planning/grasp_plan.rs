@@ -128,6 +128,15 @@ pub struct PlannerConfig {
     /// Also try the rotations whose approach lies in the arm's vertical
     /// plane (what a yaw-first 5-DOF arm can take). Default true.
     pub arm_aligned_rotations: bool,
+    /// Also try a horizontal closing axis at P1s whose normal is tilted
+    /// from horizontal by more than 1 deg and less than this, degrees:
+    /// the axis is the normal's horizontal part. Default 20. A voxel
+    /// grid seldom has a voxel on a rounded body's equator (a 12 mm tube
+    /// at 3 mm voxels: the nearest normals tilt 14 deg up and down), and
+    /// a tilted closing axis lowers one finger towards the support; the
+    /// level one keeps both pads vertical, and the pads' summed normals
+    /// must still face them (`normal_tolerance_deg`). 0 turns it off.
+    pub levelled_axis_max_deg: f64,
     /// P1 normals steeper than this above or below horizontal are skipped
     /// (4.3), degrees. Default 60: the closing axis would point into the
     /// support or the sky.
@@ -223,6 +232,7 @@ impl Default for PlannerConfig {
             m0: 0.3,
             step_deg: 15.0,
             arm_aligned_rotations: true,
+            levelled_axis_max_deg: 20.0,
             max_normal_elevation_deg: 60.0,
             open_margin_m: 0.02,
             min_open_margin_m: 0.01,
@@ -341,6 +351,10 @@ pub struct Candidate {
     pub flipped: bool,
     /// Whether the rotation is one of the arm-plane-aligned ones.
     pub arm_aligned: bool,
+    /// Whether the closing axis is P1's normal levelled to horizontal
+    /// ([`PlannerConfig::levelled_axis_max_deg`]) rather than the normal.
+    #[serde(default)]
+    pub levelled: bool,
     /// Why rejected (None: feasible).
     pub rejected: Option<Rejection>,
 }
@@ -907,9 +921,22 @@ impl Eval<'_> {
         self.seen[k] == Visit::Full
     }
 
-    fn p1_data(&self, k: usize) -> P1Data {
+    /// P1 = `k`'s closing axes: minus its normal, and that levelled to
+    /// horizontal when [`PlannerConfig::levelled_axis_max_deg`] asks
+    /// (flagged true).
+    fn closing_axes(&self, k: usize) -> Vec<(Vec3, bool)> {
+        let a = -self.model.surface[k].normal;
+        let mut out = vec![(a, false)];
+        let tilt = a.z.clamp(-1.0, 1.0).asin().abs().to_degrees();
+        if tilt > 1.0 && tilt < self.cfg.levelled_axis_max_deg {
+            out.push((Vec3::new(a.x, a.y, 0.0).normalize(), true));
+        }
+        out
+    }
+
+    /// The per-P1 data of P1 = `k` with closing axis `a` (unit, world).
+    fn p1_data(&self, k: usize, a: Vec3) -> P1Data {
         let sv = &self.model.surface[k];
-        let a = -sv.normal;
         let down = -Vec3::z();
         let mut e1 = down - a * down.dot(&a);
         if e1.norm() < 1e-6 {
@@ -1050,17 +1077,20 @@ impl Eval<'_> {
             return;
         }
         self.seen[k] = to;
-        let d = self.p1_data(k);
-        let rots = self.rotations(k, &d);
-        let mut inside = Vec::with_capacity(d.near.t.len());
-        for (phi, aligned) in rots {
-            let coarse = self.coarse(phi, aligned);
-            if (to == Visit::Coarse && !coarse) || (from == Visit::Coarse && coarse) {
-                continue;
+        for (a, levelled) in self.closing_axes(k) {
+            let d = self.p1_data(k, a);
+            let rots = self.rotations(k, &d);
+            let mut inside = Vec::with_capacity(d.near.t.len());
+            for (phi, aligned) in rots {
+                let coarse = self.coarse(phi, aligned);
+                if (to == Visit::Coarse && !coarse) || (from == Visit::Coarse && coarse) {
+                    continue;
+                }
+                let mut c = self.candidate(k, &d, phi, &mut inside);
+                c.arm_aligned = aligned;
+                c.levelled = levelled;
+                self.out.push(c);
             }
-            let mut c = self.candidate(k, &d, phi, &mut inside);
-            c.arm_aligned = aligned;
-            self.out.push(c);
         }
     }
 
@@ -1105,10 +1135,11 @@ impl Eval<'_> {
         };
         // A low object: the hand slides back along its approach until the
         // fingertips clear the support, and only the part of the pad that
-        // still meets the object counts (P1 must stay on the pad).
+        // still meets the object counts (P1 must stay on the pad, at worst
+        // on its edge).
         let mut slide = 0.0;
         if let Some(need) = self.support_slide(&world_from_hand(width, 0.0), width, &z) {
-            if need > 0.0 && need <= hl - self.model.voxel_m {
+            if need > 0.0 && need <= hl {
                 slide = need;
                 (t_max, protrudes) =
                     footprint(&d.rel, |i| i, cphi, sphi, hw, hl, slide, tol, inside);
@@ -1141,6 +1172,7 @@ impl Eval<'_> {
             base: None,
             flipped: false,
             arm_aligned: false,
+            levelled: false,
             rejected: None,
         };
         // Contact on each pad (in voxel areas) and the sum of the normals

@@ -242,6 +242,7 @@ mod tests {
             base: None,
             flipped: false,
             arm_aligned: true,
+            levelled: false,
             rejected: None,
         };
         let far = Candidate {
