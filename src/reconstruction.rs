@@ -258,7 +258,9 @@ impl ReconRun {
         Some(
             poses
                 .iter()
-                .map(|p| crate::math::displacement_m(first, p, 0.1) * 1e3)
+                .map(|p| {
+                    crate::math::displacement_m(first, p, crate::math::REPORTED_MOVE_RADIUS_M) * 1e3
+                })
                 .fold(0.0, f64::max),
         )
     }

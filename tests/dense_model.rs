@@ -381,13 +381,13 @@ fn weighting_the_hull_near_its_best_grasps_raises_the_chosen_stations_gain() {
 
 #[test]
 fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
-    // A generated texture-less cup (`scenes/objects`,
-    // lathe_30_plain): a few features give it a photometric model of a
-    // fraction of the object (measured: 8 % of the hull). (lathe_16_plain
-    // served until 16 solver iterations moved the arm's path: its first
-    // station no longer tracks enough features.) Kept (stand-in share 0), the hull's parts it lacks become
-    // keep-out points; with a stand-in share above its own, the hull
-    // stands in.
+    // A generated texture-less cup (`scenes/objects`, lathe_30_plain): a
+    // few features give it a photometric model of a fraction of the object
+    // (measured: 8 % of the hull). (lathe_16_plain served until 16 solver
+    // iterations moved the arm's path: its first station no longer tracks
+    // enough features.) Kept (stand-in share 0), the hull's parts it lacks
+    // become keep-out points; with a stand-in share above its own, the
+    // hull stands in.
     let dir = tempfile::tempdir().unwrap();
     let root = common::root().join("scenes/objects");
     let text = std::fs::read_to_string(root.join("scenes/lathe_30_plain.toml"))

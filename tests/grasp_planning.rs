@@ -318,10 +318,7 @@ fn the_hierarchical_search_evaluates_each_rotation_once_and_refined_p1_fully() {
     let (_, h) = plan_scene_at(&sc, Search::Hierarchical, 0.005);
     let (_, f) = plan_scene_at(&sc, Search::Flat, 0.005);
     let key = |c: &graspbed::planning::grasp_plan::Candidate| {
-        (
-            c.p1,
-            (c.rotation_deg * 1e6) as i64 + i64::from(c.levelled) * 1_000_000_000_000,
-        )
+        (c.p1, (c.levelled, (c.rotation_deg * 1e6) as i64))
     };
     let all = |p: &Plan| -> Vec<_> {
         p.ranked
@@ -333,8 +330,8 @@ fn the_hierarchical_search_evaluates_each_rotation_once_and_refined_p1_fully() {
     let hk = all(&h);
     let unique: std::collections::BTreeSet<_> = hk.iter().copied().collect();
     assert_eq!(unique.len(), hk.len(), "a (P1, rotation) evaluated twice");
-    let per_p1 = |keys: &[(usize, i64)]| {
-        let mut m: std::collections::BTreeMap<usize, Vec<i64>> = Default::default();
+    let per_p1 = |keys: &[(usize, (bool, i64))]| {
+        let mut m: std::collections::BTreeMap<usize, Vec<(bool, i64)>> = Default::default();
         for &(p, r) in keys {
             m.entry(p).or_default().push(r);
         }

@@ -188,7 +188,11 @@ impl StepMonitor for Judge {
     fn on_step(&mut self, sim: &dyn Truth, phase: Phase) {
         let i = self.target;
         if let (Some(s), true) = (&self.settled, phase < Phase::Approach) {
-            let moved = crate::math::displacement_m(s, &sim.object_pose(i), 0.1);
+            let moved = crate::math::displacement_m(
+                s,
+                &sim.object_pose(i),
+                crate::math::REPORTED_MOVE_RADIUS_M,
+            );
             let l = &mut self.lift;
             l.moved_before_approach_m = l.moved_before_approach_m.max(moved);
             if moved > KNOCKED_M && l.knocked_phase.is_none() {

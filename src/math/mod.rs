@@ -115,6 +115,12 @@ pub fn swing_angle(q: &UnitQuat, axis: &Vec3) -> f64 {
     swing.angle()
 }
 
+/// The radius, m, at which [`displacement_m`] weighs an object's rotation
+/// when a move is reported without the object's own size
+/// (`object_moved_mm`, [`crate::eval::outcome::LiftOutcome::moved_before_approach_m`]):
+/// a hand-size object's points within 0.1 m of its origin.
+pub const REPORTED_MOVE_RADIUS_M: f64 = 0.1;
+
 /// How far a body moved from pose `a` to pose `b` (both world from
 /// body), m: its origin's displacement plus the rotation angle times
 /// `radius_m`, which bounds how far any of its points within `radius_m` of

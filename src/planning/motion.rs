@@ -175,7 +175,7 @@ impl KeepClear {
 fn hand_outline(g: &crate::robot::GripperGeometry, open: f64) -> Vec<crate::math::Point3> {
     let hw = g.pad_width_m / 2.0;
     let y = open / 2.0 + g.pad_thickness_m;
-    let tip = (g.pad_length_m / 2.0).max(g.finger_tip_m);
+    let tip = g.finger_tip_m;
     let mut out = Vec::with_capacity(12);
     for sy in [-1.0, 1.0] {
         for sx in [-1.0, 1.0] {
