@@ -104,8 +104,8 @@
   <link name="finger_left">
     <inertial><origin xyz="0 0.010 0.045"/><mass value="0.1"/>
       <inertia ixx="7e-5" iyy="7e-5" izz="5e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry><material name="finger_grey"/></visual>
-    <collision><origin xyz="0 0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry></collision>
+    <visual><origin xyz="0 0.010 0.0415"/><geometry><box size="0.022 0.008 0.083"/></geometry><material name="finger_grey"/></visual>
+    <collision><origin xyz="0 0.010 0.0415"/><geometry><box size="0.022 0.008 0.083"/></geometry></collision>
   </link>
   <joint name="finger_left_joint" type="prismatic">
     <parent link="palm"/><child link="finger_left"/>
@@ -127,8 +127,8 @@
   <link name="finger_right">
     <inertial><origin xyz="0 -0.010 0.045"/><mass value="0.1"/>
       <inertia ixx="7e-5" iyy="7e-5" izz="5e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 -0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry><material name="finger_grey"/></visual>
-    <collision><origin xyz="0 -0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/></geometry></collision>
+    <visual><origin xyz="0 -0.010 0.0415"/><geometry><box size="0.022 0.008 0.083"/></geometry><material name="finger_grey"/></visual>
+    <collision><origin xyz="0 -0.010 0.0415"/><geometry><box size="0.022 0.008 0.083"/></geometry></collision>
   </link>
   <joint name="finger_right_joint" type="prismatic">
     <parent link="palm"/><child link="finger_right"/>

@@ -282,6 +282,7 @@ impl RobotModel {
             ))
         })?;
         model.gripper.palm_clearance_m = clearance;
+        model.gripper.finger_tip_m = finger_reach(&model, model.gripper.pad_length_m);
         if model.gripper.max_opening_m < 0.01 {
             return Err(err(format!(
                 "gripper opens only {:.1} mm",
@@ -589,18 +590,17 @@ fn gripper_joints(
     Ok((max_open, pad_travel, pad_box))
 }
 
-/// How far behind the tcp the palm's collision box starts (the nearest of
-/// its corners along -z of the tcp frame at zero joints), m; None without
-/// such a box.
-fn palm_clearance(model: &RobotModel) -> Option<f64> {
-    let names = &model.names;
+/// The corners of link `link`'s box collisions in the tcp frame at zero
+/// joints (fingers and pads at 0), m; empty without such boxes.
+fn box_corners_in_tcp(model: &RobotModel, link: &str) -> Vec<crate::math::Point3> {
     let zero = vec![0.0; model.arm_joints.len()];
     let tcp = model.fk(&zero);
-    let palm = model.fk_link(&zero, &names.palm_link).unwrap_or_default();
-    let tcp_from_palm = tcp.inverse() * palm;
-    let palm_link = model.urdf.links.iter().find(|l| l.name == names.palm_link);
-    let mut clearance = f64::MAX;
-    if let Some(l) = palm_link {
+    let Some(world_from_link) = model.fk_link(&zero, link) else {
+        return Vec::new();
+    };
+    let tcp_from_link = tcp.inverse() * world_from_link;
+    let mut corners = Vec::new();
+    for l in model.urdf.links.iter().filter(|l| l.name == link) {
         for c in &l.collision {
             if let urdf_rs::Geometry::Box { size } = &c.geometry {
                 let o = urdf_origin(&c.origin);
@@ -611,13 +611,41 @@ fn palm_clearance(model: &RobotModel) -> Option<f64> {
                         s(1) * size.0[1],
                         s(2) * size.0[2],
                     );
-                    let z = (tcp_from_palm * o * p).z;
-                    clearance = clearance.min(-z);
+                    corners.push(tcp_from_link * o * p);
                 }
             }
         }
     }
+    corners
+}
+
+/// How far behind the tcp the palm's collision box starts (the nearest of
+/// its corners along -z of the tcp frame at zero joints), m; None without
+/// such a box.
+fn palm_clearance(model: &RobotModel) -> Option<f64> {
+    let clearance = box_corners_in_tcp(model, &model.names.palm_link)
+        .iter()
+        .map(|p| -p.z)
+        .fold(f64::MAX, f64::min);
     (clearance != f64::MAX && clearance > 0.0).then_some(clearance)
+}
+
+/// How far the fingers' and pads' collision boxes reach beyond the tcp
+/// along +z, m: the farthest of their corners at zero joints, and at
+/// least half the pad's length `pad_length_m`. The planner keeps this tip
+/// clear of the support, so a finger longer than its pad counts.
+fn finger_reach(model: &RobotModel, pad_length_m: f64) -> f64 {
+    let names = &model.names;
+    let finger_links = model
+        .urdf
+        .joints
+        .iter()
+        .filter(|j| names.finger_joints.contains(&j.name) || names.pad_joints.contains(&j.name))
+        .map(|j| j.child.link.clone());
+    finger_links
+        .flat_map(|l| box_corners_in_tcp(model, &l))
+        .map(|p| p.z)
+        .fold(pad_length_m / 2.0, f64::max)
 }
 
 /// The bundled robot description.
@@ -648,6 +676,8 @@ mod tests {
             m.max_reach_m()
         );
         assert!((m.gripper.palm_clearance_m - 0.065).abs() < 1e-6);
+        // The fingers end flush with the pads' tips, 18 mm past the tcp.
+        assert!((m.gripper.finger_tip_m - 0.018).abs() < 1e-6);
         // Straight up: tcp above the arm mount.
         let t = m.fk(&[0.0; 5]);
         assert!(
@@ -702,6 +732,29 @@ mod tests {
         .unwrap();
         let s = RobotModel::load(&p, &RobotNames::default()).unwrap();
         assert_eq!(s.planar_arm(), None);
+    }
+
+    #[test]
+    fn fingers_longer_than_their_pads_set_the_reach_past_the_tcp() {
+        // The bundled fingers end flush with the pads (18 mm past the tcp);
+        // 7 mm longer fingers reach 25 mm, and the planner must know it.
+        let text = std::fs::read_to_string(default_urdf_path()).unwrap();
+        let short = r#"xyz="0 0.010 0.0415"/><geometry><box size="0.022 0.008 0.083"/>"#;
+        assert!(text.contains(short));
+        let long = text.replace(
+            short,
+            r#"xyz="0 0.010 0.045"/><geometry><box size="0.022 0.008 0.09"/>"#,
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("long_fingers.urdf");
+        std::fs::write(&p, long).unwrap();
+        let m = RobotModel::load(&p, &RobotNames::default()).unwrap();
+        assert!(
+            (m.gripper.finger_tip_m - 0.025).abs() < 1e-6,
+            "{}",
+            m.gripper.finger_tip_m
+        );
+        assert!((model().gripper.finger_tip_m - 0.018).abs() < 1e-6);
     }
 
     #[test]

@@ -133,6 +133,13 @@ struct FaceContact {
     /// aims at, m/s, world frame (the stick anchor's return), or None when
     /// the pad does not touch.
     tangent_velocity: Option<Vec3>,
+    /// The foam's nearest gap to the object at the start of the step, m
+    /// (negative: pressed in; [`crate::contact::nearest_gap`]).
+    nearest_gap_m: f64,
+    /// Whether the object's collider is a compound (a convex
+    /// decomposition): then the pair has a manifold per part, and the
+    /// foam's nearest gap is not any one part's.
+    compound: bool,
 }
 
 /// Where a sticking pad contact holds: the same material point on the pad
@@ -309,8 +316,13 @@ impl PadFoamContacts {
                     .and_then(|(g0, g)| Some((self.press(pad, g, force, mu_obj)?, *g0)));
                 let ret = self.stick(world, pad, i, body, &world_from_face, touch);
                 let tangent_velocity = ret.map(|r| r.linear);
-                if measured.is_some() {
+                if let Some((nearest_gap_m, _)) = measured {
                     self.face_contacts.push(FaceContact {
+                        nearest_gap_m,
+                        compound: world
+                            .colliders
+                            .get(collider)
+                            .is_some_and(|c| c.shape().as_compound().is_some()),
                         pad: self.faces[pad].collider,
                         object: collider,
                         world_from_face,
@@ -537,6 +549,12 @@ impl PadFoamContacts {
     }
 }
 
+/// How much farther than the foam's nearest gap a manifold on a convex
+/// object may claim the object to be before the hook takes the foam's
+/// gap instead, m (float noise and the cells' sampling of the face; the
+/// true separation cannot exceed any gap measured along the normal).
+const GAP_AGREEMENT_M: f64 = 0.00025;
+
 /// How far a solver contact's point on the pad may lie from the face's
 /// raised plane, or outside its edges, and still count as on the face, m.
 const ON_FACE_TOLERANCE_M: f64 = 0.001;
@@ -548,6 +566,10 @@ impl PhysicsHooks for PadFoamContacts {
     /// the held cylinder's breakaway torque move 16 % when the cells were
     /// halved (against under 10 % without), for 67 against 64 of 76 quick
     /// oracle trials lifted, no clear gain.
+    ///
+    /// A manifold whose separation exceeds the foam's gap, on an object of
+    /// one convex shape, is replaced by the foam's contact
+    /// ([`face_contact_from_foam`]).
     ///
     /// Why: the face is a flat pyramid (see [`FACE_APEX_M`]), and on
     /// rapier 0.36 its contact with a hull sometimes came out along a
@@ -584,7 +606,18 @@ impl PhysicsHooks for PadFoamContacts {
             .solver_contacts
             .iter()
             .all(|c| on_face(if pad_first { c.anchor1 } else { c.anchor2 }));
-        if rigid.solver_contacts.is_empty() || !all_on_face {
+        // For one convex object, no separation can exceed a gap measured
+        // along a ray from the face: a manifold that claims more is wrong.
+        let nearest_sep = rigid
+            .solver_contacts
+            .iter()
+            .map(|c| c.dist as f64)
+            .fold(f64::INFINITY, f64::min);
+        let gap = fc.nearest_gap_m;
+        let degenerate = !fc.compound && gap <= TOUCH_GAP_M && nearest_sep > gap + GAP_AGREEMENT_M;
+        if degenerate {
+            face_contact_from_foam(fc, gap, pad_first, rigid);
+        } else if rigid.solver_contacts.is_empty() || !all_on_face {
             return;
         }
         let n = fc.world_from_face.rotation * Vec3::y();
@@ -599,5 +632,46 @@ impl PhysicsHooks for PadFoamContacts {
                 c.tangent_velocity = v;
             }
         }
+    }
+}
+
+/// Replaces a degenerate manifold of pad face `fc` (one that claims the
+/// object farther than the foam's gap `gap_m`, m, measured along the
+/// face's normal at the start of the step) by one contact at the face's
+/// apex whose separation is that gap, less the apex's height (so that a
+/// face resting on the object reads as the manifold's apex contact does).
+/// `pad_first`: the pad is collider 1. The caller then sets the face's
+/// normal.
+///
+/// Why: on rapier 0.36 a held box's contact with a pad came out, in one
+/// step of the shake, as one point 2.4 mm inside the pad, 75 deg off the
+/// face's normal, at +1.4 mm separation, while the foam measured the box
+/// 0.5 mm from the face; the solver let go, and the fingers closed 25 mm
+/// in that step, the pad 16 mm into the box. Only for objects of one
+/// convex shape: a convex decomposition's pair has a manifold per part,
+/// and overriding a part's with the whole object's gap (or with the
+/// part's own, the part touching elsewhere than at the apex) lost 4 of 128
+/// oracle lifts on the unknown-objects suite.
+fn face_contact_from_foam(
+    fc: &FaceContact,
+    gap_m: f64,
+    pad_first: bool,
+    rigid: &mut ModifiableManifold<'_>,
+) {
+    let n = fc.world_from_face.rotation * Vec3::y();
+    let on_pad = fc.world_from_face * Point3::new(0.0, FACE_APEX_M, 0.0);
+    let dist = gap_m - FACE_APEX_M;
+    let on_object = on_pad + n * dist;
+    let v = |p: Point3| Vector::new(p.x as f32, p.y as f32, p.z as f32);
+    rigid.solver_contacts.truncate(1);
+    for c in rigid.solver_contacts.iter_mut() {
+        let (a1, a2) = if pad_first {
+            (on_pad, on_object)
+        } else {
+            (on_object, on_pad)
+        };
+        c.anchor1 = v(a1);
+        c.anchor2 = v(a2);
+        c.dist = dist as f32;
     }
 }
