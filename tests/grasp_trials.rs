@@ -14,7 +14,7 @@ fn run(path: &std::path::Path, opts: &TrialOptions) -> Outcome {
 }
 
 #[test]
-fn direct_oracle_grasps_lift_all_six_objects_and_the_cups_hits_its_handle() {
+fn direct_oracle_grasps_lift_all_six_objects_and_a_finger_meets_the_cups_handle() {
     // The simulator check: the direct top-down oracle grasp (no planner).
     for name in ["box", "cup", "toy", "stapler", "ornament", "bottle"] {
         let o = run(
@@ -47,17 +47,12 @@ fn direct_oracle_grasps_lift_all_six_objects_and_the_cups_hits_its_handle() {
         }
         assert!(o.lift.lifted_m >= 0.08, "{name}");
         if name == "cup" {
-            // The direct grasp closes along the handle's azimuth, so the
-            // left finger comes down on the handle: the judge fails it as
-            // a collision (15.4 N), though the cup is then lifted.
-            let f = o.failure.clone().unwrap_or_default();
-            assert!(
-                f.starts_with("the hand struck the object on the approach"),
-                "cup: {}",
-                o.to_json_line()
-            );
-            assert_eq!(o.lift.approach_strike_link.as_deref(), Some("finger_left"));
-            continue;
+            // The direct grasp closes along the handle's azimuth, so a
+            // finger comes down beside the handle and touches it. Before
+            // the fingers ended flush with the pads (7 mm longer), the
+            // left one struck it (15.4 N), a collision failure.
+            assert!(o.lift.non_pad_contact, "cup: {}", o.to_json_line());
+            assert!(o.lift.approach_strike_n < 5.0, "cup: {}", o.to_json_line());
         }
         assert!(o.success, "{name}: {}", o.to_json_line());
         // Past the foam, the hand stays within the judge's 3 mm.
