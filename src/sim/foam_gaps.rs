@@ -87,7 +87,22 @@ impl HeightFieldTarget {
         depth_m: f64,
         reach_m: f64,
     ) -> Vec<Option<f64>> {
+        self.gaps_by_part(face_from_collider, centres, depth_m, reach_m)
+            .0
+    }
+
+    /// [`Self::gaps`], and for each part (the compound's order; one for a
+    /// single shape) its nearest gap over the cells (m) and that cell's
+    /// index, or None where no cell meets the part.
+    pub fn gaps_by_part(
+        &self,
+        face_from_collider: &Iso3,
+        centres: &[[f64; 2]],
+        depth_m: f64,
+        reach_m: f64,
+    ) -> (Vec<Option<f64>>, Vec<Option<(f64, usize)>>) {
         let mut best: Vec<Option<f64>> = vec![None; centres.len()];
+        let mut part_nearest: Vec<Option<(f64, usize)>> = vec![None; self.parts.len()];
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         for c in centres {
             for a in 0..2 {
@@ -97,7 +112,7 @@ impl HeightFieldTarget {
         }
         let mut entry = vec![f64::INFINITY; centres.len()];
         let mut exit = vec![f64::NEG_INFINITY; centres.len()];
-        for part in &self.parts {
+        for (pi, part) in self.parts.iter().enumerate() {
             let face_from_part = face_from_collider * part.collider_from_part;
             let v: Vec<Point3> = part.verts.iter().map(|p| face_from_part * p).collect();
             entry.fill(f64::INFINITY);
@@ -138,9 +153,12 @@ impl HeightFieldTarget {
                 }
                 let g = e.max(-depth_m);
                 best[k] = Some(best[k].map_or(g, |b: f64| b.min(g)));
+                if part_nearest[pi].is_none_or(|(n, _)| g < n) {
+                    part_nearest[pi] = Some((g, k));
+                }
             }
         }
-        best
+        (best, part_nearest)
     }
 }
 
@@ -220,6 +238,27 @@ mod tests {
                         .collect()
                 };
                 let got = target.gaps(&world_from_face.inverse(), &centres, 0.004, 0.005);
+                if name == "boxes" {
+                    // Each part's nearest gap is the nearest of its own
+                    // cast, at a cell where its cast reads that gap.
+                    let (_, nearest) =
+                        target.gaps_by_part(&world_from_face.inverse(), &centres, 0.004, 0.005);
+                    assert_eq!(nearest.len(), 2);
+                    for ((pose, part), n) in parts.iter().zip(&nearest) {
+                        let f = crate::math::from_rapier(pose).inverse() * world_from_face;
+                        let own = ray_gaps(part, &f, &centres, 0.004, 0.005);
+                        let want = own.iter().flatten().copied().reduce(f64::min);
+                        match (want, n) {
+                            (Some(w), Some((g, cell))) => {
+                                assert!((w - g).abs() < tol, "{k}: {w} vs {g}");
+                                let at = own[*cell].unwrap_or(f64::NAN);
+                                assert!((at - g).abs() < tol, "{k}: cell {cell} reads {at}");
+                            }
+                            (None, None) => {}
+                            _ => panic!("{k}: {want:?} vs {n:?}"),
+                        }
+                    }
+                }
                 for (c, (w, g)) in want.iter().zip(&got).enumerate() {
                     match (w, g) {
                         (Some(w), Some(g)) => {

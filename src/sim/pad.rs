@@ -119,7 +119,7 @@ pub struct PadFoamContacts {
 }
 
 /// A pad face pressed on an object, as the contact hook applies it.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 struct FaceContact {
     /// The pad's collider.
     pad: ColliderHandle,
@@ -136,10 +136,11 @@ struct FaceContact {
     /// The foam's nearest gap to the object at the start of the step, m
     /// (negative: pressed in; [`crate::contact::nearest_gap`]).
     nearest_gap_m: f64,
-    /// Whether the object's collider is a compound (a convex
-    /// decomposition): then the pair has a manifold per part, and the
-    /// foam's nearest gap is not any one part's.
-    compound: bool,
+    /// For a compound object (a convex decomposition, whose pair has a
+    /// manifold per part): each part's nearest gap (m) and where on the
+    /// face, (x, z) in the face frame (m), or None where no cell meets the
+    /// part; empty for an object of one shape or when the cells cast rays.
+    parts: Vec<Option<(f64, [f64; 2])>>,
 }
 
 /// Where a sticking pad contact holds: the same material point on the pad
@@ -309,20 +310,17 @@ impl PadFoamContacts {
             for (i, &(body, collider, mu_obj)) in objects.iter().enumerate() {
                 let measured = self
                     .measure(world, pad, i, &world_from_face, collider)
-                    .map(|g| (nearest_gap(&g), g));
+                    .map(|(g, parts)| (nearest_gap(&g), g, parts));
                 let touch = measured
                     .as_ref()
-                    .filter(|(g0, _)| *g0 <= TOUCH_GAP_M)
-                    .and_then(|(g0, g)| Some((self.press(pad, g, force, mu_obj)?, *g0)));
+                    .filter(|(g0, _, _)| *g0 <= TOUCH_GAP_M)
+                    .and_then(|(g0, g, _)| Some((self.press(pad, g, force, mu_obj)?, *g0)));
                 let ret = self.stick(world, pad, i, body, &world_from_face, touch);
                 let tangent_velocity = ret.map(|r| r.linear);
-                if let Some((nearest_gap_m, _)) = measured {
+                if let Some((nearest_gap_m, _, parts)) = measured {
                     self.face_contacts.push(FaceContact {
                         nearest_gap_m,
-                        compound: world
-                            .colliders
-                            .get(collider)
-                            .is_some_and(|c| c.shape().as_compound().is_some()),
+                        parts,
                         pad: self.faces[pad].collider,
                         object: collider,
                         world_from_face,
@@ -348,7 +346,7 @@ impl PadFoamContacts {
         i: usize,
         world_from_face: &Iso3,
         collider: ColliderHandle,
-    ) -> Option<Vec<Option<f64>>> {
+    ) -> Option<(Vec<Option<f64>>, Vec<Option<(f64, [f64; 2])>>)> {
         let face = &self.faces[pad];
         let col = world.colliders.get(collider)?;
         let g = &face.grid;
@@ -372,8 +370,17 @@ impl PadFoamContacts {
         }
         if let Some((_, Some(target))) = &self.targets[i] {
             let face_from_collider = world_from_face.inverse() * from_rapier(col.position());
-            let gaps = target.gaps(&face_from_collider, &g.cell_centres(), h, GAP_REACH_M);
-            return gaps.iter().any(|g| g.is_some()).then_some(gaps);
+            let centres = g.cell_centres();
+            let (gaps, parts) = target.gaps_by_part(&face_from_collider, &centres, h, GAP_REACH_M);
+            let parts = if parts.len() > 1 {
+                parts
+                    .iter()
+                    .map(|p| p.map(|(gap, k)| (gap, centres[k])))
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            return gaps.iter().any(|g| g.is_some()).then_some((gaps, parts));
         }
         let n = world_from_face.rotation * Vec3::y();
         let dir = Vector::new(n.x as f32, n.y as f32, n.z as f32);
@@ -387,7 +394,9 @@ impl PadFoamContacts {
                     .map(|t| t as f64 - h),
             );
         }
-        gaps.iter().any(|g| g.is_some()).then_some(gaps)
+        gaps.iter()
+            .any(|g| g.is_some())
+            .then_some((gaps, Vec::new()))
     }
 
     /// The foam pressed into the object at `force_n`.
@@ -549,8 +558,8 @@ impl PadFoamContacts {
     }
 }
 
-/// How much farther than the foam's nearest gap a manifold on a convex
-/// object may claim the object to be before the hook takes the foam's
+/// How much farther than the foam's nearest gap to a convex part a
+/// manifold may claim the part to be before the hook takes the foam's
 /// gap instead, m (float noise and the cells' sampling of the face; the
 /// true separation cannot exceed any gap measured along the normal).
 const GAP_AGREEMENT_M: f64 = 0.00025;
@@ -567,9 +576,9 @@ impl PhysicsHooks for PadFoamContacts {
     /// halved (against under 10 % without), for 67 against 64 of 76 quick
     /// oracle trials lifted, no clear gain.
     ///
-    /// A manifold whose separation exceeds the foam's gap, on an object of
-    /// one convex shape, is replaced by the foam's contact
-    /// ([`face_contact_from_foam`]).
+    /// A manifold whose separation exceeds the foam's gap to its convex
+    /// part (no separation can exceed a gap measured along a ray) is
+    /// replaced by the foam's contact ([`face_contact_from_foam`]).
     ///
     /// Why: the face is a flat pyramid (see [`FACE_APEX_M`]), and on
     /// rapier 0.36 its contact with a hull sometimes came out along a
@@ -606,17 +615,31 @@ impl PhysicsHooks for PadFoamContacts {
             .solver_contacts
             .iter()
             .all(|c| on_face(if pad_first { c.anchor1 } else { c.anchor2 }));
-        // For one convex object, no separation can exceed a gap measured
-        // along a ray from the face: a manifold that claims more is wrong.
+        // No separation from a convex part can exceed a gap measured along
+        // a ray from the face: a manifold that claims more is wrong.
         let nearest_sep = rigid
             .solver_contacts
             .iter()
             .map(|c| c.dist as f64)
             .fold(f64::INFINITY, f64::min);
-        let gap = fc.nearest_gap_m;
-        let degenerate = !fc.compound && gap <= TOUCH_GAP_M && nearest_sep > gap + GAP_AGREEMENT_M;
-        if degenerate {
-            face_contact_from_foam(fc, gap, pad_first, rigid);
+        // The gap of the manifold's own part, and where it is (the apex
+        // for an object of one shape).
+        let (gap, at) = if fc.parts.is_empty() {
+            (Some(fc.nearest_gap_m), [0.0, 0.0])
+        } else {
+            let part = if pad_first {
+                rigid.manifold.subshape2
+            } else {
+                rigid.manifold.subshape1
+            } as usize;
+            match fc.parts.get(part).copied().flatten() {
+                Some((g, at)) => (Some(g), at),
+                None => (None, [0.0, 0.0]),
+            }
+        };
+        let degenerate = gap.filter(|g| *g <= TOUCH_GAP_M && nearest_sep > g + GAP_AGREEMENT_M);
+        if let Some(gap) = degenerate {
+            face_contact_from_foam(fc, gap, at, pad_first, rigid);
         } else if rigid.solver_contacts.is_empty() || !all_on_face {
             return;
         }
@@ -635,32 +658,38 @@ impl PhysicsHooks for PadFoamContacts {
     }
 }
 
-/// Replaces a degenerate manifold of pad face `fc` (one that claims the
-/// object farther than the foam's gap `gap_m`, m, measured along the
-/// face's normal at the start of the step) by one contact at the face's
-/// apex whose separation is that gap, less the apex's height (so that a
-/// face resting on the object reads as the manifold's apex contact does).
-/// `pad_first`: the pad is collider 1. The caller then sets the face's
-/// normal.
+/// Replaces a degenerate manifold of pad face `fc` (one that claims its
+/// convex part of the object farther than the foam's gap `gap_m`, m,
+/// measured along the face's normal at the start of the step) by one
+/// contact at that gap's cell `at` ((x, z) in the face frame, m; the apex
+/// for an object of one shape), its separation the gap less the pyramid
+/// face's height there (so that a face resting on the object reads as
+/// rapier's own contact does). `pad_first`: the pad is collider 1. The
+/// caller then sets the face's normal.
 ///
 /// Why: on rapier 0.36 a held box's contact with a pad came out, in one
 /// step of the shake, as one point 2.4 mm inside the pad, 75 deg off the
 /// face's normal, at +1.4 mm separation, while the foam measured the box
 /// 0.5 mm from the face; the solver let go, and the fingers closed 25 mm
-/// in that step, the pad 16 mm into the box. Only for objects of one
-/// convex shape: a convex decomposition's pair has a manifold per part,
-/// and overriding a part's with the whole object's gap (or with the
-/// part's own, the part touching elsewhere than at the apex) lost 4 of 128
-/// oracle lifts on the unknown-objects suite.
+/// in that step, the pad 16 mm into the box. On a convex decomposition
+/// each part has its own manifold, so each is checked against its own
+/// part's gap, at its own cell: with the whole object's gap, or the
+/// part's at the apex, 4 of 128 oracle lifts of the unknown-objects suite
+/// were lost.
 fn face_contact_from_foam(
     fc: &FaceContact,
     gap_m: f64,
+    at: [f64; 2],
     pad_first: bool,
     rigid: &mut ModifiableManifold<'_>,
 ) {
     let n = fc.world_from_face.rotation * Vec3::y();
-    let on_pad = fc.world_from_face * Point3::new(0.0, FACE_APEX_M, 0.0);
-    let dist = gap_m - FACE_APEX_M;
+    // The face's height there: the pyramid falls from the apex to the edges.
+    let h = FACE_APEX_M
+        * (1.0 - (at[0].abs() / fc.half_size_m[0]).max(at[1].abs() / fc.half_size_m[1]))
+            .clamp(0.0, 1.0);
+    let on_pad = fc.world_from_face * Point3::new(at[0], h, at[1]);
+    let dist = gap_m - h;
     let on_object = on_pad + n * dist;
     let v = |p: Point3| Vector::new(p.x as f32, p.y as f32, p.z as f32);
     rigid.solver_contacts.truncate(1);
