@@ -36,6 +36,10 @@ struct Part {
     tris: Vec<[u32; 3]>,
 }
 
+/// A part's nearest gap over a face's cells, m, and that cell's index;
+/// None where no cell meets the part.
+pub type PartNearest = Option<(f64, usize)>;
+
 /// An object's collision shape as triangulated convex parts.
 #[derive(Clone, Debug)]
 pub struct HeightFieldTarget {
@@ -100,9 +104,9 @@ impl HeightFieldTarget {
         centres: &[[f64; 2]],
         depth_m: f64,
         reach_m: f64,
-    ) -> (Vec<Option<f64>>, Vec<Option<(f64, usize)>>) {
+    ) -> (Vec<Option<f64>>, Vec<PartNearest>) {
         let mut best: Vec<Option<f64>> = vec![None; centres.len()];
-        let mut part_nearest: Vec<Option<(f64, usize)>> = vec![None; self.parts.len()];
+        let mut part_nearest: Vec<PartNearest> = vec![None; self.parts.len()];
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         for c in centres {
             for a in 0..2 {

@@ -140,8 +140,12 @@ struct FaceContact {
     /// manifold per part): each part's nearest gap (m) and where on the
     /// face, (x, z) in the face frame (m), or None where no cell meets the
     /// part; empty for an object of one shape or when the cells cast rays.
-    parts: Vec<Option<(f64, [f64; 2])>>,
+    parts: Vec<PartGap>,
 }
+
+/// A convex part's nearest gap to a pad's face, m, and where on the face,
+/// (x, z) in the face frame, m; None where no cell meets the part.
+type PartGap = Option<(f64, [f64; 2])>;
 
 /// Where a sticking pad contact holds: the same material point on the pad
 /// and on the object, at the first touch. Rapier's friction is
@@ -346,7 +350,7 @@ impl PadFoamContacts {
         i: usize,
         world_from_face: &Iso3,
         collider: ColliderHandle,
-    ) -> Option<(Vec<Option<f64>>, Vec<Option<(f64, [f64; 2])>>)> {
+    ) -> Option<(Vec<Option<f64>>, Vec<PartGap>)> {
         let face = &self.faces[pad];
         let col = world.colliders.get(collider)?;
         let g = &face.grid;
