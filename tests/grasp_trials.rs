@@ -54,7 +54,8 @@ fn direct_oracle_grasps_lift_all_six_objects_and_a_finger_meets_the_cups_handle(
             // once each part of the cup's decomposition met the pads' foam
             // check. The cup is lifted either way; the judge fails a strike.
             assert!(o.lift.non_pad_contact, "cup: {}", o.to_json_line());
-            let struck = o.lift.approach_strike_n > 5.0;
+            let limit = graspbed::eval::judge::JudgeCriteria::default().max_approach_strike_n;
+            let struck = o.lift.approach_strike_n > limit;
             assert_eq!(!struck, o.success, "cup: {}", o.to_json_line());
             if struck {
                 assert_eq!(o.lift.approach_strike_link.as_deref(), Some("finger_left"));

@@ -341,8 +341,10 @@ impl PadFoamContacts {
     /// Each cell's gap to object `i`'s collider along the pad's normal
     /// (`world_from_face`: the face now), from the uncompressed face (m;
     /// negative inside the foam; None:
-    /// nothing within the foam and [`GAP_REACH_M`] in front), or None when
-    /// the object is nowhere near the pad.
+    /// nothing within the foam and [`GAP_REACH_M`] in front), with each
+    /// convex part's nearest gap and its cell for a compound object (empty
+    /// otherwise, [`FaceContact::parts`]), or None when the object is
+    /// nowhere near the pad.
     fn measure(
         &self,
         world: &PhysicsWorld,
@@ -695,14 +697,14 @@ fn face_contact_from_foam(
     let on_pad = fc.world_from_face * Point3::new(at[0], h, at[1]);
     let dist = gap_m - h;
     let on_object = on_pad + n * dist;
+    let (a1, a2) = if pad_first {
+        (on_pad, on_object)
+    } else {
+        (on_object, on_pad)
+    };
     let v = |p: Point3| Vector::new(p.x as f32, p.y as f32, p.z as f32);
     rigid.solver_contacts.truncate(1);
-    for c in rigid.solver_contacts.iter_mut() {
-        let (a1, a2) = if pad_first {
-            (on_pad, on_object)
-        } else {
-            (on_object, on_pad)
-        };
+    if let Some(c) = rigid.solver_contacts.first_mut() {
         c.anchor1 = v(a1);
         c.anchor2 = v(a2);
         c.dist = dist as f32;
