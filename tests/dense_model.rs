@@ -67,15 +67,18 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     assert!(line["accuracy_mm"].as_f64().unwrap() < 2.0, "{line}");
     assert_eq!(line["paper_points"], 807);
     // The extra pair vertices: corners tracked between the pairs' frames,
-    // most of them kept, and timed within the patch stage.
+    // most of them kept, and timed within the patch stage. Their time is
+    // summed over the pairs' threads, so it is bounded by the patch stage's
+    // wall time on every core.
     let (tried, made) = (
         line["pair_corners"].as_u64().unwrap(),
         line["pair_vertices"].as_u64().unwrap(),
     );
     assert!(made > 2000 && made <= tried, "{line}");
     let pv_ms = line["pair_vertices_ms"].as_f64().unwrap();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
     assert!(
-        pv_ms > 0.0 && pv_ms < line["dense_patch_ms"].as_f64().unwrap(),
+        pv_ms > 0.0 && pv_ms < cores * line["dense_patch_ms"].as_f64().unwrap(),
         "{line}"
     );
     // Three stations by default, each reconstructed and merged.

@@ -387,7 +387,9 @@ pub struct DenseReport {
     /// Patches + affine transfer + triangulation, ms (the extra vertices
     /// included).
     pub patch_ms: f64,
-    /// Of that, the extra pair vertices (pyramids, corners, tracking), ms.
+    /// The extra pair vertices (pyramids, corners, tracking), ms of thread
+    /// time summed over the pairs. The pairs run in parallel, so on more
+    /// than one core this can exceed `patch_ms`, which is wall time.
     pub pair_vertices_ms: f64,
     /// Voting, ms.
     pub vote_ms: f64,
