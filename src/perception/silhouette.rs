@@ -351,6 +351,11 @@ pub struct BackgroundModel {
     background: Vec<Vec<bool>>,
     /// The union over all classes.
     union: Vec<bool>,
+    /// Per bin: the answer when every class's table gives the same one
+    /// (then the ray's class need not be found), None where they differ.
+    /// Measured on the texture-less bottle's next-best-view episode:
+    /// finding each pixel's class was 17 % of the episode's CPU time.
+    agreed: Vec<Option<bool>>,
     /// Pixels learnt from.
     pub samples: usize,
     /// Bins that are background in the union.
@@ -415,11 +420,13 @@ impl BackgroundModel {
             .collect();
         let union = dilated(&all, nb, (cfg.min_bin_share * samples as f64).max(1.0));
         let background_bins = union.iter().filter(|b| **b).count();
+        let agreed = agreed_bins(&background, &union);
         Some(BackgroundModel {
             bins,
             classes: classes.clone(),
             background,
             union,
+            agreed,
             samples,
             background_bins,
         })
@@ -428,13 +435,40 @@ impl BackgroundModel {
     /// True when an sRGB colour seen along the ray from `origin` along
     /// `dir` (world frame) is the background's there.
     pub fn is_background(&self, rgb: [u8; 3], origin: &Vec3, dir: &Vec3) -> bool {
-        let c = self.classes.class_of(origin, dir);
+        self.is_background_along(rgb, || (*origin, *dir))
+    }
+
+    /// [`Self::is_background`] with the ray made by `ray` (origin, unit
+    /// direction, world frame) only when the colour's answer depends on
+    /// the surface class.
+    fn is_background_along(&self, rgb: [u8; 3], ray: impl FnOnce() -> (Vec3, Vec3)) -> bool {
+        let bin = bin_of(rgb, self.bins);
+        if let Some(answer) = self.agreed[bin] {
+            return answer;
+        }
+        let (origin, dir) = ray();
+        let c = self.classes.class_of(&origin, &dir);
         let table = match self.background.get(c) {
             Some(t) if !t.is_empty() => t,
             _ => &self.union,
         };
-        table[bin_of(rgb, self.bins)]
+        table[bin]
     }
+}
+
+/// Per bin: the answer every class gives (a class without its own table
+/// answers with `union`), or None where two classes differ.
+fn agreed_bins(background: &[Vec<bool>], union: &[bool]) -> Vec<Option<bool>> {
+    let tables: Vec<&[bool]> = background
+        .iter()
+        .map(|t| if t.is_empty() { union } else { t.as_slice() })
+        .collect();
+    (0..union.len())
+        .map(|b| {
+            let first = tables.first().map_or(union[b], |t| t[b]);
+            tables.iter().all(|t| t[b] == first).then_some(first)
+        })
+        .collect()
 }
 
 /// Per bin: true when it and its 26 neighbours hold at least `need`
@@ -506,8 +540,10 @@ pub fn segment(view: &View, k: &Intrinsics, bg: &BackgroundModel, max_hole_px: u
         .rgb
         .enumerate_pixels()
         .map(|(x, y, p)| {
-            let dir = view.world_from_cam.rotation * k.ray([x as f64 + 0.5, y as f64 + 0.5]);
-            !bg.is_background(p.0, &origin, &dir)
+            !bg.is_background_along(p.0, || {
+                let dir = view.world_from_cam.rotation * k.ray([x as f64 + 0.5, y as f64 + 0.5]);
+                (origin, dir)
+            })
         })
         .collect();
     fill_small_holes(&mut object, w as usize, h as usize, max_hole_px);
