@@ -11,14 +11,19 @@ struct Draw {
     colour: vec4<f32>,
     // rgb: second albedo of the procedural checker (mode 2).
     colour2: vec4<f32>,
-    // x: 0 untextured, 1 UV-mapped texture, 2 procedural checker on world
-    //    x-y (the floor; box-filtered, so it does not alias), 3 tri-planar
-    //    model-space texture mapping.
+    // x: the texture mapping (as TEX_MODE; the pipeline's constant is the
+    //    one used).
     // y: 1 = unlit (emit the albedo as is).
     // z: texture repeats per metre (mode 3) or checker squares per metre
     //    (mode 2).
     params: vec4<f32>,
 };
+
+// The texture mapping, one pipeline per value: 0 untextured, 1 UV-mapped
+// texture, 2 procedural checker on world x-y (the floor; box-filtered, so it
+// does not alias), 3 tri-planar model-space texture mapping. A pipeline
+// constant, so a software rasteriser compiles only the mapping in use.
+override TEX_MODE: f32 = 0.0;
 
 @group(1) @binding(0) var<uniform> draw: Draw;
 @group(2) @binding(0) var tex: texture_2d<f32>;
@@ -55,10 +60,10 @@ fn vs_main(v: VsIn) -> VsOut {
 
 @fragment
 fn fs_main(i: VsOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
-    let mode = draw.params.x;
+    let mode = TEX_MODE;
     let rep = draw.params.z;
-    // `mode` is uniform per draw, so each branch samples in uniform control
-    // flow and only the mapping in use costs anything.
+    // `mode` is constant per pipeline, so each branch samples in uniform
+    // control flow and only the mapping in use is compiled.
     var t = vec3<f32>(1.0, 1.0, 1.0);
     var albedo = draw.colour.rgb;
     if (mode > 0.5 && mode < 1.5) {

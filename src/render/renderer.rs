@@ -155,7 +155,12 @@ struct Targets {
 /// Draws scenes. One per thread of work; many can share one [`Gpu`].
 pub struct Renderer {
     gpu: Arc<Gpu>,
-    mesh_pipeline: wgpu::RenderPipeline,
+    /// One mesh pipeline per [`TexMode`] (indexed by it): the shader's
+    /// `TEX_MODE` is a pipeline constant, so the software rasteriser
+    /// compiles only the mapping in use. Measured on the texture-less
+    /// bottle's episode (Vulkan/lavapipe): with the mode a uniform, the
+    /// untaken tri-planar branch alone cost 5.8 of 15.1 ms per wrist frame.
+    mesh_pipelines: [wgpu::RenderPipeline; 4],
     overlay_pipeline: wgpu::RenderPipeline,
     depth_pipeline: wgpu::ComputePipeline,
     tex_layout: wgpu::BindGroupLayout,
@@ -195,7 +200,8 @@ fn uniform_entry(
 }
 
 /// A render pipeline drawing into the colour + depth targets (reversed Z,
-/// depth test GreaterEqual) with one vertex buffer.
+/// depth test GreaterEqual) with one vertex buffer; `constants` are the
+/// fragment shader's pipeline-overridable constants.
 #[allow(clippy::too_many_arguments)]
 fn scene_pipeline(
     device: &wgpu::Device,
@@ -206,6 +212,7 @@ fn scene_pipeline(
     attributes: &[wgpu::VertexAttribute],
     depth_write: bool,
     blend: wgpu::BlendState,
+    constants: &[(&str, f64)],
 ) -> wgpu::RenderPipeline {
     device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
         label: Some(label),
@@ -232,7 +239,10 @@ fn scene_pipeline(
         fragment: Some(wgpu::FragmentState {
             module,
             entry_point: Some("fs_main"),
-            compilation_options: Default::default(),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants,
+                ..Default::default()
+            },
             targets: &[Some(wgpu::ColorTargetState {
                 format: COLOUR_FORMAT,
                 blend: Some(blend),
@@ -338,7 +348,7 @@ impl Renderer {
                 uniform_entry(2, wgpu::ShaderStages::COMPUTE, false),
             ],
         });
-        let (mesh_pipeline, overlay_pipeline, depth_pipeline) = Self::pipelines(
+        let (mesh_pipelines, overlay_pipeline, depth_pipeline) = Self::pipelines(
             device,
             &view_layout,
             &draw_layout,
@@ -376,7 +386,7 @@ impl Renderer {
         });
         Renderer {
             gpu: gpu.clone(),
-            mesh_pipeline,
+            mesh_pipelines,
             overlay_pipeline,
             depth_pipeline,
             tex_layout,
@@ -401,7 +411,7 @@ impl Renderer {
         tex_layout: &wgpu::BindGroupLayout,
         depth_layout: &wgpu::BindGroupLayout,
     ) -> (
-        wgpu::RenderPipeline,
+        [wgpu::RenderPipeline; 4],
         wgpu::RenderPipeline,
         wgpu::ComputePipeline,
     ) {
@@ -437,16 +447,25 @@ impl Renderer {
             immediate_size: 0,
         });
         let mesh_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
-        let mesh_pipeline = scene_pipeline(
-            device,
-            "mesh",
-            &mesh_layout,
-            &mesh_src,
-            std::mem::size_of::<Vertex>() as u64,
-            &mesh_attrs,
-            true,
-            wgpu::BlendState::REPLACE,
-        );
+        let mesh_pipelines = [
+            TexMode::None,
+            TexMode::Uv,
+            TexMode::Checker,
+            TexMode::Triplanar,
+        ]
+        .map(|mode| {
+            scene_pipeline(
+                device,
+                &format!("mesh ({mode:?})"),
+                &mesh_layout,
+                &mesh_src,
+                std::mem::size_of::<Vertex>() as u64,
+                &mesh_attrs,
+                true,
+                wgpu::BlendState::REPLACE,
+                &[("TEX_MODE", mode as u32 as f64)],
+            )
+        });
         let overlay_attrs =
             wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x4];
         let overlay_pipeline = scene_pipeline(
@@ -458,6 +477,7 @@ impl Renderer {
             &overlay_attrs,
             false,
             wgpu::BlendState::ALPHA_BLENDING,
+            &[],
         );
         let depth_pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("depth copy"),
@@ -467,7 +487,7 @@ impl Renderer {
             compilation_options: Default::default(),
             cache: None,
         });
-        (mesh_pipeline, overlay_pipeline, depth_pipeline)
+        (mesh_pipelines, overlay_pipeline, depth_pipeline)
     }
 
     fn draw_buffer(
@@ -1113,16 +1133,27 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.mesh_pipeline);
             pass.set_bind_group(0, &self.view_bind, &[]);
-            for &i in visible {
+            let mut bound = None;
+            // Last loaded first: the robot's links and the objects, near
+            // the wrist camera, before the furniture and the floor, so the
+            // depth test rejects the hidden floor and table before they
+            // are shaded. The image is the same (the depth test decides);
+            // measured on the texture-less bottle's episode, the software
+            // rasteriser's time per wrist frame fell from 22.9 to 15.1 ms.
+            for &i in visible.iter().rev() {
                 let d = &world.drawables[i];
                 let mesh = &world.meshes[d.mesh];
                 if mesh.vertices == 0 {
                     continue;
                 }
+                let material = &world.materials[d.material];
+                if bound != Some(material.mode) {
+                    pass.set_pipeline(&self.mesh_pipelines[material.mode as usize]);
+                    bound = Some(material.mode);
+                }
                 pass.set_bind_group(1, &self.draw_bind, &[(i as u64 * DRAW_STRIDE) as u32]);
-                pass.set_bind_group(2, &world.materials[d.material].bind_group, &[]);
+                pass.set_bind_group(2, &material.bind_group, &[]);
                 pass.set_vertex_buffer(0, mesh.buffer.slice(..));
                 pass.draw(0..mesh.vertices, 0..1);
             }
