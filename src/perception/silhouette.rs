@@ -301,9 +301,43 @@ impl SurfaceClasses {
     /// unit `dir` (world frame) meets: `6 k + face` for box `k` (faces
     /// -x, +x, -y, +y, -z, +z), then the floor, then nothing.
     pub fn class_of(&self, origin: &Vec3, dir: &Vec3) -> usize {
-        let mut best = (f64::INFINITY, 6 * self.boxes.len() + 1);
-        for (k, (box_from_world, half)) in self.boxes.iter().enumerate() {
-            let o = box_from_world * crate::math::Point3::from(*origin);
+        self.from_origin(origin).class_of(dir)
+    }
+
+    /// The classes as seen from `origin` (world frame, m): each box's
+    /// view of it computed once for the many rays of one camera.
+    pub fn from_origin(&self, origin: &Vec3) -> ClassesFrom<'_> {
+        ClassesFrom {
+            classes: self,
+            origin: *origin,
+            in_box: self
+                .boxes
+                .iter()
+                .map(|(box_from_world, _)| box_from_world * crate::math::Point3::from(*origin))
+                .collect(),
+        }
+    }
+}
+
+/// [`SurfaceClasses`] from one camera centre (see
+/// [`SurfaceClasses::from_origin`]).
+#[derive(Clone, Debug)]
+pub struct ClassesFrom<'a> {
+    classes: &'a SurfaceClasses,
+    /// The camera centre, world frame, m.
+    origin: Vec3,
+    /// The camera centre in each box's frame, m.
+    in_box: Vec<crate::math::Point3>,
+}
+
+impl ClassesFrom<'_> {
+    /// [`SurfaceClasses::class_of`] for the ray along the unit `dir`
+    /// (world frame) from this origin.
+    pub fn class_of(&self, dir: &Vec3) -> usize {
+        let boxes = &self.classes.boxes;
+        let origin = &self.origin;
+        let mut best = (f64::INFINITY, 6 * boxes.len() + 1);
+        for (k, ((box_from_world, half), o)) in boxes.iter().zip(&self.in_box).enumerate() {
             let d = box_from_world.rotation * dir;
             let (mut t0, mut t1, mut face) = (0.0_f64, f64::INFINITY, usize::MAX);
             let mut hit = true;
@@ -327,10 +361,10 @@ impl SurfaceClasses {
                 best = (t0, 6 * k + face);
             }
         }
-        if self.floor && dir.z < -1e-12 {
+        if self.classes.floor && dir.z < -1e-12 {
             let t = -origin.z / dir.z;
             if t > 0.0 && t < best.0 {
-                best = (t, 6 * self.boxes.len());
+                best = (t, 6 * boxes.len());
             }
         }
         best.1
@@ -384,6 +418,7 @@ impl BackgroundModel {
         let step = cfg.sample_stride.max(1);
         for v in views {
             let origin = v.world_from_cam.translation.vector;
+            let here = classes.from_origin(&origin);
             for y in (0..v.rgb.height().min(k.height)).step_by(step as usize) {
                 for x in (0..v.rgb.width().min(k.width)).step_by(step as usize) {
                     let dir = v.world_from_cam.rotation * k.ray([x as f64 + 0.5, y as f64 + 0.5]);
@@ -392,7 +427,7 @@ impl BackgroundModel {
                     {
                         continue;
                     }
-                    let c = classes.class_of(&origin, &dir);
+                    let c = here.class_of(&dir);
                     let b = bin_of(v.rgb.get_pixel(x, y).0, bins);
                     if hist[c].is_empty() {
                         hist[c] = vec![0; nb * nb * nb];
@@ -435,19 +470,23 @@ impl BackgroundModel {
     /// True when an sRGB colour seen along the ray from `origin` along
     /// `dir` (world frame) is the background's there.
     pub fn is_background(&self, rgb: [u8; 3], origin: &Vec3, dir: &Vec3) -> bool {
-        self.is_background_along(rgb, || (*origin, *dir))
+        self.is_background_along(rgb, &self.classes.from_origin(origin), || *dir)
     }
 
-    /// [`Self::is_background`] with the ray made by `ray` (origin, unit
-    /// direction, world frame) only when the colour's answer depends on
-    /// the surface class.
-    fn is_background_along(&self, rgb: [u8; 3], ray: impl FnOnce() -> (Vec3, Vec3)) -> bool {
+    /// [`Self::is_background`] from the classes as seen from the ray's
+    /// origin, the ray's unit direction (world frame) made by `dir` only
+    /// when the colour's answer depends on the surface class.
+    fn is_background_along(
+        &self,
+        rgb: [u8; 3],
+        here: &ClassesFrom,
+        dir: impl FnOnce() -> Vec3,
+    ) -> bool {
         let bin = bin_of(rgb, self.bins);
         if let Some(answer) = self.agreed[bin] {
             return answer;
         }
-        let (origin, dir) = ray();
-        let c = self.classes.class_of(&origin, &dir);
+        let c = here.class_of(&dir());
         let table = match self.background.get(c) {
             Some(t) if !t.is_empty() => t,
             _ => &self.union,
@@ -535,14 +574,15 @@ impl Mask {
 /// background holes filled (see the module doc).
 pub fn segment(view: &View, k: &Intrinsics, bg: &BackgroundModel, max_hole_px: usize) -> Mask {
     let (w, h) = view.rgb.dimensions();
-    let origin = view.world_from_cam.translation.vector;
+    let here = bg
+        .classes
+        .from_origin(&view.world_from_cam.translation.vector);
     let mut object: Vec<bool> = view
         .rgb
         .enumerate_pixels()
         .map(|(x, y, p)| {
-            !bg.is_background_along(p.0, || {
-                let dir = view.world_from_cam.rotation * k.ray([x as f64 + 0.5, y as f64 + 0.5]);
-                (origin, dir)
+            !bg.is_background_along(p.0, &here, || {
+                view.world_from_cam.rotation * k.ray([x as f64 + 0.5, y as f64 + 0.5])
             })
         })
         .collect();
