@@ -57,6 +57,9 @@ pub const PLACE_CLEARANCE_M: f64 = 0.01;
 pub const PLACE_SPEED_RAD_S: f64 = 0.4;
 /// See [`PLACE_SPEED_RAD_S`].
 pub const PLACE_MIN_S: f64 = 1.5;
+/// The place pose's turns about the world vertical are tried in steps of
+/// this, deg, the smallest turn first (see [`place_pose`]).
+pub const PLACE_YAW_STEP_DEG: f64 = 15.0;
 /// Still time over the zone before the jaws open, s.
 pub const PLACE_HOLD_S: f64 = 0.5;
 /// Still time with the jaws open, s.
@@ -122,20 +125,26 @@ pub fn deliver(
     let model = robot.model().clone();
     let tcp_now = world_from_base * model.fk(&q_now);
     let height = grasp.world_from_tcp.translation.z - support_z;
-    let place = Iso3::from_parts(
-        Vec3::new(zx, zy, d.zone_centre[2] + height + PLACE_CLEARANCE_M).into(),
-        tcp_now.rotation,
-    );
+    let centre = Vec3::new(zx, zy, d.zone_centre[2] + height + PLACE_CLEARANCE_M);
     let ik = IkOptions::default();
-    let r = solve(&model, &(world_from_base.inverse() * place), &q_now, &ik);
-    if r.status != IkStatus::Reached {
-        rep.failure = Some(format!(
-            "deliver: reach: the place pose is out of reach ({:.1} mm, {:.1} deg off)",
-            r.position_error_m * 1e3,
-            r.orientation_error_rad.to_degrees()
-        ));
-        return Ok(rep);
-    }
+    let (place, r) = match place_pose(
+        &model,
+        &world_from_base,
+        &q_now,
+        &centre,
+        tcp_now.rotation,
+        &ik,
+    ) {
+        Ok(found) => found,
+        Err(r) => {
+            rep.failure = Some(format!(
+                "deliver: reach: the place pose is out of reach at every turn about the vertical ({:.1} mm, {:.1} deg off unturned)",
+                r.position_error_m * 1e3,
+                r.orientation_error_rad.to_degrees()
+            ));
+            return Ok(rep);
+        }
+    };
     paced_joint_move(
         robot,
         &q_now,
@@ -159,4 +168,111 @@ pub fn deliver(
     }
     hold(robot, RETREAT_HOLD_S, Phase::Hold)?;
     Ok(rep)
+}
+
+/// The place pose: the tcp at `centre` (world frame, m) with the
+/// orientation `world_from_tcp_rotation` it carries the object in, turned
+/// about the world vertical by the smallest multiple of
+/// [`PLACE_YAW_STEP_DEG`] (0, +15, -15, +30, ... 180 deg) the arm reaches
+/// from `q_now` with the base at `world_from_base`. A hand-over takes the
+/// object at any yaw, and a 5-DOF arm reaches a tilted approach only in its
+/// own vertical plane: a grasp taken from a slant is put down turned so
+/// that the slant is radial. The pose and its IK; Err with the unturned
+/// pose's IK when no turn is reached.
+pub fn place_pose(
+    model: &crate::robot::RobotModel,
+    world_from_base: &Iso3,
+    q_now: &[f64],
+    centre: &Vec3,
+    world_from_tcp_rotation: nalgebra::UnitQuaternion<f64>,
+    ik: &IkOptions,
+) -> Result<(Iso3, crate::robot::IkResult), crate::robot::IkResult> {
+    let steps = (180.0 / PLACE_YAW_STEP_DEG).round() as i32;
+    let mut unturned = None;
+    for k in 0..=2 * steps - 1 {
+        // 0, +1, -1, +2, -2, ..., +steps (180 deg once).
+        let n = if k % 2 == 1 { k / 2 + 1 } else { -(k / 2) };
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(
+            &Vec3::z_axis(),
+            (n as f64 * PLACE_YAW_STEP_DEG).to_radians(),
+        );
+        let place = Iso3::from_parts((*centre).into(), turn * world_from_tcp_rotation);
+        let r = solve(model, &(world_from_base.inverse() * place), q_now, ik);
+        if r.status == IkStatus::Reached {
+            return Ok((place, r));
+        }
+        unturned.get_or_insert(r);
+    }
+    Err(unturned.expect("at least the unturned pose is tried"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::{default_urdf_path, RobotModel, RobotNames};
+
+    /// The tcp's orientation with approach `z` (unit, world; the tcp's z
+    /// axis) and closing axis along the world horizontal `y`.
+    fn hand(z: Vec3, y: Vec3) -> nalgebra::UnitQuaternion<f64> {
+        let x = y.cross(&z);
+        nalgebra::UnitQuaternion::from_matrix(&nalgebra::Matrix3::from_columns(&[x, y, z]))
+    }
+
+    #[test]
+    fn a_slanted_grasp_is_put_down_turned_so_the_arm_reaches_it() {
+        let m = RobotModel::load(&default_urdf_path(), &RobotNames::default()).unwrap();
+        let base = Iso3::identity();
+        let ik = IkOptions::default();
+        // A reachable pose whose approach slants in the arm's vertical
+        // plane: the home pose with the wrist pitched.
+        let mut q = m.home();
+        q[3] += 0.6;
+        let reached = m.fk(&q);
+        let approach = reached.rotation * Vec3::z();
+        assert!(approach.z.abs() < 0.95, "slant {approach:?}");
+        let centre = reached.translation.vector;
+        // The same slant turned 90 deg about the vertical, out of the
+        // arm's plane: the unturned pose is not reached.
+        let quarter =
+            nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), 90f64.to_radians());
+        let slanted = quarter * reached.rotation;
+        let r0 = solve(
+            &m,
+            &Iso3::from_parts(centre.into(), slanted),
+            &m.home(),
+            &ik,
+        );
+        assert_ne!(r0.status, IkStatus::Reached, "{r0:?}");
+        let (place, r) = place_pose(&m, &base, &m.home(), &centre, slanted, &ik).unwrap();
+        assert_eq!(r.status, IkStatus::Reached);
+        assert!((place.translation.vector - centre).norm() < 1e-12);
+        // Turned about the vertical only: the approach keeps its slant.
+        let z = place.rotation * Vec3::z();
+        assert!(
+            (z.z - approach.z).abs() < 1e-9,
+            "{z:?} against {approach:?}"
+        );
+        let turn = place.rotation.angle_to(&slanted).to_degrees();
+        assert!(turn > 10.0, "turned {turn} deg");
+        // The reached pose itself is put down unturned.
+        let (place, _) = place_pose(&m, &base, &m.home(), &centre, reached.rotation, &ik).unwrap();
+        assert!(place.rotation.angle_to(&reached.rotation) < 1e-9);
+    }
+
+    #[test]
+    fn a_place_out_of_the_arms_reach_is_an_error_at_every_turn() {
+        let m = RobotModel::load(&default_urdf_path(), &RobotNames::default()).unwrap();
+        let down = hand(-Vec3::z(), Vec3::y());
+        let far = Vec3::new(1.5, 0.0, 0.4);
+        let r = place_pose(
+            &m,
+            &Iso3::identity(),
+            &m.home(),
+            &far,
+            down,
+            &IkOptions::default(),
+        );
+        let e = r.unwrap_err();
+        assert!(e.position_error_m > 0.5, "{e:?}");
+    }
 }
