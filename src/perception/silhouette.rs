@@ -751,6 +751,40 @@ mod tests {
         assert_eq!(obj.iter().filter(|o| !**o).count(), 4);
     }
 
+    /// Asserts that `bg` answers every colour bin along each of `dirs`
+    /// (from `o`) as the table of the ray's class does, so the bins all
+    /// classes agree on are a shortcut, not a change; and that some bins
+    /// do need the class.
+    fn assert_agreed_as_class_lookup(bg: &BackgroundModel, o: &Vec3, dirs: &[Vec3]) {
+        let agreed = bg.agreed.iter().filter(|a| a.is_some()).count();
+        assert!(
+            agreed > 0 && agreed < bg.agreed.len(),
+            "{agreed} bins agree"
+        );
+        let here = bg.classes.from_origin(o);
+        let step = (256 / bg.bins) as usize;
+        for dir in dirs {
+            let c = bg.classes.class_of(o, dir);
+            assert_eq!(here.class_of(dir), c);
+            let table = match bg.background.get(c) {
+                Some(t) if !t.is_empty() => t,
+                _ => &bg.union,
+            };
+            for r in (0..256).step_by(step) {
+                for g in (0..256).step_by(step) {
+                    for b in (0..256).step_by(step) {
+                        let rgb = [r as u8, g as u8, b as u8];
+                        assert_eq!(
+                            bg.is_background(rgb, o, dir),
+                            table[bin_of(rgb, bg.bins)],
+                            "{rgb:?} along {dir:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_colour_of_the_tables_side_is_object_where_the_ray_meets_its_top() {
         // A camera looking at the table's front edge: the top (beige)
@@ -793,6 +827,7 @@ mod tests {
         assert!(bg.is_background(olive, &o, &side));
         assert!(!bg.is_background(olive, &o, &top));
         assert!(bg.is_background(beige, &o, &top));
+        assert_agreed_as_class_lookup(&bg, &o, &[top, side, ray(3, 3), ray(150, 60)]);
     }
 
     #[test]
