@@ -11,8 +11,7 @@ struct Draw {
     colour: vec4<f32>,
     // rgb: second albedo of the procedural checker (mode 2).
     colour2: vec4<f32>,
-    // x: the texture mapping (as TEX_MODE; the pipeline's constant is the
-    //    one used).
+    // x: unused (the texture mapping is the pipeline's TEX_MODE).
     // y: 1 = unlit (emit the albedo as is).
     // z: texture repeats per metre (mode 3) or checker squares per metre
     //    (mode 2).

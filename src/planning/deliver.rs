@@ -189,7 +189,7 @@ pub fn place_pose(
 ) -> Result<(Iso3, crate::robot::IkResult), crate::robot::IkResult> {
     let steps = (180.0 / PLACE_YAW_STEP_DEG).round() as i32;
     let mut unturned = None;
-    for k in 0..=2 * steps - 1 {
+    for k in 0..2 * steps {
         // 0, +1, -1, +2, -2, ..., +steps (180 deg once).
         let n = if k % 2 == 1 { k / 2 + 1 } else { -(k / 2) };
         let turn = nalgebra::UnitQuaternion::from_axis_angle(

@@ -49,6 +49,17 @@ enum TexMode {
     Triplanar = 3,
 }
 
+impl TexMode {
+    /// Every mapping, in the order of their values (the index of each one's
+    /// mesh pipeline).
+    const ALL: [TexMode; 4] = [
+        TexMode::None,
+        TexMode::Uv,
+        TexMode::Checker,
+        TexMode::Triplanar,
+    ];
+}
+
 struct Material {
     bind_group: wgpu::BindGroup,
     colour: [f32; 3],
@@ -447,13 +458,7 @@ impl Renderer {
             immediate_size: 0,
         });
         let mesh_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
-        let mesh_pipelines = [
-            TexMode::None,
-            TexMode::Uv,
-            TexMode::Checker,
-            TexMode::Triplanar,
-        ]
-        .map(|mode| {
+        let mesh_pipelines = TexMode::ALL.map(|mode| {
             scene_pipeline(
                 device,
                 &format!("mesh ({mode:?})"),
@@ -1076,7 +1081,7 @@ impl Renderer {
                 world_from_model: mat4(&pose.to_homogeneous()),
                 colour: [m.colour[0], m.colour[1], m.colour[2], 1.0],
                 colour2: [m.colour2[0], m.colour2[1], m.colour2[2], 1.0],
-                params: [m.mode as u32 as f32, 0.0, m.repeat_per_m, 0.0],
+                params: [0.0, 0.0, m.repeat_per_m, 0.0],
             };
             let off = i * DRAW_STRIDE as usize;
             draws[off..off + std::mem::size_of::<DrawUniform>()]
