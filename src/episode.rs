@@ -249,6 +249,11 @@ pub fn perceive(
     })
 }
 
+/// Largest angle between a closure voxel's normal and the visual hull's
+/// there for the hull to confirm it ([`VoxelModel::confirm_closure`]),
+/// degrees.
+const HULL_CONFIRM_MAX_ANGLE_DEG: f64 = 45.0;
+
 /// The planner's model from the photometric one and the silhouettes:
 /// the hull stands in when the photometric model failed or holds less
 /// than [`SilhouetteConfig::min_photometric_share`] of the hull's volume
@@ -307,6 +312,13 @@ fn planner_model(
             d.model.keep_out = s
                 .occupancy
                 .keep_out(&h.solid, &d.model, cfg.keep_out_margin_m);
+        }
+    }
+    if let (Some(d), Some(h)) = (&mut dense_model, hull) {
+        if d.source == ModelSource::Photometric && d.status == DenseStatus::Ok {
+            d.report.hull_confirmed_voxels =
+                d.model
+                    .confirm_closure(&h.surface, cfg.hull_confirm_m, HULL_CONFIRM_MAX_ANGLE_DEG);
         }
     }
     (dense_model, None, share)

@@ -370,6 +370,7 @@ impl ReconRun {
             kept_voxels: d.map(|d| d.report.kept_voxels),
             surface_voxels: d.map(|d| d.observed_surface()),
             closure_voxels: d.map(|d| d.report.closure_voxels),
+            hull_confirmed_voxels: d.map(|d| d.report.hull_confirmed_voxels),
             model_surface_voxels: d.map(|d| d.model.surface.len()),
             solid_voxels: d.map(|d| d.model.solid.len()),
             level_b: d.map(|d| d.model.level_b.len()),

@@ -155,6 +155,9 @@ pub struct DenseSummary {
     pub surface_voxels: Option<usize>,
     /// Surface voxels closing the unseen side.
     pub closure_voxels: Option<usize>,
+    /// Of those, the ones the visual hull confirmed (counted as seen, in
+    /// `surface_voxels` too).
+    pub hull_confirmed_voxels: Option<usize>,
     /// All surface voxels of the model.
     pub model_surface_voxels: Option<usize>,
     /// Solid voxels.

@@ -183,6 +183,60 @@ impl VoxelModel {
         self.observed.min(self.surface.len())
     }
 
+    /// Counts as seen the closure voxels (the guess at the unseen side,
+    /// see [`VoxelModel::observed`]) that the visual hull confirms: a
+    /// point of `hull` (the hull model's surface, on its boundary, world
+    /// frame) lies within `within_m` (m) of the voxel's point, its normal
+    /// within `max_angle_deg` of the voxel's. The silhouettes saw the
+    /// object's outline there, so the guess is observed surface: the
+    /// planner's contacts trust it (F4) and the evaluation counts it. The
+    /// confirmed voxels move to the end of the seen ones, and the
+    /// hierarchy is built again. Returns how many were confirmed.
+    pub fn confirm_closure(
+        &mut self,
+        hull: &[SurfaceVoxel],
+        within_m: f64,
+        max_angle_deg: f64,
+    ) -> usize {
+        let seen = self.observed_count();
+        if seen == self.surface.len() || hull.is_empty() || within_m <= 0.0 {
+            return 0;
+        }
+        let key = |p: &Point3| [p.x, p.y, p.z].map(|c| (c / within_m).floor() as i64);
+        let mut grid: std::collections::HashMap<[i64; 3], Vec<usize>> = Default::default();
+        for (i, h) in hull.iter().enumerate() {
+            grid.entry(key(&h.position)).or_default().push(i);
+        }
+        let cos_max = max_angle_deg.to_radians().cos();
+        let confirmed = |v: &SurfaceVoxel| {
+            let k = key(&v.position);
+            (-1..=1).any(|dz| {
+                (-1..=1).any(|dy| {
+                    (-1..=1).any(|dx| {
+                        grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz])
+                            .is_some_and(|hs| {
+                                hs.iter().any(|&i| {
+                                    (hull[i].position - v.position).norm() <= within_m
+                                        && hull[i].normal.dot(&v.normal) >= cos_max
+                                })
+                            })
+                    })
+                })
+            })
+        };
+        let closure = self.surface.split_off(seen);
+        let (yes, no): (Vec<SurfaceVoxel>, Vec<SurfaceVoxel>) =
+            closure.into_iter().partition(|v| confirmed(v));
+        let n = yes.len();
+        self.surface.extend(yes);
+        self.observed = self.surface.len();
+        self.surface.extend(no);
+        if n > 0 {
+            self.build_hierarchy(self.hierarchy);
+        }
+        n
+    }
+
     /// Whether surface voxel `k` was seen (see [`VoxelModel::observed`]).
     pub fn is_observed(&self, k: usize) -> bool {
         k < self.observed

@@ -378,6 +378,9 @@ pub struct DenseReport {
     pub island_voxels_dropped: usize,
     /// Surface voxels added on the solid's unseen boundary.
     pub closure_voxels: usize,
+    /// Of those, the ones the visual hull confirmed, which count as seen
+    /// ([`crate::model::VoxelModel::confirm_closure`]).
+    pub hull_confirmed_voxels: usize,
     /// Solid voxels.
     pub solid_voxels: usize,
     /// Level-B voxels.

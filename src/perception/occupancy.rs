@@ -694,6 +694,69 @@ mod tests {
         assert_eq!(occ.state([0, 0, 99]), None);
     }
 
+    /// A model of a ball (centre `c`, radius `solid_r`) on a support at z
+    /// 0.7, in 4 mm cells: its boundary voxels above `seen_above_z`
+    /// seen, the rest its closure.
+    fn half_seen_ball(c: Point3, solid_r: f64, seen_above_z: f64) -> VoxelModel {
+        let (v, origin) = (0.004, Point3::new(c.x - 0.05, c.y - 0.05, 0.7));
+        let solid: Vec<[i32; 3]> = (0..25)
+            .flat_map(|x| (0..25).flat_map(move |y| (0..25).map(move |z| [x, y, z])))
+            .filter(|i| {
+                let p =
+                    origin + Vec3::new(i[0] as f64 + 0.5, i[1] as f64 + 0.5, i[2] as f64 + 0.5) * v;
+                (p - c).norm() <= solid_r
+            })
+            .collect();
+        let boundary = crate::perception::dense::closure_voxels(&[], &solid, &origin, v, Some(0.7));
+        let (seen, closure): (Vec<_>, Vec<_>) = boundary
+            .into_iter()
+            .partition(|s| s.position.z > seen_above_z);
+        let observed = seen.len();
+        let mut m = VoxelModel::new(
+            v,
+            origin,
+            [seen, closure].concat(),
+            solid,
+            HierarchyConfig::default(),
+            Some(0.7),
+        );
+        m.observed = observed;
+        m
+    }
+
+    #[test]
+    fn the_hull_confirms_a_closure_on_the_object_and_not_one_guessed_too_big() {
+        let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
+        let (_, hull) = carved_ball(c, r, [0.41, 0.09]);
+        // The ball's top seen, its sides and bottom closed at its size:
+        // the silhouettes saw most of that outline.
+        let mut right = half_seen_ball(c, r, 0.745);
+        let (seen, closure) = (right.observed, right.surface.len() - right.observed);
+        let n = right.confirm_closure(&hull.surface, 0.004, 45.0);
+        assert!(n * 2 > closure, "{n} of {closure} closure voxels confirmed");
+        assert_eq!(right.observed, seen + n);
+        // The confirmed ones lie on the ball; the seen ones keep their place.
+        for s in &right.surface[seen..seen + n] {
+            let d = ((s.position - c).norm() - r).abs();
+            assert!(d < 0.004, "a confirmed voxel {d} m off the ball");
+        }
+        assert!(right.surface[..seen].iter().all(|s| s.position.z > 0.745));
+        // Closed 8 mm too big, the guess is outside the hull: none of it
+        // is confirmed but where it meets the seen top.
+        let mut big = half_seen_ball(c, r + 0.008, 0.76);
+        let closure = big.surface.len() - big.observed;
+        let n = big.confirm_closure(&hull.surface, 0.004, 45.0);
+        assert!(
+            n * 10 < closure,
+            "{n} of {closure} too-big closure voxels confirmed"
+        );
+        // Off, or a model every voxel of which was seen: nothing moves.
+        let mut off = half_seen_ball(c, r, 0.745);
+        assert_eq!(off.confirm_closure(&hull.surface, 0.0, 45.0), 0);
+        let mut all_seen = half_seen_ball(c, r, 0.0);
+        assert_eq!(all_seen.confirm_closure(&hull.surface, 0.004, 45.0), 0);
+    }
+
     #[test]
     fn cells_no_camera_saw_are_unknown_and_join_the_body_only_when_asked() {
         // One camera looking down at the ball from above: the cells

@@ -109,6 +109,11 @@ pub struct SilhouetteConfig {
     /// volume, every textured object's at least 29 % (the hull stands
     /// proud of the object where the views were few).
     pub min_photometric_share: f64,
+    /// A photometric model's closure voxels (its guess at the unseen side)
+    /// within this distance of the visual hull's boundary, facing its way,
+    /// count as seen ([`crate::model::VoxelModel::confirm_closure`]), m.
+    /// Default 0.003 (one 3 mm cell). 0 turns it off.
+    pub hull_confirm_m: f64,
 }
 
 impl Default for SilhouetteConfig {
@@ -132,6 +137,7 @@ impl Default for SilhouetteConfig {
             keep_out: true,
             keep_out_margin_m: 0.006,
             min_photometric_share: 0.15,
+            hull_confirm_m: 0.003,
         }
     }
 }
@@ -175,6 +181,12 @@ impl SilhouetteConfig {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, format!("{v} must be a positive length"));
             }
+        }
+        if !(self.hull_confirm_m.is_finite() && self.hull_confirm_m >= 0.0) {
+            return bad(
+                "hull_confirm_m",
+                format!("{} must be a length of at least 0", self.hull_confirm_m),
+            );
         }
         if !(self.min_bin_share.is_finite() && (0.0..1.0).contains(&self.min_bin_share)) {
             return bad(
