@@ -316,9 +316,11 @@ fn planner_model(
     }
     if let (Some(d), Some(h)) = (&mut dense_model, hull) {
         if d.source == ModelSource::Photometric && d.status == DenseStatus::Ok {
-            d.report.hull_confirmed_voxels =
+            let n =
                 d.model
                     .confirm_closure(&h.surface, cfg.hull_confirm_m, HULL_CONFIRM_MAX_ANGLE_DEG);
+            d.report.hull_confirmed_voxels = n;
+            d.report.closure_voxels -= n.min(d.report.closure_voxels);
         }
     }
     (dense_model, None, share)

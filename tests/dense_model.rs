@@ -101,6 +101,11 @@ fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
         line["model_surface_voxels"].as_u64().unwrap(),
         line["surface_voxels"].as_u64().unwrap() + line["closure_voxels"].as_u64().unwrap()
     );
+    // The hull confirmed part of the closure: those voxels count as seen.
+    assert!(
+        line["hull_confirmed_voxels"].as_u64().unwrap() > 0,
+        "{line}"
+    );
     // The model image shows the orange voxels.
     let img = image::open(dir.path().join("model.png")).unwrap().to_rgb8();
     let orange = img

@@ -335,6 +335,11 @@ fn a_bad_silhouette_setting_in_a_scene_names_its_field() {
             "[0, 1]",
         ),
         ("silhouette.min_bin_share", "min_bin_share = nan", "[0, 1)"),
+        (
+            "silhouette.hull_confirm_m",
+            "hull_confirm_m = -0.003",
+            "at least 0",
+        ),
         ("silhouette.carve_every", "carve_every = 0", "at least 1"),
     ] {
         let e = err_of(&format!("{obj}\n[silhouette]\n{line}\n"));
@@ -351,11 +356,14 @@ fn a_bad_silhouette_setting_in_a_scene_names_its_field() {
     let dir = tempfile::tempdir().unwrap();
     let p = common::write_scene(
         dir.path(),
-        &format!("{obj}\n[silhouette]\nunknown_as_occupied = false\nkeep_out = false\n"),
+        &format!(
+            "{obj}\n[silhouette]\nunknown_as_occupied = false\nkeep_out = false\nhull_confirm_m = 0.0\n"
+        ),
     );
     let sc = scene::load(&p).unwrap();
     let task = sc.task();
     assert!(!task.silhouette.unknown_as_occupied && !task.silhouette.keep_out);
+    assert_eq!(task.silhouette.hull_confirm_m, 0.0);
     assert_eq!(
         task.silhouette.min_photometric_share,
         graspbed::perception::silhouette::SilhouetteConfig::default().min_photometric_share

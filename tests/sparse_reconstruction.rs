@@ -74,11 +74,16 @@ fn three_stations_reconstruct_more_of_the_surface_than_one() {
     // merged model covers more of what the cameras saw, and of the
     // surface seen within 45 deg, within the same accuracy target.
     // Measured 61 % against 83 % (accuracy 1.0 and 0.7 mm).
+    // The photometric model's own surface: without the visual hull's
+    // confirmation of the closure (which from one station already covers
+    // 98 % of what the cameras saw on the box).
     let sc = scene::load(&common::paper_scene("box")).unwrap();
-    let mut one = ReconOptions::default();
+    let mut three = ReconOptions::default();
+    three.silhouette.hull_confirm_m = 0.0;
+    let mut one = three;
     one.observation.stations = 1;
     let a = run_reconstruction(&sc, &one).unwrap();
-    let b = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
+    let b = run_reconstruction(&sc, &three).unwrap();
     let (ea, eb) = (a.dense_eval.unwrap(), b.dense_eval.unwrap());
     eprintln!("one: {ea:?}\nthree: {eb:?}");
     assert!(a.stations.is_empty() && b.stations.len() == 2);
@@ -101,7 +106,7 @@ fn three_stations_reconstruct_more_of_the_surface_than_one() {
     assert!(eb.accuracy_mm < 2.0 && ea.accuracy_mm < 2.0);
     // Deterministic: the same scene (same seed) observed again from its
     // three stations gives the same model, voxel for voxel.
-    let c = run_reconstruction(&sc, &ReconOptions::default()).unwrap();
+    let c = run_reconstruction(&sc, &three).unwrap();
     let (db, dc) = (b.dense.as_ref().unwrap(), c.dense.as_ref().unwrap());
     assert_eq!(db.oriented.len(), dc.oriented.len());
     assert_eq!(db.model.surface.len(), dc.model.surface.len());
@@ -284,16 +289,18 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     // Over the surface some camera saw within 60 deg of its normal:
     // measured 90 % (stapler, cup) .. 100 % (ornament). The stages lose
     // coverage in order: oriented points >= voted shell >= thinned
-    // surface.
+    // surface (the closure the hull confirms aside, below).
     assert!(e.completeness_well_seen_pct > 80.0, "{name}: {s}");
     assert!(
         e.completeness_well_seen_pct >= e.completeness_pct,
         "{name}: {s}"
     );
     // By the best view's angle: every seen sample in one bin; what was
-    // seen head-on (under 45 deg) is reconstructed far better than what
-    // was only grazed (60-90 deg). Measured 89-100 % against 17-88 %
-    // per bin. (The box has no sample in the 75-90
+    // seen head-on (under 45 deg) is reconstructed at least as well as
+    // what was only grazed (60-90 deg). The photometric surface alone
+    // measured 89-100 % against 17-88 % per bin; the closure the visual
+    // hull confirms fills much of the grazed part (box: 99.9 % against
+    // 92.0 %). (The box has no sample in the 75-90
     // bin: every face it shows, one of the stations sees within 75 deg.)
     let bins = e.seen_by_view_angle;
     assert_eq!(bins.iter().sum::<usize>(), e.seen_samples, "{name}: {s}");
@@ -305,16 +312,20 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         .map(|&b| by[b] * bins[b] as f64)
         .sum::<f64>()
         / (bins[2] + bins[3]) as f64;
-    assert!(by[0] > grazed + 10.0, "{name}: {s}");
+    assert!(by[0] + 1.0 >= grazed, "{name}: {s}");
     assert!(by[0] > 80.0, "{name}: {s}");
     assert!(
         e.completeness_oriented_pct >= e.completeness_voted_pct,
         "{name}: {s}"
     );
-    assert!(
-        e.completeness_voted_pct + 1.0 >= e.completeness_pct,
-        "{name}: {s}"
-    );
+    // The thinned surface lies in the voted shell, but the closure the
+    // visual hull confirms counts as seen surface too, beyond the shell.
+    if d.report.hull_confirmed_voxels == 0 {
+        assert!(
+            e.completeness_voted_pct + 1.0 >= e.completeness_pct,
+            "{name}: {s}"
+        );
+    }
     // Phantoms (surface voxels more than 5 mm off the true surface):
     // measured 0.1 % (bottle) .. 2.0 % (cup).
     assert!(e.phantom_surface_pct < 5.0, "{name}: {s}");

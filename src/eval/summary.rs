@@ -153,10 +153,10 @@ pub struct DenseSummary {
     pub kept_voxels: Option<usize>,
     /// Reconstructed surface voxels (seen).
     pub surface_voxels: Option<usize>,
-    /// Surface voxels closing the unseen side.
+    /// Surface voxels closing the unseen side (a guess).
     pub closure_voxels: Option<usize>,
-    /// Of those, the ones the visual hull confirmed (counted as seen, in
-    /// `surface_voxels` too).
+    /// Closure voxels the visual hull confirmed: counted as seen, in
+    /// `surface_voxels`, not in `closure_voxels`.
     pub hull_confirmed_voxels: Option<usize>,
     /// All surface voxels of the model.
     pub model_surface_voxels: Option<usize>,

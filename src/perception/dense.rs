@@ -376,9 +376,10 @@ pub struct DenseReport {
     pub surface_voxels: usize,
     /// Thinned voxels dropped as small islands.
     pub island_voxels_dropped: usize,
-    /// Surface voxels added on the solid's unseen boundary.
+    /// Surface voxels added on the solid's unseen boundary, less those
+    /// the visual hull confirmed.
     pub closure_voxels: usize,
-    /// Of those, the ones the visual hull confirmed, which count as seen
+    /// Closure voxels the visual hull confirmed, which count as seen
     /// ([`crate::model::VoxelModel::confirm_closure`]).
     pub hull_confirmed_voxels: usize,
     /// Solid voxels.
