@@ -320,7 +320,7 @@ fn planner_model(
                 d.model
                     .confirm_closure(&h.surface, cfg.hull_confirm_m, HULL_CONFIRM_MAX_ANGLE_DEG);
             d.report.hull_confirmed_voxels = n;
-            d.report.closure_voxels -= n.min(d.report.closure_voxels);
+            d.report.closure_voxels = d.report.closure_voxels.saturating_sub(n);
         }
     }
     (dense_model, None, share)

@@ -13,9 +13,11 @@
 //!   finger), `x = y × z`.
 
 pub mod camera;
+pub mod grid;
 pub mod lm;
 
 pub use camera::Intrinsics;
+pub use grid::PointGrid;
 
 use nalgebra as na;
 

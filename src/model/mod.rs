@@ -202,26 +202,12 @@ impl VoxelModel {
         if seen == self.surface.len() || hull.is_empty() || within_m <= 0.0 {
             return 0;
         }
-        let key = |p: &Point3| [p.x, p.y, p.z].map(|c| (c / within_m).floor() as i64);
-        let mut grid: std::collections::HashMap<[i64; 3], Vec<usize>> = Default::default();
-        for (i, h) in hull.iter().enumerate() {
-            grid.entry(key(&h.position)).or_default().push(i);
-        }
+        let grid = crate::math::PointGrid::new(hull.iter().map(|h| &h.position), within_m);
         let cos_max = max_angle_deg.to_radians().cos();
         let confirmed = |v: &SurfaceVoxel| {
-            let k = key(&v.position);
-            (-1..=1).any(|dz| {
-                (-1..=1).any(|dy| {
-                    (-1..=1).any(|dx| {
-                        grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz])
-                            .is_some_and(|hs| {
-                                hs.iter().any(|&i| {
-                                    (hull[i].position - v.position).norm() <= within_m
-                                        && hull[i].normal.dot(&v.normal) >= cos_max
-                                })
-                            })
-                    })
-                })
+            grid.candidates(&v.position).any(|i| {
+                (hull[i].position - v.position).norm() <= within_m
+                    && hull[i].normal.dot(&v.normal) >= cos_max
             })
         };
         let closure = self.surface.split_off(seen);

@@ -6,12 +6,10 @@
 //! back. Robot-side: the points come from the images and the robot's own
 //! poses only.
 
-use std::collections::HashMap;
-
 use nalgebra::{Matrix3, Vector3};
 
 use super::dense::OrientedPoint;
-use crate::math::{Iso3, Point3, Vec3};
+use crate::math::{Iso3, Point3, PointGrid, Vec3};
 
 /// Settings of the registration.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -121,11 +119,7 @@ pub fn register(
     let mut t = Iso3::identity();
     let mut last = (0usize, f64::NAN);
     for &radius in &cfg.radii_m {
-        let key = |p: &Point3| [p.x, p.y, p.z].map(|c| (c / radius).floor() as i64);
-        let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
-        for (i, (p, _)) in tgt.iter().enumerate() {
-            grid.entry(key(p)).or_default().push(i);
-        }
+        let grid = PointGrid::new(tgt.iter().map(|(p, _)| p), radius);
         for _ in 0..cfg.iterations {
             let mut a = Matrix3::<f64>::zeros();
             let mut b = Vector3::<f64>::zeros();
@@ -133,21 +127,11 @@ pub fn register(
             for (p, np) in &src {
                 let p = t * p;
                 let np = t.rotation * np;
-                let k = key(&p);
                 let mut best: Option<(f64, usize)> = None;
-                for dz in -1..=1 {
-                    for dy in -1..=1 {
-                        for dx in -1..=1 {
-                            let Some(v) = grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) else {
-                                continue;
-                            };
-                            for &j in v {
-                                let d2 = (tgt[j].0 - p).norm_squared();
-                                if d2 <= radius * radius && best.is_none_or(|b| d2 < b.0) {
-                                    best = Some((d2, j));
-                                }
-                            }
-                        }
+                for j in grid.candidates(&p) {
+                    let d2 = (tgt[j].0 - p).norm_squared();
+                    if d2 <= radius * radius && best.is_none_or(|b| d2 < b.0) {
+                        best = Some((d2, j));
                     }
                 }
                 let Some((_, j)) = best else { continue };
