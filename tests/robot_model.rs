@@ -93,3 +93,56 @@ fn jaws_open_to_at_least_90_mm_and_close_with_force() {
     // Coupled fingers meet in the middle (nothing between them).
     assert!(sim.finger_opening() < 0.002, "{}", sim.finger_opening());
 }
+
+/// A commanded move runs all joints in step, paced by the joint that
+/// needs longest at its URDF velocity limit: part-way through, every
+/// joint has covered the same share of its own travel, so the tool stays
+/// on the joint-space line between the poses (with each joint at its own
+/// limit, a short joint arrives while a long one has barely started, and
+/// the tool swings off the path: measured in a shake near full reach, the
+/// tcp went 13 mm the wrong way and the pads sank 3.7 mm into a held box).
+#[test]
+fn a_commanded_move_runs_all_joints_in_step() {
+    let sc = scene::load(&common::paper_scene("box")).unwrap();
+    let mut sim = SimWorld::new(&sc).unwrap();
+    let model = sc.robot.model.clone();
+    sim.run(30).unwrap();
+    let q0 = sim.encoders();
+    // Travel times at the limits differ by up to 16x.
+    let delta = [0.6, 0.1, -0.3, 0.05, 0.9];
+    let q: Vec<f64> = q0.iter().zip(delta).map(|(a, d)| a + d).collect();
+    let slowest = delta
+        .iter()
+        .zip(&model.limits)
+        .map(|(d, l)| d.abs() / l.velocity)
+        .fold(0.0, f64::max);
+    sim.set_arm_targets(&q);
+    let steps = (slowest / sim.dt()).ceil() as usize;
+    let mut spreads = Vec::new();
+    for _ in 0..steps / 2 {
+        sim.step().unwrap();
+        let e = sim.encoders();
+        let share: Vec<f64> = e
+            .iter()
+            .zip(&q0)
+            .zip(delta)
+            .map(|((e, a), d)| (e - a) / d)
+            .collect();
+        let lo = share.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = share.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        spreads.push(hi - lo);
+    }
+    let worst = spreads.iter().copied().fold(0.0, f64::max);
+    assert!(
+        worst < 0.15,
+        "the joints' shares of their travel part-way spread by {worst:.2} ({spreads:.2?})"
+    );
+    // Half-way through the slowest joint's time, the move is about half done.
+    let e = sim.encoders();
+    let done = (e[0] - q0[0]) / delta[0];
+    assert!(done > 0.3 && done < 0.7, "joint 0 is {done:.2} of its way");
+    sim.run(steps + 60).unwrap();
+    for (a, b) in sim.encoders().iter().zip(&q) {
+        assert!((a - b).abs() < 0.01, "did not arrive: {a} vs {b}");
+    }
+}

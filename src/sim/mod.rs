@@ -683,15 +683,20 @@ impl SimWorld {
         }
         let (k, d) = self.arm_gains;
         // The joint servos follow their targets no faster than each joint's
-        // velocity limit (URDF `limit velocity`), as real servos do.
-        for ((sp, t), l) in self
+        // velocity limit (URDF `limit velocity`), as real servos do, all
+        // joints in step (a synchronous move: the slowest joint sets the
+        // pace), so that the tool stays on the straight joint-space line
+        // between targets instead of swinging off it while each joint runs
+        // at its own limit.
+        let pace = self
             .arm_setpoint
-            .iter_mut()
+            .iter()
             .zip(&self.arm_targets)
             .zip(&self.model.limits)
-        {
-            let step = l.velocity * dt;
-            *sp += (t - *sp).clamp(-step, step);
+            .map(|((sp, t), l)| (t - sp).abs() / (l.velocity * dt).max(f64::MIN_POSITIVE))
+            .fold(1.0, f64::max);
+        for (sp, t) in self.arm_setpoint.iter_mut().zip(&self.arm_targets) {
+            *sp += (t - *sp) / pace;
         }
         let (goal, force) = match self.gripper {
             GripperCommand::Open(w) => (
