@@ -184,3 +184,45 @@ fn a_held_cylinder_starts_turning_at_mu_times_the_integral_of_p_r() {
     let (fine, _) = breakaway_torque([20, 28]);
     assert!((fine / tau - 1.0).abs() < 0.10, "{fine:.3} vs {tau:.3}");
 }
+
+/// A closing finger whose object is taken away moves on at about the jaw
+/// speed, not at what the whole grip force gives its mass: the drive's
+/// set-point leads the finger by no more than the spring stretch of the
+/// grip force (a speed-controlled, force-limited gripper). Measured with
+/// the set-point ramped on past the object, the jaws closed 13.6 mm in
+/// one step when a pad's contact with a 20 g lemon failed for that step.
+#[test]
+fn a_finger_that_loses_its_object_moves_on_at_about_the_jaw_speed() {
+    let mut sim = jaws_around(
+        SharedShape::cuboid(0.02, 0.02, 0.02),
+        Iso3::identity(),
+        false,
+        [10, 14],
+        15.0,
+    );
+    let held = sim.finger_opening();
+    assert!(held > 0.035 && held < 0.045, "held at {held}");
+    // The object leaves the jaws between two steps.
+    let body = sim.objects[0].body;
+    let b = sim.world.bodies.get_mut(body).unwrap();
+    let mut far = *b.position();
+    far.translation.z += 1.0;
+    b.set_position(far, true);
+    let lead = 15.0 / graspbed::sim::FINGER_CLOSE_K + graspbed::sim::FINGER_LEAD_MARGIN_M;
+    let jaw_step = graspbed::sim::FINGER_SPEED_M_S * sim.dt();
+    let mut last = held;
+    for step in 0..5 {
+        sim.step().unwrap();
+        let now = sim.finger_opening();
+        // Both fingers: their lead and one step of the set-point each.
+        let bound = 2.0 * (lead + jaw_step);
+        assert!(
+            last - now <= bound,
+            "step {step}: the jaws closed {:.1} mm (bound {:.1} mm)",
+            (last - now) * 1e3,
+            bound * 1e3
+        );
+        last = now;
+    }
+    assert!(last < held, "the jaws did not close on");
+}

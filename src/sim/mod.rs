@@ -706,9 +706,28 @@ impl SimWorld {
             GripperCommand::Close => (-0.02, self.grip_force_n),
         };
         // The finger set-point moves at the jaw speed (like a real gripper's
-        // drive); the force limit then sets the squeeze.
+        // drive); the force limit then sets the squeeze. Closing, the drive
+        // is stiffer ([`FINGER_CLOSE_K`]) and its set-point leads the finger
+        // by no more than the spring stretch that gives the grip force
+        // (plus [`FINGER_LEAD_MARGIN_M`]), as a speed-controlled,
+        // force-limited gripper behaves: a finger that loses its contact
+        // for a step moves on about as far as the jaw speed takes it. (With
+        // the set-point ramped on past the object at the opening's
+        // stiffness, the jaws closed 13.6 mm in one 60 Hz step on a 20 g
+        // lemon, and a pad sank 4.6 mm into it.)
         let step = FINGER_SPEED_M_S * dt;
         self.finger_target += (goal - self.finger_target).clamp(-step, step);
+        let closing = matches!(self.gripper, GripperCommand::Close);
+        let finger_k = if closing {
+            FINGER_CLOSE_K
+        } else {
+            FINGER_K as f64
+        };
+        if closing {
+            let lead = force / finger_k + FINGER_LEAD_MARGIN_M;
+            let at = self.joint_coord(self.robot.fingers[0], true);
+            self.finger_target = self.finger_target.max(at - lead);
+        }
         let finger_target = self.finger_target;
         let mut cmds: Vec<(MultibodyJointHandle, JointAxis, f64, f64, f64, Option<f64>)> = self
             .robot
@@ -722,7 +741,7 @@ impl SimWorld {
                 f,
                 JointAxis::LinX,
                 finger_target,
-                FINGER_K as f64,
+                finger_k,
                 FINGER_D as f64,
                 Some(force),
             ));
@@ -1531,5 +1550,17 @@ impl crate::truth::Truth for SimWorld {
 pub const FINGER_K: f32 = 2000.0;
 /// Speed of each finger's set-point, m/s.
 pub const FINGER_SPEED_M_S: f64 = 0.05;
+/// How much further than the grip force's spring stretch a closing
+/// finger's set-point may lead the finger, m.
+pub const FINGER_LEAD_MARGIN_M: f64 = 0.001;
+/// Finger position-motor stiffness while closing, N/m: the grip force
+/// (15 N) needs 1 mm of lead. Measured on the oracle half of the
+/// unknown-objects suite: 128/128 lifted (deepest hand penetration
+/// 2.5 mm), against 126/128 with the set-point ramped on at [`FINGER_K`]
+/// and 112/128 with a speed drive (velocity motor, 3000 N s/m: stalled,
+/// it squeezed about 4.5 N). With the lead bound at [`FINGER_K`] (8.5 mm
+/// of lead) the 20 g lemon still sank in; at 15000 or 30000 N/m it did
+/// not.
+pub const FINGER_CLOSE_K: f64 = 15_000.0;
 /// Finger position-motor damping, N s/m.
 pub const FINGER_D: f32 = 40.0;
