@@ -205,8 +205,17 @@ impl Occupancy {
     /// (behind the object and above it, where no camera looked) is
     /// unknown, and joined whole it made a flat tool's body 12,000 cm3,
     /// the grid's unseen half, against its 175 cm3.
+    ///
+    /// A component with occupied cells in the grid's top layer is not a
+    /// body: the silhouettes do not bound it from above, and no hand-size
+    /// object
+    /// on the support reaches the region's height (default 0.25 m). It is
+    /// the masks leaking: measured on a texture-less ring (concave_27_plain,
+    /// seed 1), the largest component floated 0.18-0.25 m over the table,
+    /// 1001 cm3 against the ring's 42, and the pads closed on nothing.
     pub fn body(&self, unknown_join_m: Option<f64>) -> Vec<[i32; 3]> {
         let n = self.seen.len();
+        let top = self.dims[2] as i32 - 1;
         let near = self.unknown_near_occupied(unknown_join_m);
         let member = |l: usize| match self.state_at(l) {
             CellState::Occupied => true,
@@ -224,9 +233,11 @@ impl Occupancy {
             label[start] = next;
             stack.push(start);
             let mut occupied = 0;
+            let mut reaches_top = false;
             while let Some(l) = stack.pop() {
                 occupied += usize::from(self.state_at(l) == CellState::Occupied);
                 let c = self.cell(l);
+                reaches_top |= c[2] == top && self.state_at(l) == CellState::Occupied;
                 for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
                     let mut j = c;
                     j[a] += d;
@@ -238,7 +249,7 @@ impl Occupancy {
                     }
                 }
             }
-            if best.is_none_or(|(o, _)| occupied > o) {
+            if !reaches_top && best.is_none_or(|(o, _)| occupied > o) {
                 best = Some((occupied, next));
             }
             next += 1;
@@ -596,6 +607,16 @@ mod tests {
     /// Exact masks of a sphere (radius `r`, centre `c`) seen by cameras on
     /// a ring around it, at the given elevations.
     fn sphere_views(c: Point3, r: f64, elevations: &[f64]) -> (Intrinsics, Vec<(Iso3, Mask)>) {
+        spheres_views(c, &[(c, r)], elevations)
+    }
+
+    /// Exact masks of the union of `spheres` (centre, radius) seen by
+    /// cameras on a ring around `c`, at the given elevations.
+    fn spheres_views(
+        c: Point3,
+        spheres: &[(Point3, f64)],
+        elevations: &[f64],
+    ) -> (Intrinsics, Vec<(Iso3, Mask)>) {
         let k = Intrinsics::from_hfov(200, 150, 60f64.to_radians());
         let mut out = Vec::new();
         for (e, &el) in elevations.iter().enumerate() {
@@ -609,9 +630,11 @@ mod tests {
                     .flat_map(|v| (0..k.width).map(move |u| (u, v)))
                     .map(|(u, v)| {
                         let ray = world_from_cam.rotation * k.ray([u as f64 + 0.5, v as f64 + 0.5]);
-                        let to_c = c - eye;
-                        let along = to_c.dot(&ray);
-                        (to_c - ray * along).norm() < r
+                        spheres.iter().any(|(s, r)| {
+                            let to_s = s - eye;
+                            let along = to_s.dot(&ray);
+                            along > 0.0 && (to_s - ray * along).norm() < *r
+                        })
                     })
                     .collect();
                 let mask = Mask {
@@ -761,6 +784,8 @@ mod tests {
     fn cells_no_camera_saw_are_unknown_and_join_the_body_only_when_asked() {
         // One camera looking down at the ball from above: the cells
         // outside its frustum are unknown, those under the ball occupied.
+        // The grid reaches above the camera (a body with occupied cells in
+        // the top layer is open there, not an object).
         let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
         let (k, vs) = sphere_views(c, r, &[89.0]);
         let views = mask_views(&vs, 1);
@@ -770,7 +795,7 @@ mod tests {
         };
         let cfg = SilhouetteConfig {
             region_half_m: 0.3,
-            region_height_m: 0.08,
+            region_height_m: 0.4,
             min_background_views: 1,
             min_seen_views: 1,
             ..Default::default()
@@ -791,6 +816,64 @@ mod tests {
         assert!(known
             .iter()
             .all(|i| occ.state(*i) == Some(CellState::Occupied)));
+    }
+
+    #[test]
+    fn a_body_the_silhouettes_leave_open_at_the_top_is_not_the_object() {
+        // A 20 mm ball on the table at z 0.7, and a bigger blob in the
+        // masks (a leak) that crosses the grid's top at z 0.78.
+        let ball = (Point3::new(0.4, 0.1, 0.72), 0.02);
+        let leak = (Point3::new(0.4, 0.17, 0.79), 0.045);
+        let (k, vs) = spheres_views(ball.0, &[ball, leak], &[20.0, 50.0, 80.0]);
+        let views = mask_views(&vs, vs.len());
+        let column = TargetColumn {
+            centre_xy: [0.4, 0.09],
+            support_z: 0.7,
+        };
+        let cfg = SilhouetteConfig {
+            region_half_m: 0.1,
+            region_height_m: 0.08,
+            min_background_views: 1,
+            ..Default::default()
+        };
+        let occ = Occupancy::carve(&views, &k, &column, 0.004, &cfg);
+        let top = occ.dims[2] as i32 - 1;
+        let cells = |f: &dyn Fn(&Point3) -> bool| {
+            (0..occ.dims[0] as i32)
+                .flat_map(|x| {
+                    (0..occ.dims[1] as i32).flat_map(move |y| (0..=top).map(move |z| [x, y, z]))
+                })
+                .filter(|i| occ.state(*i) == Some(CellState::Occupied) && f(&occ.centre(*i)))
+                .count()
+        };
+        // The leak is carved occupied up to the top, and it is the larger.
+        let near = |p: &Point3, s: &(Point3, f64)| (p - s.0).norm() < s.1 + 0.006;
+        let (in_ball, in_leak) = (cells(&|p| near(p, &ball)), cells(&|p| near(p, &leak)));
+        assert!(
+            in_leak > 2 * in_ball,
+            "leak {in_leak} cells, ball {in_ball}"
+        );
+        let reached: Vec<[i32; 3]> = (0..occ.dims[0] as i32)
+            .flat_map(|x| (0..occ.dims[1] as i32).map(move |y| [x, y, top]))
+            .filter(|i| occ.state(*i) == Some(CellState::Occupied))
+            .collect();
+        assert!(!reached.is_empty());
+        // The body is the ball.
+        let body = occ.body(None);
+        assert!(!body.is_empty());
+        assert!(
+            body.iter().all(|i| near(&occ.centre(*i), &ball)),
+            "the body is not the ball"
+        );
+        let hull = occ
+            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
+            .expect("a hull");
+        let vol = hull.solid.len() as f64 * 0.004f64.powi(3);
+        let v_ball = 4.0 / 3.0 * std::f64::consts::PI * ball.1.powi(3);
+        assert!(
+            vol > 0.8 * v_ball && vol < 2.0 * v_ball,
+            "{vol} against {v_ball}"
+        );
     }
 
     #[test]
