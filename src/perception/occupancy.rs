@@ -664,21 +664,32 @@ mod tests {
     /// grid and its hull.
     fn carved_ball(c: Point3, r: f64, column_xy: [f64; 2]) -> (Occupancy, VoxelModel) {
         let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
-        let views = mask_views(&vs, vs.len());
+        let (occ, hull) = carve_and_hull(&vs, &k, column_xy, 0.06);
+        (occ, hull.expect("a hull"))
+    }
+
+    /// The grid carved in 4 mm cells, `region_half_m` about `column_xy`
+    /// on a support at z 0.7 and 0.08 m high, from the masks `vs`; and
+    /// its hull.
+    fn carve_and_hull(
+        vs: &[(Iso3, Mask)],
+        k: &Intrinsics,
+        column_xy: [f64; 2],
+        region_half_m: f64,
+    ) -> (Occupancy, Option<VoxelModel>) {
+        let views = mask_views(vs, vs.len());
         let column = TargetColumn {
             centre_xy: column_xy,
             support_z: 0.7,
         };
         let cfg = SilhouetteConfig {
-            region_half_m: 0.06,
+            region_half_m,
             region_height_m: 0.08,
             min_background_views: 1,
             ..Default::default()
         };
-        let occ = Occupancy::carve(&views, &k, &column, 0.004, &cfg);
-        let hull = occ
-            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
-            .expect("a hull");
+        let occ = Occupancy::carve(&views, k, &column, 0.004, &cfg);
+        let hull = occ.hull_model(&views, k, &cfg, HierarchyConfig::default());
         (occ, hull)
     }
 
@@ -825,18 +836,7 @@ mod tests {
         let ball = (Point3::new(0.4, 0.1, 0.72), 0.02);
         let leak = (Point3::new(0.4, 0.17, 0.79), 0.045);
         let (k, vs) = spheres_views(ball.0, &[ball, leak], &[20.0, 50.0, 80.0]);
-        let views = mask_views(&vs, vs.len());
-        let column = TargetColumn {
-            centre_xy: [0.4, 0.09],
-            support_z: 0.7,
-        };
-        let cfg = SilhouetteConfig {
-            region_half_m: 0.1,
-            region_height_m: 0.08,
-            min_background_views: 1,
-            ..Default::default()
-        };
-        let occ = Occupancy::carve(&views, &k, &column, 0.004, &cfg);
+        let (occ, hull) = carve_and_hull(&vs, &k, [0.4, 0.09], 0.1);
         let top = occ.dims[2] as i32 - 1;
         let cells = |f: &dyn Fn(&Point3) -> bool| {
             (0..occ.dims[0] as i32)
@@ -865,9 +865,7 @@ mod tests {
             body.iter().all(|i| near(&occ.centre(*i), &ball)),
             "the body is not the ball"
         );
-        let hull = occ
-            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
-            .expect("a hull");
+        let hull = hull.expect("a hull");
         let vol = hull.solid.len() as f64 * 0.004f64.powi(3);
         let v_ball = 4.0 / 3.0 * std::f64::consts::PI * ball.1.powi(3);
         assert!(
