@@ -208,11 +208,11 @@ impl Occupancy {
     ///
     /// A component with occupied cells in the grid's top layer is not a
     /// body: the silhouettes do not bound it from above, and no hand-size
-    /// object
-    /// on the support reaches the region's height (default 0.25 m). It is
-    /// the masks leaking: measured on a texture-less ring (concave_27_plain,
-    /// seed 1), the largest component floated 0.18-0.25 m over the table,
-    /// 1001 cm3 against the ring's 42, and the pads closed on nothing.
+    /// object on the support reaches the region's height (default
+    /// 0.25 m). It is the masks leaking: measured on a texture-less ring
+    /// (concave_27_plain, seed 1), the largest component floated
+    /// 0.18-0.25 m over the table, 1001 cm3 against the ring's 42, and the
+    /// pads closed on nothing.
     pub fn body(&self, unknown_join_m: Option<f64>) -> Vec<[i32; 3]> {
         let n = self.seen.len();
         let top = self.dims[2] as i32 - 1;
@@ -235,9 +235,10 @@ impl Occupancy {
             let mut occupied = 0;
             let mut reaches_top = false;
             while let Some(l) = stack.pop() {
-                occupied += usize::from(self.state_at(l) == CellState::Occupied);
+                let is_occupied = self.state_at(l) == CellState::Occupied;
+                occupied += usize::from(is_occupied);
                 let c = self.cell(l);
-                reaches_top |= c[2] == top && self.state_at(l) == CellState::Occupied;
+                reaches_top |= is_occupied && c[2] == top;
                 for (a, d) in [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)] {
                     let mut j = c;
                     j[a] += d;

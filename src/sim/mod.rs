@@ -717,17 +717,14 @@ impl SimWorld {
         // lemon, and a pad sank 4.6 mm into it.)
         let step = FINGER_SPEED_M_S * dt;
         self.finger_target += (goal - self.finger_target).clamp(-step, step);
-        let closing = matches!(self.gripper, GripperCommand::Close);
-        let finger_k = if closing {
+        let finger_k = if matches!(self.gripper, GripperCommand::Close) {
+            let lead = force / FINGER_CLOSE_K + FINGER_LEAD_MARGIN_M;
+            let at = self.joint_coord(self.robot.fingers[0], true);
+            self.finger_target = self.finger_target.max(at - lead);
             FINGER_CLOSE_K
         } else {
             FINGER_K as f64
         };
-        if closing {
-            let lead = force / finger_k + FINGER_LEAD_MARGIN_M;
-            let at = self.joint_coord(self.robot.fingers[0], true);
-            self.finger_target = self.finger_target.max(at - lead);
-        }
         let finger_target = self.finger_target;
         let mut cmds: Vec<(MultibodyJointHandle, JointAxis, f64, f64, f64, Option<f64>)> = self
             .robot
