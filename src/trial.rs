@@ -253,6 +253,7 @@ pub fn plan_summary(
         ik_checks: p.ik_checks,
         fallbacks: 0,
         base_moved_m: 0.0,
+        normal_tolerance_deg: p.normal_tolerance_deg,
         f_values: p.ranked.iter().filter_map(|c| c.f).take(500).collect(),
     }
 }

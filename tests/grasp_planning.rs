@@ -535,6 +535,7 @@ fn a_low_rounded_ring_gets_grasps_with_a_levelled_closing_axis() {
     assert!(best.closing_axis[2].abs() < 1e-9, "{:?}", best.closing_axis);
     let normal_only = plan(&PlannerConfig {
         levelled_axis_max_deg: 0.0,
+        normal_fallback_deg: 0.0,
         ..PlannerConfig::default()
     });
     eprintln!("without: {:?}", normal_only.rejected);
@@ -626,6 +627,64 @@ fn plan_on(
 /// (before any flip).
 fn closing_axis(c: &graspbed::planning::grasp_plan::Candidate) -> Vec3 {
     Vec3::from(c.closing_axis)
+}
+
+/// The model with every side voxel's normal (within 45 deg of
+/// horizontal) tilted `deg` up from horizontal, its hierarchy rebuilt.
+fn sides_tilted(model: &graspbed::model::VoxelModel, deg: f64) -> graspbed::model::VoxelModel {
+    let mut m = model.clone();
+    let (c, s) = (deg.to_radians().cos(), deg.to_radians().sin());
+    for v in &mut m.surface {
+        let h = Vec3::new(v.normal.x, v.normal.y, 0.0);
+        if h.norm() > std::f64::consts::FRAC_1_SQRT_2 {
+            v.normal = h.normalize() * c + Vec3::z() * s;
+        }
+    }
+    m.build_hierarchy(HierarchyConfig::default());
+    m
+}
+
+#[test]
+fn contact_normals_past_the_strict_tolerance_get_a_grasp_only_within_the_wider_one() {
+    // The box's true model plans within the strict tolerance. With its
+    // sides' normals tilted 28 deg up (what the visual hull gives on a
+    // low rounded wall), every candidate fails the strict 25 deg, and the
+    // wider 35 deg finds one; at 40 deg, past the wider tolerance too,
+    // none. The levelled closing axis is allowed up to 45 deg here, so
+    // that the closing line stays horizontal and only the normal test
+    // decides.
+    let dir = tempfile::tempdir().unwrap();
+    let (sc, model, strict, _) = two_way_box_planned(dir.path());
+    let cfg = PlannerConfig::default();
+    assert_eq!(strict.normal_tolerance_deg, cfg.normal_tolerance_deg);
+    let levelled = PlannerConfig {
+        levelled_axis_max_deg: 45.0,
+        ..PlannerConfig::default()
+    };
+    let tilted = sides_tilted(&model, 28.0);
+    let off = plan_on(
+        &sc,
+        &tilted,
+        &PlannerConfig {
+            normal_fallback_deg: 0.0,
+            ..levelled.clone()
+        },
+        Search::Flat,
+    );
+    assert_eq!(off.feasible(), 0, "{:?}", off.rejected);
+    assert!(
+        off.rejected["normals_not_perpendicular"] > 100,
+        "{:?}",
+        off.rejected
+    );
+    let wide = plan_on(&sc, &tilted, &levelled, Search::Flat);
+    assert_eq!(wide.normal_tolerance_deg, cfg.normal_fallback_deg);
+    let best = wide.best().expect("a grasp within the wider tolerance");
+    assert!(best.closing_axis[2].abs() < 1e-9, "{:?}", best.closing_axis);
+    assert!(wide.candidates > off.candidates / 2);
+    let steep = plan_on(&sc, &sides_tilted(&model, 40.0), &levelled, Search::Flat);
+    assert_eq!(steep.feasible(), 0, "{:?}", steep.rejected);
+    assert_eq!(steep.normal_tolerance_deg, cfg.normal_fallback_deg);
 }
 
 #[test]

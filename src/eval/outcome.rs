@@ -134,6 +134,10 @@ pub struct PlanSummary {
     pub fallbacks: usize,
     /// Distance the base drove to its standing pose, m (0: it stayed).
     pub base_moved_m: f64,
+    /// The normal tolerance the plan was made with, degrees: the
+    /// planner's `normal_tolerance_deg`, or its wider
+    /// `normal_fallback_deg` when nothing was feasible within the first.
+    pub normal_tolerance_deg: f64,
     /// F of the evaluated feasible candidates, best first (at most 500):
     /// the distribution of the paper's Fig. 11, right.
     pub f_values: Vec<f64>,

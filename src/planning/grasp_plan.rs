@@ -118,6 +118,19 @@ pub struct PlannerConfig {
     /// of the pad's normal, degrees. Default 25 (the paper's
     /// "perpendicular to the finger plane").
     pub normal_tolerance_deg: f64,
+    /// When no candidate is feasible within `normal_tolerance_deg`, the
+    /// search runs again with this wider tolerance, degrees. Default 35:
+    /// the closing line stays inside each contact's friction cone
+    /// (Nguyen's antipodal condition) down to a contact friction of
+    /// tan 35 deg = 0.70, and the pads' foam has 1.0 (dry card, wood,
+    /// plastic: 0.8-1.2, see [`crate::contact::PadFoam::friction`]) times
+    /// the object's. The strict tolerance keeps its priority; the wider
+    /// one is for models whose normals tilt on a low or rounded wall
+    /// (the visual hull of a 12 mm high torus: 25 deg median normal
+    /// error, its contact normals 27-31 deg off a closing line that
+    /// lifts it on the true model). At or below `normal_tolerance_deg`:
+    /// no second search.
+    pub normal_fallback_deg: f64,
     /// The paper's K (M spans 0..K). Default 3: an even split gives M = 0,
     /// all mass on one side M = 3, F2 = exp(3) = 20.
     pub k: f64,
@@ -228,6 +241,7 @@ impl Default for PlannerConfig {
             penalise_com_above_axis: true,
             com_margin_m: 0.005,
             normal_tolerance_deg: 25.0,
+            normal_fallback_deg: 35.0,
             k: 3.0,
             m0: 0.3,
             step_deg: 15.0,
@@ -389,6 +403,11 @@ pub struct Plan {
     /// The hierarchical search found nothing in level C and searched the
     /// remaining level-A voxels.
     pub fallback_flat: bool,
+    /// The normal tolerance the plan was made with, degrees:
+    /// [`PlannerConfig::normal_tolerance_deg`], or
+    /// [`PlannerConfig::normal_fallback_deg`] when nothing was feasible
+    /// within the first.
+    pub normal_tolerance_deg: f64,
 }
 
 impl Plan {
@@ -450,8 +469,34 @@ struct P1Data {
     f2: f64,
 }
 
-/// Plans grasps on `model` for the robot in `ctx`.
+/// Plans grasps on `model` for the robot in `ctx`: within
+/// [`PlannerConfig::normal_tolerance_deg`], or, when no candidate is
+/// feasible there, again within [`PlannerConfig::normal_fallback_deg`]
+/// (the plan's time and counts are then the two searches' sums).
 pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search: Search) -> Plan {
+    let strict = plan_within(model, ctx, cfg, search);
+    if strict.feasible() > 0 || cfg.normal_fallback_deg <= cfg.normal_tolerance_deg {
+        return strict;
+    }
+    let wide = PlannerConfig {
+        normal_tolerance_deg: cfg.normal_fallback_deg,
+        ..cfg.clone()
+    };
+    let mut p = plan_within(model, ctx, &wide, search);
+    p.planning_ms += strict.planning_ms;
+    p.search_ms += strict.search_ms;
+    p.reach_ms += strict.reach_ms;
+    p.ik_checks += strict.ik_checks;
+    p
+}
+
+/// [`plan`] with one normal tolerance, `cfg.normal_tolerance_deg`.
+fn plan_within(
+    model: &VoxelModel,
+    ctx: &RobotContext,
+    cfg: &PlannerConfig,
+    search: Search,
+) -> Plan {
     let t0 = Instant::now();
     let mut state = Eval::new(model, ctx, cfg);
     let max_el = cfg.max_normal_elevation_deg.to_radians().sin();
@@ -507,6 +552,7 @@ pub fn plan(model: &VoxelModel, ctx: &RobotContext, cfg: &PlannerConfig, search:
         reach_ms: t0.elapsed().as_secs_f64() * 1e3 - search_ms,
         surface_voxels: model.surface.len(),
         fallback_flat,
+        normal_tolerance_deg: cfg.normal_tolerance_deg,
     }
 }
 
