@@ -258,7 +258,16 @@ fn pregrasp_via(
             (base_pre.translation.vector + up * rise).into(),
             base_pre.rotation,
         );
-        let down = cartesian_path(model, &base_via, base_pre, q_pre, CARTESIAN_STEP_M, ik).ok()?;
+        let down = cartesian_path(
+            model,
+            &base_via,
+            base_pre,
+            q_pre,
+            CARTESIAN_STEP_M,
+            ik,
+            EXEC_ROT_TOL_RAD,
+        )
+        .ok()?;
         let blocked = hits(q_now, &down[0]) || down.windows(2).any(|w| hits(&w[0], &w[1]));
         (!blocked).then_some(down)
     })
@@ -273,19 +282,28 @@ fn pregrasp_via(
 /// The pads' foam takes up far more.
 pub const EXEC_ROT_TOL_RAD: f64 = 0.026;
 
+/// The largest orientation error, rad, with which the lift's waypoints
+/// are taken (3 deg). The object is in the pads by then and the hand
+/// rises away from everything near it: the tilt only turns the held
+/// object, which the pads' 4 mm foam over their 36 mm length (6 deg)
+/// takes up. Measured: a ring's lift stopped at 90 of its 100 mm with
+/// the arm 1.6 deg off there (concave_13_plain, seed 1).
+pub const EXEC_LIFT_ROT_TOL_RAD: f64 = 0.052;
+
 /// IK for execution: [`solve`], with an approximate solution that reaches
-/// the position and is within [`EXEC_ROT_TOL_RAD`] of the orientation
-/// taken as reached.
+/// the position and is within `rot_tol_rad` of the orientation taken as
+/// reached.
 fn solve_exec(
     model: &crate::robot::RobotModel,
     target: &Iso3,
     seed: &[f64],
     ik: &IkOptions,
+    rot_tol_rad: f64,
 ) -> crate::robot::IkResult {
     let mut r = solve(model, target, seed, ik);
     if r.status == IkStatus::Approximate
         && r.position_error_m < ik.pos_tol_m
-        && r.orientation_error_rad < EXEC_ROT_TOL_RAD
+        && r.orientation_error_rad < rot_tol_rad
     {
         r.status = IkStatus::Reached;
     }
@@ -327,7 +345,8 @@ pub(crate) fn lerp(a: &[f64], b: &[f64], t: f64) -> Vec<f64> {
 }
 
 /// Plans joint waypoints along a straight line of tcp poses (base frame),
-/// at most `step_m` apart. Fails if any waypoint cannot be reached.
+/// at most `step_m` apart, each within `rot_tol_rad` of its orientation
+/// ([`solve_exec`]). Fails if any waypoint cannot be reached.
 fn cartesian_path(
     model: &crate::robot::RobotModel,
     from: &Iso3,
@@ -335,6 +354,7 @@ fn cartesian_path(
     seed: &[f64],
     step_m: f64,
     ik: &IkOptions,
+    rot_tol_rad: f64,
 ) -> Result<Vec<Vec<f64>>, String> {
     let d = (to.translation.vector - from.translation.vector).norm();
     let n = ((d / step_m).ceil() as usize).max(1);
@@ -343,7 +363,7 @@ fn cartesian_path(
     for i in 0..=n {
         let t = i as f64 / n as f64;
         let pose = from.lerp_slerp(to, t);
-        let r = solve_exec(model, &pose, &q, ik);
+        let r = solve_exec(model, &pose, &q, ik, rot_tol_rad);
         if r.status != IkStatus::Reached {
             return Err(format!(
                 "waypoint {i}/{n} not reachable (position error {:.1} mm, orientation error {:.1} deg)",
@@ -505,6 +525,7 @@ pub fn execute_grasp(
         &r_grasp.q,
         CARTESIAN_STEP_M,
         &ik,
+        EXEC_ROT_TOL_RAD,
     ) {
         Ok(p) => p,
         Err(reason) => {
@@ -532,6 +553,7 @@ pub fn execute_grasp(
         &q_grasp,
         CARTESIAN_STEP_M,
         &ik,
+        EXEC_LIFT_ROT_TOL_RAD,
     ) {
         Ok(p) => p,
         Err(reason) => {
@@ -627,6 +649,7 @@ fn best_assignment(
             &(base_from_world * g.world_from_tcp),
             q_now,
             ik,
+            EXEC_ROT_TOL_RAD,
         );
         let better = match &best {
             None => true,
