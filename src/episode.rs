@@ -219,6 +219,11 @@ pub fn perceive(
         .then(|| {
             let own = own_frames(&model_r, &observation, &stations);
             let k = observation.captures.first()?.image.intrinsics;
+            let seen = dense_model
+                .as_ref()
+                .filter(|d| d.status == DenseStatus::Ok && d.source == ModelSource::Photometric)
+                .map(|d| d.seen_rays())
+                .unwrap_or_default();
             carve_silhouettes(
                 &own,
                 &k,
@@ -227,6 +232,7 @@ pub fn perceive(
                 opts.dense.hierarchy,
                 opts.dense.voxel_m,
                 &opts.silhouette,
+                &seen,
             )
         })
         .flatten();
@@ -307,20 +313,23 @@ fn planner_model(
         );
     }
     let mut dense_model = dense_model;
-    if let (Some(d), Some(s), Some(h), true) = (&mut dense_model, sil, hull, cfg.keep_out) {
-        if d.source == ModelSource::Photometric && d.status == DenseStatus::Ok {
+    let photometric = dense_model
+        .as_mut()
+        .filter(|d| d.source == ModelSource::Photometric && d.status == DenseStatus::Ok);
+    if let (Some(d), Some(s), Some(h)) = (photometric, sil, hull) {
+        let n = d
+            .model
+            .confirm_closure(&h.surface, cfg.hull_confirm_m, HULL_CONFIRM_MAX_ANGLE_DEG);
+        d.report.hull_confirmed_voxels = n;
+        d.report.closure_voxels = d.report.closure_voxels.saturating_sub(n);
+        if share.is_some_and(|s| s >= cfg.hull_fuse_min_share) {
+            d.report.hull_fused_voxels = d.model.fuse_hull(h, cfg.hull_fuse_m);
+            d.report.closure_voxels = d.model.surface.len() - d.model.observed_count();
+        }
+        if cfg.keep_out {
             d.model.keep_out = s
                 .occupancy
                 .keep_out(&h.solid, &d.model, cfg.keep_out_margin_m);
-        }
-    }
-    if let (Some(d), Some(h)) = (&mut dense_model, hull) {
-        if d.source == ModelSource::Photometric && d.status == DenseStatus::Ok {
-            let n =
-                d.model
-                    .confirm_closure(&h.surface, cfg.hull_confirm_m, HULL_CONFIRM_MAX_ANGLE_DEG);
-            d.report.hull_confirmed_voxels = n;
-            d.report.closure_voxels = d.report.closure_voxels.saturating_sub(n);
         }
     }
     (dense_model, None, share)
@@ -475,9 +484,10 @@ fn carve_silhouettes(
     hierarchy: crate::model::HierarchyConfig,
     voxel_m: f64,
     sil: &SilhouetteConfig,
+    seen: &[crate::perception::dense::SeenRay],
 ) -> Option<SilhouetteRun> {
     let classes = SurfaceClasses::new(&task.map.furniture, task.map.floor);
-    silhouettes(frames, k, column, &classes, voxel_m, hierarchy, sil)
+    silhouettes(frames, k, column, &classes, voxel_m, hierarchy, sil, seen)
 }
 
 /// The colour frames of `first` and `stations` with the robot's own FK
@@ -559,6 +569,7 @@ fn next_best_stations(
             opts.dense.hierarchy,
             cfg.nbv_voxel_m,
             &choosing,
+            &[],
         )
         .and_then(|s| s.hull);
         let seen_from: Vec<crate::math::Point3> = frames

@@ -103,6 +103,13 @@ pub struct VoxelModel {
     pub observed: usize,
 }
 
+/// Least share of a photometric model's seen surface voxels in or next to
+/// the visual hull's body for [`VoxelModel::fuse_hull`] to fuse them:
+/// the silhouettes bound the object, so seen surface outside the hull
+/// means the masks or the poses failed. 0.9: a few voxels of a thin part
+/// the masks missed.
+pub const HULL_FUSE_MIN_AGREEMENT: f64 = 0.9;
+
 /// Kept groups of one level: (cell, mean normal, level-A members).
 type Groups = Vec<([i32; 3], Vec3, Vec<u32>)>;
 
@@ -220,6 +227,113 @@ impl VoxelModel {
         if n > 0 {
             self.build_hierarchy(self.hierarchy);
         }
+        n
+    }
+
+    /// Fuses the visual hull (`hull`, the hull's model, world frame) into
+    /// this photometric model, when the two agree: at least
+    /// [`HULL_FUSE_MIN_AGREEMENT`] of this model's seen surface voxels lie
+    /// in the hull's body or next to it (else the silhouettes failed, and
+    /// nothing changes). Then:
+    /// - the guess is trimmed to the hull: solid and closure voxels more
+    ///   than a cell outside the hull's body go (nothing outside the
+    ///   visual hull is the object; the closure of a ring filled its
+    ///   hole), the seen ones stay;
+    /// - the hull's body joins the solid, and each hull surface voxel
+    ///   farther than `within_m` (m) from every surface voxel left joins
+    ///   the seen surface, in the voxel of this model's grid that holds its
+    ///   point (one per voxel): the silhouettes saw the object's outline
+    ///   there, texture-less surface the patches could not reconstruct (a
+    ///   plate's 10 mm sides seen at a slant);
+    /// - closure voxels left with no exposed face go.
+    ///
+    /// Returns how many surface voxels joined; the hierarchy is built
+    /// again when the model changed.
+    pub fn fuse_hull(&mut self, hull: &VoxelModel, within_m: f64) -> usize {
+        if hull.surface.is_empty() || hull.solid.is_empty() || within_m <= 0.0 {
+            return 0;
+        }
+        let index_of = |p: &Point3| -> [i32; 3] {
+            let i = (p - self.origin) / self.voxel_m;
+            [i.x.floor() as i32, i.y.floor() as i32, i.z.floor() as i32]
+        };
+        let body: std::collections::HashSet<[i32; 3]> = hull
+            .solid
+            .iter()
+            .map(|c| index_of(&hull.centre(*c)))
+            .collect();
+        let near_body = |i: &[i32; 3]| {
+            (-1..=1).any(|dz| {
+                (-1..=1)
+                    .any(|dy| (-1..=1).any(|dx| body.contains(&[i[0] + dx, i[1] + dy, i[2] + dz])))
+            })
+        };
+        let seen = self.observed_count();
+        let agree = self.surface[..seen]
+            .iter()
+            .filter(|v| near_body(&v.index))
+            .count();
+        if seen == 0 || (agree as f64) < HULL_FUSE_MIN_AGREEMENT * seen as f64 {
+            return 0;
+        }
+        let seen_cells: std::collections::HashSet<[i32; 3]> =
+            self.surface[..seen].iter().map(|v| v.index).collect();
+        let mut solid: std::collections::BTreeSet<[i32; 3]> = self
+            .solid
+            .iter()
+            .filter(|i| seen_cells.contains(*i) || near_body(i))
+            .copied()
+            .collect();
+        solid.extend(body.iter().copied());
+        let mut closure = self.surface.split_off(seen);
+        closure.retain(|v| near_body(&v.index));
+        let grid = crate::math::PointGrid::new(
+            self.surface.iter().chain(&closure).map(|v| &v.position),
+            within_m,
+        );
+        let at = |i: usize| {
+            if i < self.surface.len() {
+                self.surface[i].position
+            } else {
+                closure[i - self.surface.len()].position
+            }
+        };
+        let mut taken: std::collections::HashSet<[i32; 3]> = self
+            .surface
+            .iter()
+            .chain(&closure)
+            .map(|v| v.index)
+            .collect();
+        let mut added = Vec::new();
+        for h in &hull.surface {
+            let near = grid
+                .candidates(&h.position)
+                .any(|i| (at(i) - h.position).norm() <= within_m);
+            let index = index_of(&h.position);
+            if !near && taken.insert(index) {
+                added.push(SurfaceVoxel {
+                    index,
+                    position: h.position,
+                    normal: h.normal,
+                });
+            }
+        }
+        let n = added.len();
+        self.surface.extend(added);
+        self.observed = self.surface.len();
+        let exposed = |i: [i32; 3]| {
+            [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)]
+                .into_iter()
+                .any(|(a, d)| {
+                    let mut j = i;
+                    j[a] += d;
+                    !solid.contains(&j)
+                })
+        };
+        self.surface
+            .extend(closure.into_iter().filter(|v| exposed(v.index)));
+        self.solid = solid.into_iter().collect();
+        self.build_hierarchy(self.hierarchy);
         n
     }
 

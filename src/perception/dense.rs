@@ -382,6 +382,9 @@ pub struct DenseReport {
     /// Closure voxels the visual hull confirmed, which count as seen
     /// ([`crate::model::VoxelModel::confirm_closure`]).
     pub hull_confirmed_voxels: usize,
+    /// Visual hull surface voxels that joined the model where it had no
+    /// surface ([`crate::model::VoxelModel::fuse_hull`]).
+    pub hull_fused_voxels: usize,
     /// Solid voxels.
     pub solid_voxels: usize,
     /// Level-B voxels.
@@ -443,6 +446,23 @@ pub struct DenseModel {
     pub model: VoxelModel,
     /// Counts and timings.
     pub report: DenseReport,
+    /// The frames' cameras (optical frame, world) as the vote saw them,
+    /// each further sequence moved with its registration; indexed like
+    /// the frames of [`DenseReport::pairs`] (None: the frame had no pose).
+    /// Empty for the hull's models.
+    pub world_from_cam: Vec<Option<Iso3>>,
+}
+
+/// A camera's line of sight to a surface point it saw
+/// ([`DenseModel::seen_rays`]), world frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SeenRay {
+    /// The camera's centre, m.
+    pub camera: Point3,
+    /// The surface point, m.
+    pub point: Point3,
+    /// The surface's unit outward normal there.
+    pub normal: Vec3,
 }
 
 /// What a [`DenseModel`] was built from.
@@ -493,7 +513,49 @@ impl DenseModel {
             voted: Vec::new(),
             model,
             report,
+            world_from_cam: Vec::new(),
         }
+    }
+
+    /// The rays along which the cameras saw the model's seen surface: one
+    /// per frame and seen surface voxel, for each frame of a pair (both
+    /// matched the patch) that made an oriented point inside that voxel;
+    /// the point and normal are the voxel's. Sorted by frame, then voxel.
+    /// The space along them, in front of the surface, was free.
+    pub fn seen_rays(&self) -> Vec<SeenRay> {
+        let m = &self.model;
+        let seen: std::collections::HashMap<[i32; 3], usize> = m.surface[..m.observed_count()]
+            .iter()
+            .enumerate()
+            .map(|(k, v)| (v.index, k))
+            .collect();
+        let mut keys = std::collections::BTreeSet::new();
+        for o in &self.oriented {
+            let p = Point3::new(
+                o.position[0] as f64,
+                o.position[1] as f64,
+                o.position[2] as f64,
+            );
+            let i = ((p - m.origin) / m.voxel_m).map(|c| c.floor() as i32);
+            let (Some(&k), Some(&(a, b))) = (
+                seen.get(&[i.x, i.y, i.z]),
+                self.report.pairs.get(o.pair as usize),
+            ) else {
+                continue;
+            };
+            keys.insert((a, k));
+            keys.insert((b, k));
+        }
+        keys.into_iter()
+            .filter_map(|(f, k)| {
+                let cam = self.world_from_cam.get(f).copied().flatten()?;
+                Some(SeenRay {
+                    camera: Point3::from(cam.translation.vector),
+                    point: m.surface[k].position,
+                    normal: m.surface[k].normal,
+                })
+            })
+            .collect()
     }
 }
 
@@ -2086,6 +2148,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
             voted: Vec::new(),
             model: empty_model(Point3::origin()),
             report,
+            world_from_cam: Vec::new(),
         };
     }
     let mut oriented = oriented_points(input, cfg, &mut report);
@@ -2110,6 +2173,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
             voted: Vec::new(),
             model: empty_model(Point3::origin()),
             report,
+            world_from_cam: Vec::new(),
         }
     };
     if oriented.len() < 100 {
@@ -2183,6 +2247,7 @@ pub fn dense(input: &DenseInput, cfg: &DenseConfig) -> DenseModel {
         voted,
         model,
         report,
+        world_from_cam,
     }
 }
 

@@ -13,6 +13,13 @@
 //!   frames saw it (inside every silhouette that covers it);
 //! - **unknown** where fewer frames saw it.
 //!
+//! A textured surface the photometric stage reconstructed carves too
+//! ([`Occupancy::carve_seen_rays`]): each ray from a camera to a surface
+//! point it matched counts as a view through the cells it crosses in
+//! front of the surface. The silhouettes alone cannot bound what lies in
+//! front of the object as every camera sees it: seen only from above, a
+//! plate's hull is a mound three times its height.
+//!
 //! Occupied here means "inside the visual hull": a concavity no camera
 //! saw into (a cup's inside seen only from the side) stays occupied. The
 //! planner's model from the hull ([`Occupancy::hull_model`]) is the
@@ -76,7 +83,9 @@ pub struct Occupancy {
     pub dims: [usize; 3],
     /// Per cell (x fastest, then y, then z): frames that saw its centre.
     seen: Vec<u16>,
-    /// Per cell: frames that showed background at its centre.
+    /// Per cell: views through it: frames that showed background at its
+    /// centre, and the photometric stage's rays that crossed it
+    /// ([`Occupancy::carve_seen_rays`]).
     background: Vec<u16>,
     /// Frames carved with.
     pub views: usize,
@@ -141,6 +150,52 @@ impl Occupancy {
             min_background_views: cfg.min_background_views,
             min_seen_views: cfg.min_seen_views,
         }
+    }
+
+    /// Counts each of `rays` as a view through the cells it crosses
+    /// between its surface point and its camera (see the module doc),
+    /// once per ray and cell, sampled every half cell up to where it leaves
+    /// the grid: the cells that lie wholly at least half a cell in front
+    /// of the point's tangent plane (no cell the surface passes through,
+    /// with a margin for the point's error: 0.4-1.2 mm median on the
+    /// unknown-objects suite). A ray that meets the
+    /// surface within 6 deg of grazing carves nothing. Returns how many
+    /// cells became free.
+    pub fn carve_seen_rays(&mut self, rays: &[crate::perception::dense::SeenRay]) -> usize {
+        let before = self.counts().free;
+        let h = self.voxel_m;
+        for r in rays {
+            let d = r.camera - r.point;
+            let len = d.norm();
+            let Some(dir) = d.try_normalize(1e-12) else {
+                continue;
+            };
+            if dir.dot(&r.normal) < 0.1 {
+                continue;
+            }
+            // The whole cell at least half a cell in front of the plane:
+            // its centre that far plus the cube's half-extent along n.
+            let clear = 0.5 * h * (1.0 + r.normal.abs().sum());
+            let mut last = None;
+            let mut t = 0.5 * h;
+            while t < len {
+                let q = r.point + dir * t;
+                t += 0.5 * h;
+                let i = ((q - self.origin) / h).map(|c| c.floor() as i32);
+                // Out of the grid (the box is convex): done.
+                let Some(l) = self.lin([i.x, i.y, i.z]) else {
+                    break;
+                };
+                if last == Some(l) {
+                    continue;
+                }
+                last = Some(l);
+                if (self.centre([i.x, i.y, i.z]) - r.point).dot(&r.normal) >= clear {
+                    self.background[l] = self.background[l].saturating_add(1);
+                }
+            }
+        }
+        self.counts().free - before
     }
 
     /// The linear index of cell `i` (None outside the grid).
@@ -539,6 +594,9 @@ pub struct SilhouetteRun {
     pub hull: Option<VoxelModel>,
     /// Median share of a carving frame's pixels that show the object.
     pub mask_share_median: f64,
+    /// Cells the photometric stage's lines of sight freed
+    /// ([`Occupancy::carve_seen_rays`]).
+    pub ray_freed_cells: usize,
     /// Wall time: learning, segmenting, carving and the hull, ms.
     pub ms: f64,
 }
@@ -546,9 +604,11 @@ pub struct SilhouetteRun {
 /// Learns the background, segments every `carve_every`-th frame and
 /// carves the grid about `column` (see the module doc). `frames` are the
 /// colour images with the robot's own `world_from_cam`; `classes` the
-/// known map's surfaces the background is learnt per. None when no
-/// background could be learnt (no frame, or every pixel's ray passes the
-/// target).
+/// known map's surfaces the background is learnt per; `seen` the
+/// photometric stage's lines of sight, carved too when
+/// [`SilhouetteConfig::carve_seen_rays`] (empty: the silhouettes alone).
+/// None when no background could be learnt (no frame, or every pixel's
+/// ray passes the target).
 pub fn silhouettes(
     frames: &[(&image::RgbImage, Iso3)],
     k: &Intrinsics,
@@ -557,6 +617,7 @@ pub fn silhouettes(
     voxel_m: f64,
     hierarchy: HierarchyConfig,
     cfg: &SilhouetteConfig,
+    seen: &[crate::perception::dense::SeenRay],
 ) -> Option<SilhouetteRun> {
     let t0 = std::time::Instant::now();
     let chosen: Vec<View> = frames
@@ -580,7 +641,12 @@ pub fn silhouettes(
             cam_from_world: v.world_from_cam.inverse(),
         })
         .collect();
-    let occupancy = Occupancy::carve(&views, k, column, voxel_m, cfg);
+    let mut occupancy = Occupancy::carve(&views, k, column, voxel_m, cfg);
+    let ray_freed_cells = if cfg.carve_seen_rays {
+        occupancy.carve_seen_rays(seen)
+    } else {
+        0
+    };
     let hull = occupancy.hull_model(&views, k, cfg, hierarchy);
     let mut shares: Vec<f64> = masks
         .iter()
@@ -596,6 +662,7 @@ pub fn silhouettes(
         occupancy,
         hull,
         mask_share_median,
+        ray_freed_cells,
         ms: t0.elapsed().as_secs_f64() * 1e3,
     })
 }
@@ -604,6 +671,7 @@ pub fn silhouettes(
 mod tests {
     use super::*;
     use crate::math::{look_at, Vec3};
+    use crate::model::SurfaceVoxel;
 
     /// Exact masks of a sphere (radius `r`, centre `c`) seen by cameras on
     /// a ring around it, at the given elevations.
@@ -618,24 +686,40 @@ mod tests {
         spheres: &[(Point3, f64)],
         elevations: &[f64],
     ) -> (Intrinsics, Vec<(Iso3, Mask)>) {
+        let hits = |eye: Point3, ray: Vec3| {
+            spheres.iter().any(|(s, r)| {
+                let to_s = s - eye;
+                let along = to_s.dot(&ray);
+                along > 0.0 && (to_s - ray * along).norm() < *r
+            })
+        };
+        ring_views(c, elevations, hits).0
+    }
+
+    /// Exact masks of whatever `hits(eye, unit ray)` says a ray meets,
+    /// seen by 8 cameras 0.3 m from `c` at each of the given elevations
+    /// (degrees), looking at `c`; and the cameras' centres.
+    fn ring_views(
+        c: Point3,
+        elevations: &[f64],
+        hits: impl Fn(Point3, Vec3) -> bool,
+    ) -> ((Intrinsics, Vec<(Iso3, Mask)>), Vec<Point3>) {
         let k = Intrinsics::from_hfov(200, 150, 60f64.to_radians());
         let mut out = Vec::new();
+        let mut eyes = Vec::new();
         for (e, &el) in elevations.iter().enumerate() {
             for a in 0..8 {
                 let az = (a as f64 * 45.0 + e as f64 * 20.0).to_radians();
                 let (el, d) = (el.to_radians(), 0.3);
                 let eye = c + Vec3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * d;
                 let world_from_cam = look_at(eye, c, Vec3::z());
-                let cam_from_world = world_from_cam.inverse();
                 let object = (0..k.height)
                     .flat_map(|v| (0..k.width).map(move |u| (u, v)))
                     .map(|(u, v)| {
-                        let ray = world_from_cam.rotation * k.ray([u as f64 + 0.5, v as f64 + 0.5]);
-                        spheres.iter().any(|(s, r)| {
-                            let to_s = s - eye;
-                            let along = to_s.dot(&ray);
-                            along > 0.0 && (to_s - ray * along).norm() < *r
-                        })
+                        hits(
+                            eye,
+                            world_from_cam.rotation * k.ray([u as f64 + 0.5, v as f64 + 0.5]),
+                        )
                     })
                     .collect();
                 let mask = Mask {
@@ -643,10 +727,29 @@ mod tests {
                     height: k.height,
                     object,
                 };
-                out.push((cam_from_world, mask));
+                out.push((world_from_cam.inverse(), mask));
+                eyes.push(eye);
             }
         }
-        (k, out)
+        ((k, out), eyes)
+    }
+
+    /// Whether the ray from `eye` along unit `ray` meets the box `lo`..`hi`
+    /// (slabs).
+    fn ray_meets_box(eye: Point3, ray: Vec3, lo: Point3, hi: Point3) -> bool {
+        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+        for a in 0..3 {
+            if ray[a].abs() < 1e-12 {
+                if eye[a] < lo[a] || eye[a] > hi[a] {
+                    return false;
+                }
+                continue;
+            }
+            let (ta, tb) = ((lo[a] - eye[a]) / ray[a], (hi[a] - eye[a]) / ray[a]);
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
+        }
+        t0 <= t1
     }
 
     /// The views of the first `n` of `vs`.
@@ -911,5 +1014,190 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(nearest > margin, "{p:?} is {nearest} m from the model");
         }
+    }
+
+    /// A 60 x 40 x 11 mm plate on the support at z 0.7 about (0.4, 0.1),
+    /// seen from 24 exact views at 45-75 deg: the cameras' masks and
+    /// centres, and the plate's corners.
+    fn plate_views() -> ((Intrinsics, Vec<(Iso3, Mask)>), Vec<Point3>, Point3, Point3) {
+        let (lo, hi) = (Point3::new(0.37, 0.08, 0.7), Point3::new(0.43, 0.12, 0.711));
+        let c = Point3::new(0.4, 0.1, 0.705);
+        let views = ring_views(c, &[45.0, 60.0, 75.0], |eye, ray| {
+            ray_meets_box(eye, ray, lo, hi)
+        });
+        (views.0, views.1, lo, hi)
+    }
+
+    /// The plate's top face as the photometric stage sees it: a point
+    /// every 4 mm, normal up; and every camera's ray to each.
+    fn plate_top_rays(
+        eyes: &[Point3],
+        lo: Point3,
+        hi: Point3,
+    ) -> Vec<crate::perception::dense::SeenRay> {
+        let mut rays = Vec::new();
+        for eye in eyes {
+            for i in 0..15 {
+                for j in 0..10 {
+                    let point = Point3::new(
+                        lo.x + 0.002 + 0.004 * i as f64,
+                        lo.y + 0.002 + 0.004 * j as f64,
+                        hi.z,
+                    );
+                    rays.push(crate::perception::dense::SeenRay {
+                        camera: *eye,
+                        point,
+                        normal: Vec3::z(),
+                    });
+                }
+            }
+        }
+        rays
+    }
+
+    #[test]
+    fn the_cameras_lines_of_sight_to_a_seen_top_carve_the_mound_the_silhouettes_leave() {
+        let ((k, vs), eyes, lo, hi) = plate_views();
+        let (mut occ, hull) = carve_and_hull(&vs, &k, [0.4, 0.1], 0.06);
+        let top = |m: &VoxelModel| m.solid.iter().map(|i| m.centre(*i).z).fold(0.0, f64::max);
+        let vol = |m: &VoxelModel| m.solid.len() as f64 * m.voxel_m.powi(3);
+        let plate = (hi - lo).product();
+        // From 45 deg and up, the silhouettes leave a mound over the plate.
+        let hull = hull.expect("a hull");
+        assert!(top(&hull) > hi.z + 0.012, "hull top {}", top(&hull));
+        assert!(vol(&hull) > 1.4 * plate, "{} against {plate}", vol(&hull));
+        let freed = occ.carve_seen_rays(&plate_top_rays(&eyes, lo, hi));
+        assert!(freed > 100, "{freed}");
+        let views = mask_views(&vs, vs.len());
+        let cfg = SilhouetteConfig {
+            region_half_m: 0.06,
+            region_height_m: 0.08,
+            min_background_views: 1,
+            ..Default::default()
+        };
+        let carved = occ
+            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
+            .expect("a hull");
+        // The mound is gone down to the cell the top passes through, and
+        // the plate itself stays: every 4 mm cell whose centre is inside it.
+        assert!(top(&carved) < hi.z + 0.004, "carved top {}", top(&carved));
+        let inside = |p: &Point3| (0..3).all(|a| p[a] > lo[a] && p[a] < hi[a]);
+        let cells: Vec<[i32; 3]> = (0..occ.dims[0] as i32)
+            .flat_map(|x| (0..occ.dims[1] as i32).flat_map(move |y| (0..3).map(move |z| [x, y, z])))
+            .filter(|i| inside(&occ.centre(*i)))
+            .collect();
+        assert!(cells.len() > 100);
+        assert!(cells.iter().all(|i| carved.solid.contains(i)));
+        assert!(
+            vol(&carved) < 1.6 * plate,
+            "{} against {plate}",
+            vol(&carved)
+        );
+        // A ray that grazes the top, or comes from below it, carves nothing.
+        let before = occ.counts();
+        let grazing: Vec<_> = plate_top_rays(&eyes, lo, hi)
+            .into_iter()
+            .map(|mut r| {
+                r.camera = Point3::new(r.camera.x, r.camera.y, hi.z + 0.01);
+                r
+            })
+            .filter(|r| (r.camera - r.point).normalize().z < 0.1)
+            .collect();
+        assert!(!grazing.is_empty());
+        assert_eq!(occ.carve_seen_rays(&grazing), 0);
+        assert_eq!(occ.counts(), before);
+    }
+
+    #[test]
+    fn a_seen_top_fused_with_the_plates_hull_gets_its_sides_and_loses_a_wrong_guess() {
+        let ((k, vs), eyes, lo, hi) = plate_views();
+        let (mut occ, _) = carve_and_hull(&vs, &k, [0.4, 0.1], 0.06);
+        occ.carve_seen_rays(&plate_top_rays(&eyes, lo, hi));
+        let views = mask_views(&vs, vs.len());
+        let cfg = SilhouetteConfig {
+            region_half_m: 0.06,
+            region_height_m: 0.08,
+            min_background_views: 1,
+            ..Default::default()
+        };
+        let hull = occ
+            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
+            .expect("a hull");
+        // The photometric model: the top face seen, in 4 mm voxels on a grid
+        // offset from the hull's; its solid the top layer; and a closure
+        // voxel guessed 30 mm off the plate.
+        let (v, origin) = (0.004, Point3::new(0.301, 0.0015, 0.7));
+        let at = |p: Point3| {
+            let i = (p - origin) / v;
+            [i.x.floor() as i32, i.y.floor() as i32, i.z.floor() as i32]
+        };
+        let top: Vec<SurfaceVoxel> = plate_top_rays(&eyes[..1], lo, hi)
+            .iter()
+            .map(|r| SurfaceVoxel {
+                index: at(r.point - Vec3::z() * 1e-4),
+                position: r.point,
+                normal: Vec3::z(),
+            })
+            .collect();
+        let guess = Point3::new(0.4, 0.15, 0.702);
+        let mut solid: Vec<[i32; 3]> = top.iter().map(|s| s.index).collect();
+        solid.push(at(guess));
+        let observed = top.len();
+        let mut surface = top.clone();
+        surface.push(SurfaceVoxel {
+            index: at(guess),
+            position: guess,
+            normal: Vec3::y(),
+        });
+        let mut m = VoxelModel::new(
+            v,
+            origin,
+            surface,
+            solid,
+            HierarchyConfig::default(),
+            Some(0.7),
+        );
+        m.observed = observed;
+        let n = m.fuse_hull(&hull, 0.002);
+        assert!(n > 30, "{n}");
+        // The seen top stays first and seen; the sides joined as seen
+        // surface; the guess is gone from the surface and the solid.
+        assert_eq!(&m.surface[..observed], &top[..]);
+        assert_eq!(m.observed_count(), m.surface.len());
+        let on_side = |s: &SurfaceVoxel| {
+            s.normal.z.abs() < 0.5
+                && s.position.z < hi.z
+                && [
+                    (s.position.x - lo.x).abs(),
+                    (s.position.x - hi.x).abs(),
+                    (s.position.y - lo.y).abs(),
+                    (s.position.y - hi.y).abs(),
+                ]
+                .into_iter()
+                .fold(f64::INFINITY, f64::min)
+                    < 0.006
+        };
+        let sides = m.surface[observed..].iter().filter(|s| on_side(s)).count();
+        assert!(sides > 20, "{sides} side voxels of {n}");
+        assert!(!m.solid.contains(&at(guess)));
+        assert!(m.surface.iter().all(|s| (s.position - guess).norm() > 0.01));
+        assert!(m.solid.len() > observed);
+        // A hull that misses the seen surface (the masks or the poses
+        // failed) fuses nothing.
+        let mut off = VoxelModel::new(
+            v,
+            origin + Vec3::new(0.0, 0.0, 0.03),
+            top.clone(),
+            top.iter().map(|s| s.index).collect(),
+            HierarchyConfig::default(),
+            Some(0.7),
+        );
+        for s in &mut off.surface {
+            s.position.z += 0.03;
+        }
+        let before = off.clone();
+        assert_eq!(off.fuse_hull(&hull, 0.002), 0);
+        assert_eq!(off.surface, before.surface);
+        assert_eq!(off.solid, before.solid);
     }
 }

@@ -11,7 +11,11 @@
 //!    object: its colour goes into a histogram of `colour_bins`³ sRGB bins.
 //!    A bin is background when it and its 26 neighbours hold at least
 //!    `min_bin_share` of that surface's samples. This learns the table, the floor and
-//!    whatever else stands around, in the lighting of these frames.
+//!    whatever else stands around, in the lighting of these frames. A
+//!    colour far commoner over the target (rays that meet the support
+//!    within half the exclusion radius of it) than among the samples is the object's all the same
+//!    ([`SilhouetteConfig::object_contrast`]): a long tool reaching past
+//!    the exclusion radius leaks its colour into them.
 //! 2. **Segmentation**: a pixel is object when its colour's bin is not
 //!    background. Background holes of fewer than `max_hole_px` pixels
 //!    that do not reach the image border are object (a patch of the
@@ -114,6 +118,35 @@ pub struct SilhouetteConfig {
     /// count as seen ([`crate::model::VoxelModel::confirm_closure`]), m.
     /// Default 0.003 (one 3 mm cell). 0 turns it off.
     pub hull_confirm_m: f64,
+    /// The photometric stage's lines of sight to the surface it saw carve
+    /// the grid too ([`crate::perception::occupancy::Occupancy::carve_seen_rays`]).
+    /// Default true.
+    pub carve_seen_rays: bool,
+    /// A visual hull surface voxel farther than this from every surface
+    /// voxel of a photometric model joins that model as seen surface, and
+    /// the hull's body its solid ([`crate::model::VoxelModel::fuse_hull`]):
+    /// texture-rich surface from the patches, texture-less surface from
+    /// the silhouettes, m. Default 0.002 (two thirds of a 3 mm cell: a
+    /// hull voxel beside a photometric one is the same surface). 0 turns
+    /// it off.
+    pub hull_fuse_m: f64,
+    /// ... but only while the photometric solid holds at least this share
+    /// of the hull's volume (the hull carved by the photometric stage's
+    /// lines of sight too). Default 0.4: the plate's photometric models
+    /// held 53-83 % of their hulls; a texture-less tool's, 16-18 %, of a
+    /// hull whose points lay 47 mm (median) off the tool, which fused made
+    /// its solid 276 cm3 against the true 146.
+    pub hull_fuse_min_share: f64,
+    /// A colour bin (with its 26 neighbours) is the object's, not the
+    /// background's, when its share of the pixels whose rays meet the
+    /// support within half the exclusion radius of the target is at least this
+    /// many times its share of the background samples (and at least
+    /// [`OBJECT_MIN_CORE_SHARE`]): a part of the object that reaches past
+    /// the exclusion radius (a long tool's end) leaks its colour into the
+    /// samples, but the colour stays far commoner over the target than
+    /// around it; the table's own colours are no commoner there. Default
+    /// 10. 0 turns it off.
+    pub object_contrast: f64,
 }
 
 impl Default for SilhouetteConfig {
@@ -138,6 +171,10 @@ impl Default for SilhouetteConfig {
             keep_out_margin_m: 0.006,
             min_photometric_share: 0.15,
             hull_confirm_m: 0.003,
+            carve_seen_rays: true,
+            hull_fuse_m: 0.002,
+            hull_fuse_min_share: 0.4,
+            object_contrast: 10.0,
         }
     }
 }
@@ -182,10 +219,24 @@ impl SilhouetteConfig {
                 return bad(field, format!("{v} must be a positive length"));
             }
         }
-        if !(self.hull_confirm_m.is_finite() && self.hull_confirm_m >= 0.0) {
+        for (field, v) in [
+            ("hull_confirm_m", self.hull_confirm_m),
+            ("hull_fuse_m", self.hull_fuse_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, format!("{v} must be a length of at least 0"));
+            }
+        }
+        if !(self.object_contrast.is_finite() && self.object_contrast >= 0.0) {
             return bad(
-                "hull_confirm_m",
-                format!("{} must be a length of at least 0", self.hull_confirm_m),
+                "object_contrast",
+                format!("{} must be a ratio of at least 0", self.object_contrast),
+            );
+        }
+        if !(self.hull_fuse_min_share.is_finite() && self.hull_fuse_min_share >= 0.0) {
+            return bad(
+                "hull_fuse_min_share",
+                format!("{} must be a share of at least 0", self.hull_fuse_min_share),
             );
         }
         if !(self.min_bin_share.is_finite() && (0.0..1.0).contains(&self.min_bin_share)) {
@@ -237,6 +288,17 @@ pub struct TargetColumn {
 }
 
 impl TargetColumn {
+    /// Horizontal distance (m) from the column's axis to where the ray
+    /// from `origin` along `dir` (world frame) meets the support's plane;
+    /// infinite when it never does (level, rising, or from below).
+    pub fn support_distance(&self, origin: &Vec3, dir: &Vec3) -> f64 {
+        if dir.z >= -1e-12 || origin.z <= self.support_z {
+            return f64::INFINITY;
+        }
+        let p = origin + dir * ((self.support_z - origin.z) / dir.z);
+        (p.x - self.centre_xy[0]).hypot(p.y - self.centre_xy[1])
+    }
+
     /// Closest horizontal approach, m, of the ray from `origin` along the
     /// unit `dir` (world frame) to the column's axis while the ray is
     /// between the support and `height_m` above it (before it reaches the
@@ -411,6 +473,11 @@ pub struct BackgroundModel {
 /// Fewest samples of a surface class for its own colour model.
 const MIN_CLASS_SAMPLES: usize = 200;
 
+/// Least share of the pixels over the target's column for a colour to be
+/// the object's by [`SilhouetteConfig::object_contrast`]: 1 %, a colour
+/// the object shows, not a few stray pixels.
+pub const OBJECT_MIN_CORE_SHARE: f64 = 0.01;
+
 impl BackgroundModel {
     /// Learns the background from the pixels of `views` that cannot show
     /// the object (see the module doc). None when no pixel qualified.
@@ -427,6 +494,8 @@ impl BackgroundModel {
         let mut per_class = vec![0usize; classes.len()];
         let mut all = vec![0u32; nb * nb * nb];
         let mut samples = 0usize;
+        let mut core = vec![0u32; nb * nb * nb];
+        let mut core_samples = 0usize;
         let step = cfg.sample_stride.max(1);
         for v in views {
             let origin = v.world_from_cam.translation.vector;
@@ -434,13 +503,16 @@ impl BackgroundModel {
             for y in (0..v.rgb.height().min(k.height)).step_by(step as usize) {
                 for x in (0..v.rgb.width().min(k.width)).step_by(step as usize) {
                     let dir = v.world_from_cam.rotation * k.ray([x as f64 + 0.5, y as f64 + 0.5]);
-                    if column.ray_distance(&origin, &dir, cfg.column_height_m)
-                        < cfg.exclusion_radius_m
-                    {
+                    let b = bin_of(v.rgb.get_pixel(x, y).0, bins);
+                    let near = column.ray_distance(&origin, &dir, cfg.column_height_m);
+                    if near < cfg.exclusion_radius_m {
+                        if column.support_distance(&origin, &dir) < 0.5 * cfg.exclusion_radius_m {
+                            core[b] += 1;
+                            core_samples += 1;
+                        }
                         continue;
                     }
                     let c = here.class_of(&dir);
-                    let b = bin_of(v.rgb.get_pixel(x, y).0, bins);
                     if hist[c].is_empty() {
                         hist[c] = vec![0; nb * nb * nb];
                     }
@@ -454,7 +526,7 @@ impl BackgroundModel {
         if samples == 0 {
             return None;
         }
-        let background: Vec<Vec<bool>> = hist
+        let mut background: Vec<Vec<bool>> = hist
             .iter()
             .zip(&per_class)
             .map(|(h, &n)| {
@@ -465,7 +537,20 @@ impl BackgroundModel {
                 }
             })
             .collect();
-        let union = dilated(&all, nb, (cfg.min_bin_share * samples as f64).max(1.0));
+        let mut union = dilated(&all, nb, (cfg.min_bin_share * samples as f64).max(1.0));
+        if cfg.object_contrast > 0.0 && core_samples > 0 {
+            let (c, a) = (dilated_sums(&core, nb), dilated_sums(&all, nb));
+            for b in 0..union.len() {
+                let in_core = c[b] as f64 / core_samples as f64;
+                let around = a[b] as f64 / samples as f64;
+                if in_core >= OBJECT_MIN_CORE_SHARE && in_core >= cfg.object_contrast * around {
+                    union[b] = false;
+                    for t in background.iter_mut().filter(|t| !t.is_empty()) {
+                        t[b] = false;
+                    }
+                }
+            }
+        }
         let background_bins = union.iter().filter(|b| **b).count();
         let agreed = agreed_bins(&background, &union);
         Some(BackgroundModel {
@@ -525,8 +610,16 @@ fn agreed_bins(background: &[Vec<bool>], union: &[bool]) -> Vec<Option<bool>> {
 /// Per bin: true when it and its 26 neighbours hold at least `need`
 /// samples of `hist`.
 fn dilated(hist: &[u32], nb: usize, need: f64) -> Vec<bool> {
+    dilated_sums(hist, nb)
+        .into_iter()
+        .map(|s| s as f64 >= need)
+        .collect()
+}
+
+/// Per bin: the samples of `hist` in it and its 26 neighbours.
+fn dilated_sums(hist: &[u32], nb: usize) -> Vec<u64> {
     let idx = |r: usize, g: usize, b: usize| (r * nb + g) * nb + b;
-    let mut out = vec![false; hist.len()];
+    let mut out = vec![0u64; hist.len()];
     for r in 0..nb {
         for g in 0..nb {
             for b in 0..nb {
@@ -538,7 +631,7 @@ fn dilated(hist: &[u32], nb: usize, need: f64) -> Vec<bool> {
                         }
                     }
                 }
-                out[idx(r, g, b)] = s as f64 >= need;
+                out[idx(r, g, b)] = s;
             }
         }
     }
@@ -761,6 +854,55 @@ mod tests {
         assert!(small.iter().all(|o| *o));
         fill_small_holes(&mut obj, 10, 10, 4);
         assert_eq!(obj.iter().filter(|o| !**o).count(), 4);
+    }
+
+    #[test]
+    fn an_object_colour_that_leaks_past_the_exclusion_radius_stays_the_objects() {
+        // The green disc with a green handle running from it to the
+        // image's right edge, far past the exclusion radius: the handle's
+        // pixels there are a few per cent of the background samples.
+        let (k, w, col) = camera();
+        let img = RgbImage::from_fn(160, 120, |x, y| {
+            let (dx, dy) = (x as f64 - 80.0, y as f64 - 60.0);
+            if dx.hypot(dy) < 20.0 || (x > 80 && (57..63).contains(&y)) {
+                image::Rgb([60, 140, 70])
+            } else if y < 8 {
+                image::Rgb([128, 128, 128])
+            } else {
+                image::Rgb([212 - (x / 40) as u8, 190, 156])
+            }
+        });
+        let view = View {
+            rgb: &img,
+            world_from_cam: w,
+        };
+        let cfg = SilhouetteConfig {
+            sample_stride: 1,
+            exclusion_radius_m: 0.1,
+            ..Default::default()
+        };
+        let o = w.translation.vector;
+        let centre = w.rotation * k.ray([80.0, 60.0]);
+        let green = [60, 140, 70];
+        // Without the contrast, the leak makes green the table's colour.
+        let plain = SilhouetteConfig {
+            object_contrast: 0.0,
+            ..cfg
+        };
+        let bg = BackgroundModel::learn(&[view], &k, &col, &table(), &plain).unwrap();
+        assert!(bg.is_background(green, &o, &centre));
+        assert!(segment(&view, &k, &bg, cfg.max_hole_px).area() < 100);
+        // With it, green is the object's, and the table's colours are not.
+        let bg = BackgroundModel::learn(&[view], &k, &col, &table(), &cfg).unwrap();
+        assert!(!bg.is_background(green, &o, &centre));
+        assert!(bg.is_background([212, 190, 156], &o, &centre));
+        assert!(bg.is_background([128, 128, 128], &o, &(w.rotation * k.ray([5.0, 3.0]))));
+        let m = segment(&view, &k, &bg, cfg.max_hole_px);
+        let shape = (0..120u32)
+            .flat_map(|y| (0..160u32).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == green)
+            .count();
+        assert_eq!(m.area(), shape);
     }
 
     /// Asserts that `bg` answers every colour bin along each of `dirs`
