@@ -733,6 +733,37 @@ mod tests {
     use crate::math::Pose2;
     use crate::robot::{default_urdf_path, RobotModel, RobotNames};
 
+    #[test]
+    fn a_lift_takes_a_waypoint_a_few_degrees_off_that_the_approach_refuses() {
+        // A pose the arm reaches, then the same position with the hand
+        // yawed out of the arm's vertical plane by 2.2 deg: a 5-DOF arm
+        // holds it only approximately, about 2 deg off.
+        let model = RobotModel::load(&default_urdf_path(), &RobotNames::default()).unwrap();
+        let mut q = model.home();
+        q[1] += 0.5;
+        q[2] -= 0.6;
+        let at = model.fk(&q);
+        let yawed = Iso3::from_parts(
+            at.translation,
+            nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), 2.2f64.to_radians())
+                * at.rotation,
+        );
+        let ik = IkOptions::default();
+        let r = solve(&model, &yawed, &q, &ik);
+        let off = r.orientation_error_rad.to_degrees();
+        assert!(
+            r.position_error_m < ik.pos_tol_m && off > 1.6 && off < 2.9,
+            "{r:?}"
+        );
+        let exec = solve_exec(&model, &yawed, &q, &ik, EXEC_ROT_TOL_RAD);
+        assert_ne!(exec.status, IkStatus::Reached);
+        let lift = solve_exec(&model, &yawed, &q, &ik, EXEC_LIFT_ROT_TOL_RAD);
+        assert_eq!(lift.status, IkStatus::Reached);
+        let path = |tol| cartesian_path(&model, &at, &yawed, &q, CARTESIAN_STEP_M, &ik, tol);
+        assert!(path(EXEC_ROT_TOL_RAD).is_err());
+        assert!(path(EXEC_LIFT_ROT_TOL_RAD).is_ok());
+    }
+
     /// The case measured on the unknown suite (cylinder_15_plain, seed
     /// 2): after a base move the arm swung from where it had stopped to
     /// the pre-grasp pose above a 74 mm upright cylinder and knocked it
