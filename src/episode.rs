@@ -476,6 +476,7 @@ fn visit_station(
 /// [`silhouettes`] of `frames` about `column`, the background learnt per
 /// surface of the task's known map, the grid's cells `voxel_m` (m) on a
 /// side, the hull's voxel groups by `hierarchy`.
+#[allow(clippy::too_many_arguments)]
 fn carve_silhouettes(
     frames: &[(&image::RgbImage, Iso3)],
     k: &crate::math::Intrinsics,

@@ -371,6 +371,8 @@ impl ReconRun {
             surface_voxels: d.map(|d| d.observed_surface()),
             closure_voxels: d.map(|d| d.report.closure_voxels),
             hull_confirmed_voxels: d.map(|d| d.report.hull_confirmed_voxels),
+            hull_fused_voxels: d.map(|d| d.report.hull_fused_voxels),
+            ray_freed_cells: sil.map(|s| s.ray_freed_cells),
             model_surface_voxels: d.map(|d| d.model.surface.len()),
             solid_voxels: d.map(|d| d.model.solid.len()),
             level_b: d.map(|d| d.model.level_b.len()),
