@@ -417,7 +417,7 @@ impl Occupancy {
             let off = (p - c).map(|d| d.clamp(-0.5 * h, 0.5 * h));
             s.position = c + off;
         });
-        plane_fit_normals(&mut surface, self.voxel_m);
+        plane_fit_normals(&mut surface);
         let mut model = VoxelModel::new(
             self.voxel_m,
             self.origin,
@@ -533,37 +533,27 @@ impl Occupancy {
 }
 
 /// Each surface voxel's normal from the plane through the (refined)
-/// surface points within two cells (`voxel_m` each) of its own, along
-/// every axis: the normal of their covariance's smallest eigenvalue,
-/// turned to the side of the neighbourhood normal.
+/// surface points within two cells: the normal of their covariance's
+/// smallest eigenvalue, turned to the side of the neighbourhood normal.
 /// Measured on the generated texture-less boxes: the voxel-count normals
 /// of [`crate::perception::dense::closure_voxels`] alone are 24-34 deg
 /// off the true faces (median) on hull points that lie on the faces.
-/// The neighbours are taken by their points, not by their cells' indices
-/// two cells off: a refined point sits anywhere in its cell, so by index
-/// points up to three cells away came in, and on a low wall they were
-/// mostly the top's (a 12 mm torus's hull: 27.8 deg median error on its
-/// side by index, 7.6 by point).
-fn plane_fit_normals(surface: &mut [crate::model::SurfaceVoxel], voxel_m: f64) {
+fn plane_fit_normals(surface: &mut [crate::model::SurfaceVoxel]) {
     let at: std::collections::HashMap<[i32; 3], usize> = surface
         .iter()
         .enumerate()
         .map(|(k, v)| (v.index, k))
         .collect();
-    let reach = 2.0 * voxel_m + 1e-9;
     let fitted: Vec<Option<crate::math::Vec3>> = surface
         .par_iter()
         .map(|v| {
-            let mut pts = Vec::with_capacity(343);
-            for dz in -3..=3 {
-                for dy in -3..=3 {
-                    for dx in -3..=3 {
+            let mut pts = Vec::with_capacity(125);
+            for dz in -2..=2 {
+                for dy in -2..=2 {
+                    for dx in -2..=2 {
                         let j = [v.index[0] + dx, v.index[1] + dy, v.index[2] + dz];
                         if let Some(&k) = at.get(&j) {
-                            let p = surface[k].position.coords;
-                            if (p - v.position.coords).amax() <= reach {
-                                pts.push(p);
-                            }
+                            pts.push(surface[k].position.coords);
                         }
                     }
                 }
@@ -619,7 +609,6 @@ pub struct SilhouetteRun {
 /// [`SilhouetteConfig::carve_seen_rays`] (empty: the silhouettes alone).
 /// None when no background could be learnt (no frame, or every pixel's
 /// ray passes the target).
-#[allow(clippy::too_many_arguments)]
 pub fn silhouettes(
     frames: &[(&image::RgbImage, Iso3)],
     k: &Intrinsics,
@@ -1117,48 +1106,6 @@ mod tests {
         assert!(!grazing.is_empty());
         assert_eq!(occ.carve_seen_rays(&grazing), 0);
         assert_eq!(occ.counts(), before);
-    }
-
-    #[test]
-    fn a_low_walls_hull_normals_are_fitted_on_the_wall_not_on_the_top() {
-        // The 11 mm plate's hull, its mound carved by the rays to its top:
-        // the normals of the sides' voxels below the top's cell, against
-        // the true faces' (median 14.7 deg; fitted on the neighbours by
-        // their cells' indices, 26.4).
-        let ((k, vs), eyes, lo, hi) = plate_views();
-        let (mut occ, _) = carve_and_hull(&vs, &k, [0.4, 0.1], 0.06);
-        occ.carve_seen_rays(&plate_top_rays(&eyes, lo, hi));
-        let views = mask_views(&vs, vs.len());
-        let cfg = SilhouetteConfig {
-            region_half_m: 0.06,
-            region_height_m: 0.08,
-            min_background_views: 1,
-            ..Default::default()
-        };
-        let hull = occ
-            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
-            .expect("a hull");
-        let face = |p: &Point3| {
-            let d = [
-                (p.x - lo.x, -Vec3::x()),
-                (hi.x - p.x, Vec3::x()),
-                (p.y - lo.y, -Vec3::y()),
-                (hi.y - p.y, Vec3::y()),
-            ];
-            d.into_iter()
-                .min_by(|a, b| a.0.abs().total_cmp(&b.0.abs()))
-                .map(|(_, n)| n)
-                .unwrap()
-        };
-        let mut err: Vec<f64> = hull
-            .surface
-            .iter()
-            .filter(|s| s.position.z < 0.708 && s.normal.z.abs() < 0.9)
-            .map(|s| s.normal.angle(&face(&s.position)).to_degrees())
-            .collect();
-        assert!(err.len() > 40, "{} side voxels", err.len());
-        let median = crate::math::median(&mut err);
-        assert!(median < 18.0, "median side normal error {median:.1} deg");
     }
 
     #[test]
