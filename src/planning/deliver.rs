@@ -6,7 +6,9 @@
 use crate::math::{Iso3, Pose2, Vec3};
 use crate::planning::base_path::OccupancyGrid;
 use crate::planning::drive::{drive_to, DriveConfig};
-use crate::planning::motion::{hold, paced_joint_move, run_joint_move, Phase};
+use crate::planning::motion::{
+    hold, paced_joint_move, run_joint_move, solve_exec, Phase, EXEC_LIFT_ROT_TOL_RAD,
+};
 use crate::planning::Grasp;
 use crate::robot::ik::{solve, IkOptions, IkStatus};
 use crate::robot::interface::{BodyError, GripperCommand, Robot};
@@ -177,8 +179,11 @@ pub fn deliver(
 /// from `q_now` with the base at `world_from_base`. A hand-over takes the
 /// object at any yaw, and a 5-DOF arm reaches a tilted approach only in its
 /// own vertical plane: a grasp taken from a slant is put down turned so
-/// that the slant is radial. The pose and its IK; Err with the unturned
-/// pose's IK when no turn is reached.
+/// that the slant is radial. A turn is reached within the lift's
+/// tolerance of its orientation ([`EXEC_LIFT_ROT_TOL_RAD`]: the object is
+/// in the pads; 15 deg turns leave a slanted approach up to 7.5 deg off
+/// radial, a few degrees off what the arm holds). The pose and its IK;
+/// Err with the unturned pose's IK when no turn is reached.
 pub fn place_pose(
     model: &crate::robot::RobotModel,
     world_from_base: &Iso3,
@@ -197,7 +202,8 @@ pub fn place_pose(
             (n as f64 * PLACE_YAW_STEP_DEG).to_radians(),
         );
         let place = Iso3::from_parts((*centre).into(), turn * world_from_tcp_rotation);
-        let r = solve(model, &(world_from_base.inverse() * place), q_now, ik);
+        let target = world_from_base.inverse() * place;
+        let r = solve_exec(model, &target, q_now, ik, EXEC_LIFT_ROT_TOL_RAD);
         if r.status == IkStatus::Reached {
             return Ok((place, r));
         }

@@ -293,7 +293,7 @@ pub const EXEC_LIFT_ROT_TOL_RAD: f64 = 0.052;
 /// IK for execution: [`solve`], with an approximate solution that reaches
 /// the position and is within `rot_tol_rad` of the orientation taken as
 /// reached.
-fn solve_exec(
+pub(crate) fn solve_exec(
     model: &crate::robot::RobotModel,
     target: &Iso3,
     seed: &[f64],
