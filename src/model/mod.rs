@@ -241,10 +241,14 @@ impl VoxelModel {
     ///   hole), the seen ones stay;
     /// - the hull's body joins the solid, and each hull surface voxel
     ///   farther than `within_m` (m) from every surface voxel left joins
-    ///   the seen surface, in the voxel of this model's grid that holds its
-    ///   point (one per voxel): the silhouettes saw the object's outline
-    ///   there, texture-less surface the patches could not reconstruct (a
-    ///   plate's 10 mm sides seen at a slant);
+    ///   the surface, in the voxel of this model's grid that holds its
+    ///   point (one per voxel), after the seen voxels, among the unseen
+    ///   ones: the silhouettes bound the object there, texture-less
+    ///   surface the patches could not reconstruct (a plate's 10 mm sides
+    ///   seen at a slant), but where few views bound it the hull stands
+    ///   proud of the object (a box's far faces 8-10 mm out), so it is a
+    ///   guess as the closure is: a pad may hold on it, F4 charges the
+    ///   grasp for it, and the evaluation's seen surface leaves it out;
     /// - closure voxels left with no exposed face go.
     ///
     /// Returns how many surface voxels joined; the hierarchy is built
@@ -320,7 +324,6 @@ impl VoxelModel {
         }
         let n = added.len();
         self.surface.extend(added);
-        self.observed = self.surface.len();
         let exposed = |i: [i32; 3]| {
             [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)]
                 .into_iter()

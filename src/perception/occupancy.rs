@@ -1160,10 +1160,11 @@ mod tests {
         m.observed = observed;
         let n = m.fuse_hull(&hull, 0.002);
         assert!(n > 30, "{n}");
-        // The seen top stays first and seen; the sides joined as seen
-        // surface; the guess is gone from the surface and the solid.
+        // The seen top stays first and alone seen; the sides joined after
+        // it, unseen by the patches; the guess is gone from the surface and
+        // the solid.
         assert_eq!(&m.surface[..observed], &top[..]);
-        assert_eq!(m.observed_count(), m.surface.len());
+        assert_eq!(m.observed_count(), observed);
         let on_side = |s: &SurfaceVoxel| {
             s.normal.z.abs() < 0.5
                 && s.position.z < hi.z
