@@ -609,6 +609,7 @@ pub struct SilhouetteRun {
 /// [`SilhouetteConfig::carve_seen_rays`] (empty: the silhouettes alone).
 /// None when no background could be learnt (no frame, or every pixel's
 /// ray passes the target).
+#[allow(clippy::too_many_arguments)]
 pub fn silhouettes(
     frames: &[(&image::RgbImage, Iso3)],
     k: &Intrinsics,
@@ -696,6 +697,10 @@ mod tests {
         ring_views(c, elevations, hits).0
     }
 
+    /// Exact masks with their cameras' `cam_from_world`, and the cameras'
+    /// intrinsics.
+    type Views = (Intrinsics, Vec<(Iso3, Mask)>);
+
     /// Exact masks of whatever `hits(eye, unit ray)` says a ray meets,
     /// seen by 8 cameras 0.3 m from `c` at each of the given elevations
     /// (degrees), looking at `c`; and the cameras' centres.
@@ -703,7 +708,7 @@ mod tests {
         c: Point3,
         elevations: &[f64],
         hits: impl Fn(Point3, Vec3) -> bool,
-    ) -> ((Intrinsics, Vec<(Iso3, Mask)>), Vec<Point3>) {
+    ) -> (Views, Vec<Point3>) {
         let k = Intrinsics::from_hfov(200, 150, 60f64.to_radians());
         let mut out = Vec::new();
         let mut eyes = Vec::new();
@@ -1019,7 +1024,7 @@ mod tests {
     /// A 60 x 40 x 11 mm plate on the support at z 0.7 about (0.4, 0.1),
     /// seen from 24 exact views at 45-75 deg: the cameras' masks and
     /// centres, and the plate's corners.
-    fn plate_views() -> ((Intrinsics, Vec<(Iso3, Mask)>), Vec<Point3>, Point3, Point3) {
+    fn plate_views() -> (Views, Vec<Point3>, Point3, Point3) {
         let (lo, hi) = (Point3::new(0.37, 0.08, 0.7), Point3::new(0.43, 0.12, 0.711));
         let c = Point3::new(0.4, 0.1, 0.705);
         let views = ring_views(c, &[45.0, 60.0, 75.0], |eye, ray| {
