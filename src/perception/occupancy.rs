@@ -1033,6 +1033,24 @@ mod tests {
         (views.0, views.1, lo, hi)
     }
 
+    /// The hull of `occ` (carved by [`carve_and_hull`]'s settings) from the
+    /// masks `vs`.
+    fn hull_of(occ: &Occupancy, vs: &[(Iso3, Mask)], k: &Intrinsics) -> VoxelModel {
+        let cfg = SilhouetteConfig {
+            region_half_m: 0.06,
+            region_height_m: 0.08,
+            min_background_views: 1,
+            ..Default::default()
+        };
+        occ.hull_model(
+            &mask_views(vs, vs.len()),
+            k,
+            &cfg,
+            HierarchyConfig::default(),
+        )
+        .expect("a hull")
+    }
+
     /// The plate's top face as the photometric stage sees it: a point
     /// every 4 mm, normal up; and every camera's ray to each.
     fn plate_top_rays(
@@ -1073,16 +1091,7 @@ mod tests {
         assert!(vol(&hull) > 1.4 * plate, "{} against {plate}", vol(&hull));
         let freed = occ.carve_seen_rays(&plate_top_rays(&eyes, lo, hi));
         assert!(freed > 100, "{freed}");
-        let views = mask_views(&vs, vs.len());
-        let cfg = SilhouetteConfig {
-            region_half_m: 0.06,
-            region_height_m: 0.08,
-            min_background_views: 1,
-            ..Default::default()
-        };
-        let carved = occ
-            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
-            .expect("a hull");
+        let carved = hull_of(&occ, &vs, &k);
         // The mound is gone down to the cell the top passes through, and
         // the plate itself stays: every 4 mm cell whose centre is inside it.
         assert!(top(&carved) < hi.z + 0.004, "carved top {}", top(&carved));
@@ -1118,16 +1127,7 @@ mod tests {
         let ((k, vs), eyes, lo, hi) = plate_views();
         let (mut occ, _) = carve_and_hull(&vs, &k, [0.4, 0.1], 0.06);
         occ.carve_seen_rays(&plate_top_rays(&eyes, lo, hi));
-        let views = mask_views(&vs, vs.len());
-        let cfg = SilhouetteConfig {
-            region_half_m: 0.06,
-            region_height_m: 0.08,
-            min_background_views: 1,
-            ..Default::default()
-        };
-        let hull = occ
-            .hull_model(&views, &k, &cfg, HierarchyConfig::default())
-            .expect("a hull");
+        let hull = hull_of(&occ, &vs, &k);
         // The photometric model: the top face seen, in 4 mm voxels on a grid
         // offset from the hull's; its solid the top layer; and a closure
         // voxel guessed 30 mm off the plate.

@@ -823,11 +823,7 @@ mod tests {
             rgb: &img,
             world_from_cam: w,
         };
-        let cfg = SilhouetteConfig {
-            sample_stride: 1,
-            exclusion_radius_m: 0.1,
-            ..Default::default()
-        };
+        let cfg = learning_config();
         let bg = BackgroundModel::learn(&[view], &k, &col, &table(), &cfg).unwrap();
         let o = w.translation.vector;
         let ray = |u: f64, v: f64| w.rotation * k.ray([u, v]);
@@ -876,11 +872,7 @@ mod tests {
             rgb: &img,
             world_from_cam: w,
         };
-        let cfg = SilhouetteConfig {
-            sample_stride: 1,
-            exclusion_radius_m: 0.1,
-            ..Default::default()
-        };
+        let cfg = learning_config();
         let o = w.translation.vector;
         let centre = w.rotation * k.ray([80.0, 60.0]);
         let green = [60, 140, 70];
@@ -903,6 +895,16 @@ mod tests {
             .filter(|&(x, y)| img.get_pixel(x, y).0 == green)
             .count();
         assert_eq!(m.area(), shape);
+    }
+
+    /// The silhouette settings the learning tests use: every pixel, a
+    /// 0.1 m exclusion radius.
+    fn learning_config() -> SilhouetteConfig {
+        SilhouetteConfig {
+            sample_stride: 1,
+            exclusion_radius_m: 0.1,
+            ..Default::default()
+        }
     }
 
     /// Asserts that `bg` answers every colour bin along each of `dirs`
