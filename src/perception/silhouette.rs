@@ -123,8 +123,9 @@ pub struct SilhouetteConfig {
     /// Default true.
     pub carve_seen_rays: bool,
     /// A visual hull surface voxel farther than this from every surface
-    /// voxel of a photometric model joins that model as seen surface, and
-    /// the hull's body its solid ([`crate::model::VoxelModel::fuse_hull`]):
+    /// voxel of a photometric model joins that model's surface (among its
+    /// unseen voxels, a guess as the closure is), and the hull's body its
+    /// solid ([`crate::model::VoxelModel::fuse_hull`]):
     /// texture-rich surface from the patches, texture-less surface from
     /// the silhouettes, m. Default 0.002 (two thirds of a 3 mm cell: a
     /// hull voxel beside a photometric one is the same surface). 0 turns
