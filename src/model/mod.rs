@@ -110,6 +110,19 @@ pub struct VoxelModel {
 /// the masks missed.
 pub const HULL_FUSE_MIN_AGREEMENT: f64 = 0.9;
 
+/// The voxel `[i, j, k]` holding world point `p` (m) in the grid of
+/// `voxel_m` cells whose voxel `[0, 0, 0]` has its corner at `origin`.
+pub fn voxel_index(p: &Point3, origin: &Point3, voxel_m: f64) -> [i32; 3] {
+    [
+        ((p.x - origin.x) / voxel_m).floor() as i32,
+        ((p.y - origin.y) / voxel_m).floor() as i32,
+        ((p.z - origin.z) / voxel_m).floor() as i32,
+    ]
+}
+
+/// The six face neighbours of a voxel: (axis, step).
+pub const FACE_NEIGHBOURS: [(usize, i32); 6] = [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)];
+
 /// Kept groups of one level: (cell, mean normal, level-A members).
 type Groups = Vec<([i32; 3], Vec3, Vec<u32>)>;
 
@@ -257,10 +270,7 @@ impl VoxelModel {
         if hull.surface.is_empty() || hull.solid.is_empty() || within_m <= 0.0 {
             return 0;
         }
-        let index_of = |p: &Point3| -> [i32; 3] {
-            let i = (p - self.origin) / self.voxel_m;
-            [i.x.floor() as i32, i.y.floor() as i32, i.z.floor() as i32]
-        };
+        let index_of = |p: &Point3| voxel_index(p, &self.origin, self.voxel_m);
         let body: std::collections::HashSet<[i32; 3]> = hull
             .solid
             .iter()
@@ -291,17 +301,13 @@ impl VoxelModel {
         solid.extend(body.iter().copied());
         let mut closure = self.surface.split_off(seen);
         closure.retain(|v| near_body(&v.index));
-        let grid = crate::math::PointGrid::new(
-            self.surface.iter().chain(&closure).map(|v| &v.position),
-            within_m,
-        );
-        let at = |i: usize| {
-            if i < self.surface.len() {
-                self.surface[i].position
-            } else {
-                closure[i - self.surface.len()].position
-            }
-        };
+        let kept: Vec<Point3> = self
+            .surface
+            .iter()
+            .chain(&closure)
+            .map(|v| v.position)
+            .collect();
+        let grid = crate::math::PointGrid::new(&kept, within_m);
         let mut taken: std::collections::HashSet<[i32; 3]> = self
             .surface
             .iter()
@@ -312,7 +318,7 @@ impl VoxelModel {
         for h in &hull.surface {
             let near = grid
                 .candidates(&h.position)
-                .any(|i| (at(i) - h.position).norm() <= within_m);
+                .any(|i| (kept[i] - h.position).norm() <= within_m);
             let index = index_of(&h.position);
             if !near && taken.insert(index) {
                 added.push(SurfaceVoxel {
@@ -325,13 +331,11 @@ impl VoxelModel {
         let n = added.len();
         self.surface.extend(added);
         let exposed = |i: [i32; 3]| {
-            [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)]
-                .into_iter()
-                .any(|(a, d)| {
-                    let mut j = i;
-                    j[a] += d;
-                    !solid.contains(&j)
-                })
+            FACE_NEIGHBOURS.into_iter().any(|(a, d)| {
+                let mut j = i;
+                j[a] += d;
+                !solid.contains(&j)
+            })
         };
         self.surface
             .extend(closure.into_iter().filter(|v| exposed(v.index)));

@@ -531,14 +531,9 @@ impl DenseModel {
             .collect();
         let mut keys = std::collections::BTreeSet::new();
         for o in &self.oriented {
-            let p = Point3::new(
-                o.position[0] as f64,
-                o.position[1] as f64,
-                o.position[2] as f64,
-            );
-            let i = ((p - m.origin) / m.voxel_m).map(|c| c.floor() as i32);
+            let p = Point3::from(o.position.map(f64::from));
             let (Some(&k), Some(&(a, b))) = (
-                seen.get(&[i.x, i.y, i.z]),
+                seen.get(&crate::model::voxel_index(&p, &m.origin, m.voxel_m)),
                 self.report.pairs.get(o.pair as usize),
             ) else {
                 continue;
@@ -1253,15 +1248,6 @@ impl Cell {
     }
 }
 
-/// The voxel holding world point `p` in the grid at `origin` (side `v`, m).
-fn index_of(p: &Point3, origin: &Point3, v: f64) -> [i32; 3] {
-    [
-        ((p.x - origin.x) / v).floor() as i32,
-        ((p.y - origin.y) / v).floor() as i32,
-        ((p.z - origin.z) / v).floor() as i32,
-    ]
-}
-
 /// The voxel holding `p` in the grid at `origin`.
 fn voxel_of(p: &[f32; 3], origin: &Point3, v: f64) -> [i32; 3] {
     [
@@ -1586,7 +1572,7 @@ pub fn thin(voted: &[VotedVoxel], origin: &Point3, cfg: &DenseConfig) -> Vec<Sur
     let mut merged: BTreeMap<[i32; 3], (Vec3, Vec3, f64)> = BTreeMap::new();
     for (p, nrm, w) in clusters {
         let pos = p / w;
-        let index = index_of(&Point3::from(pos), origin, v);
+        let index = crate::model::voxel_index(&Point3::from(pos), origin, v);
         let e = merged
             .entry(index)
             .or_insert((Vec3::zeros(), Vec3::zeros(), 0.0));
@@ -1899,7 +1885,7 @@ impl CarveGrid {
             let mut t = 0.5 * v;
             while t < dist {
                 let p = s.position.coords + dir * t;
-                let i = index_of(&Point3::from(p), &self.origin, v);
+                let i = crate::model::voxel_index(&Point3::from(p), &self.origin, v);
                 if !self.inside(i) {
                     break;
                 }

@@ -162,7 +162,7 @@ impl Occupancy {
     /// surface within 6 deg of grazing carves nothing. Returns how many
     /// cells became free.
     pub fn carve_seen_rays(&mut self, rays: &[crate::perception::dense::SeenRay]) -> usize {
-        let before = self.counts().free;
+        let mut freed = 0;
         let h = self.voxel_m;
         for r in rays {
             let d = r.camera - r.point;
@@ -181,21 +181,23 @@ impl Occupancy {
             while t < len {
                 let q = r.point + dir * t;
                 t += 0.5 * h;
-                let i = ((q - self.origin) / h).map(|c| c.floor() as i32);
+                let i = crate::model::voxel_index(&q, &self.origin, h);
                 // Out of the grid (the box is convex): done.
-                let Some(l) = self.lin([i.x, i.y, i.z]) else {
+                let Some(l) = self.lin(i) else {
                     break;
                 };
                 if last == Some(l) {
                     continue;
                 }
                 last = Some(l);
-                if (self.centre([i.x, i.y, i.z]) - r.point).dot(&r.normal) >= clear {
+                if (self.centre(i) - r.point).dot(&r.normal) >= clear {
+                    let was_free = self.state_at(l) == CellState::Free;
                     self.background[l] = self.background[l].saturating_add(1);
+                    freed += usize::from(!was_free && self.state_at(l) == CellState::Free);
                 }
             }
         }
-        self.counts().free - before
+        freed
     }
 
     /// The linear index of cell `i` (None outside the grid).
