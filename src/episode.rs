@@ -323,7 +323,14 @@ fn planner_model(
         d.report.hull_confirmed_voxels = n;
         d.report.closure_voxels = d.report.closure_voxels.saturating_sub(n);
         if share.is_some_and(|s| s >= cfg.hull_fuse_min_share) {
-            d.report.hull_fused_voxels = d.model.fuse_hull(h, cfg.hull_fuse_m);
+            let seen: Vec<bool> = s
+                .hull_bounds_m
+                .iter()
+                .map(|b| *b <= cfg.hull_seen_bound_m)
+                .collect();
+            let fused = d.model.fuse_hull(h, cfg.hull_fuse_m, &seen);
+            d.report.hull_fused_voxels = fused.joined;
+            d.report.hull_seen_voxels = fused.joined_seen;
             d.report.closure_voxels = d.model.surface.len() - d.model.observed_count();
         }
         if cfg.keep_out {
@@ -551,6 +558,7 @@ fn next_best_stations(
     // `nbv_voxel_m`, every `nbv_carve_every`-th frame.
     let choosing = SilhouetteConfig {
         carve_every: cfg.nbv_carve_every,
+        hull_seen_bound_m: 0.0,
         ..opts.silhouette
     };
     while 1 + stations.len() < cfg.stations && !cands.is_empty() {

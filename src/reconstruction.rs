@@ -372,6 +372,7 @@ impl ReconRun {
             closure_voxels: d.map(|d| d.report.closure_voxels),
             hull_confirmed_voxels: d.map(|d| d.report.hull_confirmed_voxels),
             hull_fused_voxels: d.map(|d| d.report.hull_fused_voxels),
+            hull_seen_voxels: d.map(|d| d.report.hull_seen_voxels),
             ray_freed_cells: sil.map(|s| s.ray_freed_cells),
             model_surface_voxels: d.map(|d| d.model.surface.len()),
             solid_voxels: d.map(|d| d.model.solid.len()),

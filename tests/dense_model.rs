@@ -282,9 +282,14 @@ fn registering_the_stations_takes_back_odometry_slip() {
         acc(&plain),
         acc(&reg)
     );
+    // What the patches reconstructed (the voted voxels; the visual hull's
+    // fused surface, which the plain run's merge gets, left out).
+    let voted = |l: &serde_json::Value| l["completeness_voted_pct"].as_f64().unwrap();
     assert!(
-        reg["completeness_pct"].as_f64().unwrap() > plain["completeness_pct"].as_f64().unwrap(),
-        "{reg}"
+        voted(&reg) > voted(&plain),
+        "{} -> {}: {reg}",
+        voted(&plain),
+        voted(&reg)
     );
     let regs = reg["station_registrations"].as_array().unwrap();
     assert_eq!(regs.len(), 2, "{reg}");

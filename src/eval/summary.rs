@@ -158,9 +158,14 @@ pub struct DenseSummary {
     /// Closure voxels the visual hull confirmed: counted as seen, in
     /// `surface_voxels`, not in `closure_voxels`.
     pub hull_confirmed_voxels: Option<usize>,
-    /// Visual hull surface voxels that joined the photometric model as
-    /// seen surface ([`crate::model::VoxelModel::fuse_hull`]).
+    /// Visual hull surface voxels that joined the photometric model
+    /// ([`crate::model::VoxelModel::fuse_hull`]).
     pub hull_fused_voxels: Option<usize>,
+    /// Of those, the ones that joined as seen surface (the silhouettes
+    /// bound the object's surface within
+    /// [`crate::perception::silhouette::SilhouetteConfig::hull_seen_bound_m`]
+    /// of them): in `surface_voxels`, not in `closure_voxels`.
+    pub hull_seen_voxels: Option<usize>,
     /// Cells of the silhouettes' grid the photometric stage's lines of
     /// sight freed ([`crate::perception::occupancy::Occupancy::carve_seen_rays`]).
     pub ray_freed_cells: Option<usize>,

@@ -110,6 +110,15 @@ pub struct VoxelModel {
 /// the masks missed.
 pub const HULL_FUSE_MIN_AGREEMENT: f64 = 0.9;
 
+/// What [`VoxelModel::fuse_hull`] added.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct HullFusion {
+    /// Hull surface voxels that joined the surface.
+    pub joined: usize,
+    /// Of those, the ones that joined the seen surface.
+    pub joined_seen: usize,
+}
+
 /// The voxel `[i, j, k]` holding world point `p` (m) in the grid of
 /// `voxel_m` cells whose voxel `[0, 0, 0]` has its corner at `origin`.
 pub fn voxel_index(p: &Point3, origin: &Point3, voxel_m: f64) -> [i32; 3] {
@@ -262,13 +271,22 @@ impl VoxelModel {
     ///   proud of the object (a box's far faces 8-10 mm out), so it is a
     ///   guess as the closure is: a pad may hold on it, F4 charges the
     ///   grasp for it, and the evaluation's seen surface leaves it out;
+    ///   except the hull surface voxels `hull_seen` marks (by index into
+    ///   `hull.surface`; missing entries are false), which join the seen
+    ///   surface: the silhouettes bound the object's surface close to
+    ///   them ([`crate::perception::occupancy::Occupancy::silhouette_bounds`]);
     /// - closure voxels left with no exposed face go.
     ///
-    /// Returns how many surface voxels joined; the hierarchy is built
-    /// again when the model changed.
-    pub fn fuse_hull(&mut self, hull: &VoxelModel, within_m: f64) -> usize {
+    /// Returns how many surface voxels joined, and how many of them as
+    /// seen; the hierarchy is built again when the model changed.
+    pub fn fuse_hull(
+        &mut self,
+        hull: &VoxelModel,
+        within_m: f64,
+        hull_seen: &[bool],
+    ) -> HullFusion {
         if hull.surface.is_empty() || hull.solid.is_empty() || within_m <= 0.0 {
-            return 0;
+            return HullFusion::default();
         }
         let index_of = |p: &Point3| voxel_index(p, &self.origin, self.voxel_m);
         let body: std::collections::HashSet<[i32; 3]> = hull
@@ -288,7 +306,7 @@ impl VoxelModel {
             .filter(|v| near_body(&v.index))
             .count();
         if seen == 0 || (agree as f64) < HULL_FUSE_MIN_AGREEMENT * seen as f64 {
-            return 0;
+            return HullFusion::default();
         }
         let seen_cells: std::collections::HashSet<[i32; 3]> =
             self.surface[..seen].iter().map(|v| v.index).collect();
@@ -314,21 +332,31 @@ impl VoxelModel {
             .chain(&closure)
             .map(|v| v.index)
             .collect();
-        let mut added = Vec::new();
-        for h in &hull.surface {
+        let (mut added_seen, mut added) = (Vec::new(), Vec::new());
+        for (k, h) in hull.surface.iter().enumerate() {
             let near = grid
                 .candidates(&h.position)
                 .any(|i| (kept[i] - h.position).norm() <= within_m);
             let index = index_of(&h.position);
             if !near && taken.insert(index) {
-                added.push(SurfaceVoxel {
+                let v = SurfaceVoxel {
                     index,
                     position: h.position,
                     normal: h.normal,
-                });
+                };
+                if hull_seen.get(k).copied().unwrap_or(false) {
+                    added_seen.push(v);
+                } else {
+                    added.push(v);
+                }
             }
         }
-        let n = added.len();
+        let fusion = HullFusion {
+            joined: added_seen.len() + added.len(),
+            joined_seen: added_seen.len(),
+        };
+        self.surface.extend(added_seen);
+        self.observed = self.surface.len();
         self.surface.extend(added);
         let exposed = |i: [i32; 3]| {
             FACE_NEIGHBOURS.into_iter().any(|(a, d)| {
@@ -341,7 +369,7 @@ impl VoxelModel {
             .extend(closure.into_iter().filter(|v| exposed(v.index)));
         self.solid = solid.into_iter().collect();
         self.build_hierarchy(self.hierarchy);
-        n
+        fusion
     }
 
     /// Whether surface voxel `k` was seen (see [`VoxelModel::observed`]).

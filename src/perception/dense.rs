@@ -385,6 +385,10 @@ pub struct DenseReport {
     /// Visual hull surface voxels that joined the model where it had no
     /// surface ([`crate::model::VoxelModel::fuse_hull`]).
     pub hull_fused_voxels: usize,
+    /// Of those, the ones that joined as seen surface: the silhouettes
+    /// bound the object's surface close to them
+    /// ([`crate::perception::silhouette::SilhouetteConfig::hull_seen_bound_m`]).
+    pub hull_seen_voxels: usize,
     /// Solid voxels.
     pub solid_voxels: usize,
     /// Level-B voxels.

@@ -432,6 +432,138 @@ impl Occupancy {
         Some(model)
     }
 
+    /// For each surface voxel of `hull` (this grid's
+    /// [`Occupancy::hull_model`] from `views`): how far from its point the
+    /// object's surface must lie by the silhouettes alone, m (infinite
+    /// where they do not bound it within `max_m`).
+    ///
+    /// A view whose mask holds the point sees the object along the ray
+    /// through it, and the object lies in the hull, so some point of the
+    /// object's surface lies on that ray inside the hull. Where the hull
+    /// meets the ray in one short chord through the point (a view that sees
+    /// the point at its silhouette's rim, the chord cut short by the other
+    /// views), the surface lies within the chord's farther end. The bound
+    /// is the shortest such reach over the views that see the point within
+    /// a cell of their silhouette's rim (a cell out along its normal is
+    /// background; deeper in, the ray crosses the object's body and the
+    /// chord is long; testing every view that sees the point made the
+    /// silhouettes' stage 3.3 s instead of 2.6 s, median, on ten objects of
+    /// the unknown-objects suite): the chord found with the
+    /// other views' masks (steps of half a cell, then bisection), the rest
+    /// of the ray inside the grid checked free, cell by cell, from a cell
+    /// and a half past the chord to the grid's edge (the camera's side: to
+    /// the camera). Below the support is outside the hull.
+    ///
+    /// Deep inside a silhouette the ray crosses the whole object and the
+    /// chord is long; where few views bound the hull (the mound over a
+    /// texture-less plate seen only from above) it is long too. Mask and
+    /// pose errors are not in the bound.
+    pub fn silhouette_bounds(
+        &self,
+        hull: &VoxelModel,
+        views: &[MaskView],
+        k: &Intrinsics,
+        max_m: f64,
+    ) -> Vec<f64> {
+        let h = self.voxel_m;
+        let need = self.min_background_views;
+        let in_mask = |v: &MaskView, p: &Point3| {
+            let q = v.cam_from_world * p;
+            q.z > 1e-3 && k.project(&q).and_then(|uv| v.mask.at(uv)) == Some(true)
+        };
+        // Inside the hull by every view but `skip`.
+        let inside = |p: &Point3, skip: usize| {
+            if p.z < self.origin.z {
+                return false;
+            }
+            let mut bg = 0u16;
+            for (j, v) in views.iter().enumerate() {
+                if j == skip {
+                    continue;
+                }
+                let q = v.cam_from_world * p;
+                if q.z > 1e-3 && k.project(&q).and_then(|uv| v.mask.at(uv)) == Some(false) {
+                    bg += 1;
+                    if bg >= need {
+                        return false;
+                    }
+                }
+            }
+            true
+        };
+        // Where the chord through `p` along `d` ends (m from `p`; None past
+        // `max_m`).
+        let chord_end = |p: &Point3, d: &crate::math::Vec3, skip: usize| {
+            let step = 0.5 * h;
+            let mut t = step;
+            while inside(&(p + d * t), skip) {
+                t += step;
+                if t > max_m {
+                    return None;
+                }
+            }
+            let (mut a, mut b) = (t - step, t);
+            for _ in 0..4 {
+                let m = 0.5 * (a + b);
+                if inside(&(p + d * m), skip) {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            Some(b)
+        };
+        // The grid free along `d` from `t0` to `t1` (m from `p`) or its edge.
+        let free_beyond = |p: &Point3, d: &crate::math::Vec3, t0: f64, t1: f64| {
+            let mut t = t0;
+            while t < t1 {
+                let q = p + d * t;
+                let Some(l) = self.lin(crate::model::voxel_index(&q, &self.origin, h)) else {
+                    return true;
+                };
+                if self.state_at(l) != CellState::Free {
+                    return false;
+                }
+                t += 0.5 * h;
+            }
+            true
+        };
+        hull.surface
+            .par_iter()
+            .map(|s| {
+                let p = s.position;
+                let mut best = f64::INFINITY;
+                let out = p + s.normal * h;
+                for (i, v) in views.iter().enumerate() {
+                    if !in_mask(v, &p) || in_mask(v, &out) {
+                        continue;
+                    }
+                    let eye = Point3::from(v.cam_from_world.inverse().translation.vector);
+                    let Some(d) = (p - eye).try_normalize(1e-12) else {
+                        continue;
+                    };
+                    let Some(far) = chord_end(&p, &d, i) else {
+                        continue;
+                    };
+                    if far >= best {
+                        continue;
+                    }
+                    let Some(near) = chord_end(&p, &-d, i) else {
+                        continue;
+                    };
+                    let reach = far.max(near);
+                    if reach < best
+                        && free_beyond(&p, &d, far + 1.5 * h, f64::INFINITY)
+                        && free_beyond(&p, &-d, near + 1.5 * h, (p - eye).norm())
+                    {
+                        best = reach;
+                    }
+                }
+                best
+            })
+            .collect()
+    }
+
     /// The hull's parts `model` does not explain: the centres (world, m)
     /// of `body`'s boundary cells (the cells with a 6-neighbour outside it;
     /// `body` is [`Occupancy::body`], the solid of
@@ -599,6 +731,12 @@ pub struct SilhouetteRun {
     /// Cells the photometric stage's lines of sight freed
     /// ([`Occupancy::carve_seen_rays`]).
     pub ray_freed_cells: usize,
+    /// Per surface voxel of `hull`: how far the silhouettes bound the
+    /// object's surface from it, m ([`Occupancy::silhouette_bounds`] within
+    /// [`SilhouetteConfig::hull_seen_bound_m`], infinite beyond; empty when
+    /// that is 0, there is no hull, or no photometric line of sight was
+    /// given: only a photometric model fuses the hull).
+    pub hull_bounds_m: Vec<f64>,
     /// Wall time: learning, segmenting, carving and the hull, ms.
     pub ms: f64,
 }
@@ -651,6 +789,13 @@ pub fn silhouettes(
         0
     };
     let hull = occupancy.hull_model(&views, k, cfg, hierarchy);
+    let hull_bounds_m = match &hull {
+        // Only a photometric model (its lines of sight `seen`) fuses them.
+        Some(h) if cfg.hull_seen_bound_m > 0.0 && !seen.is_empty() => {
+            occupancy.silhouette_bounds(h, &views, k, cfg.hull_seen_bound_m)
+        }
+        _ => Vec::new(),
+    };
     let mut shares: Vec<f64> = masks
         .iter()
         .map(|m| m.area() as f64 / m.object.len().max(1) as f64)
@@ -666,6 +811,7 @@ pub fn silhouettes(
         hull,
         mask_share_median,
         ray_freed_cells,
+        hull_bounds_m,
         ms: t0.elapsed().as_secs_f64() * 1e3,
     })
 }
@@ -1165,7 +1311,8 @@ mod tests {
             Some(0.7),
         );
         m.observed = observed;
-        let n = m.fuse_hull(&hull, 0.002);
+        let unfused = m.clone();
+        let n = m.fuse_hull(&hull, 0.002, &[]).joined;
         assert!(n > 30, "{n}");
         // The seen top stays first and alone seen; the sides joined after
         // it, unseen by the patches; the guess is gone from the surface and
@@ -1190,6 +1337,20 @@ mod tests {
         assert!(!m.solid.contains(&at(guess)));
         assert!(m.surface.iter().all(|s| (s.position - guess).norm() > 0.01));
         assert!(m.solid.len() > observed);
+        // With the silhouettes' bounds, the voxels they pin join the seen
+        // surface, after the patches' top, and lie on the plate.
+        let bounds = occ.silhouette_bounds(&hull, &mask_views(&vs, vs.len()), &k, 0.0045);
+        let pinned: Vec<bool> = bounds.iter().map(|b| *b <= 0.0045).collect();
+        let mut bound = unfused;
+        let fused = bound.fuse_hull(&hull, 0.002, &pinned);
+        assert_eq!(fused.joined, n);
+        assert!(fused.joined_seen > 5 && fused.joined_seen < n, "{fused:?}");
+        assert_eq!(bound.observed_count(), observed + fused.joined_seen);
+        assert_eq!(&bound.surface[..observed], &top[..]);
+        for s in &bound.surface[observed..bound.observed_count()] {
+            let off = box_surface_distance(&s.position, lo, hi);
+            assert!(off < 0.0045 + 0.002, "{:?} {off}", s.position);
+        }
         // A hull that misses the seen surface (the masks or the poses
         // failed) fuses nothing.
         let mut off = VoxelModel::new(
@@ -1204,8 +1365,71 @@ mod tests {
             s.position.z += 0.03;
         }
         let before = off.clone();
-        assert_eq!(off.fuse_hull(&hull, 0.002), 0);
+        assert_eq!(off.fuse_hull(&hull, 0.002, &[]).joined, 0);
         assert_eq!(off.surface, before.surface);
         assert_eq!(off.solid, before.solid);
+    }
+
+    /// Distance from `p` to the surface of the box `lo`..`hi`, m.
+    fn box_surface_distance(p: &Point3, lo: Point3, hi: Point3) -> f64 {
+        let out = (0..3)
+            .map(|a| (lo[a] - p[a]).max(p[a] - hi[a]).max(0.0).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if out > 0.0 {
+            out
+        } else {
+            (0..3)
+                .map(|a| (p[a] - lo[a]).min(hi[a] - p[a]))
+                .fold(f64::INFINITY, f64::min)
+        }
+    }
+
+    #[test]
+    fn the_silhouettes_bound_a_balls_surface_and_not_the_mound_over_a_plate() {
+        // The exact masks' pixels are 1.7 mm wide at the object: the bound
+        // holds to within that and the cell's bisection.
+        let tol = 0.002;
+        let (r, c) = (0.03, Point3::new(0.4, 0.1, 0.73));
+        let (k, vs) = sphere_views(c, r, &[20.0, 50.0, 80.0]);
+        let (occ, ball) = carve_and_hull(&vs, &k, [0.41, 0.09], 0.06);
+        let ball = ball.expect("a hull");
+        let views = mask_views(&vs, vs.len());
+        let bounds = occ.silhouette_bounds(&ball, &views, &k, 0.009);
+        assert_eq!(bounds.len(), ball.surface.len());
+        let mut bounded = 0;
+        for (s, b) in ball.surface.iter().zip(&bounds) {
+            let off = ((s.position - c).norm() - r).abs();
+            if b.is_finite() {
+                assert!(off <= b + tol, "{:?}: {off} m off, bound {b}", s.position);
+                bounded += usize::from(*b <= 0.0045);
+            }
+        }
+        // From 24 views in 4 mm cells the silhouettes pin a third of the
+        // ball (176 of 497 voxels).
+        assert!(
+            bounded * 4 > ball.surface.len(),
+            "{bounded} of {} within 4.5 mm",
+            ball.surface.len()
+        );
+        // Seen from 45 deg and up, a plate's hull is a mound the views do
+        // not bound: its points more than 8 mm over the top get no bound
+        // within 4.5 mm, and the bounds given hold.
+        let ((k, vs), _, lo, hi) = plate_views();
+        let (occ, plate) = carve_and_hull(&vs, &k, [0.4, 0.1], 0.06);
+        let plate = plate.expect("a hull");
+        let bounds = occ.silhouette_bounds(&plate, &mask_views(&vs, vs.len()), &k, 0.009);
+        let mut mound = 0;
+        for (s, b) in plate.surface.iter().zip(&bounds) {
+            if b.is_finite() {
+                let off = box_surface_distance(&s.position, lo, hi);
+                assert!(off <= b + tol, "{:?}: {off} m off, bound {b}", s.position);
+            }
+            if s.position.z > hi.z + 0.008 {
+                mound += 1;
+                assert!(*b > 0.0045, "{:?} bound {b}", s.position);
+            }
+        }
+        assert!(mound > 20, "{mound}");
     }
 }

@@ -124,7 +124,8 @@ pub struct SilhouetteConfig {
     pub carve_seen_rays: bool,
     /// A visual hull surface voxel farther than this from every surface
     /// voxel of a photometric model joins that model's surface (among its
-    /// unseen voxels, a guess as the closure is), and the hull's body its
+    /// unseen voxels, a guess as the closure is, unless the silhouettes
+    /// bound it: `hull_seen_bound_m`), and the hull's body its
     /// solid ([`crate::model::VoxelModel::fuse_hull`]):
     /// texture-rich surface from the patches, texture-less surface from
     /// the silhouettes, m. Default 0.002 (two thirds of a 3 mm cell: a
@@ -138,6 +139,13 @@ pub struct SilhouetteConfig {
     /// hull whose points lay 47 mm (median) off the tool, which fused made
     /// its solid 276 cm3 against the true 146.
     pub hull_fuse_min_share: f64,
+    /// A fused hull surface voxel whose point the silhouettes bound within
+    /// this of the object's surface ([`crate::perception::occupancy::Occupancy::silhouette_bounds`])
+    /// joins the photometric model's seen surface, not its guesses: the
+    /// planner's contacts may hold on it, as on the patches' surface, m.
+    /// Default 0.0045 (one and a half 3 mm cells). 0 turns it off (every
+    /// fused voxel is a guess).
+    pub hull_seen_bound_m: f64,
     /// A colour bin (with its 26 neighbours) is the object's, not the
     /// background's, when its share of the pixels whose rays meet the
     /// support within half the exclusion radius of the target is at least this
@@ -175,6 +183,7 @@ impl Default for SilhouetteConfig {
             carve_seen_rays: true,
             hull_fuse_m: 0.002,
             hull_fuse_min_share: 0.4,
+            hull_seen_bound_m: 0.0045,
             object_contrast: 10.0,
         }
     }
@@ -223,6 +232,7 @@ impl SilhouetteConfig {
         for (field, v) in [
             ("hull_confirm_m", self.hull_confirm_m),
             ("hull_fuse_m", self.hull_fuse_m),
+            ("hull_seen_bound_m", self.hull_seen_bound_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, format!("{v} must be a length of at least 0"));
