@@ -380,6 +380,8 @@ impl ReconRun {
             level_c: d.map(|d| d.model.level_c.len()),
             accuracy_mm: ef(&|e| e.accuracy_mm),
             accuracy_p90_mm: ef(&|e| e.accuracy_p90_mm),
+            pinned_accuracy_mm: ef(&|e| e.pinned_accuracy_mm),
+            pinned_accuracy_p90_mm: ef(&|e| e.pinned_accuracy_p90_mm),
             completeness_pct: ef(&|e| e.completeness_pct),
             completeness_oriented_pct: ef(&|e| e.completeness_oriented_pct),
             completeness_voted_pct: ef(&|e| e.completeness_voted_pct),

@@ -319,12 +319,23 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
         "{name}: {s}"
     );
     // The thinned surface lies in the voted shell, but the closure the
-    // visual hull confirms counts as seen surface too, beyond the shell.
-    if d.report.hull_confirmed_voxels == 0 {
+    // visual hull confirms and the hull surface the silhouettes pin count
+    // as seen surface too, beyond the shell.
+    if d.report.hull_confirmed_voxels == 0 && d.report.hull_seen_voxels == 0 {
         assert!(
             e.completeness_voted_pct + 1.0 >= e.completeness_pct,
             "{name}: {s}"
         );
+    }
+    // The hull voxels the silhouettes pinned lie within the bound on
+    // rendered masks and estimated poses, and meet the patches' accuracy
+    // target (measured on the unknown-objects suite: 0.64 mm mean, median
+    // of the trials; p90 1.83 mm).
+    if d.report.hull_seen_voxels > 0 {
+        let bound_mm =
+            1e3 * graspbed::perception::silhouette::SilhouetteConfig::default().hull_seen_bound_m;
+        assert!(e.pinned_accuracy_p90_mm < bound_mm, "{name}: {s}");
+        assert!(e.pinned_accuracy_mm < 2.0, "{name}: {s}");
     }
     // Phantoms (surface voxels more than 5 mm off the true surface):
     // measured 0.1 % (bottle) .. 2.0 % (cup).

@@ -34,6 +34,14 @@ pub struct DenseEval {
     pub accuracy_mm: f64,
     /// 90th percentile of that distance, mm.
     pub accuracy_p90_mm: f64,
+    /// Mean distance to the true surface of the seen surface voxels that
+    /// the visual hull gave, where the silhouettes pinned it
+    /// ([`crate::perception::silhouette::SilhouetteConfig::hull_seen_bound_m`];
+    /// in `accuracy_mm` too), mm: how well the bound holds on rendered
+    /// masks and estimated poses. NaN when there are none.
+    pub pinned_accuracy_mm: f64,
+    /// 90th percentile of that distance, mm.
+    pub pinned_accuracy_p90_mm: f64,
     /// Median distance of the raw oriented points, mm.
     pub oriented_median_mm: f64,
     /// 90th percentile of the oriented points' distance, mm.
@@ -137,6 +145,14 @@ pub fn evaluate_dense_samples(
         .map(|(v, c)| v.normal.dot(&c.1).clamp(-1.0, 1.0).acos().to_degrees())
         .collect();
     let accuracy_mm = d.iter().sum::<f64>() / d.len().max(1) as f64 * 1e3;
+    // The fusion puts the pinned hull voxels last among the seen ones.
+    let pinned = dm.report.hull_seen_voxels.min(d.len());
+    let mut dp = d[d.len() - pinned..].to_vec();
+    let pinned_accuracy_mm = if pinned == 0 {
+        f64::NAN
+    } else {
+        dp.iter().sum::<f64>() / pinned as f64 * 1e3
+    };
     let phantom_surface = d.iter().filter(|x| **x > PHANTOM_M).count();
     // Every oriented and every voted point.
     let oriented: Vec<Point3> = dm
@@ -219,6 +235,12 @@ pub fn evaluate_dense_samples(
     let eval = DenseEval {
         accuracy_mm,
         accuracy_p90_mm: quantile(&mut d, 0.9) * 1e3,
+        pinned_accuracy_mm,
+        pinned_accuracy_p90_mm: if pinned == 0 {
+            f64::NAN
+        } else {
+            quantile(&mut dp, 0.9) * 1e3
+        },
         oriented_median_mm: quantile(&mut od, 0.5) * 1e3,
         oriented_p90_mm: quantile(&mut od, 0.9) * 1e3,
         phantom_oriented_pct: pct(phantom_oriented, od.len()),

@@ -181,6 +181,11 @@ pub struct DenseSummary {
     pub accuracy_mm: Option<f64>,
     /// Its 90th percentile, mm.
     pub accuracy_p90_mm: Option<f64>,
+    /// Mean distance of the seen surface voxels the silhouettes pinned
+    /// to the true surface, mm (null when none).
+    pub pinned_accuracy_mm: Option<f64>,
+    /// 90th percentile of that distance, mm.
+    pub pinned_accuracy_p90_mm: Option<f64>,
     /// Seen true surface within reach of the model, %.
     pub completeness_pct: Option<f64>,
     /// The same for the oriented points, %.

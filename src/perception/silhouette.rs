@@ -143,8 +143,13 @@ pub struct SilhouetteConfig {
     /// this of the object's surface ([`crate::perception::occupancy::Occupancy::silhouette_bounds`])
     /// joins the photometric model's seen surface, not its guesses: the
     /// planner's contacts may hold on it, as on the patches' surface, m.
-    /// Default 0.0045 (one and a half 3 mm cells). 0 turns it off (every
-    /// fused voxel is a guess).
+    /// Default 0.009 (three 3 mm cells). The bound is a worst case:
+    /// measured on the unknown-objects suite, the voxels it pins lie 0.64
+    /// mm (median of the trials' means; at most 1.14 mm) from the true
+    /// surface, closer than the patches' own (1.40 mm median); at 4.5 mm
+    /// it pinned 5,016 voxels instead of 13,187 and the seen surface's
+    /// completeness was 84.0 % (mean) instead of 84.9 %, with the same
+    /// trials lifted. 0 turns it off (every fused voxel is a guess).
     pub hull_seen_bound_m: f64,
     /// A colour bin (with its 26 neighbours) is the object's, not the
     /// background's, when its share of the pixels whose rays meet the
@@ -183,7 +188,7 @@ impl Default for SilhouetteConfig {
             carve_seen_rays: true,
             hull_fuse_m: 0.002,
             hull_fuse_min_share: 0.4,
-            hull_seen_bound_m: 0.0045,
+            hull_seen_bound_m: 0.009,
             object_contrast: 10.0,
         }
     }
