@@ -558,7 +558,6 @@ fn next_best_stations(
     // `nbv_voxel_m`, every `nbv_carve_every`-th frame.
     let choosing = SilhouetteConfig {
         carve_every: cfg.nbv_carve_every,
-        hull_seen_bound_m: 0.0,
         ..opts.silhouette
     };
     while 1 + stations.len() < cfg.stations && !cands.is_empty() {

@@ -71,6 +71,18 @@ pub struct MaskView<'a> {
     pub cam_from_world: Iso3,
 }
 
+impl MaskView<'_> {
+    /// Whether the view shows the object at world point `p` (m): None
+    /// behind the camera (within 1 mm of its plane) or outside the image.
+    pub fn at(&self, k: &Intrinsics, p: &Point3) -> Option<bool> {
+        let q = self.cam_from_world * p;
+        if q.z <= 1e-3 {
+            return None;
+        }
+        k.project(&q).and_then(|uv| self.mask.at(uv))
+    }
+}
+
 /// The carved grid.
 #[derive(Clone, Debug)]
 pub struct Occupancy {
@@ -124,11 +136,7 @@ impl Occupancy {
                         let py = origin.y + (y as f64 + 0.5) * voxel_m;
                         for x in 0..n_xy {
                             let p = Point3::new(origin.x + (x as f64 + 0.5) * voxel_m, py, pz);
-                            let q = v.cam_from_world * p;
-                            if q.z <= 1e-3 {
-                                continue;
-                            }
-                            let Some(obj) = k.project(&q).and_then(|uv| v.mask.at(uv)) else {
+                            let Some(obj) = v.at(k, &p) else {
                                 continue;
                             };
                             let i = y * n_xy + x;
@@ -387,8 +395,7 @@ impl Occupancy {
         let carved = |p: &Point3| {
             let mut bg = 0u16;
             for v in views {
-                let q = v.cam_from_world * p;
-                if q.z > 1e-3 && k.project(&q).and_then(|uv| v.mask.at(uv)) == Some(false) {
+                if v.at(k, p) == Some(false) {
                     bg += 1;
                     if bg >= self.min_background_views {
                         return true;
@@ -467,10 +474,7 @@ impl Occupancy {
     ) -> Vec<f64> {
         let h = self.voxel_m;
         let need = self.min_background_views;
-        let in_mask = |v: &MaskView, p: &Point3| {
-            let q = v.cam_from_world * p;
-            q.z > 1e-3 && k.project(&q).and_then(|uv| v.mask.at(uv)) == Some(true)
-        };
+        let in_mask = |v: &MaskView, p: &Point3| v.at(k, p) == Some(true);
         // Inside the hull by every view but `skip`.
         let inside = |p: &Point3, skip: usize| {
             if p.z < self.origin.z {
@@ -481,8 +485,7 @@ impl Occupancy {
                 if j == skip {
                     continue;
                 }
-                let q = v.cam_from_world * p;
-                if q.z > 1e-3 && k.project(&q).and_then(|uv| v.mask.at(uv)) == Some(false) {
+                if v.at(k, p) == Some(false) {
                     bg += 1;
                     if bg >= need {
                         return false;
