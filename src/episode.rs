@@ -756,20 +756,62 @@ pub fn planner_config(cfg: &PlannerConfig, task: &Task) -> PlannerConfig {
     }
 }
 
+/// A planned candidate waiting in the execution queue.
+#[derive(Clone, Copy, Debug)]
+pub struct Queued {
+    /// The grasp (fingers swapped where the plan says so).
+    pub grasp: Grasp,
+    /// The base pose it needs, `[x, y, yaw]` (m, rad; None: from where
+    /// the base stands).
+    pub base: Option<[f64; 3]>,
+    /// Its planner score F (None: not evaluated, the bound pruned it, or
+    /// no planner made it).
+    pub f: Option<f64>,
+    /// w1 F1 + w2 F2 + w4 F4, F's lower bound (F3 >= 0), which is F for
+    /// a grasp the arm reaches from where the base stands (F3 = 0); None
+    /// when no planner made it.
+    pub f_lower: Option<f64>,
+    /// Its index in its plan's ranked list (0: the best).
+    pub rank: usize,
+}
+
 /// The planned candidates in rank order (fingers swapped where the plan
 /// says so), with the base pose each needs (None: from where it stands).
-pub fn grasp_queue(p: &Plan) -> Vec<(Grasp, Option<[f64; 3]>)> {
+pub fn grasp_queue(p: &Plan) -> Vec<Queued> {
     p.ranked
         .iter()
-        .map(|c| {
-            let g = if c.flipped {
+        .enumerate()
+        .map(|(rank, c)| Queued {
+            grasp: if c.flipped {
                 c.grasp.flipped()
             } else {
                 c.grasp
-            };
-            (g, c.base)
+            },
+            base: c.base,
+            f: c.f,
+            f_lower: Some(c.f_lower),
+            rank,
         })
         .collect()
+}
+
+/// Reorders the queue to start at quantile `q` (0 = the best, 1 = the
+/// last) of its feasible candidates: the candidate at `round(q (n - 1))`
+/// of the `n` heads it, the worse ones follow as fallbacks, then the
+/// better ones, nearest rank first (so that the last one, often out of
+/// the arm's reach, falls back on its neighbours). The plan ranks those
+/// whose reachability it evaluated by F, then the ones its bound pruned
+/// by F's lower bound. An evaluation device: executing grasps of every
+/// rank measures how well F predicts the lift. Returns the head's index.
+pub fn start_at_quantile(queue: &mut Vec<Queued>, q: f64) -> usize {
+    let n = queue.len();
+    if n == 0 {
+        return 0;
+    }
+    let k = ((n - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
+    let better: Vec<Queued> = queue.drain(..k).rev().collect();
+    queue.extend(better);
+    k
 }
 
 /// A hook that changes a planned grasp before execution (tests use it to
@@ -787,6 +829,13 @@ pub struct Execution {
     pub fallbacks: usize,
     /// How far the base drove, m.
     pub base_moved_m: f64,
+    /// The executed candidate's index in its plan's ranked list (the
+    /// re-plan's after a base move), if one was executed.
+    pub executed_rank: Option<usize>,
+    /// The executed candidate's F, if a planner made it: its plan's, or
+    /// for one the bound pruned, its lower bound (it was executed from
+    /// where the base stood, so F3 = 0 and F is that bound).
+    pub executed_f: Option<f64>,
     /// Why nothing was executed (`reach: ...`), if so.
     pub failure: Option<String>,
     /// Planning time of a re-plan after a base move, ms.
@@ -799,21 +848,27 @@ pub struct Execution {
 /// the base elsewhere, drives there on the known map and plans again on
 /// `model` from where the base stopped (its odometry); then tries the
 /// candidates in order (at most `max_attempts`) until one reaches the lift.
-/// Errors are the body's (a physics blow-up).
+/// With `from_quantile`, the queue (the re-plan's too) starts at that
+/// quantile of its evaluated candidates ([`start_at_quantile`]). Errors
+/// are the body's (a physics blow-up).
 #[allow(clippy::too_many_arguments)]
 pub fn execute_queue(
     robot: &mut dyn Robot,
     task: &Task,
     model: Option<&VoxelModel>,
-    mut queue: Vec<(Grasp, Option<[f64; 3]>)>,
+    mut queue: Vec<Queued>,
     planner: &PlannerConfig,
     search: Search,
     max_attempts: usize,
     edit: Option<&GraspEdit>,
+    from_quantile: Option<f64>,
 ) -> Result<Execution, BodyError> {
     let mut ex = Execution::default();
     let clear = model.and_then(KeepClear::of_model);
-    if let Some(Some(b)) = queue.first().map(|q| q.1) {
+    if let Some(q) = from_quantile {
+        start_at_quantile(&mut queue, q);
+    }
+    if let Some(Some(b)) = queue.first().map(|q| q.base) {
         let map = task.base_map();
         let start = robot.current_pose();
         let goal = Pose2 {
@@ -836,10 +891,13 @@ pub fn execute_queue(
                 let p = plan(model, &ctx, &planner_config(planner, task), search);
                 ex.replan_ms = p.planning_ms;
                 ex.replan_ik_checks = p.ik_checks;
-                let replanned: Vec<_> = grasp_queue(&p)
+                let mut replanned: Vec<_> = grasp_queue(&p)
                     .into_iter()
-                    .map(|(g, _)| (g, None))
+                    .map(|c| Queued { base: None, ..c })
                     .collect();
+                if let Some(q) = from_quantile {
+                    start_at_quantile(&mut replanned, q);
+                }
                 queue = if replanned.is_empty() {
                     // The base stops within the drive's tolerance of the
                     // placement, and the re-plan's IK can then miss
@@ -848,8 +906,8 @@ pub fn execute_queue(
                     ex.fallbacks += 1;
                     queue
                         .into_iter()
-                        .filter(|q| q.1 == Some(b))
-                        .map(|(g, _)| (g, None))
+                        .filter(|q| q.base == Some(b))
+                        .map(|c| Queued { base: None, ..c })
                         .collect()
                 } else {
                     replanned
@@ -863,15 +921,15 @@ pub fn execute_queue(
                 // The base cannot get there: fall back on the grasps
                 // reachable from where it stands.
                 ex.failure = Some(format!("reach: drive: {reason}"));
-                queue.retain(|q| q.1.is_none());
+                queue.retain(|q| q.base.is_none());
                 ex.fallbacks += 1;
             }
         }
     }
-    for (grasp, _) in queue.into_iter().take(max_attempts.max(1)) {
+    for c in queue.into_iter().take(max_attempts.max(1)) {
         let grasp = match edit {
-            Some(f) => f(&grasp),
-            None => grasp,
+            Some(f) => f(&c.grasp),
+            None => c.grasp,
         };
         let report = execute_grasp(robot, &grasp, &task.trial, clear.as_ref())?;
         let reach = report.reach_failure.clone();
@@ -882,6 +940,8 @@ pub fn execute_queue(
             continue;
         }
         ex.executed = Some(grasp);
+        ex.executed_rank = Some(c.rank);
+        ex.executed_f = c.f.or(c.f_lower.filter(|_| c.base.is_none()));
         ex.failure = None;
         break;
     }
@@ -900,4 +960,40 @@ pub fn plan_grasp(
     let map = task.base_map();
     let ctx = robot_context(robot, task, Some(&map));
     plan(model, &ctx, &planner_config(planner, task), search)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn queue(n: usize) -> Vec<Queued> {
+        (0..n)
+            .map(|rank| Queued {
+                grasp: Grasp {
+                    world_from_tcp: crate::math::Iso3::identity(),
+                    width_m: 0.01 * rank as f64,
+                },
+                base: None,
+                f: (rank < 2).then_some(2.0 + rank as f64),
+                f_lower: Some(2.0 + rank as f64),
+                rank,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_quantile_heads_the_queue_with_its_rank_and_falls_back_on_the_nearest_ranks() {
+        let ranks = |q: f64| {
+            let mut v = queue(5);
+            let k = start_at_quantile(&mut v, q);
+            (k, v.iter().map(|c| c.rank).collect::<Vec<_>>())
+        };
+        assert_eq!(ranks(0.0), (0, vec![0, 1, 2, 3, 4]));
+        // Pruned candidates (no F) count: the median of five is rank 2.
+        assert_eq!(ranks(0.5), (2, vec![2, 3, 4, 1, 0]));
+        assert_eq!(ranks(0.6), (2, vec![2, 3, 4, 1, 0]));
+        assert_eq!(ranks(1.0), (4, vec![4, 3, 2, 1, 0]));
+        let mut empty = Vec::new();
+        assert_eq!(start_at_quantile(&mut empty, 0.5), 0);
+    }
 }

@@ -115,6 +115,7 @@ pub fn markdown(s: &Summary) -> String {
         ("grade", &s.by_grade),
         ("texture", &s.by_texture),
         ("physics", &s.by_physics),
+        ("candidate", &s.by_candidate),
     ] {
         if rows.is_empty() {
             continue;
@@ -154,7 +155,7 @@ pub fn markdown(s: &Summary) -> String {
     }
     let _ = writeln!(
         m,
-        "\n| model | failures per stage | ROC-AUC of F |\n|---|---|---|"
+        "\n| model | failures per stage | ROC-AUC of F (grasps ranked, failed) |\n|---|---|---|"
     );
     for k in &models {
         let stages = s
@@ -173,7 +174,8 @@ pub fn markdown(s: &Summary) -> String {
             .copied()
             .flatten()
             .map_or("-".to_string(), |a| format!("{a:.2}"));
-        let _ = writeln!(m, "| {k} | {stages} | {auc} |");
+        let (n, failed) = s.f_auc_counts.get(*k).copied().unwrap_or_default();
+        let _ = writeln!(m, "| {k} | {stages} | {auc} ({n}, {failed}) |");
     }
     let _ = writeln!(m, "\n| failure reason | trials |\n|---|---|");
     for (r, n) in &s.failure_reasons {
@@ -477,6 +479,9 @@ pub struct Summary {
     /// Success per physics setting (`dt/4, 2x iterations`, ...) and model,
     /// when the suite sweeps them.
     pub by_physics: BTreeMap<String, BTreeMap<String, Rate>>,
+    /// Success per executed candidate's quantile of the ranked feasible
+    /// ones (`F rank quantile 0.50`) and model, when the suite sweeps it.
+    pub by_candidate: BTreeMap<String, BTreeMap<String, Rate>>,
     /// Per physics setting other than the scene's own, and model: trials
     /// whose outcome (success or not) agrees with the same trial at the
     /// scene's settings, and trials compared.
@@ -495,9 +500,13 @@ pub struct Summary {
     /// Each reason key with its numbers as the range they took
     /// ("slipped 11-23 mm in the hand"), for display.
     pub failure_reason_text: BTreeMap<String, String>,
-    /// ROC-AUC of the best candidate's F for success, per model source
-    /// (0.5: F says nothing; 1: lower F always succeeded).
+    /// ROC-AUC of the executed candidate's F for success, per model
+    /// source (0.5: F says nothing; 1: lower F always succeeded; None:
+    /// no failure or no success to rank).
     pub f_auc: BTreeMap<String, Option<f64>>,
+    /// Per model source: the executed grasps with an F that the AUC
+    /// ranks, and how many of them failed.
+    pub f_auc_counts: BTreeMap<String, (usize, usize)>,
     /// Stage timings (median, p90): trial wall s, planning ms, observe s,
     /// reconstruction ms, dense ms.
     pub timings: BTreeMap<String, Spread>,
@@ -585,6 +594,12 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
                 "texture",
                 textured.map(|t| if t { "textured" } else { "texture-less" }.to_string()),
             ),
+            (
+                "candidate",
+                r.params
+                    .candidate_quantile
+                    .map(|q| format!("F rank quantile {q:.2}")),
+            ),
         ];
         for (kind, key) in class_keys {
             if let Some(key) = key {
@@ -629,7 +644,14 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
                 r.outcome["failure_stage"].as_str(),
                 Some("reach") | Some("error")
             );
-        if let (true, Some(f)) = (executed, num(&r.outcome, &["plan", "best", "f"])) {
+        // The executed candidate's F (records from before it was kept:
+        // the best's, which fallbacks could differ from).
+        let f = if r.outcome["plan"]["executed_rank"].is_u64() {
+            num(&r.outcome, &["plan", "executed_f"])
+        } else {
+            num(&r.outcome, &["plan", "best", "f"])
+        };
+        if let (true, Some(f)) = (executed, f) {
             scores.entry(m.clone()).or_default().push((f, success));
         }
         trial_times(r, &mut times);
@@ -680,6 +702,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
             "family" => &mut s.by_family,
             "grade" => &mut s.by_grade,
             "physics" => &mut s.by_physics,
+            "candidate" => &mut s.by_candidate,
             _ => &mut s.by_texture,
         };
         table.entry(key).or_default().insert(m, wilson(k, n));
@@ -715,6 +738,8 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     }
     for (m, v) in &scores {
         s.f_auc.insert(m.clone(), auc_lower_is_better(v));
+        let failed = v.iter().filter(|x| !x.1).count();
+        s.f_auc_counts.insert(m.clone(), (v.len(), failed));
     }
     for (k, v) in times {
         s.timings.insert(k.to_string(), spread(v));
@@ -1241,6 +1266,11 @@ fn classes_html(s: &Summary) -> Markup {
                 }
             }
         }
+        @if !s.by_candidate.is_empty() {
+            h2 { "Success by the executed candidate's rank (95 % Wilson interval)" }
+            p { "Quantile of the plan's ranked feasible candidates that was executed: 0 is the best F, 1 the worst." }
+            (class_table("candidate", &s.by_candidate, &models))
+        }
     }
 }
 
@@ -1278,16 +1308,19 @@ fn failures_html(s: &Summary) -> Markup {
             }
         }
         h2 { "Planner score against outcome" }
-        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information)." }
+        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information). A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best." }
         table {
-            tr { th { "model" } th { "AUC" } }
+            tr { th { "model" } th { "AUC" } th { "grasps ranked" } th { "failed" } }
             @for (m, a) in &s.f_auc {
+                @let (n, failed) = s.f_auc_counts.get(m).copied().unwrap_or_default();
                 tr {
                     td { (m) }
                     td {
                         (a.map(|a| format!("{a:.2}"))
                             .unwrap_or_else(|| "- (needs successes and failures)".into()))
                     }
+                    td { (n) }
+                    td { (failed) }
                 }
             }
         }
@@ -1510,6 +1543,62 @@ mod tests {
         let s = [(1.0, true), (1.0, false)];
         assert_eq!(auc_lower_is_better(&s), Some(0.5));
         assert_eq!(auc_lower_is_better(&[(1.0, true)]), None);
+    }
+
+    /// A suite record of an oracle trial on `scene` at `quantile`, its
+    /// plan's best F 2 and the executed candidate's F `f`.
+    fn ranked_record(scene: &str, quantile: f64, f: f64, success: bool) -> TrialRecord {
+        let params = crate::suite::TrialParams {
+            scene: scene.into(),
+            seed: 1,
+            model: crate::trial::ModelSource::Oracle,
+            planner: crate::planning::grasp_plan::Search::Hierarchical,
+            textured: None,
+            friction: None,
+            mass_kg: None,
+            jitter: [0.0; 3],
+            dt_divisor: None,
+            solver_iterations_factor: None,
+            candidate_quantile: Some(quantile),
+        };
+        TrialRecord {
+            suite: "t".into(),
+            suite_hash: "0".into(),
+            trial: params.id(),
+            index: 0,
+            params,
+            outcome: serde_json::json!({
+                "success": success,
+                "failure_stage": if success { Value::Null } else { "execute".into() },
+                "failure": if success { Value::Null } else { "hand inside the object: 4 mm deep".into() },
+                "grasp": {"width_m": 0.05},
+                "plan": {"best": {"f": 2.0}, "executed_rank": 3, "executed_f": f},
+            }),
+            artifacts: None,
+        }
+    }
+
+    #[test]
+    fn grasps_of_every_rank_are_scored_by_their_own_f_and_tabled_by_quantile() {
+        // Every plan's best F is 2: only the executed candidates' F ranks
+        // the failures (the worse-ranked, higher-F ones) below the rest.
+        let records = [
+            ranked_record("a.toml", 0.0, 2.0, true),
+            ranked_record("b.toml", 0.0, 2.5, true),
+            ranked_record("a.toml", 1.0, 9.0, false),
+            ranked_record("b.toml", 1.0, 7.0, false),
+            ranked_record("c.toml", 1.0, 3.0, true),
+        ];
+        let s = summarise(&records);
+        assert_eq!(s.f_auc["oracle"], Some(1.0));
+        assert_eq!(s.f_auc_counts["oracle"], (5, 2));
+        let best = &s.by_candidate["F rank quantile 0.00"]["oracle"];
+        let last = &s.by_candidate["F rank quantile 1.00"]["oracle"];
+        assert_eq!((best.successes, best.n), (2, 2));
+        assert_eq!((last.successes, last.n), (1, 3));
+        let m = markdown(&s);
+        assert!(m.contains("| F rank quantile 1.00 | 1/3 = 33 %"), "{m}");
+        assert!(m.contains("| 1.00 (5, 2) |"), "{m}");
     }
 
     #[test]

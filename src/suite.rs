@@ -73,6 +73,13 @@ pub struct SuiteSpec {
     /// trial with twice the scene's `solver_iterations`.
     #[serde(default)]
     pub solver_iterations_factor: Vec<u32>,
+    /// Quantiles of the ranked feasible candidates to execute instead of
+    /// the planner's best (0 = the best, 1 = the worst feasible one; empty:
+    /// the best). Executing grasps of every rank is how the suite's
+    /// ROC-AUC of F measures whether F predicts the lift: the best
+    /// grasps alone nearly all succeed.
+    #[serde(default)]
+    pub candidate_quantiles: Vec<f64>,
 }
 
 fn default_models() -> Vec<ModelSource> {
@@ -108,6 +115,10 @@ pub struct TrialParams {
     /// Solver-iteration factor, when the suite sweeps it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub solver_iterations_factor: Option<u32>,
+    /// The quantile of the ranked feasible candidates executed, when the
+    /// suite sweeps it (None: the best).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub candidate_quantile: Option<f64>,
 }
 
 impl TrialParams {
@@ -134,6 +145,9 @@ impl TrialParams {
         }
         if let Some(f) = self.solver_iterations_factor {
             s += &format!("|solver_iterations_factor={f}");
+        }
+        if let Some(q) = self.candidate_quantile {
+            s += &format!("|candidate_quantile={q}");
         }
         s
     }
@@ -320,6 +334,14 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
             return Err(bad(&format!("{field}[{i}]"), format!("{x} is not in 1-16")));
         }
     }
+    for (i, q) in spec.candidate_quantiles.iter().enumerate() {
+        if !(q.is_finite() && (0.0..=1.0).contains(q)) {
+            return Err(bad(
+                &format!("candidate_quantiles[{i}]"),
+                format!("{q} is not a quantile in 0-1"),
+            ));
+        }
+    }
     let j = spec.pose_jitter;
     if !(j.xy_m.is_finite() && j.xy_m >= 0.0 && j.xy_m <= 0.1) {
         return Err(bad(
@@ -354,14 +376,15 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
         }
     }
     let textured = each_or_scene(&spec.textured);
-    let physics: Vec<(Option<u32>, Option<u32>)> = each_or_scene(&spec.dt_divisor)
-        .into_iter()
-        .flat_map(|d| {
-            each_or_scene(&spec.solver_iterations_factor)
-                .into_iter()
-                .map(move |f| (d, f))
-        })
-        .collect();
+    // Physics settings, then the executed candidate's quantile.
+    let mut variants: Vec<(Option<u32>, Option<u32>, Option<f64>)> = Vec::new();
+    for d in each_or_scene(&spec.dt_divisor) {
+        for f in each_or_scene(&spec.solver_iterations_factor) {
+            for q in each_or_scene(&spec.candidate_quantiles) {
+                variants.push((d, f, q));
+            }
+        }
+    }
     let mut trials = Vec::new();
     for scene in &scenes {
         for &seed in &spec.seeds {
@@ -381,7 +404,9 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
                                     }
                                 };
                                 let jitter = [draw(j.xy_m), draw(j.xy_m), draw(j.yaw_deg)];
-                                for &(dt_divisor, solver_iterations_factor) in &physics {
+                                for &(dt_divisor, solver_iterations_factor, candidate_quantile) in
+                                    &variants
+                                {
                                     trials.push(TrialParams {
                                         scene: scene.clone(),
                                         seed,
@@ -393,6 +418,7 @@ pub fn load(path: &Path) -> Result<Suite, SuiteError> {
                                         jitter,
                                         dt_divisor,
                                         solver_iterations_factor,
+                                        candidate_quantile,
                                     });
                                 }
                             }
@@ -483,6 +509,7 @@ pub fn run_one(p: &TrialParams, artifacts: Option<PathBuf>) -> Outcome {
                 seed: Some(p.seed),
                 planner: p.planner,
                 artifacts,
+                candidate_quantile: p.candidate_quantile,
                 ..Default::default()
             },
         ),
@@ -794,6 +821,45 @@ mod tests {
         .unwrap();
         let e = load(&suite).unwrap_err().to_string();
         assert!(e.contains("dt_divisor[0]"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn candidate_quantiles_multiply_the_trials_and_out_of_range_ones_are_named() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dir = std::env::temp_dir().join(format!("graspbed-ranks-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let suite = dir.join("s.toml");
+        let write = |q: &str| {
+            std::fs::write(
+                &suite,
+                format!(
+                    "name = \"r\"\nscenes = [{:?}]\nseeds = [1, 2]\nmodels = [\"oracle\"]\ncandidate_quantiles = {q}\n",
+                    root.join("scenes/paper/box.toml").display().to_string()
+                ),
+            )
+            .unwrap()
+        };
+        write("[0.0, 0.5, 1.0]");
+        let s = load(&suite).unwrap();
+        assert_eq!(s.trials.len(), 6);
+        let ids: BTreeSet<String> = s.trials.iter().map(TrialParams::id).collect();
+        assert_eq!(ids.len(), 6);
+        assert!(ids.iter().any(|i| i.ends_with("|candidate_quantile=0.5")));
+        let qs: BTreeSet<String> = s
+            .trials
+            .iter()
+            .map(|t| format!("{:?}", t.candidate_quantile))
+            .collect();
+        assert_eq!(qs.len(), 3);
+        for (bad, field) in [
+            ("[0.5, 1.5]", "candidate_quantiles[1]"),
+            ("[nan]", "candidate_quantiles[0]"),
+        ] {
+            write(bad);
+            let e = load(&suite).unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("quantile"), "{e}");
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 

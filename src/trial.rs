@@ -74,6 +74,11 @@ pub struct TrialOptions<'a> {
     /// Default 20 (a one-sided reconstructed model often ranks grasps the
     /// arm cannot take first).
     pub max_attempts: usize,
+    /// Execute, instead of the planner's best, the candidate at this
+    /// quantile of the ranked feasible ones (0 = the best, 1 = the last;
+    /// [`crate::episode::start_at_quantile`]): an evaluation of F's
+    /// prediction of the lift over grasps of every rank. None: the best.
+    pub candidate_quantile: Option<f64>,
 }
 
 impl Default for TrialOptions<'_> {
@@ -89,6 +94,7 @@ impl Default for TrialOptions<'_> {
             artifacts: None,
             record: None,
             max_attempts: 20,
+            candidate_quantile: None,
         }
     }
 }
@@ -255,6 +261,8 @@ pub fn plan_summary(
         base_moved_m: 0.0,
         normal_tolerance_deg: p.normal_tolerance_deg,
         f_values: p.ranked.iter().filter_map(|c| c.f).take(500).collect(),
+        executed_rank: None,
+        executed_f: None,
     }
 }
 
@@ -282,7 +290,7 @@ fn episode_in(
     }
     let target = &scene.objects[0];
     // Candidate grasps (with the base pose each needs), best first.
-    let mut queue: Vec<(Grasp, Option<[f64; 3]>)> = Vec::new();
+    let mut queue: Vec<crate::episode::Queued> = Vec::new();
     let mut summary_plan: Option<crate::eval::outcome::PlanSummary> = None;
     // The voxel model (world frame) is built once; a re-plan after a base
     // move reuses it.
@@ -295,7 +303,13 @@ fn episode_in(
                 &robot.sim().truth_object_pose(0),
                 &scene.robot.model.gripper,
             ) {
-                Ok(g) => queue.push((g, None)),
+                Ok(g) => queue.push(crate::episode::Queued {
+                    grasp: g,
+                    base: None,
+                    f: None,
+                    f_lower: None,
+                    rank: 0,
+                }),
                 Err(reason) => {
                     out.failure = Some(format!("plan: {reason}"));
                     return Ok(());
@@ -323,7 +337,7 @@ fn episode_in(
             // (fallbacks when execution finds the best unreachable).
             queue = crate::episode::grasp_queue(&p);
             if let Some(dir) = &opts.artifacts {
-                let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.0).collect();
+                let top: Vec<Grasp> = queue.iter().take(3).map(|q| q.grasp).collect();
                 let r = camera_in(scene, robot)
                     .map_err(ArtifactError::from)
                     .and_then(|c| {
@@ -363,6 +377,7 @@ fn episode_in(
         opts.planner,
         opts.max_attempts,
         opts.grasp_edit,
+        opts.candidate_quantile,
     )?;
     if let Some((g, r)) = &ex.last {
         out.grasp = Some(summary(g, r));
@@ -372,6 +387,8 @@ fn episode_in(
         p.base_moved_m = ex.base_moved_m;
         p.planning_ms += ex.replan_ms;
         p.ik_checks += ex.replan_ik_checks;
+        p.executed_rank = ex.executed_rank;
+        p.executed_f = ex.executed_f;
     }
     out.plan = summary_plan;
     let Some(executed) = ex.executed else {

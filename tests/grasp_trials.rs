@@ -297,3 +297,48 @@ fn a_hand_driven_down_into_a_box_top_stalls_and_fails_as_a_collision_and_a_clean
     assert!(link.starts_with("finger"), "{link}: {f}");
     assert_eq!(o.failure_stage.as_deref(), Some("execute"));
 }
+
+#[test]
+fn a_candidate_quantile_executes_a_worse_ranked_grasp_scored_by_its_own_f() {
+    // The evaluation of F over grasps of every rank: the quantile picks
+    // which of the plan's feasible candidates is executed.
+    for name in ["box", "bottle"] {
+        let at = |q: Option<f64>| {
+            let o = run(
+                &common::paper_scene(name),
+                &TrialOptions {
+                    candidate_quantile: q,
+                    ..Default::default()
+                },
+            );
+            assert!(o.error.is_none(), "{name}: {:?}", o.error);
+            o.plan.expect("planned")
+        };
+        let best = at(None);
+        let best_f = best.best.as_ref().expect("a best grasp").f;
+        assert_eq!(best.executed_rank, Some(0), "{name}");
+        assert_eq!(best.executed_f, Some(best_f), "{name}");
+        let zero = at(Some(0.0));
+        assert_eq!(
+            (zero.executed_rank, zero.executed_f),
+            (best.executed_rank, best.executed_f)
+        );
+        assert!(best.feasible >= 10, "{name}: {} feasible", best.feasible);
+        for q in [0.5, 1.0] {
+            let p = at(Some(q));
+            let Some(rank) = p.executed_rank else {
+                // The last candidates were never checked for reach (the
+                // bound pruned them): the bottle's last 20 are all out of
+                // the arm's reach, and that trial fails at the reach.
+                assert_eq!(q, 1.0, "{name}: the median candidate executed");
+                assert_eq!(p.fallbacks, 20, "{name}: 20 tries");
+                continue;
+            };
+            // The head of the queue, or a neighbour when the arm could
+            // not take it: far from the best either way.
+            assert!(rank >= best.feasible / 4, "{name} q {q}: rank {rank}");
+            let f = p.executed_f.expect("an F");
+            assert!(f >= best_f, "{name} q {q}: F {f} < best {best_f}");
+        }
+    }
+}

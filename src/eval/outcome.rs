@@ -141,6 +141,12 @@ pub struct PlanSummary {
     /// F of the evaluated feasible candidates, best first (at most 500):
     /// the distribution of the paper's Fig. 11, right.
     pub f_values: Vec<f64>,
+    /// The executed candidate's index in its plan's ranked list (0: the
+    /// best; the re-plan's list after a base move), if one was executed.
+    pub executed_rank: Option<usize>,
+    /// The executed candidate's F (the one the suite's ROC-AUC of F
+    /// scores), if one with an F was executed.
+    pub executed_f: Option<f64>,
 }
 
 /// The target as the judge knew it, so that anyone can re-score the
