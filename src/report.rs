@@ -1268,7 +1268,7 @@ fn classes_html(s: &Summary) -> Markup {
         }
         @if !s.by_candidate.is_empty() {
             h2 { "Success by the executed candidate's rank (95 % Wilson interval)" }
-            p { "Quantile of the plan's ranked feasible candidates that was executed: 0 is the best F, 1 the worst." }
+            p { "Quantile of the plan's ranked feasible candidates that was executed: 0 is the best F, 1 the last ranked." }
             (class_table("candidate", &s.by_candidate, &models))
         }
     }
