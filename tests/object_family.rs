@@ -110,4 +110,29 @@ fn every_generated_object_is_a_valid_scene_with_its_family_and_grade() {
     let text = std::fs::read_to_string(&suite).unwrap();
     assert!(text.contains("\"../objects/scenes/*.toml\"") && text.contains("seeds = [1, 2]"));
     assert!(text.contains("\"reconstructed\", \"oracle\"") && text.contains("[pose_jitter]"));
+    // The grasp-ranks suite executes the same objects' oracle grasps at
+    // five quantiles of their plans, with the same seeds and jitter.
+    let unknown = graspbed::suite::load(&suite).unwrap();
+    let ranks =
+        graspbed::suite::load(&common::root().join("scenes/suites/grasp_ranks.toml")).unwrap();
+    let oracle: Vec<_> = unknown
+        .trials
+        .iter()
+        .filter(|t| t.model == graspbed::ModelSource::Oracle)
+        .collect();
+    assert_eq!(ranks.trials.len(), 5 * oracle.len());
+    for t in &oracle {
+        let same: Vec<_> = ranks
+            .trials
+            .iter()
+            .filter(|r| r.scene == t.scene && r.seed == t.seed)
+            .collect();
+        assert_eq!(same.len(), 5, "{}", t.id());
+        assert!(same
+            .iter()
+            .all(|r| r.jitter == t.jitter && r.model == t.model));
+        let mut q: Vec<f64> = same.iter().map(|r| r.candidate_quantile.unwrap()).collect();
+        q.sort_by(f64::total_cmp);
+        assert_eq!(q, [0.0, 0.25, 0.5, 0.75, 1.0]);
+    }
 }
