@@ -322,16 +322,20 @@ fn planner_model(
             .confirm_closure(&h.surface, cfg.hull_confirm_m, HULL_CONFIRM_MAX_ANGLE_DEG);
         d.report.hull_confirmed_voxels = n;
         d.report.closure_voxels = d.report.closure_voxels.saturating_sub(n);
+        let pinned: Vec<bool> = s
+            .hull_bounds_m
+            .iter()
+            .map(|b| *b <= cfg.hull_seen_bound_m)
+            .collect();
         if share.is_some_and(|s| s >= cfg.hull_fuse_min_share) {
-            let seen: Vec<bool> = s
-                .hull_bounds_m
-                .iter()
-                .map(|b| *b <= cfg.hull_seen_bound_m)
-                .collect();
-            let fused = d.model.fuse_hull(h, cfg.hull_fuse_m, &seen);
+            let fused = d.model.fuse_hull(h, cfg.hull_fuse_m, &pinned);
             d.report.hull_fused_voxels = fused.joined;
             d.report.hull_seen_voxels = fused.joined_seen;
             d.report.closure_voxels = d.model.surface.len() - d.model.observed_count();
+        } else if cfg.hull_join_pinned {
+            let n = d.model.join_pinned(h, cfg.hull_fuse_m, &pinned);
+            d.report.hull_fused_voxels = n;
+            d.report.hull_seen_voxels = n;
         }
         if cfg.keep_out {
             d.model.keep_out = s

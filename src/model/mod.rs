@@ -119,6 +119,13 @@ pub struct HullFusion {
     pub joined_seen: usize,
 }
 
+/// Whether cell `i` or one of its 26 neighbours is in `cells`.
+fn near_cells(cells: &std::collections::HashSet<[i32; 3]>, i: &[i32; 3]) -> bool {
+    (-1..=1).any(|dz| {
+        (-1..=1).any(|dy| (-1..=1).any(|dx| cells.contains(&[i[0] + dx, i[1] + dy, i[2] + dz])))
+    })
+}
+
 /// The voxel `[i, j, k]` holding world point `p` (m) in the grid of
 /// `voxel_m` cells whose voxel `[0, 0, 0]` has its corner at `origin`.
 pub fn voxel_index(p: &Point3, origin: &Point3, voxel_m: f64) -> [i32; 3] {
@@ -289,25 +296,11 @@ impl VoxelModel {
             return HullFusion::default();
         }
         let index_of = |p: &Point3| voxel_index(p, &self.origin, self.voxel_m);
-        let body: std::collections::HashSet<[i32; 3]> = hull
-            .solid
-            .iter()
-            .map(|c| index_of(&hull.centre(*c)))
-            .collect();
-        let near_body = |i: &[i32; 3]| {
-            (-1..=1).any(|dz| {
-                (-1..=1)
-                    .any(|dy| (-1..=1).any(|dx| body.contains(&[i[0] + dx, i[1] + dy, i[2] + dz])))
-            })
-        };
-        let seen = self.observed_count();
-        let agree = self.surface[..seen]
-            .iter()
-            .filter(|v| near_body(&v.index))
-            .count();
-        if seen == 0 || (agree as f64) < HULL_FUSE_MIN_AGREEMENT * seen as f64 {
+        let Some(body) = self.hull_body_if_agreeing(hull) else {
             return HullFusion::default();
-        }
+        };
+        let near_body = |i: &[i32; 3]| near_cells(&body, i);
+        let seen = self.observed_count();
         let seen_cells: std::collections::HashSet<[i32; 3]> =
             self.surface[..seen].iter().map(|v| v.index).collect();
         let mut solid: std::collections::BTreeSet<[i32; 3]> = self
@@ -370,6 +363,79 @@ impl VoxelModel {
         self.solid = solid.into_iter().collect();
         self.build_hierarchy(self.hierarchy);
         fusion
+    }
+
+    /// The hull's body in this model's grid, when at least
+    /// [`HULL_FUSE_MIN_AGREEMENT`] of this model's seen surface voxels lie
+    /// in it or next to it (None: the silhouettes failed, or there is
+    /// nothing to compare).
+    fn hull_body_if_agreeing(
+        &self,
+        hull: &VoxelModel,
+    ) -> Option<std::collections::HashSet<[i32; 3]>> {
+        let body: std::collections::HashSet<[i32; 3]> = hull
+            .solid
+            .iter()
+            .map(|c| voxel_index(&hull.centre(*c), &self.origin, self.voxel_m))
+            .collect();
+        let seen = self.observed_count();
+        let agree = self.surface[..seen]
+            .iter()
+            .filter(|v| near_cells(&body, &v.index))
+            .count();
+        (seen > 0 && (agree as f64) >= HULL_FUSE_MIN_AGREEMENT * seen as f64).then_some(body)
+    }
+
+    /// Joins to this photometric model's seen surface only the hull
+    /// surface voxels the silhouettes pin (`hull_seen`, by index into
+    /// `hull.surface`) that lie farther than `within_m` (m) from every
+    /// surface voxel, when the hull agrees with the seen surface (as for
+    /// [`VoxelModel::fuse_hull`]); the solid, the closure and the rest of
+    /// the hull stay out. For a model that saw too little of the object to
+    /// take the hull's body: where few views bound the hull it can swell
+    /// (a thin spike in front of the object as a few cameras see it), but
+    /// the pinned voxels lie where the silhouettes bound the surface.
+    /// Returns how many joined (all of them seen).
+    pub fn join_pinned(&mut self, hull: &VoxelModel, within_m: f64, hull_seen: &[bool]) -> usize {
+        if hull.surface.is_empty() || within_m <= 0.0 || !hull_seen.contains(&true) {
+            return 0;
+        }
+        if self.hull_body_if_agreeing(hull).is_none() {
+            return 0;
+        }
+        let kept: Vec<Point3> = self.surface.iter().map(|v| v.position).collect();
+        let grid = crate::math::PointGrid::new(&kept, within_m);
+        let mut taken: std::collections::HashSet<[i32; 3]> =
+            self.surface.iter().map(|v| v.index).collect();
+        let mut added = Vec::new();
+        for (h, _) in hull
+            .surface
+            .iter()
+            .zip(hull_seen)
+            .filter(|(_, pinned)| **pinned)
+        {
+            let near = grid
+                .candidates(&h.position)
+                .any(|i| (kept[i] - h.position).norm() <= within_m);
+            let index = voxel_index(&h.position, &self.origin, self.voxel_m);
+            if !near && taken.insert(index) {
+                added.push(SurfaceVoxel {
+                    index,
+                    position: h.position,
+                    normal: h.normal,
+                });
+            }
+        }
+        let n = added.len();
+        if n > 0 {
+            let seen = self.observed_count();
+            let guesses = self.surface.split_off(seen);
+            self.surface.extend(added);
+            self.observed = self.surface.len();
+            self.surface.extend(guesses);
+            self.build_hierarchy(self.hierarchy);
+        }
+        n
     }
 
     /// Whether surface voxel `k` was seen (see [`VoxelModel::observed`]).

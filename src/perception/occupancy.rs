@@ -1274,7 +1274,7 @@ mod tests {
     }
 
     #[test]
-    fn a_seen_top_fused_with_the_plates_hull_gets_its_sides_and_loses_a_wrong_guess() {
+    fn a_seen_top_fused_with_the_plates_hull_gets_its_sides_or_joins_only_its_pinned_voxels() {
         let ((k, vs), eyes, lo, hi) = plate_views();
         let (mut occ, _) = carve_and_hull(&vs, &k, [0.4, 0.1], 0.06);
         occ.carve_seen_rays(&plate_top_rays(&eyes, lo, hi));
@@ -1344,13 +1344,27 @@ mod tests {
         // surface, after the patches' top, and lie on the plate.
         let bounds = occ.silhouette_bounds(&hull, &mask_views(&vs, vs.len()), &k, 0.0045);
         let pinned: Vec<bool> = bounds.iter().map(|b| *b <= 0.0045).collect();
-        let mut bound = unfused;
+        let mut bound = unfused.clone();
         let fused = bound.fuse_hull(&hull, 0.002, &pinned);
         assert_eq!(fused.joined, n);
         assert!(fused.joined_seen > 5 && fused.joined_seen < n, "{fused:?}");
         assert_eq!(bound.observed_count(), observed + fused.joined_seen);
         assert_eq!(&bound.surface[..observed], &top[..]);
         for s in &bound.surface[observed..bound.observed_count()] {
+            let off = box_surface_distance(&s.position, lo, hi);
+            assert!(off < 0.0045 + 0.002, "{:?} {off}", s.position);
+        }
+        // Joining only the pinned voxels adds the same seen surface and
+        // leaves the solid and the guess as they were.
+        let mut pins = unfused.clone();
+        let joined = pins.join_pinned(&hull, 0.002, &pinned);
+        assert_eq!(joined, fused.joined_seen);
+        assert_eq!(pins.observed_count(), observed + joined);
+        assert_eq!(&pins.surface[..observed], &top[..]);
+        assert_eq!(pins.solid, unfused.solid);
+        assert_eq!(pins.surface.len(), unfused.surface.len() + joined);
+        assert_eq!(pins.surface.last().map(|g| g.position), Some(guess));
+        for s in &pins.surface[observed..pins.observed_count()] {
             let off = box_surface_distance(&s.position, lo, hi);
             assert!(off < 0.0045 + 0.002, "{:?} {off}", s.position);
         }
@@ -1371,6 +1385,8 @@ mod tests {
         assert_eq!(off.fuse_hull(&hull, 0.002, &[]).joined, 0);
         assert_eq!(off.surface, before.surface);
         assert_eq!(off.solid, before.solid);
+        assert_eq!(off.join_pinned(&hull, 0.002, &pinned), 0);
+        assert_eq!(off.surface, before.surface);
     }
 
     /// Distance from `p` to the surface of the box `lo`..`hi`, m.

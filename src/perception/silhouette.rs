@@ -139,6 +139,12 @@ pub struct SilhouetteConfig {
     /// hull whose points lay 47 mm (median) off the tool, which fused made
     /// its solid 276 cm3 against the true 146.
     pub hull_fuse_min_share: f64,
+    /// A photometric model kept but too small to fuse (its solid between
+    /// `min_photometric_share` and `hull_fuse_min_share` of the hull's
+    /// volume) still gets the hull's surface voxels that the silhouettes
+    /// pin (`hull_seen_bound_m`) as seen surface, not the hull's body
+    /// ([`crate::model::VoxelModel::join_pinned`]). Default true.
+    pub hull_join_pinned: bool,
     /// A fused hull surface voxel whose point the silhouettes bound within
     /// this of the object's surface ([`crate::perception::occupancy::Occupancy::silhouette_bounds`])
     /// joins the photometric model's seen surface, not its guesses: the
@@ -188,6 +194,7 @@ impl Default for SilhouetteConfig {
             carve_seen_rays: true,
             hull_fuse_m: 0.002,
             hull_fuse_min_share: 0.4,
+            hull_join_pinned: true,
             hull_seen_bound_m: 0.009,
             object_contrast: 10.0,
         }
