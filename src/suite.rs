@@ -777,17 +777,27 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize, SuiteError> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn physics_sweeps_multiply_the_trials_and_change_only_dt_and_iterations() {
+    /// A scratch folder named after `tag`, the path of a suite file in it,
+    /// and the paper box's scene path (quoted for TOML).
+    fn scratch_suite(tag: &str) -> (PathBuf, PathBuf, String) {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let dir = std::env::temp_dir().join(format!("graspbed-physics-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("graspbed-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let suite = dir.join("s.toml");
+        let scene = format!(
+            "{:?}",
+            root.join("scenes/paper/box.toml").display().to_string()
+        );
+        (dir, suite, scene)
+    }
+
+    #[test]
+    fn physics_sweeps_multiply_the_trials_and_change_only_dt_and_iterations() {
+        let (dir, suite, scene) = scratch_suite("physics");
         std::fs::write(
             &suite,
             format!(
-                "name = \"p\"\nscenes = [{:?}]\nseeds = [1]\nmodels = [\"oracle\"]\ndt_divisor = [1, 4]\nsolver_iterations_factor = [1, 2]\n",
-                root.join("scenes/paper/box.toml").display().to_string()
+                "name = \"p\"\nscenes = [{scene}]\nseeds = [1]\nmodels = [\"oracle\"]\ndt_divisor = [1, 4]\nsolver_iterations_factor = [1, 2]\n"
             ),
         )
         .unwrap();
@@ -826,16 +836,12 @@ mod tests {
 
     #[test]
     fn candidate_quantiles_multiply_the_trials_and_out_of_range_ones_are_named() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let dir = std::env::temp_dir().join(format!("graspbed-ranks-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let suite = dir.join("s.toml");
+        let (dir, suite, scene) = scratch_suite("ranks");
         let write = |q: &str| {
             std::fs::write(
                 &suite,
                 format!(
-                    "name = \"r\"\nscenes = [{:?}]\nseeds = [1, 2]\nmodels = [\"oracle\"]\ncandidate_quantiles = {q}\n",
-                    root.join("scenes/paper/box.toml").display().to_string()
+                    "name = \"r\"\nscenes = [{scene}]\nseeds = [1, 2]\nmodels = [\"oracle\"]\ncandidate_quantiles = {q}\n"
                 ),
             )
             .unwrap()
