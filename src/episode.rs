@@ -853,7 +853,7 @@ pub struct Execution {
 /// `model` from where the base stopped (its odometry); then tries the
 /// candidates in order (at most `max_attempts`) until one reaches the lift.
 /// With `from_quantile`, the queue (the re-plan's too) starts at that
-/// quantile of its evaluated candidates ([`start_at_quantile`]). Errors
+/// quantile of its feasible candidates ([`start_at_quantile`]). Errors
 /// are the body's (a physics blow-up).
 #[allow(clippy::too_many_arguments)]
 pub fn execute_queue(

@@ -74,8 +74,8 @@ pub struct SuiteSpec {
     #[serde(default)]
     pub solver_iterations_factor: Vec<u32>,
     /// Quantiles of the ranked feasible candidates to execute instead of
-    /// the planner's best (0 = the best, 1 = the worst feasible one; empty:
-    /// the best). Executing grasps of every rank is how the suite's
+    /// the planner's best (0 = the best, 1 = the last ranked; empty: the
+    /// best). Executing grasps of every rank is how the suite's
     /// ROC-AUC of F measures whether F predicts the lift: the best
     /// grasps alone nearly all succeed.
     #[serde(default)]

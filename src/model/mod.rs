@@ -295,7 +295,6 @@ impl VoxelModel {
         if hull.surface.is_empty() || hull.solid.is_empty() || within_m <= 0.0 {
             return HullFusion::default();
         }
-        let index_of = |p: &Point3| voxel_index(p, &self.origin, self.voxel_m);
         let Some(body) = self.hull_body_if_agreeing(hull) else {
             return HullFusion::default();
         };
@@ -312,36 +311,13 @@ impl VoxelModel {
         solid.extend(body.iter().copied());
         let mut closure = self.surface.split_off(seen);
         closure.retain(|v| near_body(&v.index));
-        let kept: Vec<Point3> = self
-            .surface
-            .iter()
-            .chain(&closure)
-            .map(|v| v.position)
-            .collect();
-        let grid = crate::math::PointGrid::new(&kept, within_m);
-        let mut taken: std::collections::HashSet<[i32; 3]> = self
-            .surface
-            .iter()
-            .chain(&closure)
-            .map(|v| v.index)
-            .collect();
         let (mut added_seen, mut added) = (Vec::new(), Vec::new());
-        for (k, h) in hull.surface.iter().enumerate() {
-            let near = grid
-                .candidates(&h.position)
-                .any(|i| (kept[i] - h.position).norm() <= within_m);
-            let index = index_of(&h.position);
-            if !near && taken.insert(index) {
-                let v = SurfaceVoxel {
-                    index,
-                    position: h.position,
-                    normal: h.normal,
-                };
-                if hull_seen.get(k).copied().unwrap_or(false) {
-                    added_seen.push(v);
-                } else {
-                    added.push(v);
-                }
+        let existing: Vec<&SurfaceVoxel> = self.surface.iter().chain(&closure).collect();
+        for (k, v) in self.hull_voxels_apart(hull, within_m, &existing, |_| true) {
+            if hull_seen.get(k).copied().unwrap_or(false) {
+                added_seen.push(v);
+            } else {
+                added.push(v);
             }
         }
         let fusion = HullFusion {
@@ -363,6 +339,40 @@ impl VoxelModel {
         self.solid = solid.into_iter().collect();
         self.build_hierarchy(self.hierarchy);
         fusion
+    }
+
+    /// The surface voxels of `hull` that `pick` accepts (by index into
+    /// `hull.surface`) and whose point lies farther than `within_m` (m)
+    /// from every one of `existing`, each in the voxel of this model's grid
+    /// that holds its point, one per voxel and none in a voxel `existing`
+    /// holds; with their index into `hull.surface`.
+    fn hull_voxels_apart(
+        &self,
+        hull: &VoxelModel,
+        within_m: f64,
+        existing: &[&SurfaceVoxel],
+        pick: impl Fn(usize) -> bool,
+    ) -> Vec<(usize, SurfaceVoxel)> {
+        let kept: Vec<Point3> = existing.iter().map(|v| v.position).collect();
+        let grid = crate::math::PointGrid::new(&kept, within_m);
+        let mut taken: std::collections::HashSet<[i32; 3]> =
+            existing.iter().map(|v| v.index).collect();
+        let mut out = Vec::new();
+        for (k, h) in hull.surface.iter().enumerate().filter(|(k, _)| pick(*k)) {
+            let near = grid
+                .candidates(&h.position)
+                .any(|i| (kept[i] - h.position).norm() <= within_m);
+            let index = voxel_index(&h.position, &self.origin, self.voxel_m);
+            if !near && taken.insert(index) {
+                let v = SurfaceVoxel {
+                    index,
+                    position: h.position,
+                    normal: h.normal,
+                };
+                out.push((k, v));
+            }
+        }
+        out
     }
 
     /// The hull's body in this model's grid, when at least
@@ -403,29 +413,14 @@ impl VoxelModel {
         if self.hull_body_if_agreeing(hull).is_none() {
             return 0;
         }
-        let kept: Vec<Point3> = self.surface.iter().map(|v| v.position).collect();
-        let grid = crate::math::PointGrid::new(&kept, within_m);
-        let mut taken: std::collections::HashSet<[i32; 3]> =
-            self.surface.iter().map(|v| v.index).collect();
-        let mut added = Vec::new();
-        for (h, _) in hull
-            .surface
-            .iter()
-            .zip(hull_seen)
-            .filter(|(_, pinned)| **pinned)
-        {
-            let near = grid
-                .candidates(&h.position)
-                .any(|i| (kept[i] - h.position).norm() <= within_m);
-            let index = voxel_index(&h.position, &self.origin, self.voxel_m);
-            if !near && taken.insert(index) {
-                added.push(SurfaceVoxel {
-                    index,
-                    position: h.position,
-                    normal: h.normal,
-                });
-            }
-        }
+        let existing: Vec<&SurfaceVoxel> = self.surface.iter().collect();
+        let added: Vec<SurfaceVoxel> = self
+            .hull_voxels_apart(hull, within_m, &existing, |k| {
+                hull_seen.get(k).copied().unwrap_or(false)
+            })
+            .into_iter()
+            .map(|(_, v)| v)
+            .collect();
         let n = added.len();
         if n > 0 {
             let seen = self.observed_count();
