@@ -564,6 +564,37 @@ fn next_best_stations(
         carve_every: cfg.nbv_carve_every,
         ..opts.silhouette
     };
+    // Each candidate's views as the arm would reach them there (IK at
+    // every 8th view, the rest interpolated; None: the arm cannot observe
+    // from there, and the candidate gains nothing), planned once for all
+    // the choices: they depend on the candidate's base pose and the
+    // target, not on the frames. The candidates in parallel: their IK was
+    // half of a choice's time (measured on the texture-less bottle: 1.4
+    // of 1.8 s, then 1.4 of 2.7 s), and planned again at every choice it
+    // was 0.84 s of each choice's 0.97-1.62 s.
+    let coarse = ObservationConfig {
+        plan_stride: 8,
+        ..*cfg
+    };
+    let home = model_r.home();
+    let t = Instant::now();
+    let mut cand_cams: Vec<Option<Vec<Iso3>>> = cands
+        .par_iter()
+        .map(|c| {
+            let plan = crate::planning::observe::plan_observation(
+                &model_r, c.base, &home, centre, scan_z, &coarse,
+            )
+            .ok()?;
+            Some(
+                plan.views
+                    .iter()
+                    .step_by(4)
+                    .map(|v| v.world_from_cam)
+                    .collect(),
+            )
+        })
+        .collect();
+    perception_s += t.elapsed().as_secs_f64();
     while 1 + stations.len() < cfg.stations && !cands.is_empty() {
         if cfg
             .nbv_time_budget_s
@@ -597,31 +628,12 @@ fn next_best_stations(
             break;
         };
         let weights = nbv_weights(robot, task, cfg, &hull);
-        // Each candidate's views as the arm would reach them there (IK at
-        // every 8th view, the rest interpolated): a candidate the arm
-        // cannot observe from gains nothing. The candidates in parallel:
-        // their IK was half of a step's time (measured on the texture-less
-        // bottle: 1.4 of 1.8 s, then 1.4 of 2.7 s).
-        let coarse = ObservationConfig {
-            plan_stride: 8,
-            ..*cfg
-        };
-        let home = model_r.home();
-        let gains: Vec<f64> = cands
+        let gains: Vec<f64> = cand_cams
             .par_iter()
-            .map(|c| {
-                let Ok(plan) = crate::planning::observe::plan_observation(
-                    &model_r, c.base, &home, centre, scan_z, &coarse,
-                ) else {
-                    return 0.0;
-                };
-                let cams: Vec<Iso3> = plan
-                    .views
-                    .iter()
-                    .step_by(4)
-                    .map(|v| v.world_from_cam)
-                    .collect();
-                view_gain(&hull, &weights, &seen_from, &cams, &k, 75.0, 30.0)
+            .map(|cams| {
+                cams.as_ref().map_or(0.0, |cams| {
+                    view_gain(&hull, &weights, &seen_from, cams, &k, 75.0, 30.0)
+                })
             })
             .collect();
         perception_s += t.elapsed().as_secs_f64();
@@ -636,6 +648,7 @@ fn next_best_stations(
             break;
         }
         let c = cands.remove(best);
+        cand_cams.remove(best);
         match visit_station(
             robot,
             task,

@@ -36,7 +36,7 @@ use rayon::prelude::*;
 use super::silhouette::{
     segment, BackgroundModel, Mask, SilhouetteConfig, SurfaceClasses, TargetColumn, View,
 };
-use crate::math::{Intrinsics, Iso3, Point3};
+use crate::math::{Intrinsics, Iso3, Point3, Vec3};
 use crate::model::{HierarchyConfig, VoxelModel};
 
 /// One cell's state.
@@ -69,17 +69,40 @@ pub struct MaskView<'a> {
     pub mask: &'a Mask,
     /// The robot's own estimate of the camera pose (optical frame), world frame.
     pub cam_from_world: Iso3,
+    /// `cam_from_world`'s rotation as a matrix: the carve and the
+    /// silhouettes' bounds project tens of millions of points, and a
+    /// matrix product is cheaper than a quaternion's rotation.
+    cam_from_world_rot: nalgebra::Matrix3<f64>,
 }
 
-impl MaskView<'_> {
+impl<'a> MaskView<'a> {
+    /// The view of `mask` from a camera at `cam_from_world`.
+    pub fn new(mask: &'a Mask, cam_from_world: Iso3) -> MaskView<'a> {
+        MaskView {
+            mask,
+            cam_from_world,
+            cam_from_world_rot: cam_from_world.rotation.to_rotation_matrix().into_inner(),
+        }
+    }
+
+    /// `p` (world frame, m) in the camera's frame, m.
+    fn to_cam(&self, p: &Vec3) -> Vec3 {
+        self.cam_from_world_rot * p + self.cam_from_world.translation.vector
+    }
+
     /// Whether the view shows the object at world point `p` (m): None
     /// behind the camera (within 1 mm of its plane) or outside the image.
     pub fn at(&self, k: &Intrinsics, p: &Point3) -> Option<bool> {
-        let q = self.cam_from_world * p;
+        self.at_cam(k, &self.to_cam(&p.coords))
+    }
+
+    /// [`Self::at`] for the camera-frame point `q` (m).
+    fn at_cam(&self, k: &Intrinsics, q: &Vec3) -> Option<bool> {
         if q.z <= 1e-3 {
             return None;
         }
-        k.project(&q).and_then(|uv| self.mask.at(uv))
+        self.mask
+            .at([k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy])
     }
 }
 
@@ -132,11 +155,17 @@ impl Occupancy {
             .for_each(|(z, (s, b))| {
                 let pz = origin.z + (z as f64 + 0.5) * voxel_m;
                 for v in views {
+                    // Along a row of cells the camera-frame point is the
+                    // row's first plus x times one cell's step (the carve
+                    // was 0.95 s of the texture-less bottle's 2.5 s
+                    // silhouette stage at 2 mm cells, 101 views, with a
+                    // quaternion rotation per cell).
+                    let step = v.cam_from_world_rot.column(0) * voxel_m;
                     for y in 0..n_xy {
                         let py = origin.y + (y as f64 + 0.5) * voxel_m;
+                        let q0 = v.to_cam(&Vec3::new(origin.x + 0.5 * voxel_m, py, pz));
                         for x in 0..n_xy {
-                            let p = Point3::new(origin.x + (x as f64 + 0.5) * voxel_m, py, pz);
-                            let Some(obj) = v.at(k, &p) else {
+                            let Some(obj) = v.at_cam(k, &(q0 + step * x as f64)) else {
                                 continue;
                             };
                             let i = y * n_xy + x;
@@ -780,10 +809,7 @@ pub fn silhouettes(
     let views: Vec<MaskView> = masks
         .iter()
         .zip(&chosen)
-        .map(|(mask, v)| MaskView {
-            mask,
-            cam_from_world: v.world_from_cam.inverse(),
-        })
+        .map(|(mask, v)| MaskView::new(mask, v.world_from_cam.inverse()))
         .collect();
     let mut occupancy = Occupancy::carve(&views, k, column, voxel_m, cfg);
     let ray_freed_cells = if cfg.carve_seen_rays {
@@ -912,10 +938,7 @@ mod tests {
     fn mask_views(vs: &[(Iso3, Mask)], n: usize) -> Vec<MaskView<'_>> {
         vs.iter()
             .take(n)
-            .map(|(cam_from_world, mask)| MaskView {
-                mask,
-                cam_from_world: *cam_from_world,
-            })
+            .map(|(cam_from_world, mask)| MaskView::new(mask, *cam_from_world))
             .collect()
     }
 

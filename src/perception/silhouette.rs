@@ -431,11 +431,50 @@ impl ClassesFrom<'_> {
     /// [`SurfaceClasses::class_of`] for the ray along the unit `dir`
     /// (world frame) from this origin.
     pub fn class_of(&self, dir: &Vec3) -> usize {
+        self.first_hit(|k| self.classes.boxes[k].0.rotation * dir, dir.z)
+    }
+
+    /// The classes of the rays through the pixels of a camera at this
+    /// origin, oriented by `world_from_cam` (only its rotation is used),
+    /// with intrinsics `k`.
+    pub fn through_pixels(&self, world_from_cam: &Iso3, k: &Intrinsics) -> PixelClasses<'_> {
+        // Pixel (u, v, 1) to the unnormalised ray direction, camera frame.
+        let cam_from_pixel = nalgebra::Matrix3::new(
+            1.0 / k.fx,
+            0.0,
+            -k.cx / k.fx,
+            0.0,
+            1.0 / k.fy,
+            -k.cy / k.fy,
+            0.0,
+            0.0,
+            1.0,
+        );
+        let world_from_pixel =
+            world_from_cam.rotation.to_rotation_matrix().into_inner() * cam_from_pixel;
+        PixelClasses {
+            here: self,
+            box_from_pixel: self
+                .classes
+                .boxes
+                .iter()
+                .map(|(box_from_world, _)| {
+                    box_from_world.rotation.to_rotation_matrix().into_inner() * world_from_pixel
+                })
+                .collect(),
+            world_from_pixel,
+        }
+    }
+
+    /// The class of the first surface met along a ray from this origin
+    /// whose direction (any positive length: only the order of the hits
+    /// matters) is `dir_in_box(k)` in box `k`'s frame and has world z
+    /// component `dir_z`.
+    fn first_hit(&self, dir_in_box: impl Fn(usize) -> Vec3, dir_z: f64) -> usize {
         let boxes = &self.classes.boxes;
-        let origin = &self.origin;
         let mut best = (f64::INFINITY, 6 * boxes.len() + 1);
-        for (k, ((box_from_world, half), o)) in boxes.iter().zip(&self.in_box).enumerate() {
-            let d = box_from_world.rotation * dir;
+        for (k, ((_, half), o)) in boxes.iter().zip(&self.in_box).enumerate() {
+            let d = dir_in_box(k);
             let (mut t0, mut t1, mut face) = (0.0_f64, f64::INFINITY, usize::MAX);
             let mut hit = true;
             for a in 0..3 {
@@ -458,13 +497,40 @@ impl ClassesFrom<'_> {
                 best = (t0, 6 * k + face);
             }
         }
-        if self.classes.floor && dir.z < -1e-12 {
-            let t = -origin.z / dir.z;
+        if self.classes.floor && dir_z < -1e-12 {
+            let t = -self.origin.z / dir_z;
             if t > 0.0 && t < best.0 {
                 best = (t, 6 * boxes.len());
             }
         }
         best.1
+    }
+}
+
+/// The surface classes of the rays through one camera's pixels
+/// ([`ClassesFrom::through_pixels`]): each ray's direction in each box's
+/// frame is one matrix product of the pixel's homogeneous coordinates,
+/// not normalised (the order of the hits does not depend on the length).
+/// Measured on the texture-less bottle's next-best-view episode (101
+/// frames of 640 x 480): finding the class with a normalised world ray
+/// rotated into each box was 84 ns a pixel, most of the 1.3 s the frames'
+/// segmentation took.
+#[derive(Clone, Debug)]
+pub struct PixelClasses<'a> {
+    here: &'a ClassesFrom<'a>,
+    /// Per box: pixel (u, v, 1) to the ray's direction in the box's frame.
+    box_from_pixel: Vec<nalgebra::Matrix3<f64>>,
+    /// Pixel (u, v, 1) to the ray's direction, world frame.
+    world_from_pixel: nalgebra::Matrix3<f64>,
+}
+
+impl PixelClasses<'_> {
+    /// The class of the ray through pixel coordinates `uv` (continuous,
+    /// px: a pixel's centre is at +0.5).
+    pub fn class_at(&self, uv: [f64; 2]) -> usize {
+        let p = Vec3::new(uv[0], uv[1], 1.0);
+        let dir_z = self.world_from_pixel.row(2).transpose().dot(&p);
+        self.here.first_hit(|k| self.box_from_pixel[k] * p, dir_z)
     }
 }
 
@@ -590,23 +656,17 @@ impl BackgroundModel {
     /// True when an sRGB colour seen along the ray from `origin` along
     /// `dir` (world frame) is the background's there.
     pub fn is_background(&self, rgb: [u8; 3], origin: &Vec3, dir: &Vec3) -> bool {
-        self.is_background_along(rgb, &self.classes.from_origin(origin), || *dir)
+        self.background_of_class(rgb, || self.classes.from_origin(origin).class_of(dir))
     }
 
-    /// [`Self::is_background`] from the classes as seen from the ray's
-    /// origin, the ray's unit direction (world frame) made by `dir` only
-    /// when the colour's answer depends on the surface class.
-    fn is_background_along(
-        &self,
-        rgb: [u8; 3],
-        here: &ClassesFrom,
-        dir: impl FnOnce() -> Vec3,
-    ) -> bool {
+    /// [`Self::is_background`] with the ray's surface class made by
+    /// `class` only when the colour's answer depends on it.
+    fn background_of_class(&self, rgb: [u8; 3], class: impl FnOnce() -> usize) -> bool {
         let bin = bin_of(rgb, self.bins);
         if let Some(answer) = self.agreed[bin] {
             return answer;
         }
-        let c = here.class_of(&dir());
+        let c = class();
         let table = match self.background.get(c) {
             Some(t) if !t.is_empty() => t,
             _ => &self.union,
@@ -705,13 +765,12 @@ pub fn segment(view: &View, k: &Intrinsics, bg: &BackgroundModel, max_hole_px: u
     let here = bg
         .classes
         .from_origin(&view.world_from_cam.translation.vector);
+    let pixels = here.through_pixels(&view.world_from_cam, k);
     let mut object: Vec<bool> = view
         .rgb
         .enumerate_pixels()
         .map(|(x, y, p)| {
-            !bg.is_background_along(p.0, &here, || {
-                view.world_from_cam.rotation * k.ray([x as f64 + 0.5, y as f64 + 0.5])
-            })
+            !bg.background_of_class(p.0, || pixels.class_at([x as f64 + 0.5, y as f64 + 0.5]))
         })
         .collect();
     fill_small_holes(&mut object, w as usize, h as usize, max_hole_px);
@@ -836,6 +895,47 @@ mod tests {
         assert_eq!(c.class_of(&Vec3::new(-1.0, 0.0, 0.3), &Vec3::x()), 0);
         // Up into nothing.
         assert_eq!(c.class_of(&Vec3::new(2.0, 0.0, 1.0), &Vec3::z()), 7);
+    }
+
+    #[test]
+    fn a_pixels_class_is_the_class_of_its_normalised_world_ray() {
+        // A rotated table and cameras that see its top, two sides, the
+        // floor and the sky in one frame.
+        let t = crate::map::Furniture {
+            name: "table".into(),
+            half_extents: Vec3::new(0.3, 0.2, 0.35),
+            world_from_box: Iso3::new(Vec3::new(0.5, 0.1, 0.35), Vec3::new(0.0, 0.0, 0.4)),
+            friction: 0.5,
+            colour: [0.8, 0.7, 0.6],
+        };
+        let c = SurfaceClasses::new(&[t], true);
+        let k = Intrinsics::from_hfov(120, 90, 100f64.to_radians());
+        let mut seen = std::collections::BTreeSet::new();
+        for (eye, target) in [
+            (Point3::new(-0.4, -0.6, 0.9), Point3::new(0.5, 0.1, 0.5)),
+            (Point3::new(1.3, 0.9, 0.5), Point3::new(0.4, 0.0, 0.6)),
+        ] {
+            let w = look_at(eye, target, Vec3::z());
+            let here = c.from_origin(&w.translation.vector);
+            let pixels = here.through_pixels(&w, &k);
+            for y in 0..k.height {
+                for x in 0..k.width {
+                    let uv = [x as f64 + 0.5, y as f64 + 0.5];
+                    let class = pixels.class_at(uv);
+                    assert_eq!(
+                        class,
+                        c.class_of(&w.translation.vector, &(w.rotation * k.ray(uv)))
+                    );
+                    seen.insert(class);
+                }
+            }
+        }
+        // The top (5), at least one side, the floor (6) and nothing (7).
+        assert!(
+            seen.contains(&5) && seen.contains(&6) && seen.contains(&7),
+            "{seen:?}"
+        );
+        assert!(seen.iter().any(|&s| s < 4), "{seen:?}");
     }
 
     #[test]
