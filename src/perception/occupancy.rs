@@ -86,14 +86,14 @@ impl<'a> MaskView<'a> {
     }
 
     /// `p` (world frame, m) in the camera's frame, m.
-    fn to_cam(&self, p: &Vec3) -> Vec3 {
+    fn cam_point(&self, p: &Vec3) -> Vec3 {
         self.cam_from_world_rot * p + self.cam_from_world.translation.vector
     }
 
     /// Whether the view shows the object at world point `p` (m): None
     /// behind the camera (within 1 mm of its plane) or outside the image.
     pub fn at(&self, k: &Intrinsics, p: &Point3) -> Option<bool> {
-        self.at_cam(k, &self.to_cam(&p.coords))
+        self.at_cam(k, &self.cam_point(&p.coords))
     }
 
     /// [`Self::at`] for the camera-frame point `q` (m).
@@ -163,7 +163,7 @@ impl Occupancy {
                     let step = v.cam_from_world_rot.column(0) * voxel_m;
                     for y in 0..n_xy {
                         let py = origin.y + (y as f64 + 0.5) * voxel_m;
-                        let q0 = v.to_cam(&Vec3::new(origin.x + 0.5 * voxel_m, py, pz));
+                        let q0 = v.cam_point(&Vec3::new(origin.x + 0.5 * voxel_m, py, pz));
                         for x in 0..n_xy {
                             let Some(obj) = v.at_cam(k, &(q0 + step * x as f64)) else {
                                 continue;
