@@ -7,6 +7,7 @@
 //! for evaluation and rendering only, never for perception or planning.
 
 pub mod base;
+pub mod fixed_links;
 pub mod foam_gaps;
 pub mod lrf;
 pub mod overlap;
@@ -203,6 +204,9 @@ pub struct RobotHandles {
     pub hand_collider_links: Vec<String>,
     /// Body of each URDF link that has one, by link name.
     pub link_bodies: BTreeMap<String, RigidBodyHandle>,
+    /// The links on fixed joints, welded into a body of `link_bodies`
+    /// ([`fixed_links`]): that body's link and `body_from_link`.
+    pub welded: fixed_links::WeldedLinks,
 }
 
 type ShapeKey = (String, [u64; 3], u8);
@@ -891,18 +895,26 @@ impl SimWorld {
         self.drive.truth()
     }
 
-    /// True `world_from_link` of every URDF link with a body, by name.
+    /// True `world_from_link` of every URDF link with a body, by name, and
+    /// of every link welded into one ([`fixed_links`]).
     pub fn truth_link_poses(&self) -> Vec<(String, Iso3)> {
-        self.robot
+        let body_pose = |link: &str| {
+            let h = self.robot.link_bodies.get(link)?;
+            self.world.bodies.get(*h).map(|b| from_rapier(b.position()))
+        };
+        let mut poses: Vec<(String, Iso3)> = self
+            .robot
             .link_bodies
-            .iter()
-            .filter_map(|(n, h)| {
-                self.world
-                    .bodies
-                    .get(*h)
-                    .map(|b| (n.clone(), from_rapier(b.position())))
-            })
-            .collect()
+            .keys()
+            .filter_map(|n| Some((n.clone(), body_pose(n)?)))
+            .collect();
+        poses.extend(
+            self.robot
+                .welded
+                .iter()
+                .filter_map(|(n, (body, off))| Some((n.clone(), body_pose(body)? * off))),
+        );
+        poses
     }
 
     /// Whether each pad (left, right) touches object `i` now.
@@ -1118,6 +1130,7 @@ fn insert_robot(
     } else {
         model.urdf.clone()
     };
+    let (sim_urdf, welded) = fixed_links::weld_fixed_links(&sim_urdf);
     let mut urdf = UrdfRobot::from_robot(&sim_urdf, opts, &mesh_dir);
     let names = &model.names;
     let root_index = model
@@ -1236,6 +1249,7 @@ fn insert_robot(
             hand_colliders,
             hand_collider_links,
             link_bodies,
+            welded,
         },
         q0,
         open0,
