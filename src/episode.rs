@@ -861,13 +861,22 @@ pub struct Execution {
     pub replan_ik_checks: usize,
 }
 
+/// Placements the executor drives to at most in one trial: the plan's
+/// best, then (when no grasp there reached the lift) the next ones.
+pub const MAX_PLACEMENTS: usize = 3;
+
 /// Executes the best of `queue` the robot can reach: if the best needs
 /// the base elsewhere, drives there on the known map and plans again on
 /// `model` from where the base stopped (its odometry); then tries the
 /// candidates in order (at most `max_attempts`) until one reaches the lift.
-/// With `from_quantile`, the queue (the re-plan's too) starts at that
-/// quantile of its feasible candidates ([`start_at_quantile`]). Errors
-/// are the body's (a physics blow-up).
+/// When none at a placement does, the base drives on to the queue's next
+/// placement, at most [`MAX_PLACEMENTS`] in all: the base stops within the
+/// drive's tolerance of a placement, and a grasp at the edge of the arm's
+/// reach there can then miss (measured: the paper cup, seed 1, its
+/// pre-grasp 1.6 deg off against the executor's 1.5). With
+/// `from_quantile`, the queue (the re-plan's too) starts at that quantile
+/// of its feasible candidates ([`start_at_quantile`]). Errors are the
+/// body's (a physics blow-up).
 #[allow(clippy::too_many_arguments)]
 pub fn execute_queue(
     robot: &mut dyn Robot,
@@ -885,84 +894,123 @@ pub fn execute_queue(
     if let Some(q) = from_quantile {
         start_at_quantile(&mut queue, q);
     }
-    if let Some(Some(b)) = queue.first().map(|q| q.base) {
-        let map = task.base_map();
-        let start = robot.current_pose();
-        let goal = Pose2 {
-            x: b[0],
-            y: b[1],
-            yaw: b[2],
+    let mut visited: Vec<[f64; 3]> = Vec::new();
+    loop {
+        let placement = queue.first().and_then(|q| q.base);
+        let here = match placement {
+            Some(b) => {
+                visited.push(b);
+                let at = MoveTo {
+                    model,
+                    planner,
+                    search,
+                    from_quantile,
+                };
+                drive_and_replan(robot, task, &at, queue.clone(), b, &mut ex)?
+            }
+            None => queue.clone(),
         };
-        match crate::planning::drive::drive_to(robot, &map, goal, &Default::default()) {
-            Ok(_) if model.is_none() => {
-                ex.failure = Some("reach: no model to plan on after the base moved".to_string());
-                queue.clear();
-            }
-            Ok(_) => {
-                let end = robot.current_pose();
-                ex.base_moved_m += (end.x - start.x).hypot(end.y - start.y);
-                let ctx = robot_context(robot, task, None);
-                let Some(model) = model else {
-                    unreachable!("checked above")
-                };
-                let p = plan(model, &ctx, &planner_config(planner, task), search);
-                ex.replan_ms = p.planning_ms;
-                ex.replan_ik_checks = p.ik_checks;
-                let mut replanned: Vec<_> = grasp_queue(&p)
-                    .into_iter()
-                    .map(|c| Queued { base: None, ..c })
-                    .collect();
-                if let Some(q) = from_quantile {
-                    start_at_quantile(&mut replanned, q);
-                }
-                queue = if replanned.is_empty() {
-                    // The base stops within the drive's tolerance of the
-                    // placement, and the re-plan's IK can then miss
-                    // grasps planned there (measured: the paper bottle,
-                    // seed 1). Try those; the arm's own IK decides.
-                    ex.fallbacks += 1;
-                    queue
-                        .into_iter()
-                        .filter(|q| q.base == Some(b))
-                        .map(|c| Queued { base: None, ..c })
-                        .collect()
-                } else {
-                    replanned
-                };
-                if queue.is_empty() {
-                    ex.failure =
-                        Some("reach: no reachable grasp from where the base stopped".to_string());
-                }
-            }
-            Err(reason) => {
-                // The base cannot get there: fall back on the grasps
-                // reachable from where it stands.
-                ex.failure = Some(format!("reach: drive: {reason}"));
-                queue.retain(|q| q.base.is_none());
+        for c in here.into_iter().take(max_attempts.max(1)) {
+            let grasp = match edit {
+                Some(f) => f(&c.grasp),
+                None => c.grasp,
+            };
+            let report = execute_grasp(robot, &grasp, &task.trial, clear.as_ref())?;
+            let reach = report.reach_failure.clone();
+            ex.last = Some((grasp, report));
+            if let Some(r) = reach {
                 ex.fallbacks += 1;
+                ex.failure = Some(format!("reach: {}: {}", r.stage, r.reason));
+                continue;
             }
+            ex.executed = Some(grasp);
+            ex.executed_rank = Some(c.rank);
+            ex.executed_f = c.f.or(c.f_lower.filter(|_| c.base.is_none()));
+            ex.failure = None;
+            break;
         }
-    }
-    for c in queue.into_iter().take(max_attempts.max(1)) {
-        let grasp = match edit {
-            Some(f) => f(&c.grasp),
-            None => c.grasp,
-        };
-        let report = execute_grasp(robot, &grasp, &task.trial, clear.as_ref())?;
-        let reach = report.reach_failure.clone();
-        ex.last = Some((grasp, report));
-        if let Some(r) = reach {
-            ex.fallbacks += 1;
-            ex.failure = Some(format!("reach: {}: {}", r.stage, r.reason));
-            continue;
+        if ex.executed.is_some() || placement.is_none() || visited.len() >= MAX_PLACEMENTS {
+            break;
         }
-        ex.executed = Some(grasp);
-        ex.executed_rank = Some(c.rank);
-        ex.executed_f = c.f.or(c.f_lower.filter(|_| c.base.is_none()));
-        ex.failure = None;
-        break;
+        queue.retain(|q| q.base.is_some_and(|b| !visited.contains(&b)));
+        if queue.is_empty() {
+            break;
+        }
     }
     Ok(ex)
+}
+
+/// What a re-plan after a base move plans with.
+struct MoveTo<'a> {
+    model: Option<&'a VoxelModel>,
+    planner: &'a PlannerConfig,
+    search: Search,
+    from_quantile: Option<f64>,
+}
+
+/// Drives the base to placement `b` (the head of `queue`) and returns the
+/// candidates to try from where it stopped: a re-plan on the model there,
+/// or the queue's grasps planned for `b` when the re-plan finds none; the
+/// grasps reachable from where the base stood when it cannot drive there.
+/// `ex` gets the drive's distance, the re-plan's cost and any failure.
+fn drive_and_replan(
+    robot: &mut dyn Robot,
+    task: &Task,
+    at: &MoveTo,
+    queue: Vec<Queued>,
+    b: [f64; 3],
+    ex: &mut Execution,
+) -> Result<Vec<Queued>, BodyError> {
+    let map = task.base_map();
+    let start = robot.current_pose();
+    let goal = Pose2 {
+        x: b[0],
+        y: b[1],
+        yaw: b[2],
+    };
+    let Err(reason) = crate::planning::drive::drive_to(robot, &map, goal, &Default::default())
+    else {
+        let Some(model) = at.model else {
+            ex.failure = Some("reach: no model to plan on after the base moved".to_string());
+            return Ok(Vec::new());
+        };
+        let end = robot.current_pose();
+        ex.base_moved_m += (end.x - start.x).hypot(end.y - start.y);
+        let ctx = robot_context(robot, task, None);
+        let p = plan(model, &ctx, &planner_config(at.planner, task), at.search);
+        ex.replan_ms += p.planning_ms;
+        ex.replan_ik_checks += p.ik_checks;
+        let mut replanned: Vec<_> = grasp_queue(&p)
+            .into_iter()
+            .map(|c| Queued { base: None, ..c })
+            .collect();
+        if let Some(q) = at.from_quantile {
+            start_at_quantile(&mut replanned, q);
+        }
+        let here: Vec<Queued> = if replanned.is_empty() {
+            // The base stops within the drive's tolerance of the
+            // placement, and the re-plan's IK can then miss grasps
+            // planned there (measured: the paper bottle, seed 1). Try
+            // those; the arm's own IK decides.
+            ex.fallbacks += 1;
+            queue
+                .into_iter()
+                .filter(|q| q.base == Some(b))
+                .map(|c| Queued { base: None, ..c })
+                .collect()
+        } else {
+            replanned
+        };
+        if here.is_empty() {
+            ex.failure = Some("reach: no reachable grasp from where the base stopped".to_string());
+        }
+        return Ok(here);
+    };
+    // The base cannot get there: fall back on the grasps reachable from
+    // where it stands.
+    ex.failure = Some(format!("reach: drive: {reason}"));
+    ex.fallbacks += 1;
+    Ok(queue.into_iter().filter(|q| q.base.is_none()).collect())
 }
 
 /// Plans on `model` from where the robot stands, with the task's known
@@ -996,6 +1044,67 @@ mod tests {
                 rank,
             })
             .collect()
+    }
+
+    #[test]
+    fn a_placement_that_reaches_nothing_sends_the_base_on_to_the_next() {
+        // The box's best grasp queued twice: first at a placement a metre
+        // behind the robot, out of the arm's reach of the box, then at the
+        // robot's start. Nothing reaches from the first, so the base
+        // drives on to the second and the grasp is executed there.
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/box.toml");
+        let sc = crate::scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let mut robot = crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
+        let task = sc.task();
+        let voxel_m = crate::trial::TrialOptions::default().voxel_m;
+        let model = crate::trial::oracle_voxel_model(&sc, robot.sim(), voxel_m, Default::default());
+        let planner = PlannerConfig::default();
+        let p = plan_grasp(&mut robot, &task, &model, &planner, Search::Hierarchical);
+        let best = grasp_queue(&p).into_iter().next().expect("a grasp on the box");
+        assert_eq!(best.base, None, "the box is in reach from the start");
+        let start = robot.current_pose();
+        let far = [start.x - 1.0, start.y, start.yaw];
+        let queue = vec![
+            Queued {
+                base: Some(far),
+                ..best
+            },
+            Queued {
+                base: Some([start.x, start.y, start.yaw]),
+                ..best
+            },
+        ];
+        let ex = execute_queue(
+            &mut robot,
+            &task,
+            Some(&model),
+            queue.clone(),
+            &planner,
+            Search::Hierarchical,
+            3,
+            None,
+            None,
+        )
+        .expect("no blow-up");
+        assert!(ex.executed.is_some(), "{:?}", ex.failure);
+        assert!(ex.base_moved_m > 1.8, "out and back: {} m", ex.base_moved_m);
+        assert!(ex.fallbacks >= 2, "the far placement's re-plan and grasp");
+        // With only the far placement queued, the trial fails at the reach.
+        let mut robot = crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
+        let ex = execute_queue(
+            &mut robot,
+            &task,
+            Some(&model),
+            queue[..1].to_vec(),
+            &planner,
+            Search::Hierarchical,
+            3,
+            None,
+            None,
+        )
+        .expect("no blow-up");
+        assert!(ex.executed.is_none());
+        assert!(ex.failure.is_some_and(|f| f.starts_with("reach:")));
     }
 
     #[test]
