@@ -1054,13 +1054,17 @@ mod tests {
         // drives on to the second and the grasp is executed there.
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/box.toml");
         let sc = crate::scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
-        let mut robot = crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
+        let mut robot =
+            crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
         let task = sc.task();
         let voxel_m = crate::trial::TrialOptions::default().voxel_m;
         let model = crate::trial::oracle_voxel_model(&sc, robot.sim(), voxel_m, Default::default());
         let planner = PlannerConfig::default();
         let p = plan_grasp(&mut robot, &task, &model, &planner, Search::Hierarchical);
-        let best = grasp_queue(&p).into_iter().next().expect("a grasp on the box");
+        let best = grasp_queue(&p)
+            .into_iter()
+            .next()
+            .expect("a grasp on the box");
         assert_eq!(best.base, None, "the box is in reach from the start");
         let start = robot.current_pose();
         let far = [start.x - 1.0, start.y, start.yaw];
@@ -1090,7 +1094,8 @@ mod tests {
         assert!(ex.base_moved_m > 1.8, "out and back: {} m", ex.base_moved_m);
         assert!(ex.fallbacks >= 2, "the far placement's re-plan and grasp");
         // With only the far placement queued, the trial fails at the reach.
-        let mut robot = crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
+        let mut robot =
+            crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
         let ex = execute_queue(
             &mut robot,
             &task,
