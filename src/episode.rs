@@ -1049,9 +1049,10 @@ mod tests {
     #[test]
     fn a_placement_that_reaches_nothing_sends_the_base_on_to_the_next() {
         // The box's best grasp queued twice: first at a placement a metre
-        // behind the robot, out of the arm's reach of the box, then at the
-        // robot's start. Nothing reaches from the first, so the base
-        // drives on to the second and the grasp is executed there.
+        // behind the robot, out of the arm's reach of the box, then 6 cm
+        // behind its start (the start itself is within the robot's radius
+        // of the table on the map). Nothing reaches from the first, so the
+        // base drives on to the second and the grasp is executed there.
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/box.toml");
         let sc = crate::scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
         let mut robot =
@@ -1066,7 +1067,10 @@ mod tests {
             .next()
             .expect("a grasp on the box");
         assert_eq!(best.base, None, "the box is in reach from the start");
-        let start = robot.current_pose();
+        let start = {
+            use crate::robot::interface::Localization as _;
+            robot.current_pose()
+        };
         let far = [start.x - 1.0, start.y, start.yaw];
         let queue = vec![
             Queued {
@@ -1074,7 +1078,7 @@ mod tests {
                 ..best
             },
             Queued {
-                base: Some([start.x, start.y, start.yaw]),
+                base: Some([start.x - 0.06, start.y, start.yaw]),
                 ..best
             },
         ];
