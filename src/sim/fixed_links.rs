@@ -27,17 +27,17 @@ use crate::math::{iso_from_xyz_rpy, Iso3, Vec3};
 pub type WeldedLinks = BTreeMap<String, (String, Iso3)>;
 
 /// `robot` with every link on a fixed joint welded into its parent (see
-/// the module doc), and where each welded link went. Inertials are written
-/// about their centre of mass in the link's axes (`rpy` 0), the only form
-/// rapier's URDF loader reads whole: it ignores an inertial's `rpy`.
-pub fn weld_fixed_links(robot: &urdf_rs::Robot) -> (urdf_rs::Robot, WeldedLinks) {
+/// the module doc), but for the links in `keep` (those the simulator
+/// addresses as bodies of their own: the palm, the fingers, the pads),
+/// and where each welded link went. Inertials are written about their
+/// centre of mass in the link's axes (`rpy` 0), the only form rapier's
+/// URDF loader reads whole: it ignores an inertial's `rpy`.
+pub fn weld_fixed_links(robot: &urdf_rs::Robot, keep: &[&str]) -> (urdf_rs::Robot, WeldedLinks) {
     let mut r = robot.clone();
     let mut welded = WeldedLinks::new();
-    while let Some(j) = r
-        .joints
-        .iter()
-        .position(|j| matches!(j.joint_type, urdf_rs::JointType::Fixed))
-    {
+    while let Some(j) = r.joints.iter().position(|j| {
+        matches!(j.joint_type, urdf_rs::JointType::Fixed) && !keep.contains(&j.child.link.as_str())
+    }) {
         let joint = r.joints.remove(j);
         let (parent, child) = (joint.parent.link, joint.child.link);
         let parent_from_child = pose_iso(&joint.origin);
@@ -195,7 +195,7 @@ mod tests {
     <limit lower="-1" upper="1" effort="10" velocity="1"/></joint>
 </robot>"#,
         );
-        let (w, welded) = weld_fixed_links(&r);
+        let (w, welded) = weld_fixed_links(&r, &[]);
         let names: Vec<&str> = w.links.iter().map(|l| l.name.as_str()).collect();
         assert_eq!(names, ["base", "arm", "tip"]);
         assert!(w
@@ -248,5 +248,12 @@ mod tests {
         let izz = 0.03 + 0.003 + 2.0 * (0.1f64 / 3.0).powi(2) + (0.1 - 0.1 / 3.0f64).powi(2);
         assert!((i.inertia.izz - izz).abs() < 1e-12);
         assert!(i.inertia.ixy.abs() < 1e-12);
+        // A kept link stays a body of its own on its fixed joint; the
+        // camera behind it welds into it.
+        let (k, welded) = weld_fixed_links(&r, &["mount"]);
+        let names: Vec<&str> = k.links.iter().map(|l| l.name.as_str()).collect();
+        assert_eq!(names, ["base", "arm", "mount", "tip"]);
+        assert_eq!(welded["camera"].0, "mount");
+        assert!(k.joints.iter().any(|j| j.name == "m"));
     }
 }

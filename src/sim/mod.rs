@@ -1130,7 +1130,14 @@ fn insert_robot(
     } else {
         model.urdf.clone()
     };
-    let (sim_urdf, welded) = fixed_links::weld_fixed_links(&sim_urdf);
+    // The links the simulator addresses as bodies stay bodies of their
+    // own (a palm on a fixed joint, say).
+    let keep: Vec<&str> = [&model.names.palm_link, &model.root_link]
+        .into_iter()
+        .chain(&model.names.pad_links)
+        .map(String::as_str)
+        .collect();
+    let (sim_urdf, welded) = fixed_links::weld_fixed_links(&sim_urdf, &keep);
     let mut urdf = UrdfRobot::from_robot(&sim_urdf, opts, &mesh_dir);
     let names = &model.names;
     let root_index = model
