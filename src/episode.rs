@@ -894,18 +894,18 @@ pub fn execute_queue(
     if let Some(q) = from_quantile {
         start_at_quantile(&mut queue, q);
     }
+    let at = MoveTo {
+        model,
+        planner,
+        search,
+        from_quantile,
+    };
     let mut visited: Vec<[f64; 3]> = Vec::new();
     loop {
         let placement = queue.first().and_then(|q| q.base);
         let here = match placement {
             Some(b) => {
                 visited.push(b);
-                let at = MoveTo {
-                    model,
-                    planner,
-                    search,
-                    from_quantile,
-                };
                 drive_and_replan(robot, task, &at, queue.clone(), b, &mut ex)?
             }
             None => queue.clone(),

@@ -101,8 +101,7 @@ impl<'a> MaskView<'a> {
         if q.z <= 1e-3 {
             return None;
         }
-        self.mask
-            .at([k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy])
+        k.project(&Point3::from(*q)).and_then(|uv| self.mask.at(uv))
     }
 }
 

@@ -438,7 +438,8 @@ impl ClassesFrom<'_> {
     /// origin, oriented by `world_from_cam` (only its rotation is used),
     /// with intrinsics `k`.
     pub fn through_pixels(&self, world_from_cam: &Iso3, k: &Intrinsics) -> PixelClasses<'_> {
-        // Pixel (u, v, 1) to the unnormalised ray direction, camera frame.
+        // Pixel (u, v, 1) to the unnormalised ray direction, camera frame:
+        // `Intrinsics::unproject` at depth 1 as a matrix.
         let cam_from_pixel = nalgebra::Matrix3::new(
             1.0 / k.fx,
             0.0,

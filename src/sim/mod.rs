@@ -1132,8 +1132,7 @@ fn insert_robot(
     };
     // The links the simulator addresses as bodies stay bodies of their
     // own (a palm on a fixed joint, say).
-    let keep: Vec<&str> = [&model.names.palm_link, &model.root_link]
-        .into_iter()
+    let keep: Vec<&str> = std::iter::once(&model.names.palm_link)
         .chain(&model.names.pad_links)
         .map(String::as_str)
         .collect();
