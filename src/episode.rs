@@ -788,6 +788,9 @@ pub struct Queued {
     /// a grasp the arm reaches from where the base stands (F3 = 0); None
     /// when no planner made it.
     pub f_lower: Option<f64>,
+    /// Its load factor lambda (F5 + 1, [`crate::planning::grasp_plan`]);
+    /// None when no planner made it.
+    pub load_factor: Option<f64>,
     /// Its index in its plan's ranked list (0: the best).
     pub rank: usize,
 }
@@ -807,6 +810,7 @@ pub fn grasp_queue(p: &Plan) -> Vec<Queued> {
             base: c.base,
             f: c.f,
             f_lower: Some(c.f_lower),
+            load_factor: Some(c.load_factor),
             rank,
         })
         .collect()
@@ -853,6 +857,8 @@ pub struct Execution {
     /// for one the bound pruned, its lower bound (it was executed from
     /// where the base stood, so F3 = 0 and F is that bound).
     pub executed_f: Option<f64>,
+    /// The executed candidate's load factor lambda, if a planner made it.
+    pub executed_load_factor: Option<f64>,
     /// Why nothing was executed (`reach: ...`), if so.
     pub failure: Option<String>,
     /// Planning time of a re-plan after a base move, ms.
@@ -926,6 +932,7 @@ pub fn execute_queue(
             ex.executed = Some(grasp);
             ex.executed_rank = Some(c.rank);
             ex.executed_f = c.f.or(c.f_lower.filter(|_| c.base.is_none()));
+            ex.executed_load_factor = c.load_factor;
             ex.failure = None;
             break;
         }
@@ -1041,6 +1048,7 @@ mod tests {
                 base: None,
                 f: (rank < 2).then_some(2.0 + rank as f64),
                 f_lower: Some(2.0 + rank as f64),
+                load_factor: Some(1.0),
                 rank,
             })
             .collect()

@@ -155,7 +155,7 @@ pub fn markdown(s: &Summary) -> String {
     }
     let _ = writeln!(
         m,
-        "\n| model | failures per stage | ROC-AUC of F (grasps ranked, failed) |\n|---|---|---|"
+        "\n| model | failures per stage | ROC-AUC of F (grasps ranked, failed) | ROC-AUC of the load factor |\n|---|---|---|---|"
     );
     for k in &models {
         let stages = s
@@ -175,7 +175,13 @@ pub fn markdown(s: &Summary) -> String {
             .flatten()
             .map_or("-".to_string(), |a| format!("{a:.2}"));
         let (n, failed) = s.f_auc_counts.get(*k).copied().unwrap_or_default();
-        let _ = writeln!(m, "| {k} | {stages} | {auc} ({n}, {failed}) |");
+        let load = s
+            .load_factor_auc
+            .get(*k)
+            .copied()
+            .flatten()
+            .map_or("-".to_string(), |a| format!("{a:.2}"));
+        let _ = writeln!(m, "| {k} | {stages} | {auc} ({n}, {failed}) | {load} |");
     }
     let _ = writeln!(m, "\n| failure reason | trials |\n|---|---|");
     for (r, n) in &s.failure_reasons {
@@ -507,6 +513,10 @@ pub struct Summary {
     /// Per model source: the executed grasps with an F that the AUC
     /// ranks, and how many of them failed.
     pub f_auc_counts: BTreeMap<String, (usize, usize)>,
+    /// ROC-AUC of the executed candidate's load factor lambda (F5 + 1,
+    /// lower predicting success) for success, per model source, over the
+    /// executed grasps that record one.
+    pub load_factor_auc: BTreeMap<String, Option<f64>>,
     /// Stage timings (median, p90): trial wall s, planning ms, observe s,
     /// reconstruction ms, dense ms.
     pub timings: BTreeMap<String, Spread>,
@@ -559,6 +569,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut counts: BTreeMap<(String, String), (usize, usize)> = BTreeMap::new();
     let mut per_model: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let mut scores: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
+    let mut loads: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
     let mut times: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
     let mut recon: BTreeMap<String, Vec<ReconSummary>> = BTreeMap::new();
     let mut fig9: BTreeMap<(String, String), Fig9Samples> = BTreeMap::new();
@@ -654,6 +665,10 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         if let (true, Some(f)) = (executed, f) {
             scores.entry(m.clone()).or_default().push((f, success));
         }
+        let load = num(&r.outcome, &["plan", "executed_load_factor"]).filter(|l| l.is_finite());
+        if let (true, Some(l)) = (executed, load) {
+            loads.entry(m.clone()).or_default().push((l, success));
+        }
         trial_times(r, &mut times);
         // The typed reconstruction record (None: not reconstructed, or a
         // record this build cannot read).
@@ -740,6 +755,9 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         s.f_auc.insert(m.clone(), auc_lower_is_better(v));
         let failed = v.iter().filter(|x| !x.1).count();
         s.f_auc_counts.insert(m.clone(), (v.len(), failed));
+    }
+    for (m, v) in &loads {
+        s.load_factor_auc.insert(m.clone(), auc_lower_is_better(v));
     }
     for (k, v) in times {
         s.timings.insert(k.to_string(), spread(v));
@@ -1308,9 +1326,9 @@ fn failures_html(s: &Summary) -> Markup {
             }
         }
         h2 { "Planner score against outcome" }
-        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information). A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best." }
+        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information). A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor (F5 + 1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success." }
         table {
-            tr { th { "model" } th { "AUC" } th { "grasps ranked" } th { "failed" } }
+            tr { th { "model" } th { "AUC" } th { "grasps ranked" } th { "failed" } th { "AUC of the load factor" } }
             @for (m, a) in &s.f_auc {
                 @let (n, failed) = s.f_auc_counts.get(m).copied().unwrap_or_default();
                 tr {
@@ -1321,6 +1339,10 @@ fn failures_html(s: &Summary) -> Markup {
                     }
                     td { (n) }
                     td { (failed) }
+                    td {
+                        (s.load_factor_auc.get(m).copied().flatten()
+                            .map_or_else(|| "-".to_string(), |a| format!("{a:.2}")))
+                    }
                 }
             }
         }
@@ -1546,7 +1568,7 @@ mod tests {
     }
 
     /// A suite record of an oracle trial on `scene` at `quantile`, its
-    /// plan's best F 2 and the executed candidate's F `f`.
+    /// plan's best F 2 and the executed candidate's F `f` (load factor 12 - `f`).
     fn ranked_record(scene: &str, quantile: f64, f: f64, success: bool) -> TrialRecord {
         let params = crate::suite::TrialParams {
             scene: scene.into(),
@@ -1572,7 +1594,7 @@ mod tests {
                 "failure_stage": if success { Value::Null } else { "execute".into() },
                 "failure": if success { Value::Null } else { "hand inside the object: 4 mm deep".into() },
                 "grasp": {"width_m": 0.05},
-                "plan": {"best": {"f": 2.0}, "executed_rank": 3, "executed_f": f},
+                "plan": {"best": {"f": 2.0}, "executed_rank": 3, "executed_f": f, "executed_load_factor": 12.0 - f},
             }),
             artifacts: None,
         }
@@ -1598,7 +1620,9 @@ mod tests {
         assert_eq!((last.successes, last.n), (1, 3));
         let m = markdown(&s);
         assert!(m.contains("| F rank quantile 1.00 | 1/3 = 33 %"), "{m}");
-        assert!(m.contains("| 1.00 (5, 2) |"), "{m}");
+        // The load factors (12 - F) rank every failure above the rest.
+        assert_eq!(s.load_factor_auc["oracle"], Some(0.0));
+        assert!(m.contains("| 1.00 (5, 2) | 0.00 |"), "{m}");
     }
 
     #[test]

@@ -245,6 +245,8 @@ pub fn plan_summary(
             f2: b.f2,
             f3: b.f3.unwrap_or(f64::NAN),
             f4: b.f4,
+            f5: b.f5,
+            load_factor: b.load_factor,
             f: b.f.unwrap_or(f64::NAN),
             width_m: b.width_m,
             s: b.s,
@@ -263,6 +265,7 @@ pub fn plan_summary(
         f_values: p.ranked.iter().filter_map(|c| c.f).take(500).collect(),
         executed_rank: None,
         executed_f: None,
+        executed_load_factor: None,
     }
 }
 
@@ -308,6 +311,7 @@ fn episode_in(
                     base: None,
                     f: None,
                     f_lower: None,
+                    load_factor: None,
                     rank: 0,
                 }),
                 Err(reason) => {
@@ -389,6 +393,7 @@ fn episode_in(
         p.ik_checks += ex.replan_ik_checks;
         p.executed_rank = ex.executed_rank;
         p.executed_f = ex.executed_f;
+        p.executed_load_factor = ex.executed_load_factor;
     }
     out.plan = summary_plan;
     let Some(executed) = ex.executed else {

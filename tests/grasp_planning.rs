@@ -167,6 +167,14 @@ fn a_long_bar_is_best_held_at_its_centre_and_end_grasps_score_and_do_worse() {
         })
         .expect("an end candidate");
     assert!(end.f.unwrap_or(end.f_lower) > best.f.unwrap());
+    // F5: the weight's lever about the closing axis takes the pads'
+    // torsional friction at an end, hardly at the centre.
+    assert!(
+        best.load_factor < 1.5 && end.load_factor > 3.0,
+        "load factor centre {:.2}, end {:.2}",
+        best.load_factor,
+        end.load_factor
+    );
     let g = |k: &graspbed::planning::grasp_plan::Candidate| {
         if k.flipped {
             k.grasp.flipped()
@@ -575,6 +583,58 @@ fn pressed_foam_leaves_at_least_the_bands_grasps_feasible() {
             "{name}: feasible {foam_ok} vs {band_ok}"
         );
     }
+}
+
+/// The mean distance from the centre of an evenly pressed `a` x `b`
+/// rectangle, m: d / 6 + a^2 / (12 b) ln((b + d) / a) + b^2 / (12 a)
+/// ln((a + d) / b), d its diagonal (0.3826 of a square's side).
+fn rectangle_mean_radius(a: f64, b: f64) -> f64 {
+    let d = a.hypot(b);
+    d / 6.0 + a * a / (12.0 * b) * ((b + d) / a).ln() + b * b / (12.0 * a) * ((a + d) / b).ln()
+}
+
+#[test]
+fn the_load_factor_is_the_weights_lever_over_the_pads_torsion_radius() {
+    // The two-way box's candidates (feasible or not) whose pads lie flat
+    // on a side in full: the foam presses evenly over the pad, its
+    // torsion radius is the pad rectangle's mean radius r, and lambda =
+    // sqrt(1 + (d / r)^2), d the box centre's horizontal lever about the
+    // closing axis through the tcp (the centre of pressure of a full
+    // pad). Measured within 1.1 % on levers of 4.8-9.6 mm.
+    let dir = tempfile::tempdir().unwrap();
+    let (sc, _, plan, _) = two_way_box_planned(dir.path());
+    let g = &sc.robot.model.gripper;
+    assert!((rectangle_mean_radius(1.0, 1.0) - 0.3826).abs() < 1e-4);
+    let r = rectangle_mean_radius(g.pad_width_m, g.pad_length_m);
+    let voxel = 0.003;
+    let full = g.pad_width_m * g.pad_length_m / (voxel * voxel);
+    let centre = sc.objects[0].world_from_object.translation.vector;
+    let (mut checked, mut longest) = (0, 0.0f64);
+    for c in plan
+        .ranked
+        .iter()
+        .chain(&plan.rejected_candidates)
+        .filter(|c| c.s_pads.iter().all(|&s| s as f64 >= 0.97 * full))
+    {
+        let a = closing_axis(c);
+        let lever = (centre - Vec3::from(c.position_m))
+            .dot(&Vec3::z().cross(&a))
+            .abs();
+        let want = (1.0 + (lever / r).powi(2)).sqrt();
+        assert!(
+            (c.load_factor - want).abs() <= 0.02 * want,
+            "lever {lever:.4} m: lambda {:.3}, want {want:.3}",
+            c.load_factor
+        );
+        assert!((c.f5 - (c.load_factor - 1.0)).abs() < 1e-12);
+        checked += 1;
+        longest = longest.max(lever);
+    }
+    assert!(
+        checked >= 10,
+        "{checked} grasps with both pads flat in full"
+    );
+    assert!(longest > 0.008, "longest lever {longest:.4} m");
 }
 
 /// A 60 x 50 x 50 mm box on the table, turned 20 deg: both pairs of

@@ -135,4 +135,13 @@ fn every_generated_object_is_a_valid_scene_with_its_family_and_grade() {
         q.sort_by(f64::total_cmp);
         assert_eq!(q, [0.0, 0.25, 0.5, 0.75, 1.0]);
     }
+    // The heavy one runs the same trials at 0.5 kg and friction 0.4.
+    let heavy = graspbed::suite::load(&common::root().join("scenes/suites/grasp_ranks_heavy.toml"))
+        .unwrap();
+    assert_eq!(heavy.trials.len(), ranks.trials.len());
+    for (h, r) in heavy.trials.iter().zip(&ranks.trials) {
+        assert_eq!((&h.scene, h.seed, h.jitter), (&r.scene, r.seed, r.jitter));
+        assert_eq!(h.candidate_quantile, r.candidate_quantile);
+        assert_eq!((h.friction, h.mass_kg), (Some(0.4), Some(0.5)));
+    }
 }

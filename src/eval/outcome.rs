@@ -90,7 +90,12 @@ pub struct PlanBest {
     pub f3: f64,
     /// F4 (uncertainty: the share of the contact band no camera saw).
     pub f4: f64,
-    /// F = w1 F1 + w2 F2 + w3 F3 + w4 F4.
+    /// F5 (load factor lambda - 1).
+    pub f5: f64,
+    /// The load factor lambda: the grasp holds while the object's weight
+    /// times lambda is within the pads' sliding friction 2 mu N.
+    pub load_factor: f64,
+    /// F = w1 F1 + w2 F2 + w3 F3 + w4 F4 + w5 F5.
     pub f: f64,
     /// Object width between the pads, m.
     pub width_m: f64,
@@ -147,6 +152,8 @@ pub struct PlanSummary {
     /// The executed candidate's F (the one the suite's ROC-AUC of F
     /// scores), if one with an F was executed.
     pub executed_f: Option<f64>,
+    /// The executed candidate's load factor lambda, if a planner made it.
+    pub executed_load_factor: Option<f64>,
 }
 
 /// The target as the judge knew it, so that anyone can re-score the

@@ -1,6 +1,6 @@
 //! Grasp planning on a [`VoxelModel`] (paper sections 4.2, 4.3 and 5.2):
-//! every candidate is scored by F = w1 F1 + w2 F2 + w3 F3 + w4 F4 (lowest
-//! best; F4 is beyond the paper).
+//! every candidate is scored by F = w1 F1 + w2 F2 + w3 F3 + w4 F4 + w5 F5
+//! (lowest best; F4 and F5 are beyond the paper).
 //!
 //! * **Candidates** (4.2.1): P1 is a level-A surface voxel. Finger 1's pad
 //!   plane touches P1 with its contact direction along -normal; the closing
@@ -31,6 +31,21 @@
 //!   0 on the oracle's and the hull's models. With
 //!   [`PlannerConfig::observed_contact_only`] those voxels do not count
 //!   in S either.
+//! * **F5, load factor** (beyond the paper): how much of the pads'
+//!   friction the object's weight takes, per unit weight. The pads hold
+//!   the weight m g (a force through the centre of mass) with their
+//!   friction: at most 2 mu N along the pads and mu N (r1 + r2) in
+//!   torsion about the closing axis, r_i a pad's torsion radius
+//!   (∫ p r dA / ∫ p dA of its foam pressed at the grip force N, the
+//!   same press as F1's S). With the ellipsoidal limit surface of a
+//!   soft contact (Howe and Cutkosky, "Practical force-motion models for
+//!   sliding manipulation", IJRR 15(6), 1996) the grasp holds while
+//!   m g lambda <= 2 mu N, lambda = sqrt(1 + (d / r)^2), d the centre of
+//!   mass's lever arm about the axis through the pads' centres of
+//!   pressure and r = (r1 + r2) / 2. lambda needs neither the mass nor
+//!   the friction, which the robot does not know: of two grasps, the one
+//!   with the smaller lambda holds every object the other holds. F5 =
+//!   lambda - 1, 0 with the centre of mass on the axis.
 //! * **Rejections**: contact area too small on a finger, width beyond the
 //!   opening, contact normals not perpendicular to the pad plane, hand in
 //!   collision with the model (at the grasp or while approaching; its
@@ -80,6 +95,18 @@ pub struct PlannerConfig {
     /// any observed one of equal F1 + F2. 0 on the oracle's and the
     /// hull's models.
     pub w4: f64,
+    /// Weight of F5, beyond the paper: the load factor lambda - 1, how
+    /// much more of the pads' friction the weight takes than it would
+    /// with the centre of mass on the pivot axis (the module's doc).
+    /// Default 0: F5 is computed and recorded but does not rank. Measured
+    /// (docs/RESULTS.md, 2026-12-24, eighteenth session): with w5 = 1 the
+    /// unknown objects' best grasps lifted 120/128 against 128/128 at w5 =
+    /// 0 (`grasp_ranks.toml`, quantile 0: the centred grasps it prefers
+    /// put the hand into concave objects), and on the same objects at
+    /// 0.5 kg and friction 0.4 the best grasps lifted 100/128 against
+    /// 102/128; the ROC-AUC of the executed grasps' F rose only from 0.76
+    /// to 0.78.
+    pub w5: f64,
     /// Count S, and a pad's least contact, only on surface a camera saw
     /// (the closure, a guess, does not hold a pad). Default false.
     pub observed_contact_only: bool,
@@ -232,6 +259,7 @@ impl Default for PlannerConfig {
             w2: 1.0,
             w3: 1.0,
             w4: 1.0,
+            w5: 0.0,
             observed_contact_only: false,
             c: 1.0,
             s0_fraction: 0.5,
@@ -355,9 +383,15 @@ pub struct Candidate {
     pub f3: Option<f64>,
     /// F4: the share of the pads' contact band on surface no camera saw.
     pub f4: f64,
+    /// The load factor lambda >= 1 (the module's doc): the grasp holds
+    /// while the weight times lambda is within the pads' sliding friction
+    /// 2 mu N. Infinite when a pad's contact has no torsion radius.
+    pub load_factor: f64,
+    /// F5 = lambda - 1.
+    pub f5: f64,
     /// F (None when F3 is).
     pub f: Option<f64>,
-    /// w1 F1 + w2 F2 + w4 F4: the lower bound of F.
+    /// w1 F1 + w2 F2 + w4 F4 + w5 F5: the lower bound of F.
     pub f_lower: f64,
     /// Where the base must stand (None: where it is).
     pub base: Option<[f64; 3]>,
@@ -873,6 +907,59 @@ impl Ord for Key {
     }
 }
 
+/// A hand rotated by phi about P1's normal and slid back `slide` along
+/// its approach: maps P1-relative voxel offsets to the pad face's
+/// coordinates.
+struct HandPlane {
+    cphi: f64,
+    sphi: f64,
+    slide: f64,
+}
+
+impl HandPlane {
+    /// Surface voxel `j` in the pad face's plane: (x across the pad, z
+    /// along the approach) from the tcp, m.
+    fn of(&self, d: &P1Data, j: usize) -> [f64; 2] {
+        let (u, w) = (d.rel.u[j], d.rel.w[j]);
+        [
+            self.cphi * w - self.sphi * u,
+            self.cphi * u + self.sphi * w + self.slide,
+        ]
+    }
+}
+
+/// What one pad touches, as the planner predicts it.
+#[derive(Clone, Copy, Debug, Default)]
+struct PadTouch {
+    /// Contact, in voxel areas.
+    s: usize,
+    /// The sum of the normals of the voxels under it.
+    normals: Vec3,
+    /// ∫ p r dA / ∫ p dA about the centre of pressure, m: the pad's
+    /// torsional friction is mu N times this.
+    torsion_radius_m: f64,
+    /// Centre of pressure in the pad face's plane (x, z from the tcp), m.
+    centre_m: [f64; 2],
+}
+
+/// The torsion radius (the mean distance from the centroid, m) and the
+/// centroid of points pressed evenly: the paper's band contact, one
+/// voxel each.
+fn even_torsion(pts: &[[f64; 2]]) -> (f64, [f64; 2]) {
+    if pts.is_empty() {
+        return (0.0, [0.0, 0.0]);
+    }
+    let n = pts.len() as f64;
+    let cx = pts.iter().map(|p| p[0]).sum::<f64>() / n;
+    let cz = pts.iter().map(|p| p[1]).sum::<f64>() / n;
+    let r = pts
+        .iter()
+        .map(|p| (p[0] - cx).hypot(p[1] - cz))
+        .sum::<f64>()
+        / n;
+    (r, [cx, cz])
+}
+
 /// The solid voxel centres grouped into vertical columns of the voxel
 /// grid: (x, y, count), in a deterministic order.
 fn solid_columns(solid: &[crate::math::Point3], voxel_m: f64) -> Vec<(f64, f64, f64)> {
@@ -1213,6 +1300,8 @@ impl Eval<'_> {
             f2: d.f2,
             f3: None,
             f4: 0.0,
+            load_factor: f64::INFINITY,
+            f5: f64::INFINITY,
             f: None,
             f_lower: f64::INFINITY,
             base: None,
@@ -1221,12 +1310,16 @@ impl Eval<'_> {
             levelled: false,
             rejected: None,
         };
-        // Contact on each pad (in voxel areas) and the sum of the normals
-        // under it.
-        let [(s1, n1), (s2, n2)] = match cfg.contact_area {
-            ContactArea::Band => self.band(d, t_max, inside),
-            ContactArea::Foam => self.pressed(d, cphi, sphi, slide, t_max, inside),
+        // Contact on each pad (in voxel areas), the sum of the normals
+        // under it, its torsion radius and centre of pressure.
+        let hand = HandPlane { cphi, sphi, slide };
+        let touch = match cfg.contact_area {
+            ContactArea::Band => self.band(d, &hand, t_max, inside),
+            ContactArea::Foam => self.pressed(d, &hand, t_max, inside),
         };
+        let [(s1, n1), (s2, n2)] = touch.map(|t| (t.s, t.normals));
+        c.load_factor = self.load_factor(&touch, &tcp, &x, &z, &d.a);
+        c.f5 = c.load_factor - 1.0;
         c.s_pads = [s1, s2];
         c.s = s1 + s2;
         c.f1 = if c.s == 0 {
@@ -1238,6 +1331,11 @@ impl Eval<'_> {
         };
         c.f4 = self.unobserved_share(d, t_max, inside);
         c.f_lower = cfg.w1 * c.f1 + cfg.w2 * c.f2 + cfg.w4 * c.f4;
+        // (Skipped at w5 = 0: F5 is infinite, and 0 x inf is NaN, when a
+        // pad touches nothing, which F1 already rejects.)
+        if cfg.w5 != 0.0 {
+            c.f_lower += cfg.w5 * c.f5;
+        }
         let cos_n = cfg.normal_tolerance_deg.to_radians().cos();
         c.rejected = if width + cfg.min_open_margin_m > g.max_opening_m + 1e-9 {
             Some(Rejection::TooWide)
@@ -1289,26 +1387,38 @@ impl Eval<'_> {
 
     /// The paper's S on each pad: the surface voxels `inside` its
     /// footprint within `contact_tolerance_m` of its plane and facing it,
-    /// and the sum of their normals.
-    fn band(&self, d: &P1Data, t_max: f64, inside: &[(f64, usize)]) -> [(usize, Vec3); 2] {
+    /// the sum of their normals, and (for F5) the torsion radius and
+    /// centre of those voxels pressed evenly.
+    fn band(
+        &self,
+        d: &P1Data,
+        hand: &HandPlane,
+        t_max: f64,
+        inside: &[(f64, usize)],
+    ) -> [PadTouch; 2] {
         let tol = self.cfg.contact_tolerance_m;
-        let (mut s1, mut s2) = (0usize, 0usize);
-        let (mut n1, mut n2) = (Vec3::zeros(), Vec3::zeros());
+        let mut at: [Vec<[f64; 2]>; 2] = [Vec::new(), Vec::new()];
+        let mut touch = [PadTouch::default(); 2];
         for &(t, j) in inside {
             if !self.trusted(j) {
                 continue;
             }
             let nn = self.model.surface[j].normal;
-            if t.abs() <= tol && nn.dot(&-d.a) > 0.5 {
-                s1 += 1;
-                n1 += nn;
-            }
-            if (t_max - t).abs() <= tol && nn.dot(&d.a) > 0.5 {
-                s2 += 1;
-                n2 += nn;
+            for (pad, gap, faces) in [
+                (0, t, nn.dot(&-d.a) > 0.5),
+                (1, t_max - t, nn.dot(&d.a) > 0.5),
+            ] {
+                if gap.abs() <= tol && faces {
+                    touch[pad].s += 1;
+                    touch[pad].normals += nn;
+                    at[pad].push(hand.of(d, j));
+                }
             }
         }
-        [(s1, n1), (s2, n2)]
+        for (t, pts) in touch.iter_mut().zip(&at) {
+            (t.torsion_radius_m, t.centre_m) = even_torsion(pts);
+        }
+        touch
     }
 
     /// Each pad's foam pressed at the grip force into the surface voxels
@@ -1319,20 +1429,16 @@ impl Eval<'_> {
     fn pressed(
         &self,
         d: &P1Data,
-        cphi: f64,
-        sphi: f64,
-        slide: f64,
+        hand: &HandPlane,
         t_max: f64,
         inside: &[(f64, usize)],
-    ) -> [(usize, Vec3); 2] {
+    ) -> [PadTouch; 2] {
         let g = &self.grid;
         let [nx, nz] = g.cells;
         let cs = g.cell_size_m();
         let (hw, hl) = (g.size_m[0] / 2.0, g.size_m[1] / 2.0);
         let cell = |j: usize| {
-            let (u, w) = (d.rel.u[j], d.rel.w[j]);
-            let x = cphi * w - sphi * u;
-            let z = cphi * u + sphi * w + slide;
+            let [x, z] = hand.of(d, j);
             let ix = (((x + hw) / cs[0]).floor().max(0.0) as usize).min(nx - 1);
             let iz = (((z + hl) / cs[1]).floor().max(0.0) as usize).min(nz - 1);
             iz * nx + ix
@@ -1357,7 +1463,7 @@ impl Eval<'_> {
         let force = self.ctx.pads.grip_force_n;
         [0, 1].map(|pad| {
             let Some((advance, patch)) = g.pressed(&gaps[pad], force) else {
-                return (0, Vec3::zeros());
+                return PadTouch::default();
             };
             let g0 = crate::contact::nearest_gap(&gaps[pad]);
             let n: Vec3 = gaps[pad]
@@ -1366,8 +1472,49 @@ impl Eval<'_> {
                 .filter(|(gap, _)| gap.is_some_and(|x| x - g0 < advance))
                 .map(|(_, n)| *n)
                 .sum();
-            ((patch.area_m2 / v2).round() as usize, n)
+            PadTouch {
+                s: (patch.area_m2 / v2).round() as usize,
+                normals: n,
+                torsion_radius_m: if patch.force_n > 0.0 {
+                    patch.torsion_nm / patch.force_n
+                } else {
+                    0.0
+                },
+                centre_m: patch.centre_m,
+            }
         })
+    }
+
+    /// F5's load factor lambda (the module's doc) of the pads' `touch`
+    /// for the hand at `tcp` (world frame) with axes `x` (across the
+    /// pads), `z` (the approach) and the closing axis `a`. A pad's torsion
+    /// radius is at least that of one evenly pressed square cell (0.383
+    /// of its side, the mean distance from a square's centre), which the
+    /// per-cell sums lose. Infinite when a pad touches nothing.
+    fn load_factor(
+        &self,
+        touch: &[PadTouch; 2],
+        tcp: &crate::math::Point3,
+        x: &Vec3,
+        z: &Vec3,
+        a: &Vec3,
+    ) -> f64 {
+        if touch.iter().any(|t| t.s == 0) {
+            return f64::INFINITY;
+        }
+        let floor = 0.383 * self.model.voxel_m;
+        let r = touch
+            .iter()
+            .map(|t| t.torsion_radius_m.max(floor))
+            .sum::<f64>()
+            / 2.0;
+        let cx = (touch[0].centre_m[0] + touch[1].centre_m[0]) / 2.0;
+        let cz = (touch[0].centre_m[1] + touch[1].centre_m[1]) / 2.0;
+        let pivot = tcp + x * cx + z * cz;
+        // Gravity's torque about the axis a through the pivot, per unit
+        // weight: a . ((com - pivot) x (-z_world)).
+        let lever = (self.com - pivot).dot(&Vec3::z().cross(a)).abs();
+        (1.0 + (lever / r).powi(2)).sqrt()
     }
 
     /// Fingers (open, swept along the approach) or palm meet the model's

@@ -237,6 +237,8 @@ mod tests {
             f2: 1.0,
             f3: None,
             f4: 0.0,
+            load_factor: 1.0,
+            f5: 0.0,
             f: None,
             f_lower: 2.0,
             base: None,
