@@ -226,3 +226,39 @@ fn a_finger_that_loses_its_object_moves_on_at_about_the_jaw_speed() {
     }
     assert!(last < held, "the jaws did not close on");
 }
+
+/// A body whose sides towards the pads are ridges of radius 1 mm along
+/// the pad's width, each ridge's crest between two rows of the foam's
+/// cell centres (14 rows on 36 mm: centres 1.29 mm either side of it).
+/// The cells' rays miss the ridge and meet the body's side 1 mm behind
+/// the crest, beyond the foam's 0.5 mm touch gap, while rapier's contact
+/// presses the ridge into the pad's face: each pad must still take its
+/// foam contact (patch, stick anchor, torsional friction). Without the
+/// solver's contact counted as a touch, neither pad had a patch.
+#[test]
+fn a_ridge_between_the_cells_sample_points_still_engages_the_foam() {
+    let (w, r) = (0.04f32, 0.001f32);
+    let along_x = Iso3::rotation(Vec3::z() * std::f64::consts::FRAC_PI_2);
+    let ridge = |y: f32| {
+        (
+            to_rapier(&(Iso3::translation(0.0, y as f64, 0.0) * along_x)),
+            SharedShape::cylinder(0.012, r),
+        )
+    };
+    let shape = SharedShape::compound(vec![
+        (
+            to_rapier(&Iso3::identity()),
+            SharedShape::cuboid(0.012, w / 2.0 - r, 0.006),
+        ),
+        ridge(w / 2.0 - r),
+        ridge(-(w / 2.0 - r)),
+    ]);
+    let sim = jaws_around(shape, Iso3::identity(), true, [10, 14], 8.0);
+    for c in sim.truth_pad_patches(0) {
+        let p = c.patch;
+        assert!(
+            p.cells > 0 && p.force_n > 6.0 && p.torsion_nm > 0.0,
+            "no foam contact on a pressed ridge: {p:?}"
+        );
+    }
+}

@@ -52,7 +52,9 @@ use crate::sim::foam_gaps::HeightFieldTarget;
 /// 1 % of a 1e-3 kg m^2 object's inverse inertia).
 const TORSION_DAMPING_NMS: f32 = 1.0e2;
 /// A pad touches an object whose nearest point is closer to its face than
-/// this, m (rapier keeps contacts within about this of the surface).
+/// this, m (rapier keeps contacts within about this of the surface), or
+/// whose rapier contact presses its face ([`face_penetrated`]: the cells
+/// sample the object at their centres and can miss a ridge or a rim).
 const TOUCH_GAP_M: f64 = 0.0005;
 /// How far the centre of the pad's collision face is raised, m: the face
 /// is a flat pyramid, so that rapier's contact with it is one point (a
@@ -315,9 +317,10 @@ impl PadFoamContacts {
                 let measured = self
                     .measure(world, pad, i, &world_from_face, collider)
                     .map(|(g, parts)| (nearest_gap(&g), g, parts));
+                let pressed_by_solver = face_penetrated(world, self.faces[pad].collider, collider);
                 let touch = measured
                     .as_ref()
-                    .filter(|(g0, _, _)| *g0 <= TOUCH_GAP_M)
+                    .filter(|(g0, _, _)| *g0 <= TOUCH_GAP_M || pressed_by_solver)
                     .and_then(|(g0, g, _)| Some((self.press(pad, g, force, mu_obj)?, *g0)));
                 let ret = self.stick(world, pad, i, body, &world_from_face, touch);
                 let tangent_velocity = ret.map(|r| r.linear);
@@ -562,6 +565,26 @@ impl PadFoamContacts {
             }
         }
     }
+}
+
+/// Whether rapier's last contact between the pad's collider `pad` and
+/// the object's collider `object` has a point inside the pad's face (its
+/// separation not positive): the pad presses the object even where the
+/// foam's cells, which sample the object's surface at their centres,
+/// measure their nearest gap beyond [`TOUCH_GAP_M`]. Measured on a 0.5 kg
+/// bowl held at its rim: rapier's contact 0.36 mm inside the pyramid face
+/// while the cells' nearest gap read 0.7 mm, so that pad had no stick
+/// anchor and no torsional friction, and the bowl crept out of the grasp
+/// at a third of the pads' Coulomb limit.
+fn face_penetrated(world: &PhysicsWorld, pad: ColliderHandle, object: ColliderHandle) -> bool {
+    world
+        .narrow_phase
+        .contact_pair(pad, object)
+        .is_some_and(|pair| {
+            pair.manifolds()
+                .iter()
+                .any(|m| m.points.iter().any(|p| p.dist <= 0.0))
+        })
 }
 
 /// How much farther than the foam's nearest gap to a convex part a
