@@ -1423,8 +1423,9 @@ impl Eval<'_> {
 
     /// Each pad's foam pressed at the grip force into the surface voxels
     /// `inside` its footprint that face it (pad 1 at t = 0, pad 2 at
-    /// `t_max`): the area it touches in voxel areas, and the sum of those
-    /// voxels' normals. One cell per voxel; the simulator presses the same
+    /// `t_max`): the area it touches in voxel areas, the sum of those
+    /// voxels' normals, and the patch's torsion radius and centre of
+    /// pressure (F5). One cell per voxel; the simulator presses the same
     /// foam ([`crate::contact::FoamGrid::pressed`]) into ray-measured gaps.
     fn pressed(
         &self,
