@@ -168,19 +168,15 @@ pub fn markdown(s: &Summary) -> String {
                     .join(", ")
             })
             .unwrap_or_default();
-        let auc = s
-            .f_auc
-            .get(*k)
-            .copied()
-            .flatten()
-            .map_or("-".to_string(), |a| format!("{a:.2}"));
+        let auc_of = |by_model: &BTreeMap<String, Option<f64>>| {
+            by_model
+                .get(*k)
+                .copied()
+                .flatten()
+                .map_or("-".to_string(), |a| format!("{a:.2}"))
+        };
+        let (auc, load) = (auc_of(&s.f_auc), auc_of(&s.load_factor_auc));
         let (n, failed) = s.f_auc_counts.get(*k).copied().unwrap_or_default();
-        let load = s
-            .load_factor_auc
-            .get(*k)
-            .copied()
-            .flatten()
-            .map_or("-".to_string(), |a| format!("{a:.2}"));
         let _ = writeln!(m, "| {k} | {stages} | {auc} ({n}, {failed}) | {load} |");
     }
     let _ = writeln!(m, "\n| failure reason | trials |\n|---|---|");
