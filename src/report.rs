@@ -169,11 +169,7 @@ pub fn markdown(s: &Summary) -> String {
             })
             .unwrap_or_default();
         let auc_of = |by_model: &BTreeMap<String, Option<f64>>| {
-            by_model
-                .get(*k)
-                .copied()
-                .flatten()
-                .map_or("-".to_string(), |a| format!("{a:.2}"))
+            auc_cell(by_model.get(*k).copied().flatten())
         };
         let (auc, load) = (auc_of(&s.f_auc), auc_of(&s.load_factor_auc));
         let (n, failed) = s.f_auc_counts.get(*k).copied().unwrap_or_default();
@@ -235,6 +231,11 @@ pub fn wilson(k: usize, n: usize) -> Rate {
         lo: (centre - half).max(0.0),
         hi: (centre + half).min(1.0),
     }
+}
+
+/// A ROC-AUC for a table cell: two decimals, or "-" when undefined.
+fn auc_cell(a: Option<f64>) -> String {
+    a.map_or("-".to_string(), |a| format!("{a:.2}"))
 }
 
 /// ROC-AUC of a score where LOWER means "predicts success": the chance
@@ -1335,10 +1336,7 @@ fn failures_html(s: &Summary) -> Markup {
                     }
                     td { (n) }
                     td { (failed) }
-                    td {
-                        (s.load_factor_auc.get(m).copied().flatten()
-                            .map_or_else(|| "-".to_string(), |a| format!("{a:.2}")))
-                    }
+                    td { (auc_cell(s.load_factor_auc.get(m).copied().flatten())) }
                 }
             }
         }

@@ -626,7 +626,7 @@ fn the_load_factor_is_the_weights_lever_over_the_pads_torsion_radius() {
             "lever {lever:.4} m: lambda {:.3}, want {want:.3}",
             c.load_factor
         );
-        assert!((c.f5 - (c.load_factor - 1.0)).abs() < 1e-12);
+        assert!((c.f5() - (c.load_factor - 1.0)).abs() < 1e-12);
         checked += 1;
         longest = longest.max(lever);
     }

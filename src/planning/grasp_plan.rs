@@ -387,8 +387,6 @@ pub struct Candidate {
     /// while the weight times lambda is within the pads' sliding friction
     /// 2 mu N. Infinite when a pad's contact has no torsion radius.
     pub load_factor: f64,
-    /// F5 = lambda - 1.
-    pub f5: f64,
     /// F (None when F3 is).
     pub f: Option<f64>,
     /// w1 F1 + w2 F2 + w4 F4 + w5 F5: the lower bound of F.
@@ -442,6 +440,14 @@ pub struct Plan {
     /// [`PlannerConfig::normal_fallback_deg`] when nothing was feasible
     /// within the first.
     pub normal_tolerance_deg: f64,
+}
+
+impl Candidate {
+    /// F5 = lambda - 1 (the load factor's excess over a centre of mass on
+    /// the pivot axis).
+    pub fn f5(&self) -> f64 {
+        self.load_factor - 1.0
+    }
 }
 
 impl Plan {
@@ -1301,7 +1307,6 @@ impl Eval<'_> {
             f3: None,
             f4: 0.0,
             load_factor: f64::INFINITY,
-            f5: f64::INFINITY,
             f: None,
             f_lower: f64::INFINITY,
             base: None,
@@ -1319,7 +1324,6 @@ impl Eval<'_> {
         };
         let [(s1, n1), (s2, n2)] = touch.map(|t| (t.s, t.normals));
         c.load_factor = self.load_factor(&touch, &tcp, &x, &z, &d.a);
-        c.f5 = c.load_factor - 1.0;
         c.s_pads = [s1, s2];
         c.s = s1 + s2;
         c.f1 = if c.s == 0 {
@@ -1334,7 +1338,7 @@ impl Eval<'_> {
         // (Skipped at w5 = 0: F5 is infinite, and 0 x inf is NaN, when a
         // pad touches nothing, which F1 already rejects.)
         if cfg.w5 != 0.0 {
-            c.f_lower += cfg.w5 * c.f5;
+            c.f_lower += cfg.w5 * c.f5();
         }
         let cos_n = cfg.normal_tolerance_deg.to_radians().cos();
         c.rejected = if width + cfg.min_open_margin_m > g.max_opening_m + 1e-9 {

@@ -317,10 +317,12 @@ impl PadFoamContacts {
                 let measured = self
                     .measure(world, pad, i, &world_from_face, collider)
                     .map(|(g, parts)| (nearest_gap(&g), g, parts));
-                let pressed_by_solver = face_penetrated(world, self.faces[pad].collider, collider);
+                let pad_collider = self.faces[pad].collider;
                 let touch = measured
                     .as_ref()
-                    .filter(|(g0, _, _)| *g0 <= TOUCH_GAP_M || pressed_by_solver)
+                    .filter(|(g0, _, _)| {
+                        *g0 <= TOUCH_GAP_M || face_penetrated(world, pad_collider, collider)
+                    })
                     .and_then(|(g0, g, _)| Some((self.press(pad, g, force, mu_obj)?, *g0)));
                 let ret = self.stick(world, pad, i, body, &world_from_face, touch);
                 let tangent_velocity = ret.map(|r| r.linear);
