@@ -6,7 +6,7 @@
 mod common;
 
 use graspbed::contact::{winkler_cylinder_half_width, winkler_sphere_radius};
-use graspbed::math::{to_rapier, Iso3, Vec3};
+use graspbed::math::{to_rapier, Iso3, Point3, Vec3};
 use graspbed::scene;
 use graspbed::sim::{GripperCommand, SimWorld};
 use rapier3d::prelude::*;
@@ -21,6 +21,20 @@ fn jaws_around(
     cells: [usize; 2],
     grip_n: f64,
 ) -> SimWorld {
+    jaws_around_with(shape, tcp_from_object, fixed, cells, grip_n, "")
+}
+
+/// [`jaws_around`] with `physics` added to the scene's `[physics]` table
+/// (TOML lines: a time step, solver iterations), the jaws closed for 2.5 s
+/// whatever the step.
+fn jaws_around_with(
+    shape: SharedShape,
+    tcp_from_object: Iso3,
+    fixed: bool,
+    cells: [usize; 2],
+    grip_n: f64,
+    physics: &str,
+) -> SimWorld {
     let dir = tempfile::tempdir().unwrap();
     let p = common::bar_scene(dir.path(), "");
     let text = std::fs::read_to_string(&p).unwrap().replace(
@@ -28,7 +42,7 @@ fn jaws_around(
         &format!("seed = 3\n[robot]\ngrip_force_n = {grip_n}"),
     );
     let text = format!(
-        "{text}\n[physics]\ngravity = [0.0, 0.0, 0.0]\npad_cells = [{}, {}]\n",
+        "{text}\n[physics]\ngravity = [0.0, 0.0, 0.0]\npad_cells = [{}, {}]\n{physics}\n",
         cells[0], cells[1]
     );
     std::fs::write(&p, text).unwrap();
@@ -45,7 +59,8 @@ fn jaws_around(
         b.set_body_type(RigidBodyType::Fixed, true);
     }
     sim.set_gripper(GripperCommand::Close);
-    sim.run(150).unwrap();
+    let steps = (2.5 / sim.dt()).round() as usize;
+    sim.run(steps).unwrap();
     sim
 }
 
@@ -259,6 +274,109 @@ fn a_ridge_between_the_cells_sample_points_still_engages_the_foam() {
         assert!(
             p.cells > 0 && p.force_n > 6.0 && p.torsion_nm > 0.0,
             "no foam contact on a pressed ridge: {p:?}"
+        );
+    }
+}
+
+/// How fast the hand turns while it holds the box of [`pulled_out`],
+/// rad/s about the arm's shoulder (about 0.25 m/s at the tcp).
+const TURN_RAD_S: f64 = 0.3;
+
+/// A 0.5 kg box held in the jaws at 8 N per pad, in a hand that turns at
+/// [`TURN_RAD_S`], pulled along the pads' length (tcp -z, out past the
+/// fingertips) by a load ramped at 4 N/s from zero, under `physics`
+/// (extra `[physics]` lines). Returns the load at which it has slid 3 mm
+/// from the pads (N), Coulomb's limit mu (N_left + N_right) from the held
+/// patches (N), how far it had moved along the load when the load
+/// reached half that limit (m), and each pad's shear stiffness G A / h
+/// (N/m).
+fn pulled_out(physics: &str) -> (f64, f64, f64, f64) {
+    let mut sim = jaws_around_with(
+        SharedShape::cuboid(0.03, 0.02, 0.02),
+        Iso3::identity(),
+        false,
+        [10, 14],
+        8.0,
+        physics,
+    );
+    let body = sim.objects[0].body;
+    let c = sim.objects[0].collider;
+    // 0.5 kg: the heavy suite's mass.
+    sim.world
+        .colliders
+        .get_mut(c)
+        .unwrap()
+        .set_density(0.5 / 0.06 / 0.04 / 0.04);
+    sim.step().unwrap();
+    let limit: f64 = sim
+        .truth_pad_patches(0)
+        .iter()
+        .map(|c| c.friction * c.patch.force_n)
+        .sum();
+    assert!(limit > 4.0, "the pads do not hold the box: {limit} N");
+    let in_tcp = |sim: &SimWorld| {
+        sim.truth_tcp_pose().inverse() * Point3::from(sim.truth_object_pose(0).translation.vector)
+    };
+    let start = in_tcp(&sim);
+    let q0 = sim.arm_targets().to_vec();
+    let mut at_half = None;
+    let steps = (3.0 * limit / 4.0 / sim.dt()).ceil() as usize;
+    for step in 0..steps {
+        let t = step as f64 * sim.dt();
+        let mut q = q0.clone();
+        q[1] += TURN_RAD_S * t;
+        sim.set_arm_targets(&q);
+        let load = 4.0 * t;
+        let out = sim.truth_tcp_pose().rotation * -Vec3::z();
+        let b = sim.world.bodies.get_mut(body).unwrap();
+        b.reset_forces(true);
+        let f = out * load;
+        b.add_force(Vector::new(f.x as f32, f.y as f32, f.z as f32), true);
+        sim.step().unwrap();
+        let moved = (start - in_tcp(&sim)).z;
+        if load >= limit / 2.0 && at_half.is_none() {
+            at_half = Some(moved.abs());
+        }
+        if moved > 0.003 {
+            let grid = sim.foam_grid(0);
+            let k_t = grid
+                .foam
+                .shear_stiffness_n_m(grid.size_m[0] * grid.size_m[1]);
+            return (load, limit, at_half.unwrap_or(f64::INFINITY), k_t);
+        }
+    }
+    panic!("the box never slid: limit {limit:.1} N");
+}
+
+/// A sticking pad holds at every step size, in a moving hand: the box
+/// slides out at Coulomb's limit within 15 %, and at half that load it
+/// still sticks (it has moved less than the foam's shear at Coulomb's
+/// limit, mu N / (G A / h) per pad, past which a stick anchor slides), at
+/// the scenes' 60 Hz with 16 substeps, at a quarter of that step, and
+/// with twice the substeps. With the stick anchors' return timed at
+/// 0.05 s instead of one step, the box slid out at half its limit at
+/// 60 Hz.
+#[test]
+fn a_held_box_in_a_moving_hand_slides_at_coulombs_limit_whatever_the_step() {
+    for physics in ["", "dt_s = 0.004166666666666667", "solver_iterations = 32"] {
+        let (load, limit, at_half, k_t) = pulled_out(physics);
+        // Each pad's share of the limit over its shear stiffness.
+        let sticks = limit / 2.0 / k_t;
+        eprintln!(
+            "[{physics}] slid at {load:.2} N, limit {limit:.2} N; moved {:.2} mm at half (sticks below {:.2} mm)",
+            at_half * 1e3,
+            sticks * 1e3
+        );
+        let rel = load / limit - 1.0;
+        assert!(
+            rel.abs() < 0.15,
+            "[{physics}] slid at {load:.2} N against mu N {limit:.2} N"
+        );
+        assert!(
+            at_half < sticks,
+            "[{physics}] moved {:.2} mm at half the limit (sticks below {:.2} mm)",
+            at_half * 1e3,
+            sticks * 1e3
         );
     }
 }

@@ -23,8 +23,8 @@
 //! each object it touches (`StickAnchor`), a material point of both and
 //! their turn about the normal at the first touch. The sliding friction
 //! (through the solver contacts' tangent velocity, set in the hook) and
-//! the torsion motor aim at returning the anchor's drift in
-//! `STICK_RETURN_TIME_S`, so rapier's velocity-level friction no longer
+//! the torsion motor aim at returning the anchor's drift within a step
+//! (`STICK_RETURN_STEPS`), so rapier's velocity-level friction no longer
 //! lets a held object creep by the solver's residual; past the foam's
 //! shear at Coulomb's limit, the anchor slides with the object.
 //!
@@ -66,12 +66,25 @@ pub const FACE_APEX_M: f64 = 0.0005;
 /// How far in front of the foam the cells measure their gap, m.
 const GAP_REACH_M: f64 = 0.005;
 
-/// Time constant of the stick anchors' return, s: a sticking contact's
-/// drift from its anchor is fed back as a tangential velocity of drift / tau.
-/// Three 60 Hz steps, so that the correction made in one step of the
-/// coarsest supported step is a third of the drift (a stable, geometric
-/// return); in seconds, so that it does not change with the step.
-const STICK_RETURN_TIME_S: f64 = 0.05;
+/// Time constant of the stick anchors' return, in steps: a sticking
+/// contact's drift from its anchor is fed back as a tangential velocity of
+/// drift / (this x dt), so that each step aims to return all of it (the
+/// hook that sets the target runs once per step, and the solver's
+/// substeps share it).
+///
+/// Why one step, measured (a 0.5 kg box held at 8 N per pad in a hand
+/// turning at 0.3 rad/s, 0.25 m/s at the tcp, pulled out along the pads
+/// by a ramped load, `tests/pad_foam.rs`): the solver's residual creep
+/// grows with the hand's speed and with the substeps per second, and the
+/// return must outrun it before the drift reaches the foam's shear at
+/// Coulomb's limit. Timed at 0.05 s (three 60 Hz steps), the box slid out
+/// at half its Coulomb limit at 60 Hz, and at a quarter of that step
+/// 0.5 kg objects slid out of the heavy suite's grasps (its best grasps
+/// agreed on 98 of 128 at dt and dt / 4; at one step, 120 of 128). At one
+/// step the box slides within 4 % of its limit at 60 Hz, at a quarter of
+/// it and with twice the substeps. Faster than a step is unstable: at 3/8
+/// of a step the box slid out at 17 % of its limit.
+const STICK_RETURN_STEPS: f64 = 1.0;
 
 /// One pad's face and foam in its link's frame.
 #[derive(Clone, Debug)]
@@ -487,9 +500,10 @@ impl PadFoamContacts {
             anchor.pad_from_object = world_from_pad.rotation.inverse() * about_n * held;
             turn -= follow;
         }
+        let tau = STICK_RETURN_STEPS * world.integration_parameters.dt as f64;
         Some(StickReturn {
-            linear: -drift / STICK_RETURN_TIME_S,
-            angular: -turn / STICK_RETURN_TIME_S,
+            linear: -drift / tau,
+            angular: -turn / tau,
         })
     }
 
