@@ -24,7 +24,8 @@
 //! their turn about the normal at the first touch. The sliding friction
 //! (through the solver contacts' tangent velocity, set in the hook) and
 //! the torsion motor aim at returning the anchor's drift within a step
-//! (`STICK_RETURN_STEPS`), so rapier's velocity-level friction no longer
+//! and its turn within three (`STICK_RETURN_STEPS`, `TURN_RETURN_STEPS`),
+//! so rapier's velocity-level friction no longer
 //! lets a held object creep by the solver's residual; past the foam's
 //! shear at Coulomb's limit, the anchor slides with the object.
 //!
@@ -85,6 +86,16 @@ const GAP_REACH_M: f64 = 0.005;
 /// it and with twice the substeps. Faster than a step is unstable: at 3/8
 /// of a step the box slid out at 17 % of its limit.
 const STICK_RETURN_STEPS: f64 = 1.0;
+
+/// Time constant of the stick anchors' return of their turn about the
+/// face's normal (the torsion motor's target), in steps. Three, not one:
+/// measured on the unknown-objects suite's true models, a one-step return
+/// of the turn as well lost 2 of 128 lifts (lathe_23, seed 2, turned
+/// 90 deg in the pads in the shake, the hand 4.3 mm inside it) and put 6
+/// trials past 2 mm of penetration (none at 0.05 s); at three steps,
+/// 128/128, none past 2 mm, and the heavy suite's best grasps agree at dt
+/// and dt / 4 as often as with a one-step turn (120 of 128).
+const TURN_RETURN_STEPS: f64 = 3.0;
 
 /// One pad's face and foam in its link's frame.
 #[derive(Clone, Debug)]
@@ -500,10 +511,10 @@ impl PadFoamContacts {
             anchor.pad_from_object = world_from_pad.rotation.inverse() * about_n * held;
             turn -= follow;
         }
-        let tau = STICK_RETURN_STEPS * world.integration_parameters.dt as f64;
+        let dt = world.integration_parameters.dt as f64;
         Some(StickReturn {
-            linear: -drift / tau,
-            angular: -turn / tau,
+            linear: -drift / (STICK_RETURN_STEPS * dt),
+            angular: -turn / (TURN_RETURN_STEPS * dt),
         })
     }
 
