@@ -144,4 +144,30 @@ fn every_generated_object_is_a_valid_scene_with_its_family_and_grade() {
         assert_eq!(h.candidate_quantile, r.candidate_quantile);
         assert_eq!((h.friction, h.mass_kg), (Some(0.4), Some(0.5)));
     }
+    // The heavy convergence suite runs the heavy suite's best grasps at
+    // the scenes' step and at a quarter of it.
+    let conv = graspbed::suite::load(&common::root().join("scenes/suites/convergence_heavy.toml"))
+        .unwrap();
+    let best: Vec<_> = heavy
+        .trials
+        .iter()
+        .filter(|h| h.candidate_quantile == Some(0.0))
+        .collect();
+    assert_eq!(conv.trials.len(), 2 * best.len());
+    for h in best {
+        let mut steps: Vec<u32> = conv
+            .trials
+            .iter()
+            .filter(|c| (&c.scene, c.seed, c.jitter) == (&h.scene, h.seed, h.jitter))
+            .inspect(|c| {
+                assert_eq!(
+                    (c.friction, c.mass_kg, c.candidate_quantile),
+                    (h.friction, h.mass_kg, h.candidate_quantile)
+                )
+            })
+            .map(|c| c.dt_divisor.unwrap())
+            .collect();
+        steps.sort();
+        assert_eq!(steps, [1, 4], "{}", h.id());
+    }
 }
