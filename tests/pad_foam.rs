@@ -318,6 +318,10 @@ fn pulled_out(physics: &str) -> (f64, f64, f64, f64) {
         sim.truth_tcp_pose().inverse() * Point3::from(sim.truth_object_pose(0).translation.vector)
     };
     let start = in_tcp(&sim);
+    let grid = sim.foam_grid(0);
+    let k_t = grid
+        .foam
+        .shear_stiffness_n_m(grid.size_m[0] * grid.size_m[1]);
     let q0 = sim.arm_targets().to_vec();
     let mut at_half = None;
     let steps = (3.0 * limit / 4.0 / sim.dt()).ceil() as usize;
@@ -338,10 +342,6 @@ fn pulled_out(physics: &str) -> (f64, f64, f64, f64) {
             at_half = Some(moved.abs());
         }
         if moved > 0.003 {
-            let grid = sim.foam_grid(0);
-            let k_t = grid
-                .foam
-                .shear_stiffness_n_m(grid.size_m[0] * grid.size_m[1]);
             return (load, limit, at_half.unwrap_or(f64::INFINITY), k_t);
         }
     }

@@ -25,9 +25,9 @@
 //! (through the solver contacts' tangent velocity, set in the hook) and
 //! the torsion motor aim at returning the anchor's drift within a step
 //! and its turn within three (`STICK_RETURN_STEPS`, `TURN_RETURN_STEPS`),
-//! so rapier's velocity-level friction no longer
-//! lets a held object creep by the solver's residual; past the foam's
-//! shear at Coulomb's limit, the anchor slides with the object.
+//! so rapier's velocity-level friction no longer lets a held object creep
+//! by the solver's residual; past the foam's shear at Coulomb's limit, the
+//! anchor slides with the object.
 //!
 //! Why not the whole contact through the foam: measured on rapier 0.36, a
 //! joint's motor springs act as position corrections, not forces (a
@@ -354,7 +354,7 @@ impl PadFoamContacts {
                     self.face_contacts.push(FaceContact {
                         nearest_gap_m,
                         parts,
-                        pad: self.faces[pad].collider,
+                        pad: pad_collider,
                         object: collider,
                         world_from_face,
                         half_size_m: self.faces[pad].grid.size_m.map(|s| s / 2.0),
