@@ -39,6 +39,11 @@
 //! velocity motor towards rest does resist loads: the held cylinder's
 //! breakaway torque is within 25 % of mu ∫ p r dA (`tests/pad_foam.rs`).
 //!
+//! Rapier's manifolds between a pad and an object's convex part are
+//! checked against the exact contact query: one whose normal puts the
+//! object on the pad's far side, deeper than the query finds it, is
+//! replaced by the query's contact (`replace_phantom_depth`).
+//!
 //! The torsion cap acts on its own, not in a Coulomb ellipsoid with the
 //! sliding friction as MuJoCo's: a load that twists and slides at once
 //! meets up to sqrt(2) times the combined limit.
@@ -642,7 +647,9 @@ impl PhysicsHooks for PadFoamContacts {
     /// 75 deg off the face's, with a +0.1 mm separation, so the solver let
     /// go; the fingers closed 33 mm in that step, 29 mm into the object.
     /// Contacts on the pad's sides, back or edges are left as rapier made
-    /// them.
+    /// them, but for one that pushes the object out through the pad's far
+    /// side, which the exact contact query replaces
+    /// ([`replace_phantom_depth`]).
     fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
         let (c1, c2) = (context.collider1, context.collider2);
         let Some((fc, pad_first)) = self.face_contacts.iter().find_map(|f| {
@@ -656,9 +663,11 @@ impl PhysicsHooks for PadFoamContacts {
         }) else {
             return;
         };
+        let colliders: &ColliderSet = context.colliders;
         let Some(rigid) = context.rigid_mut() else {
             return;
         };
+        replace_phantom_depth(colliders, c1, c2, pad_first, rigid);
         let face_from_world = fc.world_from_face.inverse();
         let on_face = |p: Vector| {
             let q = face_from_world * Point3::new(p.x as f64, p.y as f64, p.z as f64);
@@ -714,6 +723,137 @@ impl PhysicsHooks for PadFoamContacts {
     }
 }
 
+/// A pad's solver contact may claim at most this much more penetration
+/// than the exact contact query between the pad and the manifold's convex
+/// part gives, m, when the two disagree on the side (see
+/// [`REVERSED_NORMAL_COS`]).
+const PHANTOM_DEPTH_M: f64 = 0.0005;
+
+/// A manifold whose normal and the exact query's make an angle beyond
+/// this cosine's (120 deg) has the object on the wrong side of the pad.
+///
+/// Why not every manifold deeper than the query: a convex part pressed
+/// across a pad's side edge has its exact (least) separating direction
+/// sideways, a fraction of a mm, while rapier's manifold keeps pushing it
+/// out along the face's normal, several mm deep. Replacing those by the
+/// query's contact as well (measured, `grasp_ranks.toml`) let the jaws
+/// close into the objects: 114 of 640 trials past 1 mm of penetration
+/// against 38, and the lift record unchanged at 602 against 604.
+const REVERSED_NORMAL_COS: f32 = -0.5;
+
+/// Replaces a pad's manifold that pushes the object out through the
+/// pad's far side: its normal more than 120 deg from the exact contact
+/// query's (parry's `query::contact` between the pad's shape and the
+/// manifold's convex part, [`REVERSED_NORMAL_COS`]) and its deepest point
+/// deeper than the query's ([`PHANTOM_DEPTH_M`]). The manifold becomes
+/// the query's one contact, its normal and witness points; it is cleared
+/// when the query finds the two apart beyond the distance the manifold
+/// claims. `c1`, `c2`: the pair's colliders, `pad_first`: the pad is
+/// `c1`. Returns whether it replaced the manifold. Objects that are
+/// neither a convex shape nor a compound of them (the query has no
+/// answer) are left as they are.
+///
+/// Why: on rapier 0.36 a new manifold between a held lathe's convex part
+/// (a decomposition's) and the back of a pad came out, in one step of
+/// the shake, as four points 10.9-14.1 mm deep along a normal 166 deg off
+/// the exact query's, which gave 0.31 mm along the face's normal
+/// (`scenes/objects/lathe_02`, seed 2). The solver shoved the object at
+/// 0.3 m/s in that step, and it lodged 4 mm into a finger. The same
+/// happened in that trial's approach (17 mm deep, 140 deg off, the pad
+/// 0.17 mm clear of the part).
+fn replace_phantom_depth(
+    colliders: &ColliderSet,
+    c1: ColliderHandle,
+    c2: ColliderHandle,
+    pad_first: bool,
+    rigid: &mut ModifiableManifold<'_>,
+) -> bool {
+    let Some(deepest) = rigid
+        .solver_contacts
+        .iter()
+        .map(|c| c.dist as f64)
+        .reduce(f64::min)
+    else {
+        return false;
+    };
+    let (Some(col1), Some(col2)) = (colliders.get(c1), colliders.get(c2)) else {
+        return false;
+    };
+    // The pad's shape, and the object's convex part the manifold is of.
+    fn part(col: &Collider, sub: u32, whole: bool) -> Option<(Pose, &dyn Shape)> {
+        match col.shape().as_compound().filter(|_| !whole) {
+            Some(comp) => comp
+                .shapes()
+                .get(sub as usize)
+                .map(|(local, sh)| (*col.position() * *local, &**sh)),
+            None => Some((*col.position(), col.shape())),
+        }
+    }
+    let (sub1, sub2) = (rigid.manifold.subshape1, rigid.manifold.subshape2);
+    let (Some((pos1, s1)), Some((pos2, s2))) =
+        (part(col1, sub1, pad_first), part(col2, sub2, !pad_first))
+    else {
+        return false;
+    };
+    match check_manifold(&pos1, s1, &pos2, s2, *rigid.normal, deepest) {
+        ManifoldCheck::Keep => false,
+        ManifoldCheck::Clear => {
+            rigid.solver_contacts.clear();
+            true
+        }
+        ManifoldCheck::Replace(e) => {
+            rigid.solver_contacts.truncate(1);
+            if let Some(c) = rigid.solver_contacts.first_mut() {
+                c.anchor1 = e.point1;
+                c.anchor2 = e.point2;
+                c.dist = e.dist;
+            }
+            *rigid.normal = e.normal1;
+            true
+        }
+    }
+}
+
+/// What [`replace_phantom_depth`] does with a pad's manifold.
+#[derive(Debug)]
+enum ManifoldCheck {
+    /// It stands.
+    Keep,
+    /// The shapes are farther apart than it claims: no contact.
+    Clear,
+    /// It pushes through the pad's far side: the exact query's contact
+    /// (world frame) replaces it.
+    Replace(rapier3d::parry::query::Contact),
+}
+
+/// Checks a pad's manifold, its normal `normal` (world frame, from shape
+/// 1 towards shape 2) and the separation of its deepest solver contact
+/// `deepest_m` (m, negative inside), against the exact contact query of
+/// `s1` at `pos1` and `s2` at `pos2` (the pad and the manifold's convex
+/// part, in the pair's order); see [`replace_phantom_depth`].
+fn check_manifold(
+    pos1: &Pose,
+    s1: &dyn Shape,
+    pos2: &Pose,
+    s2: &dyn Shape,
+    normal: Vector,
+    deepest_m: f64,
+) -> ManifoldCheck {
+    // Far enough to find the pair wherever the manifold puts it.
+    let prediction = deepest_m.abs() as f32 + 0.01;
+    match rapier3d::parry::query::contact(pos1, s1, pos2, s2, prediction) {
+        Ok(Some(e))
+            if deepest_m < 0.0
+                && deepest_m < e.dist as f64 - PHANTOM_DEPTH_M
+                && normal.dot(e.normal1) < REVERSED_NORMAL_COS =>
+        {
+            ManifoldCheck::Replace(e)
+        }
+        Ok(None) => ManifoldCheck::Clear,
+        _ => ManifoldCheck::Keep,
+    }
+}
+
 /// Replaces a degenerate manifold of pad face `fc` (one that claims its
 /// convex part of the object farther than the foam's gap `gap_m`, m,
 /// measured along the face's normal at the start of the step) by one
@@ -758,5 +898,76 @@ fn face_contact_from_foam(
         c.anchor1 = v(a1);
         c.anchor2 = v(a2);
         c.dist = dist as f32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pad's back box (26 x 6 x 36 mm, its face at y = 0, normal +y)
+    /// and a ball of 20 mm radius `gap_m` in front of the face.
+    fn pad_and_ball(gap_m: f32) -> (Pose, Cuboid, Pose, Ball) {
+        let pad = Pose::translation(0.0, -0.003, 0.0);
+        let ball = Pose::translation(0.0, 0.020 + gap_m, 0.0);
+        (
+            pad,
+            Cuboid::new(Vector::new(0.013, 0.003, 0.018)),
+            ball,
+            Ball::new(0.020),
+        )
+    }
+
+    #[test]
+    fn a_manifold_that_pushes_the_object_through_the_pads_back_takes_the_exact_contact() {
+        // The object 0.3 mm into the face; the manifold claims it 10.9 mm
+        // deep along -y (out through the pad's back), as measured.
+        let (p1, pad, p2, ball) = pad_and_ball(-0.0003);
+        match check_manifold(&p1, &pad, &p2, &ball, -Vector::Y, -0.0109) {
+            ManifoldCheck::Replace(c) => {
+                assert!((c.dist + 0.0003).abs() < 2e-5, "{}", c.dist);
+                assert!(c.normal1.dot(Vector::Y) > 0.999, "{:?}", c.normal1);
+            }
+            other => panic!("{other:?}"),
+        }
+        // The pair in the other order: the normal runs from the ball.
+        match check_manifold(&p2, &ball, &p1, &pad, Vector::Y, -0.0109) {
+            ManifoldCheck::Replace(c) => assert!(c.normal1.dot(-Vector::Y) > 0.999),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_manifold_along_the_faces_normal_stands_however_deep() {
+        // Along the face's normal, or sideways (a part across the pad's
+        // side edge), the manifold's depth stands, even where the exact
+        // query finds less.
+        let (p1, pad, p2, ball) = pad_and_ball(-0.0003);
+        for n in [Vector::Y, Vector::X, -Vector::X] {
+            assert!(matches!(
+                check_manifold(&p1, &pad, &p2, &ball, n, -0.0065),
+                ManifoldCheck::Keep
+            ));
+        }
+        // A reversed normal that claims no more than the query stands too.
+        assert!(matches!(
+            check_manifold(&p1, &pad, &p2, &ball, -Vector::Y, -0.0002),
+            ManifoldCheck::Keep
+        ));
+        // So does a separated one.
+        let (p1, pad, p2, ball) = pad_and_ball(0.002);
+        assert!(matches!(
+            check_manifold(&p1, &pad, &p2, &ball, -Vector::Y, 0.001),
+            ManifoldCheck::Keep
+        ));
+    }
+
+    #[test]
+    fn a_manifold_with_the_object_far_from_the_pad_is_cleared() {
+        let (p1, pad, p2, ball) = pad_and_ball(0.05);
+        assert!(matches!(
+            check_manifold(&p1, &pad, &p2, &ball, -Vector::Y, -0.004),
+            ManifoldCheck::Clear
+        ));
     }
 }
