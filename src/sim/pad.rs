@@ -652,6 +652,13 @@ impl PhysicsHooks for PadFoamContacts {
     /// ([`replace_phantom_depth`]).
     fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
         let (c1, c2) = (context.collider1, context.collider2);
+        let colliders: &ColliderSet = context.colliders;
+        let Some(rigid) = context.rigid_mut() else {
+            return;
+        };
+        // Every manifold of a pad, also one with an object the foam does
+        // not yet measure (nothing within its reach in front of the face).
+        replace_phantom_depth(colliders, c1, c2, rigid);
         let Some((fc, pad_first)) = self.face_contacts.iter().find_map(|f| {
             if f.pad == c1 && f.object == c2 {
                 Some((f, true))
@@ -663,11 +670,6 @@ impl PhysicsHooks for PadFoamContacts {
         }) else {
             return;
         };
-        let colliders: &ColliderSet = context.colliders;
-        let Some(rigid) = context.rigid_mut() else {
-            return;
-        };
-        replace_phantom_depth(colliders, c1, c2, pad_first, rigid);
         let face_from_world = fc.world_from_face.inverse();
         let on_face = |p: Vector| {
             let q = face_from_world * Point3::new(p.x as f64, p.y as f64, p.z as f64);
@@ -748,8 +750,9 @@ const REVERSED_NORMAL_COS: f32 = -0.5;
 /// deeper than the query's ([`PHANTOM_DEPTH_M`]). The manifold becomes
 /// the query's one contact, its normal and witness points; it is cleared
 /// when the query finds the two apart beyond the distance the manifold
-/// claims. `c1`, `c2`: the pair's colliders, `pad_first`: the pad is
-/// `c1`. Returns whether it replaced the manifold. Objects that are
+/// claims. `c1`, `c2`: the pair's colliders (the pad and an object, the
+/// table or the other pad, in either order). Returns whether it replaced
+/// the manifold. Objects that are
 /// neither a convex shape nor a compound of them (the query has no
 /// answer) are left as they are.
 ///
@@ -765,7 +768,6 @@ fn replace_phantom_depth(
     colliders: &ColliderSet,
     c1: ColliderHandle,
     c2: ColliderHandle,
-    pad_first: bool,
     rigid: &mut ModifiableManifold<'_>,
 ) -> bool {
     let Some(deepest) = rigid
@@ -776,12 +778,19 @@ fn replace_phantom_depth(
     else {
         return false;
     };
+    // Only a manifold that claims a penetration can push the object
+    // through (and the query is not run on the rest: most pads' contacts
+    // in a grasp rest within it).
+    if deepest >= -PHANTOM_DEPTH_M {
+        return false;
+    }
     let (Some(col1), Some(col2)) = (colliders.get(c1), colliders.get(c2)) else {
         return false;
     };
-    // The pad's shape, and the object's convex part the manifold is of.
-    fn part(col: &Collider, sub: u32, whole: bool) -> Option<(Pose, &dyn Shape)> {
-        match col.shape().as_compound().filter(|_| !whole) {
+    // Each collider's shape, or the convex part of a compound (an
+    // object's decomposition) the manifold is of.
+    fn part(col: &Collider, sub: u32) -> Option<(Pose, &dyn Shape)> {
+        match col.shape().as_compound() {
             Some(comp) => comp
                 .shapes()
                 .get(sub as usize)
@@ -790,9 +799,7 @@ fn replace_phantom_depth(
         }
     }
     let (sub1, sub2) = (rigid.manifold.subshape1, rigid.manifold.subshape2);
-    let (Some((pos1, s1)), Some((pos2, s2))) =
-        (part(col1, sub1, pad_first), part(col2, sub2, !pad_first))
-    else {
+    let (Some((pos1, s1)), Some((pos2, s2))) = (part(col1, sub1), part(col2, sub2)) else {
         return false;
     };
     match check_manifold(&pos1, s1, &pos2, s2, *rigid.normal, deepest) {
