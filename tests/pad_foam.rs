@@ -1,7 +1,9 @@
 //! The pads' foam in the simulator against the Winkler layer's closed
 //! forms: the patch on a rigid cylinder and sphere, the full pad on a flat
 //! face, the torque that starts a held cylinder turning about the closing
-//! axis, and their change when the cells are halved.
+//! axis, and their change when the cells are halved; a held box slides
+//! at Coulomb's limit whatever the step; closing pads do not shove a
+//! decomposed object into a finger.
 
 mod common;
 
@@ -379,4 +381,49 @@ fn a_held_box_in_a_moving_hand_slides_at_coulombs_limit_whatever_the_step() {
             sticks * 1e3
         );
     }
+}
+
+/// The case measured on the unknown objects' suite (`grasp_ranks.toml`:
+/// lathe_23, seed 1, its pose jitter, the candidate at quantile 0.25, on
+/// the true model): as the jaws closed, a pad's rapier manifold with one
+/// convex part of the decomposed lathe claimed 24.7 mm of penetration
+/// along a normal reversed from the exact contact query's, which put the
+/// part 5.4 mm away; the solver shoved the lathe 5.5 mm into a finger,
+/// and the judge failed the trial. With the pads' manifolds checked
+/// against the query, it lifts and the hand stays out of it.
+#[test]
+fn closing_pads_do_not_shove_a_decomposed_lathe_into_a_finger() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = common::root().join("scenes/objects/scenes/lathe_23.toml");
+    let suite = dir.path().join("lathe.toml");
+    std::fs::write(
+        &suite,
+        format!(
+            "name = \"lathe\"\nscenes = [{:?}]\nseeds = [1]\nmodels = [\"oracle\"]\n\
+             candidate_quantiles = [0.25]\n[pose_jitter]\nxy_m = 0.02\nyaw_deg = 180.0\n",
+            scene.display().to_string()
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .arg("suite")
+        .arg(&suite)
+        .arg("--out")
+        .arg(&out)
+        .args(["--no-images", "--no-report"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(out.join("results.jsonl")).unwrap();
+    let r: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    let outcome = &r["outcome"];
+    let depth = outcome["lift"]["peak_penetration_m"].as_f64().unwrap();
+    assert!(
+        outcome["success"].as_bool() == Some(true) && depth < 1e-3,
+        "failure {}, the hand {:.1} mm inside",
+        outcome["failure"],
+        depth * 1e3
+    );
 }
