@@ -406,8 +406,7 @@ fn closing_pads_do_not_shove_a_decomposed_lathe_into_a_finger() {
     )
     .unwrap();
     let out = dir.path().join("out");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+    let o = common::graspbed()
         .arg("suite")
         .arg(&suite)
         .arg("--out")

@@ -5,15 +5,10 @@
 
 mod common;
 
+use common::graspbed;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn graspbed() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_graspbed"));
-    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
-    c
-}
 
 /// A suite of oracle trials on `scenes` (absolute paths) x `seeds`.
 fn write_suite(dir: &Path, name: &str, scenes: &[PathBuf], seeds: &[u64], extra: &str) -> PathBuf {

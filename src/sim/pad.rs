@@ -751,10 +751,9 @@ const REVERSED_NORMAL_COS: f32 = -0.5;
 /// the query's one contact, its normal and witness points; it is cleared
 /// when the query finds the two apart beyond the distance the manifold
 /// claims. `c1`, `c2`: the pair's colliders (the pad and an object, the
-/// table or the other pad, in either order). Returns whether it replaced
-/// the manifold. Objects that are
-/// neither a convex shape nor a compound of them (the query has no
-/// answer) are left as they are.
+/// table or the other pad, in either order). Objects that are neither a
+/// convex shape nor a compound of them (the query has no answer) are
+/// left as they are.
 ///
 /// Why: on rapier 0.36 a new manifold between a held lathe's convex part
 /// (a decomposition's) and the back of a pad came out, in one step of
@@ -769,23 +768,23 @@ fn replace_phantom_depth(
     c1: ColliderHandle,
     c2: ColliderHandle,
     rigid: &mut ModifiableManifold<'_>,
-) -> bool {
+) {
     let Some(deepest) = rigid
         .solver_contacts
         .iter()
         .map(|c| c.dist as f64)
         .reduce(f64::min)
     else {
-        return false;
+        return;
     };
     // Only a manifold that claims a penetration can push the object
     // through (and the query is not run on the rest: most pads' contacts
     // in a grasp rest within it).
     if deepest >= -PHANTOM_DEPTH_M {
-        return false;
+        return;
     }
     let (Some(col1), Some(col2)) = (colliders.get(c1), colliders.get(c2)) else {
-        return false;
+        return;
     };
     // Each collider's shape, or the convex part of a compound (an
     // object's decomposition) the manifold is of.
@@ -800,14 +799,11 @@ fn replace_phantom_depth(
     }
     let (sub1, sub2) = (rigid.manifold.subshape1, rigid.manifold.subshape2);
     let (Some((pos1, s1)), Some((pos2, s2))) = (part(col1, sub1), part(col2, sub2)) else {
-        return false;
+        return;
     };
     match check_manifold(&pos1, s1, &pos2, s2, *rigid.normal, deepest) {
-        ManifoldCheck::Keep => false,
-        ManifoldCheck::Clear => {
-            rigid.solver_contacts.clear();
-            true
-        }
+        ManifoldCheck::Keep => {}
+        ManifoldCheck::Clear => rigid.solver_contacts.clear(),
         ManifoldCheck::Replace(e) => {
             rigid.solver_contacts.truncate(1);
             if let Some(c) = rigid.solver_contacts.first_mut() {
@@ -816,7 +812,6 @@ fn replace_phantom_depth(
                 c.dist = e.dist;
             }
             *rigid.normal = e.normal1;
-            true
         }
     }
 }

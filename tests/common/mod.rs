@@ -4,6 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
+/// The `graspbed` binary, with a runtime dir for the renderer.
+pub fn graspbed() -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
 /// The repository root.
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
