@@ -705,6 +705,64 @@ fn sides_tilted(model: &graspbed::model::VoxelModel, deg: f64) -> graspbed::mode
 }
 
 #[test]
+fn a_wedge_costs_its_squeeze_and_the_axis_that_splits_it_wins() {
+    // The box's sides tilted 10 deg up (a wedge narrowing upwards, as a
+    // visual hull bevels a box's upper walls). Along minus a side's
+    // normal the closing axis is 10 deg off horizontal: flat on the near
+    // side, 20 deg off the far side's normal. Levelled, it is 10 deg off
+    // both. F6 = tan(theta) / tan(25 deg) of the larger angle theta ranks
+    // the levelled axis first; on the true box the best grasp squeezes
+    // nothing. (F6 ranks at w6 = 1; by default it is only recorded.)
+    let dir = tempfile::tempdir().unwrap();
+    let (sc, model, _, true_best) = two_way_box_planned(dir.path());
+    assert!(true_best.squeeze_deg < 1.0, "{}", true_best.squeeze_deg);
+    assert!(true_best.f6 < 0.04, "{}", true_best.f6);
+    let cfg = PlannerConfig {
+        w6: 1.0,
+        ..PlannerConfig::default()
+    };
+    let tan_tol = cfg.normal_tolerance_deg.to_radians().tan();
+    let tilted = sides_tilted(&model, 10.0);
+    let p = plan_on(&sc, &tilted, &cfg, Search::Flat);
+    let best = p.best().expect("a grasp on the wedge");
+    assert!(best.closing_axis[2].abs() < 1e-9, "{:?}", best.closing_axis);
+    assert!(
+        (best.squeeze_deg - 10.0).abs() < 0.5,
+        "{}",
+        best.squeeze_deg
+    );
+    let f6 = |deg: f64| deg.to_radians().tan() / tan_tol;
+    for c in &p.ranked {
+        assert!((c.f6 - f6(c.squeeze_deg)).abs() < 1e-9);
+        let sum = cfg.w1 * c.f1 + cfg.w2 * c.f2 + cfg.w4 * c.f4 + cfg.w6 * c.f6;
+        assert!((c.f_lower - sum).abs() < 1e-9, "{} vs {sum}", c.f_lower);
+    }
+    let along_normal: Vec<_> = p
+        .ranked
+        .iter()
+        .filter(|c| !c.levelled && c.closing_axis[2].abs() > 0.1)
+        .collect();
+    assert!(!along_normal.is_empty());
+    for c in &along_normal {
+        assert!(c.squeeze_deg > 18.0, "{}", c.squeeze_deg);
+        assert!(c.f_lower > best.f_lower + 0.3 * cfg.w6);
+    }
+    // Without F6 the squeeze does not rank: the along-normal axis and the
+    // levelled one tie on F1 + F2 + F4.
+    let blind = plan_on(
+        &sc,
+        &tilted,
+        &PlannerConfig {
+            w6: 0.0,
+            ..cfg.clone()
+        },
+        Search::Flat,
+    );
+    let b = blind.best().unwrap();
+    assert!(b.f.unwrap() <= best.f.unwrap() - best.f6 + 1e-9);
+}
+
+#[test]
 fn contact_normals_past_the_strict_tolerance_get_a_grasp_only_within_the_wider_one() {
     // The box's true model plans within the strict tolerance. With its
     // sides' normals tilted 28 deg up (what the visual hull gives on a

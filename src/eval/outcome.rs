@@ -95,7 +95,10 @@ pub struct PlanBest {
     /// The load factor lambda: the grasp holds while the object's weight
     /// times lambda is within the pads' sliding friction 2 mu N.
     pub load_factor: f64,
-    /// F = w1 F1 + w2 F2 + w3 F3 + w4 F4 + w5 F5.
+    /// F6 (squeeze: tan of the larger pad's angle to the closing axis over
+    /// tan of the normal tolerance).
+    pub f6: f64,
+    /// F = w1 F1 + w2 F2 + w3 F3 + w4 F4 + w5 F5 + w6 F6.
     pub f: f64,
     /// Object width between the pads, m.
     pub width_m: f64,
@@ -103,6 +106,9 @@ pub struct PlanBest {
     pub s: usize,
     /// Normalised moment imbalance M.
     pub m: f64,
+    /// The larger of the pads' squeeze angles (the closing axis against
+    /// the mean normal under the pad), degrees.
+    pub squeeze_deg: f64,
     /// Base standing pose [x m, y m, yaw rad] if the base had to move.
     pub base: Option<[f64; 3]>,
     /// The grasp's `world_from_tcp`: translation (m) then rotation as a

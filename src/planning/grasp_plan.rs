@@ -1,6 +1,6 @@
 //! Grasp planning on a [`VoxelModel`] (paper sections 4.2, 4.3 and 5.2):
 //! every candidate is scored by F = w1 F1 + w2 F2 + w3 F3 + w4 F4 + w5 F5
-//! (lowest best; F4 and F5 are beyond the paper).
+//! + w6 F6 (lowest best; F4, F5 and F6 are beyond the paper).
 //!
 //! * **Candidates** (4.2.1): P1 is a level-A surface voxel. Finger 1's pad
 //!   plane touches P1 with its contact direction along -normal; the closing
@@ -46,6 +46,18 @@
 //!   the friction, which the robot does not know: of two grasps, the one
 //!   with the smaller lambda holds every object the other holds. F5 =
 //!   lambda - 1, 0 with the centre of mass on the axis.
+//! * **F6, squeeze** (beyond the paper): the pads are flat and parallel,
+//!   so a pad whose contact normal (the mean of the voxel normals it
+//!   touches) is theta off the closing axis presses a wedge: the grip N
+//!   pushes the object along the pad with N tan(theta), which friction
+//!   must hold before the weight (the antipodal condition of Nguyen,
+//!   "Constructing force-closure grasps", IJRR 7(3), 1988: theta inside
+//!   the friction cone). Once lifted off its support the object turns in
+//!   the pads until its faces lie flat on them: on the robot's models a
+//!   noisy or bevelled normal tilts the axis from the object's true
+//!   faces. F6 = tan(theta) / tan(`normal_tolerance_deg`), the larger
+//!   theta of the two pads: 0 aligned, 1 at the tolerance (beyond it a
+//!   rejection).
 //! * **Rejections**: contact area too small on a finger, width beyond the
 //!   opening, contact normals not perpendicular to the pad plane, hand in
 //!   collision with the model (at the grasp or while approaching; its
@@ -107,6 +119,18 @@ pub struct PlannerConfig {
     /// 102/128; the ROC-AUC of the executed grasps' F rose only from 0.76
     /// to 0.78.
     pub w5: f64,
+    /// Weight of F6, beyond the paper: the squeeze, tan(theta) /
+    /// tan(`normal_tolerance_deg`), theta the larger angle between the
+    /// closing axis and a pad's contact normal (the module's doc).
+    /// Default 0: F6 is computed and recorded but does not rank.
+    /// Measured (docs/RESULTS.md, 2026-12-24, twenty-first session) on
+    /// the heavy suite (0.5 kg, friction 0.4): on the robot's models the
+    /// best grasps with theta under 10 deg lifted 31/32, those at 10-25
+    /// deg 65/87, and at w6 = 1 the best grasps lifted 103/128 against
+    /// 101/128 (ROC-AUC of F 0.72 against 0.65); but on the true models
+    /// the best grasps lifted 118/128 against 122/128 (ROC-AUC of F over
+    /// all ranks 0.87 against 0.92), near-equal candidates re-ranked.
+    pub w6: f64,
     /// Count S, and a pad's least contact, only on surface a camera saw
     /// (the closure, a guess, does not hold a pad). Default false.
     pub observed_contact_only: bool,
@@ -260,6 +284,7 @@ impl Default for PlannerConfig {
             w3: 1.0,
             w4: 1.0,
             w5: 0.0,
+            w6: 0.0,
             observed_contact_only: false,
             c: 1.0,
             s0_fraction: 0.5,
@@ -387,9 +412,11 @@ pub struct Candidate {
     /// while the weight times lambda is within the pads' sliding friction
     /// 2 mu N. Infinite when a pad's contact has no torsion radius.
     pub load_factor: f64,
+    /// F6: the squeeze, tan(`squeeze_deg`) / tan(the normal tolerance).
+    pub f6: f64,
     /// F (None when F3 is).
     pub f: Option<f64>,
-    /// w1 F1 + w2 F2 + w4 F4 + w5 F5: the lower bound of F.
+    /// w1 F1 + w2 F2 + w4 F4 + w5 F5 + w6 F6: the lower bound of F.
     pub f_lower: f64,
     /// Where the base must stand (None: where it is).
     pub base: Option<[f64; 3]>,
@@ -401,6 +428,14 @@ pub struct Candidate {
     /// ([`PlannerConfig::levelled_axis_max_deg`]) rather than the normal.
     #[serde(default)]
     pub levelled: bool,
+    /// The larger of the two pads' squeeze angles, degrees: the angle
+    /// between the closing axis and the mean normal of the voxels under
+    /// the pad (into the pad). A flat pad pressing a surface tilted by
+    /// theta with force N pushes it sideways with N tan(theta), which the
+    /// pad's friction must hold besides the weight (the antipodal
+    /// condition: theta within the friction cone). 90 when a pad touches
+    /// nothing.
+    pub squeeze_deg: f64,
     /// Why rejected (None: feasible).
     pub rejected: Option<Rejection>,
 }
@@ -948,6 +983,25 @@ struct PadTouch {
     centre_m: [f64; 2],
 }
 
+/// The larger angle, degrees, between the closing axis `a` (unit, from
+/// pad 1 to pad 2) and the pads' contact normals: `n1` (the sum of the
+/// normals under pad 1, pointing out of the object along -a) and `n2`
+/// (under pad 2, along +a). 90 when either sum is zero.
+fn squeeze_deg(n1: &Vec3, n2: &Vec3, a: &Vec3) -> f64 {
+    let angle = |n: &Vec3, along: Vec3| {
+        if n.norm() < 1e-12 {
+            90.0
+        } else {
+            n.normalize()
+                .dot(&along)
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees()
+        }
+    };
+    angle(n1, -a).max(angle(n2, *a))
+}
+
 /// The torsion radius (the mean distance from the centroid, m) and the
 /// centroid of points pressed evenly: the paper's band contact, one
 /// voxel each.
@@ -1307,12 +1361,14 @@ impl Eval<'_> {
             f3: None,
             f4: 0.0,
             load_factor: f64::INFINITY,
+            f6: f64::INFINITY,
             f: None,
             f_lower: f64::INFINITY,
             base: None,
             flipped: false,
             arm_aligned: false,
             levelled: false,
+            squeeze_deg: 90.0,
             rejected: None,
         };
         // Contact on each pad (in voxel areas), the sum of the normals
@@ -1325,6 +1381,7 @@ impl Eval<'_> {
         let [(s1, n1), (s2, n2)] = touch.map(|t| (t.s, t.normals));
         c.load_factor = self.load_factor(&touch, &tcp, &x, &z, &d.a);
         c.s_pads = [s1, s2];
+        c.squeeze_deg = squeeze_deg(&n1, &n2, &d.a);
         c.s = s1 + s2;
         c.f1 = if c.s == 0 {
             f64::INFINITY
@@ -1334,7 +1391,9 @@ impl Eval<'_> {
             (self.s0 / c.s as f64).exp()
         };
         c.f4 = self.unobserved_share(d, t_max, inside);
-        c.f_lower = cfg.w1 * c.f1 + cfg.w2 * c.f2 + cfg.w4 * c.f4;
+        c.f6 = c.squeeze_deg.to_radians().tan().abs()
+            / cfg.normal_tolerance_deg.to_radians().tan().max(1e-9);
+        c.f_lower = cfg.w1 * c.f1 + cfg.w2 * c.f2 + cfg.w4 * c.f4 + cfg.w6 * c.f6;
         // (Skipped at w5 = 0: F5 is infinite, and 0 x inf is NaN, when a
         // pad touches nothing, which F1 already rejects.)
         if cfg.w5 != 0.0 {

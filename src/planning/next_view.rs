@@ -238,12 +238,14 @@ mod tests {
             f3: None,
             f4: 0.0,
             load_factor: 1.0,
+            f6: 0.0,
             f: None,
             f_lower: 2.0,
             base: None,
             flipped: false,
             arm_aligned: true,
             levelled: false,
+            squeeze_deg: 0.0,
             rejected: None,
         };
         let far = Candidate {
