@@ -1399,12 +1399,11 @@ impl Eval<'_> {
         if cfg.w5 != 0.0 {
             c.f_lower += cfg.w5 * c.f5();
         }
-        let cos_n = cfg.normal_tolerance_deg.to_radians().cos();
         c.rejected = if width + cfg.min_open_margin_m > g.max_opening_m + 1e-9 {
             Some(Rejection::TooWide)
         } else if s1 < self.s_min || s2 < self.s_min {
             Some(Rejection::ContactAreaTooSmall)
-        } else if n1.normalize().dot(&-d.a) < cos_n || n2.normalize().dot(&d.a) < cos_n {
+        } else if c.squeeze_deg > cfg.normal_tolerance_deg {
             Some(Rejection::NormalsNotPerpendicular)
         } else if self.hits_support(&grasp) {
             Some(Rejection::CollisionSupport)
