@@ -2,7 +2,8 @@
 //! shake) in the simulator, per catalogue object. Prints simulated steps
 //! per second and the real-time factor next to criterion's timings, then
 //! the box's trial against the number of foam cells per pad
-//! (`[physics] pad_cells`, each pad; the default is 10 x 14).
+//! (`[physics] pad_cells`, each pad; the default is 10 x 14), and the box
+//! with the arm's mass matrix rebuilt every substep instead of every 8.
 //! Target: at least 50x faster than real time on one core.
 
 use std::path::Path;
@@ -46,6 +47,15 @@ fn bench(c: &mut Criterion) {
         });
     }
     let boxed = scene::load(&root.join("scenes/paper/box.toml")).unwrap();
+    // The same trial with the arm's mass matrix rebuilt before every
+    // substep (upstream rapier's behaviour), against the default shared
+    // by 8 (`[physics] mass_matrix_substeps`).
+    let mut every = boxed.clone();
+    every.physics.mass_matrix_substeps = 1;
+    report_one("box, mass matrix every substep", &every);
+    g.bench_function("box_mass_matrix_every_substep", |b| {
+        b.iter(|| run_trial(&every, &TrialOptions::default()))
+    });
     for cells in PAD_CELLS {
         let mut sc = boxed.clone();
         sc.physics.pad_cells = cells;

@@ -104,6 +104,43 @@ fn a_held_box_does_not_creep_down_the_pads_at_a_quarter_of_the_step() {
 }
 
 #[test]
+fn an_arm_sharing_its_mass_matrix_between_substeps_grasps_as_one_rebuilt_every_substep() {
+    // The patched rapier (vendor/rapier3d) lets `mass_matrix_substeps`
+    // consecutive substeps share the arm's mass matrix. Shared (the
+    // default, 8) and rebuilt every substep (1, upstream's behaviour), the
+    // direct box trial must agree on what it measures, and the setting
+    // must act: the two runs are not the same to the bit.
+    let sc = scene::load(&common::paper_scene("box")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(sc.physics.mass_matrix_substeps, 8);
+    let mut every = sc.clone();
+    every.physics.mass_matrix_substeps = 1;
+    let opts = TrialOptions {
+        model: graspbed::ModelSource::OracleDirect,
+        ..Default::default()
+    };
+    let shared = run_trial(&sc, &opts);
+    let rebuilt = run_trial(&every, &opts);
+    for o in [&shared, &rebuilt] {
+        assert!(o.success, "{}", o.to_json_line());
+    }
+    let (a, b) = (&shared.lift, &rebuilt.lift);
+    assert!(
+        (a.slip_m - b.slip_m).abs() < 0.0005
+            && (a.tilt_deg - b.tilt_deg).abs() < 0.5
+            && (a.closed_width_m - b.closed_width_m).abs() < 0.0005
+            && (a.lifted_m - b.lifted_m).abs() < 0.001,
+        "shared {}\nrebuilt {}",
+        shared.to_json_line(),
+        rebuilt.to_json_line()
+    );
+    assert_ne!(
+        (a.slip_m, a.closed_width_m, a.pad_compression_m),
+        (b.slip_m, b.closed_width_m, b.pad_compression_m),
+        "the setting changed nothing"
+    );
+}
+
+#[test]
 fn long_bar_gripped_at_its_centre_lifts_but_far_off_centre_fails() {
     let dir = tempfile::tempdir().unwrap();
     let p = common::bar_scene(dir.path(), "");

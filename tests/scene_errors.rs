@@ -392,6 +392,20 @@ fn a_negative_joint_effort_is_rejected() {
 }
 
 #[test]
+fn a_mass_matrix_shared_by_no_substeps_is_rejected_by_name() {
+    for value in ["0", "201"] {
+        let e = err_of(&format!(
+            "{}\n[physics]\nmass_matrix_substeps = {value}\n",
+            with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+        ));
+        assert!(
+            e.contains("physics.mass_matrix_substeps") && e.contains("between 1 and 200"),
+            "{value}: {e}"
+        );
+    }
+}
+
+#[test]
 fn unphysical_contact_settings_name_the_field() {
     for (field, value) in [
         ("contact_hz", "0.0"),

@@ -1197,6 +1197,9 @@ fn physics_and_trial(cx: &Ctx, ph: &PhysicsSpec, tr: &TrialSpec) -> Result<(), S
     if ph.solver_iterations == 0 || ph.solver_iterations > 200 {
         return Err(cx.invalid("physics.solver_iterations", "must be between 1 and 200"));
     }
+    if ph.mass_matrix_substeps == 0 || ph.mass_matrix_substeps > 200 {
+        return Err(cx.invalid("physics.mass_matrix_substeps", "must be between 1 and 200"));
+    }
     cx.finite("physics.gravity", &ph.gravity)?;
     cx.non_negative("physics.settle_s", ph.settle_s)?;
     for (name, v) in [

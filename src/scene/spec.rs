@@ -312,6 +312,16 @@ pub struct PhysicsSpec {
     /// held objects (docs/PIPELINE.md, "Physics notes").
     #[serde(default = "default_iters")]
     pub solver_iterations: usize,
+    /// How many consecutive solver iterations (rapier's substeps) share the
+    /// arm's multibody mass matrix: it is rebuilt at the start of each step
+    /// and then every this many substeps. Default 8: twice a step at 16
+    /// iterations, every 8.3 ms at 60 Hz (MuJoCo builds it once a step).
+    /// 1 rebuilds it before every substep, as upstream rapier does, at
+    /// 2.2x the cost of a direct box trial; 8 changed 4 of the heavy
+    /// suite's 640 outcomes (2 either way) and none of the unknown suite's
+    /// 128 oracle trials (docs/RESULTS.md). Must be 1 to 200.
+    #[serde(default = "default_mass_matrix_substeps")]
+    pub mass_matrix_substeps: usize,
     /// Gravity, m/s^2, world frame. Default `[0, 0, -9.81]`.
     #[serde(default = "default_gravity")]
     pub gravity: [f64; 3],
@@ -391,6 +401,9 @@ fn default_dt() -> f64 {
 fn default_iters() -> usize {
     16
 }
+fn default_mass_matrix_substeps() -> usize {
+    8
+}
 fn default_gravity() -> [f64; 3] {
     [0.0, 0.0, -9.81]
 }
@@ -427,6 +440,7 @@ impl Default for PhysicsSpec {
         Self {
             dt_s: default_dt(),
             solver_iterations: default_iters(),
+            mass_matrix_substeps: default_mass_matrix_substeps(),
             gravity: default_gravity(),
             settle_s: default_settle(),
             length_unit_m: default_length_unit(),

@@ -1044,7 +1044,9 @@ fn robot_err(model: &crate::robot::RobotModel, reason: String) -> SimError {
 /// that make grasps behave (see `shared/NOTES.md`): friction in the bias
 /// pass, contacts recycled within 2 mm, the hand-scale length unit, and
 /// the scene's contact stiffness and prediction distance
-/// ([`crate::scene::PhysicsSpec::contact_hz`]). Measured on 76 quick oracle
+/// ([`crate::scene::PhysicsSpec::contact_hz`]), and the arm's mass matrix
+/// shared between substeps ([`crate::scene::PhysicsSpec::mass_matrix_substeps`],
+/// a field of the patched rapier in `vendor/rapier3d`). Measured on 76 quick oracle
 /// trials at dt and dt/4: 60 Hz contacts with rapier's 2 mm prediction lifted
 /// 65 and 69 (66 outcomes agreeing); 120 Hz with 5 mm, 72 and 72 (72).
 fn physics_world(ph: &crate::scene::PhysicsSpec) -> PhysicsWorld {
@@ -1058,6 +1060,8 @@ fn physics_world(ph: &crate::scene::PhysicsSpec) -> PhysicsWorld {
         let ip = &mut world.integration_parameters;
         ip.dt = ph.dt_s as f32;
         ip.num_solver_iterations = ph.solver_iterations;
+        // The patched rapier's (vendor/rapier3d/README.md).
+        ip.multibody_mass_matrix_substeps = ph.mass_matrix_substeps;
         ip.friction_in_bias_pass = true;
         // Hand-scale world: rapier's tolerances (allowed penetration,
         // prediction distance, corrective velocity) scale with the
