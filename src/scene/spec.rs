@@ -316,8 +316,8 @@ pub struct PhysicsSpec {
     /// arm's multibody mass matrix: it is rebuilt at the start of each step
     /// and then every this many substeps. Default 8: twice a step at 16
     /// iterations, every 8.3 ms at 60 Hz (MuJoCo builds it once a step).
-    /// 1 rebuilds it before every substep, as upstream rapier does, at
-    /// 2.2x the cost of a direct box trial; 8 changed 4 of the heavy
+    /// 1 rebuilds it before every substep, as upstream rapier does, and a
+    /// direct box trial takes 2.3x as long; 8 changed 4 of the heavy
     /// suite's 640 outcomes (2 either way) and none of the unknown suite's
     /// 128 oracle trials (docs/RESULTS.md). Must be 1 to 200.
     #[serde(default = "default_mass_matrix_substeps")]
