@@ -22,6 +22,14 @@ fn with_object(fields: &str) -> String {
     format!("{}\n[[objects]]\nname = \"bar\"\n{fields}\n", common::TABLE)
 }
 
+/// The error of a box scene whose `[physics]` sets `field = value`.
+fn physics_err(field: &str, value: &str) -> String {
+    err_of(&format!(
+        "{}\n[physics]\n{field} = {value}\n",
+        with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
+    ))
+}
+
 #[test]
 fn unknown_field_is_rejected_by_name() {
     let e = err_of(&with_object(
@@ -394,10 +402,7 @@ fn a_negative_joint_effort_is_rejected() {
 #[test]
 fn a_mass_matrix_shared_by_no_substeps_is_rejected_by_name() {
     for value in ["0", "201"] {
-        let e = err_of(&format!(
-            "{}\n[physics]\nmass_matrix_substeps = {value}\n",
-            with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
-        ));
+        let e = physics_err("mass_matrix_substeps", value);
         assert!(
             e.contains("physics.mass_matrix_substeps") && e.contains("between 1 and 200"),
             "{value}: {e}"
@@ -412,10 +417,7 @@ fn unphysical_contact_settings_name_the_field() {
         ("contact_damping_ratio", "-1.0"),
         ("contact_prediction_m", "nan"),
     ] {
-        let e = err_of(&format!(
-            "{}\n[physics]\n{field} = {value}\n",
-            with_object("catalogue = \"box\"\nposition = [0.45, 0.0, 0.305]")
-        ));
+        let e = physics_err(field, value);
         assert!(e.contains(&format!("physics.{field}")), "{field}: {e}");
     }
 }
