@@ -1,8 +1,9 @@
 //! The simulated world beyond single grasps: the base drives on commanded
 //! velocities with the arm riding on it, odometry drifts from truth only
 //! through wheel slip, catalogue variants and collision shapes load, the
-//! default grip force holds a 0.5 kg object, and objects stay where they
-//! settled.
+//! default grip force holds a 0.5 kg object, objects stay where they
+//! settled, and a multibody on a kinematic root (the arm without a planar
+//! base) moves as on a fixed one.
 
 mod common;
 
@@ -202,4 +203,53 @@ fn a_cube_released_balanced_on_an_edge_falls_while_settling() {
     let sim = robot.sim();
     let d = displacement(sim, &settled, &sim.truth_object_pose(0));
     assert!(d < 1e-3, "it then stays put: {:.2} mm", d * 1e3);
+}
+
+/// The angle (rad) a velocity-driven hinge reaches after 1 s (60 steps of
+/// 1/60 s, no gravity) on a multibody whose root body is of `root_type`.
+fn hinge_angle_after_one_second(root_type: rapier3d::prelude::RigidBodyType) -> f32 {
+    use rapier3d::prelude::*;
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::ZERO;
+    let root = world.bodies.insert(RigidBodyBuilder::new(root_type));
+    let link = world
+        .bodies
+        .insert(RigidBodyBuilder::dynamic().translation(Vector::new(0.1, 0.0, 0.0)));
+    world.colliders.insert_with_parent(
+        ColliderBuilder::ball(0.02).density(1000.0),
+        link,
+        &mut world.bodies,
+    );
+    // 1 rad/s, with a motor stiff enough to hold it from the first step.
+    let hinge = RevoluteJointBuilder::new(Vector::Z)
+        .local_anchor2(Vector::new(-0.1, 0.0, 0.0))
+        .motor_velocity(1.0, 1.0e4)
+        .motor_max_force(1.0e4);
+    let h = world
+        .multibody_joints
+        .insert(root, link, hinge, true)
+        .expect("a hinge from the root to the link");
+    for _ in 0..60 {
+        world.step();
+    }
+    let (mb, id) = world.multibody_joints.get(h).unwrap();
+    mb.link(id).unwrap().joint.coords()[3]
+}
+
+#[test]
+fn a_multibody_on_a_kinematic_root_moves_as_on_a_fixed_one() {
+    use rapier3d::prelude::RigidBodyType;
+    // The arm's root is kinematic when the robot has no planar base. Upstream
+    // rapier 0.36.1 listed such a multibody twice in its island and moved
+    // every joint by 2·v·dt per substep (vendor/rapier3d/README.md).
+    let fixed = hinge_angle_after_one_second(RigidBodyType::Fixed);
+    let kinematic = hinge_angle_after_one_second(RigidBodyType::KinematicPositionBased);
+    assert!(
+        (fixed - 1.0).abs() < 0.05,
+        "1 rad/s for 1 s on a fixed root: {fixed} rad"
+    );
+    assert!(
+        (kinematic - fixed).abs() < 1e-4,
+        "kinematic root {kinematic} rad against fixed root {fixed} rad"
+    );
 }
