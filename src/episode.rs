@@ -975,6 +975,13 @@ fn drive_and_replan(
         y: b[1],
         yaw: b[2],
     };
+    // The arm rides stowed, as between observation stations: left in the
+    // last observation pose it reached 0.5-0.6 m out at table-top height
+    // and swept the table as the base drove (the texture-less bottle,
+    // seed 2: the left finger knocked it 219 mm).
+    let q = robot.current_joint_positions();
+    let home = robot.model().home();
+    crate::planning::motion::stow(robot, &q, &home)?;
     let Err(reason) = crate::planning::drive::drive_to(robot, &map, goal, &Default::default())
     else {
         let Some(model) = at.model else {

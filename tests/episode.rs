@@ -1,7 +1,7 @@
 //! The episode on the camera path: `graspbed run --model
 //! reconstructed` localises, observes, reconstructs (sparse + dense),
 //! plans on the robot's own model and lifts the object; a stage that fails
-//! is named in `failure_stage`.
+//! is named in `failure_stage`; the arm rides stowed when the base drives.
 
 mod common;
 
@@ -43,6 +43,28 @@ fn the_bottle_is_lifted_on_its_reconstructed_model() {
     let sum: f64 = stages.iter().map(|s| s.1).sum();
     let wall = o["wall_s"].as_f64().unwrap();
     assert!(sum <= wall && sum > 0.9 * wall, "{sum} of {wall} s: {o}");
+}
+
+#[test]
+fn the_arm_rides_stowed_when_the_base_drives_to_the_grasp() {
+    // After the last observation station the base drives to where the
+    // grasp can be reached. Left in its observation pose, the arm reached
+    // 0.5-0.6 m out at table-top height and its left finger knocked this
+    // bottle 219 mm on the way (texture-less, seed 2).
+    let scene = common::root().join("scenes/paper_plain/bottle.toml");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .args(["run", "--model", "reconstructed", "--seed", "2"])
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let o: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap_or("null"))
+        .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
+    assert!(o["plan"]["base_moved_m"].as_f64().unwrap() > 0.2, "{o}");
+    let moved = o["lift"]["moved_before_approach_m"].as_f64().unwrap();
+    assert!(moved < 0.005, "moved {moved} m before the approach: {o}");
+    assert!(o["lift"]["knocked_phase"].is_null(), "{o}");
 }
 
 #[test]
