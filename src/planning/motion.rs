@@ -237,8 +237,16 @@ fn pregrasp_via(
 ) -> Option<Vec<Vec<f64>>> {
     let hand = hand_outline(&model.gripper, open);
     // The pre-grasp pose itself may lie inside the grown box (its
-    // fingertips just above a top face): no move may reach deeper.
-    let allowed = hand_depth(model, world_from_base, q_pre, &hand, clear).max(0.0) + 1e-3;
+    // fingertips just above a top face), and so may the pose the move
+    // starts from (the last observation pose, the camera close to the
+    // object): no move may reach deeper than the deeper of the two. With
+    // the pre-grasp pose's depth alone, a start 8 mm inside made every
+    // via "hit", and the direct move that stayed knocked a cylinder 230 mm
+    // (cylinder_01, seed 1, heavy reconstructed suite).
+    let allowed = hand_depth(model, world_from_base, q_pre, &hand, clear)
+        .max(hand_depth(model, world_from_base, q_now, &hand, clear))
+        .max(0.0)
+        + 1e-3;
     let hits = |a: &[f64], b: &[f64]| {
         joint_move_hits(model, world_from_base, (a, b), &hand, clear, allowed)
     };
@@ -806,6 +814,61 @@ mod tests {
         assert!(via_tcp.translation.vector.z > clear.hi[2], "{via_tcp}");
         let end = model.fk(down.last().unwrap());
         assert!((end.translation.vector - base_pre.translation.vector).norm() < 1e-3);
+        assert!(!joint_move_hits(
+            &model,
+            &wfb,
+            (&q_now, &down[0]),
+            &hand,
+            &clear,
+            allowed
+        ));
+        for w in down.windows(2) {
+            assert!(!joint_move_hits(
+                &model,
+                &wfb,
+                (&w[0], &w[1]),
+                &hand,
+                &clear,
+                allowed
+            ));
+        }
+    }
+
+    #[test]
+    fn a_swing_that_starts_inside_the_margin_still_goes_through_a_via() {
+        // Measured on the heavy reconstructed suite (cylinder_01, seed 1):
+        // the last observation pose left the hand 8 mm inside the box's
+        // 10 mm margin. Bounded by the pre-grasp pose's depth alone, every
+        // via "hit" at its start, and the direct move knocked the cylinder
+        // 230 mm.
+        let model = RobotModel::load(&default_urdf_path(), &RobotNames::default()).unwrap();
+        let wfb = Pose2 {
+            x: -0.010_536_234_557_889_462,
+            y: 0.197_912_628_791_615_75,
+            yaw: 2.0 * (-0.203_302_343_736_681_77f64).atan2(0.979_116_007_953_690_9),
+        }
+        .to_iso3();
+        let q_now = vec![0.035737, 0.665203, 1.189374, 1.082603, -1.774989];
+        let q_pre = vec![-0.020332, 1.338520, 1.892352, -1.917503, -2.953228];
+        let base_pre = model.fk(&q_pre);
+        let clear = KeepClear {
+            lo: [0.423, -0.054, 0.3],
+            hi: [0.553_504, 0.024, 0.477],
+        };
+        let open = 0.095_864;
+        let hand = hand_outline(&model.gripper, open);
+        let depth = |q: &[f64]| hand_depth(&model, &wfb, q, &hand, &clear);
+        assert!(
+            depth(&q_now) > 1e-3 + depth(&q_pre).max(0.0),
+            "the start is the deeper end"
+        );
+        let ik = IkOptions::default();
+        let down = pregrasp_via(&model, &wfb, &base_pre, &q_now, &q_pre, open, &clear, &ik)
+            .expect("a via above the box");
+        let via_tcp = wfb * model.fk(&down[0]);
+        assert!(via_tcp.translation.vector.z > clear.hi[2], "{via_tcp}");
+        // No part of the way reaches deeper than where it starts.
+        let allowed = depth(&q_now) + 1e-3;
         assert!(!joint_move_hits(
             &model,
             &wfb,
