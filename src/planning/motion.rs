@@ -810,25 +810,40 @@ mod tests {
         // The via stands above the box and the descent ends at the
         // pre-grasp pose; no part of the way reaches into the box deeper
         // than the pre-grasp pose itself.
-        let via_tcp = wfb * model.fk(&down[0]);
-        assert!(via_tcp.translation.vector.z > clear.hi[2], "{via_tcp}");
         let end = model.fk(down.last().unwrap());
         assert!((end.translation.vector - base_pre.translation.vector).norm() < 1e-3);
+        assert_via_keeps_clear(&model, &wfb, &q_now, &down, &hand, &clear, allowed);
+    }
+
+    /// The way `down` (its first entry the via) stands above `clear`'s
+    /// top at the via, and neither the move from `q_now` to the via nor
+    /// the descent reaches deeper than `allowed` (m) into it.
+    fn assert_via_keeps_clear(
+        model: &RobotModel,
+        wfb: &Iso3,
+        q_now: &[f64],
+        down: &[Vec<f64>],
+        hand: &[crate::math::Point3],
+        clear: &KeepClear,
+        allowed: f64,
+    ) {
+        let via_tcp = wfb * model.fk(&down[0]);
+        assert!(via_tcp.translation.vector.z > clear.hi[2], "{via_tcp}");
         assert!(!joint_move_hits(
-            &model,
-            &wfb,
-            (&q_now, &down[0]),
-            &hand,
-            &clear,
+            model,
+            wfb,
+            (q_now, &down[0]),
+            hand,
+            clear,
             allowed
         ));
         for w in down.windows(2) {
             assert!(!joint_move_hits(
-                &model,
-                &wfb,
+                model,
+                wfb,
                 (&w[0], &w[1]),
-                &hand,
-                &clear,
+                hand,
+                clear,
                 allowed
             ));
         }
@@ -865,28 +880,9 @@ mod tests {
         let ik = IkOptions::default();
         let down = pregrasp_via(&model, &wfb, &base_pre, &q_now, &q_pre, open, &clear, &ik)
             .expect("a via above the box");
-        let via_tcp = wfb * model.fk(&down[0]);
-        assert!(via_tcp.translation.vector.z > clear.hi[2], "{via_tcp}");
         // No part of the way reaches deeper than where it starts.
         let allowed = depth(&q_now) + 1e-3;
-        assert!(!joint_move_hits(
-            &model,
-            &wfb,
-            (&q_now, &down[0]),
-            &hand,
-            &clear,
-            allowed
-        ));
-        for w in down.windows(2) {
-            assert!(!joint_move_hits(
-                &model,
-                &wfb,
-                (&w[0], &w[1]),
-                &hand,
-                &clear,
-                allowed
-            ));
-        }
+        assert_via_keeps_clear(&model, &wfb, &q_now, &down, &hand, &clear, allowed);
     }
 
     #[test]
