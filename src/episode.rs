@@ -444,9 +444,7 @@ fn visit_station(
     let model_r = robot.model().clone();
     let t = Instant::now();
     let sim_t0 = robot.time_s();
-    let q = robot.current_joint_positions();
-    let home = model_r.home();
-    let drove = crate::planning::motion::stow(robot, &q, &home)
+    let drove = crate::planning::motion::stow(robot)
         .map_err(crate::planning::drive::DriveError::from)
         .and_then(|_| {
             crate::planning::drive::drive_to(robot, map, goal, &Default::default()).map(|_| ())
@@ -979,9 +977,7 @@ fn drive_and_replan(
     // last observation pose it reached 0.5-0.6 m out at table-top height
     // and swept the table as the base drove (the texture-less bottle,
     // seed 2: the left finger knocked it 219 mm).
-    let q = robot.current_joint_positions();
-    let home = robot.model().home();
-    crate::planning::motion::stow(robot, &q, &home)?;
+    crate::planning::motion::stow(robot)?;
     let Err(reason) = crate::planning::drive::drive_to(robot, &map, goal, &Default::default())
     else {
         let Some(model) = at.model else {

@@ -6,9 +6,16 @@
 mod common;
 
 fn run(scene: &std::path::Path) -> serde_json::Value {
+    run_with(scene, &[])
+}
+
+/// `graspbed run --model reconstructed` on `scene` with `extra` options:
+/// the outcome's JSON line.
+fn run_with(scene: &std::path::Path, extra: &[&str]) -> serde_json::Value {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
         .env("XDG_RUNTIME_DIR", std::env::temp_dir())
         .args(["run", "--model", "reconstructed"])
+        .args(extra)
         .arg(scene)
         .output()
         .unwrap();
@@ -51,16 +58,10 @@ fn the_arm_rides_stowed_when_the_base_drives_to_the_grasp() {
     // grasp can be reached. Left in its observation pose, the arm reached
     // 0.5-0.6 m out at table-top height and its left finger knocked this
     // bottle 219 mm on the way (texture-less, seed 2).
-    let scene = common::root().join("scenes/paper_plain/bottle.toml");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_graspbed"))
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .args(["run", "--model", "reconstructed", "--seed", "2"])
-        .arg(&scene)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let o: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap_or("null"))
-        .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
+    let o = run_with(
+        &common::root().join("scenes/paper_plain/bottle.toml"),
+        &["--seed", "2"],
+    );
     assert!(o["plan"]["base_moved_m"].as_f64().unwrap() > 0.2, "{o}");
     let moved = o["lift"]["moved_before_approach_m"].as_f64().unwrap();
     assert!(moved < 0.005, "moved {moved} m before the approach: {o}");

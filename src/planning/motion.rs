@@ -402,13 +402,16 @@ pub(crate) fn max_joint_change(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Stows the arm before the base drives: a paced joint move from `from` to
-/// `home` and a short hold. Errors are the simulation's.
-pub fn stow(robot: &mut dyn Robot, from: &[f64], home: &[f64]) -> Result<(), BodyError> {
+/// Stows the arm before the base drives: a paced joint move from where
+/// the joints are to the robot model's home pose and a short hold. Errors
+/// are the simulation's.
+pub fn stow(robot: &mut dyn Robot) -> Result<(), BodyError> {
+    let from = robot.current_joint_positions();
+    let home = robot.model().home();
     paced_joint_move(
         robot,
-        from,
-        home,
+        &from,
+        &home,
         STOW_SPEED_RAD_S,
         STOW_MIN_S,
         Phase::Drive,
