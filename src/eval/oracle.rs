@@ -77,21 +77,47 @@ pub fn oracle_grasp(
     let z_lo = z_lo.max(top + 0.012 - gripper.palm_clearance_m);
     let z_hi = (top - 0.005).max(z_lo);
     let limit = gripper.max_opening_m - 0.015;
+    let half_width = gripper.pad_width_m / 2.0;
+    // Each angle's closing direction, the points' offsets along it, and
+    // whether they lie within the pads' width across it: computed once per
+    // angle, not once per height band as well (the scan took ~5 % of a box
+    // trial by instruction count). The same products and comparisons in
+    // the same order as a per-band scan, so the same grasp to the bit.
+    const ANGLES: usize = 60;
+    let rel: Vec<Vec3> = pts.iter().map(|p| *p - com).collect();
+    let mut along = vec![0.0; ANGLES * pts.len()];
+    let mut within = vec![false; ANGLES * pts.len()];
+    let dirs: Vec<Vec3> = (0..ANGLES)
+        .map(|k| {
+            let th = k as f64 * std::f64::consts::PI / ANGLES as f64;
+            let d = Vec3::new(th.cos(), th.sin(), 0.0);
+            let e = Vec3::new(-th.sin(), th.cos(), 0.0);
+            let row = k * pts.len();
+            for (i, r) in rel.iter().enumerate() {
+                within[row + i] = r.dot(&e).abs() <= half_width;
+                along[row + i] = r.dot(&d);
+            }
+            d
+        })
+        .collect();
     // (cost, z, width, mid, d)
     let mut best: Option<(f64, f64, f64, f64, Vec3)> = None;
     let nz = (((z_hi - z_lo) / 0.003).ceil() as usize).max(1);
+    let mut band: Vec<usize> = Vec::with_capacity(pts.len());
+    let mut sel: Vec<(f64, usize)> = Vec::with_capacity(pts.len());
     for iz in 0..=nz {
         let z = z_lo + (z_hi - z_lo) * iz as f64 / nz as f64;
-        let band: Vec<&Point3> = pts.iter().filter(|p| (p.z - z).abs() <= half_pad).collect();
-        for k in 0..60 {
-            let th = k as f64 * std::f64::consts::PI / 60.0;
-            let d = Vec3::new(th.cos(), th.sin(), 0.0);
-            let e = Vec3::new(-th.sin(), th.cos(), 0.0);
-            let sel: Vec<(f64, &Point3)> = band
-                .iter()
-                .filter(|p| (**p - com).dot(&e).abs() <= gripper.pad_width_m / 2.0)
-                .map(|p| ((*p - com).dot(&d), *p))
-                .collect();
+        band.clear();
+        band.extend((0..pts.len()).filter(|&i| (pts[i].z - z).abs() <= half_pad));
+        for (k, &d) in dirs.iter().enumerate() {
+            let e = Vec3::new(-d.y, d.x, 0.0);
+            let row = k * pts.len();
+            sel.clear();
+            sel.extend(
+                band.iter()
+                    .filter(|&&i| within[row + i])
+                    .map(|&i| (along[row + i], i)),
+            );
             if sel.len() < 4 {
                 continue;
             }
@@ -105,12 +131,13 @@ pub fn oracle_grasp(
             // closing axis. Their midpoint must sit above the centre of mass
             // (the object then hangs from the contact line) and over it.
             let contact = |target: f64| {
-                let c: Vec<&Point3> = sel
+                let (sum, n) = sel
                     .iter()
                     .filter(|s| (s.0 - target).abs() < 0.0015)
-                    .map(|s| s.1)
-                    .collect();
-                c.iter().map(|p| p.coords).sum::<Vec3>() / c.len().max(1) as f64
+                    .fold((Vec3::zeros(), 0usize), |(sum, n), s| {
+                        (sum + pts[s.1].coords, n + 1)
+                    });
+                sum / n.max(1) as f64
             };
             let m = (contact(lo) + contact(hi)) / 2.0;
             let h = m.z - com.z;
