@@ -256,15 +256,23 @@ impl FoamGrid {
         }
         let compression =
             move |g: &Option<f64>, s: f64| g.map_or(f64::NEG_INFINITY, |g| (s - (g - g0)).min(h));
-        // Summed without a buffer: the bisection calls it ~50 times a press,
-        // every simulator step.
-        let force = |s: f64| {
-            gap.iter()
-                .map(|g| k * compression(g, s).max(0.0))
+        // The touching cells' offsets behind the nearest, in cell order. A
+        // cell with nothing in front adds 0 N at every advance, and one
+        // whose offset is at or past the bracket's upper end adds 0 N at
+        // every advance the bisection tries from then on, so both are left
+        // out of the sum: the same sum to the bit (bar a zero's sign), the
+        // same comparisons, the same advance. The bisection evaluates the
+        // force 20-25 times a press, every simulator step (measured by
+        // instruction count, ~6 % of a box trial with every cell summed).
+        let mut offsets: Vec<f64> = gap.iter().flatten().map(|g| g - g0).collect();
+        let force = |offsets: &[f64], s: f64| {
+            offsets
+                .iter()
+                .map(|o| k * (s - o).min(h).max(0.0))
                 .sum::<f64>()
         };
-        let smax = h + gap.iter().flatten().map(|g| g - g0).fold(0.0, f64::max);
-        if force(smax) < force_n {
+        let smax = h + offsets.iter().fold(0.0, |a: f64, &o| a.max(o));
+        if force(&offsets, smax) < force_n {
             return None;
         }
         // The force grows monotonically with the advance: bisection to
@@ -272,10 +280,12 @@ impl FoamGrid {
         let (mut lo, mut hi) = (0.0, smax);
         while hi - lo > 1e-9 {
             let mid = 0.5 * (lo + hi);
-            if force(mid) < force_n {
+            if force(&offsets, mid) < force_n {
                 lo = mid;
             } else {
                 hi = mid;
+                // `!(o >= hi)` keeps a NaN offset, which adds k h.
+                offsets.retain(|&o| !(o >= hi));
             }
         }
         let d: Vec<f64> = gap.iter().map(|g| compression(g, hi)).collect();
