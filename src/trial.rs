@@ -259,6 +259,8 @@ pub fn plan_summary(
         planning_ms: p.planning_ms,
         surface_voxels: model.surface.len(),
         solid_voxels: model.solid.len(),
+        centre_of_mass_m: model.centre_of_mass().coords.into(),
+        centre_of_mass_error_m: None,
         p1_visited: p.p1_visited,
         ik_checks: p.ik_checks,
         fallbacks: 0,
@@ -289,6 +291,7 @@ fn episode_in(
         &scene.objects[0],
         &robot.sim().truth_object_pose(0),
     ));
+    let true_com = robot.sim().truth_object_com(0);
     let task = scene.task();
     if let Some(dir) = &opts.record {
         robot.start_log(start_record(dir, scene, &task, opts, robot)?);
@@ -396,6 +399,8 @@ fn episode_in(
         p.executed_rank = ex.executed_rank;
         p.executed_f = ex.executed_f;
         p.executed_load_factor = ex.executed_load_factor;
+        p.centre_of_mass_error_m =
+            Some((crate::math::Point3::from(p.centre_of_mass_m) - true_com).norm());
     }
     out.plan = summary_plan;
     let Some(executed) = ex.executed else {

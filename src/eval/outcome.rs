@@ -137,6 +137,12 @@ pub struct PlanSummary {
     pub surface_voxels: usize,
     /// Solid voxels of the model.
     pub solid_voxels: usize,
+    /// The centre of mass the planner assumed, its model's
+    /// ([`crate::model::VoxelModel::centre_of_mass`]), world frame, m.
+    pub centre_of_mass_m: [f64; 3],
+    /// How far that lies from the object's true centre of mass (the
+    /// simulator's, at the settled pose), m; None until the judge fills it.
+    pub centre_of_mass_error_m: Option<f64>,
     /// P1 voxels visited.
     pub p1_visited: usize,
     /// Reachability (IK) checks.

@@ -101,6 +101,12 @@ pub struct VoxelModel {
     /// `surface.len()`): every one was seen, or the model is the true
     /// mesh's.
     pub observed: usize,
+    /// The centre of mass the planner assumes where the model's own solid
+    /// is known to miss parts of the object (world, m): the mean of the
+    /// model's solid joined with the visual hull's body
+    /// ([`VoxelModel::joined_centre_of_mass`]). None: the solid's own
+    /// mean ([`VoxelModel::centre_of_mass`]).
+    pub mass_centre: Option<Point3>,
 }
 
 /// Least share of a photometric model's seen surface voxels in or next to
@@ -178,6 +184,11 @@ impl VoxelModel {
             }
         }
         eat(&(self.observed_count() as u64).to_le_bytes());
+        if let Some(c) = self.mass_centre {
+            for x in c.coords.iter() {
+                eat(&x.to_bits().to_le_bytes());
+            }
+        }
         for p in &self.keep_out {
             for c in p.coords.iter() {
                 eat(&c.to_bits().to_le_bytes());
@@ -210,6 +221,7 @@ impl VoxelModel {
             support_z,
             keep_out: Vec::new(),
             observed: usize::MAX,
+            mass_centre: None,
         }
     }
 
@@ -465,6 +477,51 @@ impl VoxelModel {
         self.solid.iter().map(|i| self.centre(*i)).collect()
     }
 
+    /// The centre of mass the planner assumes (world, m): [`Self::mass_centre`]
+    /// where set, else the mean of the solid voxels' centres (uniform
+    /// density; the origin when there is no solid).
+    pub fn centre_of_mass(&self) -> Point3 {
+        if let Some(c) = self.mass_centre {
+            return c;
+        }
+        let solid = self.solid_centres();
+        Point3::from(solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64)
+    }
+
+    /// The centre of mass (world, m) of this model's solid joined with
+    /// `other`'s (uniform density): each of `other`'s solid voxels whose
+    /// centre falls in a cell of this model's grid that is not solid adds
+    /// its volume at its centre. The visual hull contains the object, so a
+    /// photometric model that saw only part of it gets the rest's mass
+    /// from the hull.
+    pub fn joined_centre_of_mass(&self, other: &VoxelModel) -> Point3 {
+        let own: std::collections::HashSet<[i32; 3]> = self.solid.iter().copied().collect();
+        let v = self.voxel_m;
+        let (mut sum, mut mass) = (Vec3::zeros(), 0.0);
+        for i in &self.solid {
+            sum += self.centre(*i).coords * v.powi(3);
+            mass += v.powi(3);
+        }
+        let w = other.voxel_m.powi(3);
+        for j in &other.solid {
+            let p = other.centre(*j);
+            let cell = [
+                ((p.x - self.origin.x) / v).floor() as i32,
+                ((p.y - self.origin.y) / v).floor() as i32,
+                ((p.z - self.origin.z) / v).floor() as i32,
+            ];
+            if !own.contains(&cell) {
+                sum += p.coords * w;
+                mass += w;
+            }
+        }
+        if mass > 0.0 {
+            Point3::from(sum / mass)
+        } else {
+            self.origin
+        }
+    }
+
     /// Builds levels B and C from level A. Each level's grid may start at
     /// any of the w^3 offsets from the level below (an octree's cells fall
     /// where its origin puts them; a face whose edge runs along a cell
@@ -673,6 +730,52 @@ mod tests {
             HierarchyConfig::default(),
             None,
         )
+    }
+
+    /// A solid block of `n` voxels per side starting at index `from`, on a
+    /// grid whose origin is `origin`.
+    fn block(origin: Point3, from: [i32; 3], n: [i32; 3]) -> VoxelModel {
+        let mut solid = Vec::new();
+        for z in 0..n[2] {
+            for y in 0..n[1] {
+                for x in 0..n[0] {
+                    solid.push([from[0] + x, from[1] + y, from[2] + z]);
+                }
+            }
+        }
+        VoxelModel::new(
+            0.003,
+            origin,
+            Vec::new(),
+            solid,
+            HierarchyConfig::default(),
+            None,
+        )
+    }
+
+    #[test]
+    fn a_model_that_saw_a_third_of_a_bar_gets_the_whole_bar_s_centre_of_mass_from_the_hull() {
+        // The photometric model holds the bar's first 10 of 30 cells along
+        // x; the hull (its grid offset by a third of a cell) holds all 30
+        // and stands one cell proud all round.
+        let seen = block(Point3::origin(), [0, 0, 0], [10, 4, 4]);
+        let hull = block(Point3::new(0.001, 0.001, 0.001), [-1, -1, -1], [32, 6, 6]);
+        let own = seen.centre_of_mass();
+        assert!((own.x - 0.015).abs() < 1e-9, "{own:?}");
+        let joined = seen.joined_centre_of_mass(&hull);
+        // The whole bar's centre is x = 45 mm; the hull's, offset 1 mm, at
+        // 46 mm. The joined solid's lies between, far from the seen part's.
+        assert!((joined.x - 0.0455).abs() < 0.0015, "{joined:?}");
+        assert!((joined.y - 0.006).abs() < 0.0015 && (joined.z - 0.006).abs() < 0.0015);
+        // The planner's centre of mass follows the stored one, and the
+        // model's digest tells the two apart.
+        let mut planned = seen.clone();
+        planned.mass_centre = Some(joined);
+        assert_eq!(planned.centre_of_mass(), joined);
+        assert_ne!(planned.digest(), seen.digest());
+        // A hull inside the model adds nothing.
+        let inner = block(Point3::origin(), [2, 1, 1], [4, 2, 2]);
+        assert!((seen.joined_centre_of_mass(&inner) - own).norm() < 1e-12);
     }
 
     #[test]

@@ -105,6 +105,12 @@ pub struct SilhouetteConfig {
     /// a cell and a half where the views were few), m. Default 0.006: two
     /// 3 mm cells.
     pub keep_out_margin_m: f64,
+    /// A photometric model kept as the planner's takes its centre of mass
+    /// from its solid joined with the hull's body
+    /// ([`crate::model::VoxelModel::joined_centre_of_mass`],
+    /// [`crate::model::VoxelModel::mass_centre`]): the parts it lacks
+    /// weigh too. Default true.
+    pub hull_mass: bool,
     /// The hull also stands in for a photometric model whose solid is
     /// less than this share of the hull's volume: it saw too little of the
     /// object (sparse features on a texture-less one). Default 0.15: on
@@ -189,6 +195,7 @@ impl Default for SilhouetteConfig {
             unknown_join_m: 0.009,
             keep_out: true,
             keep_out_margin_m: 0.006,
+            hull_mass: true,
             min_photometric_share: 0.15,
             hull_confirm_m: 0.003,
             carve_seen_rays: true,

@@ -1092,9 +1092,7 @@ impl<'a> Eval<'a> {
             s0: cfg.s0_fraction * 2.0 * pad_vox,
             s_min: s_min.max(1),
             solid_columns: solid_columns(&solid, v),
-            com: crate::math::Point3::from(
-                solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64,
-            ),
+            com: model.centre_of_mass(),
             height: (hi - lo + v).max(v),
             grid: crate::contact::FoamGrid::with_cell_size(
                 ctx.pads.foam,

@@ -26,7 +26,7 @@ use rapier3d_urdf::{urdf_rs, UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot}
 pub use crate::robot::interface::GripperCommand;
 pub use base::{BaseDrive, DriveState};
 
-use crate::math::{from_rapier, to_rapier, Iso3, Pose2};
+use crate::math::{from_rapier, to_rapier, Iso3, Point3, Pose2};
 use crate::scene::{CollisionSpec, ObjectDesc, Scene};
 
 /// Errors of the simulation itself.
@@ -815,6 +815,18 @@ impl SimWorld {
             .get(self.objects[i].body)
             .map(|b| from_rapier(b.position()))
             .unwrap_or_default()
+    }
+
+    /// True centre of mass of object `i` (world, m).
+    pub fn truth_object_com(&self, i: usize) -> Point3 {
+        self.world
+            .bodies
+            .get(self.objects[i].body)
+            .map(|b| {
+                let c = b.center_of_mass();
+                Point3::new(c.x as f64, c.y as f64, c.z as f64)
+            })
+            .unwrap_or_else(Point3::origin)
     }
 
     /// True linear speed of object `i`, m/s.
