@@ -284,8 +284,8 @@ impl FoamGrid {
                 lo = mid;
             } else {
                 hi = mid;
-                // `!(o >= hi)` keeps a NaN offset, which adds k h.
-                offsets.retain(|&o| !(o >= hi));
+                // A NaN offset stays: it adds k h.
+                offsets.retain(|&o| o < hi || o.is_nan());
             }
         }
         let d: Vec<f64> = gap.iter().map(|g| compression(g, hi)).collect();
