@@ -155,7 +155,7 @@ pub fn markdown(s: &Summary) -> String {
     }
     let _ = writeln!(
         m,
-        "\n| model | failures per stage | ROC-AUC of F (grasps ranked, failed) | ROC-AUC of the load factor |\n|---|---|---|---|"
+        "\n| model | failures per stage | ROC-AUC of F (grasps ranked, failed) | ROC-AUC of the load factor | ROC-AUC of the true lever |\n|---|---|---|---|---|"
     );
     for k in &models {
         let stages = s
@@ -172,8 +172,12 @@ pub fn markdown(s: &Summary) -> String {
             auc_cell(by_model.get(*k).copied().flatten())
         };
         let (auc, load) = (auc_of(&s.f_auc), auc_of(&s.load_factor_auc));
+        let lever = auc_of(&s.true_lever_auc);
         let (n, failed) = s.f_auc_counts.get(*k).copied().unwrap_or_default();
-        let _ = writeln!(m, "| {k} | {stages} | {auc} ({n}, {failed}) | {load} |");
+        let _ = writeln!(
+            m,
+            "| {k} | {stages} | {auc} ({n}, {failed}) | {load} | {lever} |"
+        );
     }
     let _ = writeln!(m, "\n| failure reason | trials |\n|---|---|");
     for (r, n) in &s.failure_reasons {
@@ -514,6 +518,11 @@ pub struct Summary {
     /// lower predicting success) for success, per model source, over the
     /// executed grasps that record one.
     pub load_factor_auc: BTreeMap<String, Option<f64>>,
+    /// ROC-AUC of the true centre of mass's lever about the executed
+    /// closing axis (`grasp.true_lever_m`, the judge's; lower predicting
+    /// success), per model source: how much of the outcome the weight's
+    /// lever alone explains, against the model's own lever's.
+    pub true_lever_auc: BTreeMap<String, Option<f64>>,
     /// Stage timings (median, p90): trial wall s, planning ms, observe s,
     /// reconstruction ms, dense ms.
     pub timings: BTreeMap<String, Spread>,
@@ -567,6 +576,7 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     let mut per_model: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let mut scores: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
     let mut loads: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
+    let mut levers: BTreeMap<String, Vec<(f64, bool)>> = BTreeMap::new();
     let mut times: BTreeMap<&'static str, Vec<f64>> = BTreeMap::new();
     let mut recon: BTreeMap<String, Vec<ReconSummary>> = BTreeMap::new();
     let mut fig9: BTreeMap<(String, String), Fig9Samples> = BTreeMap::new();
@@ -666,6 +676,10 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
         if let (true, Some(l)) = (executed, load) {
             loads.entry(m.clone()).or_default().push((l, success));
         }
+        let lever = num(&r.outcome, &["grasp", "true_lever_m"]).filter(|l| l.is_finite());
+        if let (true, Some(l)) = (executed, lever) {
+            levers.entry(m.clone()).or_default().push((l, success));
+        }
         trial_times(r, &mut times);
         // The typed reconstruction record (None: not reconstructed, or a
         // record this build cannot read).
@@ -755,6 +769,9 @@ pub fn summarise(records: &[TrialRecord]) -> Summary {
     }
     for (m, v) in &loads {
         s.load_factor_auc.insert(m.clone(), auc_lower_is_better(v));
+    }
+    for (m, v) in &levers {
+        s.true_lever_auc.insert(m.clone(), auc_lower_is_better(v));
     }
     for (k, v) in times {
         s.timings.insert(k.to_string(), spread(v));
@@ -1323,9 +1340,9 @@ fn failures_html(s: &Summary) -> Markup {
             }
         }
         h2 { "Planner score against outcome" }
-        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information). A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor (F5 + 1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success." }
+        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information). A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor (F5 + 1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success. The true lever (the judge's) is the true centre of mass's horizontal distance from the vertical plane of the executed closing axis: what the weight turns the grasp with, which the load factor estimates from the model." }
         table {
-            tr { th { "model" } th { "AUC" } th { "grasps ranked" } th { "failed" } th { "AUC of the load factor" } }
+            tr { th { "model" } th { "AUC" } th { "grasps ranked" } th { "failed" } th { "AUC of the load factor" } th { "AUC of the true lever" } }
             @for (m, a) in &s.f_auc {
                 @let (n, failed) = s.f_auc_counts.get(m).copied().unwrap_or_default();
                 tr {
@@ -1337,6 +1354,7 @@ fn failures_html(s: &Summary) -> Markup {
                     td { (n) }
                     td { (failed) }
                     td { (auc_cell(s.load_factor_auc.get(m).copied().flatten())) }
+                    td { (auc_cell(s.true_lever_auc.get(m).copied().flatten())) }
                 }
             }
         }
@@ -1562,7 +1580,8 @@ mod tests {
     }
 
     /// A suite record of an oracle trial on `scene` at `quantile`, its
-    /// plan's best F 2 and the executed candidate's F `f` (load factor 12 - `f`).
+    /// plan's best F 2 and the executed candidate's F `f` (load factor 12 - `f`,
+    /// the true lever `f` mm).
     fn ranked_record(scene: &str, quantile: f64, f: f64, success: bool) -> TrialRecord {
         let params = crate::suite::TrialParams {
             scene: scene.into(),
@@ -1587,7 +1606,7 @@ mod tests {
                 "success": success,
                 "failure_stage": if success { Value::Null } else { "execute".into() },
                 "failure": if success { Value::Null } else { "hand inside the object: 4 mm deep".into() },
-                "grasp": {"width_m": 0.05},
+                "grasp": {"width_m": 0.05, "true_lever_m": 0.001 * f},
                 "plan": {"best": {"f": 2.0}, "executed_rank": 3, "executed_f": f, "executed_load_factor": 12.0 - f},
             }),
             artifacts: None,
@@ -1616,7 +1635,9 @@ mod tests {
         assert!(m.contains("| F rank quantile 1.00 | 1/3 = 33 %"), "{m}");
         // The load factors (12 - F) rank every failure above the rest.
         assert_eq!(s.load_factor_auc["oracle"], Some(0.0));
-        assert!(m.contains("| 1.00 (5, 2) | 0.00 |"), "{m}");
+        // The true levers (F mm) rank them as F does.
+        assert_eq!(s.true_lever_auc["oracle"], Some(1.0));
+        assert!(m.contains("| 1.00 (5, 2) | 0.00 | 1.00 |"), "{m}");
     }
 
     #[test]

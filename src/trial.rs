@@ -111,7 +111,24 @@ fn summary(g: &Grasp, r: &crate::planning::motion::ExecReport) -> GraspSummary {
         ik_status: format!("{:?}", r.ik_status).to_lowercase(),
         ik_position_error_m: r.ik_position_error_m,
         ik_orientation_error_rad: r.ik_orientation_error_rad,
+        model_lever_m: None,
+        true_lever_m: None,
     }
+}
+
+/// The lever of a centre of mass `com` (world, m) about `g`'s closing axis
+/// through its tcp: the horizontal distance from the vertical plane that
+/// holds the axis, m. None for a vertical closing axis.
+fn lever_about_closing_axis(g: &Grasp, com: &crate::math::Point3) -> Option<f64> {
+    let across = crate::math::Vec3::z().cross(&g.closing_axis());
+    let n = across.norm();
+    (n > 1e-6).then(|| {
+        ((com - g.world_from_tcp.translation.vector)
+            .coords
+            .dot(&across)
+            / n)
+            .abs()
+    })
 }
 
 /// Height of the surface the target object stands on, from the scene's
@@ -389,7 +406,12 @@ fn episode_in(
         opts.candidate_quantile,
     )?;
     if let Some((g, r)) = &ex.last {
-        out.grasp = Some(summary(g, r));
+        let mut s = summary(g, r);
+        s.true_lever_m = lever_about_closing_axis(g, &true_com);
+        s.model_lever_m = summary_plan.as_ref().and_then(|p| {
+            lever_about_closing_axis(g, &crate::math::Point3::from(p.centre_of_mass_m))
+        });
+        out.grasp = Some(s);
     }
     if let Some(p) = summary_plan.as_mut() {
         p.fallbacks = ex.fallbacks;

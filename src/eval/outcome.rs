@@ -77,6 +77,15 @@ pub struct GraspSummary {
     pub ik_position_error_m: f64,
     /// IK orientation residual, rad.
     pub ik_orientation_error_rad: f64,
+    /// The lever of the centre of mass the planner assumed
+    /// ([`PlanSummary::centre_of_mass_m`]) about the closing axis through
+    /// the tcp: its horizontal distance from the vertical plane holding
+    /// the axis, m (what the weight turns the grasp about the axis with).
+    /// None without a plan, or for a vertical closing axis.
+    pub model_lever_m: Option<f64>,
+    /// The same lever of the object's true centre of mass at the start of
+    /// the trial, m: the judge's.
+    pub true_lever_m: Option<f64>,
 }
 
 /// The best planned candidate's scores.
