@@ -142,6 +142,10 @@ pub struct Perceived {
     pub observe_s: f64,
     /// Tracking + reconstruction, s.
     pub perception_s: f64,
+    /// Where the further stations and the silhouettes' column were
+    /// centred, world x, y, m: the first station's aim, or, aimed at the
+    /// hint, the median of the sparse points above the support.
+    pub centre_xy: Option<[f64; 2]>,
 }
 
 /// Observes the task's target from where the robot stands (and from the
@@ -252,6 +256,7 @@ pub fn perceive(
         station_failures,
         observe_s,
         perception_s,
+        centre_xy: found,
     })
 }
 

@@ -111,6 +111,9 @@ pub struct ReconRun {
     pub perception_s: f64,
     /// The target's truth (mesh, scale, settled pose), for re-scoring.
     pub target: crate::eval::outcome::TargetTruth,
+    /// Where the further stations and the silhouettes' column were
+    /// centred ([`crate::episode::Perceived::centre_xy`]).
+    pub centre_xy: Option<[f64; 2]>,
 }
 
 /// Runs the job on a fresh world of `scene`: builds and settles it, with
@@ -205,6 +208,7 @@ pub fn reconstruct_in<M: StepMonitor>(
         station_failures: p.station_failures,
         observe_s: p.observe_s,
         perception_s: p.perception_s,
+        centre_xy: p.centre_xy,
     })
 }
 
@@ -288,6 +292,13 @@ impl ReconRun {
         }
     }
 
+    /// The horizontal distance of `xy` (world, m) from the object frame's
+    /// origin at the settled pose, mm: the judge's.
+    fn horizontal_error_mm(&self, xy: [f64; 2]) -> f64 {
+        let t = &self.target.world_from_object;
+        1e3 * (xy[0] - t[0]).hypot(xy[1] - t[1])
+    }
+
     fn sparse_summary(&self, scene: &str, wall_s: f64) -> SparseSummary {
         let t = self.eval.trajectory;
         let reason = match &self.model.status {
@@ -334,6 +345,11 @@ impl ReconRun {
             observe_s: self.observe_s,
             observe_plan_s: self.observation.plan_s,
             observe_capture_s: self.observation.capture_s,
+            aim: format!("{:?}", self.observation.aim).to_lowercase(),
+            aim_xy: self.observation.target_xy,
+            centre_xy: self.centre_xy,
+            aim_error_mm: self.horizontal_error_mm(self.observation.target_xy),
+            centre_error_mm: self.centre_xy.map(|c| self.horizontal_error_mm(c)),
             wall_s,
         }
     }

@@ -422,6 +422,17 @@ fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
     assert_eq!(kept["model_source"], "photometric", "{kept}");
     let share = kept["photometric_hull_share"].as_f64().unwrap();
     assert!(share > 0.0 && share < 0.3, "{kept}");
+    // The record says where the observation aimed (the laser's cluster:
+    // the scan sees the cup's near arc) and where the further stations
+    // centred, and the judge how far that lay from the cup, which settles
+    // where the scene places it (0.45, 0).
+    assert_eq!(kept["aim"], "laser", "{kept}");
+    let aim = &kept["aim_xy"];
+    let (x, y) = (aim[0].as_f64().unwrap(), aim[1].as_f64().unwrap());
+    let err = kept["aim_error_mm"].as_f64().unwrap();
+    assert!((err - 1e3 * (x - 0.45).hypot(y)).abs() < 2.0, "{kept}");
+    assert!(err < 30.0, "{kept}");
+    assert_eq!(kept["centre_error_mm"].as_f64(), Some(err), "{kept}");
     assert!(kept["keep_out_points"].as_u64().unwrap() > 100, "{kept}");
     let hull = reconstruct_line(&scene_with("hull.toml", 0.3), dir.path(), &[]);
     assert_eq!(hull["model_source"], "silhouette_hull", "{hull}");

@@ -95,6 +95,24 @@ pub struct SparseSummary {
     pub observe_plan_s: f64,
     /// Moving the arm and capturing, s.
     pub observe_capture_s: f64,
+    /// What the first station aimed at: `laser` (the scan's cluster),
+    /// `camera` (a steep view of the hinted spot) or `hint`.
+    #[serde(default)]
+    pub aim: String,
+    /// Where the first station aimed, world x, y, m.
+    #[serde(default)]
+    pub aim_xy: [f64; 2],
+    /// Where the further stations and the silhouettes' column were
+    /// centred, world x, y, m (None: no further station, no column).
+    #[serde(default)]
+    pub centre_xy: Option<[f64; 2]>,
+    /// The judge's: how far the aim lay from the object frame's origin
+    /// at the settled pose, horizontally, mm.
+    #[serde(default)]
+    pub aim_error_mm: f64,
+    /// The same for the centre, mm.
+    #[serde(default)]
+    pub centre_error_mm: Option<f64>,
     /// Wall time of the whole job, s.
     pub wall_s: f64,
 }
