@@ -99,7 +99,15 @@ impl Default for TrialOptions<'_> {
     }
 }
 
-fn summary(g: &Grasp, r: &crate::planning::motion::ExecReport) -> GraspSummary {
+/// The executed grasp's record; the levers of the planner's centre of
+/// mass `model_com` and of the true one `true_com` (world, m; the judge's)
+/// about its closing axis.
+fn summary(
+    g: &Grasp,
+    r: &crate::planning::motion::ExecReport,
+    model_com: Option<crate::math::Point3>,
+    true_com: &crate::math::Point3,
+) -> GraspSummary {
     let p = g.world_from_tcp.translation.vector;
     let a = g.approach();
     let c = g.closing_axis();
@@ -111,8 +119,8 @@ fn summary(g: &Grasp, r: &crate::planning::motion::ExecReport) -> GraspSummary {
         ik_status: format!("{:?}", r.ik_status).to_lowercase(),
         ik_position_error_m: r.ik_position_error_m,
         ik_orientation_error_rad: r.ik_orientation_error_rad,
-        model_lever_m: None,
-        true_lever_m: None,
+        model_lever_m: model_com.and_then(|c| lever_about_closing_axis(g, &c)),
+        true_lever_m: lever_about_closing_axis(g, true_com),
     }
 }
 
@@ -406,12 +414,10 @@ fn episode_in(
         opts.candidate_quantile,
     )?;
     if let Some((g, r)) = &ex.last {
-        let mut s = summary(g, r);
-        s.true_lever_m = lever_about_closing_axis(g, &true_com);
-        s.model_lever_m = summary_plan.as_ref().and_then(|p| {
-            lever_about_closing_axis(g, &crate::math::Point3::from(p.centre_of_mass_m))
-        });
-        out.grasp = Some(s);
+        let model_com = summary_plan
+            .as_ref()
+            .map(|p| crate::math::Point3::from(p.centre_of_mass_m));
+        out.grasp = Some(summary(g, r, model_com, &true_com));
     }
     if let Some(p) = summary_plan.as_mut() {
         p.fallbacks = ex.fallbacks;

@@ -87,7 +87,8 @@ pub fn oracle_grasp(
     let rel: Vec<Vec3> = pts.iter().map(|p| *p - com).collect();
     let mut along = vec![0.0; ANGLES * pts.len()];
     let mut within = vec![false; ANGLES * pts.len()];
-    let dirs: Vec<Vec3> = (0..ANGLES)
+    // (closing direction d, across it e)
+    let dirs: Vec<(Vec3, Vec3)> = (0..ANGLES)
         .map(|k| {
             let th = k as f64 * std::f64::consts::PI / ANGLES as f64;
             let d = Vec3::new(th.cos(), th.sin(), 0.0);
@@ -97,7 +98,7 @@ pub fn oracle_grasp(
                 within[row + i] = r.dot(&e).abs() <= half_width;
                 along[row + i] = r.dot(&d);
             }
-            d
+            (d, e)
         })
         .collect();
     // (cost, z, width, mid, d)
@@ -109,8 +110,7 @@ pub fn oracle_grasp(
         let z = z_lo + (z_hi - z_lo) * iz as f64 / nz as f64;
         band.clear();
         band.extend((0..pts.len()).filter(|&i| (pts[i].z - z).abs() <= half_pad));
-        for (k, &d) in dirs.iter().enumerate() {
-            let e = Vec3::new(-d.y, d.x, 0.0);
+        for (k, &(d, e)) in dirs.iter().enumerate() {
             let row = k * pts.len();
             sel.clear();
             sel.extend(

@@ -155,8 +155,8 @@ fn floor_div(a: i32, b: i32) -> i32 {
 impl VoxelModel {
     /// A fingerprint of the model (64-bit FNV-1a over the voxel size, the
     /// origin, every surface voxel's index, position and normal and every
-    /// solid voxel's index, how many surface voxels were seen and every
-    /// keep-out point, bit for bit), as 16 hex digits: two models
+    /// solid voxel's index, how many surface voxels were seen, every
+    /// keep-out point and the stored centre of mass, bit for bit), as 16 hex digits: two models
     /// with the same digest are the same model.
     pub fn digest(&self) -> String {
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -484,8 +484,8 @@ impl VoxelModel {
         if let Some(c) = self.mass_centre {
             return c;
         }
-        let solid = self.solid_centres();
-        Point3::from(solid.iter().map(|p| p.coords).sum::<Vec3>() / solid.len().max(1) as f64)
+        let sum: Vec3 = self.solid.iter().map(|i| self.centre(*i).coords).sum();
+        Point3::from(sum / self.solid.len().max(1) as f64)
     }
 
     /// The centre of mass (world, m) of this model's solid joined with
@@ -505,12 +505,7 @@ impl VoxelModel {
         let w = other.voxel_m.powi(3);
         for j in &other.solid {
             let p = other.centre(*j);
-            let cell = [
-                ((p.x - self.origin.x) / v).floor() as i32,
-                ((p.y - self.origin.y) / v).floor() as i32,
-                ((p.z - self.origin.z) / v).floor() as i32,
-            ];
-            if !own.contains(&cell) {
+            if !own.contains(&voxel_index(&p, &self.origin, v)) {
                 sum += p.coords * w;
                 mass += w;
             }
