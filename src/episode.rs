@@ -18,7 +18,7 @@ use crate::perception::dense::{
     dense, DenseConfig, DenseInput, DenseModel, DenseStatus, ModelSource,
 };
 use crate::perception::klt::KltConfig;
-use crate::perception::observe::{observe, Observation, ObservationError};
+use crate::perception::observe::{observe, observe_aimed, Observation, ObservationError};
 use crate::perception::occupancy::{silhouettes, SilhouetteRun};
 use crate::perception::reconstruct::{
     input_from_observation, own_camera_pose, reconstruct, track_observation, ReconStatus,
@@ -142,9 +142,11 @@ pub struct Perceived {
     pub observe_s: f64,
     /// Tracking + reconstruction, s.
     pub perception_s: f64,
-    /// Where the further stations and the silhouettes' column were
-    /// centred, world x, y, m: the first station's aim, or, aimed at the
-    /// hint, the median of the sparse points above the support.
+    /// Where the further stations aimed and the silhouettes' column was
+    /// centred, world x, y, m: the centre of the object's body in the
+    /// first station's visual hull ([`SilhouetteConfig::recentre`]), else
+    /// the first station's aim, or, aimed at the hint, the median of the
+    /// sparse points above the support.
     pub centre_xy: Option<[f64; 2]>,
 }
 
@@ -174,12 +176,25 @@ pub fn perceive(
     let mut perception_s = t1.elapsed().as_secs_f64();
     // Aimed at the hint, the further stations aim at what the first one
     // reconstructed above the support instead.
-    let found = match observation.aim {
+    let aimed = match observation.aim {
         crate::perception::observe::AimSource::Laser
-        | crate::perception::observe::AimSource::Camera => Some(observation.target_xy),
+        | crate::perception::observe::AimSource::Camera => observation.target_xy,
         crate::perception::observe::AimSource::Hint => {
-            Some(centre_above(&model, task.support_height()).unwrap_or(observation.target_xy))
+            centre_above(&model, task.support_height()).unwrap_or(observation.target_xy)
         }
+    };
+    let (found, framed) = if opts.silhouette.recentre {
+        let t = Instant::now();
+        let body = recentre_on_hull(&model_r, &observation, task, opts, aimed);
+        perception_s += t.elapsed().as_secs_f64();
+        let k = observation.captures.first().map(|c| c.image.intrinsics);
+        let framed = match (body, k) {
+            (Some(b), Some(k)) => framed_options(opts, &k, b.radius_m),
+            _ => *opts,
+        };
+        (Some(body.map_or(aimed, |b| b.centre_xy)), framed)
+    } else {
+        (Some(aimed), *opts)
     };
     let mut stations = Vec::new();
     let mut station_failures = Vec::new();
@@ -193,7 +208,7 @@ pub fn perceive(
         let times = further_stations(
             robot,
             task,
-            opts,
+            &framed,
             &observation,
             model.status == ReconStatus::Ok,
             start,
@@ -354,6 +369,136 @@ fn planner_model(
     (dense_model, None, share)
 }
 
+/// How far from the first station's aim the visual hull's body must
+/// reach for [`recentre_on_hull`] to take it as the object's, m: the
+/// laser's aim lies on the object's near surface, a camera's on its
+/// footprint.
+const RECENTRE_REACH_M: f64 = 0.03;
+
+/// The largest shift [`recentre_on_hull`] makes, m: every bundled and
+/// generated object lies within 0.10 m of its centre
+/// ([`SilhouetteConfig::exclusion_radius_m`]), so a point on it does too.
+const RECENTRE_MAX_SHIFT_M: f64 = 0.10;
+
+/// The centre (world x, y, m) of the object's body in the visual hull
+/// carved from the first station's frames about `aimed` (cells of
+/// `nbv_voxel_m`, every `nbv_carve_every`-th frame, as the next-best view
+/// chooses by): the midpoint of the 2nd and 98th percentiles in x and in
+/// y of the solid voxels connected to the one nearest the aim
+/// ([`VoxelModel::solid_component_at`]). The laser's cluster lies on the
+/// object's near side: on the heavy suite's 16 tool trials (168-184 mm
+/// long, low) the aim lay 11-78 mm from the tool's centre, this centre
+/// 9-35 mm. None without a hull, without a body within
+/// [`RECENTRE_REACH_M`] of the aim, when the body's radius (the 98th
+/// percentile of its cells' horizontal distances from its centre) exceeds
+/// [`SilhouetteConfig::exclusion_radius_m`], or when the centre lies
+/// farther than [`RECENTRE_MAX_SHIFT_M`] from the aim.
+fn recentre_on_hull(
+    model_r: &crate::robot::RobotModel,
+    first: &Observation,
+    task: &Task,
+    opts: &ReconOptions,
+    aimed: [f64; 2],
+) -> Option<HullBody> {
+    let support_z = task.support_height()?;
+    let k = first.captures.first()?.image.intrinsics;
+    let frames = own_frames(model_r, first, &[]);
+    let column = TargetColumn {
+        centre_xy: aimed,
+        support_z,
+    };
+    let choosing = SilhouetteConfig {
+        carve_every: opts.observation.nbv_carve_every,
+        ..opts.silhouette
+    };
+    let hull = carve_silhouettes(
+        &frames,
+        &k,
+        &column,
+        task,
+        opts.dense.hierarchy,
+        opts.observation.nbv_voxel_m,
+        &choosing,
+        &[],
+    )?
+    .hull?;
+    let body = hull.solid_component_at(aimed, RECENTRE_REACH_M);
+    if body.is_empty() {
+        return None;
+    }
+    let (mut xs, mut ys): (Vec<f64>, Vec<f64>) = body
+        .iter()
+        .map(|i| {
+            let p = hull.centre(*i);
+            (p.x, p.y)
+        })
+        .unzip();
+    let span_mid = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let q = |a: f64| v[((v.len() - 1) as f64 * a).round() as usize];
+        0.5 * (q(0.02) + q(0.98))
+    };
+    let c = [span_mid(&mut xs), span_mid(&mut ys)];
+    let mut r: Vec<f64> = xs
+        .iter()
+        .zip(&ys)
+        .map(|(x, y)| (x - c[0]).hypot(y - c[1]))
+        .collect();
+    r.sort_by(f64::total_cmp);
+    let radius_m = r[((r.len() - 1) as f64 * 0.98).round() as usize];
+    // A body wider than the column no object reaches past is the hull's
+    // failure to carve (measured: tool_11 at its scene's pose, the first
+    // station's hull filled the grid, radius 0.17 m), not the object.
+    let fits = radius_m <= opts.silhouette.exclusion_radius_m;
+    (fits && (c[0] - aimed[0]).hypot(c[1] - aimed[1]) <= RECENTRE_MAX_SHIFT_M).then_some(HullBody {
+        centre_xy: c,
+        radius_m,
+    })
+}
+
+/// The object's body in the first station's visual hull
+/// ([`recentre_on_hull`]).
+#[derive(Clone, Copy, Debug)]
+struct HullBody {
+    /// The centre of its footprint, world x, y (m).
+    centre_xy: [f64; 2],
+    /// The 98th percentile of its cells' horizontal distances from there, m.
+    radius_m: f64,
+}
+
+/// The widest half-angle of the view the further stations keep an object
+/// in, as a share of the camera's narrower half field of view.
+const FRAMING_SHARE: f64 = 0.8;
+
+/// The farthest the further stations stand the camera off, m: the search
+/// view's distance ([`crate::perception::observe`]), which the bundled arm
+/// reaches.
+const FRAMING_MAX_STANDOFF_M: f64 = 0.32;
+
+/// `opts` for the further stations, framed for an object of horizontal
+/// `radius_m` (m) seen through `k`: the camera stands off far enough that
+/// the object fills at most [`FRAMING_SHARE`] of the narrower half field
+/// of view (never nearer than `observation.standoff_m`, never farther than
+/// [`FRAMING_MAX_STANDOFF_M`]), and the feature window (`window_half_px`)
+/// grows to hold the object at that distance (never beyond the image's
+/// half height).
+fn framed_options(opts: &ReconOptions, k: &crate::math::Intrinsics, radius_m: f64) -> ReconOptions {
+    let half_fov = (k.cx / k.fx).atan().min((k.cy / k.fy).atan());
+    let base = opts.observation.standoff_m;
+    let standoff =
+        (radius_m / (FRAMING_SHARE * half_fov).tan()).clamp(base, FRAMING_MAX_STANDOFF_M.max(base));
+    let window = (1.15 * k.fx.min(k.fy) * radius_m / standoff)
+        .clamp(opts.window_half(), k.cy.min(k.cx).max(opts.window_half()));
+    ReconOptions {
+        observation: ObservationConfig {
+            standoff_m: standoff,
+            ..opts.observation
+        },
+        window_half_px: window,
+        ..*opts
+    }
+}
+
 /// The median x, y (world, m) of the sparse points above the support
 /// (`support_z` + 3 mm); None with fewer than 10 of them.
 fn centre_above(model: &SparseModel, support_z: Option<f64>) -> Option<[f64; 2]> {
@@ -404,6 +549,7 @@ fn further_stations(
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let map = task.base_map();
     let free = |x: f64, y: f64| map.is_free_at(x, y);
+    let aim = opts.silhouette.recentre.then_some(centre);
     for (k, goal) in opts
         .observation
         .station_poses(start, centre, &free)
@@ -425,6 +571,7 @@ fn further_stations(
             opts,
             &map,
             goal,
+            aim,
             &mut observe_s,
             &mut perception_s,
         ) {
@@ -446,6 +593,7 @@ fn visit_station(
     opts: &ReconOptions,
     map: &crate::planning::base_path::OccupancyGrid,
     goal: Pose2,
+    aim_xy: Option<[f64; 2]>,
     observe_s: &mut f64,
     perception_s: &mut f64,
 ) -> Result<Station, String> {
@@ -462,11 +610,12 @@ fn visit_station(
         return Err(format!("drive: {e}"));
     }
     let drive_sim_s = robot.time_s() - sim_t0;
-    let obs = observe(
+    let obs = observe_aimed(
         robot,
         task.target_hint_xy,
         &task.map.furniture,
         &opts.observation,
+        aim_xy,
     );
     *observe_s += t.elapsed().as_secs_f64();
     let obs = obs.map_err(|e| e.to_string())?;
@@ -548,6 +697,7 @@ fn next_best_stations(
     use crate::planning::next_view::{candidates, view_gain};
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let cfg = &opts.observation;
+    let aim = opts.silhouette.recentre.then_some(centre);
     let map = task.base_map();
     let free = |x: f64, y: f64| map.is_free_at(x, y);
     let mut cands = candidates(start, centre, cfg.nbv_step_deg, cfg.nbv_backoff_m, &free);
@@ -661,6 +811,7 @@ fn next_best_stations(
             opts,
             &map,
             c.base,
+            aim,
             &mut observe_s,
             &mut perception_s,
         ) {
@@ -1048,6 +1199,32 @@ pub fn plan_grasp(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wide_object_moves_the_further_stations_back_and_widens_their_window() {
+        let k = crate::math::Intrinsics::from_hfov(640, 480, 60f64.to_radians());
+        let opts = ReconOptions::default();
+        // A 4 cm radius fits the default framing: nothing changes.
+        let small = framed_options(&opts, &k, 0.04);
+        assert_eq!(small.observation.standoff_m, opts.observation.standoff_m);
+        assert_eq!(small.window_half(), opts.window_half());
+        // A 184 mm tool (radius 9.2 cm) at the default 0.22 m would fill
+        // 0.092 / 0.22 = tan 22.7 deg of the 23.4 deg half height.
+        let wide = framed_options(&opts, &k, 0.092);
+        let s = wide.observation.standoff_m;
+        assert!(s > 0.22 && s <= FRAMING_MAX_STANDOFF_M, "{s}");
+        let half_v = (k.cy / k.fy).atan();
+        assert!(((0.092 / s).atan() - FRAMING_SHARE * half_v).abs() < 1e-9);
+        // The window holds the tool at that distance, within the image.
+        let w = wide.window_half();
+        assert!(w > 140.0 && w <= k.cy, "{w}");
+        assert!(w >= k.fy * 0.092 / s, "{w}");
+        // Wider than the arm may stand off: the farthest standoff, the
+        // whole image height.
+        let huge = framed_options(&opts, &k, 0.2);
+        assert_eq!(huge.observation.standoff_m, FRAMING_MAX_STANDOFF_M);
+        assert_eq!(huge.window_half(), k.cy);
+    }
 
     fn queue(n: usize) -> Vec<Queued> {
         (0..n)

@@ -424,15 +424,20 @@ fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
     assert!(share > 0.0 && share < 0.3, "{kept}");
     // The record says where the observation aimed (the laser's cluster:
     // the scan sees the cup's near arc) and where the further stations
-    // centred, and the judge how far that lay from the cup, which settles
-    // where the scene places it (0.45, 0).
+    // centred (re-centred on the first station's hull), and the judge how
+    // far each lay from the cup, which settles where the scene places it
+    // (0.45, 0).
     assert_eq!(kept["aim"], "laser", "{kept}");
-    let aim = &kept["aim_xy"];
-    let (x, y) = (aim[0].as_f64().unwrap(), aim[1].as_f64().unwrap());
+    let off = |key: &str| {
+        let p = &kept[key];
+        1e3 * (p[0].as_f64().unwrap() - 0.45).hypot(p[1].as_f64().unwrap())
+    };
     let err = kept["aim_error_mm"].as_f64().unwrap();
-    assert!((err - 1e3 * (x - 0.45).hypot(y)).abs() < 2.0, "{kept}");
+    assert!((err - off("aim_xy")).abs() < 2.0, "{kept}");
     assert!(err < 30.0, "{kept}");
-    assert_eq!(kept["centre_error_mm"].as_f64(), Some(err), "{kept}");
+    let centred = kept["centre_error_mm"].as_f64().unwrap();
+    assert!((centred - off("centre_xy")).abs() < 2.0, "{kept}");
+    assert!(centred < 15.0, "{kept}");
     assert!(kept["keep_out_points"].as_u64().unwrap() > 100, "{kept}");
     let hull = reconstruct_line(&scene_with("hull.toml", 0.3), dir.path(), &[]);
     assert_eq!(hull["model_source"], "silhouette_hull", "{hull}");
@@ -447,4 +452,35 @@ fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
     // The hull holds more of the cup than the photometric model did.
     let whole = |s: &serde_json::Value| s["completeness_whole_pct"].as_f64().unwrap();
     assert!(whole(&hull) > 2.0 * whole(&kept), "{hull}\n{kept}");
+}
+
+#[test]
+fn a_long_tool_s_further_stations_centre_on_the_first_station_s_hull_not_on_the_laser() {
+    // A generated tool (`scenes/objects`, tool_18: a handle with a head,
+    // 180 mm long, 23 mm high) at its scene's pose: the scan plane crosses
+    // its head, and the laser's cluster lies 83 mm from the tool's centre
+    // (measured). The first station's visual hull holds the whole tool in
+    // its frames' silhouettes; the further stations centre on it.
+    let dir = tempfile::tempdir().unwrap();
+    let root = common::root().join("scenes/objects");
+    let text = std::fs::read_to_string(root.join("scenes/tool_18.toml"))
+        .unwrap()
+        .replace(
+            "mesh = \"../meshes",
+            &format!("mesh = \"{}", root.join("meshes").display()),
+        );
+    let run = |name: &str, extra: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, format!("{text}\n{extra}")).unwrap();
+        reconstruct_line(&p, dir.path(), &["--sparse-only"])
+    };
+    let line = run("tool.toml", "");
+    assert_eq!(line["aim"], "laser", "{line}");
+    let aim = line["aim_error_mm"].as_f64().unwrap();
+    let centred = line["centre_error_mm"].as_f64().unwrap();
+    assert!(aim > 50.0, "{line}");
+    assert!(centred < 0.5 * aim, "{line}");
+    // Turned off, the further stations centre on the laser's aim.
+    let off = run("off.toml", "[silhouette]\nrecentre = false\n");
+    assert_eq!(off["centre_error_mm"].as_f64(), Some(aim), "{off}");
 }

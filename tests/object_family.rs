@@ -170,4 +170,22 @@ fn every_generated_object_is_a_valid_scene_with_its_family_and_grade() {
         steps.sort();
         assert_eq!(steps, [1, 4], "{}", h.id());
     }
+    // The heavy suite on the robot's own models runs its trials at three
+    // of its quantiles: the best, the median and the last grasp.
+    let rec = graspbed::suite::load(
+        &common::root().join("scenes/suites/grasp_ranks_heavy_reconstructed.toml"),
+    )
+    .unwrap();
+    let kept: Vec<_> = heavy
+        .trials
+        .iter()
+        .filter(|h| [Some(0.0), Some(0.5), Some(1.0)].contains(&h.candidate_quantile))
+        .collect();
+    assert_eq!(rec.trials.len(), kept.len());
+    for (r, h) in rec.trials.iter().zip(kept) {
+        assert_eq!((&r.scene, r.seed, r.jitter), (&h.scene, h.seed, h.jitter));
+        assert_eq!(r.candidate_quantile, h.candidate_quantile);
+        assert_eq!((r.friction, r.mass_kg), (h.friction, h.mass_kg));
+        assert_eq!(r.model, graspbed::trial::ModelSource::Reconstructed);
+    }
 }

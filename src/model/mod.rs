@@ -488,6 +488,48 @@ impl VoxelModel {
         Point3::from(sum / self.solid.len().max(1) as f64)
     }
 
+    /// The solid voxels 26-connected to the one nearest `xy` (world x, y,
+    /// m; nearest in x, y), if that one lies within `reach_m` of it in x,
+    /// y: the body a point on the object's surface belongs to, without the
+    /// parts of the solid that do not touch it (a visual hull's phantoms
+    /// where few views saw background).
+    pub fn solid_component_at(&self, xy: [f64; 2], reach_m: f64) -> Vec<[i32; 3]> {
+        let d2 = |i: &[i32; 3]| {
+            let c = self.centre(*i);
+            (c.x - xy[0]).powi(2) + (c.y - xy[1]).powi(2)
+        };
+        let Some(seed) = self
+            .solid
+            .iter()
+            .min_by(|a, b| d2(a).total_cmp(&d2(b)))
+            .copied()
+        else {
+            return Vec::new();
+        };
+        if d2(&seed) > reach_m * reach_m {
+            return Vec::new();
+        }
+        let mut left: std::collections::HashSet<[i32; 3]> = self.solid.iter().copied().collect();
+        left.remove(&seed);
+        let mut body = vec![seed];
+        let mut next = 0;
+        while next < body.len() {
+            let v = body[next];
+            next += 1;
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let n = [v[0] + dx, v[1] + dy, v[2] + dz];
+                        if left.remove(&n) {
+                            body.push(n);
+                        }
+                    }
+                }
+            }
+        }
+        body
+    }
+
     /// The centre of mass (world, m) of this model's solid joined with
     /// `other`'s (uniform density): each of `other`'s solid voxels whose
     /// centre falls in a cell of this model's grid that is not solid adds
@@ -746,6 +788,31 @@ mod tests {
             HierarchyConfig::default(),
             None,
         )
+    }
+
+    #[test]
+    fn the_body_at_a_point_is_the_solid_connected_to_it_and_nothing_apart() {
+        // A bar 30 cells long with one cell off its end's corner (a
+        // diagonal touch connects), and two cells clear of that a cube of
+        // phantom cells.
+        let mut m = block(Point3::origin(), [0, 0, 0], [30, 4, 4]);
+        m.solid.push([30, 4, 4]);
+        let cube = block(Point3::origin(), [32, 0, 0], [5, 5, 5]);
+        m.solid.extend(cube.solid.iter().copied());
+        // A point beside the bar's first cell, within reach in x, y.
+        let body = m.solid_component_at([-0.004, 0.006], 0.006);
+        assert_eq!(body.len(), 30 * 4 * 4 + 1, "the bar and its corner cell");
+        assert!(body.iter().all(|i| i[0] <= 30));
+        // From the cube's side, the cube alone.
+        assert_eq!(m.solid_component_at([0.105, 0.006], 0.01).len(), 125);
+        // A cell that bridges the gap joins them.
+        m.solid.push([31, 4, 4]);
+        assert_eq!(
+            m.solid_component_at([-0.004, 0.006], 0.006).len(),
+            m.solid.len()
+        );
+        // Out of reach: nothing.
+        assert!(m.solid_component_at([0.5, 0.5], 0.01).is_empty());
     }
 
     #[test]

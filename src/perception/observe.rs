@@ -112,6 +112,23 @@ pub fn observe(
     furniture: &[Furniture],
     cfg: &ObservationConfig,
 ) -> Result<Observation, ObservationError> {
+    observe_aimed(robot, target_hint, furniture, cfg, None)
+}
+
+/// [`observe`], but the camera aims at `aim_xy` (world x, y, m) where
+/// given: a centre an earlier station found (the laser's cluster lies on
+/// the object's near side, the centre of a long, low tool can be 50-80 mm
+/// beyond it). The laser still scans and localises (its outline scales
+/// the reconstruction); the aim's height is the scan plane's when the
+/// laser found the object, else the support's under the hint (no search
+/// view is taken), and [`Observation::aim`] says which.
+pub fn observe_aimed(
+    robot: &mut dyn Robot,
+    target_hint: [f64; 2],
+    furniture: &[Furniture],
+    cfg: &ObservationConfig,
+    aim_xy: Option<[f64; 2]>,
+) -> Result<Observation, ObservationError> {
     let model = robot.model().clone();
     let odo = robot.current_pose();
     let world_from_base = odo.to_iso3();
@@ -129,9 +146,14 @@ pub fn observe(
     );
     let scan_z = world_from_laser.translation.z;
     let (centre, aim_z, aim) = match &localised {
-        Localised::Found { centre_xy, .. } => (*centre_xy, scan_z, AimSource::Laser),
+        Localised::Found { centre_xy, .. } => {
+            (aim_xy.unwrap_or(*centre_xy), scan_z, AimSource::Laser)
+        }
         Localised::NotFound { reason } => {
             match crate::map::furniture_top_under(furniture, target_hint) {
+                Some(top) if top < scan_z && aim_xy.is_some() => {
+                    (aim_xy.unwrap_or(target_hint), top, AimSource::Camera)
+                }
                 // Nothing above the furniture in the scan plane: the object
                 // may lie below it. Look down at the hinted spot.
                 Some(top) if top < scan_z => match search(robot, target_hint, top, furniture, cfg)?
