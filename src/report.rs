@@ -155,7 +155,7 @@ pub fn markdown(s: &Summary) -> String {
     }
     let _ = writeln!(
         m,
-        "\n| model | failures per stage | ROC-AUC of F (grasps ranked, failed) | ROC-AUC of the load factor | ROC-AUC of the true lever |\n|---|---|---|---|---|"
+        "\n| model | failures per stage | ROC-AUC of F [95 %] (grasps ranked, failed) | ROC-AUC of the load factor | ROC-AUC of the true lever |\n|---|---|---|---|---|"
     );
     for k in &models {
         let stages = s
@@ -171,9 +171,10 @@ pub fn markdown(s: &Summary) -> String {
         let auc_of = |by_model: &BTreeMap<String, Option<f64>>| {
             auc_cell(by_model.get(*k).copied().flatten())
         };
-        let (auc, load) = (auc_of(&s.f_auc), auc_of(&s.load_factor_auc));
-        let lever = auc_of(&s.true_lever_auc);
         let (n, failed) = s.f_auc_counts.get(*k).copied().unwrap_or_default();
+        let auc = auc_with_interval(s.f_auc.get(*k).copied().flatten(), n, failed);
+        let load = auc_of(&s.load_factor_auc);
+        let lever = auc_of(&s.true_lever_auc);
         let _ = writeln!(
             m,
             "| {k} | {stages} | {auc} ({n}, {failed}) | {load} | {lever} |"
@@ -240,6 +241,39 @@ pub fn wilson(k: usize, n: usize) -> Rate {
 /// A ROC-AUC for a table cell: two decimals, or "-" when undefined.
 fn auc_cell(a: Option<f64>) -> String {
     a.map_or("-".to_string(), |a| format!("{a:.2}"))
+}
+
+/// A 95 % interval of a ROC-AUC `a` over `n_pos` successes and `n_neg`
+/// failures: `a` +- 1.96 standard errors by Hanley and McNeil's
+/// formula ("The meaning and use of the area under a receiver operating
+/// characteristic (ROC) curve", Radiology 143, 1982, eq. 1: with
+/// Q1 = a / (2 - a), Q2 = 2 a^2 / (1 + a), the variance is
+/// (a (1 - a) + (n_pos - 1)(Q1 - a^2) + (n_neg - 1)(Q2 - a^2)) /
+/// (n_pos n_neg)), clipped to [0, 1]. Written here: the statistics crates
+/// kept give no AUC interval, and the formula is three lines. None
+/// without both classes.
+pub fn auc_interval(a: f64, n_pos: usize, n_neg: usize) -> Option<[f64; 2]> {
+    if n_pos == 0 || n_neg == 0 || !a.is_finite() {
+        return None;
+    }
+    let (p, n) = (n_pos as f64, n_neg as f64);
+    let q1 = a / (2.0 - a);
+    let q2 = 2.0 * a * a / (1.0 + a);
+    let var = (a * (1.0 - a) + (p - 1.0) * (q1 - a * a) + (n - 1.0) * (q2 - a * a)) / (p * n);
+    let half = 1.96 * var.max(0.0).sqrt();
+    Some([(a - half).max(0.0), (a + half).min(1.0)])
+}
+
+/// A ROC-AUC with its 95 % interval ([`auc_interval`]) for a table cell:
+/// "0.77 [0.64, 0.90]", or "-" when undefined.
+fn auc_with_interval(a: Option<f64>, n: usize, failed: usize) -> String {
+    match a {
+        Some(a) => match auc_interval(a, n - failed, failed) {
+            Some([lo, hi]) => format!("{a:.2} [{lo:.2}, {hi:.2}]"),
+            None => format!("{a:.2}"),
+        },
+        None => "-".into(),
+    }
 }
 
 /// ROC-AUC of a score where LOWER means "predicts success": the chance
@@ -1340,7 +1374,7 @@ fn failures_html(s: &Summary) -> Markup {
             }
         }
         h2 { "Planner score against outcome" }
-        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information). A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor (F5 + 1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success. The true lever (the judge's) is the true centre of mass's horizontal distance from the vertical plane of the executed closing axis: what the weight turns the grasp with, which the load factor estimates from the model." }
+        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information), with its 95 % interval (Hanley and McNeil, 1982): a handful of failures leaves it wide. A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor (F5 + 1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success. The true lever (the judge's) is the true centre of mass's horizontal distance from the vertical plane of the executed closing axis: what the weight turns the grasp with, which the load factor estimates from the model." }
         table {
             tr { th { "model" } th { "AUC" } th { "grasps ranked" } th { "failed" } th { "AUC of the load factor" } th { "AUC of the true lever" } }
             @for (m, a) in &s.f_auc {
@@ -1348,7 +1382,7 @@ fn failures_html(s: &Summary) -> Markup {
                 tr {
                     td { (m) }
                     td {
-                        (a.map(|a| format!("{a:.2}"))
+                        (a.map(|a| auc_with_interval(Some(a), n, failed))
                             .unwrap_or_else(|| "- (needs successes and failures)".into()))
                     }
                     td { (n) }
@@ -1569,6 +1603,23 @@ mod tests {
     }
 
     #[test]
+    fn auc_intervals_follow_hanley_and_mcneil() {
+        // Their worked example: A = 0.893 over 51 abnormal and 58 normal
+        // cases, standard error 0.0326 (variance by eq. 1).
+        let [lo, hi] = auc_interval(0.893, 51, 58).unwrap();
+        assert!(
+            ((hi - lo) / (2.0 * 1.96) - 0.0326).abs() < 0.0005,
+            "{lo} {hi}"
+        );
+        assert!((0.5 * (lo + hi) - 0.893).abs() < 1e-9);
+        // Few failures: wide; clipped to [0, 1].
+        let [lo9, hi9] = auc_interval(0.61, 113, 9).unwrap();
+        assert!(hi9 - lo9 > 0.2 && lo9 > 0.0 && hi9 < 1.0, "{lo9} {hi9}");
+        assert_eq!(auc_interval(1.0, 10, 10), Some([1.0, 1.0]));
+        assert_eq!(auc_interval(0.7, 10, 0), None);
+    }
+
+    #[test]
     fn auc_ranks_lower_scores_as_success() {
         let s = [(1.0, true), (2.0, true), (3.0, false), (4.0, false)];
         assert_eq!(auc_lower_is_better(&s), Some(1.0));
@@ -1637,7 +1688,10 @@ mod tests {
         assert_eq!(s.load_factor_auc["oracle"], Some(0.0));
         // The true levers (F mm) rank them as F does.
         assert_eq!(s.true_lever_auc["oracle"], Some(1.0));
-        assert!(m.contains("| 1.00 (5, 2) | 0.00 | 1.00 |"), "{m}");
+        assert!(
+            m.contains("| 1.00 [1.00, 1.00] (5, 2) | 0.00 | 1.00 |"),
+            "{m}"
+        );
     }
 
     #[test]
