@@ -1093,7 +1093,11 @@ pub fn execute_queue(
             ex.failure = None;
             break;
         }
-        if ex.executed.is_some() || placement.is_none() || visited.len() >= MAX_PLACEMENTS {
+        // Every grasp tried from here failed at the reach (the planner's
+        // IK from where the base stands passed, the arm's did not: seen
+        // where a next-best-view station left the base across the table):
+        // the placements queued behind them are still worth driving to.
+        if ex.executed.is_some() || visited.len() >= MAX_PLACEMENTS {
             break;
         }
         queue.retain(|q| q.base.is_some_and(|b| !visited.contains(&b)));
@@ -1310,6 +1314,61 @@ mod tests {
         .expect("no blow-up");
         assert!(ex.executed.is_none());
         assert!(ex.failure.is_some_and(|f| f.starts_with("reach:")));
+    }
+
+    #[test]
+    fn grasps_that_fail_from_where_the_base_stands_give_way_to_a_queued_placement() {
+        // The base stands a metre behind its start, out of the arm's reach
+        // of the box. The queue holds the box's best grasp planned from
+        // there (no placement: it fails at the reach) and the same grasp
+        // for a placement 6 cm behind the start: the base drives there and
+        // the grasp is executed.
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/box.toml");
+        let sc = crate::scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let mut robot =
+            crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
+        let task = sc.task();
+        let voxel_m = crate::trial::TrialOptions::default().voxel_m;
+        let model = crate::trial::oracle_voxel_model(&sc, robot.sim(), voxel_m, Default::default());
+        let planner = PlannerConfig::default();
+        let p = plan_grasp(&mut robot, &task, &model, &planner, Search::Hierarchical);
+        let best = grasp_queue(&p)
+            .into_iter()
+            .next()
+            .expect("a grasp on the box");
+        let start = {
+            use crate::robot::interface::Localization as _;
+            robot.current_pose()
+        };
+        let back = Pose2 {
+            x: start.x - 1.0,
+            ..start
+        };
+        crate::planning::drive::drive_to(&mut robot, &task.base_map(), back, &Default::default())
+            .expect("the base backs off");
+        let queue = vec![
+            best,
+            Queued {
+                base: Some([start.x - 0.06, start.y, start.yaw]),
+                rank: 1,
+                ..best
+            },
+        ];
+        let ex = execute_queue(
+            &mut robot,
+            &task,
+            Some(&model),
+            queue,
+            &planner,
+            Search::Hierarchical,
+            3,
+            None,
+            None,
+        )
+        .expect("no blow-up");
+        assert!(ex.executed.is_some(), "{:?}", ex.failure);
+        assert!(ex.base_moved_m > 0.9, "driven back: {} m", ex.base_moved_m);
+        assert!(ex.fallbacks >= 1, "the grasp from a metre back");
     }
 
     #[test]
