@@ -142,8 +142,8 @@ pub struct Perceived {
     pub observe_s: f64,
     /// Tracking + reconstruction, s.
     pub perception_s: f64,
-    /// Where the further stations aimed and the silhouettes' column was
-    /// centred, world x, y, m: the centre of the object's body in the
+    /// Where the fixed further stations aimed and the silhouettes' column
+    /// was centred, world x, y, m: the centre of the object's body in the
     /// first station's visual hull ([`SilhouetteConfig::recentre`]), else
     /// the first station's aim, or, aimed at the hint, the median of the
     /// sparse points above the support.
@@ -183,19 +183,26 @@ pub fn perceive(
             centre_above(&model, task.support_height()).unwrap_or(observation.target_xy)
         }
     };
-    let (found, framed) = if opts.silhouette.recentre {
-        let t = Instant::now();
-        let body = recentre_on_hull(&model_r, &observation, task, opts, aimed);
-        perception_s += t.elapsed().as_secs_f64();
-        let k = observation.captures.first().map(|c| c.image.intrinsics);
-        let framed = match (body, k) {
-            (Some(b), Some(k)) => framed_options(opts, &k, b.radius_m),
-            _ => *opts,
-        };
-        (Some(body.map_or(aimed, |b| b.centre_xy)), framed)
-    } else {
-        (Some(aimed), *opts)
+    // Re-centred on the first station's hull for the fixed stations only:
+    // re-centred, the next-best view chose stations across the table from
+    // which the planner placed the base nowhere it reached a grasp (4 of
+    // the unknown suite's 128 reconstructed trials and the texture-less
+    // paper bottle, seed 2, failed at the reach).
+    let nbv = chooses_next_best_view(&opts.observation, model.status == ReconStatus::Ok);
+    let body = (opts.silhouette.recentre && opts.observation.stations > 1 && !nbv)
+        .then(|| {
+            let t = Instant::now();
+            let body = recentre_on_hull(&model_r, &observation, task, opts, aimed);
+            perception_s += t.elapsed().as_secs_f64();
+            body
+        })
+        .flatten();
+    let k = observation.captures.first().map(|c| c.image.intrinsics);
+    let framed = match (body, k) {
+        (Some(b), Some(k)) => framed_options(opts, &k, b.radius_m),
+        _ => *opts,
     };
+    let found = Some(body.map_or(aimed, |b| b.centre_xy));
     let mut stations = Vec::new();
     let mut station_failures = Vec::new();
     // The further stations observe even when the first station's tracks
@@ -213,6 +220,7 @@ pub fn perceive(
             model.status == ReconStatus::Ok,
             start,
             centre,
+            body.map(|b| b.centre_xy),
             &mut stations,
             &mut station_failures,
         );
@@ -515,11 +523,25 @@ fn centre_above(model: &SparseModel, support_z: Option<f64>) -> Option<[f64; 2]>
     Some([crate::math::median(&mut xs), crate::math::median(&mut ys)])
 }
 
+/// Whether the further stations are chosen by next-best view
+/// ([`ObservationConfig::station_choice`]; `first_tracked`: the first
+/// station's sparse model is Ok).
+fn chooses_next_best_view(cfg: &ObservationConfig, first_tracked: bool) -> bool {
+    use crate::planning::observe::StationChoice;
+    match cfg.station_choice {
+        StationChoice::Fixed => false,
+        StationChoice::NextBestView => true,
+        StationChoice::Auto => !first_tracked,
+    }
+}
+
 /// The further stations: stow the arm, drive, observe and reconstruct
 /// again at each: the fixed ones of [`ObservationConfig::station_poses`],
 /// or each chosen by [`next_best_stations`] (see
 /// [`ObservationConfig::station_choice`]; `first_tracked`: the first
-/// station's sparse model is Ok).
+/// station's sparse model is Ok). The fixed stations aim at `aim` where
+/// given (the first station's hull's centre, [`recentre_on_hull`]), else
+/// each at its own laser cluster, as the next-best-view ones do.
 /// Returns (observation s, perception s).
 #[allow(clippy::too_many_arguments)]
 fn further_stations(
@@ -530,16 +552,11 @@ fn further_stations(
     first_tracked: bool,
     start: Pose2,
     centre: [f64; 2],
+    aim: Option<[f64; 2]>,
     stations: &mut Vec<Station>,
     failures: &mut Vec<String>,
 ) -> (f64, f64) {
-    use crate::planning::observe::StationChoice;
-    let nbv = match opts.observation.station_choice {
-        StationChoice::Fixed => false,
-        StationChoice::NextBestView => true,
-        StationChoice::Auto => !first_tracked,
-    };
-    if nbv {
+    if chooses_next_best_view(&opts.observation, first_tracked) {
         if let Some(times) =
             next_best_stations(robot, task, opts, first, start, centre, stations, failures)
         {
@@ -549,7 +566,6 @@ fn further_stations(
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let map = task.base_map();
     let free = |x: f64, y: f64| map.is_free_at(x, y);
-    let aim = opts.silhouette.recentre.then_some(centre);
     for (k, goal) in opts
         .observation
         .station_poses(start, centre, &free)
@@ -697,7 +713,6 @@ fn next_best_stations(
     use crate::planning::next_view::{candidates, view_gain};
     let (mut observe_s, mut perception_s) = (0.0, 0.0);
     let cfg = &opts.observation;
-    let aim = opts.silhouette.recentre.then_some(centre);
     let map = task.base_map();
     let free = |x: f64, y: f64| map.is_free_at(x, y);
     let mut cands = candidates(start, centre, cfg.nbv_step_deg, cfg.nbv_backoff_m, &free);
@@ -811,7 +826,7 @@ fn next_best_stations(
             opts,
             &map,
             c.base,
-            aim,
+            None,
             &mut observe_s,
             &mut perception_s,
         ) {

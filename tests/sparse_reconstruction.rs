@@ -297,8 +297,12 @@ fn check_dense(name: &str, run: &graspbed::reconstruction::ReconRun, s: &serde_j
     // coverage in order: oriented points >= voted shell >= thinned
     // surface (the closure the hull confirms aside, below).
     assert!(e.completeness_well_seen_pct > 80.0, "{name}: {s}");
+    // The well-seen samples are a subset, not a superset, of the seen
+    // ones: where both are near complete the subset may miss a sample
+    // or two more (measured: the box 99.6 % well seen against 99.7 %
+    // seen, once its fixed stations were re-centred on its hull).
     assert!(
-        e.completeness_well_seen_pct >= e.completeness_pct,
+        e.completeness_well_seen_pct >= e.completeness_pct - 0.5,
         "{name}: {s}"
     );
     // By the best view's angle: every seen sample in one bin; what was

@@ -173,14 +173,16 @@ pub struct SilhouetteConfig {
     /// around it; the table's own colours are no commoner there. Default
     /// 10. 0 turns it off.
     pub object_contrast: f64,
-    /// The further stations aim at, and the silhouettes' column centres
-    /// on, the object's body in the visual hull of the first station's
-    /// frames, not the laser's cluster (which lies on the object's near
-    /// side: 53-78 mm from the centre of a low, long tool); where that
-    /// body is wide, the further stations stand back and widen their
-    /// feature window so that it stays in view (see `episode`'s
-    /// `recentre_on_hull` and `framed_options`). Default true: on the
-    /// heavy suite's 16 tool trials, 7 lifted without it, 12 with it.
+    /// The fixed further stations aim at, and the silhouettes' column
+    /// centres on, the object's body in the visual hull of the first
+    /// station's frames, not the laser's cluster (which lies on the
+    /// object's near side: 53-78 mm from the centre of a low, long tool);
+    /// where that body is wide, they stand back and widen their feature
+    /// window so that it stays in view (see `episode`'s `recentre_on_hull`
+    /// and `framed_options`). Stations chosen by next-best view are not
+    /// re-centred: re-centred, they left the base across the table, where
+    /// the planner placed it nowhere it reached a grasp. Default true: on
+    /// the heavy suite's 16 tool trials, 7 lifted without it, 12 with it.
     pub recentre: bool,
 }
 
