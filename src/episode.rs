@@ -202,12 +202,13 @@ pub fn perceive(
         (Some(b), Some(k)) => framed_options(opts, &k, b.radius_m),
         _ => *opts,
     };
-    let found = Some(body.map_or(aimed, |b| b.centre_xy));
+    let found = body.map_or(aimed, |b| b.centre_xy);
     let mut stations = Vec::new();
     let mut station_failures = Vec::new();
     // The further stations observe even when the first station's tracks
     // failed: the silhouettes need every view.
-    if let (true, Some(centre)) = (opts.observation.stations > 1, found) {
+    if opts.observation.stations > 1 {
+        let centre = found;
         let start = observation
             .captures
             .first()
@@ -234,12 +235,12 @@ pub fn perceive(
             &model,
             &mut stations,
             task.support_height(),
-            found,
+            Some(found),
             &opts.dense,
         )
     });
     let column = TargetColumn {
-        centre_xy: found.unwrap_or(observation.target_xy),
+        centre_xy: found,
         support_z: task.support_height().unwrap_or(f64::NAN),
     };
     let sil = (opts.silhouette.enabled && column.support_z.is_finite())
@@ -279,7 +280,7 @@ pub fn perceive(
         station_failures,
         observe_s,
         perception_s,
-        centre_xy: found,
+        centre_xy: Some(found),
     })
 }
 
@@ -415,21 +416,7 @@ fn recentre_on_hull(
         centre_xy: aimed,
         support_z,
     };
-    let choosing = SilhouetteConfig {
-        carve_every: opts.observation.nbv_carve_every,
-        ..opts.silhouette
-    };
-    let hull = carve_silhouettes(
-        &frames,
-        &k,
-        &column,
-        task,
-        opts.dense.hierarchy,
-        opts.observation.nbv_voxel_m,
-        &choosing,
-        &[],
-    )?
-    .hull?;
+    let hull = choosing_hull(&frames, &k, &column, task, opts)?;
     let body = hull.solid_component_at(aimed, RECENTRE_REACH_M);
     if body.is_empty() {
         return None;
@@ -673,6 +660,34 @@ fn carve_silhouettes(
     silhouettes(frames, k, column, &classes, voxel_m, hierarchy, sil, seen)
 }
 
+/// The visual hull the next-best view chooses by (and the first station
+/// re-centres on), coarser than the planner's: [`carve_silhouettes`] of `frames` about `column` in
+/// cells of `nbv_voxel_m`, every `nbv_carve_every`-th frame, without the
+/// photometric stage's rays. None without a hull.
+fn choosing_hull(
+    frames: &[(&image::RgbImage, Iso3)],
+    k: &crate::math::Intrinsics,
+    column: &TargetColumn,
+    task: &Task,
+    opts: &ReconOptions,
+) -> Option<VoxelModel> {
+    let choosing = SilhouetteConfig {
+        carve_every: opts.observation.nbv_carve_every,
+        ..opts.silhouette
+    };
+    carve_silhouettes(
+        frames,
+        k,
+        column,
+        task,
+        opts.dense.hierarchy,
+        opts.observation.nbv_voxel_m,
+        &choosing,
+        &[],
+    )?
+    .hull
+}
+
 /// The colour frames of `first` and `stations` with the robot's own FK
 /// camera poses.
 fn own_frames<'a>(
@@ -729,12 +744,6 @@ fn next_best_stations(
     let scan_z = first.plan.target.z - cfg.aim_height_m;
     let model_r = robot.model().clone();
     let t_start = robot.time_s();
-    // The hull that chooses is coarser than the planner's: cells of
-    // `nbv_voxel_m`, every `nbv_carve_every`-th frame.
-    let choosing = SilhouetteConfig {
-        carve_every: cfg.nbv_carve_every,
-        ..opts.silhouette
-    };
     // Each candidate's views as the arm would reach them there (IK at
     // every 8th view, the rest interpolated; None: the arm cannot observe
     // from there, and the candidate gains nothing), planned once for all
@@ -775,17 +784,7 @@ fn next_best_stations(
         }
         let t = Instant::now();
         let frames = own_frames(&model_r, first, stations);
-        let hull = carve_silhouettes(
-            &frames,
-            &k,
-            &column,
-            task,
-            opts.dense.hierarchy,
-            cfg.nbv_voxel_m,
-            &choosing,
-            &[],
-        )
-        .and_then(|s| s.hull);
+        let hull = choosing_hull(&frames, &k, &column, task, opts);
         let seen_from: Vec<crate::math::Point3> = frames
             .iter()
             .step_by(4)
@@ -1261,13 +1260,17 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn a_placement_that_reaches_nothing_sends_the_base_on_to_the_next() {
-        // The box's best grasp queued twice: first at a placement a metre
-        // behind the robot, out of the arm's reach of the box, then 6 cm
-        // behind its start (the start itself is within the robot's radius
-        // of the table on the map). Nothing reaches from the first, so the
-        // base drives on to the second and the grasp is executed there.
+    /// The paper box's settled world (no camera), its robot and task, its
+    /// oracle model, the default planner and the best grasp planned from
+    /// where the base starts.
+    fn box_and_its_best_grasp() -> (
+        crate::scene::Scene,
+        crate::body::SimRobot,
+        Task,
+        VoxelModel,
+        PlannerConfig,
+        Queued,
+    ) {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/box.toml");
         let sc = crate::scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
         let mut robot =
@@ -1281,6 +1284,40 @@ mod tests {
             .into_iter()
             .next()
             .expect("a grasp on the box");
+        (sc, robot, task, model, planner, best)
+    }
+
+    /// [`execute_queue`] with `model` as the keep-clear model, the
+    /// hierarchical search, 3 attempts, no edit and no quantile.
+    fn run_queue(
+        robot: &mut crate::body::SimRobot,
+        task: &Task,
+        model: &VoxelModel,
+        planner: &PlannerConfig,
+        queue: Vec<Queued>,
+    ) -> Execution {
+        execute_queue(
+            robot,
+            task,
+            Some(model),
+            queue,
+            planner,
+            Search::Hierarchical,
+            3,
+            None,
+            None,
+        )
+        .expect("no blow-up")
+    }
+
+    #[test]
+    fn a_placement_that_reaches_nothing_sends_the_base_on_to_the_next() {
+        // The box's best grasp queued twice: first at a placement a metre
+        // behind the robot, out of the arm's reach of the box, then 6 cm
+        // behind its start (the start itself is within the robot's radius
+        // of the table on the map). Nothing reaches from the first, so the
+        // base drives on to the second and the grasp is executed there.
+        let (sc, mut robot, task, model, planner, best) = box_and_its_best_grasp();
         assert_eq!(best.base, None, "the box is in reach from the start");
         let start = {
             use crate::robot::interface::Localization as _;
@@ -1297,36 +1334,14 @@ mod tests {
                 ..best
             },
         ];
-        let ex = execute_queue(
-            &mut robot,
-            &task,
-            Some(&model),
-            queue.clone(),
-            &planner,
-            Search::Hierarchical,
-            3,
-            None,
-            None,
-        )
-        .expect("no blow-up");
+        let ex = run_queue(&mut robot, &task, &model, &planner, queue.clone());
         assert!(ex.executed.is_some(), "{:?}", ex.failure);
         assert!(ex.base_moved_m > 1.8, "out and back: {} m", ex.base_moved_m);
         assert!(ex.fallbacks >= 2, "the far placement's re-plan and grasp");
         // With only the far placement queued, the trial fails at the reach.
         let mut robot =
             crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
-        let ex = execute_queue(
-            &mut robot,
-            &task,
-            Some(&model),
-            queue[..1].to_vec(),
-            &planner,
-            Search::Hierarchical,
-            3,
-            None,
-            None,
-        )
-        .expect("no blow-up");
+        let ex = run_queue(&mut robot, &task, &model, &planner, queue[..1].to_vec());
         assert!(ex.executed.is_none());
         assert!(ex.failure.is_some_and(|f| f.starts_with("reach:")));
     }
@@ -1338,19 +1353,7 @@ mod tests {
         // there (no placement: it fails at the reach) and the same grasp
         // for a placement 6 cm behind the start: the base drives there and
         // the grasp is executed.
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/box.toml");
-        let sc = crate::scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
-        let mut robot =
-            crate::body::SimRobot::settled_without_camera(&sc).expect("a settled world");
-        let task = sc.task();
-        let voxel_m = crate::trial::TrialOptions::default().voxel_m;
-        let model = crate::trial::oracle_voxel_model(&sc, robot.sim(), voxel_m, Default::default());
-        let planner = PlannerConfig::default();
-        let p = plan_grasp(&mut robot, &task, &model, &planner, Search::Hierarchical);
-        let best = grasp_queue(&p)
-            .into_iter()
-            .next()
-            .expect("a grasp on the box");
+        let (_, mut robot, task, model, planner, best) = box_and_its_best_grasp();
         let start = {
             use crate::robot::interface::Localization as _;
             robot.current_pose()
@@ -1369,18 +1372,7 @@ mod tests {
                 ..best
             },
         ];
-        let ex = execute_queue(
-            &mut robot,
-            &task,
-            Some(&model),
-            queue,
-            &planner,
-            Search::Hierarchical,
-            3,
-            None,
-            None,
-        )
-        .expect("no blow-up");
+        let ex = run_queue(&mut robot, &task, &model, &planner, queue);
         assert!(ex.executed.is_some(), "{:?}", ex.failure);
         assert!(ex.base_moved_m > 0.9, "driven back: {} m", ex.base_moved_m);
         assert!(ex.fallbacks >= 1, "the grasp from a metre back");

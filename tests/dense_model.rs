@@ -49,6 +49,18 @@ fn reconstruct_line(
     serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
 }
 
+/// The text of the generated object `name`'s scene (`scenes/objects`),
+/// its mesh path made absolute so that it loads from anywhere.
+fn generated_scene_text(name: &str) -> String {
+    let root = common::root().join("scenes/objects");
+    std::fs::read_to_string(root.join(format!("scenes/{name}.toml")))
+        .unwrap()
+        .replace(
+            "mesh = \"../meshes",
+            &format!("mesh = \"{}", root.join("meshes").display()),
+        )
+}
+
 #[test]
 fn the_reconstruct_command_writes_the_dense_model_and_its_metrics() {
     let dir = tempfile::tempdir().unwrap();
@@ -402,13 +414,7 @@ fn a_photometric_model_that_saw_little_of_its_object_gives_way_to_the_hull() {
     // become keep-out points; with a stand-in share above its own, the
     // hull stands in.
     let dir = tempfile::tempdir().unwrap();
-    let root = common::root().join("scenes/objects");
-    let text = std::fs::read_to_string(root.join("scenes/lathe_30_plain.toml"))
-        .unwrap()
-        .replace(
-            "mesh = \"../meshes",
-            &format!("mesh = \"{}", root.join("meshes").display()),
-        );
+    let text = generated_scene_text("lathe_30_plain");
     let scene_with = |name: &str, share: f64| {
         let p = dir.path().join(name);
         std::fs::write(
@@ -462,13 +468,7 @@ fn a_long_tool_s_further_stations_centre_on_the_first_station_s_hull_not_on_the_
     // (measured). The first station's visual hull holds the whole tool in
     // its frames' silhouettes; the further stations centre on it.
     let dir = tempfile::tempdir().unwrap();
-    let root = common::root().join("scenes/objects");
-    let text = std::fs::read_to_string(root.join("scenes/tool_18.toml"))
-        .unwrap()
-        .replace(
-            "mesh = \"../meshes",
-            &format!("mesh = \"{}", root.join("meshes").display()),
-        );
+    let text = generated_scene_text("tool_18");
     let run = |name: &str, extra: &str| {
         let p = dir.path().join(name);
         std::fs::write(&p, format!("{text}\n{extra}")).unwrap();
