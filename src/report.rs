@@ -1376,7 +1376,7 @@ fn failures_html(s: &Summary) -> Markup {
         h2 { "Planner score against outcome" }
         p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information), with its 95 % interval (Hanley and McNeil, 1982): a handful of failures leaves it wide. A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor (F5 + 1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success. The true lever (the judge's) is the true centre of mass's horizontal distance from the vertical plane of the executed closing axis: what the weight turns the grasp with, which the load factor estimates from the model." }
         table {
-            tr { th { "model" } th { "AUC" } th { "grasps ranked" } th { "failed" } th { "AUC of the load factor" } th { "AUC of the true lever" } }
+            tr { th { "model" } th { "AUC of F [95 %]" } th { "grasps ranked" } th { "failed" } th { "AUC of the load factor" } th { "AUC of the true lever" } }
             @for (m, a) in &s.f_auc {
                 @let (n, failed) = s.f_auc_counts.get(m).copied().unwrap_or_default();
                 tr {
