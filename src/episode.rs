@@ -208,7 +208,6 @@ pub fn perceive(
     // The further stations observe even when the first station's tracks
     // failed: the silhouettes need every view.
     if opts.observation.stations > 1 {
-        let centre = found;
         let start = observation
             .captures
             .first()
@@ -220,7 +219,7 @@ pub fn perceive(
             &observation,
             model.status == ReconStatus::Ok,
             start,
-            centre,
+            found,
             body.map(|b| b.centre_xy),
             &mut stations,
             &mut station_failures,
@@ -428,19 +427,16 @@ fn recentre_on_hull(
             (p.x, p.y)
         })
         .unzip();
-    let span_mid = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        let q = |a: f64| v[((v.len() - 1) as f64 * a).round() as usize];
-        0.5 * (q(0.02) + q(0.98))
-    };
-    let c = [span_mid(&mut xs), span_mid(&mut ys)];
-    let mut r: Vec<f64> = xs
+    use crate::math::quantile;
+    let c = [&mut xs, &mut ys].map(|v| 0.5 * (quantile(v, 0.02) + quantile(v, 0.98)));
+    let mut r: Vec<f64> = body
         .iter()
-        .zip(&ys)
-        .map(|(x, y)| (x - c[0]).hypot(y - c[1]))
+        .map(|i| {
+            let p = hull.centre(*i);
+            (p.x - c[0]).hypot(p.y - c[1])
+        })
         .collect();
-    r.sort_by(f64::total_cmp);
-    let radius_m = r[((r.len() - 1) as f64 * 0.98).round() as usize];
+    let radius_m = quantile(&mut r, 0.98);
     // A body wider than the column no object reaches past is the hull's
     // failure to carve (measured: tool_11 at its scene's pose, the first
     // station's hull filled the grid, radius 0.17 m), not the object.
@@ -1107,10 +1103,11 @@ pub fn execute_queue(
             ex.failure = None;
             break;
         }
-        // Every grasp tried from here failed at the reach (the planner's
-        // IK from where the base stands passed, the arm's did not: seen
-        // where a next-best-view station left the base across the table):
-        // the placements queued behind them are still worth driving to.
+        // Every grasp tried from here failed at the reach (grasps the
+        // planner left unchecked for reach are queued with no placement:
+        // seen where a next-best-view station left the base across the
+        // table): the placements queued behind them are still worth
+        // driving to.
         if ex.executed.is_some() || visited.len() >= MAX_PLACEMENTS {
             break;
         }

@@ -150,17 +150,19 @@ pub fn observe_aimed(
             (aim_xy.unwrap_or(*centre_xy), scan_z, AimSource::Laser)
         }
         Localised::NotFound { reason } => {
-            match crate::map::furniture_top_under(furniture, target_hint) {
-                Some(top) if top < scan_z && aim_xy.is_some() => {
-                    (aim_xy.unwrap_or(target_hint), top, AimSource::Camera)
-                }
+            match (
+                crate::map::furniture_top_under(furniture, target_hint),
+                aim_xy,
+            ) {
+                (Some(top), Some(xy)) if top < scan_z => (xy, top, AimSource::Camera),
                 // Nothing above the furniture in the scan plane: the object
                 // may lie below it. Look down at the hinted spot.
-                Some(top) if top < scan_z => match search(robot, target_hint, top, furniture, cfg)?
-                {
-                    Some(xy) => (xy, top, AimSource::Camera),
-                    None => (target_hint, top, AimSource::Hint),
-                },
+                (Some(top), None) if top < scan_z => {
+                    match search(robot, target_hint, top, furniture, cfg)? {
+                        Some(xy) => (xy, top, AimSource::Camera),
+                        None => (target_hint, top, AimSource::Hint),
+                    }
+                }
                 _ => return Err(ObservationError::Localise(reason.clone())),
             }
         }
