@@ -181,8 +181,11 @@ pub struct SilhouetteConfig {
     /// window so that it stays in view (see `episode`'s `recentre_on_hull`
     /// and `framed_options`). Stations chosen by next-best view are not
     /// re-centred: re-centred, they left the base across the table, where
-    /// the planner placed it nowhere it reached a grasp. Default true: on
-    /// the heavy suite's 16 tool trials, 7 lifted without it, 12 with it.
+    /// the planner placed it nowhere it reached a grasp. Default true: the
+    /// further stations' centre lies 13 mm (median) from the object
+    /// against the aim's 14 (p90 31 against 40); the heavy suite's 16
+    /// tool trials lift 7 either way (docs/RESULTS.md: the 10 measured
+    /// first came with a radius bug that framed wider).
     pub recentre: bool,
 }
 
