@@ -1048,8 +1048,14 @@ pub const MAX_PLACEMENTS: usize = 3;
 /// reach there can then miss (measured: the paper cup, seed 1, its
 /// pre-grasp 1.6 deg off against the executor's 1.5). With
 /// `from_quantile`, the queue (the re-plan's too) starts at that quantile
-/// of its feasible candidates ([`start_at_quantile`]). Errors are the
-/// body's (a physics blow-up).
+/// of its feasible candidates ([`start_at_quantile`]) and is walked to
+/// its end, past `max_attempts`, until the arm's IK takes one: the
+/// candidates the plan's bound pruned were never checked for reach, and
+/// on the robot's models, planned from the last observation station, 20
+/// in a row were out of reach there (measured: 44 of 59 failures at
+/// quantiles 0.5 and 1, before any grasp of those ranks was tried). A
+/// refusal is the arm's own IK before any motion, so walking on costs
+/// computation only. Errors are the body's (a physics blow-up).
 #[allow(clippy::too_many_arguments)]
 pub fn execute_queue(
     robot: &mut dyn Robot,
@@ -1083,7 +1089,11 @@ pub fn execute_queue(
             }
             None => queue.clone(),
         };
-        for c in here.into_iter().take(max_attempts.max(1)) {
+        let attempts = match from_quantile {
+            Some(_) => usize::MAX,
+            None => max_attempts.max(1),
+        };
+        for c in here.into_iter().take(attempts) {
             let grasp = match edit {
                 Some(f) => f(&c.grasp),
                 None => c.grasp,
@@ -1293,6 +1303,18 @@ mod tests {
         planner: &PlannerConfig,
         queue: Vec<Queued>,
     ) -> Execution {
+        run_queue_from(robot, task, model, planner, queue, None)
+    }
+
+    /// [`run_queue`] from quantile `q` of the queue.
+    fn run_queue_from(
+        robot: &mut crate::body::SimRobot,
+        task: &Task,
+        model: &VoxelModel,
+        planner: &PlannerConfig,
+        queue: Vec<Queued>,
+        q: Option<f64>,
+    ) -> Execution {
         execute_queue(
             robot,
             task,
@@ -1302,9 +1324,37 @@ mod tests {
             Search::Hierarchical,
             3,
             None,
-            None,
+            q,
         )
         .expect("no blow-up")
+    }
+
+    #[test]
+    fn a_rank_trial_walks_past_the_attempts_to_the_first_grasp_the_arm_reaches() {
+        // Five grasps a metre beyond the box (out of the arm's reach, as
+        // the candidates a plan's bound pruned can be), then the box's
+        // best. At 3 attempts a trial gives up at the reach; a rank trial
+        // (from quantile 0) walks on and executes the sixth, rank 5.
+        let (_, mut robot, task, model, planner, best) = box_and_its_best_grasp();
+        let far = crate::math::Iso3::translation(1.0, 0.0, 0.0) * best.grasp.world_from_tcp;
+        let mut queue: Vec<Queued> = (0..5)
+            .map(|rank| Queued {
+                grasp: Grasp {
+                    world_from_tcp: far,
+                    ..best.grasp
+                },
+                rank,
+                ..best
+            })
+            .collect();
+        queue.push(Queued { rank: 5, ..best });
+        let ex = run_queue(&mut robot, &task, &model, &planner, queue.clone());
+        assert!(ex.executed.is_none(), "3 attempts, all out of reach");
+        assert!(ex.failure.is_some_and(|f| f.starts_with("reach: grasp")));
+        let ex = run_queue_from(&mut robot, &task, &model, &planner, queue, Some(0.0));
+        assert!(ex.executed.is_some(), "{:?}", ex.failure);
+        assert_eq!(ex.executed_rank, Some(5));
+        assert_eq!(ex.fallbacks, 5);
     }
 
     #[test]
