@@ -371,7 +371,7 @@ fn planner_model(
                 .keep_out(&h.solid, &d.model, cfg.keep_out_margin_m);
         }
         if cfg.hull_mass {
-            d.model.mass_centre = Some(d.model.joined_centre_of_mass(h));
+            d.model.join_mass(h);
         }
     }
     (dense_model, None, share)

@@ -904,3 +904,54 @@ fn contact_no_camera_saw_costs_f4_and_does_not_count_when_asked() {
     assert!(po.ranked.iter().all(|c| !along(c)));
     assert!(po.best().is_some());
 }
+
+#[test]
+fn f2_weighs_the_mass_the_model_joined_from_the_hull_as_the_centre_of_mass_does() {
+    // The bar's true model with the solid of its -x half removed stands
+    // for a photometric model that saw one end: its own solid puts the
+    // balance a quarter of the bar off the middle. Joined with the whole
+    // bar (as the visual hull would give it), F2's balance and the centre
+    // of mass come back to the middle, where the true model has them.
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::bar_scene(dir.path(), "");
+    let sc = scene::load(&p).unwrap();
+    let (full, full_plan) = plan_scene(&sc, Search::Flat);
+    let c = sc.objects[0].world_from_object.translation.vector;
+    let along = sc.objects[0].world_from_object.rotation * Vec3::x();
+    let offset = |p: Vec3| (p - c).dot(&along);
+    let mut half = full.clone();
+    half.solid.retain(|i| offset(full.centre(*i).coords) > 0.0);
+    let mut joined = half.clone();
+    joined.join_mass(&full);
+    let m_mid = |plan: &Plan| {
+        let v: Vec<f64> = plan
+            .ranked
+            .iter()
+            .filter(|k| offset(Vec3::from(k.position_m)).abs() < 0.03)
+            .map(|k| k.m)
+            .collect();
+        assert!(!v.is_empty(), "candidates near the middle");
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let cfg = PlannerConfig::default();
+    let (m_full, m_half, m_joined) = (
+        m_mid(&full_plan),
+        m_mid(&plan_on(&sc, &half, &cfg, Search::Flat)),
+        m_mid(&plan_on(&sc, &joined, &cfg, Search::Flat)),
+    );
+    assert!(
+        m_half > 3.0 * m_full.max(0.01),
+        "the half solid's M in the middle {m_half:.3} against the whole's {m_full:.3}"
+    );
+    assert!(
+        (m_joined - m_full).abs() < 0.25 * m_half,
+        "joined M in the middle {m_joined:.3}, whole {m_full:.3}, half {m_half:.3}"
+    );
+    let com = |m: &graspbed::model::VoxelModel| offset(m.centre_of_mass().coords);
+    assert!(com(&half) > 0.05, "the half's centre {:.3} m", com(&half));
+    assert!(
+        com(&joined).abs() < 0.005,
+        "joined centre {:.3} m",
+        com(&joined)
+    );
+}

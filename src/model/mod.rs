@@ -101,12 +101,22 @@ pub struct VoxelModel {
     /// `surface.len()`): every one was seen, or the model is the true
     /// mesh's.
     pub observed: usize,
-    /// The centre of mass the planner assumes where the model's own solid
-    /// is known to miss parts of the object (world, m): the mean of the
-    /// model's solid joined with the visual hull's body
-    /// ([`VoxelModel::joined_centre_of_mass`]). None: the solid's own
-    /// mean ([`VoxelModel::centre_of_mass`]).
-    pub mass_centre: Option<Point3>,
+    /// Mass the model's own solid lacks, where it is known to miss parts
+    /// of the object: the visual hull's cells outside it
+    /// ([`VoxelModel::join_mass`]). The planner weighs the solid and these
+    /// together, for the centre of mass and for F2's moments
+    /// ([`VoxelModel::mass_points`]). None: the solid alone.
+    pub extra_mass: Option<ExtraMass>,
+}
+
+/// Cells of another model of the same object that this model's solid
+/// lacks, each weighing its volume (uniform density).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExtraMass {
+    /// The cells' centres, world frame, m.
+    pub centres: Vec<Point3>,
+    /// Each cell's volume, m^3.
+    pub cell_volume_m3: f64,
 }
 
 /// Least share of a photometric model's seen surface voxels in or next to
@@ -184,9 +194,11 @@ impl VoxelModel {
             }
         }
         eat(&(self.observed_count() as u64).to_le_bytes());
-        if let Some(c) = self.mass_centre {
-            for x in c.coords.iter() {
-                eat(&x.to_bits().to_le_bytes());
+        if let Some(e) = &self.extra_mass {
+            eat(&(e.centres.len() as u64).to_le_bytes());
+            eat(&e.cell_volume_m3.to_bits().to_le_bytes());
+            for c in e.centres.iter().flat_map(|p| p.coords.iter()) {
+                eat(&c.to_bits().to_le_bytes());
             }
         }
         for p in &self.keep_out {
@@ -221,7 +233,7 @@ impl VoxelModel {
             support_z,
             keep_out: Vec::new(),
             observed: usize::MAX,
-            mass_centre: None,
+            extra_mass: None,
         }
     }
 
@@ -477,15 +489,33 @@ impl VoxelModel {
         self.solid.iter().map(|i| self.centre(*i)).collect()
     }
 
-    /// The centre of mass the planner assumes (world, m): [`Self::mass_centre`]
-    /// where set, else the mean of the solid voxels' centres (uniform
-    /// density; the origin when there is no solid).
-    pub fn centre_of_mass(&self) -> Point3 {
-        if let Some(c) = self.mass_centre {
-            return c;
+    /// The mass the planner weighs (uniform density): each solid voxel's
+    /// centre (world, m) with its volume (m^3), then the cells of
+    /// [`Self::extra_mass`] with theirs.
+    pub fn mass_points(&self) -> Vec<(Point3, f64)> {
+        let v3 = self.voxel_m.powi(3);
+        let mut out: Vec<(Point3, f64)> =
+            self.solid.iter().map(|i| (self.centre(*i), v3)).collect();
+        if let Some(e) = &self.extra_mass {
+            out.extend(e.centres.iter().map(|p| (*p, e.cell_volume_m3)));
         }
-        let sum: Vec3 = self.solid.iter().map(|i| self.centre(*i).coords).sum();
-        Point3::from(sum / self.solid.len().max(1) as f64)
+        out
+    }
+
+    /// The centre of mass the planner assumes (world, m): the weighted
+    /// mean of [`Self::mass_points`] (the solid's, joined with
+    /// [`Self::extra_mass`] where set; the origin when there is none).
+    pub fn centre_of_mass(&self) -> Point3 {
+        let (mut sum, mut mass) = (Vec3::zeros(), 0.0);
+        for (p, w) in self.mass_points() {
+            sum += p.coords * w;
+            mass += w;
+        }
+        if mass > 0.0 {
+            Point3::from(sum / mass)
+        } else {
+            self.origin
+        }
     }
 
     /// The solid voxels 26-connected to the one nearest `xy` (world x, y,
@@ -530,33 +560,25 @@ impl VoxelModel {
         body
     }
 
-    /// The centre of mass (world, m) of this model's solid joined with
-    /// `other`'s (uniform density): each of `other`'s solid voxels whose
-    /// centre falls in a cell of this model's grid that is not solid adds
-    /// its volume at its centre. The visual hull contains the object, so a
-    /// photometric model that saw only part of it gets the rest's mass
-    /// from the hull.
-    pub fn joined_centre_of_mass(&self, other: &VoxelModel) -> Point3 {
+    /// Joins `other`'s solid to this model's mass ([`Self::extra_mass`]):
+    /// each of `other`'s solid voxels whose centre falls in a cell of this
+    /// model's grid that is not solid adds its volume at its centre. The
+    /// visual hull contains the object, so a photometric model that saw
+    /// only part of it gets the rest's mass from the hull; its surface,
+    /// and so its contacts, stay its own.
+    pub fn join_mass(&mut self, other: &VoxelModel) {
         let own: std::collections::HashSet<[i32; 3]> = self.solid.iter().copied().collect();
         let v = self.voxel_m;
-        let (mut sum, mut mass) = (Vec3::zeros(), 0.0);
-        for i in &self.solid {
-            sum += self.centre(*i).coords * v.powi(3);
-            mass += v.powi(3);
-        }
-        let w = other.voxel_m.powi(3);
-        for j in &other.solid {
-            let p = other.centre(*j);
-            if !own.contains(&voxel_index(&p, &self.origin, v)) {
-                sum += p.coords * w;
-                mass += w;
-            }
-        }
-        if mass > 0.0 {
-            Point3::from(sum / mass)
-        } else {
-            self.origin
-        }
+        let centres = other
+            .solid
+            .iter()
+            .map(|j| other.centre(*j))
+            .filter(|p| !own.contains(&voxel_index(p, &self.origin, v)))
+            .collect();
+        self.extra_mass = Some(ExtraMass {
+            centres,
+            cell_volume_m3: other.voxel_m.powi(3),
+        });
     }
 
     /// Builds levels B and C from level A. Each level's grid may start at
@@ -824,20 +846,29 @@ mod tests {
         let hull = block(Point3::new(0.001, 0.001, 0.001), [-1, -1, -1], [32, 6, 6]);
         let own = seen.centre_of_mass();
         assert!((own.x - 0.015).abs() < 1e-9, "{own:?}");
-        let joined = seen.joined_centre_of_mass(&hull);
+        let mut planned = seen.clone();
+        planned.join_mass(&hull);
+        let joined = planned.centre_of_mass();
         // The whole bar's centre is x = 45 mm; the hull's, offset 1 mm, at
         // 46 mm. The joined solid's lies between, far from the seen part's.
         assert!((joined.x - 0.0455).abs() < 0.0015, "{joined:?}");
         assert!((joined.y - 0.006).abs() < 0.0015 && (joined.z - 0.006).abs() < 0.0015);
-        // The planner's centre of mass follows the stored one, and the
+        // The mass weighed is the whole hull's volume (the hull's cells
+        // inside the model's solid counted once, as the model's), and the
         // model's digest tells the two apart.
-        let mut planned = seen.clone();
-        planned.mass_centre = Some(joined);
-        assert_eq!(planned.centre_of_mass(), joined);
+        let volume: f64 = planned.mass_points().iter().map(|(_, w)| w).sum();
+        let hull_volume = 32.0 * 6.0 * 6.0 * 0.003f64.powi(3);
+        assert!(
+            (volume / hull_volume - 1.0).abs() < 0.05,
+            "{volume} against {hull_volume}"
+        );
         assert_ne!(planned.digest(), seen.digest());
         // A hull inside the model adds nothing.
         let inner = block(Point3::origin(), [2, 1, 1], [4, 2, 2]);
-        assert!((seen.joined_centre_of_mass(&inner) - own).norm() < 1e-12);
+        let mut same = seen.clone();
+        same.join_mass(&inner);
+        assert!((same.centre_of_mass() - own).norm() < 1e-12);
+        assert_eq!(same.mass_points().len(), seen.solid.len());
     }
 
     #[test]

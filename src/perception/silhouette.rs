@@ -105,10 +105,10 @@ pub struct SilhouetteConfig {
     /// a cell and a half where the views were few), m. Default 0.006: two
     /// 3 mm cells.
     pub keep_out_margin_m: f64,
-    /// A photometric model kept as the planner's takes its centre of mass
-    /// from its solid joined with the hull's body
-    /// ([`crate::model::VoxelModel::joined_centre_of_mass`],
-    /// [`crate::model::VoxelModel::mass_centre`]): the parts it lacks
+    /// A photometric model kept as the planner's weighs its solid joined
+    /// with the hull's body, for its centre of mass and F2's moments
+    /// ([`crate::model::VoxelModel::join_mass`],
+    /// [`crate::model::VoxelModel::extra_mass`]): the parts it lacks
     /// weigh too. Default true.
     pub hull_mass: bool,
     /// The hull also stands in for a photometric model whose solid is

@@ -19,7 +19,10 @@
 //! * **F2, gravity balance** (4.2.2): the solid model is split by the vertical
 //!   plane through the grasp axis; m_u, m_v are the two parts' gravity
 //!   moments about the axis; M = K |m_u - m_v| / (m_u + m_v); F2 = c if
-//!   M < M0, exp(M) otherwise, infinite if a part is empty.
+//!   M < M0, exp(M) otherwise, infinite if a part is empty. The solid
+//!   weighed is the one the centre of mass (and F5) comes from
+//!   ([`VoxelModel::mass_points`]: a photometric model's joined with the
+//!   visual hull's parts it lacks).
 //! * **F3, reachability** (4.2.3): 0 if the arm's IK reaches the grasp and
 //!   its pre-grasp (approach start) from where the base stands; otherwise
 //!   base standing poses are searched on the known map and
@@ -1020,19 +1023,20 @@ fn even_torsion(pts: &[[f64; 2]]) -> (f64, [f64; 2]) {
     (r, [cx, cz])
 }
 
-/// The solid voxel centres grouped into vertical columns of the voxel
-/// grid: (x, y, count), in a deterministic order.
-fn solid_columns(solid: &[crate::math::Point3], voxel_m: f64) -> Vec<(f64, f64, f64)> {
+/// The model's weighed mass ([`VoxelModel::mass_points`]: its solid and
+/// any mass joined from the hull) grouped into vertical columns of the
+/// voxel grid: (x, y, weight), the weight in m^3, in a deterministic order.
+fn mass_columns(mass: &[(crate::math::Point3, f64)], voxel_m: f64) -> Vec<(f64, f64, f64)> {
     let mut cols: std::collections::BTreeMap<(i64, i64), (f64, f64, f64)> = Default::default();
-    for p in solid {
+    for (p, w) in mass {
         let key = (
             (p.x / voxel_m).round() as i64,
             (p.y / voxel_m).round() as i64,
         );
         let e = cols.entry(key).or_insert((0.0, 0.0, 0.0));
-        e.0 += p.x;
-        e.1 += p.y;
-        e.2 += 1.0;
+        e.0 += p.x * w;
+        e.1 += p.y * w;
+        e.2 += w;
     }
     cols.into_values()
         .map(|(x, y, n)| (x / n, y / n, n))
@@ -1045,11 +1049,11 @@ struct Eval<'a> {
     cfg: &'a PlannerConfig,
     s0: f64,
     s_min: usize,
-    /// The solid model as vertical columns: (x, y, voxels in the column).
-    /// F2's moments about a horizontal axis depend only on x, y, so the
-    /// columns give them exactly, ~20x faster than the voxels.
-    solid_columns: Vec<(f64, f64, f64)>,
-    /// Centre of mass of the solid model (uniform density).
+    /// The weighed mass as vertical columns: (x, y, volume in the column,
+    /// m^3). F2's moments about a horizontal axis depend only on x, y, so
+    /// the columns give them exactly, ~20x faster than the voxels.
+    mass_columns: Vec<(f64, f64, f64)>,
+    /// Centre of mass of the weighed mass (uniform density).
     com: crate::math::Point3,
     /// Height of the solid model, m.
     height: f64,
@@ -1091,7 +1095,7 @@ impl<'a> Eval<'a> {
             cfg,
             s0: cfg.s0_fraction * 2.0 * pad_vox,
             s_min: s_min.max(1),
-            solid_columns: solid_columns(&solid, v),
+            mass_columns: mass_columns(&model.mass_points(), v),
             com: model.centre_of_mass(),
             height: (hi - lo + v).max(v),
             grid: crate::contact::FoamGrid::with_cell_size(
@@ -1162,7 +1166,9 @@ impl Eval<'_> {
                 near_index.push(j);
             }
         }
-        // F2: moments of the solid about the grasp axis, split by the
+        // F2: moments of the weighed mass (the solid, joined with the
+        // hull's where the model lacks parts: the same mass the centre of
+        // mass and F5 come from) about the grasp axis, split by the
         // vertical plane through it (independent of the rotation about a).
         let h = a.cross(&Vec3::z());
         let (m, f2) = if h.norm() < 1e-6 {
@@ -1171,7 +1177,7 @@ impl Eval<'_> {
             let h = h.normalize();
             let (mut mu, mut mv) = (0.0, 0.0);
             let (sx, sy) = (sv.position.x, sv.position.y);
-            for &(x, y, n) in &self.solid_columns {
+            for &(x, y, n) in &self.mass_columns {
                 let r = ((x - sx) * h.x + (y - sy) * h.y) * n;
                 if r > 0.0 {
                     mu += r;
