@@ -1098,6 +1098,14 @@ pub fn execute_queue(
                 Some(f) => f(&c.grasp),
                 None => c.grasp,
             };
+            if from_quantile.is_some() && beyond_reach(robot, &grasp) {
+                // A rank trial's walk past candidates far out of reach: no
+                // IK is needed to refuse them (measured: a walk over
+                // thousands of them took 90 s of a trial).
+                ex.fallbacks += 1;
+                ex.failure = Some("reach: grasp: certainly out of the arm's reach".to_string());
+                continue;
+            }
             let report = execute_grasp(robot, &grasp, &task.trial, clear.as_ref())?;
             let reach = report.reach_failure.clone();
             ex.last = Some((grasp, report));
@@ -1127,6 +1135,21 @@ pub fn execute_queue(
         }
     }
     Ok(ex)
+}
+
+/// Whether the arm certainly cannot take `grasp` from where the base
+/// stands (its odometry), at the executor's IK tolerances
+/// ([`crate::planning::grasp_plan::certainly_unreachable`]).
+fn beyond_reach(robot: &mut dyn Robot, grasp: &Grasp) -> bool {
+    let base_from_world = robot.current_pose().to_iso3().inverse();
+    let model = robot.model();
+    crate::planning::grasp_plan::certainly_unreachable(
+        model,
+        model.planar_arm(),
+        &(base_from_world * grasp.world_from_tcp),
+        crate::robot::ik::IkOptions::default().pos_tol_m,
+        crate::planning::motion::EXEC_ROT_TOL_RAD,
+    )
 }
 
 /// What a re-plan after a base move plans with.

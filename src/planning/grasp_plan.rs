@@ -1686,6 +1686,40 @@ impl Eval<'_> {
     }
 }
 
+/// Whether an arm certainly cannot take the tcp pose `base_from_tcp`
+/// (base frame, m) within `pos_tol_m` and `rot_tol_rad`, known without
+/// IK: the tcp lies beyond the arm's reach from its shoulder, or, for a
+/// planar arm (`planar`: [`RobotModel::planar_arm`]), the approach leaves
+/// the arm's plane through the target by more than the orientation
+/// tolerance (plus the plane's turn within the position tolerance).
+pub fn certainly_unreachable(
+    model: &RobotModel,
+    planar: Option<(Vec3, Vec3)>,
+    base_from_tcp: &Iso3,
+    pos_tol_m: f64,
+    rot_tol_rad: f64,
+) -> bool {
+    let t = base_from_tcp.translation.vector;
+    let shoulder = Vec3::from(model.shoulder_in_base());
+    if (t - shoulder).norm() > model.max_reach_m() + 0.01 {
+        return true;
+    }
+    let Some((o, u)) = planar else {
+        return false;
+    };
+    let n = u.cross(&(t - o));
+    let r = n.norm();
+    if r < 0.05 {
+        return false;
+    }
+    let dev = (base_from_tcp.rotation * Vec3::z())
+        .dot(&(n / r))
+        .abs()
+        .min(1.0)
+        .asin();
+    dev > rot_tol_rad + (pos_tol_m / r).min(1.0).asin() + 1e-3
+}
+
 /// Reachability (F3) with the base where it stands, then base placement.
 struct Reach<'a> {
     ctx: &'a RobotContext<'a>,
@@ -1710,37 +1744,18 @@ impl<'a> Reach<'a> {
         }
     }
 
-    /// Whether a planar arm ([`RobotModel::planar_arm`]) certainly cannot
-    /// take `base_from_tcp`: its approach leaves the arm's plane through
-    /// the target by more than the IK's orientation tolerance (plus the
-    /// plane's turn within the position tolerance). No IK is needed then.
-    fn out_of_plane(&self, base_from_tcp: &Iso3) -> bool {
-        let Some((o, u)) = self.planar else {
-            return false;
-        };
-        let n = u.cross(&(base_from_tcp.translation.vector - o));
-        let r = n.norm();
-        if r < 0.05 {
-            return false;
-        }
-        let dev = (base_from_tcp.rotation * Vec3::z())
-            .dot(&(n / r))
-            .abs()
-            .min(1.0)
-            .asin();
-        dev > self.ik.rot_tol_rad + (self.ik.pos_tol_m / r).min(1.0).asin() + 1e-3
-    }
-
     /// Whether the arm certainly cannot take `g` (either finger assignment:
     /// they share position and approach) from `world_from_base`, known
-    /// without IK: the tcp lies beyond the arm's reach, or a planar arm's
-    /// plane does not hold the approach ([`Reach::out_of_plane`]).
+    /// without IK ([`certainly_unreachable`], at the planner's IK
+    /// tolerances).
     fn certainly_unreachable(&self, world_from_base: &Iso3, g: &Grasp) -> bool {
-        let target = world_from_base.inverse() * g.world_from_tcp;
-        let shoulder = Vec3::from(self.ctx.model.shoulder_in_base());
-        (Vec3::from(target.translation.vector) - shoulder).norm()
-            > self.ctx.model.max_reach_m() + 0.01
-            || self.out_of_plane(&target)
+        certainly_unreachable(
+            self.ctx.model,
+            self.planar,
+            &(world_from_base.inverse() * g.world_from_tcp),
+            self.ik.pos_tol_m,
+            self.ik.rot_tol_rad,
+        )
     }
 
     /// Whether the arm reaches grasp and pre-grasp from `world_from_base`;
