@@ -958,6 +958,8 @@ pub struct Queued {
     /// Its load factor lambda (F5 + 1, [`crate::planning::grasp_plan`]);
     /// None when no planner made it.
     pub load_factor: Option<f64>,
+    /// Its other terms of F; None when no planner made it.
+    pub terms: Option<crate::eval::outcome::Terms>,
     /// Its index in its plan's ranked list (0: the best).
     pub rank: usize,
 }
@@ -978,6 +980,15 @@ pub fn grasp_queue(p: &Plan) -> Vec<Queued> {
             f: c.f,
             f_lower: Some(c.f_lower),
             load_factor: Some(c.load_factor),
+            terms: Some(crate::eval::outcome::Terms {
+                f1: c.f1,
+                f2: c.f2,
+                f4: c.f4,
+                f6: c.f6,
+                s: c.s,
+                m: c.m,
+                squeeze_deg: c.squeeze_deg,
+            }),
             rank,
         })
         .collect()
@@ -1026,6 +1037,8 @@ pub struct Execution {
     pub executed_f: Option<f64>,
     /// The executed candidate's load factor lambda, if a planner made it.
     pub executed_load_factor: Option<f64>,
+    /// The executed candidate's other terms of F, if a planner made it.
+    pub executed_terms: Option<crate::eval::outcome::Terms>,
     /// Why nothing was executed (`reach: ...`), if so.
     pub failure: Option<String>,
     /// Planning time of a re-plan after a base move, ms.
@@ -1118,6 +1131,7 @@ pub fn execute_queue(
             ex.executed_rank = Some(c.rank);
             ex.executed_f = c.f.or(c.f_lower.filter(|_| c.base.is_none()));
             ex.executed_load_factor = c.load_factor;
+            ex.executed_terms = c.terms;
             ex.failure = None;
             break;
         }
@@ -1285,6 +1299,7 @@ mod tests {
                 f: (rank < 2).then_some(2.0 + rank as f64),
                 f_lower: Some(2.0 + rank as f64),
                 load_factor: Some(1.0),
+                terms: None,
                 rank,
             })
             .collect()
@@ -1378,6 +1393,8 @@ mod tests {
         assert!(ex.executed.is_some(), "{:?}", ex.failure);
         assert_eq!(ex.executed_rank, Some(5));
         assert_eq!(ex.fallbacks, 5);
+        assert!(best.terms.is_some());
+        assert_eq!(ex.executed_terms, best.terms, "the executed one's terms");
     }
 
     #[test]

@@ -295,6 +295,7 @@ pub fn plan_summary(
         executed_rank: None,
         executed_f: None,
         executed_load_factor: None,
+        executed_terms: None,
     }
 }
 
@@ -342,6 +343,7 @@ fn episode_in(
                     f: None,
                     f_lower: None,
                     load_factor: None,
+                    terms: None,
                     rank: 0,
                 }),
                 Err(reason) => {
@@ -427,6 +429,7 @@ fn episode_in(
         p.executed_rank = ex.executed_rank;
         p.executed_f = ex.executed_f;
         p.executed_load_factor = ex.executed_load_factor;
+        p.executed_terms = ex.executed_terms;
         p.centre_of_mass_error_m =
             Some((crate::math::Point3::from(p.centre_of_mass_m) - true_com).norm());
     }

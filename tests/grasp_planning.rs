@@ -437,6 +437,16 @@ fn the_outcome_line_carries_the_plan_for_both_searches() {
         }
         assert!(plan["planning_ms"].as_f64().unwrap() > 0.0);
         assert_eq!(plan["search"], search.name());
+        // The executed grasp's terms: the best's, when the best was
+        // executed.
+        let executed = &plan["executed_terms"];
+        if plan["executed_rank"] == 0 {
+            for k in ["f1", "f2", "f4", "f6", "s", "m", "squeeze_deg"] {
+                assert_eq!(executed[k], plan["best"][k], "executed_terms.{k}: {plan}");
+            }
+        } else {
+            assert!(executed["f1"].is_number(), "{plan}");
+        }
     }
 }
 

@@ -175,6 +175,30 @@ pub struct PlanSummary {
     pub executed_f: Option<f64>,
     /// The executed candidate's load factor lambda, if a planner made it.
     pub executed_load_factor: Option<f64>,
+    /// The executed candidate's terms of F, if a planner made it: what a
+    /// suite that executes grasps of every rank needs to tell which term
+    /// predicts the lift (the best candidate's are in `best`).
+    pub executed_terms: Option<Terms>,
+}
+
+/// A candidate's terms of F, besides F3 (which its base placement sets)
+/// and F5 (its load factor less one).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Terms {
+    /// F1 (contact area).
+    pub f1: f64,
+    /// F2 (gravity balance).
+    pub f2: f64,
+    /// F4 (the share of the contact band no camera saw).
+    pub f4: f64,
+    /// F6 (squeeze).
+    pub f6: f64,
+    /// Contact voxels on both pads.
+    pub s: usize,
+    /// Normalised moment imbalance M.
+    pub m: f64,
+    /// The larger of the pads' squeeze angles, degrees.
+    pub squeeze_deg: f64,
 }
 
 /// The target as the judge knew it, so that anyone can re-score the
