@@ -1112,9 +1112,9 @@ pub fn execute_queue(
                 None => c.grasp,
             };
             if from_quantile.is_some() && beyond_reach(robot, &grasp) {
-                // A rank trial's walk past candidates far out of reach: no
-                // IK is needed to refuse them (measured: a walk over
-                // thousands of them took 90 s of a trial).
+                // A rank trial's walk past candidates beyond the arm's
+                // reach: no IK is needed to refuse them (measured: a walk
+                // over thousands of them took 90 s of a trial).
                 ex.fallbacks += 1;
                 ex.failure = Some("reach: grasp: certainly out of the arm's reach".to_string());
                 continue;
@@ -1152,14 +1152,15 @@ pub fn execute_queue(
 }
 
 /// Whether the arm certainly cannot take `grasp` from where the base
-/// stands (its odometry), at the executor's IK tolerances
-/// ([`crate::planning::grasp_plan::certainly_unreachable`]).
+/// stands (its odometry): its tcp lies beyond the arm's reach from the
+/// shoulder ([`crate::planning::grasp_plan::certainly_unreachable`]
+/// without the planar arm's plane test: orientations are left to the
+/// executor's own IK, whose tolerances the plane test does not share).
 fn beyond_reach(robot: &mut dyn Robot, grasp: &Grasp) -> bool {
     let base_from_world = robot.current_pose().to_iso3().inverse();
-    let model = robot.model();
     crate::planning::grasp_plan::certainly_unreachable(
-        model,
-        model.planar_arm(),
+        robot.model(),
+        None,
         &(base_from_world * grasp.world_from_tcp),
         crate::robot::ik::IkOptions::default().pos_tol_m,
         crate::planning::motion::EXEC_ROT_TOL_RAD,
