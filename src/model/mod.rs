@@ -492,14 +492,16 @@ impl VoxelModel {
     /// The mass the planner weighs (uniform density): each solid voxel's
     /// centre (world, m) with its volume (m^3), then the cells of
     /// [`Self::extra_mass`] with theirs.
-    pub fn mass_points(&self) -> Vec<(Point3, f64)> {
+    pub fn mass_points(&self) -> impl Iterator<Item = (Point3, f64)> + '_ {
         let v3 = self.voxel_m.powi(3);
-        let mut out: Vec<(Point3, f64)> =
-            self.solid.iter().map(|i| (self.centre(*i), v3)).collect();
-        if let Some(e) = &self.extra_mass {
-            out.extend(e.centres.iter().map(|p| (*p, e.cell_volume_m3)));
-        }
-        out
+        let extra = self
+            .extra_mass
+            .iter()
+            .flat_map(|e| e.centres.iter().map(move |p| (*p, e.cell_volume_m3)));
+        self.solid
+            .iter()
+            .map(move |i| (self.centre(*i), v3))
+            .chain(extra)
     }
 
     /// The centre of mass the planner assumes (world, m): the weighted
@@ -856,7 +858,7 @@ mod tests {
         // The mass weighed is the whole hull's volume (the hull's cells
         // inside the model's solid counted once, as the model's), and the
         // model's digest tells the two apart.
-        let volume: f64 = planned.mass_points().iter().map(|(_, w)| w).sum();
+        let volume: f64 = planned.mass_points().map(|(_, w)| w).sum();
         let hull_volume = 32.0 * 6.0 * 6.0 * 0.003f64.powi(3);
         assert!(
             (volume / hull_volume - 1.0).abs() < 0.05,
@@ -868,7 +870,7 @@ mod tests {
         let mut same = seen.clone();
         same.join_mass(&inner);
         assert!((same.centre_of_mass() - own).norm() < 1e-12);
-        assert_eq!(same.mass_points().len(), seen.solid.len());
+        assert_eq!(same.mass_points().count(), seen.solid.len());
     }
 
     #[test]

@@ -1026,7 +1026,10 @@ fn even_torsion(pts: &[[f64; 2]]) -> (f64, [f64; 2]) {
 /// The model's weighed mass ([`VoxelModel::mass_points`]: its solid and
 /// any mass joined from the hull) grouped into vertical columns of the
 /// voxel grid: (x, y, weight), the weight in m^3, in a deterministic order.
-fn mass_columns(mass: &[(crate::math::Point3, f64)], voxel_m: f64) -> Vec<(f64, f64, f64)> {
+fn mass_columns(
+    mass: impl Iterator<Item = (crate::math::Point3, f64)>,
+    voxel_m: f64,
+) -> Vec<(f64, f64, f64)> {
     let mut cols: std::collections::BTreeMap<(i64, i64), (f64, f64, f64)> = Default::default();
     for (p, w) in mass {
         let key = (
@@ -1095,7 +1098,7 @@ impl<'a> Eval<'a> {
             cfg,
             s0: cfg.s0_fraction * 2.0 * pad_vox,
             s_min: s_min.max(1),
-            mass_columns: mass_columns(&model.mass_points(), v),
+            mass_columns: mass_columns(model.mass_points(), v),
             com: model.centre_of_mass(),
             height: (hi - lo + v).max(v),
             grid: crate::contact::FoamGrid::with_cell_size(
