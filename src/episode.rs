@@ -984,6 +984,7 @@ pub fn grasp_queue(p: &Plan) -> Vec<Queued> {
                 f1: c.f1,
                 f2: c.f2,
                 f4: c.f4,
+                f5: c.f5,
                 f6: c.f6,
                 s: c.s,
                 m: c.m,

@@ -270,7 +270,7 @@ pub fn plan_summary(
             f2: b.f2,
             f3: b.f3.unwrap_or(f64::NAN),
             f4: b.f4,
-            f5: b.f5(),
+            f5: b.f5,
             f6: b.f6,
             load_factor: b.load_factor,
             f: b.f.unwrap_or(f64::NAN),

@@ -636,7 +636,18 @@ fn the_load_factor_is_the_weights_lever_over_the_pads_torsion_radius() {
             "lever {lever:.4} m: lambda {:.3}, want {want:.3}",
             c.load_factor
         );
-        assert!((c.f5() - (c.load_factor - 1.0)).abs() < 1e-12);
+        let excess = c.load_factor - 1.0;
+        let f5 = if excess < 0.1 {
+            0.0
+        } else {
+            excess.exp() - 1.0
+        };
+        assert!(
+            (c.f5 - f5).abs() < 1e-12,
+            "f5 {} at lambda {}",
+            c.f5,
+            c.load_factor
+        );
         checked += 1;
         longest = longest.max(lever);
     }
@@ -744,7 +755,7 @@ fn a_wedge_costs_its_squeeze_and_the_axis_that_splits_it_wins() {
     let f6 = |deg: f64| deg.to_radians().tan() / tan_tol;
     for c in &p.ranked {
         assert!((c.f6 - f6(c.squeeze_deg)).abs() < 1e-9);
-        let sum = cfg.w1 * c.f1 + cfg.w2 * c.f2 + cfg.w4 * c.f4 + cfg.w6 * c.f6;
+        let sum = cfg.w1 * c.f1 + cfg.w2 * c.f2 + cfg.w4 * c.f4 + cfg.w5 * c.f5 + cfg.w6 * c.f6;
         assert!((c.f_lower - sum).abs() < 1e-9, "{} vs {sum}", c.f_lower);
     }
     let along_normal: Vec<_> = p

@@ -99,7 +99,8 @@ pub struct PlanBest {
     pub f3: f64,
     /// F4 (uncertainty: the share of the contact band no camera saw).
     pub f4: f64,
-    /// F5 (load factor lambda - 1).
+    /// F5 (the load factor's penalty: 0 while lambda - 1 is below the
+    /// planner's `load_excess0`, e^(lambda - 1) - 1 above).
     pub f5: f64,
     /// The load factor lambda: the grasp holds while the object's weight
     /// times lambda is within the pads' sliding friction 2 mu N.
@@ -191,6 +192,8 @@ pub struct Terms {
     pub f2: f64,
     /// F4 (the share of the contact band no camera saw).
     pub f4: f64,
+    /// F5 (the load factor's penalty).
+    pub f5: f64,
     /// F6 (squeeze).
     pub f6: f64,
     /// Contact voxels on both pads.

@@ -48,7 +48,15 @@
 //!   pressure and r = (r1 + r2) / 2. lambda needs neither the mass nor
 //!   the friction, which the robot does not know: of two grasps, the one
 //!   with the smaller lambda holds every object the other holds. F5 =
-//!   lambda - 1, 0 with the centre of mass on the axis.
+//!   0 while lambda - 1 < L0 (`load_excess0`, the load factor's M0:
+//!   the weight takes within 10 % more of the friction than on the
+//!   axis), e^(lambda - 1) - 1 above: in F2's form, offset so that a
+//!   balanced grasp scores 0 and F's scale is F1's, F2's and F3's.
+//!   Below L0 F5 does not re-rank near-centred grasps; above it grows
+//!   as fast as F2's exp(M), which on its own ranks grasps of one
+//!   object but not across objects (M is the lever over the object's
+//!   size, lambda the lever over the pads' torsion radius: the pads,
+//!   not the object's size, hold the torque).
 //! * **F6, squeeze** (beyond the paper): the pads are flat and parallel,
 //!   so a pad whose contact normal (the mean of the voxel normals it
 //!   touches) is theta off the closing axis presses a wedge: the grip N
@@ -110,17 +118,16 @@ pub struct PlannerConfig {
     /// any observed one of equal F1 + F2. 0 on the oracle's and the
     /// hull's models.
     pub w4: f64,
-    /// Weight of F5, beyond the paper: the load factor lambda - 1, how
-    /// much more of the pads' friction the weight takes than it would
-    /// with the centre of mass on the pivot axis (the module's doc).
-    /// Default 0: F5 is computed and recorded but does not rank. Measured
-    /// (docs/RESULTS.md, 2026-12-24, eighteenth session): with w5 = 1 the
-    /// unknown objects' best grasps lifted 120/128 against 128/128 at w5 =
-    /// 0 (`grasp_ranks.toml`, quantile 0: the centred grasps it prefers
-    /// put the hand into concave objects), and on the same objects at
-    /// 0.5 kg and friction 0.4 the best grasps lifted 100/128 against
-    /// 102/128; the ROC-AUC of the executed grasps' F rose only from 0.76
-    /// to 0.78.
+    /// Weight of F5, beyond the paper: the load factor's penalty, 0 while
+    /// lambda - 1 < `load_excess0` and e^(lambda - 1) - 1 above (the
+    /// module's doc). Default 1; at 0 F5 is recorded but does not rank.
+    /// Measured (docs/RESULTS.md, 2026-12-25, twenty-seventh session) on
+    /// the heavy rank suites (0.5 kg, friction 0.4, grasps of every
+    /// rank): the ROC-AUC of F on the robot's models 0.83 against 0.78
+    /// at 0, on the true models 0.97 both, lifts the same within the
+    /// noise. Its linear form (lambda - 1) at weight 1 had the true
+    /// models' best grasps lift 126/128 against 128/128 (near-centred
+    /// grasps re-ranked), which the threshold leaves alone.
     pub w5: f64,
     /// Weight of F6, beyond the paper: the squeeze, tan(theta) /
     /// tan(`normal_tolerance_deg`), theta the larger angle between the
@@ -190,6 +197,11 @@ pub struct PlannerConfig {
     pub k: f64,
     /// The paper's M0. Default 0.3: moments balanced within 10 %.
     pub m0: f64,
+    /// F5's L0, beyond the paper: below this load factor excess
+    /// lambda - 1, F5 = 0. Default 0.1: the weight takes within 10 % more
+    /// of the pads' friction than with the centre of mass on the pivot
+    /// axis (as M0 balances the moments within 10 %).
+    pub load_excess0: f64,
     /// Hand rotation step about the normal, degrees. Default 15.
     pub step_deg: f64,
     /// Also try the rotations whose approach lies in the arm's vertical
@@ -286,7 +298,7 @@ impl Default for PlannerConfig {
             w2: 1.0,
             w3: 1.0,
             w4: 1.0,
-            w5: 0.0,
+            w5: 1.0,
             w6: 0.0,
             observed_contact_only: false,
             c: 1.0,
@@ -300,6 +312,7 @@ impl Default for PlannerConfig {
             normal_fallback_deg: 35.0,
             k: 3.0,
             m0: 0.3,
+            load_excess0: 0.1,
             step_deg: 15.0,
             arm_aligned_rotations: true,
             levelled_axis_max_deg: 20.0,
@@ -324,6 +337,18 @@ impl Default for PlannerConfig {
             palm_depth_m: 0.03,
             behind_contact_m: 0.05,
         }
+    }
+}
+
+/// F5 of a load factor `lambda` (the module's doc): 0 while the excess
+/// lambda - 1 is below `excess0`, e^(lambda - 1) - 1 at and above it;
+/// infinite when lambda is.
+pub fn load_penalty(lambda: f64, excess0: f64) -> f64 {
+    let excess = lambda - 1.0;
+    if excess < excess0 {
+        0.0
+    } else {
+        excess.exp() - 1.0
     }
 }
 
@@ -415,6 +440,10 @@ pub struct Candidate {
     /// while the weight times lambda is within the pads' sliding friction
     /// 2 mu N. Infinite when a pad's contact has no torsion radius.
     pub load_factor: f64,
+    /// F5: 0 while lambda - 1 < [`PlannerConfig::load_excess0`],
+    /// e^(lambda - 1) - 1 above (the module's doc); infinite when lambda
+    /// is.
+    pub f5: f64,
     /// F6: the squeeze, tan(`squeeze_deg`) / tan(the normal tolerance).
     pub f6: f64,
     /// F (None when F3 is).
@@ -478,14 +507,6 @@ pub struct Plan {
     /// [`PlannerConfig::normal_fallback_deg`] when nothing was feasible
     /// within the first.
     pub normal_tolerance_deg: f64,
-}
-
-impl Candidate {
-    /// F5 = lambda - 1 (the load factor's excess over a centre of mass on
-    /// the pivot axis).
-    pub fn f5(&self) -> f64 {
-        self.load_factor - 1.0
-    }
 }
 
 impl Plan {
@@ -1368,6 +1389,7 @@ impl Eval<'_> {
             f3: None,
             f4: 0.0,
             load_factor: f64::INFINITY,
+            f5: f64::INFINITY,
             f6: f64::INFINITY,
             f: None,
             f_lower: f64::INFINITY,
@@ -1387,6 +1409,7 @@ impl Eval<'_> {
         };
         let [(s1, n1), (s2, n2)] = touch.map(|t| (t.s, t.normals));
         c.load_factor = self.load_factor(&touch, &tcp, &x, &z, &d.a);
+        c.f5 = load_penalty(c.load_factor, cfg.load_excess0);
         c.s_pads = [s1, s2];
         c.squeeze_deg = squeeze_deg(&n1, &n2, &d.a);
         c.s = s1 + s2;
@@ -1404,7 +1427,7 @@ impl Eval<'_> {
         // (Skipped at w5 = 0: F5 is infinite, and 0 x inf is NaN, when a
         // pad touches nothing, which F1 already rejects.)
         if cfg.w5 != 0.0 {
-            c.f_lower += cfg.w5 * c.f5();
+            c.f_lower += cfg.w5 * c.f5;
         }
         c.rejected = if width + cfg.min_open_margin_m > g.max_opening_m + 1e-9 {
             Some(Rejection::TooWide)
@@ -1846,5 +1869,29 @@ impl<'a> Reach<'a> {
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod load_penalty_tests {
+    use super::load_penalty;
+
+    #[test]
+    fn the_load_penalty_is_zero_below_its_threshold_and_exponential_above() {
+        assert_eq!(load_penalty(1.0, 0.1), 0.0);
+        assert_eq!(load_penalty(1.099, 0.1), 0.0);
+        // At the threshold the penalty starts at e^0.1 - 1 = 0.105, about
+        // the excess itself, so F barely jumps there.
+        assert!((load_penalty(1.1, 0.1) - (0.1f64.exp() - 1.0)).abs() < 1e-12);
+        assert!((load_penalty(3.0, 0.1) - (2.0f64.exp() - 1.0)).abs() < 1e-12);
+        assert!(load_penalty(f64::INFINITY, 0.1).is_infinite());
+        // Monotone: of two grasps, the one whose weight takes more of the
+        // friction scores worse.
+        let mut last = -1.0;
+        for i in 0..200 {
+            let p = load_penalty(1.0 + 0.05 * i as f64, 0.1);
+            assert!(p >= last);
+            last = p;
+        }
     }
 }

@@ -238,6 +238,7 @@ mod tests {
             f3: None,
             f4: 0.0,
             load_factor: 1.0,
+            f5: 0.0,
             f6: 0.0,
             f: None,
             f_lower: 2.0,
