@@ -955,7 +955,8 @@ pub struct Queued {
     /// a grasp the arm reaches from where the base stands (F3 = 0); None
     /// when no planner made it.
     pub f_lower: Option<f64>,
-    /// Its load factor lambda (F5 + 1, [`crate::planning::grasp_plan`]);
+    /// Its load factor lambda (which F5 penalises,
+    /// [`crate::planning::grasp_plan`]);
     /// None when no planner made it.
     pub load_factor: Option<f64>,
     /// Its other terms of F; None when no planner made it.

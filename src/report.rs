@@ -548,8 +548,8 @@ pub struct Summary {
     /// Per model source: the executed grasps with an F that the AUC
     /// ranks, and how many of them failed.
     pub f_auc_counts: BTreeMap<String, (usize, usize)>,
-    /// ROC-AUC of the executed candidate's load factor lambda (F5 + 1,
-    /// lower predicting success) for success, per model source, over the
+    /// ROC-AUC of the executed candidate's load factor lambda (which F5
+    /// penalises; lower predicting success) for success, per model source, over the
     /// executed grasps that record one.
     pub load_factor_auc: BTreeMap<String, Option<f64>>,
     /// ROC-AUC of the true centre of mass's lever about the executed
@@ -1374,7 +1374,7 @@ fn failures_html(s: &Summary) -> Markup {
             }
         }
         h2 { "Planner score against outcome" }
-        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information), with its 95 % interval (Hanley and McNeil, 1982): a handful of failures leaves it wide. A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor (F5 + 1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success. The true lever (the judge's) is the true centre of mass's horizontal distance from the vertical plane of the executed closing axis: what the weight turns the grasp with, which the load factor estimates from the model." }
+        p { "ROC-AUC of the executed grasp's F (lower F predicting success; 0.5 = no information), with its 95 % interval (Hanley and McNeil, 1982): a handful of failures leaves it wide. A suite that sweeps candidate_quantiles executes grasps of every rank, not only the best. The load factor lambda (which F5 penalises past 1.1) is the share of the pads' friction the object's weight takes per unit weight: lower predicting success. The true lever (the judge's) is the true centre of mass's horizontal distance from the vertical plane of the executed closing axis: what the weight turns the grasp with, which the load factor estimates from the model." }
         table {
             tr { th { "model" } th { "AUC of F [95 %]" } th { "grasps ranked" } th { "failed" } th { "AUC of the load factor" } th { "AUC of the true lever" } }
             @for (m, a) in &s.f_auc {

@@ -182,8 +182,8 @@ pub struct PlanSummary {
     pub executed_terms: Option<Terms>,
 }
 
-/// A candidate's terms of F, besides F3 (which its base placement sets)
-/// and F5 (its load factor less one).
+/// A candidate's terms of F, besides F3 (which its base placement sets),
+/// with the contact area, moment imbalance and squeeze they come from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Terms {
     /// F1 (contact area).
